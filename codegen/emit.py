@@ -1,0 +1,239 @@
+"""SymPy primitives -> CasADi SX functions -> C source.
+
+Every function takes the physical parameters ``p`` as its last input, so one compiled
+library serves every parameter set. Outputs are dense and column-major (CasADi's layout).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import sympy as sp
+
+from . import composites as cx
+from .build import CodegenError
+from .derive import PARAM_NAMES, Primitives, derive
+
+N_P = len(PARAM_NAMES)
+N_STATE = 15  # x = [q (9); qf_dot (6)]
+NEWTON_ITERATIONS = 3  # right-arm projection onto the weld manifold, quadratic convergence
+
+
+def sympy_to_sx(matrix: sp.Matrix, env: dict[sp.Symbol, ca.SX], memo: dict) -> ca.SX:
+    """Convert a SymPy matrix to CasADi SX, sharing every repeated subexpression."""
+
+    def conv(e):
+        hit = memo.get(e)
+        if hit is not None:
+            return hit
+        if e.is_Symbol:
+            out = env[e]
+        elif e.is_Number:
+            out = ca.SX(float(e))
+        elif e.is_Add:
+            args = [conv(a) for a in e.args]
+            out = args[0]
+            for a in args[1:]:
+                out = out + a
+        elif e.is_Mul:
+            args = [conv(a) for a in e.args]
+            out = args[0]
+            for a in args[1:]:
+                out = out * a
+        elif e.is_Pow:
+            base, exp = e.args
+            b = conv(base)
+            if exp == 2:
+                out = b * b
+            elif exp == -1:
+                out = 1 / b
+            elif exp.is_Integer:
+                out = ca.constpow(b, int(exp))
+            else:
+                out = ca.power(b, conv(exp))
+        elif isinstance(e, sp.sin):
+            out = ca.sin(conv(e.args[0]))
+        elif isinstance(e, sp.cos):
+            out = ca.cos(conv(e.args[0]))
+        else:
+            raise CodegenError(f"no CasADi translation for SymPy node {type(e).__name__}: {e}")
+        memo[e] = out
+        return out
+
+    out = ca.SX(*matrix.shape)
+    for i in range(matrix.rows):
+        for j in range(matrix.cols):
+            out[i, j] = conv(matrix[i, j])
+    return out
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One generated function: its C name, and the names and shapes of its ports."""
+
+    name: str
+    inputs: tuple[tuple[str, tuple[int, int]], ...]
+    outputs: tuple[tuple[str, tuple[int, int]], ...]
+
+    def as_dict(self) -> dict:
+        return {
+            "inputs": [[n, list(s)] for n, s in self.inputs],
+            "outputs": [[n, list(s)] for n, s in self.outputs],
+        }
+
+
+class _Builder:
+    """Symbolic inputs and primitive evaluation at arbitrary SX states."""
+
+    def __init__(self, prims: Primitives):
+        self.prims = prims
+        self.q = ca.SX.sym("q", 9)
+        self.qd = ca.SX.sym("qd", 9)
+        self.ql = ca.SX.sym("ql", 3)
+        self.qfd = ca.SX.sym("qfd", 6)
+        self.tau = ca.SX.sym("tau", 9)
+        self.p = ca.SX.sym("p", N_P)
+        self.h = ca.SX.sym("h")
+        self.x = ca.SX.sym("x", N_STATE)
+        self.qd_pre = ca.SX.sym("qd_pre", 9)
+        self.qld_pre = ca.SX.sym("ql_dot_pre", 3)
+        # Primitives as SX functions of (q, qd, ql, p), so they can be called at any state.
+        env = {}
+        for s_sym, s_sx in [(prims.q, self.q), (prims.qd, self.qd), (prims.ql, self.ql), (prims.p, self.p)]:
+            env.update({a: s_sx[i] for i, a in enumerate(s_sym)})
+        memo: dict = {}
+        self.fun = {
+            name: ca.Function(name, [self.q, self.qd, self.ql, self.p], [sympy_to_sx(m, env, memo)])
+            for name, m in prims.expr.items()
+        }
+        self.o = cx.casadi_ops()
+
+    def prim(self, name, q, qd=None, ql=None):
+        zero9, zero3 = ca.SX.zeros(9), ca.SX.zeros(3)
+        return self.fun[name](q, zero9 if qd is None else qd, zero3 if ql is None else ql, self.p)
+
+    @property
+    def mass_l(self):
+        i_m, i_I = PARAM_NAMES.index("m_l"), PARAM_NAMES.index("I_l")
+        return [self.p[i_m], self.p[i_m], self.p[i_I]]
+
+    def chain(self, q, qfd) -> cx.Chain:
+        return cx.chain(self.o, self.prim, q, qfd, self.mass_l)
+
+    def invariants(self, q, qd, v_l):
+        """Kinetic energy, linear momentum (x, y) and angular momentum about the origin of
+        robot (rates ``qd``) and load (rates ``v_l``, at its left-implied pose)."""
+        m_l, I_l = self.mass_l[0], self.mass_l[2]
+        q_l = self.prim("q_l", q)
+        T = self.prim("T", q, qd) + (m_l * (v_l[0] ** 2 + v_l[1] ** 2) + I_l * v_l[2] ** 2) / 2
+        mom = self.prim("momentum", q, qd)
+        L_l = m_l * (q_l[0] * v_l[1] - q_l[1] * v_l[0]) + I_l * v_l[2]
+        return ca.vertcat(T, mom[0] + m_l * v_l[0], mom[1] + m_l * v_l[1], mom[2] + L_l)
+
+    def project(self, q):
+        """Newton on the right joint angles so that the right weld closes (drift control)."""
+        q_f, th_R = q[:6], q[6:]
+        for _ in range(NEWTON_ITERATIONS):
+            qq = ca.vertcat(q_f, th_R)
+            th_R = th_R - ca.solve(self.prim("Jw_R", qq), self.prim("weld_R", qq))
+        return ca.vertcat(q_f, th_R)
+
+    def rhs(self, x, tau):
+        q, qfd = x[:9], x[9:]
+        c = self.chain(q, qfd)
+        return ca.vertcat(c.qd, cx.forward_dynamics(self.o, c, qfd, tau))
+
+    def rk4(self, x, tau, h):
+        k1 = self.rhs(x, tau)
+        k2 = self.rhs(x + h / 2 * k1, tau)
+        k3 = self.rhs(x + h / 2 * k2, tau)
+        k4 = self.rhs(x + h * k3, tau)
+        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.vertcat(self.project(x_next[:9]), x_next[9:])
+
+
+def _hadamard_ratio(A):
+    """``|det A| / prod_i ||row_i||`` in [0, 1]: 0 for singular, 1 for orthogonal rows."""
+    norms = [ca.norm_2(A[i, :]) for i in range(A.shape[0])]
+    prod = norms[0]
+    for n in norms[1:]:
+        prod = prod * n
+    return ca.fabs(ca.det(A)) / prod
+
+
+#: Names of the singularity guards of ``ctrl_model`` and ``guards``.
+GUARD_NAMES = ("G_R", "J_lL", "J_0", "M_bar")
+
+
+def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[ca.Function]:
+    """All CasADi functions of the library, inputs and outputs named, C names ``prefix + name``."""
+    b = _Builder(prims or derive())
+    q, qd, qfd, p, o = b.q, b.qd, b.qfd, b.p, b.o
+    funcs: list[ca.Function] = []
+
+    def add(name, ins, outs):
+        in_names = [n for n, _ in ins]
+        out_names = [n for n, _ in outs]
+        out_sx = [ca.densify(e) for _, e in outs]
+        outs_cse = ca.cse(out_sx)
+        funcs.append(ca.Function(prefix + name, [s for _, s in ins], outs_cse, in_names, out_names))
+
+    # Primitives.
+    for name in ("M", "J", "J_l", "J_lL", "J_L", "G_L", "G_R", "q_l", "X", "J_0", "points"):
+        add(name, [("q", q), ("p", p)], [(name, b.prim(name, q))])
+    add("H", [("q", q), ("qd", qd), ("p", p)], [("H", b.prim("H", q, qd))])
+    add("weld", [("q", q), ("ql", b.ql), ("p", p)], [("weld", b.prim("weld", q, ql=b.ql))])
+
+    # Closed chain.
+    c = b.chain(q, qfd)
+    U, _ = cx.U_matrix(o, b.prim("G_L", q), b.prim("G_R", q))
+    add("U", [("q", q), ("p", p)], [("U", U)])
+    add("U_dot", [("q", q), ("qfd", qfd), ("p", p)], [("U_dot", c.U_dot)])
+    add("M_bar", [("q", q), ("p", p)], [("M_bar", c.M_bar)])
+    add("H_bar", [("q", q), ("qfd", qfd), ("p", p)], [("H_bar", c.H_bar)])
+    add("qd_full", [("q", q), ("qfd", qfd), ("p", p)], [("qd", c.qd), ("ql_dot", c.ql_dot)])
+    J_0, J_0_dot, M_bar_X, H_bar_X = cx.task_space(o, b.prim, c, q)
+    add("J_0_dot", [("q", q), ("qfd", qfd), ("p", p)], [("J_0_dot", J_0_dot)])
+    add("M_bar_X", [("q", q), ("p", p)], [("M_bar_X", M_bar_X)])
+    add("H_bar_X", [("q", q), ("qfd", qfd), ("p", p)], [("H_bar_X", H_bar_X)])
+    Omega = cx.distribution_matrix(o, b.prim("G_L", q), b.prim("G_R", q))
+    add("Omega", [("q", q), ("p", p)], [("Omega", Omega)])
+    qfdd = cx.forward_dynamics(o, c, qfd, b.tau)
+    add("fdyn", [("q", q), ("qfd", qfd), ("tau", b.tau), ("p", p)], [("qfdd", qfdd)])
+    qfd_post = cx.impact(o, b.prim, q, b.qd_pre, b.qld_pre, b.mass_l)
+    add("impact", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],
+        [("qfd", qfd_post)])  # fmt: skip
+    inv = b.invariants(q, c.qd, c.ql_dot)
+    add("invariants", [("q", q), ("qfd", qfd), ("p", p)], [("invariants", inv)])
+    add("open_invariants", [("q", q), ("qd", qd), ("ql_dot", b.qld_pre), ("p", p)],
+        [("invariants", b.invariants(q, qd, b.qld_pre))])  # fmt: skip
+    add("project", [("q", q), ("p", p)], [("q_proj", b.project(q))])
+
+    # Hot path: one call per plant step, one per control sample, one per recorded sample.
+    add("step", [("x", b.x), ("tau", b.tau), ("p", p), ("h", b.h)], [("x_next", b.rk4(b.x, b.tau, b.h))])
+    X = b.prim("X", q)
+    X_dot = J_0 @ qfd
+    weld = b.prim("weld", q, ql=b.prim("q_l", q))
+    guards = ca.vertcat(*[_hadamard_ratio(A) for A in (b.prim("G_R", q), b.prim("J_lL", q), J_0, c.M_bar)])
+    add("outputs", [("q", q), ("qfd", qfd), ("p", p)],
+        [("X", X), ("X_dot", X_dot), ("weld", weld), ("invariants", inv)])  # fmt: skip
+    add("ctrl_model", [("q", q), ("qfd", qfd), ("p", p)],
+        [("X", X), ("X_dot", X_dot), ("M_bar_X", M_bar_X), ("H_bar_X", H_bar_X),
+         ("Omega", Omega), ("guards", guards)])  # fmt: skip
+    add("guards", [("q", q), ("qfd", qfd), ("p", p)], [("guards", guards)])
+    return funcs
+
+
+def spec_of(f: ca.Function, prefix: str = "") -> Spec:
+    ins = tuple((f.name_in(i), tuple(f.size_in(i))) for i in range(f.n_in()))
+    outs = tuple((f.name_out(i), tuple(f.size_out(i))) for i in range(f.n_out()))
+    return Spec(name=f.name().removeprefix(prefix), inputs=ins, outputs=outs)
+
+
+def c_source(funcs: list[ca.Function], header_line: str, unit: str = "model") -> str:
+    """One C translation unit ``unit`` holding ``funcs``, preceded by ``header_line``."""
+    cg = ca.CodeGenerator(unit + ".c", {"with_header": False, "verbose": False})
+    for f in funcs:
+        cg.add(f)
+    return f"/* {header_line} */\n" + cg.dump()

@@ -1,0 +1,392 @@
+"""The scenario configuration: TOML in, validated frozen dataclasses out, TOML back.
+
+Tables and keys follow model.md's spelling of the paper's symbols::
+
+    [robot]      m0 I0 m1..m6 I1..I6 l1..l6 d0 psi1 psi2        (Params)
+    [load]       m_l I_l d_L d_R                                 (Params)
+    [capture]    alpha_L alpha_R (Params) and the capture pose and load velocity
+    [controller] name, gains, H-infinity, RFNN, distribution, sampling
+    [simulation] t_end, plant step, output sampling, guards
+
+Every key of a table is required, unknown keys are rejected with the closest known key
+suggested, and every value is checked (type, finiteness, range, with its unit in the
+message). Parsing is TOML only (``tomllib``): no eval, no pickle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+import tempfile
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import ConfigError
+from .params import PARAM_FIELDS, Params, check_value
+
+__all__ = [
+    "CaptureSpec",
+    "Config",
+    "ControllerSettings",
+    "PRESETS",
+    "SimSettings",
+    "load_config",
+]
+
+CONTROLLERS = ("rfnn-hinf", "no-compensation", "pd", "computed-torque-exact", "mu-only", "rfnn-only", "none")
+ELBOWS = ("outward", "inward")
+
+
+def _f(default, unit: str, rule: str, doc: str, source: str, kind: str | None = None):
+    """A dataclass field carrying its unit, rule, meaning and source."""
+    if isinstance(default, (list, tuple)):
+        kind, default = kind or f"vec{len(default)}", tuple(default)
+    meta = {"unit": unit, "rule": rule, "doc": doc, "source": source, "kind": kind or "float"}
+    return field(default=default, metadata=meta)
+
+
+def _validate(obj, table: str) -> None:
+    """Check and normalise every field of a settings dataclass in place."""
+    for f in dataclasses.fields(obj):
+        m, v, label = f.metadata, getattr(obj, f.name), f"{table}."
+        kind = m["kind"]
+        if kind == "float":
+            v = check_value(f.name, v, m["unit"], m["rule"], label)
+        elif kind == "int":
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ConfigError(f"{label}{f.name} must be an integer >= 1 [{m['unit']}], got {v!r}")
+            v = int(v)
+        elif kind.startswith("vec"):
+            n = int(kind[3:])
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and f.name in _SCALAR_OK:
+                v = [v] * n
+            if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != n:
+                raise ConfigError(f"{label}{f.name} must be a list of {n} numbers [{m['unit']}], got {v!r}")
+            v = tuple(check_value(f"{f.name}[{i}]", x, m["unit"], m["rule"], label) for i, x in enumerate(v))
+        elif kind.startswith("choice:"):
+            choices = kind.split(":", 1)[1].split(",")
+            if v not in choices:
+                raise ConfigError(f"{label}{f.name} must be one of {', '.join(choices)}, got {v!r}{suggest(str(v), choices)}")
+        object.__setattr__(obj, f.name, v)
+
+
+_SCALAR_OK = {"K_p", "K_v", "Q", "Gamma", "E", "widths"}
+
+
+@dataclass(frozen=True)
+class CaptureSpec:
+    """The capture: poses at the instant of contact and the pre-impact rates (section IV)."""
+
+    x0: float = _f(0.3, "m", "finite", "base mass-centre x at capture", "section IV")
+    y0: float = _f(0.3, "m", "finite", "base mass-centre y at capture", "section IV")
+    th0: float = _f(0.0, "rad", "finite", "base attitude at capture", "section IV")
+    x_l: float = _f(0.3, "m", "finite", "load mass-centre x at capture", "section IV")
+    y_l: float = _f(4.1281, "m", "finite", "load mass-centre y at capture", "section IV")
+    th_l: float = _f(0.0, "rad", "finite", "load attitude at capture", "section IV")
+    x_l_dot: float = _f(-0.4, "m/s", "finite", "pre-impact load velocity x", "section IV")
+    y_l_dot: float = _f(-0.2, "m/s", "finite", "pre-impact load velocity y", "section IV")
+    th_l_dot: float = _f(-0.3, "rad/s", "finite", "pre-impact load spin", "section IV")
+    q_dot: tuple = _f([0.0] * 9, "m/s, rad/s", "finite", "pre-impact robot rates [x0 y0 th0 th1..th6]_dot",
+                      "section IV (robot at rest)", kind="vec9")  # fmt: skip
+    elbow_L: str = _f("outward", "-", "choice", "left elbow: outward = left of its shoulder-wrist line",
+                      "model.md", kind="choice:" + ",".join(ELBOWS))  # fmt: skip
+    elbow_R: str = _f("outward", "-", "choice", "right elbow: outward = right of its shoulder-wrist line",
+                      "model.md", kind="choice:" + ",".join(ELBOWS))  # fmt: skip
+
+    def __post_init__(self) -> None:
+        _validate(self, "capture")
+
+    @property
+    def base_pose(self) -> np.ndarray:
+        return np.array([self.x0, self.y0, self.th0])
+
+    @property
+    def load_pose(self) -> np.ndarray:
+        return np.array([self.x_l, self.y_l, self.th_l])
+
+    @property
+    def load_velocity(self) -> np.ndarray:
+        return np.array([self.x_l_dot, self.y_l_dot, self.th_l_dot])
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Section III controller and its digital implementation."""
+
+    name: str = _f("rfnn-hinf", "-", "choice", "controller (rfnn-hinf is the paper's)", "section III",
+                   kind="choice:" + ",".join(CONTROLLERS))  # fmt: skip
+    t_on: float = _f(2.0, "s", "nonnegative", "control starts (free motion before)", "section IV")
+    rate: float = _f(1000.0, "Hz", "positive", "sample-and-hold rate",
+                     "not in the paper: chosen as a typical digital servo rate")  # fmt: skip
+    K_p: tuple = _f([1.0] * 6, "1/s^2", "positive", "diagonal of K_p", "section IV", kind="vec6")
+    K_v: tuple = _f([2.0] * 6, "1/s", "positive", "diagonal of K_v", "section IV", kind="vec6")
+    model_scale: float = _f(0.8, "-", "positive", "nominal model M_X_hat = scale M_bar_X, H_X_hat = scale H_bar_X",
+                            "section IV")  # fmt: skip
+    omega: float = _f(0.05, "-", "positive", "H-infinity attenuation index omega (eq. 39)", "section IV")
+    Gamma: tuple = _f([0.2] * 6, "-", "positive", "diagonal of the H-infinity gain Gamma (eq. 38)", "section IV",
+                      kind="vec6")  # fmt: skip
+    Q: tuple = _f([12.0] * 12, "-", "positive", "diagonal of Q in eq. 39", "section IV", kind="vec12")
+    Lambda: float = _f(1.0e-2, "-", "positive", "adaptive-law gain Lambda (eq. 40)",
+                       "not in the paper: chosen so the network's output is comparable to the error "
+                       "forces within ~1 s (docs/controller.md)")  # fmt: skip
+    centres: tuple = _f([-0.5, 0.0, 0.5], "-", "finite", "Gaussian centres a_ij, same for every input",
+                        "section IV", kind="vec3")  # fmt: skip
+    widths: tuple = _f([0.5] * 3, "-", "positive", "Gaussian widths b_ij", "section IV", kind="vec3")
+    recurrence: float = _f(0.0, "-", "finite", "membership self-feedback gain r (eq. 20 reading; 0 = static)",
+                           "not in the paper: eq. 20 gives no value (docs/controller.md)")  # fmt: skip
+    leakage: float = _f(0.0, "1/s", "nonnegative", "sigma-modification: W_dot = eq. 40 - leakage W",
+                        "not in the paper: 0 = the paper's law")  # fmt: skip
+    E: tuple = _f([1.0] * 6, "-", "positive", "diagonal of E in eq. 47 (larger E_ii: more torque on joint i)",
+                  "not in the paper: E is not given; identity = plain minimum norm")  # fmt: skip
+    pd_model: str = _f("capture", "-", "choice", "pd: gain matrix = nominal M_X_hat frozen at the capture pose",
+                       "not in the paper: baseline", kind="choice:capture")  # fmt: skip
+
+    def __post_init__(self) -> None:
+        _validate(self, "controller")
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Integration, output sampling and guards."""
+
+    t_end: float = _f(20.0, "s", "positive", "end of the run", "section IV figures")
+    dt: float = _f(1.0e-3, "s", "positive", "plant RK4 step (a divisor of the control period)",
+                   "not in the paper: conserves energy to 1e-11 over 2 s")  # fmt: skip
+    sample_rate: float = _f(100.0, "Hz", "positive", "output sampling (plus the exact end time)",
+                            "not in the paper")  # fmt: skip
+    max_condition: float = _f(1.0e8, "-", "positive", "largest condition number of G_R, J_lL, J_0, M_bar",
+                              "not in the paper: guard")  # fmt: skip
+    max_position: float = _f(1.0e3, "m", "positive", "bound on |x0|, |y0|, |x_l|, |y_l|", "not in the paper: guard")
+    max_rate: float = _f(1.0e2, "m/s, rad/s", "positive", "bound on every |qf_dot|", "not in the paper: guard")
+
+    def __post_init__(self) -> None:
+        _validate(self, "simulation")
+
+
+_TABLES = {"capture": CaptureSpec, "controller": ControllerSettings, "simulation": SimSettings}
+_PARAM_TABLES = {"robot": [f for f in PARAM_FIELDS if f.table == "robot"],
+                 "load": [f for f in PARAM_FIELDS if f.table == "load"]}  # fmt: skip
+_CAPTURE_PARAMS = [f.name for f in PARAM_FIELDS if f.table == "capture"]
+
+
+def schema() -> dict[str, list[str]]:
+    """Every table and its keys."""
+    out = {t: [f.name for f in fs] for t, fs in _PARAM_TABLES.items()}
+    out["capture"] = _CAPTURE_PARAMS + [f.name for f in dataclasses.fields(CaptureSpec)]
+    for t in ("controller", "simulation"):
+        out[t] = [f.name for f in dataclasses.fields(_TABLES[t])]
+    return out
+
+
+def suggest(word: str, known) -> str:
+    close = difflib.get_close_matches(word, list(known), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def read_toml(path: str | Path) -> dict:
+    """Parse a TOML file (``tomllib``; nothing else is ever evaluated)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {path} cannot be read: {exc}") from None
+
+
+def _check_keys(data: Mapping, where: str, required: dict[str, list[str]]) -> None:
+    """Unknown tables/keys anywhere are errors; missing keys of ``required`` tables too."""
+    known = schema()
+    for table, body in data.items():
+        if table not in known:
+            raise ConfigError(f"{where}: unknown table [{table}]{suggest(table, known)}")
+        if not isinstance(body, Mapping):
+            raise ConfigError(f"{where}: [{table}] must be a table, got {type(body).__name__}")
+        for key in body:
+            if key not in known[table]:
+                raise ConfigError(f"{where}: unknown key {table}.{key}{suggest(key, known[table])}")
+    for table, keys in required.items():
+        if table not in data:
+            raise ConfigError(f"{where}: missing table [{table}]")
+        for key in keys:
+            if key not in data[table]:
+                raise ConfigError(f"{where}: missing key {table}.{key}")
+
+
+def params_from_mapping(data: Mapping, where: str = "config") -> Params:
+    """Params from parsed TOML (``[robot]``, ``[load]``, ``capture.alpha_*``)."""
+    required = {t: [f.name for f in fs] for t, fs in _PARAM_TABLES.items()}
+    required["capture"] = list(_CAPTURE_PARAMS)
+    _check_keys(data, where, required)
+    values = {n: data[t][n] for t, names in required.items() for n in names}
+    return Params(**values)
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole scenario: physical parameters, capture, controller and simulation."""
+
+    params: Params = field(default_factory=Params.paper)
+    capture: CaptureSpec = field(default_factory=CaptureSpec)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    simulation: SimSettings = field(default_factory=SimSettings)
+    name: str = "custom"
+
+    @classmethod
+    def from_mapping(cls, data: Mapping, where: str = "config", name: str = "custom") -> "Config":
+        required = schema()
+        _check_keys(data, where, required)
+        params = params_from_mapping(data, where)
+        parts = {}
+        for table, klass in _TABLES.items():
+            body = {k: v for k, v in data[table].items() if not (table == "capture" and k in _CAPTURE_PARAMS)}
+            try:
+                parts[table] = klass(**body)
+            except TypeError as exc:  # pragma: no cover - keys are checked above
+                raise ConfigError(f"{where}: [{table}] {exc}") from None
+        return cls(params=params, name=name, **parts)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Config":
+        return cls.from_mapping(read_toml(path), str(path), name=Path(path).stem)
+
+    @classmethod
+    def preset(cls, name: str) -> "Config":
+        """A named configuration of :data:`PRESETS`."""
+        if name not in PRESETS:
+            raise ConfigError(f"unknown preset {name!r}, known: {', '.join(PRESETS)}{suggest(name, PRESETS)}")
+        base = cls(name=name)
+        return base.with_changes(PRESETS[name]["changes"], name=name)
+
+    def with_changes(self, changes: Mapping[str, Mapping[str, Any]], name: str | None = None) -> "Config":
+        """A copy with ``{table: {key: value}}`` changed (validated)."""
+        known = schema()
+        out = self
+        for table, body in changes.items():
+            for key in body:
+                if table not in known or key not in known[table]:
+                    raise ConfigError(f"unknown key {table}.{key}")
+            if table in _PARAM_TABLES or (table == "capture" and set(body) & set(_CAPTURE_PARAMS)):
+                pk = {k: v for k, v in body.items() if table != "capture" or k in _CAPTURE_PARAMS}
+                out = dataclasses.replace(out, params=out.params.replace(**pk))
+            if table in _TABLES:
+                sub = {k: v for k, v in body.items() if not (table == "capture" and k in _CAPTURE_PARAMS)}
+                if sub:
+                    out = dataclasses.replace(out, **{table: dataclasses.replace(getattr(out, table), **sub)})
+        return dataclasses.replace(out, name=name or out.name)
+
+    def as_tables(self) -> dict[str, dict[str, Any]]:
+        tables: dict[str, dict[str, Any]] = {}
+        for f in PARAM_FIELDS:
+            tables.setdefault(f.table, {})[f.name] = getattr(self.params, f.name)
+        for table in _TABLES:
+            obj = getattr(self, table)
+            for f in dataclasses.fields(obj):
+                v = getattr(obj, f.name)
+                tables.setdefault(table, {})[f.name] = list(v) if isinstance(v, tuple) else v
+        return tables
+
+    def to_toml(self, path: str | Path, annotate: bool = True) -> None:
+        write_toml_tables(path, self.as_tables(), annotate=annotate, title=f"capture_ctrl configuration: {self.name}")
+
+
+#: Named configurations. ``changes`` are applied to the defaults, which are the paper's
+#: printed values; ``doc`` says what the preset is for.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {
+        "doc": "The values as printed in section IV. Its H-infinity settings (omega = 0.05, "
+        "Gamma = 0.2 I) violate 2 Gamma^-1 - omega^-2 I > 0, so eq. 39 has no solution and "
+        "rfnn-hinf stops with a RiccatiError.",
+        "changes": {},
+    },
+    "corrected": {
+        "doc": "The paper's scenario with the H-infinity attenuation index relaxed to "
+        "omega = 0.5 (Gamma = 0.2 I kept), the smallest round value with 2/0.2 - 1/omega^2 = 6 > 0. "
+        "The guaranteed L2 gain from disturbance to error is omega: 0.5 instead of the printed "
+        "(unattainable) 0.05. This is the default scenario.",
+        "changes": {"controller": {"omega": 0.5}},
+    },
+    "gamma-reduced": {
+        "doc": "Alternative correction: omega = 0.05 kept, Gamma = 0.004 I (< 2 omega^2 = 0.005). "
+        "Keeps the printed attenuation level at the price of a 50x larger robust gain Gamma^-1.",
+        "changes": {"controller": {"Gamma": [0.004] * 6}},
+    },
+}
+
+DEFAULT_PRESET = "corrected"
+
+
+def load_config(spec: str | Path | None) -> Config:
+    """A config from a TOML path or a preset name; the default scenario when None."""
+    if spec is None:
+        return Config.preset(DEFAULT_PRESET)
+    path = Path(spec)
+    if path.suffix == ".toml" or path.exists():
+        return Config.from_toml(path)
+    if str(spec) in PRESETS:
+        return Config.preset(str(spec))
+    raise ConfigError(f"--config {spec!r} is neither a TOML file nor a preset ({', '.join(PRESETS)})")
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    x = float(v)
+    if not math.isfinite(x):
+        raise ConfigError(f"cannot write non-finite value {x} to TOML")
+    return repr(x)
+
+
+def _meta(table: str, key: str) -> dict | None:
+    for f in PARAM_FIELDS:
+        if f.name == key and f.table == table:
+            return {"unit": f.unit, "doc": f.doc, "source": f.source}
+    klass = _TABLES.get(table)
+    if klass:
+        for f in dataclasses.fields(klass):
+            if f.name == key:
+                return dict(f.metadata)
+    return None
+
+
+def write_toml_tables(path: str | Path, tables: Mapping[str, Mapping[str, Any]], annotate: bool = True,
+                      title: str = "capture_ctrl") -> None:  # fmt: skip
+    """Write tables as TOML, each key commented with unit and source; atomically."""
+    lines = [f"# {title}", "# Units SI, angles in rad. Source: the paper's section/equation, or why chosen.", ""]
+    for table, body in tables.items():
+        lines.append(f"[{table}]")
+        for key, v in body.items():
+            m = _meta(table, key) if annotate else None
+            comment = f"  # [{m['unit']}] {m['doc']}; {m['source']}" if m else ""
+            lines.append(f"{key} = {_toml_value(v)}{comment}")
+        lines.append("")
+    text = "\n".join(lines)
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

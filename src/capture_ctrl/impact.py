@@ -1,0 +1,63 @@
+"""The capture impact (paper eq. 9, 15): plastic, both welds closing at once."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import Model
+
+__all__ = ["ImpactResult", "capture_impact"]
+
+
+@dataclass(frozen=True)
+class ImpactResult:
+    """Rates and invariants just before and just after the capture.
+
+    ``invariants_*`` are ``[T, P_x, P_y, L_z]`` of robot + load (see
+    :meth:`Model.invariants`).
+    """
+
+    q: np.ndarray  # (9,) pose at impact
+    qd_pre: np.ndarray  # (9,)
+    ql_dot_pre: np.ndarray  # (3,)
+    qfd: np.ndarray  # (6,) post-impact independent rates
+    qd_post: np.ndarray  # (9,)
+    ql_dot_post: np.ndarray  # (3,)
+    invariants_pre: np.ndarray  # (4,)
+    invariants_post: np.ndarray  # (4,)
+
+    @property
+    def energy_loss(self) -> float:
+        """Kinetic energy dissipated by the plastic impact [J] (>= 0)."""
+        return float(self.invariants_pre[0] - self.invariants_post[0])
+
+    @property
+    def energy_loss_fraction(self) -> float:
+        return self.energy_loss / float(self.invariants_pre[0]) if self.invariants_pre[0] > 0 else 0.0
+
+
+def capture_impact(model: Model, q, qd_pre, ql_dot_pre) -> ImpactResult:
+    """Apply eq. 15 at pose ``q`` (on the weld manifold).
+
+    Parameters
+    ----------
+    model : Model
+    q : (9,) array
+        Robot pose at contact; the load pose is the one the left weld implies.
+    qd_pre : (9,) array
+        Robot rates just before contact (zeros in the paper).
+    ql_dot_pre : (3,) array
+        Load rates just before contact [m/s, m/s, rad/s].
+    """
+    q = np.asarray(q, dtype=float)
+    qd_pre = np.asarray(qd_pre, dtype=float)
+    ql_dot_pre = np.asarray(ql_dot_pre, dtype=float)
+    qfd = model.impact(q, qd_pre, ql_dot_pre)
+    qd_post, ql_dot_post = model.qd_full(q, qfd)
+    return ImpactResult(
+        q=q, qd_pre=qd_pre, ql_dot_pre=ql_dot_pre, qfd=qfd, qd_post=qd_post, ql_dot_post=ql_dot_post,
+        invariants_pre=model.open_invariants(q, qd_pre, ql_dot_pre),
+        invariants_post=model.invariants(q, qfd),
+    )  # fmt: skip

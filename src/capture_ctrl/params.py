@@ -1,0 +1,175 @@
+"""Physical parameters of the robot, the load and the grip (paper section IV, model.md)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+
+__all__ = ["Params", "PARAM_FIELDS", "ParamField"]
+
+
+@dataclass(frozen=True)
+class ParamField:
+    """Metadata of one physical parameter: TOML table, unit, rule, meaning and source."""
+
+    name: str
+    table: str
+    unit: str
+    rule: str  # "positive", "nonnegative" or "finite"
+    doc: str
+    source: str
+
+
+def _fields() -> tuple[ParamField, ...]:
+    out = [
+        ParamField("m0", "robot", "kg", "positive", "base mass", "section IV"),
+        ParamField("I0", "robot", "kg m^2", "positive", "base central inertia", "section IV"),
+    ]
+    for i in range(1, 7):
+        side = "left" if i <= 3 else "right"
+        out.append(ParamField(f"m{i}", "robot", "kg", "positive", f"mass of link {i} ({side} arm)", "section IV"))
+    for i in range(1, 7):
+        out.append(ParamField(f"I{i}", "robot", "kg m^2", "positive", f"central inertia of link {i}", "section IV"))
+    for i in range(1, 7):
+        out.append(ParamField(f"l{i}", "robot", "m", "positive", f"length of link {i}", "section IV"))
+    out += [
+        ParamField("d0", "robot", "m", "positive", "distance from the base centre O0 to each shoulder", "section IV"),
+        ParamField("psi1", "robot", "rad", "finite", "angle from the base x-axis to O0O1 (left shoulder)", "section IV"),
+        ParamField("psi2", "robot", "rad", "finite", "angle from the base x-axis to O0O4 (right shoulder)", "section IV"),
+        ParamField("m_l", "load", "kg", "positive", "load (target) mass", "section IV"),
+        ParamField("I_l", "load", "kg m^2", "positive", "load central inertia", "section IV"),
+        ParamField("d_L", "load", "m", "nonnegative", "load centre to the left touch point, along -x_l", "section IV"),
+        ParamField("d_R", "load", "m", "nonnegative", "load centre to the right touch point, along +x_l", "section IV"),
+        ParamField("alpha_L", "capture", "rad", "finite", "weld angle phi3 - th_l of the left hand",
+                   "model.md (hands along the load's x-axis)"),  # fmt: skip
+        ParamField("alpha_R", "capture", "rad", "finite", "weld angle phi6 - th_l of the right hand",
+                   "model.md (hands along the load's x-axis)"),  # fmt: skip
+    ]
+    return tuple(out)
+
+
+PARAM_FIELDS: tuple[ParamField, ...] = _fields()
+_BY_NAME = {f.name: f for f in PARAM_FIELDS}
+
+
+def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") -> float:
+    """Validate one scalar: a real number, finite, and satisfying ``rule``.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field, the value, the unit and the rule broken.
+    """
+    label = f"{where}{name}"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{label} must be a number [{unit}], got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{label} must be finite [{unit}], got {v}")
+    if rule == "positive" and not v > 0:
+        raise ConfigError(f"{label} must be > 0 [{unit}], got {v}")
+    if rule == "nonnegative" and not v >= 0:
+        raise ConfigError(f"{label} must be >= 0 [{unit}], got {v}")
+    return v
+
+
+@dataclass(frozen=True)
+class Params:
+    """Physical parameters; SI units, angles in rad. Validated on construction.
+
+    Build with :meth:`paper`, :meth:`from_toml` or :meth:`replace`; the field list with
+    units is :data:`PARAM_FIELDS`.
+    """
+
+    m0: float
+    I0: float
+    m1: float
+    m2: float
+    m3: float
+    m4: float
+    m5: float
+    m6: float
+    I1: float
+    I2: float
+    I3: float
+    I4: float
+    I5: float
+    I6: float
+    l1: float
+    l2: float
+    l3: float
+    l4: float
+    l5: float
+    l6: float
+    d0: float
+    psi1: float
+    psi2: float
+    m_l: float
+    I_l: float
+    d_L: float
+    d_R: float
+    alpha_L: float
+    alpha_R: float
+
+    def __post_init__(self) -> None:
+        for f in PARAM_FIELDS:
+            object.__setattr__(self, f.name, check_value(f.name, getattr(self, f.name), f.unit, f.rule, f"{f.table}."))
+        if self.d_L + self.d_R <= 0:
+            raise ConfigError(f"load.d_L + load.d_R must be > 0 [m] (distinct touch points), got {self.d_L + self.d_R}")
+
+    @classmethod
+    def paper(cls) -> "Params":
+        """The values of the paper's section IV and the grip of model.md."""
+        return cls(
+            m0=200.0, I0=50.0,
+            m1=10.0, m2=10.0, m3=2.5, m4=10.0, m5=10.0, m6=2.5,
+            I1=5.0, I2=5.0, I3=2.0, I4=5.0, I5=5.0, I6=2.0,
+            l1=2.0, l2=2.0, l3=0.5, l4=2.0, l5=2.0, l6=0.5,
+            d0=1.062, psi1=2.791, psi2=0.349,
+            m_l=50.0, I_l=20.0, d_L=0.5, d_R=0.5,
+            alpha_L=0.0, alpha_R=math.pi,
+        )  # fmt: skip
+
+    def replace(self, **changes: float) -> "Params":
+        """A copy with some fields changed (validated; unknown names rejected)."""
+        for k in changes:
+            if k not in _BY_NAME:
+                from .config import suggest
+
+                raise ConfigError(f"unknown parameter {k!r}{suggest(k, _BY_NAME)}")
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+    def vector(self, names: list[str] | tuple[str, ...]) -> np.ndarray:
+        """The parameters in the order ``names`` (the generated library's ``p``)."""
+        return np.array([getattr(self, n) for n in names], dtype=float)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Params":
+        """Read the physical parameters from a configuration TOML file.
+
+        Uses the ``[robot]`` and ``[load]`` tables and ``alpha_L``, ``alpha_R`` of
+        ``[capture]``; every other table and key of the file is checked against the
+        configuration schema but not used.
+        """
+        from .config import params_from_mapping, read_toml
+
+        return params_from_mapping(read_toml(path), str(path))
+
+    def to_toml(self, path: str | Path) -> None:
+        """Write the parameters as ``[robot]``, ``[load]`` and ``[capture]`` tables."""
+        from .config import write_toml_tables
+
+        tables: dict[str, dict[str, float]] = {}
+        for f in PARAM_FIELDS:
+            tables.setdefault(f.table, {})[f.name] = getattr(self, f.name)
+        write_toml_tables(path, tables)
