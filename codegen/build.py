@@ -163,7 +163,7 @@ def _atomic_write(path: pathlib.Path, data: str | bytes) -> None:
 
 def _compile(cc: str, units: list[pathlib.Path], kernels: list[pathlib.Path], out: pathlib.Path) -> None:
     """Compile translation units in parallel and link them into ``out`` (atomically)."""
-    tmpdir = pathlib.Path(tempfile.mkdtemp(dir=out.parent, prefix=".build."))
+    tmpdir = pathlib.Path(tempfile.mkdtemp(dir=out.parent, prefix=".tmp-build."))
     try:
         objs = [tmpdir / (u.stem + ".o") for u in units + kernels]
 

@@ -1,0 +1,59 @@
+"""Shared fixtures: the compiled model, the reference backends, seeded random states."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import capture_ctrl as cc
+from capture_ctrl.capture import capture_pose
+
+
+@pytest.fixture(scope="session")
+def paper_config() -> cc.Config:
+    return cc.Config.preset("corrected")
+
+
+@pytest.fixture(scope="session")
+def model(paper_config) -> cc.Model:
+    return cc.load_model(paper_config.params)
+
+
+@pytest.fixture(scope="session")
+def capture_q(paper_config) -> np.ndarray:
+    return capture_pose(paper_config.params, paper_config.capture).q
+
+
+def random_params(rng: np.random.Generator) -> cc.Params:
+    """Every physical parameter drawn around the paper's value (angles anywhere)."""
+    base = cc.Params.paper().as_dict()
+    out = {}
+    for k, v in base.items():
+        if k.startswith(("psi", "alpha")):
+            out[k] = rng.uniform(-math.pi, math.pi)
+        else:
+            out[k] = v * rng.uniform(0.5, 1.5)
+    return cc.Params(**out)
+
+
+def random_q(rng: np.random.Generator) -> np.ndarray:
+    return np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi, 7)])
+
+
+def random_qf_near_capture(rng: np.random.Generator, q_cap: np.ndarray) -> np.ndarray:
+    """A q_f away from the capture pose, th0 != 0, where the arms still reach."""
+    return q_cap[:6] + np.concatenate([rng.uniform(-1, 1, 2), rng.uniform(-0.6, 0.6, 1), rng.uniform(-0.25, 0.25, 3)])
+
+
+def assert_close(actual, desired, rtol, atol=0.0, what=""):
+    actual, desired = np.asarray(actual, float), np.asarray(desired, float)
+    err = np.abs(actual - desired)
+    tol = atol + rtol * np.abs(desired)
+    if not np.all(err <= tol):
+        i = np.unravel_index(np.argmax(err - tol), err.shape)
+        raise AssertionError(
+            f"{what}: largest violation at {i}: {actual[i]!r} vs {desired[i]!r} (|diff| {err[i]:.3e}, "
+            f"tol {tol[i]:.3e}); max |diff| {err.max():.3e}"
+        )
