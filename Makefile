@@ -1,0 +1,45 @@
+# capture_ctrl: `make demo` runs the paper's scenario end to end, `make test` the tests.
+# Each target sets up its own virtual environment (.venv) with only Python and a C compiler.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+RESULTS ?= results
+
+.PHONY: all demo test test-fast generate build bench clean help
+
+all: demo
+
+help:
+	@echo "make demo      venv + install + generate + every controller on the paper scenario + figures + report"
+	@echo "make test      venv + install + generate + pytest"
+	@echo "make generate  derive (SymPy) -> C (CasADi) -> shared library, cached in generated/"
+	@echo "make bench     benchmark suite -> bench/results.json"
+	@echo "make clean     remove the venv, generated/ build, results/"
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test,bench]"
+	@touch $(STAMP)
+
+generate build: $(STAMP)
+	$(VENV)/bin/capture-ctrl generate
+
+demo: generate
+	$(VENV)/bin/capture-ctrl compare --out-dir $(RESULTS) --force
+	$(VENV)/bin/capture-ctrl plot --results $(RESULTS)
+	$(VENV)/bin/capture-ctrl report --results $(RESULTS)
+	@echo "report: $(RESULTS)/report.md (and .html); figures: $(RESULTS)/figures/"
+
+test: generate
+	$(PY) -m pytest
+
+test-fast: generate
+	$(PY) -m pytest -m "not slow"
+
+bench: generate
+	$(PY) bench/run.py
+
+clean:
+	rm -rf $(VENV) $(RESULTS) generated/*.so generated/*.c generated/manifest.json generated/.build.lock

@@ -1,0 +1,252 @@
+"""Command line: ``capture-ctrl {generate,simulate,compare,plot,report,config}``.
+
+Exit codes: 0 success; 1 a run stopped (its partial result is saved, marked incomplete);
+2 a user error (bad config, bad option, existing output without ``--force``, missing
+compiler), reported on one line of stderr (``-v`` adds the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from . import __version__
+from .config import CONTROLLERS, PRESETS, load_config
+from .errors import CaptureCtrlError, CodegenError, SimulationError
+
+log = logging.getLogger("capture_ctrl")
+
+COMPARE_DEFAULT = ("rfnn-hinf", "no-compensation", "pd", "computed-torque-exact")
+
+
+def _progress(args) -> bool:
+    return not args.quiet and sys.stderr.isatty()
+
+
+def _config(args):
+    cfg = load_config(args.config)
+    changes: dict = {}
+    if getattr(args, "controller", None):
+        changes.setdefault("controller", {})["name"] = args.controller
+    if getattr(args, "no_control", False):
+        changes.setdefault("controller", {})["name"] = "none"
+    if getattr(args, "t_end", None) is not None:
+        changes.setdefault("simulation", {})["t_end"] = args.t_end
+    return cfg.with_changes(changes) if changes else cfg
+
+
+def cmd_generate(args) -> int:
+    from capture_ctrl_codegen.build import ensure_built
+
+    t = time.perf_counter()
+    ensure_built(args.out, force=args.force, log=None if args.quiet else print)
+    if not args.quiet:
+        print(f"total {time.perf_counter() - t:.2f} s")
+    return 0
+
+
+def _save(result, out: Path, args) -> None:
+    result.save(out, force=args.force)
+    written = [out]
+    if args.csv:
+        result.save(out.with_suffix(".csv"), force=args.force)
+        written.append(out.with_suffix(".csv"))
+    if not args.quiet:
+        print(f"wrote {', '.join(map(str, written))} ({len(result.t)} samples, {result.meta['status']})")
+
+
+def cmd_simulate(args) -> int:
+    from .simulate import simulate
+
+    cfg = _config(args)
+    out = Path(args.out)
+    for p in [out] + ([out.with_suffix(".csv")] if args.csv else []):
+        if p.exists() and not args.force:
+            raise CaptureCtrlError(f"output file {p} exists; pass --force to overwrite it")
+    try:
+        result = simulate(cfg, progress=_progress(args))
+    except SimulationError as exc:
+        partial = getattr(exc, "result", None)
+        if partial is not None:
+            _save(partial, out, args)
+        raise
+    _save(result, out, args)
+    if not args.quiet:
+        X = result.X[-1]
+        print(f"X(t = {result.t[-1]:g} s) = [{', '.join(f'{v:.6g}' for v in X)}]  (m, m, rad, m, m, rad)")
+    return 0
+
+
+def run_compare(cfg, controllers, out_dir: Path, progress: bool, force: bool = True, quiet: bool = False):
+    """Run every controller on ``cfg``; write runs/*.npz and metrics.{csv,md}."""
+    from .metrics import SUMMARY, metrics, write_table
+    from .model import load_model
+    from .simulate import simulate
+
+    model = load_model(cfg.params)
+    rows, results = [], {}
+    for name in controllers:
+        c = cfg.with_changes({"controller": {"name": name}})
+        t = time.perf_counter()
+        try:
+            r = simulate(c, model, progress=progress)
+        except SimulationError as exc:
+            r = getattr(exc, "result", None)
+            log.warning("%s stopped: %s", name, exc)
+        except CaptureCtrlError as exc:  # e.g. RiccatiError of the printed values
+            log.warning("%s not run: %s", name, exc)
+            rows.append({"controller": name, "status": f"error: {exc}"})
+            continue
+        r.save(out_dir / "runs" / f"{name}.npz", force=force)
+        results[name] = r
+        rows.append(metrics(r))
+        if not quiet:
+            print(f"  {name:24s} {r.meta['status']:10s} {time.perf_counter() - t:6.2f} s")
+    full = [r for r in rows if "rms_x0" in r]
+    if full:
+        keys = list(full[0])
+        rows = [{k: row.get(k, float("nan")) for k in keys} for row in rows]
+        write_table(rows, out_dir / "metrics.csv", out_dir / "metrics.md", SUMMARY)
+    return results, rows
+
+
+def cmd_compare(args) -> int:
+    cfg = _config(args)
+    names = args.controllers.split(",") if args.controllers else list(COMPARE_DEFAULT)
+    for n in names:
+        if n not in CONTROLLERS:
+            raise CaptureCtrlError(f"--controllers: unknown controller {n!r}, known: {', '.join(CONTROLLERS)}")
+    out = Path(args.out_dir)
+    if (out / "metrics.csv").exists() and not args.force:
+        raise CaptureCtrlError(f"{out / 'metrics.csv'} exists; pass --force to overwrite it")
+    if not args.quiet:
+        print(f"scenario {cfg.name}: {len(names)} controllers, t_end = {cfg.simulation.t_end:g} s")
+    run_compare(cfg, names, out, _progress(args), quiet=args.quiet)
+    if not args.quiet:
+        print(f"wrote {out / 'metrics.csv'}, {out / 'metrics.md'} and {out / 'runs'}/")
+        print((out / "metrics.md").read_text())
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .plotting import plot_all
+
+    written = plot_all(Path(args.results), Path(args.out_dir) if args.out_dir else None, gif=not args.no_gif)
+    if not args.quiet:
+        print(f"wrote {len(written)} files to {written[0].parent if written else args.out_dir}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report import write_report
+
+    md, html = write_report(Path(args.results))
+    if not args.quiet:
+        print(f"wrote {md} and {html}")
+    return 0
+
+
+def cmd_config(args) -> int:
+    cfg = load_config(args.config if args.action == "show" else args.preset)
+    if args.action == "show":
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as d:
+            p = Path(d) / "c.toml"
+            cfg.to_toml(p)
+            sys.stdout.write(p.read_text())
+        return 0
+    path = Path(args.path)
+    if path.exists() and not args.force:
+        raise CaptureCtrlError(f"{path} exists; pass --force to overwrite it")
+    cfg.to_toml(path)
+    if not args.quiet:
+        print(f"wrote {path} (preset {args.preset})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="capture-ctrl",
+        description="Dynamics and control of a dual-arm space robot after capturing a spinning target "
+        "(Cheng & Chen, IEEE/CAA JAS 2020).",
+    )
+    ap.add_argument("--version", action="version", version=f"capture_ctrl {__version__}")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="count", default=0, help="more logging; tracebacks on errors")
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or summaries")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    cfg_help = f"TOML file or preset ({', '.join(PRESETS)}); default: the 'corrected' preset"
+
+    p = sub.add_parser("generate", parents=[common], help="derive, generate C and compile the dynamics (cached)")
+    p.add_argument("--out", type=Path, default=None, help="build directory (default: generated/)")
+    p.add_argument("--force", action="store_true", help="rebuild even if the cached build is valid")
+    p.set_defaults(func=cmd_generate)
+
+    p = sub.add_parser("simulate", parents=[common], help="run the capture scenario")
+    p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--controller", choices=CONTROLLERS, default=None, help="override controller.name")
+    p.add_argument("--t-end", type=float, default=None, help="override simulation.t_end [s]")
+    p.add_argument("--no-control", action="store_true", help="free motion only (controller none)")
+    p.add_argument("--out", default="run.npz", help="result file (.npz) (default: %(default)s)")
+    p.add_argument("--csv", action="store_true", help="also write the result as CSV beside --out")
+    p.add_argument("--force", action="store_true", help="overwrite existing output")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("compare", parents=[common], help="run several controllers on one scenario, metrics table")
+    p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--controllers", default=None, help=f"comma list (default: {','.join(COMPARE_DEFAULT)})")
+    p.add_argument("--t-end", type=float, default=None, help="override simulation.t_end [s]")
+    p.add_argument("--out-dir", default="results", help="output folder (default: %(default)s)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("plot", parents=[common], help="figures (PNG, SVG, GIF) from a compare folder")
+    p.add_argument("--results", default="results", help="folder written by compare (default: %(default)s)")
+    p.add_argument("--out-dir", default=None, help="figure folder (default: RESULTS/figures)")
+    p.add_argument("--no-gif", action="store_true", help="skip the animation")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("report", parents=[common], help="results/report.md and report.html")
+    p.add_argument("--results", default="results", help="folder written by compare and plot (default: %(default)s)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("config", parents=[common], help="show the effective configuration or write an annotated one")
+    csub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    s = csub.add_parser("show", parents=[common], help="print the effective configuration as TOML")
+    s.add_argument("--config", default=None, help=cfg_help)
+    s = csub.add_parser("init", parents=[common], help="write an annotated TOML of a preset")
+    s.add_argument("path", help="file to write")
+    s.add_argument("--preset", default="corrected", choices=list(PRESETS), help="(default: %(default)s)")
+    s.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=cmd_config)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except SimulationError as exc:
+        if args.verbose:
+            traceback.print_exc()
+        print(f"error: run stopped: {exc}", file=sys.stderr)
+        return 1
+    except (CaptureCtrlError, CodegenError) as exc:
+        if args.verbose:
+            traceback.print_exc()
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""Task-space controllers of section III and their baselines.
+
+All of them compute ``tau_bar`` (generalized forces on q_f) and distribute it over the
+nine actuators by eq. 25 and eq. 47. The controller only sees its own model: the
+nominal one (``model_scale`` times the compiled model at the controller's parameters),
+or the true one for ``computed-torque-exact``.
+
+=========================  ==========================================================
+``rfnn-hinf``              eq. 34: computed torque on the nominal model + RFNN + mu
+``no-compensation``        eq. 34 without W^T Phi and mu (the paper's Figs. 10-14)
+``mu-only``                eq. 34 without W^T Phi
+``rfnn-only``              eq. 34 without mu
+``computed-torque-exact``  eq. 34 on the true model, no RFNN, no mu (ideal baseline)
+``pd``                     tau_bar = M_X_hat(capture) (K_p e + K_v e_dot): constant gains
+``none``                   no input (free motion)
+=========================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import Config
+from .errors import SingularConfigurationError
+from .hinf import HinfDesign, design_hinf
+from .model import Model
+from .rfnn import RFNN
+
+__all__ = ["Controller", "ControlTerms", "distribute", "make_controller"]
+
+#: Below this Hadamard ratio the condition numbers are computed and checked.
+_GUARD_SCREEN = 1e-3
+
+
+def distribute(tau_bar: np.ndarray, Omega: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """Eq. 25 and 47: the nine actuator inputs from ``tau_bar`` (6,).
+
+    ``tau_B = tau_bar_a`` and ``[tau_L; tau_R] = E Omega^T (Omega E Omega^T)^-1 tau_bar_b``,
+    the solution of ``Omega [tau_L; tau_R] = tau_bar_b`` of least ``tau^T E^-1 tau``
+    (a larger ``E_ii`` puts more torque on joint i).
+    """
+    EOt = E[:, None] * Omega.T
+    arms = EOt @ np.linalg.solve(Omega @ EOt, tau_bar[3:])
+    return np.concatenate([tau_bar[:3], arms])
+
+
+@dataclass
+class ControlTerms:
+    """The terms of eq. 34 at the last sample, for diagnostics."""
+
+    model: np.ndarray = field(default_factory=lambda: np.zeros(6))  # M_hat v + H_hat X_dot
+    rfnn: np.ndarray = field(default_factory=lambda: np.zeros(6))  # W^T Phi
+    mu: np.ndarray = field(default_factory=lambda: np.zeros(6))  # eq. 38
+
+
+class Controller:
+    """Sampled task-space controller; ``step(t, q, qfd)`` returns tau (9,).
+
+    Parameters
+    ----------
+    config : Config
+    plant : Model
+        The true model; used only to read the measured output X, X_dot.
+    X_d : (6,) array
+        The set point (the capture pose).
+    q_capture : (9,) array
+        Capture pose (for ``pd``'s constant gain matrix).
+    ctrl_model : Model, optional
+        The controller's model (default: the plant's library and parameters).
+    """
+
+    def __init__(self, config: Config, plant: Model, X_d, q_capture, ctrl_model: Model | None = None):
+        c = config.controller
+        self.name = c.name
+        self.config = config
+        self.K_p, self.K_v = np.asarray(c.K_p), np.asarray(c.K_v)
+        self.E = np.asarray(c.E)
+        self.X_d = np.asarray(X_d, dtype=float)
+        self.dt = c.period
+        self.max_condition = config.simulation.max_condition
+        self.use_rfnn = c.name in ("rfnn-hinf", "rfnn-only")
+        self.use_mu = c.name in ("rfnn-hinf", "mu-only")
+        self.exact = c.name == "computed-torque-exact"
+        self.scale = 1.0 if self.exact else c.model_scale
+        self.plant = plant
+        self.model = plant if (self.exact or ctrl_model is None) else ctrl_model
+        self._same_params = self.model.params == plant.params
+        self._ctrl = self.model.fn("ctrl_model")
+        self._meas = plant.fn("outputs")
+        self.hinf: HinfDesign | None = None
+        if self.use_rfnn or self.use_mu:
+            self.hinf = design_hinf(c.K_p, c.K_v, c.Q, c.Gamma, c.omega)
+            self._BtP = self.hinf.BtP
+            self._mu_gain = self.hinf.gain
+        self.rfnn: RFNN | None = None
+        if self.use_rfnn:
+            kernel = self.model.library.raw("cc_rfnn_eval")
+            dp = ctypes.POINTER(ctypes.c_double)
+            kernel.argtypes = [dp, dp, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long, dp, dp]
+            kernel.restype = None
+            self.rfnn = RFNN(12, c.centres, c.widths, 6, c.Lambda, kernel, c.recurrence, c.leakage)
+        self.pd_gain = None
+        if c.name == "pd":
+            self.pd_gain = c.model_scale * self.model.M_bar_X(q_capture)
+        self.terms = ControlTerms()
+
+    def _check_guards(self, t: float, q, qfd, guards) -> None:
+        if guards.min() > _GUARD_SCREEN:
+            return
+        check_condition(self.model, t, q, qfd, self.max_condition)
+
+    def step(self, t: float, q: np.ndarray, qfd: np.ndarray) -> np.ndarray:
+        """Control input over the next sample period for the measured state."""
+        X, X_dot, M_X, H_X, Omega, guards = self._ctrl.into(q, qfd, self.model.p)
+        self._check_guards(t, q, qfd, guards)
+        if not self._same_params:
+            X, X_dot = self._meas.into(q, qfd, self.plant.p)[:2]
+        e = self.X_d - X
+        e_dot = -X_dot
+        y = np.concatenate([e, e_dot])
+        if self.pd_gain is not None:
+            tau_bar = self.pd_gain @ (self.K_p * e + self.K_v * e_dot)
+            self.terms.model = tau_bar
+            return distribute(tau_bar, Omega, self.E)
+        M_hat, H_hat = self.scale * M_X, self.scale * H_X
+        v = self.K_v * e_dot + self.K_p * e  # X_d_ddot = 0 (regulation)
+        tau_bar = M_hat @ v + H_hat @ X_dot
+        self.terms.model = tau_bar.copy()
+        if self.use_mu:
+            self.terms.mu = M_hat @ (self._mu_gain @ y)
+            tau_bar += self.terms.mu
+        if self.rfnn is not None:
+            mu_ = self.rfnn.memberships(y)
+            self.terms.rfnn = self.rfnn.output(mu_).copy()
+            tau_bar += self.terms.rfnn
+            g = np.linalg.solve(M_hat.T, self._BtP @ y)  # (y^T P B M_hat^-1)^T
+            self.rfnn.update(mu_, g, self.dt)
+        return distribute(tau_bar, Omega, self.E)
+
+
+def check_condition(model: Model, t: float, q, qfd, max_condition: float) -> None:
+    """Raise if G_R, J_lL, J_0 or M_bar has condition number above ``max_condition``."""
+    for name, A in (("G_R", model.G_R(q)), ("J_lL", model.J_lL(q)), ("J_0", model.J_0(q)), ("M_bar", model.M_bar(q))):
+        cond = float(np.linalg.cond(A))
+        if not np.isfinite(cond) or cond > max_condition:
+            raise SingularConfigurationError(
+                f"t = {t:.4f} s: {name} is singular or ill-conditioned (condition number {cond:.3g} > "
+                f"simulation.max_condition = {max_condition:.3g})"
+            )
+
+
+def make_controller(config: Config, plant: Model, X_d, q_capture, ctrl_model: Model | None = None) -> Controller | None:
+    """The controller named by ``config.controller.name`` (None for ``none``)."""
+    if config.controller.name == "none":
+        return None
+    return Controller(config, plant, X_d, q_capture, ctrl_model)

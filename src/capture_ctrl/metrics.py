@@ -1,0 +1,78 @@
+"""Closed-loop metrics of a run and the comparison table of several."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from .results import TAU_LABELS, X_LABELS, SimResult, atomic_path
+
+__all__ = ["metrics", "write_table"]
+
+SETTLING_BAND = 0.02  # fraction of the output's largest error during control
+
+
+def _settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
+    """Time from t[0] after which |err| stays within ``band`` (inf if it never does)."""
+    outside = np.flatnonzero(np.abs(err) > band)
+    if len(outside) == 0:
+        return 0.0
+    k = outside[-1]
+    return float(t[k + 1] - t[0]) if k + 1 < len(t) else float("inf")
+
+
+def metrics(r: SimResult) -> dict[str, float | str]:
+    """RMS and final error per output, settling time, peak |tau| per actuator, effort,
+    largest closure residual; over the control phase ``t >= controller.t_on``.
+
+    Settling time: the latest time, counted from ``t_on``, at which an output's error is
+    still outside 2 % of its own largest error in the control phase.
+    """
+    t_on = float(r.meta["config"]["controller"]["t_on"])
+    sel = r.t >= t_on - 1e-12
+    t, X, tau = r.t[sel], r.X[sel], r.tau[sel]
+    e = np.asarray(r.meta["X_d"]) - X
+    out: dict[str, float | str] = {"controller": r.meta["controller"], "status": r.meta["status"]}
+    for i, name in enumerate(X_LABELS):
+        out[f"rms_{name}"] = float(np.sqrt(np.mean(e[:, i] ** 2)))
+    for i, name in enumerate(X_LABELS):
+        out[f"final_{name}"] = float(abs(e[-1, i]))
+    settle = [_settling_time(t, e[:, i], SETTLING_BAND * np.abs(e[:, i]).max()) for i in range(6)]
+    out["settling_time_s"] = max(settle)
+    for i, name in enumerate(TAU_LABELS):
+        out[f"peak_{name}"] = float(np.abs(tau[:, i]).max())
+    dts = np.diff(t, append=t[-1])
+    out["effort"] = float(np.sum(np.sum(tau**2, axis=1) * dts))
+    out["closure_max"] = float(r.closure.max())
+    return out
+
+
+def _fmt(v) -> str:
+    if isinstance(v, str):
+        return v
+    if not np.isfinite(v):
+        return str(v)
+    return f"{v:.3g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+
+
+def write_table(rows: list[dict], csv_path: Path, md_path: Path, columns: list[str] | None = None) -> None:
+    """The metrics of several runs as CSV (all columns) and Markdown (``columns``)."""
+    keys = list(rows[0])
+    with atomic_path(csv_path) as tmp, open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    cols = columns or keys
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(_fmt(row[c]) for c in cols) + " |" for row in rows]
+    with atomic_path(md_path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+
+
+#: Columns of the Markdown summary.
+SUMMARY = (
+    ["controller", "status"] + [f"rms_{n}" for n in X_LABELS] + ["settling_time_s"]
+    + [f"final_{n}" for n in X_LABELS] + ["peak_T_B", "peak_tau1", "peak_tau4", "effort", "closure_max"]
+)  # fmt: skip

@@ -1,0 +1,211 @@
+"""Figures of a comparison: the paper's Figs. 4-14 equivalents, torques, errors, the
+closed chain in motion (Fig. 9 strip) and an animation. PNG and SVG; GIF for motion."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .results import SimResult, TAU_LABELS  # noqa: E402
+
+__all__ = ["plot_all"]
+
+log = logging.getLogger(__name__)
+
+# (figure number for rfnn-hinf, for no-compensation, file stem, title, output indices, unit, scale)
+HISTORIES = [
+    (4, 10, "base_position", "Base position", [0, 1], "m", 1.0),
+    (5, 11, "base_attitude", "Base attitude", [2], "deg", 180 / np.pi),
+    (6, 12, "load_x", "Load position, x", [3], "m", 1.0),
+    (7, 13, "load_y", "Load position, y", [4], "m", 1.0),
+    (8, 14, "load_attitude", "Load attitude", [5], "deg", 180 / np.pi),
+]
+NAMES = ["$x_0$", "$y_0$", r"$\theta_0$", "$x_l$", "$y_l$", r"$\theta_l$"]
+COLORS = {"rfnn-hinf": "C0", "no-compensation": "C1", "pd": "C2", "computed-torque-exact": "C3",
+          "mu-only": "C4", "rfnn-only": "C5", "none": "C7"}  # fmt: skip
+
+
+def _shade_free(ax, r: SimResult) -> None:
+    t_on = float(r.meta["config"]["controller"]["t_on"])
+    if r.meta["controller"] == "none":
+        t_on = r.t[-1]
+    ax.axvspan(0, t_on, color="0.92", zorder=0, label="free motion (no control)")
+
+
+def _save(fig, out: Path, stem: str, written: list[Path]) -> None:
+    for ext in ("png", "svg"):
+        p = out / f"{stem}.{ext}"
+        fig.savefig(p, dpi=130 if ext == "png" else None, bbox_inches="tight")
+        written.append(p)
+    plt.close(fig)
+
+
+def _history(r: SimResult, idx, unit, scale, title):
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    _shade_free(ax, r)
+    Xd = np.asarray(r.meta["X_d"])
+    for k, i in enumerate(idx):
+        ax.plot(r.t, r.X[:, i] * scale, color=f"C{k}", label=f"{NAMES[i]} ({r.meta['controller']})")
+        ax.axhline(Xd[i] * scale, color=f"C{k}", ls="--", lw=1, label=f"{NAMES[i]} desired")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel(f"[{unit}]")
+    ax.set_title(f"{title} after impact, {r.meta['controller']}")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _overlay(runs: dict[str, SimResult]):
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    first = next(iter(runs.values()))
+    Xd = np.asarray(first.meta["X_d"])
+    for i, ax in enumerate(axes.T.ravel()):
+        scale, unit = (180 / np.pi, "deg") if i in (2, 5) else (1.0, "m")
+        _shade_free(ax, first)
+        for name, r in runs.items():
+            ax.plot(r.t, r.X[:, i] * scale, color=COLORS.get(name), label=name, lw=1.2)
+        ax.axhline(Xd[i] * scale, color="k", ls="--", lw=0.8, label="desired")
+        ax.set_ylabel(f"{NAMES[i]} [{unit}]")
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time t [s]")
+    axes[0, 0].legend(fontsize=7, loc="best")
+    fig.suptitle("Outputs X (eq. 28) of every controller")
+    fig.tight_layout()
+    return fig
+
+
+def _torques(r: SimResult):
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for ax in (a, b):
+        _shade_free(ax, r)
+        ax.grid(alpha=0.3)
+    for i in range(3):
+        a.step(r.t, r.tau[:, i], where="post", label=TAU_LABELS[i] + (" [N]" if i < 2 else " [N m]"))
+    for i in range(3, 9):
+        b.step(r.t, r.tau[:, i], where="post", label=TAU_LABELS[i])
+    a.set_ylabel("base force [N] / torque [N m]")
+    b.set_ylabel("joint torque [N m]")
+    b.set_xlabel("time t [s]")
+    a.legend(fontsize=7, ncol=3)
+    b.legend(fontsize=7, ncol=3)
+    a.set_title(f"Actuator inputs tau (eq. 25, 47), {r.meta['controller']}")
+    fig.tight_layout()
+    return fig
+
+
+def _errors(runs: dict[str, SimResult]):
+    fig, ax = plt.subplots(figsize=(7, 4))
+    first = next(iter(runs.values()))
+    _shade_free(ax, first)
+    for name, r in runs.items():
+        e = np.asarray(r.meta["X_d"]) - r.X
+        ax.semilogy(r.t, np.maximum(np.linalg.norm(e, axis=1), 1e-16), color=COLORS.get(name), label=name)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel(r"$\|X_d - X\|$ [m, rad mixed]")
+    ax.set_title("Tracking error")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _chain_artists(ax, model, q, X, color="C0", alpha=1.0):
+    pts = model.points(q)
+    P = model.params
+    lines = []
+    for seg in ([1, 2, 3, 4], [5, 6, 7, 8]):
+        lines += ax.plot(pts[0, seg], pts[1, seg], "-o", color=color, ms=2.5, lw=2, alpha=alpha)
+    c, s = np.cos(X[2]), np.sin(X[2])
+    half = 0.75
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * half
+    base = X[:2] + sq @ np.array([[c, s], [-s, c]])
+    lines += ax.plot(base[:, 0], base[:, 1], color=color, lw=1.5, alpha=alpha)
+    lines += ax.plot([pts[0, 0], pts[0, 1]], [pts[1, 0], pts[1, 1]], color=color, lw=0.8, alpha=alpha)
+    lines += ax.plot([pts[0, 0], pts[0, 5]], [pts[1, 0], pts[1, 5]], color=color, lw=0.8, alpha=alpha)
+    cl, sl = np.cos(X[5]), np.sin(X[5])
+    ends = X[3:5] + np.outer([-P.d_L, P.d_R], [cl, sl])
+    lines += ax.plot(ends[:, 0], ends[:, 1], color="C3", lw=5, alpha=alpha, solid_capstyle="butt")
+    return lines
+
+
+def _snapshots(r: SimResult, model):
+    times = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, r.t[-1]]
+    fig, axes = plt.subplots(1, len(times), figsize=(2.1 * len(times), 3.2), sharey=True)
+    for ax, t in zip(axes, times):
+        k = int(np.argmin(np.abs(r.t - t)))
+        _chain_artists(ax, model, r.q[k], r.X[k])
+        ax.set_aspect("equal")
+        ax.set_xlim(-2.5, 3.0)
+        ax.set_ylim(-0.8, 5.0)
+        ax.set_title(f"t = {r.t[k]:.1f} s", fontsize=9)
+        ax.set_xlabel("x [m]")
+    axes[0].set_ylabel("y [m]")
+    fig.suptitle(f"Motion of the closed chain after impact ({r.meta['controller']}; Fig. 9)")
+    fig.tight_layout()
+    return fig
+
+
+def _animate(r: SimResult, model, path: Path, fps: int = 10) -> None:
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.set_aspect("equal")
+    ax.set_xlim(-2.5, 3.0)
+    ax.set_ylim(-0.8, 5.0)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.3)
+    frames = np.unique(np.searchsorted(r.t, np.arange(0, r.t[-1] + 1e-9, 1.0 / fps * 2)))
+    frames = frames[frames < len(r.t)]
+    state = {"artists": []}
+    title = ax.set_title("")
+
+    def draw(k):
+        for a in state["artists"]:
+            a.remove()
+        state["artists"] = _chain_artists(ax, model, r.q[k], r.X[k])
+        phase = "free motion" if r.t[k] < float(r.meta["config"]["controller"]["t_on"]) else r.meta["controller"]
+        title.set_text(f"t = {r.t[k]:5.2f} s  ({phase})")
+        return state["artists"]
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+
+
+def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -> list[Path]:
+    """Every figure from the runs in ``results_dir/runs``; returns the files written."""
+    from .errors import ConfigError
+    from .model import load_model
+    from .params import Params
+
+    runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}
+    if not runs:
+        raise ConfigError(f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first")
+    order = ["rfnn-hinf", "no-compensation", "pd", "computed-torque-exact", "mu-only", "rfnn-only", "none"]
+    runs = {k: runs[k] for k in sorted(runs, key=lambda k: order.index(k) if k in order else 99)}
+    out = out_dir or results_dir / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for fig_a, fig_b, stem, title, idx, unit, scale in HISTORIES:
+        for name, num in (("rfnn-hinf", fig_a), ("no-compensation", fig_b)):
+            if name in runs:
+                _save(_history(runs[name], idx, unit, scale, title), out, f"fig{num:02d}_{stem}_{name}", written)
+    _save(_overlay(runs), out, "outputs_all_controllers", written)
+    _save(_errors(runs), out, "tracking_error", written)
+    for name, r in runs.items():
+        _save(_torques(r), out, f"torques_{name}", written)
+    main = runs.get("rfnn-hinf") or next(iter(runs.values()))
+    model = load_model(Params(**main.meta["params"]))
+    _save(_snapshots(main, model), out, "fig09_snapshots", written)
+    if gif:
+        p = out / "capture.gif"
+        _animate(main, model, p)
+        written.append(p)
+    return written
