@@ -1,0 +1,167 @@
+"""H-infinity design, RFNN, torque distribution and the closed loop (issue 4)."""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+import pytest
+
+import capture_ctrl as cc
+from capture_ctrl.controller import Controller, distribute
+from capture_ctrl.hinf import design_hinf
+from capture_ctrl.rfnn import RFNN, DenseRFNN, memberships
+from capture_ctrl.simulate import simulate
+
+from conftest import assert_close, random_qf_near_capture
+import reference as ref
+
+
+def test_printed_hinf_values_have_no_riccati_solution():
+    c = cc.Config.preset("paper").controller
+    with pytest.raises(cc.RiccatiError) as info:
+        design_hinf(c.K_p, c.K_v, c.Q, c.Gamma, c.omega)
+    msg = str(info.value)
+    assert "2 Gamma^-1 - omega^-2 I must be positive definite" in msg
+    assert "omega = 0.05" in msg and "= -390" in msg and "Gamma_ii < 2 omega^2 = 0.005" in msg
+
+
+@pytest.mark.parametrize("preset", ["corrected", "gamma-reduced"])
+def test_corrected_presets_solve_eq_39(preset):
+    c = cc.Config.preset(preset).controller
+    d = design_hinf(c.K_p, c.K_v, c.Q, c.Gamma, c.omega)
+    A = np.block([[np.zeros((6, 6)), np.eye(6)], [-np.eye(6) * c.K_p[0], -np.eye(6) * c.K_v[0]]])
+    B = np.vstack([np.zeros((6, 6)), np.eye(6)])
+    S = np.eye(6) / c.omega**2 - 2 * np.diag(1 / np.array(c.Gamma))
+    res = d.P @ A + A.T @ d.P + d.P @ B @ S @ B.T @ d.P + 12 * np.eye(12)
+    assert np.abs(res).max() < 1e-9
+    assert np.linalg.eigvalsh(d.P).min() > 0
+    # closed loop of eq. 37 with mu: A - B Gamma^-1 B^T P is Hurwitz
+    assert np.linalg.eigvals(A - B @ d.gain).real.max() < 0
+
+
+def test_paper_config_stops_with_the_riccati_message():
+    with pytest.raises(cc.RiccatiError, match="eq. 39 has no positive definite solution"):
+        simulate(cc.Config.preset("paper").with_changes({"simulation": {"t_end": 2.5}}))
+
+
+def _weld_qs(n=10, seed=0):
+    rng = np.random.default_rng(seed)
+    P = cc.Params.paper()
+    sys = ref.build(P)
+    from capture_ctrl.capture import capture_pose
+
+    q_cap = capture_pose(P, cc.Config().capture).q
+    out = []
+    while len(out) < n:
+        try:
+            out.append(ref.weld_state(sys, P, random_qf_near_capture(rng, q_cap))[:9])
+        except cc.UnreachablePoseError:
+            pass
+    return out
+
+
+def test_distribution_realises_tau_bar_with_least_weighted_norm(model):
+    rng = np.random.default_rng(3)
+    for q in _weld_qs():
+        tau_bar = rng.normal(scale=100, size=6)
+        E = rng.uniform(0.2, 5.0, size=6)
+        tau = distribute(tau_bar, model.Omega(q), E)
+        assert_close(model.U(q) @ tau, tau_bar, rtol=1e-9, atol=1e-9, what="U tau = tau_bar")
+        # independent: minimise tau^T E^-1 tau s.t. Omega tau = b via the pseudo-inverse of Omega E^1/2
+        Om = model.Omega(q)
+        ref_arms = np.sqrt(E) * (np.linalg.pinv(Om * np.sqrt(E)) @ tau_bar[3:])
+        assert_close(tau[3:], ref_arms, rtol=1e-9, atol=1e-9, what="weighted minimum norm")
+        null = np.linalg.svd(Om)[2][3:]
+        for v in null:
+            other = tau[3:] + 0.1 * v
+            assert other @ (other / E) > tau[3:] @ (tau[3:] / E)
+
+
+def _kernel(model):
+    k = model.library.raw("cc_rfnn_eval")
+    dp = ctypes.POINTER(ctypes.c_double)
+    k.argtypes = [dp, dp, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long, dp, dp]
+    k.restype = None
+    return k
+
+
+@pytest.mark.parametrize("m,recurrence,leakage", [(6, 0.0, 0.0), (6, 0.3, 0.5), (8, -0.2, 0.0)])
+def test_dual_rfnn_equals_dense(model, m, recurrence, leakage):
+    args = (m, [-0.5, 0.0, 0.5], [0.5] * 3, 6, 0.01)
+    fast = RFNN(*args, kernel=_kernel(model), recurrence=recurrence, leakage=leakage, capacity=8)
+    dense = DenseRFNN(*args, recurrence=recurrence, leakage=leakage)
+    rng = np.random.default_rng(m)
+    for _ in range(40):
+        x = rng.normal(scale=0.4, size=m)
+        mu_f, mu_d = fast.memberships(x), dense.memberships(x)
+        assert np.array_equal(mu_f, mu_d)
+        out_d = dense.output(mu_d)
+        assert_close(fast.output(mu_f), out_d, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(out_d).max()), what="W^T Phi")
+        g = rng.normal(size=6)
+        fast.update(mu_f, g, 1e-3)
+        dense.update(mu_d, g, 1e-3)
+    assert fast.weight_norm() == pytest.approx(dense.weight_norm(), rel=1e-10)
+
+
+@pytest.mark.slow
+def test_dual_rfnn_equals_dense_full_network(model):
+    args = (12, [-0.5, 0.0, 0.5], [0.5] * 3, 6, 0.01)
+    fast, dense = RFNN(*args, kernel=_kernel(model)), DenseRFNN(*args)
+    assert dense.n_rules == 531441
+    rng = np.random.default_rng(12)
+    for _ in range(4):
+        x = rng.normal(scale=0.3, size=12)
+        mu = fast.memberships(x)
+        dense.memberships(x)
+        out_d = dense.output(mu)
+        assert_close(fast.output(mu), out_d, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(out_d).max()), what="full")
+        g = rng.normal(size=6)
+        fast.update(mu, g, 1e-3)
+        dense.update(mu, g, 1e-3)
+
+
+def test_zero_recurrence_is_the_static_network():
+    c, b = np.array([-0.5, 0.0, 0.5]), np.full(3, 0.5)
+    x = np.array([0.1, -0.3])
+    static = np.exp(-((x[:, None] - c) ** 2) / b**2)
+    prev = np.ones((2, 3))
+    assert np.array_equal(memberships(x, c, b, 0.0, prev), static)
+    assert not np.array_equal(memberships(x, c, b, 0.5, prev), static)
+
+
+def test_controller_sees_only_the_nominal_model(paper_config, model, capture_q):
+    ctrl = Controller(paper_config, model, model.X(capture_q), capture_q)
+    q, qfd = capture_q, np.array([0.01, -0.02, 0.03, 0.05, -0.04, 0.02])
+    ctrl.step(2.0, q, qfd)
+    X_dot = model.J_0(q) @ qfd
+    e = -X_dot * 0 + (model.X(capture_q) - model.X(q))
+    v = ctrl.K_v * (-X_dot) + ctrl.K_p * e
+    expected = 0.8 * model.M_bar_X(q) @ v + 0.8 * model.H_bar_X(q, qfd) @ X_dot
+    assert_close(ctrl.terms.model, expected, rtol=1e-12, atol=1e-12, what="M_X_hat v + H_X_hat X_dot")
+
+
+@pytest.fixture(scope="module")
+def closed_loops(paper_config):
+    out = {}
+    for name in ("rfnn-hinf", "no-compensation", "computed-torque-exact"):
+        c = paper_config.with_changes({"controller": {"name": name}, "simulation": {"t_end": 12.0}})
+        out[name] = simulate(c)
+    return out
+
+
+def test_closed_loop_restores_the_capture_pose(closed_loops):
+    for name, r in closed_loops.items():
+        e = np.asarray(r.meta["X_d"]) - r.X
+        assert np.abs(e[200]).max() > 0.1, name  # disturbed at t = 2 s
+        assert np.abs(e[-1]).max() < 2e-3, (name, np.abs(e[-1]).max())
+        assert r.closure.max() < 1e-10
+
+
+def test_plant_is_driven_by_U_tau(closed_loops, model):
+    """The recorded inputs realise the controller's tau_bar exactly through U."""
+    r = closed_loops["rfnn-hinf"]
+    for k in range(210, len(r.t), 97):
+        tau_bar = r.u_model[k] + r.u_rfnn[k] + r.u_mu[k]
+        # inputs are held: compare at samples that are control instants
+        assert_close(model.U(r.q[k]) @ r.tau[k], tau_bar, rtol=1e-9, atol=1e-9, what="U tau")
