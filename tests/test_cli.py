@@ -1,0 +1,78 @@
+"""The command line: outputs, exit codes, one-line errors (issues 3, 6, 7)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from capture_ctrl import cli
+
+
+def run(capsys, *argv):
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_simulate_writes_the_contract_arrays(tmp_path, capsys):
+    out = tmp_path / "run.npz"
+    code, stdout, err = run(capsys, "simulate", "--t-end", "2.5", "--out", str(out), "--csv", "-q")
+    assert code == 0, err
+    with np.load(out, allow_pickle=False) as z:
+        n = len(z["t"])
+        assert n == 251 and z["t"][-1] == 2.5
+        for name, width in [("q", 9), ("qd", 9), ("X", 6), ("tau", 9)]:
+            assert z[name].shape == (n, width)
+        assert z["closure"].shape == (n,)
+        meta = json.loads(str(z["meta"]))
+    assert meta["controller"] == "rfnn-hinf" and meta["config"]["controller"]["omega"] == 0.5
+    assert {"params", "library_hash", "package_version", "config"} <= set(meta)
+    assert (tmp_path / "run.csv").exists()
+
+
+def test_no_control_is_free_motion(tmp_path, capsys):
+    out = tmp_path / "free.npz"
+    assert run(capsys, "simulate", "--no-control", "--t-end", "1", "--out", str(out), "-q")[0] == 0
+    with np.load(out) as z:
+        assert np.abs(z["tau"]).max() == 0
+
+
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["simulate", "--config", "paper", "--t-end", "2.5"], "eq. 39 has no positive definite solution"),
+        (["simulate", "--config", "nowhere.toml"], "config file nowhere.toml does not exist"),
+        (["simulate", "--config", "bogus-preset"], "neither a TOML file nor a preset"),
+    ],
+)
+def test_user_errors_exit_2_with_one_line(tmp_path, capsys, argv, match):
+    out = tmp_path / "x.npz"
+    code, _, err = run(capsys, *argv, "--out", str(out))
+    assert code == 2
+    assert match in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_bad_value_in_config_file(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    assert run(capsys, "config", "init", str(cfg))[0] == 0
+    cfg.write_text(cfg.read_text().replace("m0 = 200.0", "m0 = -5.0"))
+    code, _, err = run(capsys, "simulate", "--config", str(cfg), "--out", str(tmp_path / "x.npz"))
+    assert code == 2 and "robot.m0 must be > 0 [kg], got -5.0" in err
+
+
+def test_existing_output_needs_force(tmp_path, capsys):
+    out = tmp_path / "run.npz"
+    out.write_bytes(b"keep")
+    code, _, err = run(capsys, "simulate", "--t-end", "0.1", "--out", str(out))
+    assert code == 2 and "exists; pass --force" in err and out.read_bytes() == b"keep"
+    assert run(capsys, "simulate", "--t-end", "0.1", "--out", str(out), "--force", "-q")[0] == 0
+
+
+def test_config_show_and_verbose_traceback(capsys):
+    code, out, _ = run(capsys, "config", "show", "--config", "paper")
+    assert code == 0 and "omega = 0.05" in out and "[controller]" in out
+    code, _, err = run(capsys, "simulate", "-v", "--config", "nowhere.toml")
+    assert code == 2 and "Traceback" in err
