@@ -153,16 +153,21 @@ class _Builder:
         return ca.vertcat(self.project(x_next[:9]), x_next[9:])
 
 
-def _hadamard_ratio(A):
-    """``|det A| / prod_i ||row_i||`` in [0, 1]: 0 for singular, 1 for orthogonal rows."""
+def _condition_bound(A):
+    """Cheap upper bound of the 2-norm condition number of a square A.
+
+    With row norms r_i and the Hadamard ratio ``h = |det A| / prod r_i``, the row-scaled
+    matrix has condition number below ``2 / h`` (Guggenheimer, Edelman & Johnson 1995),
+    so ``cond(A) <= 2 (max r_i / min r_i) / h``. Infinite for a singular A.
+    """
     norms = [ca.norm_2(A[i, :]) for i in range(A.shape[0])]
-    prod = norms[0]
+    prod, hi, lo = norms[0], norms[0], norms[0]
     for n in norms[1:]:
-        prod = prod * n
-    return ca.fabs(ca.det(A)) / prod
+        prod, hi, lo = prod * n, ca.fmax(hi, n), ca.fmin(lo, n)
+    return 2 * hi * prod / (lo * ca.fabs(ca.det(A)))
 
 
-#: Names of the singularity guards of ``ctrl_model`` and ``guards``.
+#: Matrices whose condition bounds ``ctrl_model`` and ``guards`` return, in order.
 GUARD_NAMES = ("G_R", "J_lL", "J_0", "M_bar")
 
 
@@ -215,7 +220,7 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     X = b.prim("X", q)
     X_dot = J_0 @ qfd
     weld = b.prim("weld", q, ql=b.prim("q_l", q))
-    guards = ca.vertcat(*[_hadamard_ratio(A) for A in (b.prim("G_R", q), b.prim("J_lL", q), J_0, c.M_bar)])
+    guards = ca.vertcat(*[_condition_bound(A) for A in (b.prim("G_R", q), b.prim("J_lL", q), J_0, c.M_bar)])
     add("outputs", [("q", q), ("qfd", qfd), ("p", p)],
         [("X", X), ("X_dot", X_dot), ("weld", weld), ("invariants", inv)])  # fmt: skip
     add("ctrl_model", [("q", q), ("qfd", qfd), ("p", p)],

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import ctypes
-
 import numpy as np
 import pytest
 
 import capture_ctrl as cc
 from capture_ctrl.controller import Controller, distribute
 from capture_ctrl.hinf import design_hinf
-from capture_ctrl.rfnn import RFNN, DenseRFNN, memberships
+from capture_ctrl.rfnn import RFNN, DenseRFNN, bind_kernel, memberships
 from capture_ctrl.simulate import simulate
 
 from conftest import assert_close, random_qf_near_capture
@@ -79,11 +77,7 @@ def test_distribution_realises_tau_bar_with_least_weighted_norm(model):
 
 
 def _kernel(model):
-    k = model.library.raw("cc_rfnn_eval")
-    dp = ctypes.POINTER(ctypes.c_double)
-    k.argtypes = [dp, dp, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long, dp, dp]
-    k.restype = None
-    return k
+    return bind_kernel(model.library)
 
 
 @pytest.mark.parametrize("m,recurrence,leakage", [(6, 0.0, 0.0), (6, 0.3, 0.5), (8, -0.2, 0.0)])

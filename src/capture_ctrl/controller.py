@@ -18,7 +18,6 @@ or the true one for ``computed-torque-exact``.
 
 from __future__ import annotations
 
-import ctypes
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,13 +26,9 @@ from .config import Config
 from .errors import SingularConfigurationError
 from .hinf import HinfDesign, design_hinf
 from .model import Model
-from .rfnn import RFNN
+from .rfnn import RFNN, bind_kernel
 
 __all__ = ["Controller", "ControlTerms", "distribute", "make_controller"]
-
-#: Below this Hadamard ratio the condition numbers are computed and checked.
-_GUARD_SCREEN = 1e-3
-
 
 def distribute(tau_bar: np.ndarray, Omega: np.ndarray, E: np.ndarray) -> np.ndarray:
     """Eq. 25 and 47: the nine actuator inputs from ``tau_bar`` (6,).
@@ -97,25 +92,19 @@ class Controller:
             self._mu_gain = self.hinf.gain
         self.rfnn: RFNN | None = None
         if self.use_rfnn:
-            kernel = self.model.library.raw("cc_rfnn_eval")
-            dp = ctypes.POINTER(ctypes.c_double)
-            kernel.argtypes = [dp, dp, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long, dp, dp]
-            kernel.restype = None
-            self.rfnn = RFNN(12, c.centres, c.widths, 6, c.Lambda, kernel, c.recurrence, c.leakage)
+            capacity = int((config.simulation.t_end - c.t_on) * c.rate) + 16
+            self.rfnn = RFNN(12, c.centres, c.widths, 6, c.Lambda, bind_kernel(self.model.library), c.recurrence,
+                             c.leakage, capacity=max(capacity, 16))  # fmt: skip
         self.pd_gain = None
         if c.name == "pd":
             self.pd_gain = c.model_scale * self.model.M_bar_X(q_capture)
         self.terms = ControlTerms()
 
-    def _check_guards(self, t: float, q, qfd, guards) -> None:
-        if guards.min() > _GUARD_SCREEN:
-            return
-        check_condition(self.model, t, q, qfd, self.max_condition)
-
     def step(self, t: float, q: np.ndarray, qfd: np.ndarray) -> np.ndarray:
         """Control input over the next sample period for the measured state."""
         X, X_dot, M_X, H_X, Omega, guards = self._ctrl.into(q, qfd, self.model.p)
-        self._check_guards(t, q, qfd, guards)
+        if not guards.max() <= self.max_condition:  # a bound; NaN also fails
+            check_condition(self.model, t, q, qfd, self.max_condition)
         if not self._same_params:
             X, X_dot = self._meas.into(q, qfd, self.plant.p)[:2]
         e = self.X_d - X

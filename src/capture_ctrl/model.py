@@ -190,7 +190,8 @@ class Model:
         return self.library.manifest["guard_names"]
 
     def guards(self, q, qfd) -> np.ndarray:
-        """Hadamard ratios ``|det A| / prod ||row||`` (0 = singular) of G_R, J_lL, J_0, M_bar."""
+        """Upper bounds (4,) of the condition numbers of G_R, J_lL, J_0, M_bar (inf if
+        singular); cheap, and the exact value is computed only when a bound is large."""
         return self.call("guards", q, qfd)
 
 

@@ -25,9 +25,18 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["DenseRFNN", "RFNN", "memberships"]
+__all__ = ["DenseRFNN", "RFNN", "bind_kernel", "memberships"]
 
 _dbl_p = ctypes.POINTER(ctypes.c_double)
+
+
+def bind_kernel(library):
+    """The C kernel ``cc_rfnn_eval`` of a loaded model library, typed for ctypes."""
+    k = library.raw("cc_rfnn_eval")
+    L = ctypes.c_long
+    k.argtypes = [_dbl_p, _dbl_p, L, L, L, L, L, _dbl_p, _dbl_p]
+    k.restype = None
+    return k
 
 
 def memberships(x, centres, widths, recurrence: float = 0.0, previous=None) -> np.ndarray:
@@ -71,7 +80,7 @@ class RFNN(_Base):
     gain : float
         Lambda of eq. 40.
     kernel : ctypes function
-        ``cc_rfnn_eval`` of the model library.
+        ``cc_rfnn_eval`` of the model library (:func:`bind_kernel`).
     recurrence : float
         Membership self-feedback gain r (0: static network).
     leakage : float
@@ -81,8 +90,9 @@ class RFNN(_Base):
     def __init__(self, n_inputs, centres, widths, n_out, gain, kernel, recurrence=0.0, leakage=0.0, capacity=4096):
         super().__init__(n_inputs, centres, widths, n_out, gain, recurrence, leakage)
         self._kernel = kernel
-        self._mu = np.zeros((capacity, self.m, self.n))
-        self._c = np.zeros((capacity, self.s))
+        # Structure of arrays: column k holds stored step k (the kernel loops over k).
+        self._mu = np.zeros((self.m * self.n, capacity))
+        self._c = np.zeros((self.s, capacity))
         self._len = 0
         self._scale = 1.0  # W = scale * sum_k Phi_k c_k^T (leakage without touching old terms)
         self._out = np.zeros(self.s)
@@ -95,23 +105,23 @@ class RFNN(_Base):
         """``W^T Phi`` (s,) for the rule vector built from ``mu`` (m, n)."""
         mu = np.ascontiguousarray(mu, dtype=float)
         self._kernel(
-            self._mu.ctypes.data_as(_dbl_p), self._c.ctypes.data_as(_dbl_p), self._len, self.m, self.n, self.s,
-            mu.ctypes.data_as(_dbl_p), self._out.ctypes.data_as(_dbl_p),
+            self._mu.ctypes.data_as(_dbl_p), self._c.ctypes.data_as(_dbl_p), self._len, self._mu.shape[1],
+            self.m, self.n, self.s, mu.ctypes.data_as(_dbl_p), self._out.ctypes.data_as(_dbl_p),
         )  # fmt: skip
         return self._scale * self._out
 
     def update(self, mu: np.ndarray, g, dt: float) -> None:
         """Eq. 40 over one sample: ``W <- (1 - dt sigma) W + dt / Lambda Phi g^T``."""
-        if self._len == len(self._mu):
-            self._mu = np.concatenate([self._mu, np.zeros_like(self._mu)])
-            self._c = np.concatenate([self._c, np.zeros_like(self._c)])
+        if self._len == self._mu.shape[1]:
+            self._mu = np.hstack([self._mu, np.zeros_like(self._mu)])
+            self._c = np.hstack([self._c, np.zeros_like(self._c)])
         if self.leakage:
             self._scale *= 1.0 - dt * self.leakage
             if self._scale < 1e-150:  # renormalise before underflow
-                self._c[: self._len] *= self._scale
+                self._c[:, : self._len] *= self._scale
                 self._scale = 1.0
-        self._mu[self._len] = mu
-        self._c[self._len] = self.adapt_coefficient(g, dt) / self._scale
+        self._mu[:, self._len] = np.ravel(mu)
+        self._c[:, self._len] = self.adapt_coefficient(g, dt) / self._scale
         self._len += 1
 
     def weight_norm(self) -> float:
@@ -119,8 +129,9 @@ class RFNN(_Base):
         k = self._len
         if k == 0:
             return 0.0
-        G = np.prod(np.einsum("aij,bij->abi", self._mu[:k], self._mu[:k]), axis=2)
-        C = self._c[:k]
+        mu = self._mu[:, :k].T.reshape(k, self.m, self.n)
+        G = np.prod(np.einsum("aij,bij->abi", mu, mu), axis=2)
+        C = self._c[:, :k].T
         return float(self._scale * np.sqrt(max(np.sum(G * (C @ C.T)), 0.0)))
 
 

@@ -27,7 +27,6 @@ from .results import SimResult
 __all__ = ["Scenario", "prepare", "simulate"]
 
 log = logging.getLogger(__name__)
-_GUARD_SCREEN = 1e-3
 
 
 def _divisor(big: float, small: float, what: str) -> int:
@@ -147,7 +146,7 @@ def simulate(
                 q, qfd = x[:9], x[9:]
                 if ctrl is not None and t >= c.t_on - 1e-12:
                     tau = ctrl.step(t, q, qfd)
-                elif guards.into(q, qfd, m.p)[0].min() < _GUARD_SCREEN:
+                elif not guards.into(q, qfd, m.p)[0].max() <= sim.max_condition:
                     check_condition(m, t, q, qfd, sim.max_condition)
             if i % n_samp == 0:
                 rec.add(m, outputs, t, x, tau, terms)
