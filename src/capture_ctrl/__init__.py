@@ -7,8 +7,7 @@ Implements Cheng & Chen, IEEE/CAA JAS 7(5) 2020, with the conventions of docs/mo
 >>> model.M(q)                                   # (9, 9)
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
+from ._version import __version__
 from .config import Config, PRESETS, load_config
 from .errors import (
     CaptureCtrlError,
@@ -22,11 +21,8 @@ from .errors import (
 )
 from .model import Model, load_model
 from .params import Params
-
-try:
-    __version__ = version("capture_ctrl")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+from .results import SimResult
+from .simulate import simulate
 
 __all__ = [
     "CaptureCtrlError",
@@ -38,10 +34,12 @@ __all__ = [
     "PRESETS",
     "Params",
     "RiccatiError",
+    "SimResult",
     "SimulationError",
     "SingularConfigurationError",
     "UnreachablePoseError",
     "__version__",
     "load_config",
     "load_model",
+    "simulate",
 ]

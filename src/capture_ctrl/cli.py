@@ -14,7 +14,7 @@ import time
 import traceback
 from pathlib import Path
 
-from . import __version__
+from ._version import __version__
 from .config import CONTROLLERS, PRESETS, load_config
 from .errors import CaptureCtrlError, CodegenError, SimulationError
 

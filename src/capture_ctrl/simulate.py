@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .capture import capture_pose
 from .config import Config
 from .controller import Controller, check_condition, make_controller

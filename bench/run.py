@@ -1,0 +1,252 @@
+"""Benchmarks of capture_ctrl; every figure is a ratio against a baseline timed in this run.
+
+    python bench/run.py [--quick]       (or `make bench`)
+
+Writes bench/results.json and prints a table. Pinocchio (``pin``) is built here from the
+robot's geometry (tests/reference.py), as the independent engine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+import capture_ctrl as cc  # noqa: E402
+from capture_ctrl.capture import capture_pose  # noqa: E402
+from capture_ctrl.rfnn import RFNN, DenseRFNN, bind_kernel  # noqa: E402
+from capture_ctrl.simulate import prepare  # noqa: E402
+from capture_ctrl_codegen.lambdified import LambdifiedModel  # noqa: E402
+
+
+def per_call(fn, min_time=0.3, min_calls=20) -> float:
+    """Median seconds per call over batches filling ``min_time``."""
+    fn()
+    n, t = 1, 0.0
+    while True:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        t = time.perf_counter() - t0
+        if t > 0.05 or n >= 1 << 20:
+            break
+        n *= 2
+    reps = max(3, int(min_time / max(t, 1e-9)))
+    samples = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        samples.append((time.perf_counter() - t0) / n)
+    return float(np.median(samples))
+
+
+def weld_state(model, q_cap):
+    return q_cap, np.array([0.01, -0.02, 0.03, 0.05, -0.04, 0.02])
+
+
+def bench_dynamics(model, q_cap, P) -> dict:
+    import reference as ref
+
+    q, qfd = weld_state(model, q_cap)
+    tau = np.linspace(-10, 10, 9)
+    lam = LambdifiedModel(model.p)
+    sys_ = ref.build(P)
+    q12 = np.concatenate([q, model.q_l(q)])
+    fd, Mf, Hf = model.fn("fdyn"), model.fn("M"), model.fn("H")
+    qd, _ = model.qd_full(q, qfd)
+    out = {}
+
+    def pin_fdyn():
+        pr = ref.projection(sys_, q12, qfd)
+        return np.linalg.solve(pr.M_bar, pr.T[:9].T @ tau - pr.h_bar)
+
+    t_c = per_call(lambda: fd.into(q, qfd, tau, model.p))
+    t_w = per_call(lambda: model.fdyn(q, qfd, tau))
+    t_l = per_call(lambda: lam.fdyn(q, qfd, tau))
+    t_p = per_call(pin_fdyn)
+    out["fdyn"] = {"compiled_ctypes_s": t_c, "compiled_public_api_s": t_w, "lambdify_s": t_l, "pinocchio_s": t_p,
+                   "lambdify_over_compiled": t_l / t_c, "pinocchio_over_compiled": t_p / t_c}  # fmt: skip
+    pin_sys = ref.build(P, with_load=False)
+    t_cm = per_call(lambda: Mf.into(q, model.p))
+    t_ch = per_call(lambda: Hf.into(q, qd, model.p))
+    t_lm = per_call(lambda: lam.prim("M", q))
+    t_lh = per_call(lambda: lam.prim("H", q, qd))
+    t_pm = per_call(lambda: ref.mass_matrix(pin_sys, q))
+    t_ph = per_call(lambda: ref.nonlinear(pin_sys, q, qd))
+    out["M"] = {"compiled_s": t_cm, "lambdify_s": t_lm, "pinocchio_crba_s": t_pm,
+                "lambdify_over_compiled": t_lm / t_cm, "pinocchio_over_compiled": t_pm / t_cm}  # fmt: skip
+    out["H"] = {"compiled_s": t_ch, "lambdify_s": t_lh, "pinocchio_rnea_s": t_ph,
+                "lambdify_over_compiled": t_lh / t_ch, "pinocchio_over_compiled": t_ph / t_cm}  # fmt: skip
+    return out
+
+
+def bench_control_period(cfg, model) -> dict:
+    """The hot path (controller + 1 ms of plant) over the whole 20 s scenario, timed per period."""
+    sc = prepare(cfg, model)
+    step = model.fn("step")
+    x = np.concatenate([sc.q_capture, sc.impact.qfd])
+    h = np.array([cfg.simulation.dt])
+    n = int(round(cfg.simulation.t_end * cfg.controller.rate))
+    t_on = int(round(cfg.controller.t_on * cfg.controller.rate))
+    times = np.zeros(n)
+    tau = np.zeros(9)
+    for k in range(n):
+        t0 = time.perf_counter()
+        if k >= t_on:
+            tau = sc.controller.step(k / cfg.controller.rate, x[:9], x[9:])
+        x = step.into(x, tau, model.p, h)[0].copy()
+        times[k] = time.perf_counter() - t0
+    ctl = times[t_on:]
+    return {"mean_s": float(ctl.mean()), "p99_s": float(np.percentile(ctl, 99)), "max_s": float(ctl.max()),
+            "free_motion_mean_s": float(times[:t_on].mean()), "target_mean_s": 5e-4,
+            "periods": int(len(ctl))}  # fmt: skip
+
+
+def bench_scenario(cfg_name: str, rfnn_steps: int) -> dict:
+    """End to end in a fresh process (wall time, peak RSS), and the dense-RFNN baseline."""
+    code = (
+        "import time,resource,capture_ctrl as cc\n"
+        "from capture_ctrl.simulate import simulate\n"
+        f"c=cc.Config.preset({cfg_name!r}); m=cc.load_model(c.params); t=time.perf_counter(); simulate(c, m)\n"
+        "print(time.perf_counter()-t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    wall, rss_kb = out.stdout.split()
+    model = cc.load_model()
+    args = (12, [-0.5, 0.0, 0.5], [0.5] * 3, 6, 1e-3)
+    dense = DenseRFNN(*args)
+    rng = np.random.default_rng(0)
+    mus = [dense.memberships(rng.normal(scale=0.1, size=12)) for _ in range(6)]
+
+    def dense_step(i=[0]):
+        mu = mus[i[0] % len(mus)]
+        dense.output(mu)
+        dense.update(mu, np.ones(6), 1e-3)
+        i[0] += 1
+
+    t_dense = per_call(dense_step, min_time=1.0, min_calls=5)
+    fast = RFNN(*args, kernel=bind_kernel(model.library), capacity=rfnn_steps + 8)
+    t0 = time.perf_counter()
+    for i in range(rfnn_steps):
+        mu = mus[i % len(mus)]
+        fast.output(mu)
+        fast.update(mu, np.ones(6), 1e-3)
+    t_fast = time.perf_counter() - t0
+    return {"wall_s": float(wall), "peak_rss_MB": int(rss_kb) / 1024, "target_wall_s": 10.0, "target_MB": 500,
+            "rfnn_dual_total_s": t_fast, "rfnn_dense_per_step_s": t_dense,
+            "rfnn_dense_total_estimate_s": t_dense * rfnn_steps,
+            "dense_over_dual": t_dense * rfnn_steps / t_fast}  # fmt: skip
+
+
+def bench_codegen() -> dict:
+    """`python -m capture_ctrl_codegen` into an empty folder, then again (fresh processes)."""
+
+    def run(d) -> tuple[float, str]:
+        t0 = time.perf_counter()
+        out = subprocess.run([sys.executable, "-m", "capture_ctrl_codegen", "--out", d], capture_output=True,
+                             text=True, check=True)  # fmt: skip
+        return time.perf_counter() - t0, out.stdout
+
+    with tempfile.TemporaryDirectory() as d:
+        cold, log_cold = run(d)
+        warm, log_warm = run(d)
+    assert "up to date" in log_warm and "compile" in log_cold
+    return {"cold_s": cold, "warm_s": warm, "cold_log": log_cold.splitlines(), "cold_over_warm": cold / warm,
+            "target_cold_s": 60.0, "target_warm_s": 1.0, "note": "wall time of the whole command, Python start included"}  # fmt: skip
+
+
+def bench_scaling(model, quick: bool) -> dict:
+    """Per-step cost of the RFNN (output + update) vs rules 3^k and vs stored steps."""
+    rng = np.random.default_rng(1)
+    rows = []
+    history = 9000  # mid-run of the 18 s controlled phase
+    for k in (6, 8, 10, 12):
+        args = (k, [-0.5, 0.0, 0.5], [0.5] * 3, 6, 1e-3)
+        fast = RFNN(*args, kernel=bind_kernel(model.library), capacity=history + 8)
+        for _ in range(history):
+            mu = fast.memberships(rng.normal(scale=0.1, size=k))
+            fast.update(mu, rng.normal(size=6), 1e-3)
+        mu = fast.memberships(np.zeros(k))
+        t_dual = per_call(lambda: fast.output(mu), min_time=0.2)
+        row = {"inputs": k, "rules": 3**k, "dual_output_s_at_9000_terms": t_dual}
+        if k <= (10 if not quick else 8):
+            dense = DenseRFNN(*args)
+            row["dense_step_s"] = per_call(lambda: (dense.output(mu), dense.update(mu, np.ones(6), 1e-3)), min_time=0.3)
+            row["dense_over_dual"] = row["dense_step_s"] / t_dual
+        rows.append(row)
+    durations = []
+    for t_end in ((5.0, 10.0) if quick else (5.0, 10.0, 20.0, 40.0)):
+        c = cc.Config.preset("corrected").with_changes({"simulation": {"t_end": t_end}})
+        t0 = time.perf_counter()
+        cc.simulate(c, model)
+        durations.append({"t_end_s": t_end, "wall_s": time.perf_counter() - t0})
+    base = durations[0]["wall_s"]
+    for d in durations:
+        d["over_shortest"] = d["wall_s"] / base
+    return {"rules": rows, "duration": durations}
+
+
+def fmt_t(s: float) -> str:
+    return f"{s * 1e6:9.1f} us" if s < 1e-2 else f"{s:9.3f} s "
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer sizes (a smoke run)")
+    ap.add_argument("--out", type=pathlib.Path, default=ROOT / "bench" / "results.json")
+    args = ap.parse_args()
+    cfg = cc.Config.preset("corrected")
+    model = cc.load_model(cfg.params)
+    q_cap = capture_pose(cfg.params, cfg.capture).q
+    res = {"machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
+           "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}  # fmt: skip
+    res["dynamics"] = bench_dynamics(model, q_cap, cfg.params)
+    res["control_period"] = bench_control_period(cfg, model)
+    n_rfnn = int((cfg.simulation.t_end - cfg.controller.t_on) * cfg.controller.rate)
+    res["scenario"] = bench_scenario("corrected", n_rfnn)
+    res["codegen"] = bench_codegen()
+    res["scaling"] = bench_scaling(model, args.quick)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=1) + "\n")
+
+    d, cp, sc, cg = res["dynamics"], res["control_period"], res["scenario"], res["codegen"]
+    lines = [
+        "| measurement | ours | baseline | ratio (baseline / ours) | target |",
+        "|---|---|---|---|---|",
+        f"| closed-chain forward dynamics, per call | {fmt_t(d['fdyn']['compiled_ctypes_s'])} | lambdify {fmt_t(d['fdyn']['lambdify_s'])} | {d['fdyn']['lambdify_over_compiled']:.0f}x | >= 50x |",
+        f"| same, vs Pinocchio (CRBA + RNEA + frame Jacobians, projected) | {fmt_t(d['fdyn']['compiled_ctypes_s'])} | {fmt_t(d['fdyn']['pinocchio_s'])} | {d['fdyn']['pinocchio_over_compiled']:.1f}x | > 1x |",
+        f"| same, public API (argument checks, copies) | {fmt_t(d['fdyn']['compiled_public_api_s'])} | lambdify | {d['fdyn']['lambdify_s'] / d['fdyn']['compiled_public_api_s']:.0f}x | |",
+        f"| M(q) | {fmt_t(d['M']['compiled_s'])} | lambdify {fmt_t(d['M']['lambdify_s'])}, CRBA {fmt_t(d['M']['pinocchio_crba_s'])} | {d['M']['lambdify_over_compiled']:.0f}x, {d['M']['pinocchio_over_compiled']:.1f}x | |",
+        f"| H(q, qd) | {fmt_t(d['H']['compiled_s'])} | lambdify {fmt_t(d['H']['lambdify_s'])}, RNEA {fmt_t(d['H']['pinocchio_rnea_s'])} | {d['H']['lambdify_over_compiled']:.0f}x, {d['H']['pinocchio_over_compiled']:.1f}x | |",
+        f"| one control period (RFNN 3^12 + H-inf + eq. 47 + 1 ms plant), mean | {fmt_t(cp['mean_s'])} | p99 {fmt_t(cp['p99_s'])} | | mean <= 500 us |",
+        f"| paper scenario end to end (20 s, 1 kHz) | {fmt_t(sc['wall_s'])} | dense 3^12 RFNN alone, est. {fmt_t(sc['rfnn_dense_total_estimate_s'])} | {sc['dense_over_dual']:.0f}x (RFNN part) | <= 10 s |",
+        f"| peak memory of that run | {sc['peak_rss_MB']:.0f} MB | | | <= 500 MB |",
+        f"| code generation, cold / warm | {fmt_t(cg['cold_s'])} | warm {fmt_t(cg['warm_s'])} | {cg['cold_over_warm']:.0f}x | <= 60 s / <= 1 s |",
+    ]
+    for row in res["scaling"]["rules"]:
+        dense = f"dense {fmt_t(row['dense_step_s'])}" if "dense_step_s" in row else "dense: 25 MB per step, see scenario row"
+        ratio = f"{row['dense_over_dual']:.0f}x" if "dense_over_dual" in row else ""
+        lines.append(f"| RFNN 3^{row['inputs']} = {row['rules']} rules, W^T Phi at 9000 stored steps | {fmt_t(row['dual_output_s_at_9000_terms'])} | {dense} | {ratio} | |")
+    for row in res["scaling"]["duration"]:
+        lines.append(f"| rfnn-hinf scenario, t_end = {row['t_end_s']:g} s | {fmt_t(row['wall_s'])} | t_end = {res['scaling']['duration'][0]['t_end_s']:g} s | {row['over_shortest']:.2f}x | |")
+    table = "\n".join(lines)
+    print(table)
+    (args.out.parent / "results.md").write_text(table + "\n")
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
