@@ -132,9 +132,9 @@ class ControllerSettings:
     Gamma: tuple = _f([0.2] * 6, "-", "positive", "diagonal of the H-infinity gain Gamma (eq. 38)", "section IV",
                       kind="vec6")  # fmt: skip
     Q: tuple = _f([12.0] * 12, "-", "positive", "diagonal of Q in eq. 39", "section IV", kind="vec12")
-    Lambda: float = _f(1.0e-4, "-", "positive", "adaptive-law gain Lambda (eq. 40); smaller learns faster",
-                       "not in the paper: smallest of a search over 1e-4..10 (docs/controller.md), the "
-                       "network's output then reaches ~70 % of the model term")  # fmt: skip
+    Lambda: float = _f(1.0e-5, "-", "positive", "adaptive-law gain Lambda (eq. 40); smaller learns faster",
+                       "not in the paper: best of a search over 1e-5..10 (docs/controller.md); the "
+                       "network's output then exceeds the model term")  # fmt: skip
     centres: tuple = _f([-0.5, 0.0, 0.5], "-", "finite", "Gaussian centres a_ij, same for every input",
                         "section IV", kind="vec3")  # fmt: skip
     widths: tuple = _f([0.5] * 3, "-", "positive", "Gaussian widths b_ij", "section IV", kind="vec3")
