@@ -20,7 +20,7 @@ from .errors import CaptureCtrlError, CodegenError, SimulationError
 
 log = logging.getLogger("capture_ctrl")
 
-COMPARE_DEFAULT = ("rfnn-hinf", "no-compensation", "pd", "computed-torque-exact")
+COMPARE_DEFAULT = ("rfnn-hinf", "no-compensation", "mu-only", "rfnn-only", "pd", "computed-torque-exact")
 
 
 def _progress(args) -> bool:

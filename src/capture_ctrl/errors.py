@@ -28,16 +28,16 @@ class UnreachablePoseError(CaptureCtrlError, ValueError):
     """An arm cannot reach its touch point (out of reach, or exactly stretched)."""
 
 
-class SingularConfigurationError(CaptureCtrlError, ArithmeticError):
-    """G_R, J_lL, J_0 or M_bar is singular or ill-conditioned at the current state."""
-
-
 class RiccatiError(CaptureCtrlError, ValueError):
     """The H-infinity Riccati equation (paper eq. 39) has no positive definite solution."""
 
 
 class SimulationError(CaptureCtrlError, RuntimeError):
     """A run stopped before its end (integrator failure, singularity, divergence)."""
+
+
+class SingularConfigurationError(SimulationError, ArithmeticError):
+    """G_R, J_lL, J_0 or M_bar is singular or ill-conditioned at the current state."""
 
 
 class DivergenceError(SimulationError):

@@ -162,7 +162,7 @@ class Model:
 
     def step(self, x, tau, h: float) -> np.ndarray:
         """One RK4 step of size h of ``x = [q; qfd]`` (15,), then projection onto the welds."""
-        return self.call("step", x, tau, np.atleast_1d(h))
+        return self.fn("step")(x, tau, self.p, [h])
 
     # --- task space (eq. 29-31) ------------------------------------------------------
     def J_0(self, q) -> np.ndarray:

@@ -19,7 +19,7 @@ from ._version import __version__
 from .capture import capture_pose
 from .config import Config
 from .controller import Controller, check_condition, make_controller
-from .errors import ConfigError, DivergenceError, SimulationError, SingularConfigurationError
+from .errors import ConfigError, DivergenceError, SimulationError
 from .impact import ImpactResult, capture_impact
 from .model import Model, load_model
 from .results import SimResult
@@ -158,7 +158,7 @@ def simulate(
                 bar.update(min(500, n_steps - bar.n))
         t = sim.t_end
         rec.add(m, outputs, t, x, tau, terms)
-    except (SingularConfigurationError, SimulationError, np.linalg.LinAlgError) as exc:
+    except (SimulationError, np.linalg.LinAlgError) as exc:
         status, message = "incomplete", str(exc)
         if isinstance(exc, np.linalg.LinAlgError):
             message = f"t = {t:.4f} s: linear solve failed in the controller ({exc})"
