@@ -3,7 +3,6 @@ closed chain in motion (Fig. 9 strip) and an animation. PNG and SVG; GIF for mot
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 import matplotlib
@@ -16,7 +15,6 @@ from .results import SimResult, TAU_LABELS  # noqa: E402
 
 __all__ = ["plot_all"]
 
-log = logging.getLogger(__name__)
 
 # (figure number for rfnn-hinf, for no-compensation, file stem, title, output indices, unit, scale)
 HISTORIES = [

@@ -8,7 +8,6 @@ and holds its input between samples.
 
 from __future__ import annotations
 
-import logging
 import math
 import time
 from dataclasses import dataclass
@@ -26,7 +25,6 @@ from .results import SimResult
 
 __all__ = ["Scenario", "prepare", "simulate"]
 
-log = logging.getLogger(__name__)
 
 
 def _divisor(big: float, small: float, what: str) -> int:
