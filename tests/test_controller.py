@@ -80,22 +80,32 @@ def _kernel(model):
     return bind_kernel(model.library)
 
 
-@pytest.mark.parametrize("m,recurrence,leakage", [(6, 0.0, 0.0), (6, 0.3, 0.5), (8, -0.2, 0.0)])
-def test_dual_rfnn_equals_dense(model, m, recurrence, leakage):
+@pytest.mark.parametrize(
+    "m,recurrence,leakage,max_norm,steps",
+    [(6, 0.0, 0.0, 0.0, 40), (6, 0.3, 0.5, 0.0, 40), (8, -0.2, 0.0, 0.0, 40), (6, 0.0, 0.0, 0.05, 60),
+     (5, 0.1, 400.0, 0.0, 200)],  # the last one prunes (decay 0.6 per step) and compacts
+)  # fmt: skip
+def test_dual_rfnn_equals_dense(model, m, recurrence, leakage, max_norm, steps):
     args = (m, [-0.5, 0.0, 0.5], [0.5] * 3, 6, 0.01)
-    fast = RFNN(*args, kernel=_kernel(model), recurrence=recurrence, leakage=leakage, capacity=8)
-    dense = DenseRFNN(*args, recurrence=recurrence, leakage=leakage)
+    fast = RFNN(*args, kernel=_kernel(model), recurrence=recurrence, leakage=leakage, max_norm=max_norm, capacity=8)
+    dense = DenseRFNN(*args, recurrence=recurrence, leakage=leakage, max_norm=max_norm)
     rng = np.random.default_rng(m)
-    for _ in range(40):
+    for _ in range(steps):
         x = rng.normal(scale=0.4, size=m)
         mu_f, mu_d = fast.memberships(x), dense.memberships(x)
         assert np.array_equal(mu_f, mu_d)
         out_d = dense.output(mu_d)
-        assert_close(fast.output(mu_f), out_d, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(out_d).max()), what="W^T Phi")
+        out_f = fast.output(mu_f)
+        assert_close(out_f, out_d, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(out_d).max()), what="W^T Phi")
         g = rng.normal(size=6)
-        fast.update(mu_f, g, 1e-3)
+        fast.update(mu_f, g, 1e-3, out=out_f)
         dense.update(mu_d, g, 1e-3)
-    assert fast.weight_norm() == pytest.approx(dense.weight_norm(), rel=1e-10)
+        assert fast.weight_norm() == pytest.approx(dense.weight_norm(), rel=1e-9)
+    assert fast.weight_norm_exact() == pytest.approx(dense.weight_norm(), rel=1e-9)
+    if max_norm:
+        assert dense.weight_norm() <= max_norm * (1 + 1e-12)
+    if leakage > 100:
+        assert fast.n_terms < 100  # old terms were dropped
 
 
 @pytest.mark.slow

@@ -49,6 +49,7 @@ class ControlTerms:
     model: np.ndarray = field(default_factory=lambda: np.zeros(6))  # M_hat v + H_hat X_dot
     rfnn: np.ndarray = field(default_factory=lambda: np.zeros(6))  # W^T Phi
     mu: np.ndarray = field(default_factory=lambda: np.zeros(6))  # eq. 38
+    w_norm: float = 0.0  # ||W||_F after the update
 
 
 class Controller:
@@ -94,7 +95,7 @@ class Controller:
         if self.use_rfnn:
             capacity = int((config.simulation.t_end - c.t_on) * c.rate) + 16
             self.rfnn = RFNN(12, c.centres, c.widths, 6, c.Lambda, bind_kernel(self.model.library), c.recurrence,
-                             c.leakage, capacity=max(capacity, 16))  # fmt: skip
+                             c.leakage, c.max_weight_norm, capacity=max(capacity, 16))  # fmt: skip
         self.pd_gain = None
         if c.name == "pd":
             self.pd_gain = c.model_scale * self.model.M_bar_X(q_capture)
@@ -126,7 +127,8 @@ class Controller:
             self.terms.rfnn = self.rfnn.output(mu_).copy()
             tau_bar += self.terms.rfnn
             g = np.linalg.solve(M_hat.T, self._BtP @ y)  # (y^T P B M_hat^-1)^T
-            self.rfnn.update(mu_, g, self.dt)
+            self.rfnn.update(mu_, g, self.dt, out=self.terms.rfnn)
+            self.terms.w_norm = self.rfnn.weight_norm()
         return distribute(tau_bar, Omega, self.E)
 
 

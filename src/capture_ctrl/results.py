@@ -32,6 +32,7 @@ ARRAYS: dict[str, list[str] | None] = {
     "u_model": [f"u_model_{n}" for n in range(6)],
     "u_rfnn": [f"u_rfnn_{n}" for n in range(6)],
     "u_mu": [f"u_mu_{n}" for n in range(6)],
+    "w_norm": None,
 }
 
 
@@ -44,7 +45,7 @@ class SimResult:
     t : (N,) [s]; q, qd : (N, 9); X, X_dot : (N, 6) eq. 28 (angles in rad);
     tau : (N, 9) input held from each sample on; closure : (N,) weld residual norm;
     invariants : (N, 4) ``[T, P_x, P_y, L_z]``; u_model, u_rfnn, u_mu : (N, 6) the
-    terms of eq. 34; meta : dict (parameters, settings, version, library hash, status).
+    terms of eq. 34; w_norm : (N,) Frobenius norm of the RFNN weights; meta : dict (parameters, settings, version, library hash, status).
     """
 
     t: np.ndarray
@@ -58,6 +59,7 @@ class SimResult:
     u_model: np.ndarray
     u_rfnn: np.ndarray
     u_mu: np.ndarray
+    w_norm: np.ndarray
     meta: dict = field(default_factory=dict)
 
     @property

@@ -84,54 +84,106 @@ class RFNN(_Base):
     recurrence : float
         Membership self-feedback gain r (0: static network).
     leakage : float
-        sigma >= 0 of ``W_dot = eq. 40 - sigma W`` (0: the paper's law).
+        sigma >= 0 of ``W_dot = eq. 40 - sigma W`` (0: the paper's law). With leakage a
+        stored term decays as ``exp(-sigma t)``; once its factor is below :data:`PRUNE`
+        (after ``ln(1/PRUNE) / sigma`` seconds) it is dropped, so the cost per sample is
+        bounded and the result unchanged to rounding.
+    max_norm : float
+        Projection: after each update, W is scaled back onto ``||W||_F <= max_norm``
+        (0: off). The norm is tracked exactly in O(1) per sample.
     """
 
-    def __init__(self, n_inputs, centres, widths, n_out, gain, kernel, recurrence=0.0, leakage=0.0, capacity=4096):
+    #: Relative weight below which a decayed term is dropped.
+    PRUNE = 1e-16
+
+    def __init__(self, n_inputs, centres, widths, n_out, gain, kernel, recurrence=0.0, leakage=0.0,
+                 max_norm=0.0, capacity=4096):  # fmt: skip
         super().__init__(n_inputs, centres, widths, n_out, gain, recurrence, leakage)
         self._kernel = kernel
+        self.max_norm = float(max_norm)
         # Structure of arrays: column k holds stored step k (the kernel loops over k).
         self._mu = np.zeros((self.m * self.n, capacity))
         self._c = np.zeros((self.s, capacity))
-        self._len = 0
+        self._log_born = np.zeros(capacity)  # log of the leakage factor when a term was stored
+        self._start = self._len = 0  # live terms are [start, len)
         self._scale = 1.0  # W = scale * sum_k Phi_k c_k^T (leakage without touching old terms)
+        self._log_decay = 0.0  # sum of log(1 - dt sigma) so far
+        self._norm2 = 0.0  # ||W||_F^2
         self._out = np.zeros(self.s)
 
     @property
     def n_terms(self) -> int:
-        return self._len
+        """Stored (live) rank-one terms."""
+        return self._len - self._start
 
     def output(self, mu: np.ndarray) -> np.ndarray:
         """``W^T Phi`` (s,) for the rule vector built from ``mu`` (m, n)."""
         mu = np.ascontiguousarray(mu, dtype=float)
+        off = self._start * 8
         self._kernel(
-            self._mu.ctypes.data_as(_dbl_p), self._c.ctypes.data_as(_dbl_p), self._len, self._mu.shape[1],
-            self.m, self.n, self.s, mu.ctypes.data_as(_dbl_p), self._out.ctypes.data_as(_dbl_p),
+            ctypes.cast(self._mu.ctypes.data + off, _dbl_p), ctypes.cast(self._c.ctypes.data + off, _dbl_p),
+            self.n_terms, self._mu.shape[1], self.m, self.n, self.s,
+            mu.ctypes.data_as(_dbl_p), self._out.ctypes.data_as(_dbl_p),
         )  # fmt: skip
         return self._scale * self._out
 
-    def update(self, mu: np.ndarray, g, dt: float) -> None:
-        """Eq. 40 over one sample: ``W <- (1 - dt sigma) W + dt / Lambda Phi g^T``."""
-        if self._len == self._mu.shape[1]:
+    def _make_room(self) -> None:
+        cap = self._mu.shape[1]
+        live = slice(self._start, self._len)
+        if self._start >= cap // 2:  # compact: drop the pruned prefix
+            n = self.n_terms
+            self._mu[:, :n], self._c[:, :n], self._log_born[:n] = self._mu[:, live], self._c[:, live], self._log_born[live]
+            self._start, self._len = 0, n
+        else:  # grow
             self._mu = np.hstack([self._mu, np.zeros_like(self._mu)])
             self._c = np.hstack([self._c, np.zeros_like(self._c)])
+            self._log_born = np.concatenate([self._log_born, np.zeros_like(self._log_born)])
+
+    def update(self, mu: np.ndarray, g, dt: float, out: np.ndarray | None = None) -> None:
+        """Eq. 40 over one sample: ``W <- (1 - dt sigma) W + dt / Lambda Phi g^T``.
+
+        ``out`` is ``W^T Phi`` of the same sample (from :meth:`output`); it makes the
+        norm update exact in O(1) and is computed here if omitted.
+        """
+        mu = np.asarray(mu, dtype=float)
+        c = self.adapt_coefficient(g, dt)
+        w_phi = self.output(mu) if out is None else np.asarray(out)
+        phi2 = float(np.prod(np.sum(mu * mu, axis=1)))  # ||Phi||^2 of a Kronecker product
+        f = 1.0 - dt * self.leakage if self.leakage else 1.0
+        # ||f W + Phi c^T||^2 = f^2 ||W||^2 + 2 f c^T W^T Phi + ||Phi||^2 ||c||^2
+        self._norm2 = max(f * f * self._norm2 + 2 * f * float(c @ w_phi) + phi2 * float(c @ c), 0.0)
+        if self._len == self._mu.shape[1]:
+            self._make_room()
         if self.leakage:
-            self._scale *= 1.0 - dt * self.leakage
+            self._scale *= f
+            self._log_decay += np.log(f)
             if self._scale < 1e-150:  # renormalise before underflow
-                self._c[:, : self._len] *= self._scale
+                self._c[:, self._start : self._len] *= self._scale
                 self._scale = 1.0
+            while self._start < self._len and self._log_decay - self._log_born[self._start] < np.log(self.PRUNE):
+                self._start += 1
         self._mu[:, self._len] = np.ravel(mu)
-        self._c[:, self._len] = self.adapt_coefficient(g, dt) / self._scale
+        self._c[:, self._len] = c / self._scale
+        self._log_born[self._len] = self._log_decay
         self._len += 1
+        if self.max_norm and self._norm2 > self.max_norm**2:
+            shrink = self.max_norm / np.sqrt(self._norm2)
+            self._scale *= shrink
+            self._norm2 = self.max_norm**2
 
     def weight_norm(self) -> float:
-        """Frobenius norm of W, from the Gram matrix of the stored terms (O(k^2))."""
-        k = self._len
+        """Frobenius norm of W (tracked in O(1) per update)."""
+        return float(np.sqrt(self._norm2))
+
+    def weight_norm_exact(self) -> float:
+        """Frobenius norm of W from the Gram matrix of the stored terms (O(k^2), for checks)."""
+        k = self.n_terms
         if k == 0:
             return 0.0
-        mu = self._mu[:, :k].T.reshape(k, self.m, self.n)
+        live = slice(self._start, self._len)
+        mu = self._mu[:, live].T.reshape(k, self.m, self.n)
         G = np.prod(np.einsum("aij,bij->abi", mu, mu), axis=2)
-        C = self._c[:, :k].T
+        C = self._c[:, live].T
         return float(self._scale * np.sqrt(max(np.sum(G * (C @ C.T)), 0.0)))
 
 
@@ -141,8 +193,9 @@ class DenseRFNN(_Base):
     Same results as :class:`RFNN`; kept as the reference of tests and benchmarks.
     """
 
-    def __init__(self, n_inputs, centres, widths, n_out, gain, recurrence=0.0, leakage=0.0):
+    def __init__(self, n_inputs, centres, widths, n_out, gain, recurrence=0.0, leakage=0.0, max_norm=0.0):
         super().__init__(n_inputs, centres, widths, n_out, gain, recurrence, leakage)
+        self.max_norm = float(max_norm)
         self.W = np.zeros((self.n_rules, self.s))
 
     def rules(self, mu: np.ndarray) -> np.ndarray:
@@ -155,10 +208,13 @@ class DenseRFNN(_Base):
     def output(self, mu: np.ndarray) -> np.ndarray:
         return self.W.T @ self.rules(mu)
 
-    def update(self, mu: np.ndarray, g, dt: float) -> None:
+    def update(self, mu: np.ndarray, g, dt: float, out=None) -> None:
         if self.leakage:
             self.W *= 1.0 - dt * self.leakage
         self.W += np.outer(self.rules(mu), self.adapt_coefficient(g, dt))
+        norm = np.linalg.norm(self.W)
+        if self.max_norm and norm > self.max_norm:
+            self.W *= self.max_norm / norm
 
     def weight_norm(self) -> float:
         return float(np.linalg.norm(self.W))

@@ -61,7 +61,7 @@ class _Recorder:
         self.n = 0
         z = lambda *s: np.zeros((n, *s))  # noqa: E731
         self.a = {"t": z(), "q": z(9), "qd": z(9), "X": z(6), "X_dot": z(6), "tau": z(9), "closure": z(),
-                  "invariants": z(4), "u_model": z(6), "u_rfnn": z(6), "u_mu": z(6)}  # fmt: skip
+                  "invariants": z(4), "u_model": z(6), "u_rfnn": z(6), "u_mu": z(6), "w_norm": z()}  # fmt: skip
 
     def add(self, model: Model, outputs, t, x, tau, terms) -> None:
         q, qfd = x[:9], x[9:]
@@ -72,6 +72,7 @@ class _Recorder:
         a["qd"][k] = model.qd_full(q, qfd)[0]
         if terms is not None:
             a["u_model"][k], a["u_rfnn"][k], a["u_mu"][k] = terms.model, terms.rfnn, terms.mu
+            a["w_norm"][k] = terms.w_norm
         self.n += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
