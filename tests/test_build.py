@@ -74,3 +74,15 @@ def test_missing_compiler_is_a_clear_error(monkeypatch):
     monkeypatch.setenv("CC", "no-such-cc-xyz")
     with pytest.raises(CodegenError, match="no C compiler found.*no-such-cc-xyz"):
         build.find_compiler()
+
+
+def test_corrupted_manifest_is_not_trusted(built_dir, tmp_path):
+    d = tmp_path / "c"
+    shutil.copytree(built_dir, d)
+    digest = json.loads((d / build.MANIFEST).read_text())["hash"]
+    (d / build.MANIFEST).write_text("{ not json")
+    assert build.read_valid_manifest(d, digest) is None
+    from capture_ctrl._ffi import open_library
+
+    with pytest.raises(CodegenError, match="unreadable"):
+        open_library(d, digest)

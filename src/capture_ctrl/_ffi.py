@@ -98,7 +98,10 @@ def open_library(directory: pathlib.Path, digest: str) -> Library:
     key = (str(directory), digest)
     if key in _LOADED:
         return _LOADED[key]
-    manifest = json.loads((directory / MANIFEST).read_text())
+    try:
+        manifest = json.loads((directory / MANIFEST).read_text())
+    except (OSError, ValueError) as exc:
+        raise CodegenError(f"{directory / MANIFEST} is unreadable ({exc}); run `make generate`") from None
     lib_path = (directory / manifest["library"]).resolve()
     if lib_path.parent != directory.resolve():
         raise CodegenError(f"manifest points outside the build cache: {lib_path}")
