@@ -105,7 +105,7 @@ def bench_control_period(cfg, model) -> dict:
         t0 = time.perf_counter()
         if k >= t_on:
             tau = sc.controller.step(k / cfg.controller.rate, x[:9], x[9:])
-        x = step.into(x, tau, model.p, h)[0].copy()
+        x = step.into(x, tau, model.p, h, cfg.scenario.disturbance)[0].copy()
         times[k] = time.perf_counter() - t0
     ctl = times[t_on:]
     return {"mean_s": float(ctl.mean()), "p99_s": float(np.percentile(ctl, 99)), "max_s": float(ctl.max()),

@@ -17,6 +17,8 @@ from .derive import PARAM_NAMES, Primitives, derive
 
 N_P = len(PARAM_NAMES)
 N_STATE = 15  # x = [q (9); qf_dot (6)]
+#: Plant disturbance d = [base bias (F_x, F_y, T) (3); viscous (6); Coulomb (6); Coulomb speed (1)].
+N_DIST = 16
 NEWTON_ITERATIONS = 3  # right-arm projection onto the weld manifold, quadratic convergence
 
 
@@ -96,6 +98,7 @@ class _Builder:
         self.p = ca.SX.sym("p", N_P)
         self.h = ca.SX.sym("h")
         self.x = ca.SX.sym("x", N_STATE)
+        self.d = ca.SX.sym("d", N_DIST)
         self.qd_pre = ca.SX.sym("qd_pre", 9)
         self.qld_pre = ca.SX.sym("ql_dot_pre", 3)
         # Primitives as SX functions of (q, qd, ql, p), so they can be called at any state.
@@ -139,16 +142,23 @@ class _Builder:
             th_R = th_R - ca.solve(self.prim("Jw_R", qq), self.prim("weld_R", qq))
         return ca.vertcat(q_f, th_R)
 
-    def rhs(self, x, tau):
+    def disturbance(self, qd, d):
+        """Plant-only generalized forces (9,): a constant base thruster bias and smoothed
+        viscous + Coulomb friction ``-b w - F_c tanh(w / v_s)`` at the six joint rates w."""
+        w = qd[3:]
+        friction = -d[3:9] * w - d[9:15] * ca.tanh(w / d[15])
+        return ca.vertcat(d[:3], friction)
+
+    def rhs(self, x, tau, d):
         q, qfd = x[:9], x[9:]
         c = self.chain(q, qfd)
-        return ca.vertcat(c.qd, cx.forward_dynamics(self.o, c, qfd, tau))
+        return ca.vertcat(c.qd, cx.forward_dynamics(self.o, c, qfd, tau + self.disturbance(c.qd, d)))
 
-    def rk4(self, x, tau, h):
-        k1 = self.rhs(x, tau)
-        k2 = self.rhs(x + h / 2 * k1, tau)
-        k3 = self.rhs(x + h / 2 * k2, tau)
-        k4 = self.rhs(x + h * k3, tau)
+    def rk4(self, x, tau, h, d):
+        k1 = self.rhs(x, tau, d)
+        k2 = self.rhs(x + h / 2 * k1, tau, d)
+        k3 = self.rhs(x + h / 2 * k2, tau, d)
+        k4 = self.rhs(x + h * k3, tau, d)
         x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return ca.vertcat(self.project(x_next[:9]), x_next[9:])
 
@@ -206,6 +216,8 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     add("Omega", [("q", q), ("p", p)], [("Omega", Omega)])
     qfdd = cx.forward_dynamics(o, c, qfd, b.tau)
     add("fdyn", [("q", q), ("qfd", qfd), ("tau", b.tau), ("p", p)], [("qfdd", qfdd)])
+    tau_d = b.disturbance(c.qd, b.d)
+    add("disturbance", [("q", q), ("qfd", qfd), ("p", p), ("d", b.d)], [("tau_d", tau_d)])
     qfd_post = cx.impact(o, b.prim, q, b.qd_pre, b.qld_pre, b.mass_l)
     add("impact", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],
         [("qfd", qfd_post)])  # fmt: skip
@@ -216,7 +228,8 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     add("project", [("q", q), ("p", p)], [("q_proj", b.project(q))])
 
     # Hot path: one call per plant step, one per control sample, one per recorded sample.
-    add("step", [("x", b.x), ("tau", b.tau), ("p", p), ("h", b.h)], [("x_next", b.rk4(b.x, b.tau, b.h))])
+    add("step", [("x", b.x), ("tau", b.tau), ("p", p), ("h", b.h), ("d", b.d)],
+        [("x_next", b.rk4(b.x, b.tau, b.h, b.d))])  # fmt: skip
     X = b.prim("X", q)
     X_dot = J_0 @ qfd
     weld = b.prim("weld", q, ql=b.prim("q_l", q))

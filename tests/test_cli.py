@@ -44,7 +44,8 @@ def test_no_control_is_free_motion(tmp_path, capsys):
     [
         (["simulate", "--config", "paper", "--t-end", "2.5"], "eq. 39 has no positive definite solution"),
         (["simulate", "--config", "nowhere.toml"], "config file nowhere.toml does not exist"),
-        (["simulate", "--config", "bogus-preset"], "neither a TOML file nor a preset"),
+        (["simulate", "--config", "bogus-preset"], "neither a TOML file, a preset"),
+        (["simulate", "--scenario", "unknwon-target"], "unknown scenario 'unknwon-target'"),
     ],
 )
 def test_user_errors_exit_2_with_one_line(tmp_path, capsys, argv, match):

@@ -10,6 +10,7 @@ from capture_ctrl.controller import Controller, distribute
 from capture_ctrl.hinf import design_hinf
 from capture_ctrl.rfnn import RFNN, DenseRFNN, bind_kernel, memberships
 from capture_ctrl.simulate import simulate
+from capture_ctrl.trajectory import Reference
 
 from conftest import assert_close, random_qf_near_capture
 import reference as ref
@@ -135,7 +136,7 @@ def test_zero_recurrence_is_the_static_network():
 
 
 def test_controller_sees_only_the_nominal_model(paper_config, model, capture_q):
-    ctrl = Controller(paper_config, model, model.X(capture_q), capture_q)
+    ctrl = Controller(paper_config, model, Reference(model.X(capture_q), np.zeros(6)), capture_q)
     q, qfd = capture_q, np.array([0.01, -0.02, 0.03, 0.05, -0.04, 0.02])
     ctrl.step(2.0, q, qfd)
     X_dot = model.J_0(q) @ qfd
@@ -156,7 +157,7 @@ def closed_loops(paper_config):
 
 def test_closed_loop_restores_the_capture_pose(closed_loops):
     for name, r in closed_loops.items():
-        e = np.asarray(r.meta["X_d"]) - r.X
+        e = r.X_d - r.X
         assert np.abs(e[200]).max() > 0.1, name  # disturbed at t = 2 s
         assert np.abs(e[-1]).max() < 2e-3, (name, np.abs(e[-1]).max())
         assert r.closure.max() < 1e-10

@@ -19,5 +19,5 @@ def test_200_s_with_leakage_keeps_closure_and_bounded_weights(paper_config):
     assert r.w_norm[late].max() <= r.w_norm.max() and r.w_norm[late].max() < 1e-3 * r.w_norm.max()
     # the pruned dual form stays small: at most ln(1e16) / leakage seconds of terms
     assert r.meta["rfnn"]["terms"] <= int(np.log(1e16) / 5.0 * c.controller.rate) + 1
-    e = np.asarray(r.meta["X_d"]) - r.X
+    e = r.X_d - r.X
     assert np.abs(e[-1]).max() < 1e-8

@@ -76,7 +76,8 @@ def test_configs_folder_matches_presets():
     import pathlib
 
     root = pathlib.Path(__file__).resolve().parents[1] / "configs"
-    for name in ("paper", "corrected"):
+    from capture_ctrl.config import SCENARIOS, load_config
+
+    for name in ("paper", "corrected", "gamma-reduced", *(s for s in SCENARIOS if s != "paper")):
         on_disk = Config.from_toml(root / f"{name}.toml")
-        preset = Config.preset(name)
-        assert on_disk.as_tables() == preset.as_tables(), name
+        assert on_disk.as_tables() == load_config(name).as_tables(), name

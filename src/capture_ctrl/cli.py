@@ -15,7 +15,7 @@ import traceback
 from pathlib import Path
 
 from ._version import __version__
-from .config import CONTROLLERS, PRESETS, load_config
+from .config import CONTROLLERS, PRESETS, SCENARIOS, load_config
 from .errors import CaptureCtrlError, CodegenError, SimulationError
 
 log = logging.getLogger("capture_ctrl")
@@ -29,6 +29,8 @@ def _progress(args) -> bool:
 
 def _config(args):
     cfg = load_config(args.config)
+    if getattr(args, "scenario", None):
+        cfg = cfg.with_scenario(args.scenario)
     changes: dict = {}
     if getattr(args, "controller", None):
         changes.setdefault("controller", {})["name"] = args.controller
@@ -151,7 +153,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_config(args) -> int:
-    cfg = load_config(args.config if args.action == "show" else args.preset)
+    cfg = _config(args) if args.action == "show" else load_config(args.preset)
     if args.action == "show":
         import tempfile
 
@@ -181,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or summaries")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     cfg_help = f"TOML file or preset ({', '.join(PRESETS)}); default: the 'corrected' preset"
+    scn_help = f"uncertainty scenario(s) on top of --config: {', '.join(SCENARIOS)}; combine with '+'"
 
     p = sub.add_parser("generate", parents=[common], help="derive, generate C and compile the dynamics (cached)")
     p.add_argument("--out", type=Path, default=None, help="build directory (default: generated/)")
@@ -189,6 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", parents=[common], help="run the capture scenario")
     p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--scenario", default=None, help=scn_help)
     p.add_argument("--controller", choices=CONTROLLERS, default=None, help="override controller.name")
     p.add_argument("--t-end", type=float, default=None, help="override simulation.t_end [s]")
     p.add_argument("--no-control", action="store_true", help="free motion only (controller none)")
@@ -199,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", parents=[common], help="run several controllers on one scenario, metrics table")
     p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--scenario", default=None, help=scn_help)
     p.add_argument("--controllers", default=None, help=f"comma list (default: {','.join(COMPARE_DEFAULT)})")
     p.add_argument("--t-end", type=float, default=None, help="override simulation.t_end [s]")
     p.add_argument("--out-dir", default="results", help="output folder (default: %(default)s)")
@@ -219,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     csub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     s = csub.add_parser("show", parents=[common], help="print the effective configuration as TOML")
     s.add_argument("--config", default=None, help=cfg_help)
+    s.add_argument("--scenario", default=None, help=scn_help)
     s = csub.add_parser("init", parents=[common], help="write an annotated TOML of a preset")
     s.add_argument("path", help="file to write")
     s.add_argument("--preset", default="corrected", choices=list(PRESETS), help="(default: %(default)s)")

@@ -76,7 +76,8 @@ def _validate(obj, table: str) -> None:
         object.__setattr__(obj, f.name, v)
 
 
-_SCALAR_OK = {"K_p", "K_v", "Q", "Gamma", "E", "widths"}
+_SCALAR_OK = {"K_p", "K_v", "Q", "Gamma", "E", "widths", "viscous", "coulomb", "noise_X", "noise_X_dot"}
+REFERENCES = ("regulation", "quintic")
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,55 @@ class SimSettings:
         _validate(self, "simulation")
 
 
-_TABLES = {"capture": CaptureSpec, "controller": ControllerSettings, "simulation": SimSettings}
+@dataclass(frozen=True)
+class ScenarioSettings:
+    """Uncertainty the controller does not know about, and the reference (issue 9 scenarios)."""
+
+    model_m_l_factor: float = _f(1.0, "-", "positive", "controller's model: m_l = factor x true m_l",
+                                 "not in the paper: unknown-target scenario")  # fmt: skip
+    model_I_l_factor: float = _f(1.0, "-", "positive", "controller's model: I_l = factor x true I_l",
+                                 "not in the paper: unknown-target scenario")  # fmt: skip
+    model_d_L_factor: float = _f(1.0, "-", "positive", "controller's model: d_L = factor x true d_L",
+                                 "not in the paper: unknown-target scenario")  # fmt: skip
+    model_d_R_factor: float = _f(1.0, "-", "positive", "controller's model: d_R = factor x true d_R",
+                                 "not in the paper: unknown-target scenario")  # fmt: skip
+    bias: tuple = _f([0.0] * 3, "N, N, N m", "finite", "constant base thruster bias (plant only)",
+                     "not in the paper: disturbed scenario")  # fmt: skip
+    viscous: tuple = _f([0.0] * 6, "N m s/rad", "nonnegative", "viscous friction of joints 1-6 (plant only)",
+                        "not in the paper: disturbed scenario")  # fmt: skip
+    coulomb: tuple = _f([0.0] * 6, "N m", "nonnegative", "Coulomb friction of joints 1-6, smoothed (plant only)",
+                        "not in the paper: disturbed scenario")  # fmt: skip
+    coulomb_speed: float = _f(0.01, "rad/s", "positive", "Coulomb smoothing: F_c tanh(w / coulomb_speed)",
+                              "not in the paper: disturbed scenario")  # fmt: skip
+    reference: str = _f("regulation", "-", "choice", "regulation to the capture pose, or a quintic move",
+                        "section IV (regulation); tracking scenario", kind="choice:" + ",".join(REFERENCES))  # fmt: skip
+    move: tuple = _f([0.0] * 6, "m, m, rad, m, m, rad", "finite", "quintic move of X_d from the capture pose",
+                     "not in the paper: tracking scenario")  # fmt: skip
+    move_start: float = _f(2.0, "s", "nonnegative", "start of the quintic move", "not in the paper: tracking")
+    move_duration: float = _f(6.0, "s", "positive", "duration of the quintic move", "not in the paper: tracking")
+    noise_X: tuple = _f([0.0] * 6, "m, m, rad, m, m, rad", "nonnegative", "std of measurement noise on X",
+                        "not in the paper: noisy scenario")  # fmt: skip
+    noise_X_dot: tuple = _f([0.0] * 6, "m/s, rad/s", "nonnegative", "std of measurement noise on X_dot",
+                            "not in the paper: noisy scenario")  # fmt: skip
+    noise_seed: int = _f(1, "-", "int", "seed of the measurement noise", "not in the paper: noisy scenario",
+                         kind="int")  # fmt: skip
+
+    def __post_init__(self) -> None:
+        _validate(self, "scenario")
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The plant's disturbance vector d (16,) of :meth:`Model.disturbance`."""
+        return np.concatenate([self.bias, self.viscous, self.coulomb, [self.coulomb_speed]])
+
+    @property
+    def model_factors(self) -> dict[str, float]:
+        return {"m_l": self.model_m_l_factor, "I_l": self.model_I_l_factor,
+                "d_L": self.model_d_L_factor, "d_R": self.model_d_R_factor}  # fmt: skip
+
+
+_TABLES = {"capture": CaptureSpec, "controller": ControllerSettings, "simulation": SimSettings,
+           "scenario": ScenarioSettings}  # fmt: skip
 _PARAM_TABLES = {"robot": [f for f in PARAM_FIELDS if f.table == "robot"],
                  "load": [f for f in PARAM_FIELDS if f.table == "load"]}  # fmt: skip
 _CAPTURE_PARAMS = [f.name for f in PARAM_FIELDS if f.table == "capture"]
@@ -186,7 +235,7 @@ def schema() -> dict[str, list[str]]:
     """Every table and its keys."""
     out = {t: [f.name for f in fs] for t, fs in _PARAM_TABLES.items()}
     out["capture"] = _CAPTURE_PARAMS + [f.name for f in dataclasses.fields(CaptureSpec)]
-    for t in ("controller", "simulation"):
+    for t in ("controller", "simulation", "scenario"):
         out[t] = [f.name for f in dataclasses.fields(_TABLES[t])]
     return out
 
@@ -249,6 +298,7 @@ class Config:
     capture: CaptureSpec = field(default_factory=CaptureSpec)
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     simulation: SimSettings = field(default_factory=SimSettings)
+    scenario: ScenarioSettings = field(default_factory=ScenarioSettings)
     name: str = "custom"
 
     @classmethod
@@ -276,6 +326,23 @@ class Config:
             raise ConfigError(f"unknown preset {name!r}, known: {', '.join(PRESETS)}{suggest(name, PRESETS)}")
         base = cls(name=name)
         return base.with_changes(PRESETS[name]["changes"], name=name)
+
+    def with_scenario(self, spec: str) -> "Config":
+        """This config with the scenarios of ``spec`` applied ("a+b": both, in order)."""
+        out = self
+        for name in spec.split("+"):
+            if name not in SCENARIOS:
+                raise ConfigError(f"unknown scenario {name!r}, known: {', '.join(SCENARIOS)}{suggest(name, SCENARIOS)}")
+            out = out.with_changes(SCENARIOS[name]["changes"])
+        return dataclasses.replace(out, name=f"{self.name}+{spec}" if spec != "paper" else self.name)
+
+    @property
+    def controller_params(self) -> Params:
+        """The physical parameters of the controller's model (the scenario's load errors)."""
+        f = self.scenario.model_factors
+        if all(v == 1.0 for v in f.values()):
+            return self.params
+        return self.params.replace(**{k: getattr(self.params, k) * v for k, v in f.items()})
 
     def with_changes(self, changes: Mapping[str, Mapping[str, Any]], name: str | None = None) -> "Config":
         """A copy with ``{table: {key: value}}`` changed (validated)."""
@@ -334,9 +401,35 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 DEFAULT_PRESET = "corrected"
 
+#: Uncertainty scenarios, applied on top of a configuration (``Config.with_scenario``,
+#: ``--scenario a+b``). ``paper`` changes nothing: nominal model 0.8 x true.
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "paper": {"doc": "section IV: nominal model = 0.8 x the true one", "changes": {}},
+    "unknown-target": {
+        "doc": "the controller's model is the compiled model at wrong load parameters (m_l and I_l halved), "
+        "with no other scaling",
+        "changes": {"scenario": {"model_m_l_factor": 0.5, "model_I_l_factor": 0.5}, "controller": {"model_scale": 1.0}},
+    },
+    "disturbed": {
+        "doc": "constant base thruster bias (2 N, -1 N, 1.5 N m) and joint friction (viscous 2 N m s/rad, "
+        "Coulomb 1 N m smoothed over 0.01 rad/s), none of it in the controller's model",
+        "changes": {"scenario": {"bias": [2.0, -1.0, 1.5], "viscous": [2.0] * 6, "coulomb": [1.0] * 6}},
+    },
+    "tracking": {
+        "doc": "X_d moves the captured target by (0.2 m, -0.2 m, 0.15 rad) from the capture pose, quintic "
+        "rest-to-rest over 6 s starting at t_on; the base is held at its capture pose",
+        "changes": {"scenario": {"reference": "quintic", "move": [0.0, 0.0, 0.0, 0.2, -0.2, 0.15]}},
+    },
+    "noisy": {
+        "doc": "seeded Gaussian measurement noise, 1 mm / 1 mrad on X and 1 mm/s / 1 mrad/s on X_dot",
+        "changes": {"scenario": {"noise_X": [1e-3] * 6, "noise_X_dot": [1e-3] * 6}},
+    },
+}
+
 
 def load_config(spec: str | Path | None) -> Config:
-    """A config from a TOML path or a preset name; the default scenario when None."""
+    """A config from a TOML path, a preset name or a scenario name (on the default preset);
+    the default scenario when None."""
     if spec is None:
         return Config.preset(DEFAULT_PRESET)
     path = Path(spec)
@@ -344,7 +437,11 @@ def load_config(spec: str | Path | None) -> Config:
         return Config.from_toml(path)
     if str(spec) in PRESETS:
         return Config.preset(str(spec))
-    raise ConfigError(f"--config {spec!r} is neither a TOML file nor a preset ({', '.join(PRESETS)})")
+    if all(part in SCENARIOS for part in str(spec).split("+")):
+        return Config.preset(DEFAULT_PRESET).with_scenario(str(spec))
+    raise ConfigError(
+        f"--config {spec!r} is neither a TOML file, a preset ({', '.join(PRESETS)}) nor a scenario ({', '.join(SCENARIOS)})"
+    )
 
 
 def _toml_value(v: Any) -> str:

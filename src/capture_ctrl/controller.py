@@ -27,6 +27,7 @@ from .errors import SingularConfigurationError
 from .hinf import HinfDesign, design_hinf
 from .model import Model
 from .rfnn import RFNN, bind_kernel
+from .trajectory import Reference
 
 __all__ = ["Controller", "ControlTerms", "distribute", "make_controller"]
 
@@ -60,21 +61,25 @@ class Controller:
     config : Config
     plant : Model
         The true model; used only to read the measured output X, X_dot.
-    X_d : (6,) array
-        The set point (the capture pose).
+    reference : Reference
+        The desired output X_d(t) and its derivatives.
     q_capture : (9,) array
         Capture pose (for ``pd``'s constant gain matrix).
     ctrl_model : Model, optional
         The controller's model (default: the plant's library and parameters).
     """
 
-    def __init__(self, config: Config, plant: Model, X_d, q_capture, ctrl_model: Model | None = None):
+    def __init__(self, config: Config, plant: Model, reference: Reference, q_capture, ctrl_model: Model | None = None):
         c = config.controller
         self.name = c.name
         self.config = config
         self.K_p, self.K_v = np.asarray(c.K_p), np.asarray(c.K_v)
         self.E = np.asarray(c.E)
-        self.X_d = np.asarray(X_d, dtype=float)
+        self.reference = reference
+        sc = config.scenario
+        self._noise = (np.asarray(sc.noise_X), np.asarray(sc.noise_X_dot))
+        self._noisy = bool(np.any(self._noise[0]) or np.any(self._noise[1]))
+        self._rng = np.random.default_rng(sc.noise_seed)
         self.dt = c.period
         self.max_condition = config.simulation.max_condition
         self.use_rfnn = c.name in ("rfnn-hinf", "rfnn-only")
@@ -106,17 +111,21 @@ class Controller:
         X, X_dot, M_X, H_X, Omega, guards = self._ctrl.into(q, qfd, self.model.p)
         if not guards.max() <= self.max_condition:  # a bound; NaN also fails
             check_condition(self.model, t, q, qfd, self.max_condition)
-        if not self._same_params:
+        if not self._same_params:  # the measurement comes from the true plant
             X, X_dot = self._meas.into(q, qfd, self.plant.p)[:2]
-        e = self.X_d - X
-        e_dot = -X_dot
+        if self._noisy:
+            X = X + self._rng.normal(0.0, self._noise[0])
+            X_dot = X_dot + self._rng.normal(0.0, self._noise[1])
+        X_d, X_d_dot, X_d_ddot = self.reference(t)
+        e = X_d - X
+        e_dot = X_d_dot - X_dot
         y = np.concatenate([e, e_dot])
         if self.pd_gain is not None:
             tau_bar = self.pd_gain @ (self.K_p * e + self.K_v * e_dot)
             self.terms.model = tau_bar
             return distribute(tau_bar, Omega, self.E)
         M_hat, H_hat = self.scale * M_X, self.scale * H_X
-        v = self.K_v * e_dot + self.K_p * e  # X_d_ddot = 0 (regulation)
+        v = X_d_ddot + self.K_v * e_dot + self.K_p * e
         tau_bar = M_hat @ v + H_hat @ X_dot
         self.terms.model = tau_bar.copy()
         if self.use_mu:
@@ -143,8 +152,9 @@ def check_condition(model: Model, t: float, q, qfd, max_condition: float) -> Non
             )
 
 
-def make_controller(config: Config, plant: Model, X_d, q_capture, ctrl_model: Model | None = None) -> Controller | None:
+def make_controller(config: Config, plant: Model, reference: Reference, q_capture,
+                    ctrl_model: Model | None = None) -> Controller | None:  # fmt: skip
     """The controller named by ``config.controller.name`` (None for ``none``)."""
     if config.controller.name == "none":
         return None
-    return Controller(config, plant, X_d, q_capture, ctrl_model)
+    return Controller(config, plant, reference, q_capture, ctrl_model)

@@ -33,8 +33,9 @@ def metrics(r: SimResult) -> dict[str, float | str]:
     t_on = float(r.meta["config"]["controller"]["t_on"])
     sel = r.t >= t_on - 1e-12
     t, X, tau = r.t[sel], r.X[sel], r.tau[sel]
-    e = np.asarray(r.meta["X_d"]) - X
-    out: dict[str, float | str] = {"controller": r.meta["controller"], "status": r.meta["status"]}
+    e = r.X_d[sel] - X
+    out: dict[str, float | str] = {"scenario": r.meta["scenario"], "controller": r.meta["controller"],
+                                   "status": r.meta["status"]}  # fmt: skip
     for i, name in enumerate(X_LABELS):
         out[f"rms_{name}"] = float(np.sqrt(np.mean(e[:, i] ** 2)))
     for i, name in enumerate(X_LABELS):
@@ -73,6 +74,6 @@ def write_table(rows: list[dict], csv_path: Path, md_path: Path, columns: list[s
 
 #: Columns of the Markdown summary.
 SUMMARY = (
-    ["controller", "status"] + [f"rms_{n}" for n in X_LABELS] + ["settling_time_s"]
+    ["scenario", "controller", "status"] + [f"rms_{n}" for n in X_LABELS] + ["settling_time_s"]
     + [f"final_{n}" for n in X_LABELS] + ["peak_T_B", "peak_tau1", "peak_tau4", "effort", "closure_max"]
 )  # fmt: skip

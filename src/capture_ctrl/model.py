@@ -21,7 +21,11 @@ from capture_ctrl_codegen import ensure_built
 from ._ffi import CompiledFunction, Library, open_library
 from .params import Params
 
-__all__ = ["Model", "load_model"]
+__all__ = ["Model", "NO_DISTURBANCE", "load_model"]
+
+#: The disturbance vector of a plant without bias or friction (the Coulomb speed is 1 to
+#: keep tanh(w / v) defined).
+NO_DISTURBANCE = np.concatenate([np.zeros(15), [1.0]])
 
 log = logging.getLogger(__name__)
 
@@ -160,9 +164,17 @@ class Model:
         """q with the right joint angles corrected (Newton) so that the right weld closes."""
         return self.call("project", q)
 
-    def step(self, x, tau, h: float) -> np.ndarray:
-        """One RK4 step of size h of ``x = [q; qfd]`` (15,), then projection onto the welds."""
-        return self.fn("step")(x, tau, self.p, [h])
+    def step(self, x, tau, h: float, d=None) -> np.ndarray:
+        """One RK4 step of size h of ``x = [q; qfd]`` (15,), then projection onto the welds.
+
+        ``d`` (16,) is the plant-only disturbance of :meth:`disturbance` (default none)."""
+        return self.fn("step")(x, tau, self.p, [h], NO_DISTURBANCE if d is None else d)
+
+    def disturbance(self, q, qfd, d) -> np.ndarray:
+        """Plant-only generalized forces (9,) added to tau: base thruster bias ``d[0:3]``
+        [N, N, N m] and joint friction ``-d[3:9] w - d[9:15] tanh(w / d[15])`` at the
+        joint rates w [N m]."""
+        return self.fn("disturbance")(q, qfd, self.p, d)
 
     # --- task space (eq. 29-31) ------------------------------------------------------
     def J_0(self, q) -> np.ndarray:

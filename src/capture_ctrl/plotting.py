@@ -47,10 +47,9 @@ def _save(fig, out: Path, stem: str, written: list[Path]) -> None:
 def _history(r: SimResult, idx, unit, scale, title):
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     _shade_free(ax, r)
-    Xd = np.asarray(r.meta["X_d"])
     for k, i in enumerate(idx):
         ax.plot(r.t, r.X[:, i] * scale, color=f"C{k}", label=f"{NAMES[i]} ({r.meta['controller']})")
-        ax.axhline(Xd[i] * scale, color=f"C{k}", ls="--", lw=1, label=f"{NAMES[i]} desired")
+        ax.plot(r.t, r.X_d[:, i] * scale, color=f"C{k}", ls="--", lw=1, label=f"{NAMES[i]} desired")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel(f"[{unit}]")
     ax.set_title(f"{title} after impact, {r.meta['controller']}")
@@ -62,13 +61,12 @@ def _history(r: SimResult, idx, unit, scale, title):
 def _overlay(runs: dict[str, SimResult]):
     fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
     first = next(iter(runs.values()))
-    Xd = np.asarray(first.meta["X_d"])
     for i, ax in enumerate(axes.T.ravel()):
         scale, unit = (180 / np.pi, "deg") if i in (2, 5) else (1.0, "m")
         _shade_free(ax, first)
         for name, r in runs.items():
             ax.plot(r.t, r.X[:, i] * scale, color=COLORS.get(name), label=name, lw=1.2)
-        ax.axhline(Xd[i] * scale, color="k", ls="--", lw=0.8, label="desired")
+        ax.plot(first.t, first.X_d[:, i] * scale, color="k", ls="--", lw=0.8, label="desired")
         ax.set_ylabel(f"{NAMES[i]} [{unit}]")
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
@@ -103,7 +101,7 @@ def _errors(runs: dict[str, SimResult]):
     first = next(iter(runs.values()))
     _shade_free(ax, first)
     for name, r in runs.items():
-        e = np.asarray(r.meta["X_d"]) - r.X
+        e = r.X_d - r.X
         ax.semilogy(r.t, np.maximum(np.linalg.norm(e, axis=1), 1e-16), color=COLORS.get(name), label=name)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel(r"$\|X_d - X\|$ [m, rad mixed]")

@@ -26,6 +26,7 @@ ARRAYS: dict[str, list[str] | None] = {
     "qd": [n + "_dot" for n in Q_LABELS],
     "X": X_LABELS,
     "X_dot": [n + "_dot" for n in X_LABELS],
+    "X_d": [n + "_d" for n in X_LABELS],
     "tau": TAU_LABELS,
     "closure": None,
     "invariants": INV_LABELS,
@@ -42,7 +43,7 @@ class SimResult:
 
     Attributes
     ----------
-    t : (N,) [s]; q, qd : (N, 9); X, X_dot : (N, 6) eq. 28 (angles in rad);
+    t : (N,) [s]; q, qd : (N, 9); X, X_dot : (N, 6) eq. 28 (angles in rad); X_d : (N, 6);
     tau : (N, 9) input held from each sample on; closure : (N,) weld residual norm;
     invariants : (N, 4) ``[T, P_x, P_y, L_z]``; u_model, u_rfnn, u_mu : (N, 6) the
     terms of eq. 34; w_norm : (N,) Frobenius norm of the RFNN weights; meta : dict (parameters, settings, version, library hash, status).
@@ -53,6 +54,7 @@ class SimResult:
     qd: np.ndarray
     X: np.ndarray
     X_dot: np.ndarray
+    X_d: np.ndarray
     tau: np.ndarray
     closure: np.ndarray
     invariants: np.ndarray

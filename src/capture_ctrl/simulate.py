@@ -21,6 +21,7 @@ from .controller import Controller, check_condition, make_controller
 from .errors import ConfigError, DivergenceError, SimulationError
 from .impact import ImpactResult, capture_impact
 from .model import Model, load_model
+from .trajectory import Reference
 from .results import SimResult
 
 __all__ = ["Scenario", "prepare", "simulate"]
@@ -41,33 +42,44 @@ class Scenario:
     config: Config
     model: Model
     q_capture: np.ndarray  # (9,)
-    X_d: np.ndarray  # (6,)
+    X_d: np.ndarray  # (6,) the capture pose
+    reference: Reference
     impact: ImpactResult
     controller: Controller | None
 
 
 def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None = None) -> Scenario:
-    """Capture pose, impact and controller for ``config`` (raises on bad input)."""
+    """Capture pose, impact, reference and controller for ``config`` (raises on bad input).
+
+    The controller's model is ``ctrl_model`` if given, else the plant's library at
+    ``config.controller_params`` (the scenario's load errors, if any).
+    """
     model = model.with_params(config.params) if model is not None else load_model(config.params)
     pose = capture_pose(config.params, config.capture)
     impact = capture_impact(model, pose.q, config.capture.q_dot, config.capture.load_velocity)
     X_d = model.X(pose.q)
-    ctrl = make_controller(config, model, X_d, pose.q, ctrl_model)
-    return Scenario(config, model, pose.q, X_d, impact, ctrl)
+    sc = config.scenario
+    moving = sc.reference == "quintic"
+    reference = Reference(X_d, np.asarray(sc.move) if moving else np.zeros(6), sc.move_start, sc.move_duration)
+    if ctrl_model is None and config.controller_params != config.params:
+        ctrl_model = model.with_params(config.controller_params)
+    ctrl = make_controller(config, model, reference, pose.q, ctrl_model)
+    return Scenario(config, model, pose.q, X_d, reference, impact, ctrl)
 
 
 class _Recorder:
     def __init__(self, n: int):
         self.n = 0
         z = lambda *s: np.zeros((n, *s))  # noqa: E731
-        self.a = {"t": z(), "q": z(9), "qd": z(9), "X": z(6), "X_dot": z(6), "tau": z(9), "closure": z(),
+        self.a = {"t": z(), "q": z(9), "qd": z(9), "X": z(6), "X_dot": z(6), "X_d": z(6), "tau": z(9), "closure": z(),
                   "invariants": z(4), "u_model": z(6), "u_rfnn": z(6), "u_mu": z(6), "w_norm": z()}  # fmt: skip
 
-    def add(self, model: Model, outputs, t, x, tau, terms) -> None:
+    def add(self, model: Model, outputs, t, x, tau, terms, X_d) -> None:
         q, qfd = x[:9], x[9:]
         X, X_dot, weld, inv = outputs.into(q, qfd, model.p)
         k, a = self.n, self.a
         a["t"][k], a["q"][k], a["X"][k], a["X_dot"][k], a["tau"][k] = t, q, X, X_dot, tau
+        a["X_d"][k] = X_d
         a["closure"][k], a["invariants"][k] = np.linalg.norm(weld), inv
         a["qd"][k] = model.qd_full(q, qfd)[0]
         if terms is not None:
@@ -129,6 +141,7 @@ def simulate(
     x = np.concatenate([sc.q_capture, sc.impact.qfd])
     tau = np.zeros(9)
     h = np.array([dt])
+    d = config.scenario.disturbance
     ctrl = sc.controller
     terms = ctrl.terms if ctrl else None
     bar = None
@@ -148,20 +161,21 @@ def simulate(
                 elif not guards.into(q, qfd, m.p)[0].max() <= sim.max_condition:
                     check_condition(m, t, q, qfd, sim.max_condition)
             if i % n_samp == 0:
-                rec.add(m, outputs, t, x, tau, terms)
+                rec.add(m, outputs, t, x, tau, terms, sc.reference(t)[0])
             if i == n_steps:
                 h[0] = last
-            x = step.into(x, tau, m.p, h)[0].copy()
+            x = step.into(x, tau, m.p, h, d)[0].copy()
             _check_state(t + h[0], x, sim)
             if bar is not None and i % 500 == 0:
                 bar.update(min(500, n_steps - bar.n))
         t = sim.t_end
-        rec.add(m, outputs, t, x, tau, terms)
+        rec.add(m, outputs, t, x, tau, terms, sc.reference(t)[0])
     except (SimulationError, np.linalg.LinAlgError) as exc:
         status, message = "incomplete", str(exc)
         if isinstance(exc, np.linalg.LinAlgError):
             message = f"t = {t:.4f} s: linear solve failed in the controller ({exc})"
-        rec.add(m, outputs, t, np.nan_to_num(x), tau, terms) if np.all(np.isfinite(x)) else None
+        if np.all(np.isfinite(x)):
+            rec.add(m, outputs, t, x, tau, terms, sc.reference(t)[0])
         error: Exception = exc if isinstance(exc, SimulationError) else SimulationError(message)
     finally:
         if bar is not None:
