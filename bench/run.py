@@ -197,6 +197,28 @@ def bench_scaling(model, quick: bool) -> dict:
     return {"rules": rows, "duration": durations}
 
 
+def bench_sweep(quick: bool) -> dict:
+    """Throughput of a Dask sweep (runs per minute) on a LocalCluster of 1 and 2 workers."""
+    from capture_ctrl.sweep import load_sweep, run_sweep
+
+    n = 4 if quick else 8
+    text = (f'[sweep]\nbase = "corrected"\nruns = {n}\nseed = 3\ncontrollers = ["rfnn-hinf"]\nt_end = 8.0\n'
+            '[distributions]\n"load.m_l" = { dist = "uniform", low = 0.5, high = 2.0, mode = "factor" }\n')  # fmt: skip
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        path = pathlib.Path(d) / "s.toml"
+        path.write_text(text)
+        spec = load_sweep(path)
+        for workers in (1, 2):
+            t0 = time.perf_counter()
+            counts = run_sweep(spec, pathlib.Path(d) / f"w{workers}", n_workers=workers)
+            wall = time.perf_counter() - t0
+            assert counts["computed"] == n
+            out[f"workers_{workers}"] = {"wall_s": wall, "runs_per_min": 60 * n / wall}
+    out["speedup_2_over_1"] = out["workers_2"]["runs_per_min"] / out["workers_1"]["runs_per_min"]
+    return out
+
+
 def fmt_t(s: float) -> str:
     return f"{s * 1e6:9.1f} us" if s < 1e-2 else f"{s:9.3f} s "
 
@@ -217,6 +239,7 @@ def main() -> int:
     res["scenario"] = bench_scenario("corrected", n_rfnn)
     res["codegen"] = bench_codegen()
     res["scaling"] = bench_scaling(model, args.quick)
+    res["sweep"] = bench_sweep(args.quick)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=1) + "\n")
 
@@ -240,6 +263,9 @@ def main() -> int:
         lines.append(f"| RFNN 3^{row['inputs']} = {row['rules']} rules, W^T Phi at 9000 stored steps | {fmt_t(row['dual_output_s_at_9000_terms'])} | {dense} | {ratio} | |")
     for row in res["scaling"]["duration"]:
         lines.append(f"| rfnn-hinf scenario, t_end = {row['t_end_s']:g} s | {fmt_t(row['wall_s'])} | t_end = {res['scaling']['duration'][0]['t_end_s']:g} s | {row['over_shortest']:.2f}x | |")
+    sw = res["sweep"]
+    lines.append(f"| Dask sweep, rfnn-hinf 8 s runs, 2 workers | {sw['workers_2']['runs_per_min']:.1f} runs/min | "
+                 f"1 worker {sw['workers_1']['runs_per_min']:.1f} runs/min | {sw['speedup_2_over_1']:.2f}x | |")
     table = "\n".join(lines)
     print(table)
     (args.out.parent / "results.md").write_text(table + "\n")

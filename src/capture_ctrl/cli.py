@@ -152,6 +152,22 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import load_sweep, plot_sweep, run_sweep
+
+    spec = load_sweep(args.config)
+    out = Path(args.out)
+    if not args.quiet:
+        where = args.scheduler or f"a LocalCluster of {args.workers or 'all'} workers"
+        print(f"sweep {args.config}: {spec.runs} samples x {len(spec.controllers)} controllers on {where}")
+    counts = run_sweep(spec, out, scheduler=args.scheduler, n_workers=args.workers, progress=_progress(args))
+    figs = plot_sweep(out)
+    if not args.quiet:
+        print(f"{counts['computed']} computed, {counts['reused']} reused from {out / 'runs'}, "
+              f"{counts['complete']}/{counts['total']} complete; wrote {counts['table']} and {', '.join(map(str, figs))}")
+    return 0
+
+
 def cmd_config(args) -> int:
     cfg = _config(args) if args.action == "show" else load_config(args.preset)
     if args.action == "show":
@@ -209,6 +225,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out-dir", default="results", help="output folder (default: %(default)s)")
     p.add_argument("--force", action="store_true", help="overwrite existing output")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("sweep", parents=[common], help="Monte Carlo campaign on Dask (resumable)")
+    p.add_argument("--config", required=True, help="sweep TOML (see configs/sweep.toml)")
+    p.add_argument("--out", required=True, help="output folder (runs/, table.csv, summary.png); reruns resume")
+    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("plot", parents=[common], help="figures (PNG, SVG, GIF) from a compare folder")
     p.add_argument("--results", default="results", help="folder written by compare (default: %(default)s)")

@@ -1,0 +1,332 @@
+"""Monte Carlo capture campaigns on Dask: sample scenarios, run them, keep every result.
+
+A sweep file (TOML)::
+
+    [sweep]
+    base = "corrected"            # preset, scenario ("unknown-target+disturbed") or TOML path
+    runs = 40                     # samples; each is run with every controller
+    seed = 1
+    controllers = ["rfnn-hinf", "no-compensation"]
+    t_end = 20.0                  # optional override of simulation.t_end [s]
+
+    [distributions]               # "table.key" = {dist, ..., mode}
+    "load.m_l" = {dist = "uniform", low = 0.5, high = 2.0, mode = "factor"}
+    "capture.th_l_dot" = {dist = "normal", mean = -0.3, std = 0.1}
+    "controller.model_scale" = {dist = "uniform", low = 0.6, high = 1.0}
+    "capture.elbow_L" = {dist = "choice", values = ["outward", "inward"]}
+
+``mode = "factor"`` multiplies the base value, ``"value"`` (default) replaces it;
+vector keys (K_p, bias, ...) take a scalar for every entry. Sampling uses one seeded
+generator in run order, so a sweep is reproducible and resumable.
+
+No lost work: each finished run is written to ``OUT/runs/<id>.json`` (atomically)
+as soon as it returns; ``OUT/table.csv`` is rebuilt from those files, also atomically,
+so it is consistent after a crash; a rerun computes only the missing runs. A failing or
+diverging run is recorded with its status and error and does not stop the others.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import logging
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import CONTROLLERS, Config, load_config, read_toml, schema, suggest
+from .errors import CaptureCtrlError, ConfigError
+from .results import atomic_path
+
+__all__ = ["SweepSpec", "load_sweep", "run_sweep", "sample_configs"]
+
+log = logging.getLogger(__name__)
+DISTS = ("uniform", "normal", "loguniform", "choice")
+
+
+@dataclass(frozen=True)
+class Distribution:
+    key: str  # "table.key"
+    dist: str
+    args: dict
+    mode: str = "value"
+
+    def sample(self, rng: np.random.Generator):
+        a = self.args
+        if self.dist == "uniform":
+            return float(rng.uniform(a["low"], a["high"]))
+        if self.dist == "loguniform":
+            return float(math.exp(rng.uniform(math.log(a["low"]), math.log(a["high"]))))
+        if self.dist == "normal":
+            return float(rng.normal(a["mean"], a["std"]))
+        values = a["values"]
+        return values[int(rng.integers(len(values)))]
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    base: str
+    runs: int
+    seed: int
+    controllers: tuple[str, ...]
+    distributions: tuple[Distribution, ...]
+    t_end: float | None = None
+
+
+_REQUIRED_ARGS = {"uniform": ("low", "high"), "loguniform": ("low", "high"), "normal": ("mean", "std"),
+                  "choice": ("values",)}  # fmt: skip
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep file."""
+    data = read_toml(path)
+    where = str(path)
+    for table in data:
+        if table not in ("sweep", "distributions"):
+            raise ConfigError(f"{where}: unknown table [{table}]{suggest(table, ['sweep', 'distributions'])}")
+    sw = data.get("sweep")
+    if not isinstance(sw, dict):
+        raise ConfigError(f"{where}: missing table [sweep]")
+    known = {"base", "runs", "seed", "controllers", "t_end"}
+    for k in sw:
+        if k not in known:
+            raise ConfigError(f"{where}: unknown key sweep.{k}{suggest(k, known)}")
+    runs, seed = sw.get("runs"), sw.get("seed", 1)
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ConfigError(f"{where}: sweep.runs must be an integer >= 1, got {runs!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"{where}: sweep.seed must be an integer >= 0, got {seed!r}")
+    ctrls = sw.get("controllers", ["rfnn-hinf"])
+    if not isinstance(ctrls, list) or not ctrls or any(c not in CONTROLLERS for c in ctrls):
+        raise ConfigError(f"{where}: sweep.controllers must be a non-empty list of {', '.join(CONTROLLERS)}, got {ctrls!r}")
+    t_end = sw.get("t_end")
+    if t_end is not None and (isinstance(t_end, bool) or not isinstance(t_end, (int, float)) or not t_end > 0):
+        raise ConfigError(f"{where}: sweep.t_end must be > 0 [s], got {t_end!r}")
+    keys = schema()
+    dists = []
+    for key, body in (data.get("distributions") or {}).items():
+        table, _, name = key.partition(".")
+        if table not in keys or name not in keys[table]:
+            flat = [f"{t}.{k}" for t, ks in keys.items() for k in ks]
+            raise ConfigError(f"{where}: unknown parameter {key!r} in [distributions]{suggest(key, flat)}")
+        if not isinstance(body, dict) or body.get("dist") not in DISTS:
+            raise ConfigError(f"{where}: distributions.{key} needs dist = one of {', '.join(DISTS)}")
+        args = {k: v for k, v in body.items() if k not in ("dist", "mode")}
+        missing = [a for a in _REQUIRED_ARGS[body["dist"]] if a not in args]
+        if missing:
+            raise ConfigError(f"{where}: distributions.{key} ({body['dist']}) is missing {', '.join(missing)}")
+        mode = body.get("mode", "value")
+        if mode not in ("value", "factor"):
+            raise ConfigError(f"{where}: distributions.{key}.mode must be 'value' or 'factor', got {mode!r}")
+        dists.append(Distribution(key, body["dist"], args, mode))
+    spec = SweepSpec(str(sw.get("base", "corrected")), runs, seed, tuple(ctrls), tuple(dists),
+                     None if t_end is None else float(t_end))  # fmt: skip
+    sample_configs(spec)  # every sample must make a valid config: fail now, not on a worker
+    return spec
+
+
+def _base(spec: SweepSpec) -> Config:
+    cfg = load_config(spec.base)
+    if spec.t_end is not None:
+        cfg = cfg.with_changes({"simulation": {"t_end": spec.t_end}})
+    return cfg
+
+
+def sample_configs(spec: SweepSpec) -> list[tuple[int, dict, Config]]:
+    """The sampled inputs of every run, in order: ``(sample id, inputs, config)``."""
+    base = _base(spec)
+    tables = base.as_tables()
+    rng = np.random.default_rng(spec.seed)
+    out = []
+    for i in range(spec.runs):
+        inputs: dict[str, Any] = {}
+        changes: dict[str, dict[str, Any]] = {}
+        for d in spec.distributions:
+            table, _, key = d.key.partition(".")
+            v = d.sample(rng)
+            current = tables[table][key]
+            if d.mode == "factor":
+                v = [x * v for x in current] if isinstance(current, list) else current * v
+            elif isinstance(current, list) and not isinstance(v, list):
+                v = [v] * len(current)
+            inputs[d.key] = v
+            changes.setdefault(table, {})[key] = v
+        try:
+            cfg = base.with_changes(changes, name=f"sample-{i}")
+        except ConfigError as exc:
+            raise ConfigError(f"sample {i} of the sweep is not a valid configuration: {exc}") from None
+        out.append((i, inputs, cfg))
+    return out
+
+
+def _run_one(cfg: Config) -> dict:
+    """Run one configuration on a worker; never raises (status and error in the row)."""
+    import time
+
+    from .metrics import metrics
+    from .model import load_model
+    from .simulate import simulate
+
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {}
+    try:
+        model = load_model(cfg.params)  # built once per process, then reused (parameters are inputs)
+        r = simulate(cfg, model)
+        row.update(metrics(r))
+    except CaptureCtrlError as exc:
+        r = getattr(exc, "result", None)
+        if r is not None and len(r.t) > 1 and r.t[-1] >= cfg.controller.t_on:
+            row.update(metrics(r))
+        row["status"] = "failed" if r is not None else "error"
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # a bug must not stop the campaign; it is recorded
+        row["status"] = "error"
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["wall_s"] = time.perf_counter() - t0
+    row["pid"] = os.getpid()
+    return row
+
+
+def _run_id(sample: int, controller: str) -> str:
+    return f"{sample:05d}-{controller}"
+
+
+def _write_table(out: Path) -> Path:
+    rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    path = out / "table.csv"
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows([{k: json.dumps(v) if isinstance(v, list) else v for k, v in r.items()} for r in rows])
+    return path
+
+
+def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_workers: int | None = None,
+              progress: bool = False) -> dict:  # fmt: skip
+    """Run every missing (sample, controller) of ``spec`` on Dask; return counts.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of an existing Dask scheduler; by default a ``LocalCluster`` with one
+        single-threaded worker process per core (``n_workers``).
+    """
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    from capture_ctrl_codegen import ensure_built
+
+    out = Path(out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    samples = sample_configs(spec)
+    todo = []
+    for i, inputs, cfg in samples:
+        for c in spec.controllers:
+            rid = _run_id(i, c)
+            if not (out / "runs" / f"{rid}.json").exists():
+                todo.append((rid, i, c, inputs, cfg.with_changes({"controller": {"name": c}})))
+    total = len(samples) * len(spec.controllers)
+    done_before = total - len(todo)
+    (out / "sweep.json").write_text(json.dumps({"spec": dataclasses.asdict(spec), "total": total}, indent=1, default=str))
+    if todo:
+        ensure_built()  # build once here; workers on this machine load it, remote ones rebuild from the manifest
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
+        client = Client(scheduler or cluster)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(todo), unit="run", desc="sweep")
+        try:
+            futures = {client.submit(_run_one, cfg, pure=False): (rid, i, c, inputs) for rid, i, c, inputs, cfg in todo}
+            for fut in as_completed(futures):
+                rid, i, c, inputs = futures[fut]
+                row = {"run": rid, "sample": i, "controller": c, **{f"in:{k}": v for k, v in inputs.items()}}
+                try:
+                    row.update(fut.result())
+                except Exception as exc:  # lost worker etc.: recorded, the others go on
+                    row.update({"status": "error", "error": f"{type(exc).__name__}: {exc}"})
+                with atomic_path(out / "runs" / f"{rid}.json") as tmp:
+                    tmp.write_text(json.dumps(row, default=float))
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    table = _write_table(out)
+    rows = [json.loads(p.read_text()) for p in (out / "runs").glob("*.json")]
+    ok = sum(r.get("status") == "complete" for r in rows)
+    return {"total": total, "computed": len(todo), "reused": done_before, "complete": ok, "table": str(table)}
+
+
+def plot_sweep(out: Path) -> list[Path]:
+    """Summary figures of a sweep: success rate, distributions, worst cases."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+    if not rows:
+        raise ConfigError(f"no finished runs in {out / 'runs'}")
+    ctrls = sorted({r["controller"] for r in rows})
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    rate = [np.mean([r.get("status") == "complete" for r in rows if r["controller"] == c]) for c in ctrls]
+    axes[0, 0].bar(ctrls, np.array(rate) * 100, color=[f"C{i}" for i in range(len(ctrls))])
+    axes[0, 0].set_ylabel("complete runs [%]")
+    axes[0, 0].set_title(f"Success rate ({len(rows)} runs)")
+    axes[0, 0].tick_params(axis="x", rotation=20)
+    for ax, key, label, logx in [
+        (axes[0, 1], "final_err", "largest final error [m or rad]", True),
+        (axes[1, 0], "settling_time_s", "settling time [s]", False),
+        (axes[1, 1], "peak_T_B", "peak base torque [N m]", False),
+    ]:
+        for k, c in enumerate(ctrls):
+            vals = []
+            for r in rows:
+                if r["controller"] != c or r.get("status") != "complete":
+                    continue
+                v = max(r[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l")) if key == "final_err" else r[key]
+                if np.isfinite(v):
+                    vals.append(v)
+            if vals:
+                data = np.log10(np.maximum(vals, 1e-16)) if logx else vals
+                ax.hist(data, bins=15, alpha=0.6, label=c, color=f"C{k}")
+        ax.set_xlabel(("log10 " if logx else "") + label)
+        ax.set_ylabel("runs")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    fig.suptitle("Monte Carlo capture campaign")
+    fig.tight_layout()
+    written = []
+    for ext in ("png", "svg"):
+        p = out / f"summary.{ext}"
+        fig.savefig(p, dpi=120 if ext == "png" else None)
+        written.append(p)
+    plt.close(fig)
+    worst = sorted((r for r in rows if r.get("status") == "complete"),
+                   key=lambda r: -max(r[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l")))[:10]  # fmt: skip
+    failed = [r for r in rows if r.get("status") != "complete"]
+    lines = ["| run | controller | status | largest final error | settling [s] | note |", "|---|---|---|---|---|---|"]
+    for r in failed + worst:
+        fe = max((r.get(f"final_{n}", float("nan")) for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l")))
+        lines.append(f"| {r['run']} | {r['controller']} | {r.get('status')} | {fe:.3g} | "
+                     f"{r.get('settling_time_s', float('nan')):.3g} | {r.get('error', '')[:120]} |")  # fmt: skip
+    p = out / "worst.md"
+    with atomic_path(p) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    written.append(p)
+    return written
