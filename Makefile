@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 RESULTS ?= results
 
-.PHONY: all demo test test-fast generate build bench clean help
+.PHONY: all demo test test-fast generate build bench ablation sweep clean help
 
 all: demo
 
@@ -15,6 +15,8 @@ help:
 	@echo "make test      venv + install + generate + pytest"
 	@echo "make generate  derive (SymPy) -> C (CasADi) -> shared library, cached in generated/"
 	@echo "make bench     benchmark suite -> bench/results.json"
+	@echo "make ablation  scenario x controller table and tuning search -> results/ablation/"
+	@echo "make sweep     example Monte Carlo campaign on Dask -> results/sweep/"
 	@echo "make clean     remove the venv, generated/ build, results/"
 
 $(STAMP): pyproject.toml
@@ -40,6 +42,12 @@ test-fast: generate
 
 bench: generate
 	$(PY) bench/run.py
+
+ablation: generate
+	$(PY) bench/ablation.py --out-dir $(RESULTS)/ablation
+
+sweep: generate
+	$(VENV)/bin/capture-ctrl sweep --config configs/sweep.toml --out $(RESULTS)/sweep
 
 clean:
 	rm -rf $(VENV) $(RESULTS) generated/*.so generated/*.c generated/manifest.json generated/.build.lock

@@ -107,9 +107,15 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
         "",
         "Nothing was tuned to match: the conventions are those of docs/model.md. " + _momentum_check(main),
         "",
-        "## Figures",
-        "",
     ]
+    abl = results_dir / "ablation" / "ablation.md"
+    parts += ["## Scenarios and ablation", ""]
+    if abl.exists():
+        parts += ["Scenario x controller (`make ablation`):", "", abl.read_text(), ""]
+    parts += ["Findings per scenario, with the tuning search: docs/ablation.md. In short: the RFNN removes the "
+              "steady-state offsets that constant unmodelled disturbances leave in every other controller; mu "
+              "does the transient work; with inertia uncertainty alone the uncompensated law also succeeds, "
+              "with a fifth of the torque.", "", "## Figures", ""]
     if figs.is_dir():
         for p in sorted(figs.glob("*.png")) + sorted(figs.glob("*.gif")):
             parts += [f"### {p.stem.replace('_', ' ')}", "", f"![{p.stem}](figures/{p.name})", ""]

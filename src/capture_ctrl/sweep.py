@@ -237,6 +237,8 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
     (out / "sweep.json").write_text(json.dumps({"spec": dataclasses.asdict(spec), "total": total}, indent=1, default=str))
     if todo:
         ensure_built()  # build once here; workers on this machine load it, remote ones rebuild from the manifest
+        if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
+            logging.getLogger("distributed").setLevel(logging.WARNING)
         cluster = None
         if scheduler is None:
             cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
