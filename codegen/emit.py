@@ -14,11 +14,11 @@ import sympy as sp
 from . import composites as cx
 from .build import CodegenError
 from .derive import PARAM_NAMES, Primitives, derive
+from .layout import LAW_SETTINGS, N_DIST, N_LAW_SETTINGS
 
 N_P = len(PARAM_NAMES)
 N_STATE = 15  # x = [q (9); qf_dot (6)]
-#: Plant disturbance d = [base bias (F_x, F_y, T) (3); viscous (6); Coulomb (6); Coulomb speed (1)].
-N_DIST = 16
+
 NEWTON_ITERATIONS = 3  # right-arm projection onto the weld manifold, quadratic convergence
 
 
@@ -240,7 +240,41 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
         [("X", X), ("X_dot", X_dot), ("M_bar_X", M_bar_X), ("H_bar_X", H_bar_X),
          ("Omega", Omega), ("guards", guards)])  # fmt: skip
     add("guards", [("q", q), ("qfd", qfd), ("p", p)], [("guards", guards)])
+    add(*_control_law())
     return funcs
+
+
+def _control_law():
+    """Eq. 34, 38, 40's factor, 25 and 47 as one function of the sampled quantities.
+
+    ``tau_bar = M_hat (X_d_ddot + K_v e_dot + K_p e) + H_hat X_dot + W^T Phi + mu`` with
+    ``M_hat = scale M_X``, ``H_hat = scale H_X``, ``mu = use_mu M_hat mu_gain y``; then
+    ``tau_B = tau_bar_a``, ``[tau_L; tau_R] = E Omega^T (Omega E Omega^T)^-1 tau_bar_b``;
+    and ``g = M_hat^-T B^T P y``, the factor of the adaptive law. Matrices come in
+    column-major, gains in ``settings`` (:data:`LAW_SETTINGS`).
+    """
+    sym = ca.SX.sym
+    M_v, H_v, O_v = sym("M_X", 36), sym("H_X", 36), sym("Omega", 18)
+    X_dot, y, X_dd, w_phi, st = sym("X_dot", 6), sym("y", 12), sym("X_d_ddot", 6), sym("w_phi", 6), sym("settings", N_LAW_SETTINGS)
+
+    def part(name):
+        off, n = LAW_SETTINGS[name]
+        return st[off : off + n]
+
+    scale, use_mu = part("scale"), part("use_mu")
+    M_hat, H_hat = scale * ca.reshape(M_v, 6, 6), scale * ca.reshape(H_v, 6, 6)
+    Omega = ca.reshape(O_v, 3, 6)
+    e, e_dot = y[:6], y[6:]
+    v = X_dd + part("K_v") * e_dot + part("K_p") * e
+    u_model = M_hat @ v + H_hat @ X_dot
+    u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), 6, 12) @ y))
+    tau_bar = u_model + u_mu + w_phi
+    g = ca.solve(M_hat.T, ca.reshape(part("BtP"), 6, 12) @ y)
+    EOt = ca.diag(part("E")) @ Omega.T
+    tau = ca.vertcat(tau_bar[:3], EOt @ ca.solve(Omega @ EOt, tau_bar[3:]))
+    ins = [("M_X", M_v), ("H_X", H_v), ("Omega", O_v), ("X_dot", X_dot), ("y", y), ("X_d_ddot", X_dd),
+           ("w_phi", w_phi), ("settings", st)]  # fmt: skip
+    return "control_law", ins, [("tau", tau), ("u_model", u_model), ("u_mu", u_mu), ("g", g)]
 
 
 def spec_of(f: ca.Function, prefix: str = "") -> Spec:

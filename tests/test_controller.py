@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import capture_ctrl as cc
-from capture_ctrl.controller import Controller, distribute
+from capture_ctrl.controller import Controller, law_settings
 from capture_ctrl.hinf import design_hinf
 from capture_ctrl.rfnn import RFNN, DenseRFNN, bind_kernel, memberships
 from capture_ctrl.simulate import simulate
@@ -60,12 +60,20 @@ def _weld_qs(n=10, seed=0):
     return out
 
 
+def distribute(model, tau_bar, Omega, E):
+    """The generated control law with only W^T Phi = tau_bar (M_X = H_X = 0, no mu): eq. 25, 47."""
+    z = np.zeros(6)
+    settings = law_settings(z, z, 1.0, False, E)
+    return model.fn("control_law")(np.zeros(36), np.zeros(36), Omega.ravel(order="F"), z, np.zeros(12), z,
+                                   tau_bar, settings)[0]  # fmt: skip
+
+
 def test_distribution_realises_tau_bar_with_least_weighted_norm(model):
     rng = np.random.default_rng(3)
     for q in _weld_qs():
         tau_bar = rng.normal(scale=100, size=6)
         E = rng.uniform(0.2, 5.0, size=6)
-        tau = distribute(tau_bar, model.Omega(q), E)
+        tau = distribute(model, tau_bar, model.Omega(q), E)
         assert_close(model.U(q) @ tau, tau_bar, rtol=1e-9, atol=1e-9, what="U tau = tau_bar")
         # independent: minimise tau^T E^-1 tau s.t. Omega tau = b via the pseudo-inverse of Omega E^1/2
         Om = model.Omega(q)
@@ -140,10 +148,17 @@ def test_controller_sees_only_the_nominal_model(paper_config, model, capture_q):
     q, qfd = capture_q, np.array([0.01, -0.02, 0.03, 0.05, -0.04, 0.02])
     ctrl.step(2.0, q, qfd)
     X_dot = model.J_0(q) @ qfd
-    e = -X_dot * 0 + (model.X(capture_q) - model.X(q))
+    e = model.X(capture_q) - model.X(q)
     v = ctrl.K_v * (-X_dot) + ctrl.K_p * e
-    expected = 0.8 * model.M_bar_X(q) @ v + 0.8 * model.H_bar_X(q, qfd) @ X_dot
+    M_hat = 0.8 * model.M_bar_X(q)
+    expected = M_hat @ v + 0.8 * model.H_bar_X(q, qfd) @ X_dot
     assert_close(ctrl.terms.model, expected, rtol=1e-12, atol=1e-12, what="M_X_hat v + H_X_hat X_dot")
+    y = np.concatenate([e, -X_dot])
+    mu = M_hat @ np.diag(1 / ctrl.hinf.Gamma) @ ctrl.hinf.B.T @ ctrl.hinf.P @ y  # eq. 38
+    assert_close(ctrl.terms.mu, mu, rtol=1e-12, atol=1e-12, what="mu")
+    # the first adaptive step stores c = T / Lambda * M_hat^-T B^T P y (eq. 40)
+    c = ctrl.dt / ctrl.rfnn.gain * np.linalg.solve(M_hat.T, ctrl.hinf.B.T @ ctrl.hinf.P @ y)
+    assert_close(ctrl.rfnn._c[:, 0], c, rtol=1e-10, atol=1e-14, what="eq. 40 coefficient")
 
 
 @pytest.fixture(scope="module")

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from capture_ctrl_codegen.layout import LAW_SETTINGS, N_LAW_SETTINGS
+
 from .config import Config
 from .errors import SingularConfigurationError
 from .hinf import HinfDesign, design_hinf
@@ -29,19 +31,7 @@ from .model import Model
 from .rfnn import RFNN, bind_kernel
 from .trajectory import Reference
 
-__all__ = ["Controller", "ControlTerms", "distribute", "make_controller"]
-
-def distribute(tau_bar: np.ndarray, Omega: np.ndarray, E: np.ndarray) -> np.ndarray:
-    """Eq. 25 and 47: the nine actuator inputs from ``tau_bar`` (6,).
-
-    ``tau_B = tau_bar_a`` and ``[tau_L; tau_R] = E Omega^T (Omega E Omega^T)^-1 tau_bar_b``,
-    the solution of ``Omega [tau_L; tau_R] = tau_bar_b`` of least ``tau^T E^-1 tau``
-    (a larger ``E_ii`` puts more torque on joint i).
-    """
-    EOt = E[:, None] * Omega.T
-    arms = EOt @ np.linalg.solve(Omega @ EOt, tau_bar[3:])
-    return np.concatenate([tau_bar[:3], arms])
-
+__all__ = ["Controller", "ControlTerms", "law_settings", "make_controller"]
 
 @dataclass
 class ControlTerms:
@@ -105,6 +95,12 @@ class Controller:
         if c.name == "pd":
             self.pd_gain = c.model_scale * self.model.M_bar_X(q_capture)
         self.terms = ControlTerms()
+        self._law = self.model.fn("control_law")
+        self._settings = law_settings(
+            self.K_p, self.K_v, 1.0 if self.pd_gain is not None else self.scale, self.use_mu, self.E,
+            self._mu_gain if self.hinf else None, self._BtP if self.hinf else None,
+        )  # fmt: skip
+        self._zeros6, self._zeros36 = np.zeros(6), np.zeros(36)
 
     def step(self, t: float, q: np.ndarray, qfd: np.ndarray) -> np.ndarray:
         """Control input over the next sample period for the measured state."""
@@ -117,28 +113,33 @@ class Controller:
             X = X + self._rng.normal(0.0, self._noise[0])
             X_dot = X_dot + self._rng.normal(0.0, self._noise[1])
         X_d, X_d_dot, X_d_ddot = self.reference(t)
-        e = X_d - X
-        e_dot = X_d_dot - X_dot
-        y = np.concatenate([e, e_dot])
-        if self.pd_gain is not None:
-            tau_bar = self.pd_gain @ (self.K_p * e + self.K_v * e_dot)
-            self.terms.model = tau_bar
-            return distribute(tau_bar, Omega, self.E)
-        M_hat, H_hat = self.scale * M_X, self.scale * H_X
-        v = X_d_ddot + self.K_v * e_dot + self.K_p * e
-        tau_bar = M_hat @ v + H_hat @ X_dot
-        self.terms.model = tau_bar.copy()
-        if self.use_mu:
-            self.terms.mu = M_hat @ (self._mu_gain @ y)
-            tau_bar += self.terms.mu
+        y = np.concatenate([X_d - X, X_d_dot - X_dot])
+        w_phi, mu_ = self._zeros6, None
         if self.rfnn is not None:
             mu_ = self.rfnn.memberships(y)
-            self.terms.rfnn = self.rfnn.output(mu_).copy()
-            tau_bar += self.terms.rfnn
-            g = np.linalg.solve(M_hat.T, self._BtP @ y)  # (y^T P B M_hat^-1)^T
-            self.rfnn.update(mu_, g, self.dt, out=self.terms.rfnn)
+            w_phi = self.terms.rfnn = self.rfnn.output(mu_).copy()
+        if self.pd_gain is not None:  # constant gains: M_X := the frozen matrix, no H term
+            M_flat, H_flat, X_d_ddot = self.pd_gain.ravel(order="F"), self._zeros36, self._zeros6
+        else:
+            M_flat, H_flat = M_X.ravel(order="F"), H_X.ravel(order="F")
+        tau, u_model, u_mu, g = self._law.into(M_flat, H_flat, Omega.ravel(order="F"), X_dot, y, X_d_ddot, w_phi,
+                                               self._settings)  # fmt: skip
+        self.terms.model, self.terms.mu = u_model.copy(), u_mu.copy()
+        if mu_ is not None:
+            self.rfnn.update(mu_, g, self.dt, out=w_phi)
             self.terms.w_norm = self.rfnn.weight_norm()
-        return distribute(tau_bar, Omega, self.E)
+        return tau.copy()
+
+
+def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None) -> np.ndarray:
+    """The ``settings`` vector of the generated ``control_law`` (layout LAW_SETTINGS)."""
+    out = np.zeros(N_LAW_SETTINGS)
+    values = {"K_p": K_p, "K_v": K_v, "scale": [scale], "use_mu": [1.0 if use_mu else 0.0], "E": E,
+              "mu_gain": np.zeros((6, 12)) if mu_gain is None else mu_gain,
+              "BtP": np.zeros((6, 12)) if BtP is None else BtP}  # fmt: skip
+    for name, (off, n) in LAW_SETTINGS.items():
+        out[off : off + n] = np.ravel(values[name], order="F")
+    return out
 
 
 def check_condition(model: Model, t: float, q, qfd, max_condition: float) -> None:
