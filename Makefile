@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 RESULTS ?= results
 
-.PHONY: all demo test test-fast generate build bench ablation sweep clean help
+.PHONY: all demo test test-fast generate build bench ablation sweep lint clean help
 
 all: demo
 
@@ -48,6 +48,11 @@ ablation: generate
 
 sweep: generate
 	$(VENV)/bin/capture-ctrl sweep --config configs/sweep.toml --out $(RESULTS)/sweep
+
+lint: $(STAMP)
+	$(PY) -m pip install --quiet "ruff>=0.5"
+	$(VENV)/bin/ruff check src codegen tests bench
+	$(VENV)/bin/ruff format --check src codegen tests bench
 
 clean:
 	rm -rf $(VENV) $(RESULTS) generated/*.so generated/*.c generated/manifest.json generated/.build.lock

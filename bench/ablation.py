@@ -27,7 +27,11 @@ def run(job):
     from capture_ctrl.metrics import metrics
 
     scenario, controller, changes = job
-    cfg = cc.Config.preset("corrected").with_scenario(scenario).with_changes({"controller": {"name": controller, **changes}})
+    cfg = (
+        cc.Config.preset("corrected")
+        .with_scenario(scenario)
+        .with_changes({"controller": {"name": controller, **changes}})
+    )
     try:
         r = cc.simulate(cfg)
     except cc.SimulationError as exc:
@@ -77,7 +81,16 @@ def main() -> int:
     base = [r for r in rows if r["controller"] == "rfnn-hinf"]
     for r in base:
         r["Lambda"], r["widths"] = "1e-05", "[0.5, 0.5, 0.5]"
-    tcols = ["scenario", "Lambda", "widths", "rms_total", "settling_time_s", "final_max", "peak_tau_max", "rfnn_over_model"]
+    tcols = [
+        "scenario",
+        "Lambda",
+        "widths",
+        "rms_total",
+        "settling_time_s",
+        "final_max",
+        "peak_tau_max",
+        "rfnn_over_model",
+    ]
     (args.out_dir / "tuning.md").write_text(table(sorted(base + tuned, key=lambda r: r["scenario"]), tcols) + "\n")
     print(table(rows, COLS))
     print()

@@ -129,11 +129,12 @@ def bench_scenario(cfg_name: str, rfnn_steps: int) -> dict:
     rng = np.random.default_rng(0)
     mus = [dense.memberships(rng.normal(scale=0.1, size=12)) for _ in range(6)]
 
-    def dense_step(i=[0]):
-        mu = mus[i[0] % len(mus)]
+    calls = iter(range(1 << 30))
+
+    def dense_step():
+        mu = mus[next(calls) % len(mus)]
         dense.output(mu)
         dense.update(mu, np.ones(6), 1e-3)
-        i[0] += 1
 
     t_dense = per_call(dense_step, min_time=1.0, min_calls=5)
     fast = RFNN(*args, kernel=bind_kernel(model.library), capacity=rfnn_steps + 8)
@@ -186,7 +187,7 @@ def bench_scaling(model, quick: bool) -> dict:
             row["dense_over_dual"] = row["dense_step_s"] / t_dual
         rows.append(row)
     durations = []
-    for t_end in ((5.0, 10.0) if quick else (5.0, 10.0, 20.0, 40.0)):
+    for t_end in (5.0, 10.0) if quick else (5.0, 10.0, 20.0, 40.0):
         c = cc.Config.preset("corrected").with_changes({"simulation": {"t_end": t_end}})
         t0 = time.perf_counter()
         cc.simulate(c, model)
@@ -258,14 +259,24 @@ def main() -> int:
         f"| code generation, cold / warm | {fmt_t(cg['cold_s'])} | warm {fmt_t(cg['warm_s'])} | {cg['cold_over_warm']:.0f}x | <= 60 s / <= 1 s |",
     ]
     for row in res["scaling"]["rules"]:
-        dense = f"dense {fmt_t(row['dense_step_s'])}" if "dense_step_s" in row else "dense: 25 MB per step, see scenario row"
+        dense = (
+            f"dense {fmt_t(row['dense_step_s'])}"
+            if "dense_step_s" in row
+            else "dense: 25 MB per step, see scenario row"
+        )
         ratio = f"{row['dense_over_dual']:.0f}x" if "dense_over_dual" in row else ""
-        lines.append(f"| RFNN 3^{row['inputs']} = {row['rules']} rules, W^T Phi at 9000 stored steps | {fmt_t(row['dual_output_s_at_9000_terms'])} | {dense} | {ratio} | |")
+        lines.append(
+            f"| RFNN 3^{row['inputs']} = {row['rules']} rules, W^T Phi at 9000 stored steps | {fmt_t(row['dual_output_s_at_9000_terms'])} | {dense} | {ratio} | |"
+        )
     for row in res["scaling"]["duration"]:
-        lines.append(f"| rfnn-hinf scenario, t_end = {row['t_end_s']:g} s | {fmt_t(row['wall_s'])} | t_end = {res['scaling']['duration'][0]['t_end_s']:g} s | {row['over_shortest']:.2f}x | |")
+        lines.append(
+            f"| rfnn-hinf scenario, t_end = {row['t_end_s']:g} s | {fmt_t(row['wall_s'])} | t_end = {res['scaling']['duration'][0]['t_end_s']:g} s | {row['over_shortest']:.2f}x | |"
+        )
     sw = res["sweep"]
-    lines.append(f"| Dask sweep, rfnn-hinf 8 s runs, 2 workers | {sw['workers_2']['runs_per_min']:.1f} runs/min | "
-                 f"1 worker {sw['workers_1']['runs_per_min']:.1f} runs/min | {sw['speedup_2_over_1']:.2f}x | |")
+    lines.append(
+        f"| Dask sweep, rfnn-hinf 8 s runs, 2 workers | {sw['workers_2']['runs_per_min']:.1f} runs/min | "
+        f"1 worker {sw['workers_1']['runs_per_min']:.1f} runs/min | {sw['speedup_2_over_1']:.2f}x | |"
+    )
     table = "\n".join(lines)
     print(table)
     (args.out.parent / "results.md").write_text(table + "\n")

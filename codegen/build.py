@@ -100,9 +100,7 @@ class BuildKey:
 
     @property
     def digest(self) -> str:
-        blob = json.dumps(
-            {"sources": self.sources, "settings": self.settings, "tools": self.tools}, sort_keys=True
-        )
+        blob = json.dumps({"sources": self.sources, "settings": self.settings, "tools": self.tools}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -174,7 +172,8 @@ def _compile(cc: str, units: list[pathlib.Path], kernels: list[pathlib.Path], ou
                 raise CodegenError(f"C compiler failed ({' '.join(args[:3])} ...):\n{r.stderr.strip()}")
 
         with ThreadPoolExecutor(max_workers=N_UNITS) as pool:
-            jobs = [pool.submit(run, [cc, *(KERNEL_CFLAGS if src in kernels else CFLAGS), "-c", str(src), "-o", str(obj)])
+            flags = {src: KERNEL_CFLAGS if src in kernels else CFLAGS for src in units + kernels}
+            jobs = [pool.submit(run, [cc, *flags[src], "-c", str(src), "-o", str(obj)])
                     for src, obj in zip(units + kernels, objs)]  # fmt: skip
             for j in jobs:
                 j.result()
@@ -284,7 +283,9 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m capture_ctrl_codegen", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=pathlib.Path, default=None, help="build directory (default: %(default)s -> generated/)")
+    ap.add_argument(
+        "--out", type=pathlib.Path, default=None, help="build directory (default: %(default)s -> generated/)"
+    )
     ap.add_argument("--force", action="store_true", help="rebuild even if the cached build is valid")
     args = ap.parse_args(argv)
     t = time.perf_counter()

@@ -10,8 +10,9 @@ is bound inside it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 Prim = Callable[..., Any]
 

@@ -131,9 +131,7 @@ def derive() -> Primitives:
     H = sp.zeros(9, 9)
     for k in range(9):
         for j in range(9):
-            H[k, j] = sum(
-                (dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qd[i] / 2 for i in range(9)
-            )
+            H[k, j] = sum((dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qd[i] / 2 for i in range(9))
     H = H.applyfunc(sp.expand)
 
     # End-effector Jacobian J of s_b = [x, y, angle] of b_L and b_R (eq. 2).

@@ -255,7 +255,13 @@ def _control_law():
     """
     sym = ca.SX.sym
     M_v, H_v, O_v = sym("M_X", 36), sym("H_X", 36), sym("Omega", 18)
-    X_dot, y, X_dd, w_phi, st = sym("X_dot", 6), sym("y", 12), sym("X_d_ddot", 6), sym("w_phi", 6), sym("settings", N_LAW_SETTINGS)
+    X_dot, y, X_dd, w_phi, st = (
+        sym("X_dot", 6),
+        sym("y", 12),
+        sym("X_d_ddot", 6),
+        sym("w_phi", 6),
+        sym("settings", N_LAW_SETTINGS),
+    )
 
     def part(name):
         off, n = LAW_SETTINGS[name]

@@ -15,7 +15,7 @@ from . import composites as cx
 from .derive import PARAM_NAMES, derive
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _lambdified(name: str):
     prims = derive()
     args = [*prims.q, *prims.qd, *prims.ql, *prims.p]

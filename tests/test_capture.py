@@ -6,15 +6,14 @@ import math
 
 import numpy as np
 import pytest
+import reference as ref
+from conftest import assert_close
 
 import capture_ctrl as cc
 from capture_ctrl.capture import capture_pose
 from capture_ctrl.impact import capture_impact
 from capture_ctrl.results import SimResult
 from capture_ctrl.simulate import simulate
-
-from conftest import assert_close
-import reference as ref
 
 
 def test_capture_pose_closes_both_welds_and_matches_model_md(paper_config, model, capture_q):

@@ -84,7 +84,9 @@ def test_stopped_run_saves_the_partial_result(tmp_path, capsys):
     assert run(capsys, "config", "init", str(cfg))[0] == 0
     cfg.write_text(cfg.read_text().replace("max_rate = 100.0", "max_rate = 0.2"))
     out = tmp_path / "run.npz"
-    code, _, err = run(capsys, "simulate", "--config", str(cfg), "--no-control", "--t-end", "2", "--out", str(out), "-q")
+    code, _, err = run(
+        capsys, "simulate", "--config", str(cfg), "--no-control", "--t-end", "2", "--out", str(out), "-q"
+    )
     assert code == 1 and "run stopped" in err and "exceeds simulation.max_rate" in err and err.count("\n") == 1
     with np.load(out, allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))

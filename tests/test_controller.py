@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference as ref
+from conftest import assert_close, random_qf_near_capture
 
 import capture_ctrl as cc
 from capture_ctrl.controller import Controller, law_settings
@@ -11,9 +13,6 @@ from capture_ctrl.hinf import design_hinf
 from capture_ctrl.rfnn import RFNN, DenseRFNN, bind_kernel, memberships
 from capture_ctrl.simulate import simulate
 from capture_ctrl.trajectory import Reference
-
-from conftest import assert_close, random_qf_near_capture
-import reference as ref
 
 
 def test_printed_hinf_values_have_no_riccati_solution():

@@ -22,7 +22,9 @@ bad_values = st.one_of(
     st.booleans(),
     st.lists(st.floats(-5, 5), max_size=13),
 )
-mutation = st.tuples(st.sampled_from(["drop", "set", "add"]), st.sampled_from(KEYS), bad_values, st.text(min_size=1, max_size=6))
+mutation = st.tuples(
+    st.sampled_from(["drop", "set", "add"]), st.sampled_from(KEYS), bad_values, st.text(min_size=1, max_size=6)
+)
 
 
 def _apply(mutations):

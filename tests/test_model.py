@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference as ref
 import sympy as sp
+from conftest import assert_close, random_params, random_q, random_qf_near_capture
 
 import capture_ctrl as cc
 from capture_ctrl_codegen.derive import PARAM_NAMES, derive
 from capture_ctrl_codegen.lambdified import LambdifiedModel
-
-from conftest import assert_close, random_params, random_q, random_qf_near_capture
-import reference as ref
 
 N_STATES = 20
 PRIMITIVES = ["M", "J", "J_l", "J_lL", "J_L", "G_L", "G_R", "q_l", "X", "J_0", "points"]

@@ -58,7 +58,7 @@ def test_missing_and_unknown_keys(tmp_path):
     path = tmp_path / "c.toml"
     Config().to_toml(path)
     text = path.read_text()
-    (tmp_path / "missing.toml").write_text("\n".join(l for l in text.splitlines() if not l.startswith("m_l ")))
+    (tmp_path / "missing.toml").write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("m_l ")))
     with pytest.raises(cc.ConfigError, match=r"missing key load.m_l"):
         Config.from_toml(tmp_path / "missing.toml")
     with pytest.raises(cc.ConfigError, match=r"missing key load.m_l"):

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import assert_close
 
 import capture_ctrl as cc
 from capture_ctrl.config import SCENARIOS, load_config
 from capture_ctrl.simulate import prepare
 from capture_ctrl.trajectory import Reference
-
-from conftest import assert_close
 
 
 def test_every_scenario_is_a_named_config():
@@ -82,7 +81,9 @@ def test_tracking_reference_derivatives_match_finite_differences():
 
 
 def test_tracking_run_follows_the_moving_reference(model):
-    c = load_config("tracking").with_changes({"controller": {"name": "computed-torque-exact"}, "simulation": {"t_end": 14.0}})
+    c = load_config("tracking").with_changes(
+        {"controller": {"name": "computed-torque-exact"}, "simulation": {"t_end": 14.0}}
+    )
     r = cc.simulate(c, model)
     assert np.abs(r.X_d[-1] - r.X_d[0] - np.array([0, 0, 0, 0.2, -0.2, 0.15])).max() < 1e-12
     assert np.abs(r.X_d[-1] - r.X[-1]).max() < 1e-3

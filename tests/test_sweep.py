@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 
 import pytest
 
@@ -46,7 +45,8 @@ def test_sweep_on_local_cluster_records_failures_and_resumes(sweep_file, tmp_pat
     spec = load_sweep(sweep_file)
     first = run_sweep(spec, out, n_workers=2)
     assert first["total"] == 6 and first["computed"] == 6
-    rows = list(csv.DictReader(open(out / "table.csv")))
+    with open(out / "table.csv") as f:
+        rows = list(csv.DictReader(f))
     assert len(rows) == 6
     unreachable = [r for r in rows if r["in:capture.y_l"] == "9.0"]
     assert unreachable and all(r["status"] == "error" and "UnreachablePoseError" in r["error"] for r in unreachable)
@@ -67,12 +67,16 @@ def test_sweep_on_local_cluster_records_failures_and_resumes(sweep_file, tmp_pat
 @pytest.mark.parametrize(
     "text,match",
     [
-        ('[sweep]\nruns = 0\n', "sweep.runs must be an integer >= 1"),
-        ('[sweep]\nruns = 2\n[distributions]\n"load.mass" = {dist = "uniform", low = 1, high = 2}\n',
-         "unknown parameter 'load.mass'"),
+        ("[sweep]\nruns = 0\n", "sweep.runs must be an integer >= 1"),
+        (
+            '[sweep]\nruns = 2\n[distributions]\n"load.mass" = {dist = "uniform", low = 1, high = 2}\n',
+            "unknown parameter 'load.mass'",
+        ),
         ('[sweep]\nruns = 2\n[distributions]\n"load.m_l" = {dist = "uniform", low = 1}\n', "is missing high"),
-        ('[sweep]\nruns = 2\n[distributions]\n"load.m_l" = {dist = "uniform", low = -2, high = -1}\n',
-         "sample 0 of the sweep is not a valid configuration: load.m_l must be > 0"),
+        (
+            '[sweep]\nruns = 2\n[distributions]\n"load.m_l" = {dist = "uniform", low = -2, high = -1}\n',
+            "sample 0 of the sweep is not a valid configuration: load.m_l must be > 0",
+        ),
     ],
 )
 def test_bad_sweep_files(tmp_path, text, match):

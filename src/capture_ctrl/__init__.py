@@ -8,7 +8,7 @@ Implements Cheng & Chen, IEEE/CAA JAS 7(5) 2020, with the conventions of docs/mo
 """
 
 from ._version import __version__
-from .config import Config, PRESETS, load_config
+from .config import PRESETS, Config, load_config
 from .errors import (
     CaptureCtrlError,
     CodegenError,

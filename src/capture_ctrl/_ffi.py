@@ -65,7 +65,9 @@ class CompiledFunction:
         for x, name, shape in zip(inputs, self.in_names, self.in_shapes):
             a = np.asarray(x, dtype=float)
             if a.size != int(np.prod(shape)):
-                raise ValueError(f"{self.name}: input {name} must have {int(np.prod(shape))} entries, got shape {a.shape}")
+                raise ValueError(
+                    f"{self.name}: input {name} must have {int(np.prod(shape))} entries, got shape {a.shape}"
+                )
         out = [o.copy() for o in self.into(*[np.ravel(x) for x in inputs])]
         return out[0] if len(out) == 1 else tuple(out)
 

@@ -163,8 +163,10 @@ def cmd_sweep(args) -> int:
     counts = run_sweep(spec, out, scheduler=args.scheduler, n_workers=args.workers, progress=_progress(args))
     figs = plot_sweep(out)
     if not args.quiet:
-        print(f"{counts['computed']} computed, {counts['reused']} reused from {out / 'runs'}, "
-              f"{counts['complete']}/{counts['total']} complete; wrote {counts['table']} and {', '.join(map(str, figs))}")
+        print(
+            f"{counts['computed']} computed, {counts['reused']} reused from {out / 'runs'}, "
+            f"{counts['complete']}/{counts['total']} complete; wrote {counts['table']} and {', '.join(map(str, figs))}"
+        )
     return 0
 
 

@@ -21,9 +21,10 @@ import math
 import os
 import tempfile
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -72,7 +73,9 @@ def _validate(obj, table: str) -> None:
         elif kind.startswith("choice:"):
             choices = kind.split(":", 1)[1].split(",")
             if v not in choices:
-                raise ConfigError(f"{label}{f.name} must be one of {', '.join(choices)}, got {v!r}{suggest(str(v), choices)}")
+                raise ConfigError(
+                    f"{label}{f.name} must be one of {', '.join(choices)}, got {v!r}{suggest(str(v), choices)}"
+                )
         object.__setattr__(obj, f.name, v)
 
 
@@ -198,7 +201,8 @@ class ScenarioSettings:
     coulomb_speed: float = _f(0.01, "rad/s", "positive", "Coulomb smoothing: F_c tanh(w / coulomb_speed)",
                               "not in the paper: disturbed scenario")  # fmt: skip
     reference: str = _f("regulation", "-", "choice", "regulation to the capture pose, or a quintic move",
-                        "section IV (regulation); tracking scenario", kind="choice:" + ",".join(REFERENCES))  # fmt: skip
+                        "section IV (regulation); tracking scenario",
+                        kind="choice:" + ",".join(REFERENCES))  # fmt: skip
     move: tuple = _f([0.0] * 6, "m, m, rad, m, m, rad", "finite", "quintic move of X_d from the capture pose",
                      "not in the paper: tracking scenario")  # fmt: skip
     move_start: float = _f(2.0, "s", "nonnegative", "start of the quintic move", "not in the paper: tracking")
@@ -302,7 +306,7 @@ class Config:
     name: str = "custom"
 
     @classmethod
-    def from_mapping(cls, data: Mapping, where: str = "config", name: str = "custom") -> "Config":
+    def from_mapping(cls, data: Mapping, where: str = "config", name: str = "custom") -> Config:
         required = schema()
         _check_keys(data, where, required)
         params = params_from_mapping(data, where)
@@ -316,18 +320,18 @@ class Config:
         return cls(params=params, name=name, **parts)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "Config":
+    def from_toml(cls, path: str | Path) -> Config:
         return cls.from_mapping(read_toml(path), str(path), name=Path(path).stem)
 
     @classmethod
-    def preset(cls, name: str) -> "Config":
+    def preset(cls, name: str) -> Config:
         """A named configuration of :data:`PRESETS`."""
         if name not in PRESETS:
             raise ConfigError(f"unknown preset {name!r}, known: {', '.join(PRESETS)}{suggest(name, PRESETS)}")
         base = cls(name=name)
         return base.with_changes(PRESETS[name]["changes"], name=name)
 
-    def with_scenario(self, spec: str) -> "Config":
+    def with_scenario(self, spec: str) -> Config:
         """This config with the scenarios of ``spec`` applied ("a+b": both, in order)."""
         out = self
         for name in spec.split("+"):
@@ -344,7 +348,7 @@ class Config:
             return self.params
         return self.params.replace(**{k: getattr(self.params, k) * v for k, v in f.items()})
 
-    def with_changes(self, changes: Mapping[str, Mapping[str, Any]], name: str | None = None) -> "Config":
+    def with_changes(self, changes: Mapping[str, Mapping[str, Any]], name: str | None = None) -> Config:
         """A copy with ``{table: {key: value}}`` changed (validated)."""
         known = schema()
         out = self
@@ -440,7 +444,8 @@ def load_config(spec: str | Path | None) -> Config:
     if all(part in SCENARIOS for part in str(spec).split("+")):
         return Config.preset(DEFAULT_PRESET).with_scenario(str(spec))
     raise ConfigError(
-        f"--config {spec!r} is neither a TOML file, a preset ({', '.join(PRESETS)}) nor a scenario ({', '.join(SCENARIOS)})"
+        f"--config {spec!r} is neither a TOML file, a preset ({', '.join(PRESETS)}) "
+        f"nor a scenario ({', '.join(SCENARIOS)})"
     )
 
 

@@ -33,6 +33,7 @@ from .trajectory import Reference
 
 __all__ = ["Controller", "ControlTerms", "law_settings", "make_controller"]
 
+
 @dataclass
 class ControlTerms:
     """The terms of eq. 34 at the last sample, for diagnostics."""

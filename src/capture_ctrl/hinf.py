@@ -14,9 +14,9 @@ __all__ = ["HinfDesign", "design_hinf", "error_dynamics"]
 
 def error_dynamics(K_p, K_v) -> tuple[np.ndarray, np.ndarray]:
     """A (12, 12) and B (12, 6) of eq. 37 for diagonal gains K_p, K_v (6 entries each)."""
-    Z, I = np.zeros((6, 6)), np.eye(6)
-    A = np.block([[Z, I], [-np.diag(K_p), -np.diag(K_v)]])
-    B = np.vstack([Z, I])
+    Z, eye = np.zeros((6, 6)), np.eye(6)
+    A = np.block([[Z, eye], [-np.diag(K_p), -np.diag(K_v)]])
+    B = np.vstack([Z, eye])
     return A, B
 
 

@@ -52,7 +52,7 @@ class Model:
         """Build hash of the library (derivation source, settings, tool versions)."""
         return self.library.hash
 
-    def with_params(self, params: Params) -> "Model":
+    def with_params(self, params: Params) -> Model:
         """The same compiled library at other physical parameters."""
         return Model(self.library, params)
 

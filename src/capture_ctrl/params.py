@@ -41,16 +41,32 @@ def _fields() -> tuple[ParamField, ...]:
         out.append(ParamField(f"l{i}", "robot", "m", "positive", f"length of link {i}", "section IV"))
     out += [
         ParamField("d0", "robot", "m", "positive", "distance from the base centre O0 to each shoulder", "section IV"),
-        ParamField("psi1", "robot", "rad", "finite", "angle from the base x-axis to O0O1 (left shoulder)", "section IV"),
-        ParamField("psi2", "robot", "rad", "finite", "angle from the base x-axis to O0O4 (right shoulder)", "section IV"),
+        ParamField(
+            "psi1", "robot", "rad", "finite", "angle from the base x-axis to O0O1 (left shoulder)", "section IV"
+        ),
+        ParamField(
+            "psi2", "robot", "rad", "finite", "angle from the base x-axis to O0O4 (right shoulder)", "section IV"
+        ),
         ParamField("m_l", "load", "kg", "positive", "load (target) mass", "section IV"),
         ParamField("I_l", "load", "kg m^2", "positive", "load central inertia", "section IV"),
         ParamField("d_L", "load", "m", "nonnegative", "load centre to the left touch point, along -x_l", "section IV"),
         ParamField("d_R", "load", "m", "nonnegative", "load centre to the right touch point, along +x_l", "section IV"),
-        ParamField("alpha_L", "capture", "rad", "finite", "weld angle phi3 - th_l of the left hand",
-                   "model.md (hands along the load's x-axis)"),  # fmt: skip
-        ParamField("alpha_R", "capture", "rad", "finite", "weld angle phi6 - th_l of the right hand",
-                   "model.md (hands along the load's x-axis)"),  # fmt: skip
+        ParamField(
+            "alpha_L",
+            "capture",
+            "rad",
+            "finite",
+            "weld angle phi3 - th_l of the left hand",
+            "model.md (hands along the load's x-axis)",
+        ),  # fmt: skip
+        ParamField(
+            "alpha_R",
+            "capture",
+            "rad",
+            "finite",
+            "weld angle phi6 - th_l of the right hand",
+            "model.md (hands along the load's x-axis)",
+        ),  # fmt: skip
     ]
     return tuple(out)
 
@@ -125,7 +141,7 @@ class Params:
             raise ConfigError(f"load.d_L + load.d_R must be > 0 [m] (distinct touch points), got {self.d_L + self.d_R}")
 
     @classmethod
-    def paper(cls) -> "Params":
+    def paper(cls) -> Params:
         """The values of the paper's section IV and the grip of model.md."""
         return cls(
             m0=200.0, I0=50.0,
@@ -137,7 +153,7 @@ class Params:
             alpha_L=0.0, alpha_R=math.pi,
         )  # fmt: skip
 
-    def replace(self, **changes: float) -> "Params":
+    def replace(self, **changes: float) -> Params:
         """A copy with some fields changed (validated; unknown names rejected)."""
         for k in changes:
             if k not in _BY_NAME:
@@ -154,7 +170,7 @@ class Params:
         return np.array([getattr(self, n) for n in names], dtype=float)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "Params":
+    def from_toml(cls, path: str | Path) -> Params:
         """Read the physical parameters from a configuration TOML file.
 
         Uses the ``[robot]`` and ``[load]`` tables and ``alpha_L``, ``alpha_R`` of

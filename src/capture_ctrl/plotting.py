@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .results import SimResult, TAU_LABELS  # noqa: E402
+from .results import TAU_LABELS, SimResult  # noqa: E402
 
 __all__ = ["plot_all"]
 
@@ -183,7 +183,9 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -
 
     runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}
     if not runs:
-        raise ConfigError(f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first")
+        raise ConfigError(
+            f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first"
+        )
     order = ["rfnn-hinf", "no-compensation", "pd", "computed-torque-exact", "mu-only", "rfnn-only", "none"]
     runs = {k: runs[k] for k in sorted(runs, key=lambda k: order.index(k) if k in order else 99)}
     out = out_dir or results_dir / "figures"

@@ -59,7 +59,9 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
 
     runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}
     if not runs:
-        raise ConfigError(f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first")
+        raise ConfigError(
+            f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first"
+        )
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
     cfg = main.meta["config"]
     figs = results_dir / "figures"
@@ -78,7 +80,8 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
         f"({cfg['capture']['x_l']}, {cfg['capture']['y_l']}, {cfg['capture']['th_l']}) [m, m, rad]; "
         f"pre-impact load rates ({cfg['capture']['x_l_dot']}, {cfg['capture']['y_l_dot']}, "
         f"{cfg['capture']['th_l_dot']}) [m/s, m/s, rad/s], robot at rest.",
-        f"- Plastic impact (eq. 15): kinetic energy {imp['invariants_pre'][0]:.4g} J -> {imp['invariants_post'][0]:.4g} J "
+        f"- Plastic impact (eq. 15): kinetic energy {imp['invariants_pre'][0]:.4g} J -> "
+        f"{imp['invariants_post'][0]:.4g} J "
         f"(loss {imp['energy_loss_J']:.4g} J, {100 * imp['energy_loss_fraction']:.1f} %); momenta unchanged.",
         f"- Free motion 0-{cfg['controller']['t_on']} s, then control at {cfg['controller']['rate']:g} Hz "
         f"(sample and hold) to t = {cfg['simulation']['t_end']} s; X_d = the capture pose.",
@@ -112,10 +115,15 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     parts += ["## Scenarios and ablation", ""]
     if abl.exists():
         parts += ["Scenario x controller (`make ablation`):", "", abl.read_text(), ""]
-    parts += ["Findings per scenario, with the tuning search: docs/ablation.md. In short: the RFNN removes the "
-              "steady-state offsets that constant unmodelled disturbances leave in every other controller; mu "
-              "does the transient work; with inertia uncertainty alone the uncompensated law also succeeds, "
-              "with a fifth of the torque.", "", "## Figures", ""]
+    parts += [
+        "Findings per scenario, with the tuning search: docs/ablation.md. In short: the RFNN removes the "
+        "steady-state offsets that constant unmodelled disturbances leave in every other controller; mu "
+        "does the transient work; with inertia uncertainty alone the uncompensated law also succeeds, "
+        "with a fifth of the torque.",
+        "",
+        "## Figures",
+        "",
+    ]
     if figs.is_dir():
         for p in sorted(figs.glob("*.png")) + sorted(figs.glob("*.gif")):
             parts += [f"### {p.stem.replace('_', ' ')}", "", f"![{p.stem}](figures/{p.name})", ""]

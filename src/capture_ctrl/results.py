@@ -46,7 +46,8 @@ class SimResult:
     t : (N,) [s]; q, qd : (N, 9); X, X_dot : (N, 6) eq. 28 (angles in rad); X_d : (N, 6);
     tau : (N, 9) input held from each sample on; closure : (N,) weld residual norm;
     invariants : (N, 4) ``[T, P_x, P_y, L_z]``; u_model, u_rfnn, u_mu : (N, 6) the
-    terms of eq. 34; w_norm : (N,) Frobenius norm of the RFNN weights; meta : dict (parameters, settings, version, library hash, status).
+    terms of eq. 34; w_norm : (N,) Frobenius norm of the RFNN weights;
+    meta : dict (parameters, settings, version, library hash, status).
     """
 
     t: np.ndarray
@@ -101,7 +102,7 @@ class SimResult:
             np.savetxt(f, np.hstack(cols), delimiter=",", header=",".join(names), comments="", fmt="%.17g")
 
     @classmethod
-    def load(cls, path: str | Path) -> "SimResult":
+    def load(cls, path: str | Path) -> SimResult:
         """Read a file written by :meth:`save` (no pickle)."""
         path = Path(path)
         if path.suffix == ".csv":

@@ -132,7 +132,11 @@ class RFNN(_Base):
         live = slice(self._start, self._len)
         if self._start >= cap // 2:  # compact: drop the pruned prefix
             n = self.n_terms
-            self._mu[:, :n], self._c[:, :n], self._log_born[:n] = self._mu[:, live], self._c[:, live], self._log_born[live]
+            self._mu[:, :n], self._c[:, :n], self._log_born[:n] = (
+                self._mu[:, live],
+                self._c[:, live],
+                self._log_born[live],
+            )
             self._start, self._len = 0, n
         else:  # grow
             self._mu = np.hstack([self._mu, np.zeros_like(self._mu)])

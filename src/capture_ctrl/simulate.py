@@ -21,11 +21,10 @@ from .controller import Controller, check_condition, make_controller
 from .errors import ConfigError, DivergenceError, SimulationError
 from .impact import ImpactResult, capture_impact
 from .model import Model, load_model
-from .trajectory import Reference
 from .results import SimResult
+from .trajectory import Reference
 
 __all__ = ["Scenario", "prepare", "simulate"]
-
 
 
 def _divisor(big: float, small: float, what: str) -> int:
@@ -94,11 +93,14 @@ class _Recorder:
 def _check_state(t: float, x: np.ndarray, sim) -> None:
     if not np.all(np.isfinite(x)):
         i = int(np.flatnonzero(~np.isfinite(x))[0])
-        raise DivergenceError(f"t = {t:.4f} s: the state is not finite ({'q' if i < 9 else 'qf_dot'}[{i % 9}] = {x[i]})")
+        raise DivergenceError(
+            f"t = {t:.4f} s: the state is not finite ({'q' if i < 9 else 'qf_dot'}[{i % 9}] = {x[i]})"
+        )
     pos = np.abs(x[:2]).max()
     if pos > sim.max_position:
         raise DivergenceError(
-            f"t = {t:.4f} s: base position |x0|, |y0| = {pos:.4g} m exceeds simulation.max_position = {sim.max_position:g} m"
+            f"t = {t:.4f} s: base position |x0|, |y0| = {pos:.4g} m exceeds "
+            f"simulation.max_position = {sim.max_position:g} m"
         )
     rate = np.abs(x[9:]).max()
     if rate > sim.max_rate:
@@ -210,7 +212,10 @@ def _meta(sc: Scenario, status: str, message: str, wall: float) -> dict:
         "wall_time_s": wall,
     }
     if ctrl is not None and ctrl.hinf is not None:
-        meta["hinf"] = {"riccati_residual": ctrl.hinf.residual, "P_eig_min": float(np.linalg.eigvalsh(ctrl.hinf.P).min())}
+        meta["hinf"] = {
+            "riccati_residual": ctrl.hinf.residual,
+            "P_eig_min": float(np.linalg.eigvalsh(ctrl.hinf.P).min()),
+        }
     if ctrl is not None and ctrl.rfnn is not None:
         meta["rfnn"] = {"terms": ctrl.rfnn.n_terms, "rules": ctrl.rfnn.n_rules}
     return meta

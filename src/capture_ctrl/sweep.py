@@ -103,7 +103,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise ConfigError(f"{where}: sweep.seed must be an integer >= 0, got {seed!r}")
     ctrls = sw.get("controllers", ["rfnn-hinf"])
     if not isinstance(ctrls, list) or not ctrls or any(c not in CONTROLLERS for c in ctrls):
-        raise ConfigError(f"{where}: sweep.controllers must be a non-empty list of {', '.join(CONTROLLERS)}, got {ctrls!r}")
+        raise ConfigError(
+            f"{where}: sweep.controllers must be a non-empty list of {', '.join(CONTROLLERS)}, got {ctrls!r}"
+        )
     t_end = sw.get("t_end")
     if t_end is not None and (isinstance(t_end, bool) or not isinstance(t_end, (int, float)) or not t_end > 0):
         raise ConfigError(f"{where}: sweep.t_end must be > 0 [s], got {t_end!r}")
@@ -234,7 +236,9 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
                 todo.append((rid, i, c, inputs, cfg.with_changes({"controller": {"name": c}})))
     total = len(samples) * len(spec.controllers)
     done_before = total - len(todo)
-    (out / "sweep.json").write_text(json.dumps({"spec": dataclasses.asdict(spec), "total": total}, indent=1, default=str))
+    (out / "sweep.json").write_text(
+        json.dumps({"spec": dataclasses.asdict(spec), "total": total}, indent=1, default=str)
+    )
     if todo:
         ensure_built()  # build once here; workers on this machine load it, remote ones rebuild from the manifest
         if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
@@ -274,6 +278,14 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
     return {"total": total, "computed": len(todo), "reused": done_before, "complete": ok, "table": str(table)}
 
 
+_OUTPUTS = ("x0", "y0", "th0", "x_l", "y_l", "th_l")
+
+
+def _final_error(row: dict) -> float:
+    """Largest final error of a run row (NaN when it has no metrics)."""
+    return max(row.get(f"final_{n}", float("nan")) for n in _OUTPUTS)
+
+
 def plot_sweep(out: Path) -> list[Path]:
     """Summary figures of a sweep: success rate, distributions, worst cases."""
     import matplotlib
@@ -301,7 +313,11 @@ def plot_sweep(out: Path) -> list[Path]:
             for r in rows:
                 if r["controller"] != c or r.get("status") != "complete":
                     continue
-                v = max(r[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l")) if key == "final_err" else r[key]
+                v = (
+                    max(r[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l"))
+                    if key == "final_err"
+                    else r[key]
+                )
                 if np.isfinite(v):
                     vals.append(v)
             if vals:
@@ -320,11 +336,11 @@ def plot_sweep(out: Path) -> list[Path]:
         written.append(p)
     plt.close(fig)
     worst = sorted((r for r in rows if r.get("status") == "complete"),
-                   key=lambda r: -max(r[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l")))[:10]  # fmt: skip
+                   key=lambda r: -_final_error(r))[:10]  # fmt: skip
     failed = [r for r in rows if r.get("status") != "complete"]
     lines = ["| run | controller | status | largest final error | settling [s] | note |", "|---|---|---|---|---|---|"]
     for r in failed + worst:
-        fe = max((r.get(f"final_{n}", float("nan")) for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l")))
+        fe = max(r.get(f"final_{n}", float("nan")) for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l"))
         lines.append(f"| {r['run']} | {r['controller']} | {r.get('status')} | {fe:.3g} | "
                      f"{r.get('settling_time_s', float('nan')):.3g} | {r.get('error', '')[:120]} |")  # fmt: skip
     p = out / "worst.md"
