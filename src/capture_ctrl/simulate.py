@@ -158,10 +158,10 @@ def simulate(
             t = i * dt
             if i % n_sub == 0:
                 q, qfd = x[:9], x[9:]
-                if ctrl is not None and t >= c.t_on - 1e-12:
-                    tau = ctrl.step(t, q, qfd)
-                elif not guards.into(q, qfd, m.p)[0].max() <= sim.max_condition:
+                if not guards.into(q, qfd, m.p)[0].max() <= sim.max_condition:  # the plant's (a bound; NaN fails)
                     check_condition(m, t, q, qfd, sim.max_condition)
+                if ctrl is not None and t >= c.t_on - 1e-12:
+                    tau = ctrl.step(t, q, qfd)  # checks its own model's matrices
             if i % n_samp == 0:
                 rec.add(m, outputs, t, x, tau, terms, sc.reference(t)[0])
             if i == n_steps:
