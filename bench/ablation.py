@@ -62,6 +62,32 @@ def table(rows, cols) -> str:
     return "\n".join(lines + ["| " + " | ".join(f(r.get(c, "")) for c in cols) + " |" for r in rows])
 
 
+def figure(rows, path: pathlib.Path) -> None:
+    """Grouped bars: RMS error, largest final error and peak torque per scenario and controller."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    width = 0.8 / len(CONTROLLERS)
+    x = np.arange(len(SCENARIOS))
+    for k, c in enumerate(CONTROLLERS):
+        by = {r["scenario"]: r for r in rows if r["controller"] == c}
+        for ax, key in zip(axes, ("rms_total", "final_max", "peak_tau_max")):
+            ax.bar(x + (k - len(CONTROLLERS) / 2 + 0.5) * width, [by[s][key] for s in SCENARIOS], width, label=c)
+    for ax, label in zip(axes, ("RMS of |X_d - X|", "largest final error", "peak |tau| [N or N m]")):
+        ax.set_yscale("log")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, axis="y", which="both")
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[-1].set_xticks(x, SCENARIOS, rotation=15)
+    fig.suptitle("Scenario x controller, control phase 2-20 s")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out-dir", type=pathlib.Path, default=pathlib.Path("results/ablation"))
@@ -78,6 +104,7 @@ def main() -> int:
         w.writeheader()
         w.writerows(rows)
     (args.out_dir / "ablation.md").write_text(table(rows, COLS) + "\n")
+    figure(rows, args.out_dir / "ablation.png")
     base = [r for r in rows if r["controller"] == "rfnn-hinf"]
     for r in base:
         r["Lambda"], r["widths"] = "1e-05", "[0.5, 0.5, 0.5]"

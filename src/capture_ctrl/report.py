@@ -115,6 +115,8 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     parts += ["## Scenarios and ablation", ""]
     if abl.exists():
         parts += ["Scenario x controller (`make ablation`):", "", abl.read_text(), ""]
+        if abl.with_suffix(".png").exists():
+            parts += ["![ablation](ablation/ablation.png)", ""]
     parts += [
         "Findings per scenario, with the tuning search: docs/ablation.md. In short: the RFNN removes the "
         "steady-state offsets that constant unmodelled disturbances leave in every other controller; mu "
