@@ -151,8 +151,6 @@ class ControllerSettings:
                                 "not in the paper: robustness option for long runs")  # fmt: skip
     E: tuple = _f([1.0] * 6, "-", "positive", "diagonal of E in eq. 47 (larger E_ii: more torque on joint i)",
                   "not in the paper: E is not given; identity = plain minimum norm")  # fmt: skip
-    pd_model: str = _f("capture", "-", "choice", "pd: gain matrix = nominal M_X_hat frozen at the capture pose",
-                       "not in the paper: baseline", kind="choice:capture")  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "controller")
