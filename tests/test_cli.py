@@ -92,3 +92,16 @@ def test_stopped_run_saves_the_partial_result(tmp_path, capsys):
         meta = json.loads(str(z["meta"]))
         assert meta["status"] == "incomplete" and "max_rate" in meta["message"]
         assert len(z["t"]) >= 1 and z["t"][-1] < 2
+
+
+def test_compare_records_a_controller_that_cannot_start(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    code, stdout, err = run(capsys, "compare", "--config", "paper", "--controllers", "rfnn-hinf,no-compensation",
+                            "--t-end", "2.5", "--out-dir", str(out))  # fmt: skip
+    assert code == 0 and err == ""
+    table = (out / "metrics.md").read_text()
+    assert "| rfnn-hinf | error: eq. 39 has no positive definite solution" in table
+    assert "| no-compensation | complete |" in table
+    code, _, err = run(capsys, "compare", "--config", "paper", "--controllers", "rfnn-hinf", "--t-end", "2.5",
+                       "--out-dir", str(tmp_path / "none"))  # fmt: skip
+    assert code == 2 and err.startswith("error: no controller could run: rfnn-hinf") and err.count("\n") == 1

@@ -83,39 +83,6 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def run_compare(cfg, controllers, out_dir: Path, progress: bool, force: bool = True, quiet: bool = False):
-    """Run every controller on ``cfg``; write runs/*.npz and metrics.{csv,md}."""
-    from .metrics import SUMMARY, metrics, write_table
-    from .model import load_model
-    from .simulate import simulate
-
-    model = load_model(cfg.params)
-    rows, results = [], {}
-    for name in controllers:
-        c = cfg.with_changes({"controller": {"name": name}})
-        t = time.perf_counter()
-        try:
-            r = simulate(c, model, progress=progress)
-        except SimulationError as exc:
-            r = getattr(exc, "result", None)
-            log.warning("%s stopped: %s", name, exc)
-        except CaptureCtrlError as exc:  # e.g. RiccatiError of the printed values
-            log.warning("%s not run: %s", name, exc)
-            rows.append({"controller": name, "status": f"error: {exc}"})
-            continue
-        r.save(out_dir / "runs" / f"{name}.npz", force=force)
-        results[name] = r
-        rows.append(metrics(r))
-        if not quiet:
-            print(f"  {name:24s} {r.meta['status']:10s} {time.perf_counter() - t:6.2f} s")
-    full = [r for r in rows if "rms_x0" in r]
-    if full:
-        keys = list(full[0])
-        rows = [{k: row.get(k, float("nan")) for k in keys} for row in rows]
-        write_table(rows, out_dir / "metrics.csv", out_dir / "metrics.md", SUMMARY)
-    return results, rows
-
-
 def cmd_compare(args) -> int:
     cfg = _config(args)
     names = args.controllers.split(",") if args.controllers else list(COMPARE_DEFAULT)
@@ -127,7 +94,9 @@ def cmd_compare(args) -> int:
         raise CaptureCtrlError(f"{out / 'metrics.csv'} exists; pass --force to overwrite it")
     if not args.quiet:
         print(f"scenario {cfg.name}: {len(names)} controllers, t_end = {cfg.simulation.t_end:g} s")
-    run_compare(cfg, names, out, _progress(args), quiet=args.quiet)
+    from .compare import compare
+
+    compare(cfg, names, out, _progress(args), quiet=args.quiet)
     if not args.quiet:
         print(f"wrote {out / 'metrics.csv'}, {out / 'metrics.md'} and {out / 'runs'}/")
         print((out / "metrics.md").read_text())
