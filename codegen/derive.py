@@ -18,21 +18,19 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-#: Order of the physical parameter vector ``p``, shared by the generated code and the
-#: runtime (written to the manifest, read back by :class:`capture_ctrl.Params`).
-PARAM_NAMES: tuple[str, ...] = (
-    "m0", "m1", "m2", "m3", "m4", "m5", "m6", "m_l",
-    "I0", "I1", "I2", "I3", "I4", "I5", "I6", "I_l",
-    "l1", "l2", "l3", "l4", "l5", "l6",
-    "d0", "psi1", "psi2", "d_L", "d_R", "alpha_L", "alpha_R",
-)  # fmt: skip
+from .layout import PARAM_NAMES, Q_NAMES
 
-Q_NAMES: tuple[str, ...] = ("x0", "y0", "th0", "th1", "th2", "th3", "th4", "th5", "th6")
+__all__ = ["PARAM_NAMES", "Primitives", "Q_NAMES", "derive"]
 
 
 def _e(angle: sp.Expr) -> sp.Matrix:
     """Unit vector at ``angle`` in the plane."""
     return sp.Matrix([sp.cos(angle), sp.sin(angle)])
+
+
+def _wrap(angle: sp.Expr) -> sp.Expr:
+    """The angle in (-pi, pi], so that angle residuals are compared modulo 2 pi."""
+    return sp.atan2(sp.sin(angle), sp.cos(angle))
 
 
 def _rot(angle: sp.Expr) -> sp.Matrix:
@@ -164,12 +162,15 @@ def derive() -> Primitives:
     G_R = (R0T * c_R.jacobian(q[6:9, 0])).col_join(ones)
 
     # The six weld constraints for a given load pose (model.md, "Bodies and coordinates").
-    weld = (b_L - bp_L).col_join(sp.Matrix([phi_L[2] - ql_sym[2] - P["alpha_L"]]))
-    weld = weld.col_join(b_R - bp_R).col_join(sp.Matrix([phi_R[2] - ql_sym[2] - P["alpha_R"]]))
+    # Angle residuals are wrapped: a grip angle and the same plus 2 pi are one weld.
+    weld = (b_L - bp_L).col_join(sp.Matrix([_wrap(phi_L[2] - ql_sym[2] - P["alpha_L"])]))
+    weld = weld.col_join(b_R - bp_R).col_join(sp.Matrix([_wrap(phi_R[2] - ql_sym[2] - P["alpha_R"])]))
 
-    # Right weld residual for the load pose implied by the left weld, and its Jacobian.
-    weld_R = (c_R - b_L).col_join(sp.Matrix([(phi_R[2] - P["alpha_R"]) - th_l]))
-    Jw_R = weld_R.jacobian(q[6:9, 0])
+    # Right weld residual for the load pose implied by the left weld, and its Jacobian
+    # (of the unwrapped residual: the wrap has slope 1).
+    weld_R_raw = (c_R - b_L).col_join(sp.Matrix([(phi_R[2] - P["alpha_R"]) - th_l]))
+    weld_R = weld_R_raw[:2, 0].col_join(sp.Matrix([_wrap(weld_R_raw[2])]))
+    Jw_R = weld_R_raw.jacobian(q[6:9, 0])
 
     # Output X (eq. 28) and J_0 (eq. 29), both in q_f.
     X = sp.Matrix([x0, y0, th0, q_l[0], q_l[1], q_l[2]])

@@ -6,14 +6,15 @@ library serves every parameter set. Outputs are dense and column-major (CasADi's
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import casadi as ca
 import sympy as sp
 
 from . import composites as cx
-from .build import CodegenError
 from .derive import PARAM_NAMES, Primitives, derive
+from .errors import CodegenError
 from .layout import LAW_SETTINGS, N_DIST, N_LAW_SETTINGS
 
 N_P = len(PARAM_NAMES)
@@ -58,6 +59,8 @@ def sympy_to_sx(matrix: sp.Matrix, env: dict[sp.Symbol, ca.SX], memo: dict) -> c
             out = ca.sin(conv(e.args[0]))
         elif isinstance(e, sp.cos):
             out = ca.cos(conv(e.args[0]))
+        elif isinstance(e, sp.atan2):
+            out = ca.atan2(conv(e.args[0]), conv(e.args[1]))
         else:
             raise CodegenError(f"no CasADi translation for SymPy node {type(e).__name__}: {e}")
         memo[e] = out
@@ -295,3 +298,18 @@ def c_source(funcs: list[ca.Function], header_line: str, unit: str = "model") ->
     for f in funcs:
         cg.add(f)
     return f"/* {header_line} */\n" + cg.dump()
+
+
+def describe_source(description: dict, header_line: str) -> str:
+    """C unit defining ``<prefix>describe()``, which returns ``description`` as JSON.
+
+    The loader compares it with the manifest (:mod:`manifest`), so the library itself
+    vouches for its parameter order, its functions and their shapes.
+    """
+    blob = json.dumps(description, sort_keys=True, separators=(",", ":"))
+    if not blob.isascii():
+        raise CodegenError("the library description must be ASCII")
+    chunks = [json.dumps(blob[i : i + 200]) for i in range(0, len(blob), 200)]  # C-compatible escapes for ASCII
+    body = "\n    ".join(chunks)
+    return (f"/* {header_line} */\n"
+            f"const char *{description['symbol_prefix']}describe(void) {{\n  return\n    {body};\n}}\n")  # fmt: skip

@@ -1,16 +1,30 @@
-"""The build cache: reuse, rebuild on mismatch, tampering, locking, missing compiler."""
+"""The staged build cache: generate / build / load, reuse, what invalidates it, tampering.
+
+Every edit of ``generated/`` below must end in a clear refusal or a rebuild, never in a
+crash, a traceback or a silently different model.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
-from capture_ctrl_codegen import build
-from capture_ctrl_codegen.build import CodegenError, ensure_built
+import capture_ctrl as cc
+from capture_ctrl_codegen import manifest as mf
+from capture_ctrl_codegen import pipeline
+from capture_ctrl_codegen.errors import CaptureCtrlError, CodegenError
+from capture_ctrl_codegen.loader import load
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -18,71 +32,195 @@ def built_dir(tmp_path_factory, model):
     """A private copy of the project's valid build (copying avoids a cold build)."""
     d = tmp_path_factory.mktemp("cache")
     src = model.library.directory
-    for name in [build.MANIFEST, model.library.manifest["library"]]:
+    for name in [mf.MANIFEST, model.library.manifest["library"]]:
         shutil.copy2(src / name, d / name)
     return d
 
 
+def _copy(built_dir: Path, tmp_path: Path) -> Path:
+    d = tmp_path / "c"
+    shutil.copytree(built_dir, d)
+    return d
+
+
+def _edit_manifest(d: Path, edit) -> None:
+    m = json.loads((d / mf.MANIFEST).read_text())
+    edit(m)
+    (d / mf.MANIFEST).write_text(json.dumps(m))
+
+
 def test_warm_check_is_fast_and_builds_nothing(built_dir):
     t = time.perf_counter()
-    r = ensure_built(built_dir)
+    r = pipeline.ensure_built(built_dir)
     assert not r.built
     assert time.perf_counter() - t < 1.0
 
 
+def test_codegen_error_is_a_capture_ctrl_error():
+    assert issubclass(cc.CodegenError, cc.CaptureCtrlError) and cc.CodegenError is CodegenError
+    assert cc.CaptureCtrlError is CaptureCtrlError
+
+
+def test_valid_cache_loads_without_a_compiler(built_dir, monkeypatch):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    monkeypatch.setenv("PATH", "/nonexistent")
+    with pytest.raises(CodegenError, match="no C compiler"):
+        pipeline.find_compiler()
+    r = pipeline.ensure_built(built_dir)
+    assert not r.built and r.library.hash == mf.build_key().digest
+
+
+def test_simulate_runs_with_a_valid_cache_and_no_compiler_on_path(built_dir, tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "CC"}
+    env.update(PATH=str(tmp_path), CAPTURE_CTRL_CACHE=str(built_dir))
+    out = tmp_path / "r.npz"
+    p = subprocess.run([sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "2.1", "--out", str(out), "-q"],
+                       env=env, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert out.exists() and "building" not in p.stderr
+
+
 def test_manifest_records_ports_and_hash(model):
     m = model.library.manifest
-    assert m["hash"] == build.build_key().digest
+    assert m["hash"] == mf.build_key().digest
     assert m["param_names"][0] == "m0" and len(m["param_names"]) == 29
     assert m["functions"]["M"]["outputs"] == [["M", [9, 9]]]
     assert m["functions"]["H"]["inputs"] == [["q", [9, 1]], ["qd", [9, 1]], ["p", [29, 1]]]
     assert set(m["tools"]) >= {"sympy", "casadi", "cc"}
 
 
-def test_key_changes_with_derivation_source():
-    key = build.build_key()
-    changed = build.BuildKey(sources={**key.sources, "derive.py": "0" * 64}, settings=key.settings, tools=key.tools)
-    assert changed.digest != key.digest
+def test_generated_parameter_order_is_the_runtimes(model):
+    """The library's own report, the manifest, the runtime's order and the Params fields agree."""
+    from capture_ctrl.params import PARAM_FIELDS
+    from capture_ctrl_codegen.derive import PARAM_NAMES as derived
+    from capture_ctrl_codegen.layout import PARAM_NAMES
+
+    reported = model.library.symbol("cc_describe")
+    reported.restype = __import__("ctypes").c_char_p
+    assert json.loads(reported().decode())["param_names"] == list(PARAM_NAMES) == list(derived)
+    assert sorted(f.name for f in PARAM_FIELDS) == sorted(PARAM_NAMES)
+    assert model.param_names == PARAM_NAMES
 
 
-def test_mismatching_manifest_is_not_loaded(built_dir):
-    manifest = json.loads((built_dir / build.MANIFEST).read_text())
-    assert build.read_valid_manifest(built_dir, manifest["hash"]) is not None
-    assert build.read_valid_manifest(built_dir, "f" * 64) is None
+def test_key_covers_exactly_the_generation_sources(tmp_path):
+    root = tmp_path / "codegen"
+    shutil.copytree(ROOT / "codegen", root, ignore=shutil.ignore_patterns("__pycache__"))
+    key = mf.build_key(root).digest
+    assert key == mf.build_key().digest
+    for name in ("lambdified.py", "pipeline.py", "__main__.py"):  # reference backend, build driver
+        (root / name).write_text((root / name).read_text() + "\n# edited\n")
+        assert mf.build_key(root).digest == key, name
+    for name in ("derive.py", "emit.py", "composites.py", "layout.py", "kernels/rfnn.c"):
+        changed = tmp_path / f"cg_{name.replace('/', '_')}"
+        shutil.copytree(root, changed)
+        (changed / name).write_text((changed / name).read_text() + "\n/* edited */\n" if name.endswith(".c")
+                                    else (changed / name).read_text() + "\n# edited\n")  # fmt: skip
+        assert mf.build_key(changed).digest != key, name
+
+
+@pytest.mark.parametrize(
+    "edit,match",
+    [
+        (lambda m: m["param_names"].reverse(), "param_names"),
+        (lambda m: m["param_names"].__setitem__(slice(0, 2), ["m1", "m0"]), "param_names"),
+        (lambda m: m["functions"]["M"]["outputs"][0].__setitem__(1, [9, 8]), "functions"),
+        (lambda m: m["functions"]["step"]["inputs"][0].__setitem__(1, [3, 1]), "functions"),
+        (lambda m: m.__setitem__("symbol_prefix", "xx_"), "symbol_prefix"),
+        (lambda m: m.__setitem__("hash", "0" * 64), "another derivation"),
+        (lambda m: m.__setitem__("library", "../outside/libccmodel_x.so"), "inside the cache"),
+        (lambda m: m.__setitem__("library", "/tmp/libccmodel_x.so"), "inside the cache"),
+        (lambda m: m.pop("functions"), "'functions' is missing"),
+        (lambda m: m.__setitem__("format", "2"), "'format' is missing or not a int"),
+        (lambda m: m.__setitem__("library_sha256", "0" * 64), "SHA-256"),
+        (lambda m: m.__setitem__("machine", "vax"), "built for vax"),
+    ],
+)
+def test_edited_manifest_is_refused_not_trusted(built_dir, tmp_path, edit, match):
+    d = _copy(built_dir, tmp_path)
+    _edit_manifest(d, edit)
+    with pytest.raises(CodegenError, match=match):
+        load(d, mf.build_key().digest)
+
+
+def test_edited_manifest_is_rebuilt_by_generate_not_reported_up_to_date(built_dir, tmp_path, capsys):
+    d = _copy(built_dir, tmp_path)
+    _edit_manifest(d, lambda m: m["param_names"].reverse())
+    log: list[str] = []
+    with pytest.raises(CodegenError, match="param_names"):  # the check refuses, then a rebuild would start
+        load(d, mf.build_key().digest)
+    r = None
+    if shutil.which("cc") or shutil.which("gcc"):
+        r = pipeline.ensure_built(d, log=log.append)
+        assert r.built and log[0].startswith("building the compiled model")
+        assert r.library.manifest["param_names"] == json.loads((built_dir / mf.MANIFEST).read_text())["param_names"]
+
+
+def test_manifest_replaced_by_a_folder_is_refused_then_rebuilt(built_dir, tmp_path):
+    d = _copy(built_dir, tmp_path)
+    (d / mf.MANIFEST).unlink()
+    (d / mf.MANIFEST).mkdir()
+    (d / mf.MANIFEST / "x").write_text("x")
+    with pytest.raises(CodegenError, match="not a file"):
+        load(d)
+    r = pipeline.ensure_built(d)
+    assert r.built and (d / mf.MANIFEST).is_file()
+
+
+def test_damaged_library_in_the_cli_is_rebuilt_with_a_note_on_stderr(built_dir, tmp_path):
+    d = _copy(built_dir, tmp_path)
+    lib = d / json.loads((d / mf.MANIFEST).read_text())["library"]
+    lib.write_bytes(lib.read_bytes()[:1000])
+    (d / ".build.999999999.abcd.tmp").mkdir()  # a killed build's leftovers
+    (d / ".manifest.json.999999999.abcd.json.tmp").write_text("{")
+    out = tmp_path / "r.npz"
+    env = {**os.environ, "CAPTURE_CTRL_CACHE": str(d)}
+    p = subprocess.run([sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "0.1", "--out", str(out)],
+                       env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert "building the compiled model" in p.stderr.splitlines()[0] and "SHA-256" in p.stderr.splitlines()[0]
+    assert not list(d.glob(".*.tmp"))
 
 
 @pytest.mark.slow
-def test_tampered_library_is_detected_and_rebuilt_once_under_concurrency(built_dir):
-    manifest = json.loads((built_dir / build.MANIFEST).read_text())
-    lib = built_dir / manifest["library"]
+def test_tampered_library_is_detected_and_rebuilt_once_under_concurrency(built_dir, tmp_path):
+    d = _copy(built_dir, tmp_path)
+    manifest = json.loads((d / mf.MANIFEST).read_text())
+    lib = d / manifest["library"]
     data = bytearray(lib.read_bytes())
     data[len(data) // 2] ^= 0xFF
     lib.write_bytes(bytes(data))
-    assert build.read_valid_manifest(built_dir, manifest["hash"]) is None
+    with pytest.raises(CodegenError, match="SHA-256"):
+        load(d, manifest["hash"])
     results = []
-    threads = [threading.Thread(target=lambda: results.append(ensure_built(built_dir))) for _ in range(2)]
+    threads = [threading.Thread(target=lambda: results.append(pipeline.ensure_built(d))) for _ in range(2)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
     assert sorted(r.built for r in results) == [False, True]  # one build, both succeed
-    assert build.read_valid_manifest(built_dir, manifest["hash"]) is not None
-    assert not list(built_dir.glob(".*.tmp")) and not list(built_dir.glob(".tmp-build.*"))
+    assert load(d, manifest["hash"]).hash == manifest["hash"]
+    assert not list(d.glob(".*.tmp"))
+
+
+def test_stages_run_alone(tmp_path, model):
+    """generate needs no compiler, build no SymPy state, load neither; each is timed."""
+    d = tmp_path / "stages"
+    record = pipeline.generate(d)
+    assert set(record["timings"]) == {"derive", "emit"} and (d / "describe.c").is_file()
+    with pytest.raises(CodegenError, match="manifest.json does not exist"):
+        load(d)
+    manifest = pipeline.build(d)
+    assert manifest["timings"]["compile"] > 0
+    lib = load(d, mf.build_key().digest)
+    fresh = cc.Model(lib, cc.Params.paper())
+    q = np.radians([0, 0, 0, 120, -60, -60, 60, 60, 60])
+    assert np.array_equal(fresh.M(q), model.M(q))
+    (d / "model_0.c").write_text((d / "model_0.c").read_text() + "\n")
+    with pytest.raises(CodegenError, match="was changed since it was generated"):
+        pipeline.build(d)
 
 
 def test_missing_compiler_is_a_clear_error(monkeypatch):
     monkeypatch.setenv("CC", "no-such-cc-xyz")
     with pytest.raises(CodegenError, match="no C compiler found.*no-such-cc-xyz"):
-        build.find_compiler()
-
-
-def test_corrupted_manifest_is_not_trusted(built_dir, tmp_path):
-    d = tmp_path / "c"
-    shutil.copytree(built_dir, d)
-    digest = json.loads((d / build.MANIFEST).read_text())["hash"]
-    (d / build.MANIFEST).write_text("{ not json")
-    assert build.read_valid_manifest(d, digest) is None
-    from capture_ctrl._ffi import open_library
-
-    with pytest.raises(CodegenError, match="unreadable"):
-        open_library(d, digest)
+        pipeline.find_compiler()

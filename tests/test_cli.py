@@ -42,7 +42,7 @@ def test_no_control_is_free_motion(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv,match",
     [
-        (["simulate", "--config", "paper", "--t-end", "2.5"], "eq. 39 has no positive definite solution"),
+        (["simulate", "--config", "paper", "--t-end", "2.5"], "eq. 39 has no stabilising positive definite solution"),
         (["simulate", "--config", "nowhere.toml"], "config file nowhere.toml does not exist"),
         (["simulate", "--config", "bogus-preset"], "neither a TOML file, a preset"),
         (["simulate", "--scenario", "unknwon-target"], "unknown scenario 'unknwon-target'"),
@@ -100,7 +100,7 @@ def test_compare_records_a_controller_that_cannot_start(tmp_path, capsys):
                             "--t-end", "2.5", "--out-dir", str(out))  # fmt: skip
     assert code == 0 and err == ""
     table = (out / "metrics.md").read_text()
-    assert "| rfnn-hinf | error: eq. 39 has no positive definite solution" in table
+    assert "| rfnn-hinf | error: eq. 39 has no stabilising positive definite solution" in table
     assert "| no-compensation | complete |" in table
     code, _, err = run(capsys, "compare", "--config", "paper", "--controllers", "rfnn-hinf", "--t-end", "2.5",
                        "--out-dir", str(tmp_path / "none"))  # fmt: skip

@@ -20,8 +20,21 @@ def test_printed_hinf_values_have_no_riccati_solution():
     with pytest.raises(cc.RiccatiError) as info:
         design_hinf(c.K_p, c.K_v, c.Q, c.Gamma, c.omega)
     msg = str(info.value)
-    assert "2 Gamma^-1 - omega^-2 I must be positive definite" in msg
-    assert "omega = 0.05" in msg and "= -390" in msg and "Gamma_ii < 2 omega^2 = 0.005" in msg
+    assert "Hamiltonian has 12 eigenvalues on the imaginary axis" in msg
+    assert "omega = 0.05" in msg and "= -390 I" in msg and "Gamma_ii < 2 omega^2 = 0.005" in msg
+    assert "sufficient" in msg
+
+
+def test_riccati_solvability_is_decided_by_the_hamiltonian_not_the_sufficient_condition():
+    """omega = 0.5, Gamma = 0.51 I breaks 2 Gamma^-1 > omega^-2 I and still has a stabilising P > 0."""
+    c = cc.Config.preset("corrected").controller
+    d = design_hinf(c.K_p, c.K_v, c.Q, [0.51] * 6, 0.5)
+    A, B = d.A, d.B
+    S = np.eye(6) / 0.5**2 - 2 * np.eye(6) / 0.51  # indefinite weight of eq. 39, written out here
+    res = d.P @ A + A.T @ d.P + d.P @ B @ S @ B.T @ d.P + 12 * np.eye(12)
+    assert np.abs(res).max() < 1e-9
+    assert np.linalg.eigvalsh(d.P).min() == pytest.approx(4.29, abs=0.01)
+    assert np.linalg.eigvals(A + B @ S @ B.T @ d.P).real.max() < 0  # stabilising
 
 
 @pytest.mark.parametrize("preset", ["corrected", "gamma-reduced"])
@@ -39,7 +52,7 @@ def test_corrected_presets_solve_eq_39(preset):
 
 
 def test_paper_config_stops_with_the_riccati_message():
-    with pytest.raises(cc.RiccatiError, match="eq. 39 has no positive definite solution"):
+    with pytest.raises(cc.RiccatiError, match="eq. 39 has no stabilising positive definite solution"):
         simulate(cc.Config.preset("paper").with_changes({"simulation": {"t_end": 2.5}}))
 
 
@@ -133,28 +146,46 @@ def test_dual_rfnn_equals_dense_full_network(model):
         dense.update(mu, g, 1e-3)
 
 
-def test_zero_recurrence_is_the_static_network():
-    c, b = np.array([-0.5, 0.0, 0.5]), np.full(3, 0.5)
-    x = np.array([0.1, -0.3])
-    static = np.exp(-((x[:, None] - c) ** 2) / b**2)
-    prev = np.ones((2, 3))
-    assert np.array_equal(memberships(x, c, b, 0.0, prev), static)
-    assert not np.array_equal(memberships(x, c, b, 0.5, prev), static)
+def test_memberships_follow_eq_19_and_the_recurrence_by_hand():
+    """Eq. 19 and the recurrence reading, written out element by element (no shared code)."""
+    import math
+
+    a, b, r = [-0.5, 0.0, 0.5], 0.5, 0.3
+    net = DenseRFNN(2, a, [b] * 3, 1, 1.0, recurrence=r)
+    xs = [[0.1, -0.3], [0.4, 0.2], [-0.7, 0.05]]
+    prev = None
+    for x in xs:
+        got = net.memberships(x)
+        for i in range(2):
+            for j in range(3):
+                u = x[i] + (r * prev[i][j] if prev is not None else 0.0)
+                assert got[i, j] == pytest.approx(math.exp(-((u - a[j]) ** 2) / b**2), rel=1e-14)
+        prev = got.tolist()
+    static = DenseRFNN(2, a, [b] * 3, 1, 1.0)
+    static.memberships(xs[0])
+    assert np.array_equal(static.memberships(xs[1]), memberships(xs[1], np.array(a), np.full(3, b)))
+    assert not np.array_equal(net.memberships(xs[1]), static.memberships(xs[1]))
+
+
+def _measure(model, q, qfd):
+    from capture_ctrl.sensor import Measurement
+
+    return Measurement(q=q, qfd=qfd, X=model.X(q), X_dot=model.J_0(q) @ qfd)
 
 
 def test_controller_sees_only_the_nominal_model(paper_config, model, capture_q):
-    ctrl = Controller(paper_config, model, Reference(model.X(capture_q), np.zeros(6)), capture_q)
+    ctrl = Controller(paper_config.controller, model, Reference(model.X(capture_q), np.zeros(6)), capture_q)
     q, qfd = capture_q, np.array([0.01, -0.02, 0.03, 0.05, -0.04, 0.02])
-    ctrl.step(2.0, q, qfd)
+    terms = ctrl.step(2.0, _measure(model, q, qfd)).terms
     X_dot = model.J_0(q) @ qfd
     e = model.X(capture_q) - model.X(q)
     v = ctrl.K_v * (-X_dot) + ctrl.K_p * e
     M_hat = 0.8 * model.M_bar_X(q)
     expected = M_hat @ v + 0.8 * model.H_bar_X(q, qfd) @ X_dot
-    assert_close(ctrl.terms.model, expected, rtol=1e-12, atol=1e-12, what="M_X_hat v + H_X_hat X_dot")
+    assert_close(terms.model, expected, rtol=1e-12, atol=1e-12, what="M_X_hat v + H_X_hat X_dot")
     y = np.concatenate([e, -X_dot])
     mu = M_hat @ np.diag(1 / ctrl.hinf.Gamma) @ ctrl.hinf.B.T @ ctrl.hinf.P @ y  # eq. 38
-    assert_close(ctrl.terms.mu, mu, rtol=1e-12, atol=1e-12, what="mu")
+    assert_close(terms.mu, mu, rtol=1e-12, atol=1e-12, what="mu")
     # the first adaptive step stores c = T / Lambda * M_hat^-T B^T P y (eq. 40)
     c = ctrl.dt / ctrl.rfnn.gain * np.linalg.solve(M_hat.T, ctrl.hinf.B.T @ ctrl.hinf.P @ y)
     assert_close(ctrl.rfnn._c[:, 0], c, rtol=1e-10, atol=1e-14, what="eq. 40 coefficient")
@@ -184,3 +215,27 @@ def test_plant_is_driven_by_U_tau(closed_loops, model):
         tau_bar = r.u_model[k] + r.u_rfnn[k] + r.u_mu[k]
         # inputs are held: compare at samples that are control instants
         assert_close(model.U(r.q[k]) @ r.tau[k], tau_bar, rtol=1e-9, atol=1e-9, what="U tau")
+
+
+def test_weight_norm_cap_without_leakage_does_not_underflow():
+    """The projection shrinks W every sample; its common factor must not reach zero."""
+    c = cc.Config.preset("corrected").with_changes({"controller": {"max_weight_norm": 0.1},
+                                                    "simulation": {"t_end": 4.0}})  # fmt: skip
+    r = simulate(c)
+    assert r.success and np.isfinite(r.w_norm).all()
+    assert r.w_norm.max() <= 0.1 * (1 + 1e-12) and r.w_norm[-1] == pytest.approx(0.1)
+
+
+def test_projected_rfnn_stays_exact_over_many_shrinking_updates(model):
+    args = (4, [-0.5, 0.0, 0.5], [0.5] * 3, 3, 1e-6)
+    fast = RFNN(*args, kernel=_kernel(model), max_norm=1e-3, capacity=8)
+    dense = DenseRFNN(*args, max_norm=1e-3)
+    rng = np.random.default_rng(5)
+    for _ in range(1500):  # the common factor shrinks by ~0.5 a step: 1e-450 without renormalisation
+        mu = fast.memberships(rng.normal(scale=0.3, size=4))
+        g = rng.normal(size=3) * 1e3
+        fast.update(mu, g, 1e-3)
+        dense.update(mu, g, 1e-3)
+    assert np.isfinite(fast.weight_norm_exact())
+    assert fast.weight_norm_exact() == pytest.approx(dense.weight_norm(), rel=1e-9)
+    assert_close(fast.output(mu), dense.output(mu), rtol=1e-9, atol=1e-15, what="W^T Phi after 1500 projections")

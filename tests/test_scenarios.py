@@ -35,8 +35,20 @@ def test_unknown_target_nominal_model_differs_from_the_plant(model, capture_q):
     dI = model.with_params(P.replace(I_l=P.I_l + 1)).M_bar(capture_q) - model.with_params(P).M_bar(capture_q)
     assert_close(ctrl.model.M_bar(capture_q) - model.with_params(P).M_bar(capture_q), -25 * dm - 10 * dI,
                  rtol=1e-9, atol=1e-9, what="M_bar(halved load) - M_bar(true)")  # fmt: skip
-    # the controller still measures X from the true plant (d_L unchanged here, so X agrees)
-    assert np.allclose(ctrl.plant.X(capture_q), sc.model.X(capture_q))
+
+
+def test_controller_measures_the_true_plant_not_its_model(model, capture_q):
+    """With a wrong grip offset in the controller's model, its model's X differs from the
+    plant's; the measurement the controller receives is the plant's."""
+    c = load_config("unknown-target").with_changes({"scenario": {"model_d_L_factor": 0.5}})
+    sc = prepare(c, model)
+    x = np.concatenate([capture_q, np.zeros(6)])
+    X_true = sc.plant.outputs(x)[0].copy()
+    X_model = sc.controller.model.X(capture_q)
+    assert np.abs(X_true - X_model).max() > 0.1  # the load pose through a 0.25 m shorter grip
+    assert np.array_equal(X_true, model.X(capture_q))
+    y = sc.sensor.measure(x[:9], x[9:], *sc.plant.outputs(x)[:2])
+    assert np.array_equal(y.X, X_true)
 
 
 def test_disturbance_forces_are_in_the_plant_only(model, capture_q):
@@ -64,8 +76,11 @@ def test_disturbance_forces_are_in_the_plant_only(model, capture_q):
                  what="disturbed step")  # fmt: skip
     assert np.abs(model.step(x, tau, h, d) - model.step(x, tau, h)).max() > 1e-9
     # ... while the controller computes the same input with or without it
+    from capture_ctrl.sensor import Measurement
+
     plain, dist = prepare(cc.Config.preset("corrected"), model).controller, prepare(c, model).controller
-    assert np.array_equal(plain.step(2.0, capture_q, qfd), dist.step(2.0, capture_q, qfd))
+    y = Measurement(q=capture_q, qfd=qfd, X=model.X(capture_q), X_dot=model.J_0(capture_q) @ qfd)
+    assert np.array_equal(plain.step(2.0, y).tau, dist.step(2.0, y).tau)
 
 
 def test_tracking_reference_derivatives_match_finite_differences():

@@ -3,38 +3,52 @@
 Calling a CasADi function through its Python wrapper costs tens of microseconds; the
 same C function through ctypes with buffers allocated once costs about one. Each
 :class:`CompiledFunction` owns its buffers, so one instance must not be shared between
-threads (processes are fine).
+threads (processes are fine). Buffers are sized from the manifest, whose every port
+:func:`capture_ctrl_codegen.loader.load` has checked against the library itself.
 """
 
 from __future__ import annotations
 
 import ctypes
-import json
-import pathlib
-from dataclasses import dataclass
 
 import numpy as np
 
-from capture_ctrl_codegen.build import MANIFEST, CodegenError, sha256_file
+from capture_ctrl_codegen.errors import CodegenError
+from capture_ctrl_codegen.loader import Library
+
+__all__ = ["CompiledFunction", "Library"]
 
 _c_ll = ctypes.c_longlong
 _ptr = ctypes.c_void_p
 
 
 class CompiledFunction:
-    """One generated function. ``f(*inputs)`` returns fresh arrays (a tuple when it has
-    several outputs); :meth:`into` returns the internal output buffers (no copy)."""
+    """One generated function.
 
-    def __init__(self, lib: ctypes.CDLL, symbol: str, spec: dict):
+    ``f(*inputs)`` returns fresh arrays (a tuple when it has several outputs);
+    :meth:`into` returns the internal output buffers (no copy).
+
+    Parameters
+    ----------
+    library : Library
+        The loaded, verified library.
+    name : str
+        The function's name without the symbol prefix (a key of the manifest's
+        ``functions``).
+    """
+
+    def __init__(self, library: Library, name: str):
+        spec = library.manifest["functions"][name]
+        symbol = library.manifest["symbol_prefix"] + name
         self.name = symbol
         self.in_names = [n for n, _ in spec["inputs"]]
         self.out_names = [n for n, _ in spec["outputs"]]
         self.in_shapes = [tuple(s) for _, s in spec["inputs"]]
         self.out_shapes = [tuple(s) for _, s in spec["outputs"]]
-        self._fn = getattr(lib, symbol)
+        self._fn = library.symbol(symbol)
         self._fn.argtypes = [_ptr, _ptr, _ptr, _ptr, ctypes.c_int]
         self._fn.restype = ctypes.c_int
-        work = getattr(lib, symbol + "_work")
+        work = library.symbol(symbol + "_work")
         sz = [_c_ll() for _ in range(4)]
         if work(*[ctypes.byref(s) for s in sz]) != 0:
             raise CodegenError(f"{symbol}_work failed")
@@ -70,45 +84,3 @@ class CompiledFunction:
                 )
         out = [o.copy() for o in self.into(*[np.ravel(x) for x in inputs])]
         return out[0] if len(out) == 1 else tuple(out)
-
-
-@dataclass(frozen=True)
-class Library:
-    """A loaded, verified build: its manifest and its C handle."""
-
-    directory: pathlib.Path
-    manifest: dict
-    handle: ctypes.CDLL
-
-    @property
-    def hash(self) -> str:
-        return self.manifest["hash"]
-
-    def function(self, name: str) -> CompiledFunction:
-        spec = self.manifest["functions"][name]
-        return CompiledFunction(self.handle, self.manifest["symbol_prefix"] + name, spec)
-
-    def raw(self, symbol: str):
-        return getattr(self.handle, symbol)
-
-
-_LOADED: dict[tuple[str, str], Library] = {}
-
-
-def open_library(directory: pathlib.Path, digest: str) -> Library:
-    """Load the build in ``directory`` after checking its manifest and SHA-256."""
-    key = (str(directory), digest)
-    if key in _LOADED:
-        return _LOADED[key]
-    try:
-        manifest = json.loads((directory / MANIFEST).read_text())
-    except (OSError, ValueError) as exc:
-        raise CodegenError(f"{directory / MANIFEST} is unreadable ({exc}); run `make generate`") from None
-    lib_path = (directory / manifest["library"]).resolve()
-    if lib_path.parent != directory.resolve():
-        raise CodegenError(f"manifest points outside the build cache: {lib_path}")
-    if manifest.get("hash") != digest or sha256_file(lib_path) != manifest.get("library_sha256"):
-        raise CodegenError(f"{lib_path} does not match its manifest; run `make generate`")
-    lib = Library(directory=directory, manifest=manifest, handle=ctypes.CDLL(str(lib_path)))
-    _LOADED[key] = lib
-    return lib

@@ -1,26 +1,29 @@
 """Command line: ``capture-ctrl {generate,simulate,compare,plot,report,config}``.
 
 Exit codes: 0 success; 1 a run stopped (its partial result is saved, marked incomplete);
-2 a user error (bad config, bad option, existing output without ``--force``, missing
-compiler), reported on one line of stderr (``-v`` adds the traceback).
+2 a user error (bad config, bad option, existing output without ``--force``, an output
+that cannot be written, missing compiler), reported on one line of stderr (``-v`` adds
+the traceback); 130 / 143 interrupted by SIGINT / SIGTERM (a simulation's partial result
+is saved, marked incomplete).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 import time
 import traceback
 from pathlib import Path
 
 from ._version import __version__
-from .config import CONTROLLERS, PRESETS, SCENARIOS, load_config
-from .errors import CaptureCtrlError, CodegenError, SimulationError
+from .config import PRESETS, SCENARIOS, load_config
+from .errors import CaptureCtrlError, CodegenError, Interrupted, SimulationError
+from .io import check_output_file
+from .names import COMPARED, CONTROLLERS
 
 log = logging.getLogger("capture_ctrl")
-
-COMPARE_DEFAULT = ("rfnn-hinf", "no-compensation", "mu-only", "rfnn-only", "pd", "computed-torque-exact")
 
 
 def _progress(args) -> bool:
@@ -42,23 +45,20 @@ def _config(args):
 
 
 def cmd_generate(args) -> int:
-    from capture_ctrl_codegen.build import ensure_built
+    from capture_ctrl_codegen.pipeline import ensure_built
 
     t = time.perf_counter()
-    ensure_built(args.out, force=args.force, log=None if args.quiet else print)
+    ensure_built(args.out, force=args.force, log=(lambda m: None) if args.quiet else print)
     if not args.quiet:
         print(f"total {time.perf_counter() - t:.2f} s")
     return 0
 
 
-def _save(result, out: Path, args) -> None:
-    result.save(out, force=args.force)
-    written = [out]
-    if args.csv:
-        result.save(out.with_suffix(".csv"), force=args.force)
-        written.append(out.with_suffix(".csv"))
+def _save(result, outputs: list[Path], args) -> None:
+    for p in outputs:
+        result.save(p, force=True)  # checked before the run
     if not args.quiet:
-        print(f"wrote {', '.join(map(str, written))} ({len(result.t)} samples, {result.meta['status']})")
+        print(f"wrote {', '.join(map(str, outputs))} ({len(result.t)} samples, {result.status})")
 
 
 def cmd_simulate(args) -> int:
@@ -66,17 +66,18 @@ def cmd_simulate(args) -> int:
 
     cfg = _config(args)
     out = Path(args.out)
-    for p in [out] + ([out.with_suffix(".csv")] if args.csv else []):
-        if p.exists() and not args.force:
-            raise CaptureCtrlError(f"output file {p} exists; pass --force to overwrite it")
+    outputs = [out] + ([out.with_suffix(".csv")] if args.csv else [])
+    for p in outputs:
+        check_output_file(p, args.force)
     try:
-        result = simulate(cfg, progress=_progress(args))
-    except SimulationError as exc:
-        partial = getattr(exc, "result", None)
-        if partial is not None:
-            _save(partial, out, args)
+        result = simulate(cfg, progress=_progress(args), check=False)
+    except Interrupted as exc:
+        if exc.result is not None:
+            _save(exc.result, outputs, args)
         raise
-    _save(result, out, args)
+    _save(result, outputs, args)
+    if not result.success:
+        raise SimulationError(result.message, result)
     if not args.quiet:
         X = result.X[-1]
         print(f"X(t = {result.t[-1]:g} s) = [{', '.join(f'{v:.6g}' for v in X)}]  (m, m, rad, m, m, rad)")
@@ -85,7 +86,7 @@ def cmd_simulate(args) -> int:
 
 def cmd_compare(args) -> int:
     cfg = _config(args)
-    names = args.controllers.split(",") if args.controllers else list(COMPARE_DEFAULT)
+    names = args.controllers.split(",") if args.controllers else list(COMPARED)
     for n in names:
         if n not in CONTROLLERS:
             raise CaptureCtrlError(f"--controllers: unknown controller {n!r}, known: {', '.join(CONTROLLERS)}")
@@ -149,13 +150,35 @@ def cmd_config(args) -> int:
             cfg.to_toml(p)
             sys.stdout.write(p.read_text())
         return 0
-    path = Path(args.path)
-    if path.exists() and not args.force:
-        raise CaptureCtrlError(f"{path} exists; pass --force to overwrite it")
+    path = check_output_file(args.path, args.force)
     cfg.to_toml(path)
     if not args.quiet:
         print(f"wrote {path} (preset {args.preset})")
     return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {n}")
+    return n
+
+
+def _finite_positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return v
+
+
+def _on_sigterm(signum, frame):
+    raise Interrupted(signum)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -165,9 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(Cheng & Chen, IEEE/CAA JAS 2020).",
     )
     ap.add_argument("--version", action="version", version=f"capture_ctrl {__version__}")
+    # -v and -q work before and after the subcommand: the subcommands' copies leave the
+    # main parser's value alone unless given.
+    ap.add_argument("-v", "--verbose", action="count", default=0, help="more logging; tracebacks on errors")
+    ap.add_argument("-q", "--quiet", action="store_true", default=False, help="no progress bars or summaries")
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("-v", "--verbose", action="count", default=0, help="more logging; tracebacks on errors")
-    common.add_argument("-q", "--quiet", action="store_true", help="no progress bars or summaries")
+    common.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     cfg_help = f"TOML file or preset ({', '.join(PRESETS)}); default: the 'corrected' preset"
     scn_help = f"uncertainty scenario(s) on top of --config: {', '.join(SCENARIOS)}; combine with '+'"
@@ -181,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help=cfg_help)
     p.add_argument("--scenario", default=None, help=scn_help)
     p.add_argument("--controller", choices=CONTROLLERS, default=None, help="override controller.name")
-    p.add_argument("--t-end", type=float, default=None, help="override simulation.t_end [s]")
+    p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end [s]")
     p.add_argument("--no-control", action="store_true", help="free motion only (controller none)")
     p.add_argument("--out", default="run.npz", help="result file (.npz) (default: %(default)s)")
     p.add_argument("--csv", action="store_true", help="also write the result as CSV beside --out")
@@ -191,8 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", parents=[common], help="run several controllers on one scenario, metrics table")
     p.add_argument("--config", default=None, help=cfg_help)
     p.add_argument("--scenario", default=None, help=scn_help)
-    p.add_argument("--controllers", default=None, help=f"comma list (default: {','.join(COMPARE_DEFAULT)})")
-    p.add_argument("--t-end", type=float, default=None, help="override simulation.t_end [s]")
+    p.add_argument("--controllers", default=None, help=f"comma list (default: {','.join(COMPARED)})")
+    p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end [s]")
     p.add_argument("--out-dir", default="results", help="output folder (default: %(default)s)")
     p.add_argument("--force", action="store_true", help="overwrite existing output")
     p.set_defaults(func=cmd_compare)
@@ -201,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", required=True, help="sweep TOML (see configs/sweep.toml)")
     p.add_argument("--out", required=True, help="output folder (runs/, table.csv, summary.png); reruns resume")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
+    p.add_argument("--workers", type=_positive_int, default=None, help="LocalCluster workers (default: one per core)")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("plot", parents=[common], help="figures (PNG, SVG, GIF) from a compare folder")
@@ -228,9 +255,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
     args = build_parser().parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    try:  # SIGTERM unwinds like SIGINT: partial results are kept, temporaries removed
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread
+        previous = None
     try:
         return args.func(args)
     except SimulationError as exc:
@@ -241,11 +273,16 @@ def main(argv: list[str] | None = None) -> int:
     except (CaptureCtrlError, CodegenError) as exc:
         if args.verbose:
             traceback.print_exc()
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        kept = " (partial result saved)" if getattr(exc, "result", None) is not None else ""
+        print(f"interrupted by {signal.Signals(signum).name}{kept}", file=sys.stderr)
+        return 128 + signum
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

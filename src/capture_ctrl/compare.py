@@ -7,7 +7,8 @@ import time
 from pathlib import Path
 
 from .config import Config
-from .errors import CaptureCtrlError, SimulationError
+from .errors import CaptureCtrlError
+from .io import check_output_folder
 from .metrics import SUMMARY, metrics, write_table
 from .model import load_model
 from .results import SimResult
@@ -31,16 +32,16 @@ def compare(
     CaptureCtrlError
         If no controller produced a run.
     """
+    check_output_folder(Path(out_dir) / "runs")
     model = load_model(cfg.params)
     rows, results = [], {}
     for name in controllers:
         c = cfg.with_changes({"controller": {"name": name}})
         t = time.perf_counter()
         try:
-            r = simulate(c, model, progress=progress)
-        except SimulationError as exc:
-            r = exc.result
-            log.warning("%s stopped: %s", name, exc)
+            r = simulate(c, model, progress=progress, check=False)
+            if not r.success:
+                log.warning("%s stopped: %s", name, r.message)
         except CaptureCtrlError as exc:
             log.info("%s not run: %s", name, exc)  # reported in its row of the table
             rows.append({"scenario": cfg.name, "controller": name, "status": f"error: {exc}"})

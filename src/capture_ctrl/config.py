@@ -8,19 +8,16 @@ Tables and keys follow model.md's spelling of the paper's symbols::
     [controller] name, gains, H-infinity, RFNN, distribution, sampling
     [simulation] t_end, plant step, output sampling, guards
 
-Every key of a table is required, unknown keys are rejected with the closest known key
-suggested, and every value is checked (type, finiteness, range, with its unit in the
-message). Parsing is TOML only (``tomllib``): no eval, no pickle.
+The physical parameters (``[robot]``, ``[load]``, the grip angles) and the capture pose
+are required; every other key takes the default preset's value. Unknown keys are
+rejected with the closest known key suggested, and every value is checked (type,
+finiteness, range, with its unit in the message). Parsing is TOML only (``tomllib``):
+no eval, no pickle.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import math
-import os
-import tempfile
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, suggest
+from .io import read_toml, write_toml_tables
+from .names import CONTROLLERS, ELBOWS, REFERENCES
 from .params import PARAM_FIELDS, Params, check_value
 
 __all__ = [
@@ -40,8 +39,6 @@ __all__ = [
     "load_config",
 ]
 
-CONTROLLERS = ("rfnn-hinf", "no-compensation", "pd", "computed-torque-exact", "mu-only", "rfnn-only", "none")
-ELBOWS = ("outward", "inward")
 
 
 def _f(default, unit: str, rule: str, doc: str, source: str, kind: str | None = None):
@@ -80,7 +77,6 @@ def _validate(obj, table: str) -> None:
 
 
 _SCALAR_OK = {"K_p", "K_v", "Q", "Gamma", "E", "widths", "viscous", "coulomb", "noise_X", "noise_X_dot"}
-REFERENCES = ("regulation", "quintic")
 
 
 @dataclass(frozen=True)
@@ -173,6 +169,12 @@ class SimSettings:
                               "not in the paper: guard")  # fmt: skip
     max_position: float = _f(1.0e3, "m", "positive", "bound on |x0|, |y0|, |x_l|, |y_l|", "not in the paper: guard")
     max_rate: float = _f(1.0e2, "m/s, rad/s", "positive", "bound on every |qf_dot|", "not in the paper: guard")
+    max_closure: float = _f(1.0e-6, "m, rad", "positive", "bound on the weld residual norm (the chain must stay closed)",
+                            "not in the paper: guard")  # fmt: skip
+    max_steps: float = _f(1.0e8, "-", "positive", "largest number of plant steps t_end / dt a run may ask for",
+                          "not in the paper: bounds the work of a config")  # fmt: skip
+    max_memory: float = _f(4096.0, "MB", "positive", "largest memory a run may need (recorded samples, RFNN history)",
+                           "not in the paper: bounds the memory of a config")  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "simulation")
@@ -242,26 +244,12 @@ def schema() -> dict[str, list[str]]:
     return out
 
 
-def suggest(word: str, known) -> str:
-    """`` (did you mean 'x'?)`` for the closest known name (case-insensitive), or ''."""
-    known = list(known)
-    lower = {k.lower(): k for k in known}
-    close = difflib.get_close_matches(word.lower(), list(lower), n=1, cutoff=0.5)
-    return f" (did you mean {lower[close[0]]!r}?)" if close else ""
-
-
-def read_toml(path: str | Path) -> dict:
-    """Parse a TOML file (``tomllib``; nothing else is ever evaluated)."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"config file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise ConfigError(f"config file {path} cannot be read: {exc}") from None
+#: Keys a config file must give: the physical parameters and the capture pose. Every
+#: other key defaults to the default preset's value.
+REQUIRED: dict[str, list[str]] = {
+    **{t: [f.name for f in fs] for t, fs in _PARAM_TABLES.items()},
+    "capture": _CAPTURE_PARAMS + ["x0", "y0", "th0", "x_l", "y_l", "th_l"],
+}
 
 
 def _check_keys(data: Mapping, where: str, required: dict[str, list[str]]) -> None:
@@ -283,13 +271,6 @@ def _check_keys(data: Mapping, where: str, required: dict[str, list[str]]) -> No
                 raise ConfigError(f"{where}: missing key {table}.{key}")
 
 
-def params_from_mapping(data: Mapping, where: str = "config") -> Params:
-    """Params from parsed TOML (``[robot]``, ``[load]``, ``capture.alpha_*``)."""
-    required = {t: [f.name for f in fs] for t, fs in _PARAM_TABLES.items()}
-    required["capture"] = list(_CAPTURE_PARAMS)
-    _check_keys(data, where, required)
-    values = {n: data[t][n] for t, names in required.items() for n in names}
-    return Params(**values)
 
 
 @dataclass(frozen=True)
@@ -305,14 +286,26 @@ class Config:
 
     @classmethod
     def from_mapping(cls, data: Mapping, where: str = "config", name: str = "custom") -> Config:
-        required = schema()
-        _check_keys(data, where, required)
-        params = params_from_mapping(data, where)
+        """A config from parsed TOML tables.
+
+        The physical parameters and the capture pose (:data:`REQUIRED`) must be given;
+        every other key takes the value of the default preset (``corrected``).
+
+        Raises
+        ------
+        ConfigError
+            An unknown table or key (the closest known one suggested), a missing
+            required key, or a value of the wrong type or out of range.
+        """
+        _check_keys(data, where, REQUIRED)
+        params = Params(**{n: data[t][n] for t, names in REQUIRED.items() for n in names if t != "capture"
+                           or n in _CAPTURE_PARAMS})  # fmt: skip
+        defaults = cls.preset(DEFAULT_PRESET)
         parts = {}
         for table, klass in _TABLES.items():
-            body = {k: v for k, v in data[table].items() if not (table == "capture" and k in _CAPTURE_PARAMS)}
+            body = {k: v for k, v in data.get(table, {}).items() if not (table == "capture" and k in _CAPTURE_PARAMS)}
             try:
-                parts[table] = klass(**body)
+                parts[table] = dataclasses.replace(getattr(defaults, table), **body)
             except TypeError as exc:  # pragma: no cover - keys are checked above
                 raise ConfigError(f"{where}: [{table}] {exc}") from None
         return cls(params=params, name=name, **parts)
@@ -375,21 +368,35 @@ class Config:
         return tables
 
     def to_toml(self, path: str | Path, annotate: bool = True) -> None:
-        write_toml_tables(path, self.as_tables(), annotate=annotate, title=f"capture_ctrl configuration: {self.name}")
+        """Write the whole config as TOML (atomically), each key annotated with unit and
+        source; a value that is not the source's says so and names this config."""
+        printed = Config().as_tables()  # the dataclass defaults: the paper's values as printed
+        tables = self.as_tables()
+
+        def comment(table: str, key: str) -> str:
+            note = annotation(table, key)
+            default = printed.get(table, {}).get(key)
+            if note and default is not None and tables[table][key] != default:
+                note += f"; the default (printed) value is {default!r}, this config ({self.name}) changes it"
+            return note
+
+        write_toml_tables(path, tables, comment=comment if annotate else None,
+                          title=f"capture_ctrl configuration: {self.name}")  # fmt: skip
 
 
 #: Named configurations. ``changes`` are applied to the defaults, which are the paper's
 #: printed values; ``doc`` says what the preset is for.
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
-        "doc": "The values as printed in section IV. Its H-infinity settings (omega = 0.05, "
-        "Gamma = 0.2 I) violate 2 Gamma^-1 - omega^-2 I > 0, so eq. 39 has no solution and "
-        "rfnn-hinf stops with a RiccatiError.",
+        "doc": "The values as printed in section IV. With its H-infinity settings (omega = 0.05, "
+        "Gamma = 0.2 I) the Hamiltonian of eq. 39 has 12 eigenvalues on the imaginary axis, so eq. 39 has "
+        "no solution and rfnn-hinf stops with a RiccatiError.",
         "changes": {},
     },
     "corrected": {
         "doc": "The paper's scenario with the H-infinity attenuation index relaxed to "
-        "omega = 0.5 (Gamma = 0.2 I kept), the smallest round value with 2/0.2 - 1/omega^2 = 6 > 0. "
+        "omega = 0.5 (Gamma = 0.2 I kept), a round value that satisfies the sufficient condition "
+        "2/0.2 - 1/omega^2 = 6 > 0. "
         "The guaranteed L2 gain from disturbance to error is omega: 0.5 instead of the printed "
         "(unattainable) 0.05. This is the default scenario.",
         "changes": {"controller": {"omega": 0.5}},
@@ -447,22 +454,8 @@ def load_config(spec: str | Path | None) -> Config:
     )
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    x = float(v)
-    if not math.isfinite(x):
-        raise ConfigError(f"cannot write non-finite value {x} to TOML")
-    return repr(x)
-
-
-def _meta(table: str, key: str) -> dict | None:
+def field_info(table: str, key: str) -> dict | None:
+    """Unit, meaning and source of ``table.key`` (None if unknown)."""
     for f in PARAM_FIELDS:
         if f.name == key and f.table == table:
             return {"unit": f.unit, "doc": f.doc, "source": f.source}
@@ -474,25 +467,7 @@ def _meta(table: str, key: str) -> dict | None:
     return None
 
 
-def write_toml_tables(path: str | Path, tables: Mapping[str, Mapping[str, Any]], annotate: bool = True,
-                      title: str = "capture_ctrl") -> None:  # fmt: skip
-    """Write tables as TOML, each key commented with unit and source; atomically."""
-    lines = [f"# {title}", "# Units SI, angles in rad. Source: the paper's section/equation, or why chosen.", ""]
-    for table, body in tables.items():
-        lines.append(f"[{table}]")
-        for key, v in body.items():
-            m = _meta(table, key) if annotate else None
-            comment = f"  # [{m['unit']}] {m['doc']}; {m['source']}" if m else ""
-            lines.append(f"{key} = {_toml_value(v)}{comment}")
-        lines.append("")
-    text = "\n".join(lines)
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def annotation(table: str, key: str) -> str:
+    """The TOML comment of ``table.key``: ``[unit] meaning; source``."""
+    m = field_info(table, key)
+    return f"[{m['unit']}] {m['doc']}; {m['source']}" if m else ""

@@ -2,22 +2,30 @@
 
 from __future__ import annotations
 
-from capture_ctrl_codegen import CodegenError
+import difflib
+
+from capture_ctrl_codegen.errors import CaptureCtrlError, CodegenError
 
 __all__ = [
     "CaptureCtrlError",
     "CodegenError",
     "ConfigError",
     "DivergenceError",
+    "Interrupted",
     "RiccatiError",
     "SimulationError",
     "SingularConfigurationError",
     "UnreachablePoseError",
+    "suggest",
 ]
 
 
-class CaptureCtrlError(Exception):
-    """Base of every error raised by capture_ctrl on purpose."""
+def suggest(word: str, known) -> str:
+    """`` (did you mean 'x'?)`` for the closest known name (case-insensitive), or ''."""
+    known = [str(k) for k in known]
+    lower = {k.lower(): k for k in known}
+    close = difflib.get_close_matches(str(word).lower(), list(lower), n=1, cutoff=0.5)
+    return f" (did you mean {lower[close[0]]!r}?)" if close else ""
 
 
 class ConfigError(CaptureCtrlError, ValueError):
@@ -33,7 +41,36 @@ class RiccatiError(CaptureCtrlError, ValueError):
 
 
 class SimulationError(CaptureCtrlError, RuntimeError):
-    """A run stopped before its end (integrator failure, singularity, divergence)."""
+    """A run stopped before its end (integrator failure, singularity, divergence).
+
+    Attributes
+    ----------
+    result : SimResult or None
+        The trajectory up to the stop, marked incomplete, when the run had started.
+    """
+
+    def __init__(self, message: str, result=None):
+        super().__init__(message)
+        self.result = result
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run was stopped by SIGINT or SIGTERM; ``result`` holds it up to that point.
+
+    A ``KeyboardInterrupt``, so code that does not know it still stops.
+
+    Attributes
+    ----------
+    signum : int
+        The signal (``signal.SIGINT`` or ``signal.SIGTERM``).
+    result : SimResult or None
+        The partial trajectory, marked incomplete.
+    """
+
+    def __init__(self, signum: int, result=None):
+        super().__init__(f"interrupted by signal {signum}")
+        self.signum = signum
+        self.result = result
 
 
 class SingularConfigurationError(SimulationError, ArithmeticError):

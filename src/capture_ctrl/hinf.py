@@ -9,7 +9,7 @@ import scipy.linalg
 
 from .errors import RiccatiError
 
-__all__ = ["HinfDesign", "design_hinf", "error_dynamics"]
+__all__ = ["HinfDesign", "design_hinf", "error_dynamics", "hamiltonian"]
 
 
 def error_dynamics(K_p, K_v) -> tuple[np.ndarray, np.ndarray]:
@@ -45,44 +45,78 @@ class HinfDesign:
         return self.BtP / self.Gamma[:, None]
 
 
+def _diag_text(v: np.ndarray) -> str:
+    return f"{v[0]:g} I" if np.all(v == v[0]) else "diag(" + ", ".join(f"{x:g}" for x in v) + ")"
+
+
+def hamiltonian(A, B, Q, R_inv) -> np.ndarray:
+    """The Hamiltonian (24, 24) of eq. 39 written as ``A^T P + P A - P G P + Q = 0``,
+    ``G = B diag(R_inv) B^T``, ``R_inv = 2 Gamma^-1 - omega^-2 I`` (may be indefinite)."""
+    G = B @ np.diag(R_inv) @ B.T
+    return np.block([[A, -G], [-Q, -A.T]])
+
+
 def design_hinf(K_p, K_v, Q, Gamma, omega: float) -> HinfDesign:
     """Solve eq. 39, ``PA + A^T P + P B (omega^-2 I - 2 Gamma^-1) B^T P = -Q``.
 
-    This is the standard continuous algebraic Riccati equation with
-    ``R^-1 = 2 Gamma^-1 - omega^-2 I``, so a positive definite P exists (for A Hurwitz,
-    Q > 0) when and only when that matrix is positive definite, i.e. ``Gamma_ii < 2 omega^2``
-    for every i (Chen, Lee & Chang 1996, the paper's ref. 29). The printed identity of
-    eq. 39 is 12 x 12; it must be 6 x 6 (model.md).
+    This is a continuous algebraic Riccati equation with the possibly indefinite weight
+    ``R^-1 = 2 Gamma^-1 - omega^-2 I``. Solvability is decided from its Hamiltonian: a
+    stabilising solution exists when no eigenvalue lies on the imaginary axis; it is then
+    computed (SciPy's ``solve_continuous_are``) and accepted when it is symmetric
+    positive definite, satisfies eq. 39 and makes ``A - B R^-1 B^T P`` Hurwitz.
+    ``R^-1 > 0``, i.e. ``Gamma_ii < 2 omega^2`` (Chen, Lee & Chang 1996, the paper's
+    ref. 29), is sufficient, not necessary: ``omega = 0.5, Gamma = 0.51 I`` breaks it and
+    has a solution. The printed identity of eq. 39 is 12 x 12; it must be 6 x 6 (model.md).
+
+    Parameters
+    ----------
+    K_p, K_v : (6,) arrays
+        Diagonals of the gains, which define A (eq. 37).
+    Q : (12,) or (12, 12) array
+        The weight of eq. 39 (a vector is its diagonal).
+    Gamma : (6,) array
+        Diagonal of the H-infinity gain matrix (eq. 38).
+    omega : float
+        The attenuation index.
+
+    Returns
+    -------
+    HinfDesign
 
     Raises
     ------
     RiccatiError
-        If ``2 Gamma^-1 - omega^-2 I`` is not positive definite (message with the values
-        and the ones that would satisfy it), or if the solver's P fails its checks.
+        The Hamiltonian has eigenvalues on the imaginary axis (the message gives their
+        number, the values and presets that solve it), or the solution fails a check.
     """
     Gamma = np.asarray(Gamma, dtype=float)
     Q = np.diag(np.asarray(Q, dtype=float)) if np.ndim(Q) == 1 else np.asarray(Q, dtype=float)
     R_inv = 2.0 / Gamma - 1.0 / omega**2
-    if np.any(R_inv <= 0):
-        i = int(np.argmin(R_inv))
-        raise RiccatiError(
-            "eq. 39 has no positive definite solution: 2 Gamma^-1 - omega^-2 I must be positive definite, "
-            f"but with omega = {omega:g} and Gamma_{i + 1}{i + 1} = {Gamma[i]:g} its entry is "
-            f"2/{Gamma[i]:g} - 1/{omega:g}^2 = {R_inv[i]:g}; it is satisfied by Gamma_ii < 2 omega^2 = "
-            f"{2 * omega**2:g} or by omega > sqrt(max Gamma_ii / 2) = {np.sqrt(Gamma.max() / 2):.4g} "
-            "(preset 'corrected' uses omega = 0.5)"
-        )
     A, B = error_dynamics(K_p, K_v)
+    ev = np.linalg.eigvals(hamiltonian(A, B, Q, R_inv))
+    on_axis = int(np.sum(np.abs(ev.real) <= 1e-9 * max(1.0, np.abs(ev).max())))
+    if on_axis:
+        raise RiccatiError(
+            f"eq. 39 has no stabilising positive definite solution for omega = {omega:g}, Gamma = "
+            f"{_diag_text(Gamma)}: its Hamiltonian has {on_axis} eigenvalues on the imaginary axis "
+            f"(2 Gamma^-1 - omega^-2 I = {_diag_text(R_inv)}). A sufficient condition is "
+            f"2 Gamma^-1 - omega^-2 I > 0, i.e. Gamma_ii < 2 omega^2 = {2 * omega**2:g} or omega > "
+            f"sqrt(max Gamma_ii / 2) = {np.sqrt(Gamma.max() / 2):.4g}; presets 'corrected' (omega = 0.5) and "
+            f"'gamma-reduced' (Gamma = 0.004 I) solve it"
+        )
     try:
         P = scipy.linalg.solve_continuous_are(A, B, Q, np.diag(1.0 / R_inv))
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise RiccatiError(f"eq. 39: the Riccati solver failed: {exc}") from exc
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError) as exc:
+        raise RiccatiError(f"eq. 39: the Riccati solver failed for omega = {omega:g}, Gamma = {_diag_text(Gamma)}: "
+                           f"{exc}") from None  # fmt: skip
     P = (P + P.T) / 2
     res = P @ A + A.T @ P + P @ B @ np.diag(-R_inv) @ B.T @ P + Q
     residual = float(np.abs(res).max())
     eig_min = float(np.linalg.eigvalsh(P).min())
-    if not np.isfinite(residual) or residual > 1e-8 * max(1.0, np.abs(Q).max()) or eig_min <= 0:
+    closed = float(np.linalg.eigvals(A - B @ np.diag(R_inv) @ B.T @ P).real.max())
+    if not np.isfinite(residual) or residual > 1e-8 * max(1.0, np.abs(Q).max()) or eig_min <= 0 or closed >= 0:
         raise RiccatiError(
-            f"eq. 39: solution rejected (residual {residual:.3g}, smallest eigenvalue of P {eig_min:.3g})"
+            f"eq. 39: solution rejected for omega = {omega:g}, Gamma = {_diag_text(Gamma)} (residual {residual:.3g}, "
+            f"smallest eigenvalue of P {eig_min:.3g}, closed-loop spectral abscissa {closed:.3g})"
         )
     return HinfDesign(A=A, B=B, P=P, Q=Q, Gamma=Gamma, omega=float(omega), residual=residual)

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .results import TAU_LABELS, X_LABELS, SimResult, atomic_path
+from .io import atomic_path
+from .results import TAU_LABELS, X_LABELS, SimResult
 
 __all__ = ["metrics", "write_table"]
 

@@ -17,8 +17,10 @@ from functools import cached_property
 import numpy as np
 
 from capture_ctrl_codegen import ensure_built
+from capture_ctrl_codegen.layout import PARAM_NAMES
 
-from ._ffi import CompiledFunction, Library, open_library
+from ._ffi import CompiledFunction, Library
+from .errors import CodegenError, SingularConfigurationError
 from .params import Params
 
 __all__ = ["Model", "NO_DISTURBANCE", "load_model"]
@@ -38,14 +40,19 @@ class Model:
     """
 
     def __init__(self, library: Library, params: Params):
+        if list(library.manifest["param_names"]) != list(PARAM_NAMES):
+            raise CodegenError(
+                f"the library in {library.directory} takes its parameters in another order than this runtime "
+                "(param_names); run `capture-ctrl generate --force`"
+            )
         self.library = library
         self.params = params
-        self.param_names: list[str] = library.manifest["param_names"]
+        self.param_names: tuple[str, ...] = PARAM_NAMES  # the runtime's own order, checked against the library's
         self.p = params.vector(self.param_names)
         self._fns: dict[str, CompiledFunction] = {}
 
     def __repr__(self) -> str:
-        return f"Model(hash={self.hash[:12]}, library={self.library.directory / self.library.manifest['library']})"
+        return f"Model(hash={self.hash[:12]}, library={self.library.path})"
 
     @property
     def hash(self) -> str:
@@ -60,10 +67,11 @@ class Model:
         """The generated function ``name`` (buffers owned by this model)."""
         f = self._fns.get(name)
         if f is None:
-            f = self._fns[name] = self.library.function(name)
+            f = self._fns[name] = CompiledFunction(self.library, name)
         return f
 
     def call(self, name: str, *args):
+        """Evaluate the generated function ``name`` at ``args`` and this model's parameters."""
         return self.fn(name)(*args, self.p)
 
     # --- open chain (eq. 1-4) -------------------------------------------------------
@@ -206,6 +214,31 @@ class Model:
         singular); cheap, and the exact value is computed only when a bound is large."""
         return self.call("guards", q, qfd)
 
+    def check_condition(self, t: float, q, max_condition: float) -> None:
+        """Raise if G_R, J_lL, J_0 or M_bar at ``q`` has condition number above ``max_condition``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s], for the message.
+        q : (9,) array
+            Robot pose.
+        max_condition : float
+            The bound (``simulation.max_condition``).
+
+        Raises
+        ------
+        SingularConfigurationError
+            Naming the time, the matrix and its condition number.
+        """
+        for name in ("G_R", "J_lL", "J_0", "M_bar"):
+            cond = float(np.linalg.cond(getattr(self, name)(q)))
+            if not np.isfinite(cond) or cond > max_condition:
+                raise SingularConfigurationError(
+                    f"t = {t:.4f} s: {name} is singular or ill-conditioned (condition number {cond:.3g} > "
+                    f"simulation.max_condition = {max_condition:.3g})"
+                )
+
 
 def load_model(params: Params | None = None, cache_dir: str | pathlib.Path | None = None) -> Model:
     """Load the compiled model, building it first if no valid build exists.
@@ -222,7 +255,12 @@ def load_model(params: Params | None = None, cache_dir: str | pathlib.Path | Non
     Raises
     ------
     CodegenError
-        No C compiler, or the build failed.
+        The cached build is not usable and cannot be rebuilt (no C compiler, compiler
+        error). A valid cached build is used without a compiler.
     """
-    result = ensure_built(cache_dir, log=log.info)
-    return Model(open_library(result.directory, result.manifest["hash"]), params or Params.paper())
+
+    def say(msg: str) -> None:  # a build takes 10-40 s: say so before it starts, not only after
+        (log.warning if msg.startswith("building") else log.info)(msg)
+
+    result = ensure_built(cache_dir, log=say)
+    return Model(result.library, params or Params.paper())

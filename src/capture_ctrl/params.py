@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, suggest
+from .io import read_toml, write_toml_tables
 
 __all__ = ["Params", "PARAM_FIELDS", "ParamField"]
 
@@ -22,7 +23,7 @@ class ParamField:
     name: str
     table: str
     unit: str
-    rule: str  # "positive", "nonnegative" or "finite"
+    rule: str  # "positive", "nonnegative", "finite" or "angle" (finite, stored in (-pi, pi])
     doc: str
     source: str
 
@@ -42,10 +43,10 @@ def _fields() -> tuple[ParamField, ...]:
     out += [
         ParamField("d0", "robot", "m", "positive", "distance from the base centre O0 to each shoulder", "section IV"),
         ParamField(
-            "psi1", "robot", "rad", "finite", "angle from the base x-axis to O0O1 (left shoulder)", "section IV"
+            "psi1", "robot", "rad", "angle", "angle from the base x-axis to O0O1 (left shoulder)", "section IV"
         ),
         ParamField(
-            "psi2", "robot", "rad", "finite", "angle from the base x-axis to O0O4 (right shoulder)", "section IV"
+            "psi2", "robot", "rad", "angle", "angle from the base x-axis to O0O4 (right shoulder)", "section IV"
         ),
         ParamField("m_l", "load", "kg", "positive", "load (target) mass", "section IV"),
         ParamField("I_l", "load", "kg m^2", "positive", "load central inertia", "section IV"),
@@ -55,7 +56,7 @@ def _fields() -> tuple[ParamField, ...]:
             "alpha_L",
             "capture",
             "rad",
-            "finite",
+            "angle",
             "weld angle phi3 - th_l of the left hand",
             "model.md (hands along the load's x-axis)",
         ),  # fmt: skip
@@ -63,7 +64,7 @@ def _fields() -> tuple[ParamField, ...]:
             "alpha_R",
             "capture",
             "rad",
-            "finite",
+            "angle",
             "weld angle phi6 - th_l of the right hand",
             "model.md (hands along the load's x-axis)",
         ),  # fmt: skip
@@ -75,8 +76,28 @@ PARAM_FIELDS: tuple[ParamField, ...] = _fields()
 _BY_NAME = {f.name: f for f in PARAM_FIELDS}
 
 
+def wrap_angle(a: float) -> float:
+    """The representative of angle ``a`` in (-pi, pi] (exact for every finite double)."""
+    r = math.remainder(a, 2 * math.pi)
+    return math.pi if r <= -math.pi else r
+
+
 def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") -> float:
     """Validate one scalar: a real number, finite, and satisfying ``rule``.
+
+    Parameters
+    ----------
+    name, unit, where : str
+        For the message: ``where + name`` and the unit.
+    value : object
+        The value to check.
+    rule : str
+        ``"positive"``, ``"nonnegative"``, ``"finite"``, or ``"angle"`` (any finite
+        angle, returned wrapped to (-pi, pi], so that equivalent angles give one model).
+
+    Returns
+    -------
+    float
 
     Raises
     ------
@@ -86,13 +107,18 @@ def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") ->
     label = f"{where}{name}"
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(f"{label} must be a number [{unit}], got {type(value).__name__} {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ConfigError(f"{label} must be a finite number [{unit}], got an integer of {len(str(value))} digits") from None
     if not math.isfinite(v):
         raise ConfigError(f"{label} must be finite [{unit}], got {v}")
     if rule == "positive" and not v > 0:
         raise ConfigError(f"{label} must be > 0 [{unit}], got {v}")
     if rule == "nonnegative" and not v >= 0:
         raise ConfigError(f"{label} must be >= 0 [{unit}], got {v}")
+    if rule == "angle":
+        return wrap_angle(v)
     return v
 
 
@@ -157,12 +183,11 @@ class Params:
         """A copy with some fields changed (validated; unknown names rejected)."""
         for k in changes:
             if k not in _BY_NAME:
-                from .config import suggest
-
                 raise ConfigError(f"unknown parameter {k!r}{suggest(k, _BY_NAME)}")
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict[str, float]:
+        """``{name: value}`` in field order."""
         return dataclasses.asdict(self)
 
     def vector(self, names: list[str] | tuple[str, ...]) -> np.ndarray:
@@ -170,22 +195,39 @@ class Params:
         return np.array([getattr(self, n) for n in names], dtype=float)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> Params:
-        """Read the physical parameters from a configuration TOML file.
+    def from_mapping(cls, data: Any, where: str = "config") -> Params:
+        """Params from parsed TOML: the ``[robot]`` and ``[load]`` tables and ``alpha_L``,
+        ``alpha_R`` of ``[capture]`` (other tables and keys are not read).
 
-        Uses the ``[robot]`` and ``[load]`` tables and ``alpha_L``, ``alpha_R`` of
-        ``[capture]``; every other table and key of the file is checked against the
-        configuration schema but not used.
+        Raises
+        ------
+        ConfigError
+            A missing or unknown key of those tables, or a bad value.
         """
-        from .config import params_from_mapping, read_toml
+        values = {}
+        for table in ("robot", "load", "capture"):
+            body = data.get(table) if isinstance(data, dict) else None
+            if not isinstance(body, dict):
+                raise ConfigError(f"{where}: missing table [{table}]")
+            names = [f.name for f in PARAM_FIELDS if f.table == table]
+            if table != "capture":
+                for key in body:
+                    if key not in names:
+                        raise ConfigError(f"{where}: unknown key {table}.{key}{suggest(key, names)}")
+            for n in names:
+                if n not in body:
+                    raise ConfigError(f"{where}: missing key {table}.{n}")
+                values[n] = body[n]
+        return cls(**values)
 
-        return params_from_mapping(read_toml(path), str(path))
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Params:
+        """Read the physical parameters from a configuration TOML file (see :meth:`from_mapping`)."""
+        return cls.from_mapping(read_toml(path), str(path))
 
     def to_toml(self, path: str | Path) -> None:
         """Write the parameters as ``[robot]``, ``[load]`` and ``[capture]`` tables."""
-        from .config import write_toml_tables
-
         tables: dict[str, dict[str, float]] = {}
         for f in PARAM_FIELDS:
             tables.setdefault(f.table, {})[f.name] = getattr(self, f.name)
-        write_toml_tables(path, tables)
+        write_toml_tables(path, tables, comment=lambda t, k: f"[{_BY_NAME[k].unit}] {_BY_NAME[k].doc}")

@@ -8,7 +8,8 @@ import numpy as np
 
 from .errors import ConfigError
 from .params import PARAM_FIELDS
-from .results import SimResult, atomic_path
+from .io import atomic_path
+from .results import SimResult
 
 __all__ = ["PAPER_X_2S", "paper_vs_ours", "write_report"]
 

@@ -1,45 +1,76 @@
-"""Simulation results: a :class:`SimResult` and its files (NPZ, CSV), written atomically."""
+"""Simulation results: a :class:`SimResult` and its files (NPZ, CSV), written atomically.
+
+Every array's columns are named, with units, in :data:`ARRAYS`; the same names and units
+are written into ``meta["columns"]`` of every file and into the CSV header.
+"""
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from capture_ctrl_codegen.fsutil import atomic_path
+
 from .errors import ConfigError
 
-__all__ = ["SimResult", "atomic_path"]
+__all__ = ["ARRAYS", "SimResult", "atomic_path", "columns"]
 
-Q_LABELS = ["x0", "y0", "th0", "th1", "th2", "th3", "th4", "th5", "th6"]
-X_LABELS = ["x0", "y0", "th0", "x_l", "y_l", "th_l"]
-TAU_LABELS = ["F_Bx", "F_By", "T_B", "tau1", "tau2", "tau3", "tau4", "tau5", "tau6"]
-INV_LABELS = ["T", "P_x", "P_y", "L_z"]
+Q_LABELS = [("x0", "m"), ("y0", "m"), ("th0", "rad")] + [(f"th{i}", "rad") for i in range(1, 7)]
+X_LABELS_U = [("x0", "m"), ("y0", "m"), ("th0", "rad"), ("x_l", "m"), ("y_l", "m"), ("th_l", "rad")]
+X_LABELS = [n for n, _ in X_LABELS_U]
+TAU_LABELS_U = [("F_Bx", "N"), ("F_By", "N"), ("T_B", "N m")] + [(f"tau{i}", "N m") for i in range(1, 7)]
+TAU_LABELS = [n for n, _ in TAU_LABELS_U]
+INV_LABELS_U = [("T", "J"), ("P_x", "kg m/s"), ("P_y", "kg m/s"), ("L_z", "kg m^2/s")]
+INV_LABELS = [n for n, _ in INV_LABELS_U]
+_FORCE_U = ["N", "N", "N m", "N m", "N m", "N m"]  # tau_bar components along q_f
 
-#: Arrays of a result, their column labels, in file order.
-ARRAYS: dict[str, list[str] | None] = {
+
+def _rate(unit: str) -> str:
+    return unit + "/s"
+
+
+#: Arrays of a result: name -> (column labels with units, or None for a 1-D array, its
+#: label and unit), in file order.
+ARRAYS: dict[str, list[tuple[str, str]] | None] = {
     "t": None,
     "q": Q_LABELS,
-    "qd": [n + "_dot" for n in Q_LABELS],
-    "X": X_LABELS,
-    "X_dot": [n + "_dot" for n in X_LABELS],
-    "X_d": [n + "_d" for n in X_LABELS],
-    "tau": TAU_LABELS,
+    "qd": [(n + "_dot", _rate(u)) for n, u in Q_LABELS],
+    "X": X_LABELS_U,
+    "X_dot": [(n + "_dot", _rate(u)) for n, u in X_LABELS_U],
+    "X_d": [(n + "_d", u) for n, u in X_LABELS_U],
+    "tau": TAU_LABELS_U,
     "closure": None,
-    "invariants": INV_LABELS,
-    "u_model": [f"u_model_{n}" for n in range(6)],
-    "u_rfnn": [f"u_rfnn_{n}" for n in range(6)],
-    "u_mu": [f"u_mu_{n}" for n in range(6)],
+    "invariants": INV_LABELS_U,
+    "u_model": [(f"u_model_{i}", u) for i, u in enumerate(_FORCE_U)],
+    "u_rfnn": [(f"u_rfnn_{i}", u) for i, u in enumerate(_FORCE_U)],
+    "u_mu": [(f"u_mu_{i}", u) for i, u in enumerate(_FORCE_U)],
     "w_norm": None,
 }
+_SCALAR_UNITS = {"t": "s", "closure": "m, rad", "w_norm": "-"}
+_DOCS = {
+    "t": "sample time", "q": "robot coordinates", "qd": "robot rates (eq. 14)", "X": "output (eq. 28)",
+    "X_dot": "output rate (eq. 29)", "X_d": "desired output", "tau": "input held from the sample on (eq. 25, 47)",
+    "closure": "norm of the six weld residuals", "invariants": "kinetic energy and momenta of robot + load",
+    "u_model": "M_X_hat v + H_X_hat X_dot of eq. 34", "u_rfnn": "W^T Phi of eq. 34", "u_mu": "mu of eq. 34, 38",
+    "w_norm": "||W||_F of the RFNN",
+}  # fmt: skip
 
 
-@dataclass
+def columns() -> dict[str, dict]:
+    """``{array: {"doc", "columns": [names], "units": [units]}}``, as stored in ``meta``."""
+    out = {}
+    for k, labels in ARRAYS.items():
+        names, units = ([k], [_SCALAR_UNITS[k]]) if labels is None else ([n for n, _ in labels], [u for _, u in labels])
+        out[k] = {"doc": _DOCS[k], "columns": names, "units": units}
+    return out
+
+
+@dataclass(eq=False, repr=False)
 class SimResult:
-    """Sampled trajectory of one run.
+    """Sampled trajectory of one run, with its status (as scipy's ``OdeResult``).
 
     Attributes
     ----------
@@ -47,7 +78,8 @@ class SimResult:
     tau : (N, 9) input held from each sample on; closure : (N,) weld residual norm;
     invariants : (N, 4) ``[T, P_x, P_y, L_z]``; u_model, u_rfnn, u_mu : (N, 6) the
     terms of eq. 34; w_norm : (N,) Frobenius norm of the RFNN weights;
-    meta : dict (parameters, settings, version, library hash, status).
+    meta : dict (status, message, parameters, settings, version, library hash, and
+    ``columns``: every array's column names and units).
     """
 
     t: np.ndarray
@@ -65,15 +97,78 @@ class SimResult:
     w_norm: np.ndarray
     meta: dict = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        self.meta.setdefault("columns", columns())
+
     @property
-    def complete(self) -> bool:
-        return self.meta.get("status") == "complete"
+    def status(self) -> str:
+        """``"complete"``, or ``"incomplete"`` for a run that stopped early."""
+        return self.meta.get("status", "unknown")
+
+    @property
+    def message(self) -> str:
+        """Why the run stopped (empty when complete)."""
+        return self.meta.get("message", "")
+
+    @property
+    def success(self) -> bool:
+        """True when the run reached ``t_end``."""
+        return self.status == "complete"
+
+    complete = success
+
+    def __repr__(self) -> str:
+        end = f"{self.t[-1]:g} s" if len(self.t) else "no samples"
+        msg = f", message={self.message!r}" if self.message else ""
+        return (f"SimResult(status={self.status!r}, scenario={self.meta.get('scenario')!r}, "
+                f"controller={self.meta.get('controller')!r}, samples={len(self.t)}, t_end={end}{msg})")  # fmt: skip
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SimResult):
+            return NotImplemented
+        return self.meta == other.meta and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ARRAYS)
+
+    __hash__ = None  # mutable
+
+    def summary(self) -> str:
+        """A few lines: status, scenario, final errors, settling time and peak inputs.
+
+        Returns
+        -------
+        str
+        """
+        from .metrics import metrics
+
+        lines = [f"status      {self.status}{': ' + self.message if self.message else ''}",
+                 f"scenario    {self.meta.get('scenario')}, controller {self.meta.get('controller')}, "
+                 f"{len(self.t)} samples to t = {self.t[-1]:g} s" if len(self.t) else "no samples"]  # fmt: skip
+        if len(self.t) > 1 and "config" in self.meta and self.t[-1] >= float(self.meta["config"]["controller"]["t_on"]):
+            m = metrics(self)
+            finals = ", ".join(f"{n} {m[f'final_{n}']:.3g}" for n in X_LABELS)
+            lines.append(f"final error {finals}  [m, rad]")
+            lines.append(f"settling    {m['settling_time_s']:.3g} s after t_on (2 % band)")
+            peaks = ", ".join(f"{n} {m[f'peak_{n}']:.3g}" for n in TAU_LABELS)
+            lines.append(f"peak input  {peaks}  [N, N m]")
+            lines.append(f"closure     max {m['closure_max']:.3g}")
+        return "\n".join(lines)
 
     def arrays(self) -> dict[str, np.ndarray]:
+        """Every array by name (no copies)."""
         return {k: getattr(self, k) for k in ARRAYS}
 
     def save(self, path: str | Path, force: bool = False) -> Path:
         """Write ``.npz`` (arrays + ``meta`` as a JSON string) or ``.csv`` atomically.
+
+        Parameters
+        ----------
+        path : path
+            ``.csv`` for text, anything else for NPZ. Its folder must exist.
+        force : bool
+            Overwrite an existing file.
+
+        Returns
+        -------
+        Path
 
         Raises
         ------
@@ -93,52 +188,44 @@ class SimResult:
 
     def _write_csv(self, path: Path) -> None:
         cols, names = [], []
-        for k, labels in ARRAYS.items():
+        for k, info in columns().items():
             a = getattr(self, k)
             cols.append(a.reshape(len(self.t), -1))
-            names += labels or [k]
+            names += [k if info["columns"] == [k] else f"{k}.{c}" for c in info["columns"]]
+            names[-len(info["columns"]):] = [f"{n} [{u}]" for n, u in zip(names[-len(info["columns"]):], info["units"])]
         with open(path, "w") as f:
             f.write("# meta: " + json.dumps(self.meta, sort_keys=True) + "\n")
             np.savetxt(f, np.hstack(cols), delimiter=",", header=",".join(names), comments="", fmt="%.17g")
 
     @classmethod
     def load(cls, path: str | Path) -> SimResult:
-        """Read a file written by :meth:`save` (no pickle)."""
+        """Read a file written by :meth:`save` (no pickle).
+
+        Raises
+        ------
+        ConfigError
+            The file is missing or is not a result file.
+        """
         path = Path(path)
-        if path.suffix == ".csv":
-            with open(path) as f:
-                meta = json.loads(f.readline().removeprefix("# meta: "))
-                header = f.readline().strip().split(",")
-                data = np.loadtxt(f, delimiter=",", ndmin=2)
-            out, j = {}, 0
-            for k, labels in ARRAYS.items():
-                w = len(labels) if labels else 1
-                out[k] = data[:, j : j + w] if labels else data[:, j]
-                j += w
-            assert header[0] == "t"
-            return cls(**out, meta=meta)
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in ARRAYS}
-            meta = json.loads(str(z["meta"]))
-        return cls(**arrays, meta=meta)
-
-
-class atomic_path:
-    """Context manager yielding a temporary path beside ``path``, renamed onto it on success."""
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-
-    def __enter__(self) -> Path:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=self.path.suffix + ".tmp")
-        os.close(fd)
-        self.tmp = Path(tmp)
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            os.chmod(self.tmp, 0o644)
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
+        try:
+            if path.suffix == ".csv":
+                with open(path) as f:
+                    meta = json.loads(f.readline().removeprefix("# meta: "))
+                    header = f.readline().strip().split(",")
+                    data = np.loadtxt(f, delimiter=",", ndmin=2)
+                out, j = {}, 0
+                for k, labels in ARRAYS.items():
+                    w = len(labels) if labels else 1
+                    out[k] = data[:, j : j + w] if labels else data[:, j]
+                    j += w
+                if not header[0].startswith("t"):
+                    raise ValueError("first column is not t")
+                return cls(**out, meta=meta)
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in ARRAYS}
+                meta = json.loads(str(z["meta"]))
+            return cls(**arrays, meta=meta)
+        except FileNotFoundError:
+            raise ConfigError(f"result file {path} does not exist") from None
+        except (OSError, ValueError, KeyError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{path} is not a capture_ctrl result file ({type(exc).__name__}: {exc})") from None

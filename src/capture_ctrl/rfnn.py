@@ -32,7 +32,7 @@ _dbl_p = ctypes.POINTER(ctypes.c_double)
 
 def bind_kernel(library):
     """The C kernel ``cc_rfnn_eval`` of a loaded model library, typed for ctypes."""
-    k = library.raw("cc_rfnn_eval")
+    k = library.symbol("cc_rfnn_eval")
     L = ctypes.c_long
     k.argtypes = [_dbl_p, _dbl_p, L, L, L, L, L, _dbl_p, _dbl_p]
     k.restype = None
@@ -161,11 +161,9 @@ class RFNN(_Base):
         if self.leakage:
             self._scale *= f
             self._log_decay += np.log(f)
-            if self._scale < 1e-150:  # renormalise before underflow
-                self._c[:, self._start : self._len] *= self._scale
-                self._scale = 1.0
             while self._start < self._len and self._log_decay - self._log_born[self._start] < np.log(self.PRUNE):
                 self._start += 1
+        self._renormalise()
         self._mu[:, self._len] = np.ravel(mu)
         self._c[:, self._len] = c / self._scale
         self._log_born[self._len] = self._log_decay
@@ -174,6 +172,16 @@ class RFNN(_Base):
             shrink = self.max_norm / np.sqrt(self._norm2)
             self._scale *= shrink
             self._norm2 = self.max_norm**2
+
+    def _renormalise(self) -> None:
+        """Fold the common factor into the stored coefficients before it underflows.
+
+        Leakage and the norm projection both shrink ``W`` by scaling one number; without
+        this the factor reaches the subnormals (and then zero) in a long run.
+        """
+        if self._scale < 1e-150:
+            self._c[:, self._start : self._len] *= self._scale
+            self._scale = 1.0
 
     def weight_norm(self) -> float:
         """Frobenius norm of W (tracked in O(1) per update)."""

@@ -1,14 +1,18 @@
 """The capture scenario: inverse kinematics, impact, free motion, sampled closed loop.
 
-The plant is eq. 17 driven by ``U tau``, integrated by the generated RK4 step (which
-projects the right arm back onto the weld manifold after every step, so the closure
-residual stays at rounding level). The controller samples the state at its own rate
-and holds its input between samples.
+The simulator composes three parts that do not know each other: the :class:`Plant`
+(eq. 17 with its disturbance, integrated by the generated RK4 step that also projects
+the right arm back onto its weld), the :class:`Sensor` (the measured output, with
+noise) and the :class:`Controller` (``step(t, y)``). It owns the sample-and-hold loop:
+:func:`prepare` (everything fixed before the run, with its checks), :func:`_loop` (the
+loop and its guards) and the :class:`_Recorder` (the sampled arrays), composed by
+:func:`simulate`.
 """
 
 from __future__ import annotations
 
 import math
+import signal
 import time
 from dataclasses import dataclass
 
@@ -17,18 +21,27 @@ import numpy as np
 from ._version import __version__
 from .capture import capture_pose
 from .config import Config
-from .controller import Controller, check_condition, make_controller
-from .errors import ConfigError, DivergenceError, SimulationError
+from .controller import ControlTerms, Controller, make_controller
+from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
 from .impact import ImpactResult, capture_impact
 from .model import Model, load_model
-from .results import SimResult
+from .plant import Plant
+from .results import ARRAYS, SimResult
+from .sensor import Sensor
 from .trajectory import Reference
 
-__all__ = ["Scenario", "prepare", "simulate"]
+__all__ = ["ClosureError", "Scenario", "prepare", "simulate"]
+
+#: Columns of the recorded arrays (their total width), for the memory estimate.
+_RECORD_WIDTH = 1 + 9 + 9 + 6 + 6 + 6 + 9 + 1 + 4 + 6 + 6 + 6 + 1
+
+
+class ClosureError(DivergenceError):
+    """The weld residual exceeded ``simulation.max_closure``: the chain came apart."""
 
 
 def _divisor(big: float, small: float, what: str) -> int:
-    n = round(big / small)
+    n = round(big / small) if big / small < 1e18 else 0
     if n < 1 or abs(n * small - big) > 1e-9 * big:
         raise ConfigError(f"{what}: {big:g} s must be a whole multiple of simulation.dt = {small:g} s")
     return n
@@ -39,20 +52,65 @@ class Scenario:
     """Everything fixed before the run starts."""
 
     config: Config
-    model: Model
+    plant: Plant
+    sensor: Sensor
+    controller: Controller | None
+    reference: Reference
     q_capture: np.ndarray  # (9,)
     X_d: np.ndarray  # (6,) the capture pose
-    reference: Reference
     impact: ImpactResult
-    controller: Controller | None
+    n_steps: int  # whole plant steps; a last partial one lands on t_end
+    n_sub: int  # plant steps per control period
+    n_samp: int  # plant steps per output sample
+
+    @property
+    def model(self) -> Model:
+        """The plant's compiled model."""
+        return self.plant.model
+
+
+def _check_budget(config: Config) -> tuple[int, int, int]:
+    """Steps of the run and their cost, refused with the estimate when over the bounds."""
+    sim, c = config.simulation, config.controller
+    steps = sim.t_end / sim.dt
+    if steps > sim.max_steps:
+        raise ConfigError(
+            f"simulation.t_end / simulation.dt = {sim.t_end:g} / {sim.dt:g} = {steps:.3g} plant steps exceeds "
+            f"simulation.max_steps = {sim.max_steps:.3g} (raise it to run this)"
+        )
+    n_sub = _divisor(c.period, sim.dt, "controller period 1/controller.rate")
+    n_samp = _divisor(1.0 / sim.sample_rate, sim.dt, "output period 1/simulation.sample_rate")
+    n_steps = int(math.floor(steps + 1e-9))
+    mb = (n_steps // n_samp + 3) * _RECORD_WIDTH * 8 / 2**20
+    if c.name in ("rfnn-hinf", "rfnn-only"):  # the network's dual form keeps 36 + 6 numbers a sample
+        mb += max(sim.t_end - c.t_on, 0.0) * c.rate * (36 + 6 + 1) * 8 * 2 / 2**20
+    if mb > sim.max_memory:
+        raise ConfigError(
+            f"the run would need about {mb:.4g} MB ({n_steps // n_samp + 1} output samples"
+            f"{', the RFNN history' if c.name in ('rfnn-hinf', 'rfnn-only') else ''}), more than "
+            f"simulation.max_memory = {sim.max_memory:g} MB (lower simulation.t_end or sample_rate, or raise it)"
+        )
+    return n_steps, n_sub, n_samp
 
 
 def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None = None) -> Scenario:
-    """Capture pose, impact, reference and controller for ``config`` (raises on bad input).
+    """Capture pose, impact, plant, sensor, reference and controller for ``config``.
 
-    The controller's model is ``ctrl_model`` if given, else the plant's library at
-    ``config.controller_params`` (the scenario's load errors, if any).
+    Parameters
+    ----------
+    config : Config
+    model : Model, optional
+        A compiled model (its library is used at ``config.params``); loaded if omitted.
+    ctrl_model : Model, optional
+        The controller's model; by default the plant's library at
+        ``config.controller_params`` (the true one for ``computed-torque-exact``).
+
+    Raises
+    ------
+    ConfigError, UnreachablePoseError, RiccatiError, CodegenError
+        Bad input, found before the run starts.
     """
+    n_steps, n_sub, n_samp = _check_budget(config)
     model = model.with_params(config.params) if model is not None else load_model(config.params)
     pose = capture_pose(config.params, config.capture)
     impact = capture_impact(model, pose.q, config.capture.q_dot, config.capture.load_velocity)
@@ -60,33 +118,53 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     sc = config.scenario
     moving = sc.reference == "quintic"
     reference = Reference(X_d, np.asarray(sc.move) if moving else np.zeros(6), sc.move_start, sc.move_duration)
-    if ctrl_model is None and config.controller_params != config.params:
-        ctrl_model = model.with_params(config.controller_params)
-    ctrl = make_controller(config, model, reference, pose.q, ctrl_model)
-    return Scenario(config, model, pose.q, X_d, reference, impact, ctrl)
+    c = config.controller
+    if c.name == "computed-torque-exact":
+        ctrl_model = model
+    elif ctrl_model is None:
+        ctrl_model = model if config.controller_params == config.params else model.with_params(config.controller_params)
+    ctrl = make_controller(c, ctrl_model, reference, pose.q, config.simulation.max_condition)
+    return Scenario(config=config, plant=Plant(model, sc.disturbance), sensor=Sensor.from_settings(sc),
+                    controller=ctrl, reference=reference, q_capture=pose.q, X_d=X_d, impact=impact,
+                    n_steps=n_steps, n_sub=n_sub, n_samp=n_samp)  # fmt: skip
 
 
 class _Recorder:
-    def __init__(self, n: int):
-        self.n = 0
-        z = lambda *s: np.zeros((n, *s))  # noqa: E731
-        self.a = {"t": z(), "q": z(9), "qd": z(9), "X": z(6), "X_dot": z(6), "X_d": z(6), "tau": z(9), "closure": z(),
-                  "invariants": z(4), "u_model": z(6), "u_rfnn": z(6), "u_mu": z(6), "w_norm": z()}  # fmt: skip
+    """The sampled arrays of a run, and the guards read off the outputs at each sample."""
 
-    def add(self, model: Model, outputs, t, x, tau, terms, X_d) -> None:
-        q, qfd = x[:9], x[9:]
-        X, X_dot, weld, inv = outputs.into(q, qfd, model.p)
+    def __init__(self, sc: Scenario):
+        n = sc.n_steps // sc.n_samp + 3
+        self.n, self.sc, self.last_t = 0, sc, -math.inf
+        self.a = {k: np.zeros((n, len(labels)) if labels else n) for k, labels in ARRAYS.items()}
+
+    def add(self, t: float, x: np.ndarray, tau: np.ndarray, terms: ControlTerms | None) -> None:
+        """Record the state at ``t``, then check the closure and the load's position."""
+        X, X_dot, weld, inv = self.sc.plant.outputs(x)
         k, a = self.n, self.a
-        a["t"][k], a["q"][k], a["X"][k], a["X_dot"][k], a["tau"][k] = t, q, X, X_dot, tau
-        a["X_d"][k] = X_d
-        a["closure"][k], a["invariants"][k] = np.linalg.norm(weld), inv
-        a["qd"][k] = model.qd_full(q, qfd)[0]
+        a["t"][k], a["q"][k], a["X"][k], a["X_dot"][k], a["tau"][k] = t, x[:9], X, X_dot, tau
+        a["X_d"][k] = self.sc.reference(t)[0]
+        closure = a["closure"][k] = np.linalg.norm(weld)
+        a["invariants"][k] = inv
+        a["qd"][k] = self.sc.model.qd_full(x[:9], x[9:])[0]
         if terms is not None:
             a["u_model"][k], a["u_rfnn"][k], a["u_mu"][k] = terms.model, terms.rfnn, terms.mu
             a["w_norm"][k] = terms.w_norm
-        self.n += 1
+        self.n, self.last_t = self.n + 1, t
+        sim = self.sc.config.simulation
+        if not closure <= sim.max_closure:
+            raise ClosureError(
+                f"t = {t:.4f} s: the weld residual {closure:.3g} exceeds simulation.max_closure = "
+                f"{sim.max_closure:g} (m and rad): the closed chain came apart"
+            )
+        pos = np.abs(X[3:5]).max()
+        if not pos <= sim.max_position:
+            raise DivergenceError(
+                f"t = {t:.4f} s: load position |x_l|, |y_l| = {pos:.4g} m exceeds "
+                f"simulation.max_position = {sim.max_position:g} m"
+            )
 
     def arrays(self) -> dict[str, np.ndarray]:
+        """The recorded samples (copies)."""
         return {k: v[: self.n].copy() for k, v in self.a.items()}
 
 
@@ -107,9 +185,41 @@ def _check_state(t: float, x: np.ndarray, sim) -> None:
         raise DivergenceError(f"t = {t:.4f} s: |qf_dot| = {rate:.4g} exceeds simulation.max_rate = {sim.max_rate:g}")
 
 
-def simulate(
-    config: Config, model: Model | None = None, *, ctrl_model: Model | None = None, progress: bool = False,
-) -> SimResult:  # fmt: skip
+@dataclass
+class _LoopState:
+    t: float
+    x: np.ndarray
+    tau: np.ndarray
+    terms: ControlTerms | None = None
+
+
+def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None) -> None:
+    """Sample and hold: control at every ``n_sub``-th plant step, record every ``n_samp``-th."""
+    sim, c, dt = sc.config.simulation, sc.config.controller, sc.config.simulation.dt
+    plant, sensor, ctrl = sc.plant, sc.sensor, sc.controller
+    last = sim.t_end - sc.n_steps * dt  # a final partial step lands exactly on t_end
+    for i in range(sc.n_steps + (1 if last > 1e-12 else 0)):
+        st.t = t = i * dt
+        if i % sc.n_sub == 0:
+            plant.guard(t, st.x, sim.max_condition)
+            if ctrl is not None and t >= c.t_on - 1e-12:
+                X, X_dot = plant.outputs(st.x)[:2]
+                out = ctrl.step(t, sensor.measure(st.x[:9], st.x[9:], X, X_dot))  # checks its own model
+                st.tau, st.terms = out.tau, out.terms
+        if i % sc.n_samp == 0:
+            rec.add(t, st.x, st.tau, st.terms)
+        h = last if i == sc.n_steps else dt
+        st.x = plant.step(st.x, st.tau, h)
+        st.t = t + h
+        _check_state(st.t, st.x, sim)
+        if bar is not None and i % 500 == 0:
+            bar.update(min(500, sc.n_steps - bar.n))
+    st.t = sim.t_end
+    rec.add(st.t, st.x, st.tau, st.terms)
+
+
+def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | None = None, progress: bool = False,
+             check: bool = True) -> SimResult:  # fmt: skip
     """Run the scenario of ``config`` and return its sampled trajectory.
 
     Parameters
@@ -119,72 +229,65 @@ def simulate(
         The plant's compiled model (loaded if omitted; its parameters are replaced by
         ``config.params``).
     ctrl_model : Model, optional
-        The controller's model, when it should differ from the plant's (default: same).
+        The controller's model, when it should differ from the default (see
+        :func:`prepare`).
     progress : bool
         Show a progress bar.
+    check : bool
+        Raise :class:`SimulationError` when the run stops early (default). With
+        ``check=False`` the partial result is returned instead, with
+        ``result.success`` false and the reason in ``result.message``: the one way for
+        every caller to run and keep what was computed.
+
+    Returns
+    -------
+    SimResult
 
     Raises
     ------
     SimulationError
-        The run stopped (singular configuration, divergence); ``exc.result`` holds the
-        trajectory up to that point, marked incomplete with the reason in ``meta``.
+        (``check=True`` only) the run stopped (singular configuration, divergence,
+        closure); ``exc.result`` holds the trajectory up to that point.
+    Interrupted
+        SIGINT (or SIGTERM, where the caller turns it into :class:`Interrupted`)
+        arrived; ``exc.result`` holds the trajectory up to that point.
+    ConfigError, UnreachablePoseError, RiccatiError, CodegenError
+        Bad input, found before the run starts.
     """
     t_wall = time.perf_counter()
     sc = prepare(config, model, ctrl_model)
-    sim, c = config.simulation, config.controller
-    dt = sim.dt
-    n_sub = _divisor(c.period, dt, "controller period 1/controller.rate")
-    n_samp = _divisor(1.0 / sim.sample_rate, dt, "output period 1/simulation.sample_rate")
-    n_steps = int(math.floor(sim.t_end / dt + 1e-9))
-    last = sim.t_end - n_steps * dt  # a final partial step lands exactly on t_end
-    rec = _Recorder(n_steps // n_samp + 3)
-    m = sc.model
-    step, outputs, guards = m.fn("step"), m.fn("outputs"), m.fn("guards")
-    x = np.concatenate([sc.q_capture, sc.impact.qfd])
-    tau = np.zeros(9)
-    h = np.array([dt])
-    d = config.scenario.disturbance
-    ctrl = sc.controller
-    terms = ctrl.terms if ctrl else None
+    rec = _Recorder(sc)
+    st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qfd]), tau=np.zeros(9))
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n_steps, unit="step", desc=f"simulate {c.name}", leave=False, mininterval=0.5)
-    t = 0.0
-    status, message = "complete", ""
+        bar = tqdm(total=sc.n_steps, unit="step", desc=f"simulate {config.controller.name}", mininterval=0.5)
+    status, message, interrupt, error = "complete", "", None, None
     try:
-        for i in range(n_steps + (1 if last > 1e-12 else 0)):
-            t = i * dt
-            if i % n_sub == 0:
-                q, qfd = x[:9], x[9:]
-                if not guards.into(q, qfd, m.p)[0].max() <= sim.max_condition:  # the plant's (a bound; NaN fails)
-                    check_condition(m, t, q, qfd, sim.max_condition)
-                if ctrl is not None and t >= c.t_on - 1e-12:
-                    tau = ctrl.step(t, q, qfd)  # checks its own model's matrices
-            if i % n_samp == 0:
-                rec.add(m, outputs, t, x, tau, terms, sc.reference(t)[0])
-            if i == n_steps:
-                h[0] = last
-            x = step.into(x, tau, m.p, h, d)[0].copy()
-            _check_state(t + h[0], x, sim)
-            if bar is not None and i % 500 == 0:
-                bar.update(min(500, n_steps - bar.n))
-        t = sim.t_end
-        rec.add(m, outputs, t, x, tau, terms, sc.reference(t)[0])
-    except (SimulationError, np.linalg.LinAlgError) as exc:
-        status, message = "incomplete", str(exc)
-        if isinstance(exc, np.linalg.LinAlgError):
-            message = f"t = {t:.4f} s: linear solve failed in the controller ({exc})"
-        if np.all(np.isfinite(x)):
-            rec.add(m, outputs, t, x, tau, terms, sc.reference(t)[0])
-        error: Exception = exc if isinstance(exc, SimulationError) else SimulationError(message)
+        _loop(sc, rec, st, bar)
+    except SimulationError as exc:
+        status, message, error = "incomplete", str(exc), exc
+    except np.linalg.LinAlgError as exc:
+        status, message = "incomplete", f"t = {st.t:.4f} s: linear solve failed in the controller ({exc})"
+        error = SimulationError(message)
+    except KeyboardInterrupt as exc:
+        interrupt = getattr(exc, "signum", signal.SIGINT)
+        status = "incomplete"
+        message = f"t = {st.t:.4f} s: interrupted by {signal.Signals(interrupt).name}"
     finally:
         if bar is not None:
             bar.close()
+    if status != "complete" and np.all(np.isfinite(st.x)) and rec.last_t < st.t:
+        try:
+            rec.add(st.t, st.x, st.tau, st.terms)  # the state where it stopped
+        except SimulationError:
+            pass
     result = SimResult(**rec.arrays(), meta=_meta(sc, status, message, time.perf_counter() - t_wall))
-    if status != "complete":
-        error.result = result  # type: ignore[attr-defined]
+    if interrupt is not None:
+        raise Interrupted(interrupt, result) from None
+    if check and error is not None:
+        error.result = result
         raise error
     return result
 

@@ -29,19 +29,22 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
 import logging
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .config import CONTROLLERS, Config, load_config, read_toml, schema, suggest
-from .errors import CaptureCtrlError, ConfigError
-from .results import atomic_path
+from .config import Config, load_config, schema
+from .errors import CaptureCtrlError, ConfigError, suggest
+from .io import atomic_path, check_output_folder, read_toml
+from .names import CONTROLLERS
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "sample_configs"]
 
@@ -82,6 +85,44 @@ _REQUIRED_ARGS = {"uniform": ("low", "high"), "loguniform": ("low", "high"), "no
                   "choice": ("values",)}  # fmt: skip
 
 
+def _number(where: str, key: str, name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(f"{where}: distributions.{key}.{name} must be a number, got {v!r}")
+    try:
+        x = float(v)
+    except OverflowError:
+        raise ConfigError(f"{where}: distributions.{key}.{name} must be a finite number, got a huge integer") from None
+    if not math.isfinite(x):
+        raise ConfigError(f"{where}: distributions.{key}.{name} must be finite, got {x}")
+    return x
+
+
+def _check_args(where: str, key: str, dist: str, args: dict) -> dict:
+    """The arguments of one distribution, checked: known names, numbers, ranges."""
+    allowed = _REQUIRED_ARGS[dist]
+    for a in args:
+        if a not in allowed:
+            raise ConfigError(f"{where}: distributions.{key} ({dist}) has unknown key {a!r}{suggest(a, allowed)}; "
+                              f"it takes {', '.join(allowed)}, dist and mode")  # fmt: skip
+    missing = [a for a in allowed if a not in args]
+    if missing:
+        raise ConfigError(f"{where}: distributions.{key} ({dist}) is missing {', '.join(missing)}")
+    if dist == "choice":
+        values = args["values"]
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{where}: distributions.{key}.values must be a non-empty list, got {values!r}")
+        return {"values": values}
+    out = {a: _number(where, key, a, args[a]) for a in allowed}
+    if dist == "normal" and out["std"] < 0:
+        raise ConfigError(f"{where}: distributions.{key}.std must be >= 0, got {out['std']}")
+    if dist in ("uniform", "loguniform") and out["low"] > out["high"]:
+        raise ConfigError(f"{where}: distributions.{key} needs low <= high, got low = {out['low']}, "
+                          f"high = {out['high']}")  # fmt: skip
+    if dist == "loguniform" and out["low"] <= 0:
+        raise ConfigError(f"{where}: distributions.{key} (loguniform) needs low > 0, got {out['low']}")
+    return out
+
+
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file."""
     data = read_toml(path)
@@ -118,18 +159,32 @@ def load_sweep(path: str | Path) -> SweepSpec:
             raise ConfigError(f"{where}: unknown parameter {key!r} in [distributions]{suggest(key, flat)}")
         if not isinstance(body, dict) or body.get("dist") not in DISTS:
             raise ConfigError(f"{where}: distributions.{key} needs dist = one of {', '.join(DISTS)}")
-        args = {k: v for k, v in body.items() if k not in ("dist", "mode")}
-        missing = [a for a in _REQUIRED_ARGS[body["dist"]] if a not in args]
-        if missing:
-            raise ConfigError(f"{where}: distributions.{key} ({body['dist']}) is missing {', '.join(missing)}")
+        args = _check_args(where, key, body["dist"], {k: v for k, v in body.items() if k not in ("dist", "mode")})
         mode = body.get("mode", "value")
         if mode not in ("value", "factor"):
             raise ConfigError(f"{where}: distributions.{key}.mode must be 'value' or 'factor', got {mode!r}")
         dists.append(Distribution(key, body["dist"], args, mode))
-    spec = SweepSpec(str(sw.get("base", "corrected")), runs, seed, tuple(ctrls), tuple(dists),
-                     None if t_end is None else float(t_end))  # fmt: skip
-    sample_configs(spec)  # every sample must make a valid config: fail now, not on a worker
+    base = sw.get("base", "corrected")
+    if not isinstance(base, str):
+        raise ConfigError(f"{where}: sweep.base must be a preset, a scenario or a TOML path, got {base!r}")
+    spec = SweepSpec(base, runs, seed, tuple(ctrls), tuple(dists), None if t_end is None else float(t_end))
+    for _, _, cfg in sample_configs(spec):  # every sample must make a valid config: fail now, not on a worker
+        from .simulate import _check_budget
+
+        _check_budget(cfg)
     return spec
+
+
+def spec_digest(spec: SweepSpec) -> str:
+    """SHA-256 of the spec's content: a campaign folder belongs to one spec."""
+    blob = json.dumps(dataclasses.asdict(spec), sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def run_key(cfg: Config, controller: str, library_hash: str) -> str:
+    """SHA-256 of what a run's result depends on: its config, its controller, the library."""
+    blob = json.dumps({"config": cfg.as_tables(), "controller": controller, "library": library_hash}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
 
 
 def _base(spec: SweepSpec) -> Config:
@@ -178,13 +233,14 @@ def _run_one(cfg: Config) -> dict:
     row: dict[str, Any] = {}
     try:
         model = load_model(cfg.params)  # built once per process, then reused (parameters are inputs)
-        r = simulate(cfg, model)
-        row.update(metrics(r))
-    except CaptureCtrlError as exc:
-        r = getattr(exc, "result", None)
-        if r is not None and len(r.t) > 1 and r.t[-1] >= cfg.controller.t_on:
+        r = simulate(cfg, model, check=False)
+        if len(r.t) > 1 and r.t[-1] >= cfg.controller.t_on:
             row.update(metrics(r))
-        row["status"] = "failed" if r is not None else "error"
+        if not r.success:
+            row["status"] = "failed"
+            row["error"] = r.message
+    except CaptureCtrlError as exc:
+        row["status"] = "error"
         row["error"] = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # a bug must not stop the campaign; it is recorded
         row["status"] = "error"
@@ -199,7 +255,7 @@ def _run_id(sample: int, controller: str) -> str:
 
 
 def _write_table(out: Path) -> Path:
-    rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+    rows = [_read_run(p) for p in sorted((out / "runs").glob("*.json"))]
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
@@ -211,53 +267,115 @@ def _write_table(out: Path) -> Path:
     return path
 
 
+def _read_run(path: Path) -> dict:
+    try:
+        row = json.loads(path.read_text())
+        if not isinstance(row, dict):
+            raise ValueError("not an object")
+        return row
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{path} is not a run record ({type(exc).__name__}); delete it to recompute that run") from None
+
+
+_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/:]+(:\d{1,5})?/?$")
+
+
+def _client(scheduler: str | None, n_workers: int | None):
+    """A Dask client on ``scheduler`` (checked, reached within 10 s) or on a new LocalCluster."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there within 10 s "
+                              f"({type(exc).__name__})") from None  # fmt: skip
+    cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
+    return Client(cluster), cluster
+
+
 def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_workers: int | None = None,
               progress: bool = False) -> dict:  # fmt: skip
     """Run every missing (sample, controller) of ``spec`` on Dask; return counts.
 
+    A folder holds one campaign: rerunning the same spec into it computes only the runs
+    that are missing or whose inputs changed (their config, controller or the library),
+    and a different spec is refused. Everything is checked before anything is written.
+
     Parameters
     ----------
+    spec : SweepSpec
+    out : path
+        The campaign folder.
     scheduler : str, optional
-        Address of an existing Dask scheduler; by default a ``LocalCluster`` with one
-        single-threaded worker process per core (``n_workers``).
+        Address of an existing Dask scheduler (``tcp://host:port``); by default a
+        ``LocalCluster`` with one single-threaded worker process per core (``n_workers``).
+    n_workers : int, optional
+        Workers of the LocalCluster (>= 1).
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        ``total``, ``computed``, ``reused``, ``complete`` (runs that finished), ``table``.
+
+    Raises
+    ------
+    ConfigError
+        A bad option, a folder of another spec, a corrupted run record, an unreachable
+        scheduler.
     """
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import as_completed
 
     from capture_ctrl_codegen import ensure_built
 
+    if n_workers is not None and (isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1):
+        raise ConfigError(f"--workers must be an integer >= 1, got {n_workers!r}")
+    if scheduler is not None and not _ADDRESS.match(scheduler):
+        raise ConfigError(f"--scheduler {scheduler!r} is not a Dask scheduler address such as tcp://host:8786")
     out = Path(out)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    digest = spec_digest(spec)
     samples = sample_configs(spec)
+    if (out / "sweep.json").exists():
+        old = _read_run(out / "sweep.json")
+        if old.get("spec_digest") != digest:
+            raise ConfigError(
+                f"{out} holds a campaign of another sweep spec (its sweep.json differs: seed, runs, controllers, "
+                f"t_end or distributions); write to a new --out, or delete {out} to start over"
+            )
+    existing = {p.stem: _read_run(p) for p in sorted((out / "runs").glob("*.json"))} if (out / "runs").is_dir() else {}
+    library_hash = ensure_built().library.hash
     todo = []
     for i, inputs, cfg in samples:
         for c in spec.controllers:
             rid = _run_id(i, c)
-            if not (out / "runs" / f"{rid}.json").exists():
-                todo.append((rid, i, c, inputs, cfg.with_changes({"controller": {"name": c}})))
+            cfg_c = cfg.with_changes({"controller": {"name": c}})
+            key = run_key(cfg_c, c, library_hash)
+            if existing.get(rid, {}).get("key") != key:
+                todo.append((rid, i, c, inputs, cfg_c, key))
     total = len(samples) * len(spec.controllers)
-    done_before = total - len(todo)
-    (out / "sweep.json").write_text(
-        json.dumps({"spec": dataclasses.asdict(spec), "total": total}, indent=1, default=str)
-    )
+    check_output_folder(out / "runs")
+    with atomic_path(out / "sweep.json") as tmp:
+        tmp.write_text(json.dumps({"spec": dataclasses.asdict(spec), "spec_digest": digest, "total": total,
+                                   "library_hash": library_hash}, indent=1, default=str))  # fmt: skip
     if todo:
-        ensure_built()  # build once here; workers on this machine load it, remote ones rebuild from the manifest
         if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
             logging.getLogger("distributed").setLevel(logging.WARNING)
-        cluster = None
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
-        client = Client(scheduler or cluster)
+        client, cluster = _client(scheduler, n_workers)
         bar = None
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=len(todo), unit="run", desc="sweep")
         try:
-            futures = {client.submit(_run_one, cfg, pure=False): (rid, i, c, inputs) for rid, i, c, inputs, cfg in todo}
+            futures = {client.submit(_run_one, cfg, pure=False): (rid, i, c, inputs, key)
+                       for rid, i, c, inputs, cfg, key in todo}  # fmt: skip
             for fut in as_completed(futures):
-                rid, i, c, inputs = futures[fut]
-                row = {"run": rid, "sample": i, "controller": c, **{f"in:{k}": v for k, v in inputs.items()}}
+                rid, i, c, inputs, key = futures[fut]
+                row = {"run": rid, "sample": i, "controller": c, "key": key,
+                       **{f"in:{k}": v for k, v in inputs.items()}}  # fmt: skip
                 try:
                     row.update(fut.result())
                 except Exception as exc:  # lost worker etc.: recorded, the others go on
@@ -273,9 +391,9 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
             if cluster is not None:
                 cluster.close()
     table = _write_table(out)
-    rows = [json.loads(p.read_text()) for p in (out / "runs").glob("*.json")]
+    rows = [_read_run(p) for p in (out / "runs").glob("*.json")]
     ok = sum(r.get("status") == "complete" for r in rows)
-    return {"total": total, "computed": len(todo), "reused": done_before, "complete": ok, "table": str(table)}
+    return {"total": total, "computed": len(todo), "reused": total - len(todo), "complete": ok, "table": str(table)}
 
 
 _OUTPUTS = ("x0", "y0", "th0", "x_l", "y_l", "th_l")
@@ -293,7 +411,7 @@ def plot_sweep(out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+    rows = [_read_run(p) for p in sorted((out / "runs").glob("*.json"))]
     if not rows:
         raise ConfigError(f"no finished runs in {out / 'runs'}")
     ctrls = sorted({r["controller"] for r in rows})

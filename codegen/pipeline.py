@@ -1,0 +1,390 @@
+"""The staged, cached build: generate (SymPy -> CasADi -> C) -> build (C compiler) -> load.
+
+- :func:`generate` derives the model, emits the C sources, the library's
+  self-description (``describe.c``) and the kernels into the cache folder, with
+  ``sources.json`` recording the build key and each source's SHA-256. It needs SymPy
+  and CasADi, no compiler.
+- :func:`build` compiles those sources into ``libccmodel_<key>_<token>.so`` and writes
+  ``manifest.json``. It needs a C compiler, not SymPy.
+- :func:`capture_ctrl_codegen.loader.load` opens a library after checking it; it never
+  touches a compiler.
+
+:func:`ensure_built` chains them and skips what is still valid: a cache whose library
+loads and verifies is used as it is (a machine without a compiler can run everything);
+sources that are still current are compiled without being generated again. Builds take
+a file lock (two at once produce one build) and write every file under a temporary name
+that is renamed into place; leftovers of a killed build are removed by the next one, and
+the compiler is killed with the process that started it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import manifest as mf
+from .errors import CodegenError
+from .fsutil import atomic_write, clean_stale_temporaries
+from .loader import Library, load
+
+__all__ = ["BuildResult", "build", "default_cache_dir", "ensure_built", "find_compiler", "generate"]
+
+HERE = Path(__file__).resolve().parent
+SOURCES = "sources.json"
+
+Log = Callable[[str], None]
+
+
+def _quiet(msg: str) -> None:
+    pass
+
+
+def default_cache_dir() -> Path:
+    """Where libraries are built and looked for.
+
+    ``$CAPTURE_CTRL_CACHE`` if set; else ``generated/`` of a source checkout; else
+    ``~/.cache/capture_ctrl``.
+    """
+    env = os.environ.get("CAPTURE_CTRL_CACHE")
+    if env:
+        return Path(env).expanduser().resolve()
+    checkout = HERE.parent / "generated"
+    if checkout.is_dir() and os.access(checkout, os.W_OK):
+        return checkout
+    return Path("~/.cache/capture_ctrl").expanduser()
+
+
+def find_compiler() -> str:
+    """The C compiler: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on PATH.
+
+    Raises
+    ------
+    CodegenError
+        None of them is found.
+    """
+    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
+    for name in candidates:
+        path = shutil.which(name)
+        if path:
+            return path
+    raise CodegenError(
+        f"no C compiler found (looked for {', '.join(candidates)} on PATH): "
+        "install gcc or clang, or set CC to the compiler's path"
+    )
+
+
+def _compiler_version(cc: str) -> str:
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30, check=True)
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise CodegenError(f"the C compiler {cc!r} does not run: {exc}") from exc
+    return out.stdout.splitlines()[0].strip() if out.stdout else "unknown"
+
+
+@dataclass
+class BuildResult:
+    """A usable, loaded library and how it came to be."""
+
+    library: Library
+    built: bool  # False when the cached build was reused
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def directory(self) -> Path:
+        """The cache folder."""
+        return self.library.directory
+
+    @property
+    def manifest(self) -> dict:
+        """The verified manifest."""
+        return self.library.manifest
+
+
+def _prepare_dir(directory: Path) -> Path:
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CodegenError(f"cannot create the build cache {directory}: {exc}") from exc
+    if not os.access(directory, os.W_OK):
+        raise CodegenError(f"the build cache {directory} is not writable")
+    return directory
+
+
+def _replaceable(path: Path) -> None:
+    """Make room for a file at ``path`` when a folder stands there (the cache is ours)."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+
+
+def generate(directory: str | Path, log: Log = _quiet) -> dict:
+    """Stage 1: derive the model and write its C sources into ``directory``.
+
+    Parameters
+    ----------
+    directory : path
+        The cache folder.
+    log : callable
+        Receives one line per step.
+
+    Returns
+    -------
+    dict
+        The content of ``sources.json``: the build key, the library's description and the
+        SHA-256 of every source file written.
+    """
+    from . import derive, emit
+
+    directory = _prepare_dir(Path(directory))
+    key = mf.build_key()
+    t = time.perf_counter()
+    prims = derive.derive()
+    t_derive = time.perf_counter() - t
+    log(f"derive   (SymPy)           {t_derive:6.2f} s")
+
+    t = time.perf_counter()
+    funcs = emit.build_functions(prims, prefix=mf.SYMBOL_PREFIX)
+    kernels = sorted((HERE / "kernels").glob("*.c"))
+    description = {
+        "format": mf.FORMAT,
+        "hash": key.digest,
+        "symbol_prefix": mf.SYMBOL_PREFIX,
+        "param_names": list(derive.PARAM_NAMES),
+        "q_names": list(derive.Q_NAMES),
+        "guard_names": list(emit.GUARD_NAMES),
+        "functions": {s.name: s.as_dict() for s in (emit.spec_of(f, mf.SYMBOL_PREFIX) for f in funcs)},
+        "kernels": [k.name for k in kernels],
+    }
+    # Balance the translation units by instruction count, largest first.
+    groups: list[list] = [[] for _ in range(mf.N_UNITS)]
+    load_ = [0] * mf.N_UNITS
+    for f in sorted(funcs, key=lambda f: -f.n_instructions()):
+        i = load_.index(min(load_))
+        groups[i].append(f)
+        load_[i] += f.n_instructions()
+    files: dict[str, str] = {}
+    for i, g in enumerate(groups):
+        files[f"model_{i}.c"] = emit.c_source(g, mf.HEADER, unit=f"model_{i}")
+    files["describe.c"] = emit.describe_source(description, mf.HEADER)
+    for k in kernels:
+        files[k.name] = f"/* copied by `make generate` from codegen/kernels/{k.name}; do not edit */\n" + k.read_text()
+    for name, text in files.items():
+        _replaceable(directory / name)
+        atomic_write(directory / name, text)
+    record = {
+        "comment": mf.HEADER,
+        "description": description,
+        "units": [f"model_{i}.c" for i in range(mf.N_UNITS)] + ["describe.c"],
+        "kernel_units": [k.name for k in kernels],
+        "source_sha256": {name: mf.sha256_file(directory / name) for name in files},
+        "key": {"sources": key.sources, "settings": key.settings, "tools": key.tools},
+        "timings": {"derive": t_derive, "emit": time.perf_counter() - t},
+    }
+    _replaceable(directory / SOURCES)
+    atomic_write(directory / SOURCES, json.dumps(record, indent=1) + "\n")
+    log(f"emit     (CasADi -> C)     {record['timings']['emit']:6.2f} s  ({len(funcs)} functions, "
+        f"{sum(load_)} instructions)")  # fmt: skip
+    return record
+
+
+def read_sources(directory: Path, key: str | None = None) -> dict:
+    """The ``sources.json`` of ``directory`` if its sources are present, intact and (when
+    ``key`` is given) of that key.
+
+    Raises
+    ------
+    CodegenError
+        Naming what is missing or changed.
+    """
+    path = Path(directory) / SOURCES
+    try:
+        record = json.loads(path.read_text())
+        description, shas = record["description"], record["source_sha256"]
+        units, kernels = list(record["units"]), list(record["kernel_units"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        raise CodegenError(f"{path} is missing or unreadable: run `capture-ctrl generate`") from None
+    if key is not None and description.get("hash") != key:
+        raise CodegenError(f"the C sources in {directory} were generated from another derivation")
+    for name in units + kernels:
+        p = Path(directory) / name
+        if Path(name).name != name or not p.is_file() or mf.sha256_file(p) != shas.get(name):
+            raise CodegenError(f"the C source {p} is missing or was changed since it was generated")
+    return record
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child
+    """preexec_fn: the compiler gets SIGKILL if the process that started it dies."""
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
+    except (OSError, AttributeError):
+        pass
+
+
+def _run(args: list[str]) -> None:
+    preexec = _die_with_parent if sys.platform.startswith("linux") else None
+    r = subprocess.run(args, capture_output=True, text=True, preexec_fn=preexec)
+    if r.returncode != 0:
+        raise CodegenError(f"C compiler failed ({' '.join(args[:3])} ...):\n{r.stderr.strip()}")
+
+
+def build(directory: str | Path, log: Log = _quiet) -> dict:
+    """Stage 2: compile the generated sources of ``directory`` into a library.
+
+    Parameters
+    ----------
+    directory : path
+        A cache folder holding the output of :func:`generate`.
+    log : callable
+        Receives one line per step.
+
+    Returns
+    -------
+    dict
+        The manifest written beside the library.
+
+    Raises
+    ------
+    CodegenError
+        No compiler, missing or changed sources, or a compiler error.
+    """
+    directory = _prepare_dir(Path(directory))
+    record = read_sources(directory)
+    cc = find_compiler()
+    t = time.perf_counter()
+    description = record["description"]
+    token = os.urandom(4).hex()
+    lib = directory / f"libccmodel_{description['hash'][:16]}_{token}.so"
+    units = [directory / u for u in record["units"]]
+    kernels = [directory / k for k in record["kernel_units"]]
+    tmpdir = Path(tempfile.mkdtemp(dir=directory, prefix=f".build.{os.getpid()}.", suffix=".tmp"))
+    try:
+        objs = [tmpdir / (u.stem + ".o") for u in units + kernels]
+        flags = {src: mf.KERNEL_CFLAGS if src in kernels else mf.CFLAGS for src in units + kernels}
+        with ThreadPoolExecutor(max_workers=mf.N_UNITS) as pool:
+            jobs = [pool.submit(_run, [cc, *flags[src], "-c", str(src), "-o", str(obj)])
+                    for src, obj in zip(units + kernels, objs)]  # fmt: skip
+            for j in jobs:
+                j.result()
+        tmp_lib = tmpdir / lib.name
+        _run([cc, "-shared", *map(str, objs), "-o", str(tmp_lib), "-lm"])
+        os.replace(tmp_lib, lib)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    t_compile = time.perf_counter() - t
+    log(f"compile  ({Path(cc).name} {' '.join(mf.CFLAGS)}) {t_compile:6.2f} s")
+    manifest = {
+        **description,
+        "comment": mf.HEADER,
+        "library": lib.name,
+        "library_sha256": mf.sha256_file(lib),
+        "machine": mf.machine(),
+        "sources": record["key"]["sources"],
+        "settings": record["key"]["settings"],
+        "tools": {**record["key"]["tools"], "cc": _compiler_version(cc)},
+        "timings": {**record["timings"], "compile": t_compile},
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    _replaceable(directory / mf.MANIFEST)
+    atomic_write(directory / mf.MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    for old in directory.glob("libccmodel_*.so"):
+        if old != lib:
+            old.unlink(missing_ok=True)
+    log(f"wrote {lib} and {mf.MANIFEST} (key {description['hash'][:12]})")
+    return manifest
+
+
+def ensure_built(directory: str | Path | None = None, force: bool = False, log: Log = _quiet) -> BuildResult:
+    """A loaded, verified library from ``directory``, generated and built first if needed.
+
+    Parameters
+    ----------
+    directory : path, optional
+        Build cache; :func:`default_cache_dir` if omitted.
+    force : bool
+        Generate and build even if a valid build exists.
+    log : callable, optional
+        Receives one line per stage, and the reason before any build starts.
+
+    Raises
+    ------
+    CodegenError
+        The cache cannot be used and cannot be rebuilt (no compiler, compiler error).
+    """
+    t0 = time.perf_counter()
+    directory = Path(directory or default_cache_dir())
+    clean_stale_temporaries(directory)  # only those of writers that are gone
+    key = mf.build_key().digest
+    timings: dict[str, float] = {}
+    if not force:
+        try:
+            lib = load(directory, key)
+            timings["check"] = time.perf_counter() - t0
+            log(f"up to date: {lib.path} (key {key[:12]}, checked in {timings['check']:.3f} s)")
+            return BuildResult(lib, built=False, timings=timings)
+        except CodegenError as exc:
+            log(f"building the compiled model: {exc}".replace("; run `capture-ctrl generate` to rebuild", ""))
+    from filelock import FileLock
+
+    _prepare_dir(directory)
+    lock = directory / ".build.lock"
+    _replaceable(lock)
+    with FileLock(str(lock)):
+        clean_stale_temporaries(directory)
+        for legacy in directory.glob(".tmp-build.*"):  # left by builds before format 2
+            shutil.rmtree(legacy, ignore_errors=True)
+        if not force:
+            try:
+                lib = load(directory, key)
+                log(f"built meanwhile by another process: {lib.path}")
+                return BuildResult(lib, built=False, timings=timings)
+            except CodegenError:
+                pass
+        try:
+            if force:
+                raise CodegenError("forced")
+            read_sources(directory, key)
+        except CodegenError:
+            record = generate(directory, log)
+            timings.update(record["timings"])
+        manifest = build(directory, log)
+        timings["compile"] = manifest["timings"]["compile"]
+        return BuildResult(load(directory, key), built=True, timings=timings)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m capture_ctrl_codegen [--out DIR] [--force] [--stage S]``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m capture_ctrl_codegen", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=None, help="build directory (default: generated/)")
+    ap.add_argument("--force", action="store_true", help="rebuild even if the cached build is valid")
+    ap.add_argument("--stage", choices=["all", "generate", "build", "load"], default="all",
+                    help="run one stage alone (default: all, skipping what is valid)")  # fmt: skip
+    args = ap.parse_args(argv)
+    t = time.perf_counter()
+    directory = args.out or default_cache_dir()
+    try:
+        if args.stage == "generate":
+            generate(directory, print)
+        elif args.stage == "build":
+            build(directory, print)
+        elif args.stage == "load":
+            lib = load(directory, mf.build_key().digest)
+            print(f"verified {lib.path}")
+        else:
+            ensure_built(directory, force=args.force, log=print)
+    except CodegenError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"total {time.perf_counter() - t:.2f} s")
+    return 0
