@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import capture_ctrl as cc
 from capture_ctrl import cli
-from capture_ctrl.config import write_toml_tables
+from capture_ctrl.io import write_toml_tables
 
 TABLES = cc.Config.preset("corrected").as_tables()
 KEYS = [(t, k) for t, body in TABLES.items() for k in body]
@@ -55,10 +55,9 @@ def test_mutated_configs(capsys, mutations):
     with tempfile.TemporaryDirectory() as d:
         path = pathlib.Path(d) / "c.toml"
         try:
-            write_toml_tables(path, _apply(mutations), annotate=False)
-        except cc.ConfigError:  # a value TOML cannot hold (nan) is refused when writing
-            return
-        except (TypeError, ValueError):
+            write_toml_tables(path, _apply(mutations))
+        except cc.ConfigError as exc:  # only a value TOML cannot hold (nan, inf) is refused when writing
+            assert "non-finite" in str(exc)
             return
         _check(capsys, path)
 

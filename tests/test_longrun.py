@@ -16,7 +16,7 @@ def test_200_s_with_leakage_keeps_closure_and_bounded_weights(paper_config):
     assert r.closure.max() < 1e-9
     late = r.t > 100
     assert np.isfinite(r.w_norm).all()
-    assert r.w_norm[late].max() <= r.w_norm.max() and r.w_norm[late].max() < 1e-3 * r.w_norm.max()
+    assert r.w_norm[late].max() < 1e-3 * r.w_norm.max()  # leakage forgets what the transient taught
     # the pruned dual form stays small: at most ln(1e16) / leakage seconds of terms
     assert r.meta["rfnn"]["terms"] <= int(np.log(1e16) / 5.0 * c.controller.rate) + 1
     e = r.X_d - r.X

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 
 import pytest
 
@@ -51,7 +52,7 @@ def test_sweep_on_local_cluster_records_failures_and_resumes(sweep_file, tmp_pat
     unreachable = [r for r in rows if r["in:capture.y_l"] == "9.0"]
     assert unreachable and all(r["status"] == "error" and "UnreachablePoseError" in r["error"] for r in unreachable)
     assert any(r["status"] == "complete" for r in rows)
-    assert len({r["pid"] for r in rows}) >= 1
+    assert all(int(r["pid"]) != os.getpid() for r in rows)  # run in the cluster's worker processes
     # interrupted sweep: one result lost -> only that one is recomputed
     victim = sorted((out / "runs").glob("*.json"))[0]
     kept = {p.name: p.read_text() for p in (out / "runs").glob("*.json") if p != victim}

@@ -5,6 +5,8 @@ Implements Cheng & Chen, IEEE/CAA JAS 7(5) 2020, with the conventions of docs/mo
 >>> import capture_ctrl as cc
 >>> model = cc.load_model(cc.Params.paper())   # builds the compiled dynamics once
 >>> model.M(q)                                   # (9, 9)
+>>> r = cc.simulate(cc.Config.preset("corrected"), check=False)
+>>> r.status, r.message                          # "complete", or why it stopped
 """
 
 from ._version import __version__
@@ -14,6 +16,7 @@ from .errors import (
     CodegenError,
     ConfigError,
     DivergenceError,
+    Interrupted,
     RiccatiError,
     SimulationError,
     SingularConfigurationError,
@@ -30,6 +33,7 @@ __all__ = [
     "Config",
     "ConfigError",
     "DivergenceError",
+    "Interrupted",
     "Model",
     "PRESETS",
     "Params",

@@ -181,8 +181,15 @@ def _on_sigterm(signum, frame):
     raise Interrupted(signum)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit 2), like every other user error here."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="capture-ctrl",
         description="Dynamics and control of a dual-arm space robot after capturing a spinning target "
         "(Cheng & Chen, IEEE/CAA JAS 2020).",
@@ -192,7 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     # main parser's value alone unless given.
     ap.add_argument("-v", "--verbose", action="count", default=0, help="more logging; tracebacks on errors")
     ap.add_argument("-q", "--quiet", action="store_true", default=False, help="no progress bars or summaries")
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -256,7 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a one-line usage error
+        return int(exc.code or 0)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     try:  # SIGTERM unwinds like SIGINT: partial results are kept, temporaries removed

@@ -1,0 +1,294 @@
+"""What an adversarial pass broke (issue 13): each case fails without its fix.
+
+User errors: one line on stderr, exit 2, nothing written. Stopped runs: exit 1 with the
+partial result. Interrupted runs: exit 130 / 143 with the partial result. Equivalent
+inputs: identical physics.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import capture_ctrl as cc
+from capture_ctrl import cli
+from capture_ctrl.simulate import ClosureError
+
+
+def run(capsys, *argv):
+    code = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def one_line_error(code, err, match, expect=2):
+    assert code == expect, err
+    assert err.count("\n") == 1 and err.startswith("error: ") and "Traceback" not in err, err
+    assert match in err, err
+
+
+@pytest.fixture
+def base_toml(tmp_path):
+    p = tmp_path / "base.toml"
+    cc.Config.preset("corrected").to_toml(p)
+    return p
+
+
+def _edit(path: Path, old_prefix: str, new_line: str, out: Path) -> Path:
+    lines = [new_line if ln.startswith(old_prefix) else ln for ln in path.read_text().splitlines()]
+    assert new_line in lines
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+# --- equivalent inputs, identical physics ----------------------------------------------
+
+
+@pytest.mark.parametrize("field,value,same_as", [("alpha_R", -math.pi, math.pi), ("alpha_L", 2 * math.pi, 0.0),
+                                                 ("alpha_R", 3 * math.pi, math.pi)])  # fmt: skip
+def test_equivalent_grip_angles_give_identical_runs(model, field, value, same_as):
+    base = cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.5}})
+    a = cc.simulate(base.with_changes({"capture": {field: value}}), model)
+    b = cc.simulate(base.with_changes({"capture": {field: same_as}}), model)
+    assert np.array_equal(a.X, b.X) and np.array_equal(a.tau, b.tau)
+    assert a.closure.max() < 1e-12
+
+
+def test_weld_residual_is_compared_modulo_two_pi(model, capture_q):
+    """The generated residual itself, at a parameter vector that bypasses Params' wrapping."""
+    from capture_ctrl_codegen.layout import PARAM_NAMES
+
+    weld = model.fn("weld")
+    ql = model.q_l(capture_q)
+    for name, shift in [("alpha_R", -2 * math.pi), ("alpha_L", 2 * math.pi), ("alpha_L", 1e6 * 2 * math.pi)]:
+        p = model.p.copy()
+        p[PARAM_NAMES.index(name)] += shift
+        assert np.abs(weld(capture_q, ql, p)).max() < 1e-6, name
+    q_proj = model.fn("project")(capture_q + 1e-3 * np.r_[np.zeros(6), 1, -1, 1], p)
+    assert np.abs(q_proj - capture_q).max() < 1e-9  # Newton goes to the weld, not 2 pi away
+
+
+def test_huge_grip_angle_is_a_valid_grip(model):
+    c = cc.Config.preset("corrected").with_changes({"capture": {"alpha_L": 1e300}, "simulation": {"t_end": 2.2}})
+    assert -math.pi < c.params.alpha_L <= math.pi
+    try:
+        r = cc.simulate(c, model)
+    except cc.UnreachablePoseError:
+        return
+    assert r.closure.max() < 1e-9
+
+
+def test_closure_guard_stops_the_run_and_keeps_the_partial_result(tmp_path, capsys, base_toml):
+    cfg = _edit(base_toml, "max_closure =", "max_closure = 1e-18", tmp_path / "c.toml")
+    out = tmp_path / "r.npz"
+    code, _, err = run(capsys, "simulate", "--config", cfg, "--t-end", "2.5", "--out", out, "-q")
+    one_line_error(code, err, "exceeds simulation.max_closure = 1e-18", expect=1)
+    r = cc.SimResult.load(out)
+    assert r.status == "incomplete" and not r.success and "max_closure" in r.message
+    with pytest.raises(ClosureError):
+        cc.simulate(cc.Config.from_toml(cfg).with_changes({"simulation": {"t_end": 2.5}}))
+
+
+def test_max_position_covers_the_load(model):
+    c = cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.5, "max_position": 3.0}})
+    r = cc.simulate(c, model, check=False)
+    assert r.status == "incomplete" and "load position |x_l|, |y_l| = 4.128 m" in r.message
+    assert len(r.t) == 1  # stopped at the first sample: the load starts at y = 4.13 m
+
+
+# --- output paths checked before the work -----------------------------------------------
+
+
+@pytest.mark.parametrize("target,match", [("/proc/x.npz", "cannot write /proc/x.npz"),
+                                          ("afile/x.npz", "afile is not a folder"),
+                                          ("no/dir/x.npz", "folder no/dir does not exist")])  # fmt: skip
+def test_bad_output_path_fails_before_the_run(tmp_path, capsys, monkeypatch, target, match):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("")
+    t = time.perf_counter()
+    code, _, err = run(capsys, "simulate", "--out", target)
+    one_line_error(code, err, match)
+    assert time.perf_counter() - t < 5  # the 20 s default run never started
+
+
+def test_config_init_into_a_missing_folder(tmp_path, capsys):
+    code, _, err = run(capsys, "config", "init", tmp_path / "no" / "dir" / "x.toml")
+    one_line_error(code, err, "does not exist")
+
+
+def test_stale_temporaries_of_an_output_are_removed(tmp_path, capsys):
+    out = tmp_path / "r.npz"
+    stale = tmp_path / ".r.npz.999999999.abcdefgh.npz.tmp"
+    stale.write_bytes(b"x" * 100)
+    live = tmp_path / f".r.npz.{os.getpid()}.abcdefgh.npz.tmp"  # a writer still alive: kept
+    live.write_bytes(b"x")
+    assert run(capsys, "simulate", "--no-control", "--t-end", "0.1", "--out", out, "-q")[0] == 0
+    assert not stale.exists() and live.exists()
+
+
+# --- bounded work and bad values ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "line,extra,match",
+    [
+        (("dt =", "dt = 1e-300"), [], "plant steps exceeds simulation.max_steps"),
+        (("rate =", "rate = 1e300"), [], "must be a whole multiple of simulation.dt"),
+        (("m0 =", "m0 = " + "9" * 400), [], "robot.m0 must be a finite number [kg], got an integer of 400 digits"),
+        (None, ["--t-end", "1e9"], "1e+12 plant steps exceeds simulation.max_steps"),
+        (None, ["--controller", "pd", "--t-end", "1e7"], "plant steps exceeds simulation.max_steps"),
+        (("max_memory =", "max_memory = 1.0"), [], "more than simulation.max_memory = 1 MB"),
+        (None, ["--t-end", "nan"], "--t-end: must be a finite number > 0"),
+    ],
+)
+def test_bad_values_are_one_line_errors_before_any_work(tmp_path, capsys, base_toml, line, extra, match):
+    cfg = _edit(base_toml, line[0], line[1], tmp_path / "c.toml") if line else base_toml
+    out = tmp_path / "x.npz"
+    t = time.perf_counter()
+    code, _, err = run(capsys, "simulate", "--config", cfg, *extra, "--out", out)
+    one_line_error(code, err, match)
+    assert not out.exists() and time.perf_counter() - t < 10
+
+
+@pytest.mark.parametrize("content", [os.urandom(300), "[robot]\nm0 = 200.0\n".encode("utf-16")])
+def test_binary_or_utf16_config_is_refused(tmp_path, capsys, content):
+    p = tmp_path / "c.toml"
+    p.write_bytes(content)
+    code, _, err = run(capsys, "simulate", "--config", p, "--out", tmp_path / "x.npz")
+    assert code == 2 and err.count("\n") == 1 and ("not UTF-8" in err or "not valid TOML" in err), err
+
+
+# --- interruptions -----------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
+    out = tmp_path / "r.npz"
+    p = subprocess.Popen([sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "20", "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    time.sleep(4.0)
+    assert p.poll() is None, p.communicate()
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == code, err
+    assert f"interrupted by {signal.Signals(sig).name} (partial result saved)" in err
+    r = cc.SimResult.load(out)
+    assert r.status == "incomplete" and f"interrupted by {signal.Signals(sig).name}" in r.message
+    assert 0 < r.t[-1] < 20 and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_interrupted_api_run_carries_its_partial_result(model, monkeypatch):
+    from capture_ctrl.plant import Plant
+
+    calls = {"n": 0}
+    real = Plant.step
+
+    def step(self, x, tau, h):
+        calls["n"] += 1
+        if calls["n"] == 700:
+            raise KeyboardInterrupt
+        return real(self, x, tau, h)
+
+    monkeypatch.setattr(Plant, "step", step)
+    with pytest.raises(cc.Interrupted) as info:
+        cc.simulate(cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.0}}), model)
+    r = info.value.result
+    assert r.status == "incomplete" and "interrupted by SIGINT" in r.message and r.t[-1] == pytest.approx(0.699)
+
+
+# --- sweeps ------------------------------------------------------------------------------
+
+SWEEP = """
+[sweep]
+base = "corrected"
+runs = 2
+seed = 7
+controllers = ["no-compensation"]
+t_end = 2.3
+
+[distributions]
+"load.m_l" = { dist = "uniform", low = 0.5, high = 2.0, mode = "factor" }
+"""
+
+
+@pytest.mark.parametrize(
+    "dist,match",
+    [
+        ('{ dist = "normal", mean = 1.0, std = -0.1 }', "std must be >= 0"),
+        ('{ dist = "uniform", low = 2.0, high = 1.0 }', "needs low <= high"),
+        ('{ dist = "loguniform", low = 0.0, high = 1.0 }', "needs low > 0"),
+        ('{ dist = "uniform", low = "a", high = 1.0 }', "low must be a number"),
+        ('{ dist = "uniform", low = nan, high = 1.0 }', "low must be finite"),
+        ('{ dist = "choice", values = [] }', "values must be a non-empty list"),
+        ('{ dist = "choice", values = "outward" }', "values must be a non-empty list"),
+        ('{ dist = "normal", mean = 1.0, sd = 3 }', "unknown key 'sd'"),
+    ],
+)
+def test_bad_sweep_distributions_are_one_line_errors(tmp_path, capsys, dist, match):
+    key = '"capture.elbow_L"' if "choice" in dist else '"load.m_l"'
+    p = tmp_path / "s.toml"
+    p.write_text(SWEEP.split("[distributions]")[0] + f"[distributions]\n{key} = {dist}\n")
+    code, _, err = run(capsys, "sweep", "--config", p, "--out", tmp_path / "out")
+    one_line_error(code, err, match)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("args,match", [(["--workers", "-1"], "must be an integer >= 1"),
+                                        (["--workers", "0"], "must be an integer >= 1"),
+                                        (["--scheduler", "not a url"], "is not a Dask scheduler address")])  # fmt: skip
+def test_bad_sweep_options(tmp_path, capsys, args, match):
+    p = tmp_path / "s.toml"
+    p.write_text(SWEEP)
+    code, _, err = run(capsys, "sweep", "--config", p, "--out", tmp_path / "out", *args)
+    one_line_error(code, err, match)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text(SWEEP)
+    t = time.perf_counter()
+    code, _, err = run(capsys, "sweep", "--config", p, "--out", tmp_path / "out", "--scheduler", "tcp://127.0.0.1:1")
+    one_line_error(code, err, "cannot reach a Dask scheduler")
+    assert time.perf_counter() - t < 40
+
+
+@pytest.mark.slow
+def test_sweep_rerun_with_another_spec_is_refused_and_corrupt_runs_named(tmp_path, capsys):
+    from capture_ctrl.sweep import load_sweep, run_sweep
+
+    p, out = tmp_path / "s.toml", tmp_path / "out"
+    p.write_text(SWEEP)
+    first = run_sweep(load_sweep(p), out, n_workers=1)
+    assert first["computed"] == 2
+    assert run_sweep(load_sweep(p), out, n_workers=1)["reused"] == 2
+    table = (out / "table.csv").read_text()
+    for old, new in [("seed = 7", "seed = 8"), ("t_end = 2.3", "t_end = 2.4"), ("high = 2.0", "high = 3.0")]:
+        q = tmp_path / "s2.toml"
+        q.write_text(SWEEP.replace(old, new))
+        code, _, err = run(capsys, "sweep", "--config", q, "--out", out)
+        one_line_error(code, err, "holds a campaign of another sweep spec")
+        assert (out / "table.csv").read_text() == table
+    victim = sorted((out / "runs").glob("*.json"))[0]
+    victim.write_text("{ not json")
+    code, _, err = run(capsys, "sweep", "--config", p, "--out", out)
+    one_line_error(code, err, f"{victim} is not a run record")
+    # a run made by another library (or inputs) is recomputed, not reused
+    victim.unlink()
+    other = sorted((out / "runs").glob("*.json"))[0]
+    row = json.loads(other.read_text())
+    row["key"] = "0" * 64
+    other.write_text(json.dumps(row))
+    again = run_sweep(load_sweep(p), out, n_workers=1)
+    assert again["computed"] == 2 and again["reused"] == 0
