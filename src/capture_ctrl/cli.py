@@ -253,9 +253,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = csub.add_parser("show", parents=[common], help="print the effective configuration as TOML")
     s.add_argument("--config", default=None, help=cfg_help)
     s.add_argument("--scenario", default=None, help=scn_help)
-    s = csub.add_parser("init", parents=[common], help="write an annotated TOML of a preset")
+    s = csub.add_parser("init", parents=[common], help="write an annotated TOML of a preset or scenario")
     s.add_argument("path", help="file to write")
-    s.add_argument("--preset", default="corrected", choices=list(PRESETS), help="(default: %(default)s)")
+    s.add_argument("--preset", default="corrected", choices=list(PRESETS) + [n for n in SCENARIOS if n not in PRESETS],
+                   help="preset or scenario (default: %(default)s)")  # fmt: skip
     s.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=cmd_config)
     return ap

@@ -377,7 +377,9 @@ class Config:
             note = annotation(table, key)
             default = printed.get(table, {}).get(key)
             if note and default is not None and tables[table][key] != default:
-                note += f"; the default (printed) value is {default!r}, this config ({self.name}) changes it"
+                from_paper = (field_info(table, key) or {}).get("source", "").startswith("section")
+                was = f"the paper prints {default!r}" if from_paper else f"the default is {default!r}"
+                note += f"; {was}, this config ({self.name}) changes it"
             return note
 
         write_toml_tables(path, tables, comment=comment if annotate else None,
