@@ -7,9 +7,9 @@ chains them, skipping what is valid. Run ``python -m capture_ctrl_codegen`` (or
 ``make generate``).
 """
 
-from .pipeline import BuildResult, build, default_cache_dir, ensure_built, generate
 from .errors import CaptureCtrlError, CodegenError
 from .loader import Library, load
+from .pipeline import BuildResult, build, default_cache_dir, ensure_built, generate
 
 __all__ = ["BuildResult", "CaptureCtrlError", "CodegenError", "Library", "build", "default_cache_dir",
            "ensure_built", "generate", "load"]  # fmt: skip

@@ -74,8 +74,8 @@ def test_simulate_runs_with_a_valid_cache_and_no_compiler_on_path(built_dir, tmp
     env = {k: v for k, v in os.environ.items() if k != "CC"}
     env.update(PATH=str(tmp_path), CAPTURE_CTRL_CACHE=str(built_dir))
     out = tmp_path / "r.npz"
-    p = subprocess.run([sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "2.1", "--out", str(out), "-q"],
-                       env=env, capture_output=True, text=True, timeout=120)  # fmt: skip
+    cmd = [sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "2.1", "--out", str(out), "-q"]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert out.exists() and "building" not in p.stderr
 

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 
+from .campaign import Job, Outcome, run_campaign, run_job
 from .config import Config
 from .errors import CaptureCtrlError
 from .io import check_output_folder
 from .metrics import SUMMARY, metrics, write_table
-from .model import load_model
 from .results import SimResult
-from .simulate import simulate
 
 __all__ = ["compare"]
 
@@ -33,24 +31,23 @@ def compare(
         If no controller produced a run.
     """
     check_output_folder(Path(out_dir) / "runs")
-    model = load_model(cfg.params)
     rows, results = [], {}
-    for name in controllers:
-        c = cfg.with_changes({"controller": {"name": name}})
-        t = time.perf_counter()
-        try:
-            r = simulate(c, model, progress=progress, check=False)
-            if not r.success:
-                log.warning("%s stopped: %s", name, r.message)
-        except CaptureCtrlError as exc:
-            log.info("%s not run: %s", name, exc)  # reported in its row of the table
-            rows.append({"scenario": cfg.name, "controller": name, "status": f"error: {exc}"})
-            continue
-        r.save(out_dir / "runs" / f"{name}.npz", force=force)
-        results[name] = r
-        rows.append(metrics(r))
+
+    def done(job: Job, out: Outcome, _error) -> None:
+        if out.result is None:  # could not start: reported in its row of the table
+            log.info("%s not run: %s", job.id, out.error)
+            rows.append({"scenario": cfg.name, "controller": job.id, "status": f"error: {out.error.split(': ', 1)[1]}"})
+            return
+        if not out.result.success:
+            log.warning("%s stopped: %s", job.id, out.result.message)
+        out.result.save(Path(out_dir) / "runs" / f"{job.id}.npz", force=force)
+        results[job.id] = out.result
+        rows.append(metrics(out.result))
         if not quiet:
-            print(f"  {name:24s} {r.meta['status']:10s} {time.perf_counter() - t:6.2f} s")
+            print(f"  {job.id:24s} {out.result.status:10s} {out.wall_s:6.2f} s")
+
+    jobs = [Job(name, cfg.with_changes({"controller": {"name": name}})) for name in controllers]
+    run_campaign(jobs, run_job, backend="serial", progress=progress, on_done=done)
     if not results:
         raise CaptureCtrlError(
             "no controller could run: " + "; ".join(f"{r['controller']}: {r['status']}" for r in rows)

@@ -40,7 +40,6 @@ __all__ = [
 ]
 
 
-
 def _f(default, unit: str, rule: str, doc: str, source: str, kind: str | None = None):
     """A dataclass field carrying its unit, rule, meaning and source."""
     if isinstance(default, (list, tuple)):
@@ -169,7 +168,7 @@ class SimSettings:
                               "not in the paper: guard")  # fmt: skip
     max_position: float = _f(1.0e3, "m", "positive", "bound on |x0|, |y0|, |x_l|, |y_l|", "not in the paper: guard")
     max_rate: float = _f(1.0e2, "m/s, rad/s", "positive", "bound on every |qf_dot|", "not in the paper: guard")
-    max_closure: float = _f(1.0e-6, "m, rad", "positive", "bound on the weld residual norm (the chain must stay closed)",
+    max_closure: float = _f(1.0e-6, "m, rad", "positive", "bound on the weld residual norm (the chain stays closed)",
                             "not in the paper: guard")  # fmt: skip
     max_steps: float = _f(1.0e8, "-", "positive", "largest number of plant steps t_end / dt a run may ask for",
                           "not in the paper: bounds the work of a config")  # fmt: skip
@@ -271,8 +270,6 @@ def _check_keys(data: Mapping, where: str, required: dict[str, list[str]]) -> No
                 raise ConfigError(f"{where}: missing key {table}.{key}")
 
 
-
-
 @dataclass(frozen=True)
 class Config:
     """A whole scenario: physical parameters, capture, controller and simulation."""
@@ -302,7 +299,7 @@ class Config:
                            or n in _CAPTURE_PARAMS})  # fmt: skip
         defaults = cls.preset(DEFAULT_PRESET)
         parts = {}
-        for table, klass in _TABLES.items():
+        for table in _TABLES:
             body = {k: v for k, v in data.get(table, {}).items() if not (table == "capture" and k in _CAPTURE_PARAMS)}
             try:
                 parts[table] = dataclasses.replace(getattr(defaults, table), **body)

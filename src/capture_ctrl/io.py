@@ -72,8 +72,12 @@ def toml_value(v: Any) -> str:
     raise ConfigError(f"cannot write a {type(v).__name__} to TOML")
 
 
-def write_toml_tables(path: str | Path, tables: Mapping[str, Mapping[str, Any]],
-                      comment: Callable[[str, str], str] | None = None, title: str = "capture_ctrl") -> None:  # fmt: skip
+def write_toml_tables(
+    path: str | Path,
+    tables: Mapping[str, Mapping[str, Any]],
+    comment: Callable[[str, str], str] | None = None,
+    title: str = "capture_ctrl",
+) -> None:
     """Write ``{table: {key: value}}`` as TOML, atomically.
 
     Parameters

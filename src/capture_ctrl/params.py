@@ -42,9 +42,7 @@ def _fields() -> tuple[ParamField, ...]:
         out.append(ParamField(f"l{i}", "robot", "m", "positive", f"length of link {i}", "section IV"))
     out += [
         ParamField("d0", "robot", "m", "positive", "distance from the base centre O0 to each shoulder", "section IV"),
-        ParamField(
-            "psi1", "robot", "rad", "angle", "angle from the base x-axis to O0O1 (left shoulder)", "section IV"
-        ),
+        ParamField("psi1", "robot", "rad", "angle", "angle from the base x-axis to O0O1 (left shoulder)", "section IV"),
         ParamField(
             "psi2", "robot", "rad", "angle", "angle from the base x-axis to O0O4 (right shoulder)", "section IV"
         ),
@@ -110,7 +108,8 @@ def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") ->
     try:
         v = float(value)
     except OverflowError:
-        raise ConfigError(f"{label} must be a finite number [{unit}], got an integer of {len(str(value))} digits") from None
+        digits = len(str(value))
+        raise ConfigError(f"{label} must be a finite number [{unit}], got an integer of {digits} digits") from None
     if not math.isfinite(v):
         raise ConfigError(f"{label} must be finite [{unit}], got {v}")
     if rule == "positive" and not v > 0:

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
-from .params import PARAM_FIELDS
 from .io import atomic_path
+from .params import PARAM_FIELDS
 from .results import SimResult
 
 __all__ = ["PAPER_X_2S", "paper_vs_ours", "write_report"]

@@ -192,7 +192,9 @@ class SimResult:
             a = getattr(self, k)
             cols.append(a.reshape(len(self.t), -1))
             names += [k if info["columns"] == [k] else f"{k}.{c}" for c in info["columns"]]
-            names[-len(info["columns"]):] = [f"{n} [{u}]" for n, u in zip(names[-len(info["columns"]):], info["units"])]
+            names[-len(info["columns"]) :] = [
+                f"{n} [{u}]" for n, u in zip(names[-len(info["columns"]) :], info["units"])
+            ]
         with open(path, "w") as f:
             f.write("# meta: " + json.dumps(self.meta, sort_keys=True) + "\n")
             np.savetxt(f, np.hstack(cols), delimiter=",", header=",".join(names), comments="", fmt="%.17g")

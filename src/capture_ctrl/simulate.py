@@ -21,7 +21,7 @@ import numpy as np
 from ._version import __version__
 from .capture import capture_pose
 from .config import Config
-from .controller import ControlTerms, Controller, make_controller
+from .controller import Controller, ControlTerms, make_controller
 from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
 from .impact import ImpactResult, capture_impact
 from .model import Model, load_model

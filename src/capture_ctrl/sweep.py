@@ -34,13 +34,13 @@ import json
 import logging
 import math
 import os
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .campaign import check_scheduler, library_files, run_campaign
 from .config import Config, load_config, schema
 from .errors import CaptureCtrlError, ConfigError, suggest
 from .io import atomic_path, check_output_folder, read_toml
@@ -274,25 +274,22 @@ def _read_run(path: Path) -> dict:
             raise ValueError("not an object")
         return row
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ConfigError(f"{path} is not a run record ({type(exc).__name__}); delete it to recompute that run") from None
+        why = type(exc).__name__
+        raise ConfigError(f"{path} is not a run record ({why}); delete it to recompute the run") from None
 
 
-_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/:]+(:\d{1,5})?/?$")
+@dataclass(frozen=True)
+class _Task:
+    run: str
+    sample: int
+    controller: str
+    inputs: dict
+    config: Config
+    key: str
 
 
-def _client(scheduler: str | None, n_workers: int | None):
-    """A Dask client on ``scheduler`` (checked, reached within 10 s) or on a new LocalCluster."""
-    from dask.distributed import Client, LocalCluster
-
-    if scheduler is not None:
-        try:
-            return Client(scheduler, timeout="10s"), None
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ConfigError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there within 10 s "
-                              f"({type(exc).__name__})") from None  # fmt: skip
-    cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
-    return Client(cluster), cluster
+def _run_task(task: _Task) -> dict:
+    return _run_one(task.config)
 
 
 def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_workers: int | None = None,
@@ -327,14 +324,12 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
         A bad option, a folder of another spec, a corrupted run record, an unreachable
         scheduler.
     """
-    from dask.distributed import as_completed
-
     from capture_ctrl_codegen import ensure_built
 
     if n_workers is not None and (isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1):
         raise ConfigError(f"--workers must be an integer >= 1, got {n_workers!r}")
-    if scheduler is not None and not _ADDRESS.match(scheduler):
-        raise ConfigError(f"--scheduler {scheduler!r} is not a Dask scheduler address such as tcp://host:8786")
+    if scheduler is not None:
+        check_scheduler(scheduler)
     out = Path(out)
     digest = spec_digest(spec)
     samples = sample_configs(spec)
@@ -346,7 +341,8 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
                 f"t_end or distributions); write to a new --out, or delete {out} to start over"
             )
     existing = {p.stem: _read_run(p) for p in sorted((out / "runs").glob("*.json"))} if (out / "runs").is_dir() else {}
-    library_hash = ensure_built().library.hash
+    library = ensure_built().library
+    library_hash = library.hash
     todo = []
     for i, inputs, cfg in samples:
         for c in spec.controllers:
@@ -354,42 +350,22 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
             cfg_c = cfg.with_changes({"controller": {"name": c}})
             key = run_key(cfg_c, c, library_hash)
             if existing.get(rid, {}).get("key") != key:
-                todo.append((rid, i, c, inputs, cfg_c, key))
+                todo.append(_Task(rid, i, c, inputs, cfg_c, key))
     total = len(samples) * len(spec.controllers)
     check_output_folder(out / "runs")
     with atomic_path(out / "sweep.json") as tmp:
         tmp.write_text(json.dumps({"spec": dataclasses.asdict(spec), "spec_digest": digest, "total": total,
                                    "library_hash": library_hash}, indent=1, default=str))  # fmt: skip
-    if todo:
-        if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
-            logging.getLogger("distributed").setLevel(logging.WARNING)
-        client, cluster = _client(scheduler, n_workers)
-        bar = None
-        if progress:
-            from tqdm import tqdm
 
-            bar = tqdm(total=len(todo), unit="run", desc="sweep")
-        try:
-            futures = {client.submit(_run_one, cfg, pure=False): (rid, i, c, inputs, key)
-                       for rid, i, c, inputs, cfg, key in todo}  # fmt: skip
-            for fut in as_completed(futures):
-                rid, i, c, inputs, key = futures[fut]
-                row = {"run": rid, "sample": i, "controller": c, "key": key,
-                       **{f"in:{k}": v for k, v in inputs.items()}}  # fmt: skip
-                try:
-                    row.update(fut.result())
-                except Exception as exc:  # lost worker etc.: recorded, the others go on
-                    row.update({"status": "error", "error": f"{type(exc).__name__}: {exc}"})
-                with atomic_path(out / "runs" / f"{rid}.json") as tmp:
-                    tmp.write_text(json.dumps(row, default=float))
-                if bar is not None:
-                    bar.update(1)
-        finally:
-            if bar is not None:
-                bar.close()
-            client.close()
-            if cluster is not None:
-                cluster.close()
+    def write(task: _Task, result: dict | None, error: str | None) -> None:
+        row = {"run": task.run, "sample": task.sample, "controller": task.controller, "key": task.key,
+               **{f"in:{k}": v for k, v in task.inputs.items()}}  # fmt: skip
+        row.update(result if error is None else {"status": "error", "error": error})
+        with atomic_path(out / "runs" / f"{task.run}.json") as tmp:
+            tmp.write_text(json.dumps(row, default=float))
+
+    run_campaign(todo, _run_task, backend="dask", workers=n_workers, scheduler=scheduler, progress=progress,
+                 on_done=write, ship=library_files(library.directory) if scheduler else None)  # fmt: skip
     table = _write_table(out)
     rows = [_read_run(p) for p in (out / "runs").glob("*.json")]
     ok = sum(r.get("status") == "complete" for r in rows)

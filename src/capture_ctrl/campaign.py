@@ -1,0 +1,236 @@
+"""One runner for campaigns of independent runs, used by ``compare``, ``sweep`` and the
+ablation benchmark.
+
+A campaign is a list of tasks and a picklable function of one task. Backends:
+``"serial"`` (this process, in order), ``"processes"`` (a local process pool) and
+``"dask"`` (a Dask ``LocalCluster``, or an existing scheduler given by its address).
+Every finished task is handed to ``on_done`` as soon as it returns, so a caller can
+write it to disk before the next one finishes; a task that raises, or a lost worker,
+is reported to ``on_done`` with its error and the others go on.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from .config import Config
+from .errors import CaptureCtrlError, ConfigError
+from .results import SimResult
+
+__all__ = ["BACKENDS", "Job", "Outcome", "ShipLibrary", "check_scheduler", "library_files", "run_campaign", "run_job"]
+
+T = TypeVar("T")
+BACKENDS = ("serial", "processes", "dask")
+_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/:]+(:\d{1,5})?/?$")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run of a campaign: an id and its configuration."""
+
+    id: str
+    config: Config
+
+
+@dataclass
+class Outcome:
+    """What a run gave: its result (complete or partial), or why it could not start."""
+
+    job: Job
+    result: SimResult | None
+    error: str | None
+    wall_s: float
+    pid: int
+
+
+def run_job(job: Job) -> Outcome:
+    """Run one job in this process; never raises for a user error (it is in ``error``).
+
+    Parameters
+    ----------
+    job : Job
+
+    Returns
+    -------
+    Outcome
+    """
+    from .model import load_model
+    from .simulate import simulate
+
+    t0 = time.perf_counter()
+    try:
+        model = load_model(job.config.params)  # opened once per process, parameters are inputs
+        result, error = simulate(job.config, model, check=False), None
+    except CaptureCtrlError as exc:
+        result, error = None, f"{type(exc).__name__}: {exc}"
+    return Outcome(job=job, result=result, error=error, wall_s=time.perf_counter() - t0, pid=os.getpid())
+
+
+def check_scheduler(address: str) -> str:
+    """Refuse a string that is not a Dask scheduler address (``tcp://host:port``).
+
+    Raises
+    ------
+    ConfigError
+    """
+    if not _ADDRESS.match(address):
+        raise ConfigError(f"--scheduler {address!r} is not a Dask scheduler address such as tcp://host:8786")
+    return address
+
+
+def library_files(directory: str | os.PathLike | None = None) -> dict[str, bytes]:
+    """The files of a verified build (manifest and library), to ship to remote workers.
+
+    Parameters
+    ----------
+    directory : path, optional
+        The build cache (default: the default cache; built first if needed).
+    """
+    from capture_ctrl_codegen import ensure_built
+    from capture_ctrl_codegen.manifest import MANIFEST
+
+    lib = ensure_built(directory).library
+    return {MANIFEST: (lib.directory / MANIFEST).read_bytes(), lib.path.name: lib.path.read_bytes()}
+
+
+class ShipLibrary:
+    """Dask worker plugin: installs the client's compiled library on every worker.
+
+    A worker (also one that joins later) writes the files into a cache folder of its own
+    and uses it, so it needs the installed package but neither SymPy's derivation nor a
+    C compiler. The loader checks the copy as it checks any cache.
+    """
+
+    name = "capture-ctrl-library"
+
+    def __init__(self, files: dict[str, bytes]):
+        self.files = files
+
+    def setup(self, worker=None) -> None:
+        """Write the files into ``$TMPDIR/capture_ctrl-<sha>/`` and point the cache there."""
+        import hashlib
+        import tempfile
+        from pathlib import Path
+
+        from capture_ctrl_codegen.fsutil import atomic_write
+
+        digest = hashlib.sha256(b"".join(self.files[k] for k in sorted(self.files))).hexdigest()[:16]
+        d = Path(tempfile.gettempdir()) / f"capture_ctrl-{digest}"
+        d.mkdir(parents=True, exist_ok=True)
+        for name, data in self.files.items():
+            if not (d / name).is_file() or (d / name).read_bytes() != data:
+                atomic_write(d / name, data)
+        os.environ["CAPTURE_CTRL_CACHE"] = str(d)
+
+
+def _dask_client(scheduler: str | None, workers: int | None):
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        check_scheduler(scheduler)
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there within 10 s "
+                              f"({type(exc).__name__})") from None  # fmt: skip
+    if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
+    return Client(cluster), cluster
+
+
+def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "serial", workers: int | None = None,
+                 scheduler: str | None = None, progress: bool = False,
+                 on_done: Callable[[T, Any, str | None], None] | None = None,
+                 ship: dict[str, bytes] | None = None) -> list[tuple[T, Any, str | None]]:  # fmt: skip
+    """Apply ``fn`` to every task on a backend; return ``(task, value, error)`` in task order.
+
+    Parameters
+    ----------
+    tasks : sequence
+        Picklable tasks (for the ``processes`` and ``dask`` backends).
+    fn : callable
+        A module-level function of one task.
+    backend : str
+        ``"serial"``, ``"processes"`` or ``"dask"``.
+    workers : int, optional
+        Worker processes (default: one per core); not used by ``"serial"`` or with a
+        scheduler.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``"dask"`` only).
+    progress : bool
+        Show a progress bar.
+    on_done : callable, optional
+        ``on_done(task, value, error)`` as each task finishes; ``error`` is a string
+        when ``fn`` raised (``value`` is then None).
+    ship : dict, optional
+        ``dask`` only: files of a compiled library (:func:`library_files`) installed on
+        every worker (:class:`ShipLibrary`), so that workers need no compiler.
+
+    Raises
+    ------
+    ConfigError
+        An unknown backend, a bad worker count, an unreachable scheduler.
+    """
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown campaign backend {backend!r}, known: {', '.join(BACKENDS)}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"--workers must be an integer >= 1, got {workers!r}")
+    done: dict[int, tuple[T, Any, str | None]] = {}
+    bar = None
+    if progress and tasks:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), unit="run", desc="campaign")
+
+    def finish(i: int, value: Any, error: str | None) -> None:
+        done[i] = (tasks[i], value, error)
+        if on_done is not None:
+            on_done(tasks[i], value, error)
+        if bar is not None:
+            bar.update(1)
+
+    try:
+        if backend == "serial":
+            for i, task in enumerate(tasks):
+                finish(i, fn(task), None)
+        elif backend == "processes":
+            with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+                futures = {pool.submit(fn, task): i for i, task in enumerate(tasks)}
+                for fut in as_completed(futures):
+                    _collect(fut, futures[fut], finish)
+        elif tasks:
+            from dask.distributed import as_completed as dask_completed
+
+            client, cluster = _dask_client(scheduler, workers)
+            try:
+                if ship:
+                    client.register_plugin(ShipLibrary(ship))
+                futures = {client.submit(fn, task, pure=False): i for i, task in enumerate(tasks)}
+                for fut in dask_completed(futures):
+                    _collect(fut, futures[fut], finish)
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    finally:
+        if bar is not None:
+            bar.close()
+    return [done[i] for i in sorted(done)]
+
+
+def _collect(fut, i: int, finish) -> None:
+    try:
+        value = fut.result()
+    except Exception as exc:  # a bug in one run or a lost worker: recorded, the others go on
+        finish(i, None, f"{type(exc).__name__}: {exc}")
+    else:
+        finish(i, value, None)
