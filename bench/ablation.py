@@ -12,12 +12,13 @@ import argparse
 import csv
 import pathlib
 import sys
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from capture_ctrl.names import COMPARED
+
 SCENARIOS = ["paper", "unknown-target", "disturbed", "tracking", "noisy", "unknown-target+disturbed"]
-CONTROLLERS = ["rfnn-hinf", "mu-only", "rfnn-only", "no-compensation", "computed-torque-exact", "pd"]
+CONTROLLERS = COMPARED
 LAMBDAS = [1e-3, 1e-4, 1e-5]
 WIDTHS = [0.25, 1.0]
 
@@ -32,10 +33,7 @@ def run(job):
         .with_scenario(scenario)
         .with_changes({"controller": {"name": controller, **changes}})
     )
-    try:
-        r = cc.simulate(cfg)
-    except cc.SimulationError as exc:
-        r = exc.result
+    r = cc.simulate(cfg, check=False)
     m = metrics(r)
     sel = r.t >= cfg.controller.t_on
     model_peak = np.abs(r.u_model[sel]).max()
@@ -96,9 +94,14 @@ def main() -> int:
     jobs = [(s, c, {}) for s in SCENARIOS for c in CONTROLLERS]
     tune = [(s, "rfnn-hinf", {"Lambda": lam}) for s in SCENARIOS[:5] for lam in LAMBDAS if lam != 1e-5]
     tune += [(s, "rfnn-hinf", {"widths": [w] * 3}) for s in SCENARIOS[:5] for w in WIDTHS]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        rows = list(pool.map(run, jobs))
-        tuned = list(pool.map(run, tune))
+    from capture_ctrl.campaign import run_campaign
+
+    done = run_campaign(jobs + tune, run, backend="processes", workers=2)
+    failed = [(job, err) for job, _, err in done if err]
+    if failed:
+        raise SystemExit(f"ablation: {len(failed)} runs failed, first: {failed[0]}")
+    values = [v for _, v, _ in done]
+    rows, tuned = values[: len(jobs)], values[len(jobs) :]
     with open(args.out_dir / "ablation.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]), extrasaction="ignore")
         w.writeheader()

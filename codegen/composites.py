@@ -72,7 +72,7 @@ class Chain:
 def U_matrix(o: Ops, G_L, G_R):
     """Eq. 12-13: ``U = [I_6  U_1^T]``, ``U_1 = [O_3  G_R^-1 G_L]``; also ``G_R^-1 G_L``."""
     S = o.solve(G_R, G_L)
-    U1 = o.hcat([o.zeros(3, 3), S])
+    U1 = o.hcat([o.zeros(3, 3), S])  # eq. 13
     return o.hcat([o.eye(6), U1.T]), S
 
 
@@ -94,7 +94,7 @@ def chain(o: Ops, prim: Prim, q, qf_dot, mass_l) -> Chain:
     """
     G_L, G_R = prim("G_L", q), prim("G_R", q)
     U, S = U_matrix(o, G_L, G_R)
-    qd = U.T @ qf_dot
+    qd = U.T @ qf_dot  # eq. 14
     # d/dt (G_R^-1 G_L) = G_R^-1 (G_L_dot - G_R_dot G_R^-1 G_L), with the true right rates.
     S_dot = o.solve(G_R, prim("G_L_dot", q, qd) - prim("G_R_dot", q, qd) @ S)
     U_dot = o.hcat([o.zeros(6, 6), o.vcat([o.zeros(3, 3), S_dot.T])])
@@ -104,25 +104,25 @@ def chain(o: Ops, prim: Prim, q, qf_dot, mass_l) -> Chain:
     M_l = o.diag(mass_l)
     # (J_l^T)^+ = J_l (J_l^T J_l)^-1, since J_l^T (3 x 6) has full row rank (eq. 6).
     Jlt_pinv = o.solve(J_l.T @ J_l, J_l.T).T
-    C_l = U @ J.T @ Jlt_pinv @ M_l @ o.solve(J_lL, o.eye(3))
-    M_bar = U @ M @ U.T + C_l @ J_L
+    C_l = U @ J.T @ Jlt_pinv @ M_l @ o.solve(J_lL, o.eye(3))  # eq. 17, load term
+    M_bar = U @ M @ U.T + C_l @ J_L  # eq. 17
     J_L_dot, J_lL_dot = prim("J_L_dot", q, qd), prim("J_lL_dot", q, qd)
-    H_bar = U @ (H @ U.T + M @ U_dot.T) + C_l @ (J_L_dot - J_lL_dot @ o.solve(J_lL, J_L))
-    ql_dot = o.solve(J_lL, J_L @ qf_dot)
+    H_bar = U @ (H @ U.T + M @ U_dot.T) + C_l @ (J_L_dot - J_lL_dot @ o.solve(J_lL, J_L))  # eq. 17 (last factor J_L)
+    ql_dot = o.solve(J_lL, J_L @ qf_dot)  # eq. 10
     return Chain(U=U, U_dot=U_dot, qd=qd, ql_dot=ql_dot, M_bar=M_bar, H_bar=H_bar, C_l=C_l, M=M)
 
 
 def forward_dynamics(o: Ops, c: Chain, qf_dot, tau):
     """Eq. 17/27 solved for ``qf_ddot``, driven by the nine inputs through ``U tau``."""
-    return o.solve(c.M_bar, c.U @ tau - c.H_bar @ qf_dot)
+    return o.solve(c.M_bar, c.U @ tau - c.H_bar @ qf_dot)  # eq. 17
 
 
 def task_space(o: Ops, prim: Prim, c: Chain, q):
     """Eq. 29-31: ``J_0``, ``J_0_dot``, ``M_bar_X = M_bar J_0^-1`` and
     ``H_bar_X = H_bar J_0^-1 - M_bar J_0^-1 J_0_dot J_0^-1``."""
     J_0, J_0_dot = prim("J_0", q), prim("J_0_dot", q, c.qd)
-    M_bar_X = o.solve(J_0.T, c.M_bar.T).T
-    H_bar_X = o.solve(J_0.T, c.H_bar.T).T - M_bar_X @ o.solve(J_0.T, J_0_dot.T).T
+    M_bar_X = o.solve(J_0.T, c.M_bar.T).T  # eq. 31
+    H_bar_X = o.solve(J_0.T, c.H_bar.T).T - M_bar_X @ o.solve(J_0.T, J_0_dot.T).T  # eq. 31
     return J_0, J_0_dot, M_bar_X, H_bar_X
 
 
@@ -139,11 +139,11 @@ def impact(o: Ops, prim: Prim, q, qd_pre, ql_dot_pre, mass_l):
     M_l = o.diag(mass_l)
     Jlt_pinv = o.solve(J_l.T @ J_l, J_l.T).T
     B = U @ J.T @ Jlt_pinv @ M_l
-    L = U @ M @ U.T + B @ o.solve(J_lL, J_L)
-    return o.solve(L, U @ M @ qd_pre + B @ ql_dot_pre)
+    L = U @ M @ U.T + B @ o.solve(J_lL, J_L)  # eq. 15
+    return o.solve(L, U @ M @ qd_pre + B @ ql_dot_pre)  # eq. 15 (U M qd, model.md)
 
 
 def distribution_matrix(o: Ops, G_L, G_R):
     """Eq. 26: ``Omega = [I_3  (G_R^-1 G_L)^T]`` so that ``Omega [tau_L; tau_R] = tau_bar_b``."""
     _, S = U_matrix(o, G_L, G_R)
-    return o.hcat([o.eye(3), S.T])
+    return o.hcat([o.eye(3), S.T])  # eq. 26

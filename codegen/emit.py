@@ -275,12 +275,12 @@ def _control_law():
     Omega = ca.reshape(O_v, 3, 6)
     e, e_dot = y[:6], y[6:]
     v = X_dd + part("K_v") * e_dot + part("K_p") * e
-    u_model = M_hat @ v + H_hat @ X_dot
-    u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), 6, 12) @ y))
-    tau_bar = u_model + u_mu + w_phi
-    g = ca.solve(M_hat.T, ca.reshape(part("BtP"), 6, 12) @ y)
-    EOt = ca.diag(part("E")) @ Omega.T
-    tau = ca.vertcat(tau_bar[:3], EOt @ ca.solve(Omega @ EOt, tau_bar[3:]))
+    u_model = M_hat @ v + H_hat @ X_dot  # eq. 34, model part
+    u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), 6, 12) @ y))  # eq. 38
+    tau_bar = u_model + u_mu + w_phi  # eq. 34
+    g = ca.solve(M_hat.T, ca.reshape(part("BtP"), 6, 12) @ y)  # eq. 40: M_X_hat^-T B^T P y
+    EOt = ca.diag(part("E")) @ Omega.T  # eq. 47
+    tau = ca.vertcat(tau_bar[:3], EOt @ ca.solve(Omega @ EOt, tau_bar[3:]))  # eq. 25 (base), eq. 47 (arms)
     ins = [("M_X", M_v), ("H_X", H_v), ("Omega", O_v), ("X_dot", X_dot), ("y", y), ("X_d_ddot", X_dd),
            ("w_phi", w_phi), ("settings", st)]  # fmt: skip
     return "control_law", ins, [("tau", tau), ("u_model", u_model), ("u_mu", u_mu), ("g", g)]

@@ -21,7 +21,13 @@ _TMP = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[^.]+(?P<suffix>\..*)?\.tmp$"
 
 
 def pid_alive(pid: int) -> bool:
-    """Whether a process with this id exists (on this machine)."""
+    """Whether a process with this id exists (on this machine).
+
+    Parameters
+    ----------
+    pid : int
+        A process id.
+    """
     if pid <= 0:
         return False
     try:
@@ -70,7 +76,17 @@ class atomic_path:
 
 
 def atomic_write(path: str | Path, data: str | bytes, make_parents: bool = False) -> None:
-    """Write ``data`` (text or bytes) to ``path`` atomically (see :class:`atomic_path`)."""
+    """Write ``data`` (text or bytes) to ``path`` atomically (see :class:`atomic_path`).
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    data : str or bytes
+        The content.
+    make_parents : bool
+        Create missing folders.
+    """
     with atomic_path(path, make_parents) as tmp:
         if isinstance(data, bytes):
             tmp.write_bytes(data)

@@ -42,7 +42,13 @@ class Library:
         return self.directory / self.manifest["library"]
 
     def symbol(self, name: str):
-        """The C symbol ``name`` (a ctypes function)."""
+        """The C symbol ``name`` (a ctypes function).
+
+        Parameters
+        ----------
+        name : str
+            Symbol name.
+        """
         return getattr(self.handle, name)
 
 
@@ -74,6 +80,15 @@ def _check_ports(lib: ctypes.CDLL, symbol: str, spec: dict, directory: Path) -> 
 
 def verify(lib: ctypes.CDLL, manifest: dict, directory: Path) -> None:
     """Check an opened library against its manifest (self-description and every port).
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The opened library.
+    manifest : dict
+        Its manifest.
+    directory : Path
+        The cache folder, for messages.
 
     Raises
     ------

@@ -60,7 +60,13 @@ N_UNITS = 2  # translation units compiled in parallel (the machine has 2 cores)
 
 
 def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
+    """Hex SHA-256 of a file's bytes.
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    """
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -111,7 +117,13 @@ def build_key(root: Path = HERE) -> BuildKey:
 
 
 def describe(manifest: dict) -> dict:
-    """The description part of a manifest (what ``cc_describe()`` must equal)."""
+    """The description part of a manifest (what ``cc_describe()`` must equal).
+
+    Parameters
+    ----------
+    manifest : dict
+        A manifest.
+    """
     return {k: manifest[k] for k in DESCRIPTION_KEYS}
 
 
@@ -162,6 +174,11 @@ def check_schema(manifest: Any, where: str) -> dict:
 
 def read_manifest(directory: Path) -> dict:
     """The manifest of the build in ``directory``, schema-checked.
+
+    Parameters
+    ----------
+    directory : path
+        The cache folder.
 
     Raises
     ------

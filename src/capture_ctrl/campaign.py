@@ -76,6 +76,11 @@ def run_job(job: Job) -> Outcome:
 def check_scheduler(address: str) -> str:
     """Refuse a string that is not a Dask scheduler address (``tcp://host:port``).
 
+    Parameters
+    ----------
+    address : str
+        What ``--scheduler`` was given.
+
     Raises
     ------
     ConfigError
@@ -106,6 +111,11 @@ class ShipLibrary:
     A worker (also one that joins later) writes the files into a cache folder of its own
     and uses it, so it needs the installed package but neither SymPy's derivation nor a
     C compiler. The loader checks the copy as it checks any cache.
+
+    Parameters
+    ----------
+    files : dict of str to bytes
+        File name -> content, from :func:`library_files`.
     """
 
     name = "capture-ctrl-library"
@@ -114,7 +124,13 @@ class ShipLibrary:
         self.files = files
 
     def setup(self, worker=None) -> None:
-        """Write the files into ``$TMPDIR/capture_ctrl-<sha>/`` and point the cache there."""
+        """Write the files into ``$TMPDIR/capture_ctrl-<sha>/`` and point the cache there.
+
+        Parameters
+        ----------
+        worker : distributed.Worker, optional
+            The worker being set up (unused).
+        """
         import hashlib
         import tempfile
         from pathlib import Path

@@ -87,6 +87,13 @@ def capture_pose(params: Params, spec: CaptureSpec) -> CapturePose:
     ``b'_R = p_l + R(th_l)[d_R, 0]`` with orientations ``th_l + alpha_L`` and
     ``th_l + alpha_R``. "outward" elbows: left elbow left of its shoulder-wrist line,
     right elbow right of it.
+
+    Parameters
+    ----------
+    params : Params
+        Physical parameters (link lengths, shoulder placement, grip).
+    spec : CaptureSpec
+        Base and load poses at contact, and the elbow branches.
     """
     P = params
     x0, y0, th0 = spec.base_pose

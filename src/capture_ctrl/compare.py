@@ -25,6 +25,21 @@ def compare(
     A controller that cannot start (e.g. the printed H-infinity values) gets a row with its
     error; one that stops early keeps its partial metrics.
 
+    Parameters
+    ----------
+    cfg : Config
+        The scenario.
+    controllers : list of str
+        Controller names (:data:`capture_ctrl.names.CONTROLLERS`).
+    out_dir : path
+        Output folder (created).
+    progress : bool
+        Show a progress bar.
+    force : bool
+        Overwrite earlier runs in ``out_dir``.
+    quiet : bool
+        Print nothing.
+
     Raises
     ------
     CaptureCtrlError

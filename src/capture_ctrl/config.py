@@ -288,6 +288,15 @@ class Config:
         The physical parameters and the capture pose (:data:`REQUIRED`) must be given;
         every other key takes the value of the default preset (``corrected``).
 
+        Parameters
+        ----------
+        data : mapping
+            Parsed TOML.
+        where : str
+            The source, for messages.
+        name : str
+            The config's name.
+
         Raises
         ------
         ConfigError
@@ -309,18 +318,37 @@ class Config:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Config:
+        """A config from a TOML file; its name is the file's stem.
+
+        Parameters
+        ----------
+        path : path
+            A TOML file (see :meth:`from_mapping`).
+        """
         return cls.from_mapping(read_toml(path), str(path), name=Path(path).stem)
 
     @classmethod
     def preset(cls, name: str) -> Config:
-        """A named configuration of :data:`PRESETS`."""
+        """A named configuration of :data:`PRESETS`.
+
+        Parameters
+        ----------
+        name : str
+            A key of :data:`PRESETS`.
+        """
         if name not in PRESETS:
             raise ConfigError(f"unknown preset {name!r}, known: {', '.join(PRESETS)}{suggest(name, PRESETS)}")
         base = cls(name=name)
         return base.with_changes(PRESETS[name]["changes"], name=name)
 
     def with_scenario(self, spec: str) -> Config:
-        """This config with the scenarios of ``spec`` applied ("a+b": both, in order)."""
+        """This config with the scenarios of ``spec`` applied ("a+b": both, in order).
+
+        Parameters
+        ----------
+        spec : str
+            Scenario names of :data:`SCENARIOS`, joined by ``+``.
+        """
         out = self
         for name in spec.split("+"):
             if name not in SCENARIOS:
@@ -337,7 +365,15 @@ class Config:
         return self.params.replace(**{k: getattr(self.params, k) * v for k, v in f.items()})
 
     def with_changes(self, changes: Mapping[str, Mapping[str, Any]], name: str | None = None) -> Config:
-        """A copy with ``{table: {key: value}}`` changed (validated)."""
+        """A copy with ``{table: {key: value}}`` changed (validated).
+
+        Parameters
+        ----------
+        changes : mapping
+            ``{table: {key: value}}``.
+        name : str, optional
+            The new config's name (default: unchanged).
+        """
         known = schema()
         out = self
         for table, body in changes.items():
@@ -354,6 +390,11 @@ class Config:
         return dataclasses.replace(out, name=name or out.name)
 
     def as_tables(self) -> dict[str, dict[str, Any]]:
+        """``{table: {key: value}}`` of every setting, in file order (tuples as lists).
+
+        Parameters
+        ----------
+        """
         tables: dict[str, dict[str, Any]] = {}
         for f in PARAM_FIELDS:
             tables.setdefault(f.table, {})[f.name] = getattr(self.params, f.name)
@@ -366,7 +407,15 @@ class Config:
 
     def to_toml(self, path: str | Path, annotate: bool = True) -> None:
         """Write the whole config as TOML (atomically), each key annotated with unit and
-        source; a value that is not the source's says so and names this config."""
+        source; a value that is not the source's says so and names this config.
+
+        Parameters
+        ----------
+        path : path
+            The file; its folder must exist.
+        annotate : bool
+            Add the unit, meaning and source of each key as a comment.
+        """
         printed = Config().as_tables()  # the dataclass defaults: the paper's values as printed
         tables = self.as_tables()
 
@@ -437,7 +486,13 @@ SCENARIOS: dict[str, dict[str, Any]] = {
 
 def load_config(spec: str | Path | None) -> Config:
     """A config from a TOML path, a preset name or a scenario name (on the default preset);
-    the default scenario when None."""
+    the default scenario when None.
+
+    Parameters
+    ----------
+    spec : str, path or None
+        A TOML path, a preset, or scenarios on the default preset.
+    """
     if spec is None:
         return Config.preset(DEFAULT_PRESET)
     path = Path(spec)

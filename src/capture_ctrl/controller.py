@@ -177,7 +177,21 @@ def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None
 
 def make_controller(settings: ControllerSettings, model: Model, reference: Reference, q_capture,
                     max_condition: float = 1e8) -> Controller | None:  # fmt: skip
-    """The controller named by ``settings.name`` (None for ``none``); see :class:`Controller`."""
+    """The controller named by ``settings.name`` (None for ``none``); see :class:`Controller`.
+
+    Parameters
+    ----------
+    settings : ControllerSettings
+        The ``[controller]`` table.
+    model : Model
+        The controller's own model.
+    reference : Reference
+        Desired output.
+    q_capture : (9,) array
+        Capture pose.
+    max_condition : float
+        Largest accepted condition number.
+    """
     if settings.name == "none":
         return None
     return Controller(settings, model, reference, q_capture, max_condition)

@@ -21,7 +21,15 @@ __all__ = [
 
 
 def suggest(word: str, known) -> str:
-    """`` (did you mean 'x'?)`` for the closest known name (case-insensitive), or ''."""
+    """`` (did you mean 'x'?)`` for the closest known name (case-insensitive), or ''.
+
+    Parameters
+    ----------
+    word : str
+        What was given.
+    known : iterable of str
+        The valid names.
+    """
     known = [str(k) for k in known]
     lower = {k.lower(): k for k in known}
     close = difflib.get_close_matches(str(word).lower(), list(lower), n=1, cutoff=0.5)
@@ -43,6 +51,13 @@ class RiccatiError(CaptureCtrlError, ValueError):
 class SimulationError(CaptureCtrlError, RuntimeError):
     """A run stopped before its end (integrator failure, singularity, divergence).
 
+    Parameters
+    ----------
+    message : str
+        Why the run stopped, with the time.
+    result : SimResult, optional
+        The partial run.
+
     Attributes
     ----------
     result : SimResult or None
@@ -58,6 +73,13 @@ class Interrupted(KeyboardInterrupt):
     """A run was stopped by SIGINT or SIGTERM; ``result`` holds it up to that point.
 
     A ``KeyboardInterrupt``, so code that does not know it still stops.
+
+    Parameters
+    ----------
+    signum : int
+        The signal.
+    result : SimResult, optional
+        The partial run.
 
     Attributes
     ----------

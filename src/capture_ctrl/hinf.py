@@ -13,7 +13,13 @@ __all__ = ["HinfDesign", "design_hinf", "error_dynamics", "hamiltonian"]
 
 
 def error_dynamics(K_p, K_v) -> tuple[np.ndarray, np.ndarray]:
-    """A (12, 12) and B (12, 6) of eq. 37 for diagonal gains K_p, K_v (6 entries each)."""
+    """A (12, 12) and B (12, 6) of eq. 37 for diagonal gains K_p, K_v (6 entries each).
+
+    Parameters
+    ----------
+    K_p, K_v : (6,) arrays
+        Diagonals of the gains of eq. 34.
+    """
     Z, eye = np.zeros((6, 6)), np.eye(6)
     A = np.block([[Z, eye], [-np.diag(K_p), -np.diag(K_v)]])
     B = np.vstack([Z, eye])
@@ -51,7 +57,17 @@ def _diag_text(v: np.ndarray) -> str:
 
 def hamiltonian(A, B, Q, R_inv) -> np.ndarray:
     """The Hamiltonian (24, 24) of eq. 39 written as ``A^T P + P A - P G P + Q = 0``,
-    ``G = B diag(R_inv) B^T``, ``R_inv = 2 Gamma^-1 - omega^-2 I`` (may be indefinite)."""
+    ``G = B diag(R_inv) B^T``, ``R_inv = 2 Gamma^-1 - omega^-2 I`` (may be indefinite).
+
+    Parameters
+    ----------
+    A, B : arrays
+        The error dynamics of eq. 37.
+    Q : (12, 12) array
+        Weight of eq. 39.
+    R_inv : (6,) array
+        Diagonal of ``2 Gamma^-1 - omega^-2 I``.
+    """
     G = B @ np.diag(R_inv) @ B.T
     return np.block([[A, -G], [-Q, -A.T]])
 

@@ -27,6 +27,11 @@ __all__ = ["atomic_path", "atomic_write", "check_output_file", "read_toml", "tom
 def read_toml(path: str | Path) -> dict:
     """Parse a TOML file.
 
+    Parameters
+    ----------
+    path : path
+        The file.
+
     Raises
     ------
     ConfigError
@@ -50,6 +55,11 @@ def read_toml(path: str | Path) -> dict:
 
 def toml_value(v: Any) -> str:
     """One value as TOML text.
+
+    Parameters
+    ----------
+    v : bool, int, float, str or list
+        The value.
 
     Raises
     ------
@@ -108,6 +118,13 @@ def check_output_file(path: str | Path, force: bool = False) -> Path:
     The folder must exist and be writable, the path must not be a folder, and an existing
     file needs ``force``. Temporaries left there by a killed writer of the same file are
     removed.
+
+    Parameters
+    ----------
+    path : path
+        The file to be written.
+    force : bool
+        Allow overwriting an existing file.
 
     Raises
     ------

@@ -8,7 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from .io import atomic_path
-from .results import TAU_LABELS, X_LABELS, SimResult
+from .names import TAU_LABELS as _TAU
+from .names import X_LABELS as _X
+
+X_LABELS = [n for n, _ in _X]
+TAU_LABELS = [n for n, _ in _TAU]
 
 __all__ = ["metrics", "write_table"]
 
@@ -24,12 +28,17 @@ def _settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
     return float(t[k + 1] - t[0]) if k + 1 < len(t) else float("inf")
 
 
-def metrics(r: SimResult) -> dict[str, float | str]:
+def metrics(r) -> dict[str, float | str]:
     """RMS and final error per output, settling time, peak |tau| per actuator, effort,
     largest closure residual; over the control phase ``t >= controller.t_on``.
 
     Settling time: the latest time, counted from ``t_on``, at which an output's error is
     still outside 2 % of its own largest error in the control phase.
+
+    Parameters
+    ----------
+    r : SimResult
+        A run (complete or partial, past t_on).
     """
     t_on = float(r.meta["config"]["controller"]["t_on"])
     sel = r.t >= t_on - 1e-12
@@ -60,7 +69,17 @@ def _fmt(v) -> str:
 
 
 def write_table(rows: list[dict], csv_path: Path, md_path: Path, columns: list[str] | None = None) -> None:
-    """The metrics of several runs as CSV (all columns) and Markdown (``columns``)."""
+    """The metrics of several runs as CSV (all columns) and Markdown (``columns``).
+
+    Parameters
+    ----------
+    rows : list of dict
+        One row per run (:func:`metrics`).
+    csv_path, md_path : path
+        The two files.
+    columns : list of str, optional
+        Columns of the Markdown table (default: all).
+    """
     keys = list(rows[0])
     with atomic_path(csv_path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["COMPARED", "CONTROLLERS", "ELBOWS", "REFERENCES"]
+__all__ = ["COMPARED", "CONTROLLERS", "ELBOWS", "INV_LABELS", "Q_LABELS", "REFERENCES", "TAU_LABELS", "X_LABELS"]
 
 #: Every controller (``controller.name``), in the order of tables and figures.
 CONTROLLERS: tuple[str, ...] = ("rfnn-hinf", "no-compensation", "pd", "computed-torque-exact", "mu-only",
@@ -16,3 +16,18 @@ ELBOWS: tuple[str, ...] = ("outward", "inward")
 
 #: Desired-trajectory kinds (``scenario.reference``).
 REFERENCES: tuple[str, ...] = ("regulation", "quintic")
+
+#: Robot coordinates q (model.md) with units.
+Q_LABELS: list[tuple[str, str]] = [("x0", "m"), ("y0", "m"), ("th0", "rad")] + [(f"th{i}", "rad") for i in range(1, 7)]
+
+#: Output X of eq. 28 with units.
+X_LABELS: list[tuple[str, str]] = [("x0", "m"), ("y0", "m"), ("th0", "rad"), ("x_l", "m"), ("y_l", "m"),
+                                   ("th_l", "rad")]  # fmt: skip
+
+#: Actuator inputs tau (base force and torque, joint torques) with units.
+TAU_LABELS: list[tuple[str, str]] = [("F_Bx", "N"), ("F_By", "N"), ("T_B", "N m")] + [
+    (f"tau{i}", "N m") for i in range(1, 7)
+]
+
+#: Invariants of robot + load with units.
+INV_LABELS: list[tuple[str, str]] = [("T", "J"), ("P_x", "kg m/s"), ("P_y", "kg m/s"), ("L_z", "kg m^2/s")]

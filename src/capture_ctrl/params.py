@@ -190,13 +190,26 @@ class Params:
         return dataclasses.asdict(self)
 
     def vector(self, names: list[str] | tuple[str, ...]) -> np.ndarray:
-        """The parameters in the order ``names`` (the generated library's ``p``)."""
+        """The parameters in the order ``names`` (the generated library's ``p``).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Parameter names.
+        """
         return np.array([getattr(self, n) for n in names], dtype=float)
 
     @classmethod
     def from_mapping(cls, data: Any, where: str = "config") -> Params:
         """Params from parsed TOML: the ``[robot]`` and ``[load]`` tables and ``alpha_L``,
         ``alpha_R`` of ``[capture]`` (other tables and keys are not read).
+
+        Parameters
+        ----------
+        data : mapping
+            Parsed TOML.
+        where : str
+            The source, for messages.
 
         Raises
         ------
@@ -221,11 +234,23 @@ class Params:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Params:
-        """Read the physical parameters from a configuration TOML file (see :meth:`from_mapping`)."""
+        """Read the physical parameters from a configuration TOML file (see :meth:`from_mapping`).
+
+        Parameters
+        ----------
+        path : path
+            A configuration TOML file.
+        """
         return cls.from_mapping(read_toml(path), str(path))
 
     def to_toml(self, path: str | Path) -> None:
-        """Write the parameters as ``[robot]``, ``[load]`` and ``[capture]`` tables."""
+        """Write the parameters as ``[robot]``, ``[load]`` and ``[capture]`` tables.
+
+        Parameters
+        ----------
+        path : path
+            The file; its folder must exist.
+        """
         tables: dict[str, dict[str, float]] = {}
         for f in PARAM_FIELDS:
             tables.setdefault(f.table, {})[f.name] = getattr(self, f.name)

@@ -31,17 +31,42 @@ class Plant:
 
         One RK4 step of eq. 17 driven by ``U (tau + tau_d)``, then the right arm is put
         back on its weld (Newton). Returns a new array.
+
+        Parameters
+        ----------
+        x : (15,) array
+            State ``[q; qfd]``.
+        tau : (9,) array
+            Inputs held over the step.
+        h : float
+            Step [s].
         """
         self._h[0] = h
         return self._step.into(x, tau, self.model.p, self._h, self.d)[0].copy()
 
     def outputs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(X, X_dot, weld, invariants)`` at ``x``: output (eq. 28-29), the six weld
-        residuals, and ``[T, P_x, P_y, L_z]``. Buffers, overwritten by the next call."""
+        residuals, and ``[T, P_x, P_y, L_z]``. Buffers, overwritten by the next call.
+
+        Parameters
+        ----------
+        x : (15,) array
+            State ``[q; qfd]``.
+        """
         return tuple(self._outputs.into(x[:9], x[9:], self.model.p))
 
     def guard(self, t: float, x: np.ndarray, max_condition: float) -> None:
         """Raise :class:`SingularConfigurationError` if the plant's G_R, J_lL, J_0 or M_bar
-        is ill-conditioned at ``x`` (a cheap bound first, the exact value only if needed)."""
+        is ill-conditioned at ``x`` (a cheap bound first, the exact value only if needed).
+
+        Parameters
+        ----------
+        t : float
+            Time [s], for the message.
+        x : (15,) array
+            State ``[q; qfd]``.
+        max_condition : float
+            The bound.
+        """
         if not self._guards.into(x[:9], x[9:], self.model.p)[0].max() <= max_condition:  # NaN fails too
             self.model.check_condition(t, x[:9], max_condition)

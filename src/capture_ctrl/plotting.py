@@ -3,6 +3,7 @@ closed chain in motion (Fig. 9 strip) and an animation. PNG and SVG; GIF for mot
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import matplotlib
@@ -11,7 +12,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .results import TAU_LABELS, SimResult  # noqa: E402
+from .names import TAU_LABELS as _TAU  # noqa: E402
+from .results import SimResult  # noqa: E402
+
+TAU_LABELS = [n for n, _ in _TAU]
+
+log = logging.getLogger(__name__)
 
 __all__ = ["plot_all"]
 
@@ -176,8 +182,18 @@ def _animate(r: SimResult, model, path: Path, fps: int = 10) -> None:
 
 
 def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -> list[Path]:
-    """Every figure from the runs in ``results_dir/runs``; returns the files written."""
-    from .errors import ConfigError
+    """Every figure from the runs in ``results_dir/runs``; returns the files written.
+
+    Parameters
+    ----------
+    results_dir : path
+        A folder written by ``compare`` (``runs/*.npz``).
+    out_dir : path, optional
+        Figure folder (default: ``results_dir/figures``).
+    gif : bool
+        Also write the animation.
+    """
+    from .errors import CodegenError, ConfigError
     from .model import load_model
     from .params import Params
 
@@ -200,7 +216,11 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -
     for name, r in runs.items():
         _save(_torques(r), out, f"torques_{name}", written)
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
-    model = load_model(Params(**main.meta["params"]))
+    try:  # the chain's drawing points come from the compiled model; never build it just to draw
+        model = load_model(Params(**main.meta["params"]), build=False)
+    except CodegenError as exc:
+        log.warning("no snapshot figure or animation: %s", exc)
+        return written
     _save(_snapshots(main, model), out, "fig09_snapshots", written)
     if gif:
         p = out / "capture.gif"

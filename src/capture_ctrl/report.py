@@ -19,7 +19,13 @@ _X_ROWS = [("x0", "m"), ("y0", "m"), ("th0", "deg"), ("x_l", "m"), ("y_l", "m"),
 
 
 def paper_vs_ours(r: SimResult) -> str:
-    """Markdown table of the 2 s free-motion state, the paper's beside this run's."""
+    """Markdown table of the 2 s free-motion state, the paper's beside this run's.
+
+    Parameters
+    ----------
+    r : SimResult
+        A run that passes t = 2 s.
+    """
     k = int(np.argmin(np.abs(r.t - 2.0)))
     ours = r.X[k].copy()
     ours[[2, 5]] = np.degrees(ours[[2, 5]])
@@ -55,7 +61,13 @@ def _momentum_check(r: SimResult) -> str:
 
 
 def write_report(results_dir: Path) -> tuple[Path, Path]:
-    """Write the report from ``results_dir`` (runs/, metrics.md, figures/)."""
+    """Write the report from ``results_dir`` (runs/, metrics.md, figures/).
+
+    Parameters
+    ----------
+    results_dir : path
+        A folder written by ``compare`` and ``plot``.
+    """
     import markdown
 
     runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}

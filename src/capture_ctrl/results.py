@@ -18,13 +18,13 @@ from .errors import ConfigError
 
 __all__ = ["ARRAYS", "SimResult", "atomic_path", "columns"]
 
-Q_LABELS = [("x0", "m"), ("y0", "m"), ("th0", "rad")] + [(f"th{i}", "rad") for i in range(1, 7)]
-X_LABELS_U = [("x0", "m"), ("y0", "m"), ("th0", "rad"), ("x_l", "m"), ("y_l", "m"), ("th_l", "rad")]
+from .names import INV_LABELS as INV_LABELS_U
+from .names import Q_LABELS
+from .names import TAU_LABELS as TAU_LABELS_U
+from .names import X_LABELS as X_LABELS_U
+
 X_LABELS = [n for n, _ in X_LABELS_U]
-TAU_LABELS_U = [("F_Bx", "N"), ("F_By", "N"), ("T_B", "N m")] + [(f"tau{i}", "N m") for i in range(1, 7)]
 TAU_LABELS = [n for n, _ in TAU_LABELS_U]
-INV_LABELS_U = [("T", "J"), ("P_x", "kg m/s"), ("P_y", "kg m/s"), ("L_z", "kg m^2/s")]
-INV_LABELS = [n for n, _ in INV_LABELS_U]
 _FORCE_U = ["N", "N", "N m", "N m", "N m", "N m"]  # tau_bar components along q_f
 
 
@@ -202,6 +202,11 @@ class SimResult:
     @classmethod
     def load(cls, path: str | Path) -> SimResult:
         """Read a file written by :meth:`save` (no pickle).
+
+        Parameters
+        ----------
+        path : path
+            A ``.npz`` or ``.csv`` file.
 
         Raises
         ------

@@ -31,7 +31,13 @@ _dbl_p = ctypes.POINTER(ctypes.c_double)
 
 
 def bind_kernel(library):
-    """The C kernel ``cc_rfnn_eval`` of a loaded model library, typed for ctypes."""
+    """The C kernel ``cc_rfnn_eval`` of a loaded model library, typed for ctypes.
+
+    Parameters
+    ----------
+    library : Library
+        A loaded model library.
+    """
     k = library.symbol("cc_rfnn_eval")
     L = ctypes.c_long
     k.argtypes = [_dbl_p, _dbl_p, L, L, L, L, L, _dbl_p, _dbl_p]
@@ -40,7 +46,19 @@ def bind_kernel(library):
 
 
 def memberships(x, centres, widths, recurrence: float = 0.0, previous=None) -> np.ndarray:
-    """Membership layer (eq. 19 with the recurrence reading above): (m, n)."""
+    """Membership layer (eq. 19 with the recurrence reading above): (m, n).
+
+    Parameters
+    ----------
+    x : (m,) array
+        Inputs.
+    centres, widths : (n,) or (m, n) arrays
+        Gaussian centres and widths.
+    recurrence : float
+        Self-feedback gain r.
+    previous : (m, n) array, optional
+        The previous sample's memberships.
+    """
     x = np.asarray(x, dtype=float)[:, None]
     u = x if previous is None or recurrence == 0.0 else x + recurrence * previous
     return np.exp(-((u - centres) ** 2) / widths**2)
@@ -91,6 +109,8 @@ class RFNN(_Base):
     max_norm : float
         Projection: after each update, W is scaled back onto ``||W||_F <= max_norm``
         (0: off). The norm is tracked exactly in O(1) per sample.
+    capacity : int
+        Initial number of stored terms (grows when needed).
     """
 
     #: Relative weight below which a decayed term is dropped.
@@ -117,7 +137,13 @@ class RFNN(_Base):
         return self._len - self._start
 
     def output(self, mu: np.ndarray) -> np.ndarray:
-        """``W^T Phi`` (s,) for the rule vector built from ``mu`` (m, n)."""
+        """``W^T Phi`` (s,) for the rule vector built from ``mu`` (m, n).
+
+        Parameters
+        ----------
+        mu : (m, n) array
+            Memberships.
+        """
         mu = np.ascontiguousarray(mu, dtype=float)
         off = self._start * 8
         self._kernel(
@@ -148,6 +174,17 @@ class RFNN(_Base):
 
         ``out`` is ``W^T Phi`` of the same sample (from :meth:`output`); it makes the
         norm update exact in O(1) and is computed here if omitted.
+
+        Parameters
+        ----------
+        mu : (m, n) array
+            Memberships of the sample.
+        g : (s,) array
+            ``M_X_hat^-T B^T P y`` (the factor of eq. 40).
+        dt : float
+            Sample period [s].
+        out : (s,) array, optional
+            ``W^T Phi`` of this sample.
         """
         mu = np.asarray(mu, dtype=float)
         c = self.adapt_coefficient(g, dt)
@@ -203,6 +240,11 @@ class DenseRFNN(_Base):
     """The straightforward network: dense ``W`` (n^m, s), ``Phi`` by Kronecker products.
 
     Same results as :class:`RFNN`; kept as the reference of tests and benchmarks.
+
+    Parameters
+    ----------
+    n_inputs, centres, widths, n_out, gain, recurrence, leakage, max_norm
+        As for :class:`RFNN`.
     """
 
     def __init__(self, n_inputs, centres, widths, n_out, gain, recurrence=0.0, leakage=0.0, max_norm=0.0):
@@ -211,16 +253,42 @@ class DenseRFNN(_Base):
         self.W = np.zeros((self.n_rules, self.s))
 
     def rules(self, mu: np.ndarray) -> np.ndarray:
-        """Phi (n^m,), rule k = product of one membership per input (eq. 20)."""
+        """Phi (n^m,), rule k = product of one membership per input (eq. 20).
+
+        Parameters
+        ----------
+        mu : (m, n) array
+            Memberships.
+        """
         phi = np.ones(1)
         for row in mu:
             phi = np.kron(phi, row)
         return phi
 
     def output(self, mu: np.ndarray) -> np.ndarray:
+        """``W^T Phi`` (s,) with the dense weights.
+
+        Parameters
+        ----------
+        mu : (m, n) array
+            Memberships.
+        """
         return self.W.T @ self.rules(mu)
 
     def update(self, mu: np.ndarray, g, dt: float, out=None) -> None:
+        """Eq. 40 over one sample on the dense weights.
+
+        Parameters
+        ----------
+        mu : (m, n) array
+            Memberships.
+        g : (s,) array
+            ``M_X_hat^-T B^T P y``.
+        dt : float
+            Sample period [s].
+        out : ignored
+            For the interface of :meth:`RFNN.update`.
+        """
         if self.leakage:
             self.W *= 1.0 - dt * self.leakage
         self.W += np.outer(self.rules(mu), self.adapt_coefficient(g, dt))
@@ -229,4 +297,9 @@ class DenseRFNN(_Base):
             self.W *= self.max_norm / norm
 
     def weight_norm(self) -> float:
+        """Frobenius norm of W.
+
+        Parameters
+        ----------
+        """
         return float(np.linalg.norm(self.W))

@@ -44,7 +44,13 @@ class Sensor:
 
     @classmethod
     def from_settings(cls, scenario: ScenarioSettings) -> Sensor:
-        """The sensor of a ``[scenario]`` table (``noise_X``, ``noise_X_dot``, ``noise_seed``)."""
+        """The sensor of a ``[scenario]`` table (``noise_X``, ``noise_X_dot``, ``noise_seed``).
+
+        Parameters
+        ----------
+        scenario : ScenarioSettings
+            The ``[scenario]`` table.
+        """
         return cls(scenario.noise_X, scenario.noise_X_dot, scenario.noise_seed)
 
     def measure(self, q, qfd, X, X_dot) -> Measurement:

@@ -124,7 +124,13 @@ def _check_args(where: str, key: str, dist: str, args: dict) -> dict:
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
-    """Read and validate a sweep file."""
+    """Read and validate a sweep file.
+
+    Parameters
+    ----------
+    path : path
+        A sweep TOML file.
+    """
     data = read_toml(path)
     where = str(path)
     for table in data:
@@ -195,7 +201,13 @@ def _base(spec: SweepSpec) -> Config:
 
 
 def sample_configs(spec: SweepSpec) -> list[tuple[int, dict, Config]]:
-    """The sampled inputs of every run, in order: ``(sample id, inputs, config)``."""
+    """The sampled inputs of every run, in order: ``(sample id, inputs, config)``.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The campaign.
+    """
     base = _base(spec)
     tables = base.as_tables()
     rng = np.random.default_rng(spec.seed)

@@ -1,0 +1,121 @@
+"""The layout promises of docs/architecture.md: no import cycles, documented public API."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import inspect
+import pkgutil
+from pathlib import Path
+
+import pytest
+from numpydoc.docscrape import ClassDoc, FunctionDoc
+
+import capture_ctrl
+import capture_ctrl_codegen
+
+ROOTS = {"capture_ctrl": Path(capture_ctrl.__file__).parent, "capture_ctrl_codegen": Path(capture_ctrl_codegen.__file__).parent}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg, root in ROOTS.items():
+        for f in root.rglob("*.py"):
+            name = ".".join([pkg, *f.relative_to(root).with_suffix("").parts]).removesuffix(".__init__")
+            out[name] = f
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> project modules it imports (every import statement, also inside functions)."""
+    mods = _modules()
+    graph: dict[str, set[str]] = {}
+    for mod, f in mods.items():
+        deps: set[str] = set()
+        parts = mod.split(".")
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = parts[: len(parts) - node.level + (1 if f.name == "__init__.py" else 0)]
+                target = ".".join(base + ([node.module] if node.module else []))
+                deps.update(f"{target}.{a.name}" if f"{target}.{a.name}" in mods else target for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                deps.add(node.module)
+            elif isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names)
+        graph[mod] = {d for d in deps if d in mods and d != mod}
+    return graph
+
+
+def test_no_import_cycles():
+    graph = import_graph()
+    state: dict[str, int] = {}
+    path: list[str] = []
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        path.append(m)
+        for d in sorted(graph[m]):
+            if state.get(d) == 1:
+                raise AssertionError("import cycle: " + " -> ".join(path[path.index(d) :] + [d]))
+            if d not in state:
+                visit(d)
+        path.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+
+
+def test_data_flows_one_way():
+    """The derivation never imports the runtime."""
+    graph = import_graph()
+    for mod, deps in graph.items():
+        if mod.startswith("capture_ctrl_codegen"):
+            assert not [d for d in deps if d.split(".")[0] == "capture_ctrl"], mod
+
+
+def _public_objects():
+    for pkg in (capture_ctrl, capture_ctrl_codegen):
+        for info in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + "."):
+            if info.name.rsplit(".", 1)[1].startswith("_") or info.name.endswith(("__main__", "lambdified")):
+                continue
+            module = importlib.import_module(info.name)
+            for name in getattr(module, "__all__", []):
+                obj = getattr(module, name)
+                if (inspect.isfunction(obj) or inspect.isclass(obj)) and obj.__module__ == module.__name__:
+                    yield f"{module.__name__}.{name}", obj
+                    if inspect.isclass(obj):
+                        for meth_name, meth in vars(obj).items():
+                            if meth_name.startswith("_") or not (inspect.isfunction(meth) or isinstance(meth, classmethod)):
+                                continue
+                            yield f"{module.__name__}.{name}.{meth_name}", getattr(obj, meth_name)
+
+
+def _params(fn) -> list[str]:
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):
+        return []
+    skip = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
+    return [p for p, v in sig.parameters.items() if p not in ("self", "cls") and v.kind not in skip]
+
+
+PUBLIC = sorted(_public_objects(), key=lambda x: x[0])
+
+
+@pytest.mark.parametrize("name,obj", PUBLIC, ids=[n for n, _ in PUBLIC])
+def test_public_api_has_numpydoc_sections(name, obj):
+    """Every public function and class has a docstring; every parameter is in its Parameters
+    section (a class documents its constructor's), as python-control's test asks."""
+    doc = inspect.getdoc(obj)
+    assert doc and doc.strip(), f"{name}: no docstring"
+    if inspect.isclass(obj):
+        if "__init__" not in vars(obj) or getattr(obj, "__dataclass_fields__", None):
+            return  # dataclasses document their fields in the class docstring or comments
+        parsed, wanted = ClassDoc(obj, config={"show_class_members": False}), _params(obj.__init__)
+    else:
+        parsed, wanted = FunctionDoc(obj), _params(obj)
+    documented = {n.strip() for p in parsed["Parameters"] for n in p.name.split(",")}
+    missing = [p for p in wanted if p not in documented]
+    assert not missing, f"{name}: parameters not in a numpydoc Parameters section: {', '.join(missing)}"
