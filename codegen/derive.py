@@ -1,13 +1,17 @@
-"""Symbolic derivation (SymPy) of the planar dual-arm space robot, paper section II.
+"""Symbolic derivation (SymPy) of a planar multi-arm space robot, paper section II.
 
-Conventions are those of ``shared/docs/model.md``: relative joint angles, link mass
-centres at the midpoints, touch points on the load's x-axis, welds that fix both the
-position and the orientation of each hand relative to the load.
+Conventions are those of ``shared/docs/model.md``, generalised to any
+:class:`~capture_ctrl_codegen.structure.Structure`: relative joint angles (the first of
+an arm measured from the base x-axis), each link a bar with its mass centre at a
+fraction ``com`` of its length, arms mounted at ``d (cos psi, sin psi)`` in the base
+frame, and welds that fix the position and the orientation of each gripping hand on the
+target (tip at grip point ``(x, y)`` of the target frame, last link at angle ``alpha``
+to the target's x-axis).
 
 Everything here is a *primitive*: a closed-form expression in the robot coordinates
-``q`` (9), their rates ``qd`` (9) and the physical parameters ``p`` (all symbols).
-Composites that would swell in closed form (``G_R^-1``, ``J_lL^-1``, pseudo-inverses,
-M-bar, H-bar, ...) are assembled from these primitives in :mod:`emit` with CasADi,
+``q`` (n), their rates ``qd`` (n) and the physical parameters ``p`` (all symbols,
+order :meth:`Structure.param_names`). Composites that would swell in closed form
+(inverses, M-bar, H-bar, ...) are assembled from these in :mod:`composites` with CasADi,
 which solves the small linear systems inside the generated code.
 """
 
@@ -18,9 +22,9 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .layout import PARAM_NAMES, Q_NAMES
+from .structure import PAPER, Structure
 
-__all__ = ["PARAM_NAMES", "Primitives", "Q_NAMES", "derive"]
+__all__ = ["Primitives", "derive", "q_names"]
 
 
 def _e(angle: sp.Expr) -> sp.Matrix:
@@ -38,24 +42,27 @@ def _rot(angle: sp.Expr) -> sp.Matrix:
     return sp.Matrix([[c, -s], [s, c]])
 
 
+def q_names(st: Structure) -> tuple[str, ...]:
+    """Names of the robot coordinates: ``x0, y0, th0`` and ``th1, th2, ...`` over all joints.
+
+    Parameters
+    ----------
+    st : Structure
+        The robot's structure.
+    """
+    return ("x0", "y0", "th0", *(f"th{i}" for i in range(1, st.n - 2)))
+
+
 @dataclass(frozen=True)
 class Primitives:
     """Symbols and closed-form expressions of the open-chain robot and its welds."""
 
-    q: sp.Matrix  # (9, 1) robot coordinates
-    qd: sp.Matrix  # (9, 1) robot rates
+    structure: Structure
+    q: sp.Matrix  # (n, 1) robot coordinates
+    qd: sp.Matrix  # (n, 1) robot rates
     ql: sp.Matrix  # (3, 1) load pose, input of ``weld`` only
-    p: sp.Matrix  # (len(PARAM_NAMES), 1) physical parameters
+    p: sp.Matrix  # (n_p, 1) physical parameters
     expr: dict[str, sp.Matrix]  # name -> expression, functions of (q, qd, p)
-
-
-def _arm(shoulder, phis, lengths):
-    """Joint points, link mass centres and tip of a three-link arm."""
-    joints, centres = [shoulder], []
-    for phi, length in zip(phis, lengths):
-        centres.append(joints[-1] + length / 2 * _e(phi))
-        joints.append(joints[-1] + length * _e(phi))
-    return joints, centres, joints[-1]
 
 
 def _rate(matrix: sp.Matrix, q: sp.Matrix, qd: sp.Matrix) -> sp.Matrix:
@@ -66,54 +73,73 @@ def _rate(matrix: sp.Matrix, q: sp.Matrix, qd: sp.Matrix) -> sp.Matrix:
     return out
 
 
-@functools.lru_cache(maxsize=1)
-def derive() -> Primitives:
-    """Derive every primitive expression of the model.
+def _cols(matrix: sp.Matrix, cols) -> sp.Matrix:
+    return sp.Matrix.hstack(*[matrix[:, c] for c in cols]) if cols else sp.zeros(matrix.rows, 0)
+
+
+@functools.lru_cache(maxsize=8)
+def derive(st: Structure = PAPER) -> Primitives:
+    """Derive every primitive expression of the model of structure ``st``.
+
+    Parameters
+    ----------
+    st : Structure
+        Arms, links and grips (default: the paper's robot).
 
     Returns
     -------
     Primitives
-        ``expr`` holds, as SymPy matrices:
+        ``expr`` holds, as SymPy matrices (g gripping arms, c = 3 (g - 1) weld equations
+        beyond the primary arm's, ``f`` / ``d`` the independent / dependent coordinates):
 
-        - ``M`` (9, 9) mass matrix and ``H`` (9, 9) Christoffel Coriolis matrix (eq. 1);
-        - ``J`` (6, 9) Jacobian of ``[b_L; b_R]`` (x, y, absolute angle each) (eq. 2);
-        - ``J_l`` (6, 3) touch-point Jacobian of the load (eq. 4), ``J_lL`` its first
-          three rows, ``J_L`` (3, 6) Jacobian of ``[b_L; phi3]`` in ``q_f`` (eq. 10);
-        - ``G_L``, ``G_R`` (3, 3) of eq. 11 in base axes, with G_R's point the cut point
-          b_L carried through link 6 and the welded load;
-        - ``X`` (6, 1) output of eq. 28 and ``J_0`` (6, 6) its Jacobian in ``q_f``
-          (eq. 29); ``q_l`` (3, 1) load pose implied by the left weld;
-        - the exact rates ``G_L_dot``, ``G_R_dot``, ``J_L_dot``, ``J_lL_dot``,
-          ``J_0_dot`` (functions of ``q`` and ``qd``);
-        - ``weld`` (6, 1) the six weld constraints for a load pose ``ql`` (a function
-          of ``q`` and ``ql``);
-        - ``weld_R`` (3, 1) right-weld residual for the left-implied load pose, and
-          ``Jw_R`` (3, 3) its Jacobian in the right joint angles (for projection);
-        - ``points`` (2, k) every joint, hand and centre point, for plots;
-        - ``momentum`` (3, 1) linear momentum and angular momentum about the origin of
-          the robot alone, and ``T`` (1, 1) its kinetic energy.
+        - ``M`` (n, n) mass matrix and ``H`` (n, n) Christoffel Coriolis matrix (eq. 1);
+        - ``J`` (3g, n) Jacobian of every gripping hand's ``[x, y, absolute angle]`` (eq. 2),
+          ``J_p`` its primary rows;
+        - ``J_l`` (3g, 3) touch-point Jacobian of the load (eq. 4), ``J_lL`` its primary
+          rows (eq. 10);
+        - ``G_f`` (c, n_f - 3) and ``G_d`` (c, c): the weld equations of the other
+          gripping arms differentiated in base axes, ``G_d dq_d = G_f dq_f`` (eq. 11;
+          ``G_L`` and ``G_R`` in the paper), each arm's cut point being the primary grip
+          point carried rigidly through the arm and the target;
+        - ``X`` (6,) output of eq. 28, ``J_X`` (6, n) its Jacobian in q, ``q_l`` (3,)
+          the load pose implied by the primary weld;
+        - the exact rates ``G_f_dot``, ``G_d_dot``, ``J_p_dot``, ``J_lL_dot``, ``J_X_dot``;
+        - ``weld`` (3g,) every weld residual for a load pose ``ql`` (angles wrapped);
+        - ``weld_sec`` (c,) the other arms' residuals at the implied pose and ``Jw_sec``
+          (c, c) their Jacobian in the dependent coordinates (for projection);
+        - ``points`` (2, k): the base centre, each arm's shoulder, joints and tip, every
+          link's mass centre, the load centre (for plots);
+        - ``momentum`` (3,) linear momentum and angular momentum about the origin of the
+          robot alone, and ``T`` (1, 1) its kinetic energy.
     """
-    q = sp.Matrix(sp.symbols(" ".join(Q_NAMES), real=True))
-    qd = sp.Matrix(sp.symbols(" ".join(n + "_dot" for n in Q_NAMES), real=True))
-    p = sp.Matrix(sp.symbols(" ".join(PARAM_NAMES), real=True))
-    P = dict(zip(PARAM_NAMES, p))
-    x0, y0, th0, *th = q
-
+    n, G = st.n, st.gripping
+    dep, ind = st.dependent, st.independent
+    ind_joints = [i for i in ind if i >= 3]
+    q = sp.Matrix(sp.symbols(" ".join(q_names(st)), real=True))
+    qd = sp.Matrix(sp.symbols(" ".join(f"{v}_dot" for v in q_names(st)), real=True))
+    names = st.param_names()
+    p = sp.Matrix(sp.symbols(" ".join(v.replace(".", "_") for v in names), real=True))
+    P = dict(zip(names, p))
+    x0, y0, th0 = q[0], q[1], q[2]
     p0 = sp.Matrix([x0, y0])
-    phi_L = [th0 + th[0], th0 + th[0] + th[1], th0 + th[0] + th[1] + th[2]]
-    phi_R = [th0 + th[3], th0 + th[3] + th[4], th0 + th[3] + th[4] + th[5]]
-    shoulder_L = p0 + P["d0"] * _e(th0 + P["psi1"])
-    shoulder_R = p0 + P["d0"] * _e(th0 + P["psi2"])
-    joints_L, centres_L, b_L = _arm(shoulder_L, phi_L, [P["l1"], P["l2"], P["l3"]])
-    joints_R, centres_R, b_R = _arm(shoulder_R, phi_R, [P["l4"], P["l5"], P["l6"]])
 
-    # Bodies (mass, central inertia, mass centre, absolute angle).
-    bodies = [(P["m0"], P["I0"], p0, th0)]
-    bodies += [(P[f"m{i + 1}"], P[f"I{i + 1}"], c, a) for i, (c, a) in enumerate(zip(centres_L, phi_L))]
-    bodies += [(P[f"m{i + 4}"], P[f"I{i + 4}"], c, a) for i, (c, a) in enumerate(zip(centres_R, phi_R))]
+    bodies = [(P["base.mass"], P["base.inertia"], p0, th0)]
+    joint_pts, centres, tips, tip_angle = [], [], [], []
+    for k, arm in enumerate(st.arms):
+        phi, pts, cs = th0, [p0 + P[f"arm{k}.mount.d"] * _e(th0 + P[f"arm{k}.mount.psi"])], []
+        for j, qi in enumerate(st.joints(k)):
+            phi = phi + q[qi]
+            length, com = P[f"arm{k}.link{j}.length"], P[f"arm{k}.link{j}.com"]
+            cs.append(pts[-1] + com * length * _e(phi))
+            pts.append(pts[-1] + length * _e(phi))
+            bodies.append((P[f"arm{k}.link{j}.mass"], P[f"arm{k}.link{j}.inertia"], cs[-1], phi))
+        joint_pts.append(pts)
+        centres.append(cs)
+        tips.append(pts[-1])
+        tip_angle.append(phi)
 
     # Mass matrix from the kinetic energy T = 1/2 qd^T M qd (eq. 1).
-    M = sp.zeros(9, 9)
+    M = sp.zeros(n, n)
     momentum = sp.zeros(3, 1)
     for m, inertia, c, a in bodies:
         Jv = c.jacobian(q)
@@ -126,79 +152,81 @@ def derive() -> Primitives:
 
     # Christoffel symbols of the first kind: H_kj = sum_i Gamma_kji qd_i makes M_dot - 2H skew.
     dM = [M.diff(qi) for qi in q]
-    H = sp.zeros(9, 9)
-    for k in range(9):
-        for j in range(9):
-            H[k, j] = sum((dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qd[i] / 2 for i in range(9))
+    H = sp.zeros(n, n)
+    for k in range(n):
+        for j in range(n):
+            H[k, j] = sum((dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qd[i] / 2 for i in range(n))
     H = H.applyfunc(sp.expand)
 
-    # End-effector Jacobian J of s_b = [x, y, angle] of b_L and b_R (eq. 2).
-    s_b = sp.Matrix([b_L[0], b_L[1], phi_L[2], b_R[0], b_R[1], phi_R[2]])
+    # Hands of the gripping arms, [x, y, absolute angle] each (eq. 2).
+    s_b = sp.Matrix([v for a in G for v in (tips[a][0], tips[a][1], tip_angle[a])])
     J = s_b.jacobian(q)
+    grip = {a: sp.Matrix([P[f"arm{a}.grip.x"], P[f"arm{a}.grip.y"]]) for a in G}
+    alpha = {a: P[f"arm{a}.grip.alpha"] for a in G}
 
-    # Load pose implied by the left weld: th_l = phi3 - alpha_L, b_L = p_l + R(th_l)[-d_L, 0].
-    th_l = phi_L[2] - P["alpha_L"]
-    p_l = b_L - _rot(th_l) * sp.Matrix([-P["d_L"], 0])
+    # Load pose implied by the primary weld: th_l = phi_p - alpha_p, b_p = p_l + R(th_l) g_p.
+    pa = st.primary
+    th_l = tip_angle[pa] - alpha[pa]
+    p_l = tips[pa] - _rot(th_l) * grip[pa]
     q_l = sp.Matrix([p_l[0], p_l[1], th_l])
 
-    # Touch-point Jacobian J_l (eq. 4) of s_b' = [b'_L, th_l, b'_R, th_l] in q_l.
+    # Touch-point Jacobian J_l (eq. 4) of [b'_a, th_l] for each grip, in q_l.
     ql_sym = sp.Matrix(sp.symbols("x_l y_l th_l", real=True))
     R_l = _rot(ql_sym[2])
-    bp_L = ql_sym[:2, 0] + R_l * sp.Matrix([-P["d_L"], 0])
-    bp_R = ql_sym[:2, 0] + R_l * sp.Matrix([P["d_R"], 0])
-    s_bp = sp.Matrix([bp_L[0], bp_L[1], ql_sym[2], bp_R[0], bp_R[1], ql_sym[2]])
+    touch = {a: ql_sym[:2, 0] + R_l * grip[a] for a in G}
+    s_bp = sp.Matrix([v for a in G for v in (touch[a][0], touch[a][1], ql_sym[2])])
     J_l = s_bp.jacobian(ql_sym).subs(dict(zip(ql_sym, q_l)))
-    J_lL = J_l[:3, :]
 
-    # Left-arm Jacobian of [b_L; phi3] in q_f = q[:6] (eq. 10).
-    J_L = J[:3, :6]
+    # The weld residuals for a given load pose; angle residuals wrapped (a grip angle and
+    # the same plus 2 pi are one weld).
+    weld = sp.Matrix.vstack(*[(tips[a] - touch[a]).col_join(sp.Matrix([_wrap(tip_angle[a] - ql_sym[2] - alpha[a])]))
+                              for a in G])  # fmt: skip
 
-    # Eq. 11, cut at b_L, in base axes. The right chain reaches the cut point through
-    # link 6 and the welded load: c_R = b_R + R(phi6 - alpha_R) [-(d_L + d_R), 0].
-    c_R = b_R + _rot(phi_R[2] - P["alpha_R"]) * sp.Matrix([-(P["d_L"] + P["d_R"]), 0])
+    # Eq. 11 for every other gripping arm, cut at the primary hand, in base axes: arm a
+    # reaches the primary grip point through its tip and the welded target,
+    # c_a = b_a + R(phi_a - alpha_a) (g_p - g_a).
     R0T = _rot(th0).T
-    ones = sp.ones(1, 3)
-    G_L = (R0T * b_L.jacobian(q[3:6, 0])).col_join(ones)
-    G_R = (R0T * c_R.jacobian(q[6:9, 0])).col_join(ones)
+    sec_raw, G_f_rows, G_d_rows = [], [], []
+    for a in G[1:]:
+        c_a = tips[a] + _rot(tip_angle[a] - alpha[a]) * (grip[pa] - grip[a])
+        raw = (c_a - tips[pa]).col_join(sp.Matrix([(tip_angle[a] - alpha[a]) - th_l]))
+        sec_raw.append(raw)
+        G_f_rows.append((R0T * _cols((tips[pa] - c_a).jacobian(q), ind_joints)).col_join(
+            _cols(sp.Matrix([tip_angle[pa] - tip_angle[a]]).jacobian(q), ind_joints)))  # fmt: skip
+        G_d_rows.append((R0T * _cols((c_a - tips[pa]).jacobian(q), dep)).col_join(
+            _cols(sp.Matrix([tip_angle[a] - tip_angle[pa]]).jacobian(q), dep)))  # fmt: skip
+    c = st.n_constraints
+    weld_raw = sp.Matrix.vstack(*sec_raw) if sec_raw else sp.zeros(0, 1)
+    weld_sec = sp.Matrix([_wrap(weld_raw[i]) if i % 3 == 2 else weld_raw[i] for i in range(c)])
+    G_f = sp.Matrix.vstack(*G_f_rows) if G_f_rows else sp.zeros(0, len(ind_joints))
+    G_d = sp.Matrix.vstack(*G_d_rows) if G_d_rows else sp.zeros(0, 0)
+    Jw_sec = _cols(weld_raw.jacobian(q), dep) if c else sp.zeros(0, 0)
 
-    # The six weld constraints for a given load pose (model.md, "Bodies and coordinates").
-    # Angle residuals are wrapped: a grip angle and the same plus 2 pi are one weld.
-    weld = (b_L - bp_L).col_join(sp.Matrix([_wrap(phi_L[2] - ql_sym[2] - P["alpha_L"])]))
-    weld = weld.col_join(b_R - bp_R).col_join(sp.Matrix([_wrap(phi_R[2] - ql_sym[2] - P["alpha_R"])]))
-
-    # Right weld residual for the load pose implied by the left weld, and its Jacobian
-    # (of the unwrapped residual: the wrap has slope 1).
-    weld_R_raw = (c_R - b_L).col_join(sp.Matrix([(phi_R[2] - P["alpha_R"]) - th_l]))
-    weld_R = weld_R_raw[:2, 0].col_join(sp.Matrix([_wrap(weld_R_raw[2])]))
-    Jw_R = weld_R_raw.jacobian(q[6:9, 0])
-
-    # Output X (eq. 28) and J_0 (eq. 29), both in q_f.
+    # Output X (eq. 28) and its Jacobian in q.
     X = sp.Matrix([x0, y0, th0, q_l[0], q_l[1], q_l[2]])
-    J_0 = X.jacobian(q[:6, 0])
+    J_X = X.jacobian(q)
 
-    points = sp.Matrix.hstack(
-        p0, *joints_L, *joints_R, *centres_L, *centres_R, p_l
-    )  # base centre, left joints + b_L, right joints + b_R, centres, load centre
+    points = sp.Matrix.hstack(p0, *[pt for pts in joint_pts for pt in pts], *[c_ for cs in centres for c_ in cs], p_l)
 
     expr = {
         "M": M,
         "H": H,
         "J": J,
+        "J_p": J[:3, :],
         "J_l": J_l,
-        "J_lL": J_lL,
-        "J_L": J_L,
-        "G_L": G_L,
-        "G_R": G_R,
+        "J_lL": J_l[:3, :],
+        "G_f": G_f,
+        "G_d": G_d,
         "q_l": q_l,
         "X": X,
-        "J_0": J_0,
+        "J_X": J_X,
         "weld": weld,
-        "weld_R": weld_R,
-        "Jw_R": Jw_R,
+        "weld_sec": weld_sec,
+        "Jw_sec": Jw_sec,
         "points": points,
         "momentum": momentum,
         "T": (qd.T * M * qd) / 2,
     }
-    for name in ("G_L", "G_R", "J_L", "J_lL", "J_0"):
+    for name in ("G_f", "G_d", "J_p", "J_lL", "J_X"):
         expr[name + "_dot"] = _rate(expr[name], q, qd)
-    return Primitives(q=q, qd=qd, ql=ql_sym, p=p, expr=expr)
+    return Primitives(structure=st, q=q, qd=qd, ql=ql_sym, p=p, expr=expr)

@@ -13,14 +13,12 @@ import casadi as ca
 import sympy as sp
 
 from . import composites as cx
-from .derive import PARAM_NAMES, Primitives, derive
+from .derive import Primitives, derive
 from .errors import CodegenError
-from .layout import LAW_SETTINGS, N_DIST, N_LAW_SETTINGS
+from .layout import law_settings_layout
+from .structure import PAPER
 
-N_P = len(PARAM_NAMES)
-N_STATE = 15  # x = [q (9); qf_dot (6)]
-
-NEWTON_ITERATIONS = 3  # right-arm projection onto the weld manifold, quadratic convergence
+NEWTON_ITERATIONS = 3  # projection of the dependent coordinates onto the welds, quadratic convergence
 
 
 def sympy_to_sx(matrix: sp.Matrix, env: dict[sp.Symbol, ca.SX], memo: dict) -> ca.SX:
@@ -93,16 +91,18 @@ class _Builder:
 
     def __init__(self, prims: Primitives):
         self.prims = prims
-        self.q = ca.SX.sym("q", 9)
-        self.qd = ca.SX.sym("qd", 9)
+        st = self.st = prims.structure
+        n, nf = st.n, st.n_f
+        self.q = ca.SX.sym("q", n)
+        self.qd = ca.SX.sym("qd", n)
         self.ql = ca.SX.sym("ql", 3)
-        self.qfd = ca.SX.sym("qfd", 6)
-        self.tau = ca.SX.sym("tau", 9)
-        self.p = ca.SX.sym("p", N_P)
+        self.qfd = ca.SX.sym("qfd", nf)
+        self.tau = ca.SX.sym("tau", n)
+        self.p = ca.SX.sym("p", len(st.param_names()))
         self.h = ca.SX.sym("h")
-        self.x = ca.SX.sym("x", N_STATE)
-        self.d = ca.SX.sym("d", N_DIST)
-        self.qd_pre = ca.SX.sym("qd_pre", 9)
+        self.x = ca.SX.sym("x", n + nf)
+        self.d = ca.SX.sym("d", st.n_dist)
+        self.qd_pre = ca.SX.sym("qd_pre", n)
         self.qld_pre = ca.SX.sym("ql_dot_pre", 3)
         # Primitives as SX functions of (q, qd, ql, p), so they can be called at any state.
         env = {}
@@ -116,20 +116,21 @@ class _Builder:
         self.o = cx.casadi_ops()
 
     def prim(self, name, q, qd=None, ql=None):
-        zero9, zero3 = ca.SX.zeros(9), ca.SX.zeros(3)
-        return self.fun[name](q, zero9 if qd is None else qd, zero3 if ql is None else ql, self.p)
+        zn, z3 = ca.SX.zeros(self.st.n), ca.SX.zeros(3)
+        return self.fun[name](q, zn if qd is None else qd, z3 if ql is None else ql, self.p)
 
     @property
     def mass_l(self):
-        i_m, i_I = PARAM_NAMES.index("m_l"), PARAM_NAMES.index("I_l")
+        names = self.st.param_names()
+        i_m, i_I = names.index("target.mass"), names.index("target.inertia")
         return [self.p[i_m], self.p[i_m], self.p[i_I]]
 
     def chain(self, q, qfd) -> cx.Chain:
-        return cx.chain(self.o, self.prim, q, qfd, self.mass_l)
+        return cx.chain(self.o, self.st, self.prim, q, qfd, self.mass_l)
 
     def invariants(self, q, qd, v_l):
         """Kinetic energy, linear momentum (x, y) and angular momentum about the origin of
-        robot (rates ``qd``) and load (rates ``v_l``, at its left-implied pose)."""
+        robot (rates ``qd``) and load (rates ``v_l``, at its implied pose)."""
         m_l, I_l = self.mass_l[0], self.mass_l[2]
         q_l = self.prim("q_l", q)
         T = self.prim("T", q, qd) + (m_l * (v_l[0] ** 2 + v_l[1] ** 2) + I_l * v_l[2] ** 2) / 2
@@ -138,32 +139,47 @@ class _Builder:
         return ca.vertcat(T, mom[0] + m_l * v_l[0], mom[1] + m_l * v_l[1], mom[2] + L_l)
 
     def project(self, q):
-        """Newton on the right joint angles so that the right weld closes (drift control)."""
-        q_f, th_R = q[:6], q[6:]
+        """Newton on the dependent coordinates so that the other welds close (drift control)."""
+        st = self.st
+        if not st.dependent:
+            return q
+        dep = list(st.dependent)
+        q_d = q[dep]
         for _ in range(NEWTON_ITERATIONS):
-            qq = ca.vertcat(q_f, th_R)
-            th_R = th_R - ca.solve(self.prim("Jw_R", qq), self.prim("weld_R", qq))
-        return ca.vertcat(q_f, th_R)
+            qq = _scatter(q, dep, q_d)
+            q_d = q_d - ca.solve(self.prim("Jw_sec", qq), self.prim("weld_sec", qq))
+        return _scatter(q, dep, q_d)
 
     def disturbance(self, qd, d):
-        """Plant-only generalized forces (9,): a constant base thruster bias and smoothed
-        viscous + Coulomb friction ``-b w - F_c tanh(w / v_s)`` at the six joint rates w."""
+        """Plant-only generalized forces (n,): a constant base thruster bias and smoothed
+        viscous + Coulomb friction ``-b w - F_c tanh(w / v_s)`` at the joint rates w."""
+        nj = self.st.n - 3
         w = qd[3:]
-        friction = -d[3:9] * w - d[9:15] * ca.tanh(w / d[15])
+        friction = -d[3 : 3 + nj] * w - d[3 + nj : 3 + 2 * nj] * ca.tanh(w / d[3 + 2 * nj])
         return ca.vertcat(d[:3], friction)
 
     def rhs(self, x, tau, d):
-        q, qfd = x[:9], x[9:]
+        n = self.st.n
+        q, qfd = x[:n], x[n:]
         c = self.chain(q, qfd)
         return ca.vertcat(c.qd, cx.forward_dynamics(self.o, c, qfd, tau + self.disturbance(c.qd, d)))
 
     def rk4(self, x, tau, h, d):
+        n = self.st.n
         k1 = self.rhs(x, tau, d)
         k2 = self.rhs(x + h / 2 * k1, tau, d)
         k3 = self.rhs(x + h / 2 * k2, tau, d)
         k4 = self.rhs(x + h * k3, tau, d)
         x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return ca.vertcat(self.project(x_next[:9]), x_next[9:])
+        return ca.vertcat(self.project(x_next[:n]), x_next[n:])
+
+
+def _scatter(q, idx, values):
+    """``q`` with the entries ``idx`` replaced by ``values`` (a new SX column)."""
+    out = ca.SX(q)
+    for k, i in enumerate(idx):
+        out[i] = values[k]
+    return out
 
 
 def _condition_bound(A):
@@ -180,50 +196,69 @@ def _condition_bound(A):
     return 2 * hi * prod / (lo * ca.fabs(ca.det(A)))
 
 
-#: Matrices whose condition bounds ``ctrl_model`` and ``guards`` return, in order.
-GUARD_NAMES = ("G_R", "J_lL", "J_0", "M_bar")
+def guard_names(st) -> list[str]:
+    """Matrices whose condition bounds ``ctrl_model`` and ``guards`` return, in order
+    (``G_R`` is the paper's name of ``G_d``)."""
+    names = (["G_R"] if st == PAPER else ["G_d"]) if st.dependent else []
+    return names + ["J_lL", "J_0", "M_bar"]
+
+
+#: Degrees of freedom of the task X (eq. 28): base pose and target pose.
+N_TASK = 6
 
 
 def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[ca.Function]:
     """All CasADi functions of the library, inputs and outputs named, C names ``prefix + name``."""
     b = _Builder(prims or derive())
+    st = b.st
+    n, nf = st.n, st.n_f
     q, qd, qfd, p, o = b.q, b.qd, b.qfd, b.p, b.o
     funcs: list[ca.Function] = []
 
     def add(name, ins, outs):
-        in_names = [n for n, _ in ins]
-        out_names = [n for n, _ in outs]
+        in_names = [n_ for n_, _ in ins]
+        out_names = [n_ for n_, _ in outs]
         out_sx = [ca.densify(e) for _, e in outs]
         outs_cse = ca.cse(out_sx)
         funcs.append(ca.Function(prefix + name, [s for _, s in ins], outs_cse, in_names, out_names))
 
     # Primitives.
-    for name in ("M", "J", "J_l", "J_lL", "J_L", "G_L", "G_R", "q_l", "X", "J_0", "points"):
+    for name in ("M", "J", "J_l", "J_lL", "q_l", "X", "points"):
         add(name, [("q", q), ("p", p)], [(name, b.prim(name, q))])
+    if st.dependent:
+        add("G_f", [("q", q), ("p", p)], [("G_f", b.prim("G_f", q))])
+        add("G_d", [("q", q), ("p", p)], [("G_d", b.prim("G_d", q))])
     add("H", [("q", q), ("qd", qd), ("p", p)], [("H", b.prim("H", q, qd))])
     add("weld", [("q", q), ("ql", b.ql), ("p", p)], [("weld", b.prim("weld", q, ql=b.ql))])
 
     # Closed chain.
     c = b.chain(q, qfd)
-    U, _ = cx.U_matrix(o, b.prim("G_L", q), b.prim("G_R", q))
-    add("U", [("q", q), ("p", p)], [("U", U)])
+    add("U", [("q", q), ("p", p)], [("U", c.U)])
+    add("J_L", [("q", q), ("p", p)], [("J_L", c.J_L)])
     add("U_dot", [("q", q), ("qfd", qfd), ("p", p)], [("U_dot", c.U_dot)])
     add("M_bar", [("q", q), ("p", p)], [("M_bar", c.M_bar)])
     add("H_bar", [("q", q), ("qfd", qfd), ("p", p)], [("H_bar", c.H_bar)])
     add("qd_full", [("q", q), ("qfd", qfd), ("p", p)], [("qd", c.qd), ("ql_dot", c.ql_dot)])
-    J_0, J_0_dot, M_bar_X, H_bar_X = cx.task_space(o, b.prim, c, q)
+    J_0, J_0_dot = cx.output_jacobian(o, st, b.prim, c, q)
+    add("J_0", [("q", q), ("p", p)], [("J_0", J_0)])
     add("J_0_dot", [("q", q), ("qfd", qfd), ("p", p)], [("J_0_dot", J_0_dot)])
-    add("M_bar_X", [("q", q), ("p", p)], [("M_bar_X", M_bar_X)])
-    add("H_bar_X", [("q", q), ("qfd", qfd), ("p", p)], [("H_bar_X", H_bar_X)])
-    Omega = cx.distribution_matrix(o, b.prim("G_L", q), b.prim("G_R", q))
+    Omega = cx.distribution_matrix(o, st, c.U)
     add("Omega", [("q", q), ("p", p)], [("Omega", Omega)])
     qfdd = cx.forward_dynamics(o, c, qfd, b.tau)
     add("fdyn", [("q", q), ("qfd", qfd), ("tau", b.tau), ("p", p)], [("qfdd", qfdd)])
+    # model.accel: the closed-chain acceleration of all n coordinates (eq. 16-17).
+    c_qd = b.chain(q, qd[list(st.independent)])
+    qf_dd = cx.forward_dynamics(o, c_qd, qd[list(st.independent)], b.tau)
+    add("accel", [("q", q), ("qd", qd), ("tau", b.tau), ("p", p)],
+        [("qdd", cx.accel(o, c_qd, qd[list(st.independent)], qf_dd))])  # fmt: skip
     tau_d = b.disturbance(c.qd, b.d)
     add("disturbance", [("q", q), ("qfd", qfd), ("p", p), ("d", b.d)], [("tau_d", tau_d)])
-    qfd_post = cx.impact(o, b.prim, q, b.qd_pre, b.qld_pre, b.mass_l)
+    qfd_post = cx.impact(o, st, b.prim, q, b.qd_pre, b.qld_pre, b.mass_l)
     add("impact", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],
         [("qfd", qfd_post)])  # fmt: skip
+    c_post = b.chain(q, qfd_post)
+    add("impact_full", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],
+        [("qd_post", c_post.qd), ("ql_dot_post", c_post.ql_dot)])  # fmt: skip
     inv = b.invariants(q, c.qd, c.ql_dot)
     add("invariants", [("q", q), ("qfd", qfd), ("p", p)], [("invariants", inv)])
     add("open_invariants", [("q", q), ("qd", qd), ("ql_dot", b.qld_pre), ("p", p)],
@@ -234,45 +269,66 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     add("step", [("x", b.x), ("tau", b.tau), ("p", p), ("h", b.h), ("d", b.d)],
         [("x_next", b.rk4(b.x, b.tau, b.h, b.d))])  # fmt: skip
     X = b.prim("X", q)
-    X_dot = J_0 @ qfd
+    X_dot = J_0 @ qfd  # eq. 29
     weld = b.prim("weld", q, ql=b.prim("q_l", q))
-    guards = ca.vertcat(*[_condition_bound(A) for A in (b.prim("G_R", q), b.prim("J_lL", q), J_0, c.M_bar)])
+    J0_sq = J_0 if nf == N_TASK else J_0 @ J_0.T  # cond(J_0 J_0^T) = cond(J_0)^2 when redundant
+    bounds = [_condition_bound(A) for A in ([b.prim("G_d", q)] if st.dependent else []) + [b.prim("J_lL", q)]]
+    bounds += [_condition_bound(J0_sq) if nf == N_TASK else ca.sqrt(_condition_bound(J0_sq))]
+    bounds += [_condition_bound(c.M_bar)]
+    guards = ca.vertcat(*bounds)
     add("outputs", [("q", q), ("qfd", qfd), ("p", p)],
         [("X", X), ("X_dot", X_dot), ("weld", weld), ("invariants", inv)])  # fmt: skip
-    add("ctrl_model", [("q", q), ("qfd", qfd), ("p", p)],
-        [("X", X), ("X_dot", X_dot), ("M_bar_X", M_bar_X), ("H_bar_X", H_bar_X),
-         ("Omega", Omega), ("guards", guards)])  # fmt: skip
     add("guards", [("q", q), ("qfd", qfd), ("p", p)], [("guards", guards)])
-    add(*_control_law())
+    if nf == N_TASK:  # eq. 31 as printed
+        _, _, M_bar_X, H_bar_X = cx.task_space(o, st, b.prim, c, q)
+        add("M_bar_X", [("q", q), ("p", p)], [("M_bar_X", M_bar_X)])
+        add("H_bar_X", [("q", q), ("qfd", qfd), ("p", p)], [("H_bar_X", H_bar_X)])
+        add("ctrl_model", [("q", q), ("qfd", qfd), ("p", p)],
+            [("X", X), ("X_dot", X_dot), ("M_bar_X", M_bar_X), ("H_bar_X", H_bar_X),
+             ("Omega", Omega), ("guards", guards)])  # fmt: skip
+        add(*_control_law(st))
+    elif nf > N_TASK:  # redundant: eq. 31 through the dynamically consistent inverse of J_0
+        Minv_J0T = o.solve(c.M_bar, J_0.T)
+        Lam = o.solve(J_0 @ Minv_J0T, o.eye(N_TASK))  # task inertia (J_0 M_bar^-1 J_0^T)^-1
+        M_X = J_0.T @ Lam  # (n_f, 6); M_bar J_0^-1 when J_0 is square
+        h_X = c.H_bar @ qfd - M_X @ (J_0_dot @ qfd)  # H_bar_X X_dot when J_0 is square
+        MXp = Minv_J0T.T  # J_0 M_bar^-1 (6, n_f), a left inverse of M_X
+        Nt = c.M_bar - J_0.T @ Lam @ J_0  # N^T M_bar, N = I - J_0^# J_0: moves nothing of X
+        add("ctrl_model", [("q", q), ("qfd", qfd), ("p", p)],
+            [("X", X), ("X_dot", X_dot), ("M_X", M_X), ("h_X", h_X), ("M_X_pinv", MXp), ("N_M", Nt),
+             ("Omega", Omega), ("guards", guards)])  # fmt: skip
+        add(*_control_law_redundant(st))
     return funcs
 
 
-def _control_law():
+def _control_law(st):
     """Eq. 34, 38, 40's factor, 25 and 47 as one function of the sampled quantities.
 
     ``tau_bar = M_hat (X_d_ddot + K_v e_dot + K_p e) + H_hat X_dot + W^T Phi + mu`` with
     ``M_hat = scale M_X``, ``H_hat = scale H_X``, ``mu = use_mu M_hat mu_gain y``; then
-    ``tau_B = tau_bar_a``, ``[tau_L; tau_R] = E Omega^T (Omega E Omega^T)^-1 tau_bar_b``;
+    ``tau_B = tau_bar_a``, ``tau_joints = E Omega^T (Omega E Omega^T)^-1 tau_bar_b``;
     and ``g = M_hat^-T B^T P y``, the factor of the adaptive law. Matrices come in
-    column-major, gains in ``settings`` (:data:`LAW_SETTINGS`).
+    column-major, gains in ``settings`` (:func:`layout.law_settings_layout`).
     """
+    nj = st.n - 3
+    layout, n_set = law_settings_layout(nj, redundant=False)
     sym = ca.SX.sym
-    M_v, H_v, O_v = sym("M_X", 36), sym("H_X", 36), sym("Omega", 18)
-    X_dot, y, X_dd, w_phi, st = (
+    M_v, H_v, O_v = sym("M_X", 36), sym("H_X", 36), sym("Omega", 3 * nj)
+    X_dot, y, X_dd, w_phi, s_ = (
         sym("X_dot", 6),
         sym("y", 12),
         sym("X_d_ddot", 6),
         sym("w_phi", 6),
-        sym("settings", N_LAW_SETTINGS),
+        sym("settings", n_set),
     )
 
     def part(name):
-        off, n = LAW_SETTINGS[name]
-        return st[off : off + n]
+        off, size = layout[name]
+        return s_[off : off + size]
 
     scale, use_mu = part("scale"), part("use_mu")
     M_hat, H_hat = scale * ca.reshape(M_v, 6, 6), scale * ca.reshape(H_v, 6, 6)
-    Omega = ca.reshape(O_v, 3, 6)
+    Omega = ca.reshape(O_v, 3, nj)
     e, e_dot = y[:6], y[6:]
     v = X_dd + part("K_v") * e_dot + part("K_p") * e
     u_model = M_hat @ v + H_hat @ X_dot  # eq. 34, model part
@@ -282,7 +338,45 @@ def _control_law():
     EOt = ca.diag(part("E")) @ Omega.T  # eq. 47
     tau = ca.vertcat(tau_bar[:3], EOt @ ca.solve(Omega @ EOt, tau_bar[3:]))  # eq. 25 (base), eq. 47 (arms)
     ins = [("M_X", M_v), ("H_X", H_v), ("Omega", O_v), ("X_dot", X_dot), ("y", y), ("X_d_ddot", X_dd),
-           ("w_phi", w_phi), ("settings", st)]  # fmt: skip
+           ("w_phi", w_phi), ("settings", s_)]  # fmt: skip
+    return "control_law", ins, [("tau", tau), ("u_model", u_model), ("u_mu", u_mu), ("g", g)]
+
+
+def _control_law_redundant(st):
+    """The law of :func:`_control_law` for ``n_f > 6`` degrees of freedom.
+
+    ``tau_bar = M_hat (v + mu_gain y) + scale h_X + W^T Phi + scale N_M a_null`` with
+    ``M_hat = scale M_X`` (n_f, 6) and ``h_X = H_bar qf_dot - M_X J_0_dot qf_dot``; the
+    null-space term ``a_null = -K_null_p e_null - K_null_v qf_dot`` damps the internal
+    motion toward the capture posture (``e_null = q_f - q_f(capture)``) and moves nothing
+    of X; ``g = M_hat^#T B^T P y`` with the left inverse ``M_hat^# = M_X_pinv / scale``.
+    Both reduce to :func:`_control_law` when ``n_f = 6`` and the null space is empty.
+    """
+    nj, nf = st.n - 3, st.n_f
+    layout, n_set = law_settings_layout(nj, redundant=True)
+    sym = ca.SX.sym
+    M_v, h_X, P_v, N_v = sym("M_X", nf * 6), sym("h_X", nf), sym("M_X_pinv", 6 * nf), sym("N_M", nf * nf)
+    O_v, y, X_dd, w_phi = sym("Omega", (nf - 3) * nj), sym("y", 12), sym("X_d_ddot", 6), sym("w_phi", nf)
+    e_null, qfd, s_ = sym("e_null", nf), sym("qfd", nf), sym("settings", n_set)
+
+    def part(name):
+        off, size = layout[name]
+        return s_[off : off + size]
+
+    scale, use_mu = part("scale"), part("use_mu")
+    M_hat = scale * ca.reshape(M_v, nf, 6)
+    Omega = ca.reshape(O_v, nf - 3, nj)
+    e, e_dot = y[:6], y[6:]
+    v = X_dd + part("K_v") * e_dot + part("K_p") * e
+    a_null = -part("K_null")[0] * e_null - part("K_null")[1] * qfd
+    u_model = M_hat @ v + scale * h_X + scale * (ca.reshape(N_v, nf, nf) @ a_null)  # eq. 34, model part
+    u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), 6, 12) @ y))  # eq. 38
+    tau_bar = u_model + u_mu + w_phi  # eq. 34
+    g = ca.reshape(P_v, 6, nf).T @ (ca.reshape(part("BtP"), 6, 12) @ y) / scale  # eq. 40
+    EOt = ca.diag(part("E")) @ Omega.T  # eq. 47
+    tau = ca.vertcat(tau_bar[:3], EOt @ ca.solve(Omega @ EOt, tau_bar[3:]))  # eq. 25 (base), eq. 47 (arms)
+    ins = [("M_X", M_v), ("h_X", h_X), ("M_X_pinv", P_v), ("N_M", N_v), ("Omega", O_v), ("y", y),
+           ("X_d_ddot", X_dd), ("w_phi", w_phi), ("e_null", e_null), ("qfd", qfd), ("settings", s_)]  # fmt: skip
     return "control_law", ins, [("tau", tau), ("u_model", u_model), ("u_mu", u_mu), ("g", g)]
 
 

@@ -37,6 +37,7 @@ from . import manifest as mf
 from .errors import CodegenError
 from .fsutil import atomic_write, clean_stale_temporaries
 from .loader import Library, load
+from .structure import PAPER, Structure
 
 __all__ = ["BuildResult", "build", "default_cache_dir", "ensure_built", "find_compiler", "generate"]
 
@@ -50,19 +51,27 @@ def _quiet(msg: str) -> None:
     pass
 
 
-def default_cache_dir() -> Path:
-    """Where libraries are built and looked for.
+def default_cache_dir(structure: Structure = PAPER) -> Path:
+    """Where the library of ``structure`` is built and looked for: ``<root>/<slug>``.
 
-    ``$CAPTURE_CTRL_CACHE`` if set; else ``generated/`` of a source checkout; else
-    ``~/.cache/capture_ctrl``.
+    The root is ``$CAPTURE_CTRL_CACHE`` if set; else ``generated/`` of a source checkout;
+    else ``~/.cache/capture_ctrl``. Each structure has a folder of its own (``3g-3g`` for
+    the paper's robot), so that libraries of several robots are cached side by side.
+
+    Parameters
+    ----------
+    structure : Structure
+        The robot's structure (default: the paper's).
     """
     env = os.environ.get("CAPTURE_CTRL_CACHE")
-    if env:
-        return Path(env).expanduser().resolve()
     checkout = HERE.parent / "generated"
-    if checkout.is_dir() and os.access(checkout, os.W_OK):
-        return checkout
-    return Path("~/.cache/capture_ctrl").expanduser()
+    if env:
+        root = Path(env).expanduser().resolve()
+    elif checkout.is_dir() and os.access(checkout, os.W_OK):
+        root = checkout
+    else:
+        root = Path("~/.cache/capture_ctrl").expanduser()
+    return root / structure.slug
 
 
 def find_compiler() -> str:
@@ -127,13 +136,15 @@ def _replaceable(path: Path) -> None:
         shutil.rmtree(path)
 
 
-def generate(directory: str | Path, log: Log = _quiet) -> dict:
-    """Stage 1: derive the model and write its C sources into ``directory``.
+def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _quiet) -> dict:
+    """Stage 1: derive the model of ``structure`` and write its C sources into ``directory``.
 
     Parameters
     ----------
     directory : path
         The cache folder.
+    structure : Structure
+        The robot's structure (default: the paper's).
     log : callable
         Receives one line per step.
 
@@ -146,9 +157,9 @@ def generate(directory: str | Path, log: Log = _quiet) -> dict:
     from . import derive, emit
 
     directory = _prepare_dir(Path(directory))
-    key = mf.build_key()
+    key = mf.build_key(structure=structure)
     t = time.perf_counter()
-    prims = derive.derive()
+    prims = derive.derive(structure)
     t_derive = time.perf_counter() - t
     log(f"derive   (SymPy)           {t_derive:6.2f} s")
 
@@ -158,10 +169,11 @@ def generate(directory: str | Path, log: Log = _quiet) -> dict:
     description = {
         "format": mf.FORMAT,
         "hash": key.digest,
+        "structure": structure.as_json(),
         "symbol_prefix": mf.SYMBOL_PREFIX,
-        "param_names": list(derive.PARAM_NAMES),
-        "q_names": list(derive.Q_NAMES),
-        "guard_names": list(emit.GUARD_NAMES),
+        "param_names": list(structure.param_names()),
+        "q_names": list(derive.q_names(structure)),
+        "guard_names": emit.guard_names(structure),
         "functions": {s.name: s.as_dict() for s in (emit.spec_of(f, mf.SYMBOL_PREFIX) for f in funcs)},
         "kernels": [k.name for k in kernels],
     }
@@ -303,17 +315,21 @@ def build(directory: str | Path, log: Log = _quiet) -> dict:
     return manifest
 
 
-def ensure_built(directory: str | Path | None = None, force: bool = False, log: Log = _quiet) -> BuildResult:
-    """A loaded, verified library from ``directory``, generated and built first if needed.
+def ensure_built(directory: str | Path | None = None, force: bool = False, log: Log = _quiet,
+                 structure: Structure = PAPER) -> BuildResult:  # fmt: skip
+    """A loaded, verified library of ``structure`` from ``directory``, generated and built
+    first if needed.
 
     Parameters
     ----------
     directory : path, optional
-        Build cache; :func:`default_cache_dir` if omitted.
+        Build cache folder of this structure; :func:`default_cache_dir` if omitted.
     force : bool
         Generate and build even if a valid build exists.
     log : callable, optional
         Receives one line per stage, and the reason before any build starts.
+    structure : Structure
+        The robot's structure (default: the paper's).
 
     Raises
     ------
@@ -321,9 +337,9 @@ def ensure_built(directory: str | Path | None = None, force: bool = False, log: 
         The cache cannot be used and cannot be rebuilt (no compiler, compiler error).
     """
     t0 = time.perf_counter()
-    directory = Path(directory or default_cache_dir())
+    directory = Path(directory or default_cache_dir(structure))
     clean_stale_temporaries(directory)  # only those of writers that are gone
-    key = mf.build_key().digest
+    key = mf.build_key(structure=structure).digest
     timings: dict[str, float] = {}
     if not force:
         try:
@@ -354,7 +370,7 @@ def ensure_built(directory: str | Path | None = None, force: bool = False, log: 
                 raise CodegenError("forced")
             read_sources(directory, key)
         except CodegenError:
-            record = generate(directory, log)
+            record = generate(directory, structure, log)
             timings.update(record["timings"])
         manifest = build(directory, log)
         timings["compile"] = manifest["timings"]["compile"]
@@ -370,19 +386,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--force", action="store_true", help="rebuild even if the cached build is valid")
     ap.add_argument("--stage", choices=["all", "generate", "build", "load"], default="all",
                     help="run one stage alone (default: all, skipping what is valid)")  # fmt: skip
+    ap.add_argument(
+        "--structure", default=PAPER.slug, help="arms as links + g(rips)/f(ree), e.g. 4g-3g (default: %(default)s)"
+    )
     args = ap.parse_args(argv)
     t = time.perf_counter()
-    directory = args.out or default_cache_dir()
     try:
+        st = Structure.from_slug(args.structure)
+        directory = args.out or default_cache_dir(st)
         if args.stage == "generate":
-            generate(directory, print)
+            generate(directory, st, print)
         elif args.stage == "build":
             build(directory, print)
         elif args.stage == "load":
-            lib = load(directory, mf.build_key().digest)
+            lib = load(directory, mf.build_key(structure=st).digest)
             print(f"verified {lib.path}")
         else:
-            ensure_built(directory, force=args.force, log=print)
+            ensure_built(directory, force=args.force, log=print, structure=st)
     except CodegenError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,9 +1,10 @@
-"""Independent references: the same robot built in Pinocchio, nothing shared with codegen/.
+"""Independent references: the robot built in Pinocchio, nothing shared with codegen/.
 
-Pinocchio gets the robot from its geometry alone (joints, bodies, frames); the
-closed-chain reference is the projection of the 12-coordinate system (robot + load)
-onto the velocities that satisfy the six weld constraints, with the constraint Jacobian
-and its drift taken from Pinocchio's frame kinematics.
+Pinocchio gets the robot (any :class:`capture_ctrl.Robot`) from its geometry alone
+(joints, bodies, frames), followed by the target as a free planar body. The closed-chain
+references are (a) the projection of the full system onto the velocities that satisfy
+the weld constraints, with the constraint Jacobian and its drift from Pinocchio's frame
+kinematics, and (b) the KKT system of the constrained dynamics.
 """
 
 from __future__ import annotations
@@ -14,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from capture_ctrl import Params
-from capture_ctrl.capture import arm_ik
+from capture_ctrl import Params, Robot
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -37,35 +37,46 @@ def _at(x: float, y: float) -> pin.SE3:
 
 @dataclass
 class PinSystem:
-    """Robot (9 dofs) followed by the load (3 dofs) in one Pinocchio model."""
+    """Robot (n dofs) followed by the load (3 dofs) in one Pinocchio model."""
 
+    robot: Robot
     model: pin.Model
     data: pin.Data
     frames: dict[str, int]
 
+    @property
+    def n(self) -> int:
+        return self.robot.n
 
-def build(P: Params, with_load: bool = True) -> PinSystem:
+
+def build(robot: Robot | Params, with_load: bool = True) -> PinSystem:
+    robot = robot if isinstance(robot, Robot) else Robot.from_params(robot)
     model = pin.Model()
     model.gravity = pin.Motion.Zero()
     base = _planar_root(model, "base")
-    model.appendBodyToJoint(base, _inertia(P.m0, 0.0, P.I0), pin.SE3.Identity())
+    model.appendBodyToJoint(base, _inertia(robot.base_mass, 0.0, robot.base_inertia), pin.SE3.Identity())
     frames = {}
-    for arm, psi, links in (
-        ("L", P.psi1, [(P.m1, P.I1, P.l1), (P.m2, P.I2, P.l2), (P.m3, P.I3, P.l3)]),
-        ("R", P.psi2, [(P.m4, P.I4, P.l4), (P.m5, P.I5, P.l5), (P.m6, P.I6, P.l6)]),
-    ):
-        parent, placement = base, _at(P.d0 * math.cos(psi), P.d0 * math.sin(psi))
-        for i, (m, inertia, length) in enumerate(links):
-            parent = model.addJoint(parent, pin.JointModelRZ(), placement, f"{arm}{i + 1}")
-            model.appendBodyToJoint(parent, _inertia(m, length / 2, inertia), pin.SE3.Identity())
-            placement = _at(length, 0.0)
-        frames["b_" + arm] = model.addFrame(pin.Frame("b_" + arm, parent, placement, pin.FrameType.OP_FRAME))
+    for k, arm in enumerate(robot.arms):
+        parent, placement = base, _at(arm.d * math.cos(arm.psi), arm.d * math.sin(arm.psi))
+        for j, link in enumerate(arm.links):
+            parent = model.addJoint(parent, pin.JointModelRZ(), placement, f"a{k}_{j}")
+            model.appendBodyToJoint(
+                parent, _inertia(link.mass, link.com * link.length, link.inertia), pin.SE3.Identity()
+            )
+            placement = _at(link.length, 0.0)
+        frames[f"tip{k}"] = model.addFrame(pin.Frame(f"tip{k}", parent, placement, pin.FrameType.OP_FRAME))
     if with_load:
         load = _planar_root(model, "load")
-        model.appendBodyToJoint(load, _inertia(P.m_l, 0.0, P.I_l), pin.SE3.Identity())
-        frames["bp_L"] = model.addFrame(pin.Frame("bp_L", load, _at(-P.d_L, 0.0), pin.FrameType.OP_FRAME))
-        frames["bp_R"] = model.addFrame(pin.Frame("bp_R", load, _at(P.d_R, 0.0), pin.FrameType.OP_FRAME))
-    return PinSystem(model, model.createData(), frames)
+        model.appendBodyToJoint(load, _inertia(robot.target_mass, 0.0, robot.target_inertia), pin.SE3.Identity())
+        for k, arm in enumerate(robot.arms):
+            if arm.grip:
+                frames[f"touch{k}"] = model.addFrame(pin.Frame(f"touch{k}", load, _at(arm.grip.x, arm.grip.y),
+                                                               pin.FrameType.OP_FRAME))  # fmt: skip
+    return PinSystem(robot, model, model.createData(), frames)
+
+
+def gripping(sys: PinSystem) -> list[int]:
+    return [k for k, a in enumerate(sys.robot.arms) if a.grip]
 
 
 def mass_matrix(sys: PinSystem, q) -> np.ndarray:
@@ -85,13 +96,14 @@ def frame_pose(sys: PinSystem, q, name: str) -> tuple[np.ndarray, float]:
     return M.translation[:2].copy(), math.atan2(M.rotation[1, 0], M.rotation[0, 0])
 
 
-def weld_residual(sys: PinSystem, P: Params, q12) -> np.ndarray:
+def weld_residual(sys: PinSystem, robot_or_params, q_full) -> np.ndarray:
+    """Every grip's residual ``[tip - touch; angle - th_l - alpha (wrapped)]``."""
     out = []
-    th_l = q12[11]
-    for arm, alpha in (("L", P.alpha_L), ("R", P.alpha_R)):
-        b, phi = frame_pose(sys, q12, "b_" + arm)
-        bp, _ = frame_pose(sys, q12, "bp_" + arm)
-        d = phi - th_l - alpha
+    th_l = q_full[-1]
+    for k in gripping(sys):
+        b, phi = frame_pose(sys, q_full, f"tip{k}")
+        bp, _ = frame_pose(sys, q_full, f"touch{k}")
+        d = phi - th_l - sys.robot.arms[k].grip.alpha
         out += [*(b - bp), math.atan2(math.sin(d), math.cos(d))]
     return np.array(out)
 
@@ -100,20 +112,21 @@ def _planar_rows(J6: np.ndarray) -> np.ndarray:
     return J6[[0, 1, 5], :]
 
 
-def constraint_jacobian(sys: PinSystem, q12, v12=None):
-    """Weld constraint Jacobian A (6, 12) and its drift ``A_dot v`` (6,)."""
-    q12 = np.asarray(q12, float)
-    v12 = np.zeros(12) if v12 is None else np.asarray(v12, float)
-    pin.computeJointJacobians(sys.model, sys.data, q12)
-    pin.forwardKinematics(sys.model, sys.data, q12, v12, np.zeros(12))
+def constraint_jacobian(sys: PinSystem, q_full, v_full=None):
+    """Weld constraint Jacobian A (3g, n + 3) and its drift ``A_dot v`` (3g,)."""
+    q_full = np.asarray(q_full, float)
+    nv = sys.model.nv
+    v_full = np.zeros(nv) if v_full is None else np.asarray(v_full, float)
+    pin.computeJointJacobians(sys.model, sys.data, q_full)
+    pin.forwardKinematics(sys.model, sys.data, q_full, v_full, np.zeros(nv))
     pin.updateFramePlacements(sys.model, sys.data)
     rows, drift = [], []
-    for arm in ("L", "R"):
-        Jb = _planar_rows(pin.getFrameJacobian(sys.model, sys.data, sys.frames["b_" + arm], LWA))
-        Jp = _planar_rows(pin.getFrameJacobian(sys.model, sys.data, sys.frames["bp_" + arm], LWA))
+    for k in gripping(sys):
+        Jb = _planar_rows(pin.getFrameJacobian(sys.model, sys.data, sys.frames[f"tip{k}"], LWA))
+        Jp = _planar_rows(pin.getFrameJacobian(sys.model, sys.data, sys.frames[f"touch{k}"], LWA))
         rows.append(Jb - Jp)
-        ab = pin.getFrameClassicalAcceleration(sys.model, sys.data, sys.frames["b_" + arm], LWA)
-        ap = pin.getFrameClassicalAcceleration(sys.model, sys.data, sys.frames["bp_" + arm], LWA)
+        ab = pin.getFrameClassicalAcceleration(sys.model, sys.data, sys.frames[f"tip{k}"], LWA)
+        ap = pin.getFrameClassicalAcceleration(sys.model, sys.data, sys.frames[f"touch{k}"], LWA)
         drift += [*(ab.linear[:2] - ap.linear[:2]), ab.angular[2] - ap.angular[2]]
     return np.vstack(rows), np.array(drift)
 
@@ -123,34 +136,89 @@ class Projection:
     """Closed-chain reference at one state: ``T`` spans the admissible velocities with
     ``qf_dot`` as coordinates; ``M_bar = T^T M T``, ``h_bar = T^T (M w + C v)``."""
 
-    T: np.ndarray  # (12, 6)
-    v: np.ndarray  # (12,) all rates
-    M_bar: np.ndarray  # (6, 6)
-    h_bar: np.ndarray  # (6,) = H_bar qf_dot
+    T: np.ndarray  # (n + 3, n_f)
+    v: np.ndarray  # (n + 3,) all rates
+    M_bar: np.ndarray  # (n_f, n_f)
+    h_bar: np.ndarray  # (n_f,) = H_bar qf_dot
 
 
-def projection(sys: PinSystem, q12, qfd) -> Projection:
-    A, _ = constraint_jacobian(sys, q12)
-    A_f, A_r = A[:, :6], A[:, 6:]
-    T = np.vstack([np.eye(6), -np.linalg.solve(A_r, A_f)])
+def projection(sys: PinSystem, q_full, qfd, independent=None) -> Projection:
+    """``independent``: the robot coordinates that are the chain's q_f (default: the
+    paper's first six)."""
+    nv = sys.model.nv
+    f = list(independent if independent is not None else range(6))
+    r = [i for i in range(nv) if i not in f]
+    A, _ = constraint_jacobian(sys, q_full)
+    T = np.zeros((nv, len(f)))
+    T[f] = np.eye(len(f))
+    T[r] = -np.linalg.solve(A[:, r], A[:, f])
     v = T @ qfd
-    _, drift = constraint_jacobian(sys, q12, v)
-    w = np.concatenate([np.zeros(6), np.linalg.solve(A_r, -drift)])
-    M = mass_matrix(sys, q12)
-    return Projection(T=T, v=v, M_bar=T.T @ M @ T, h_bar=T.T @ (M @ w + nonlinear(sys, q12, v)))
+    _, drift = constraint_jacobian(sys, q_full, v)
+    w = np.zeros(nv)
+    w[r] = np.linalg.solve(A[:, r], -drift)
+    M = mass_matrix(sys, q_full)
+    return Projection(T=T, v=v, M_bar=T.T @ M @ T, h_bar=T.T @ (M @ w + nonlinear(sys, q_full, v)))
 
 
-def weld_state(sys: PinSystem, P: Params, q_f) -> np.ndarray:
-    """Complete ``q_f`` (6,) to a 12-vector on the weld manifold: load pose from the left
-    hand (Pinocchio frames), right arm by inverse kinematics to its touch point."""
-    q_f = np.asarray(q_f, float)
-    q12 = np.concatenate([q_f, np.zeros(6)])
-    b_L, phi3 = frame_pose(sys, q12, "b_L")
-    th_l = phi3 - P.alpha_L
+def kkt_accel(sys: PinSystem, q_full, v_full, tau_robot) -> np.ndarray:
+    """Constrained accelerations of all n + 3 coordinates from the KKT system
+    ``[M A^T; A 0] [a; lambda] = [tau - h; -A_dot v]``."""
+    M = mass_matrix(sys, q_full)
+    h = nonlinear(sys, q_full, v_full)
+    A, drift = constraint_jacobian(sys, q_full, v_full)
+    nv, m = M.shape[0], A.shape[0]
+    K = np.block([[M, A.T], [A, np.zeros((m, m))]])
+    rhs = np.concatenate([np.concatenate([tau_robot, np.zeros(3)]) - h, -drift])
+    return np.linalg.solve(K, rhs)[:nv]
+
+
+def plastic_impact(sys: PinSystem, q_full, v_pre, independent) -> np.ndarray:
+    """The admissible velocity closest to ``v_pre`` in the kinetic metric (perfectly plastic welds)."""
+    pr = projection(sys, q_full, np.zeros(len(independent)), independent)
+    M = mass_matrix(sys, q_full)
+    return pr.T @ np.linalg.solve(pr.M_bar, pr.T.T @ M @ v_pre)
+
+
+def load_pose_from_primary(sys: PinSystem, q_robot) -> np.ndarray:
+    """The target pose the first gripping arm's weld implies (Pinocchio frames)."""
+    k = gripping(sys)[0]
+    grip = sys.robot.arms[k].grip
+    q_full = np.concatenate([q_robot, np.zeros(3)])
+    b, phi = frame_pose(sys, q_full, f"tip{k}")
+    th_l = phi - grip.alpha
     c, s = math.cos(th_l), math.sin(th_l)
-    p_l = b_L - np.array([[c, -s], [s, c]]) @ np.array([-P.d_L, 0.0])
-    hand = p_l + np.array([[c, -s], [s, c]]) @ np.array([P.d_R, 0.0])
-    x0, y0, th0 = q_f[:3]
-    shoulder = np.array([x0, y0]) + P.d0 * np.array([math.cos(th0 + P.psi2), math.sin(th0 + P.psi2)])
-    th_R = arm_ik("right", shoulder, th0, hand, th_l + P.alpha_R, (P.l4, P.l5, P.l6), 1.0)
-    return np.concatenate([q_f, th_R, p_l, [th_l]])
+    return np.array([*(b - np.array([[c, -s], [s, c]]) @ np.array([grip.x, grip.y])), th_l])
+
+
+def close_welds(sys: PinSystem, q_robot, dependent, tol=1e-13) -> np.ndarray:
+    """Newton on the ``dependent`` robot coordinates (Pinocchio kinematics only) until every
+    weld closes; returns the full state ``[q_robot; q_l]``."""
+    q = np.array(q_robot, float)
+    dep = list(dependent)
+    for _ in range(50):
+        q_full = np.concatenate([q, load_pose_from_primary(sys, q)])
+        res = weld_residual(sys, None, q_full)
+        if np.abs(res).max() < tol:
+            return q_full
+        if not dep:
+            break
+        h = 1e-7  # finite-difference Jacobian of the residual in the dependent coordinates
+        J = np.zeros((len(res), len(dep)))
+        for j, i in enumerate(dep):
+            dq = q.copy()
+            dq[i] += h
+            J[:, j] = (weld_residual(sys, None, np.concatenate([dq, load_pose_from_primary(sys, dq)])) - res) / h
+        q[dep] -= np.linalg.lstsq(J, res, rcond=None)[0]
+    raise ValueError("welds do not close from this guess")
+
+
+def weld_state(sys: PinSystem, P, q_f) -> np.ndarray:
+    """Complete the paper's ``q_f`` (6,) to a 12-vector on the weld manifold (right arm
+    by Newton from a nearby guess); raises ValueError when it does not close."""
+    from capture_ctrl import UnreachablePoseError
+
+    guess = np.concatenate([q_f, np.radians([60.0, 60.0, 60.0])])
+    try:
+        return close_welds(sys, guess, [6, 7, 8])
+    except ValueError:
+        raise UnreachablePoseError("right arm does not reach from this q_f") from None

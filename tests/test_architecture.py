@@ -14,7 +14,10 @@ from numpydoc.docscrape import ClassDoc, FunctionDoc
 import capture_ctrl
 import capture_ctrl_codegen
 
-ROOTS = {"capture_ctrl": Path(capture_ctrl.__file__).parent, "capture_ctrl_codegen": Path(capture_ctrl_codegen.__file__).parent}
+ROOTS = {
+    "capture_ctrl": Path(capture_ctrl.__file__).parent,
+    "capture_ctrl_codegen": Path(capture_ctrl_codegen.__file__).parent,
+}
 
 
 def _modules() -> dict[str, Path]:
@@ -87,7 +90,9 @@ def _public_objects():
                     yield f"{module.__name__}.{name}", obj
                     if inspect.isclass(obj):
                         for meth_name, meth in vars(obj).items():
-                            if meth_name.startswith("_") or not (inspect.isfunction(meth) or isinstance(meth, classmethod)):
+                            if meth_name.startswith("_") or not (
+                                inspect.isfunction(meth) or isinstance(meth, classmethod)
+                            ):
                                 continue
                             yield f"{module.__name__}.{name}.{meth_name}", getattr(obj, meth_name)
 

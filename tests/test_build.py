@@ -23,6 +23,7 @@ from capture_ctrl_codegen import manifest as mf
 from capture_ctrl_codegen import pipeline
 from capture_ctrl_codegen.errors import CaptureCtrlError, CodegenError
 from capture_ctrl_codegen.loader import load
+from capture_ctrl_codegen.structure import PAPER
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,8 +72,10 @@ def test_valid_cache_loads_without_a_compiler(built_dir, monkeypatch):
 
 
 def test_simulate_runs_with_a_valid_cache_and_no_compiler_on_path(built_dir, tmp_path):
+    root = tmp_path / "cache"
+    shutil.copytree(built_dir, root / PAPER.slug)  # the cache root holds a folder per structure
     env = {k: v for k, v in os.environ.items() if k != "CC"}
-    env.update(PATH=str(tmp_path), CAPTURE_CTRL_CACHE=str(built_dir))
+    env.update(PATH=str(tmp_path), CAPTURE_CTRL_CACHE=str(root))
     out = tmp_path / "r.npz"
     cmd = [sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "2.1", "--out", str(out), "-q"]
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
@@ -83,23 +86,27 @@ def test_simulate_runs_with_a_valid_cache_and_no_compiler_on_path(built_dir, tmp
 def test_manifest_records_ports_and_hash(model):
     m = model.library.manifest
     assert m["hash"] == mf.build_key().digest
-    assert m["param_names"][0] == "m0" and len(m["param_names"]) == 29
+    assert m["param_names"][0] == "base.mass" and len(m["param_names"]) == 38
+    assert m["structure"] == PAPER.as_json()
     assert m["functions"]["M"]["outputs"] == [["M", [9, 9]]]
-    assert m["functions"]["H"]["inputs"] == [["q", [9, 1]], ["qd", [9, 1]], ["p", [29, 1]]]
+    assert m["functions"]["H"]["inputs"] == [["q", [9, 1]], ["qd", [9, 1]], ["p", [38, 1]]]
     assert set(m["tools"]) >= {"sympy", "casadi", "cc"}
 
 
 def test_generated_parameter_order_is_the_runtimes(model):
-    """The library's own report, the manifest, the runtime's order and the Params fields agree."""
-    from capture_ctrl.params import PARAM_FIELDS
-    from capture_ctrl_codegen.derive import PARAM_NAMES as derived
-    from capture_ctrl_codegen.layout import PARAM_NAMES
+    """The library's own report, the manifest, the derivation's symbols and the runtime's
+    vector agree, and every flat parameter of the paper's robot lands in it."""
+    from capture_ctrl_codegen.derive import derive
 
     reported = model.library.symbol("cc_describe")
     reported.restype = __import__("ctypes").c_char_p
-    assert json.loads(reported().decode())["param_names"] == list(PARAM_NAMES) == list(derived)
-    assert sorted(f.name for f in PARAM_FIELDS) == sorted(PARAM_NAMES)
-    assert model.param_names == PARAM_NAMES
+    names = list(PAPER.param_names())
+    assert json.loads(reported().decode())["param_names"] == names == model.library.manifest["param_names"]
+    assert [str(s) for s in derive(PAPER).p] == [n.replace(".", "_") for n in names]
+    assert list(model.param_names) == names
+    P = cc.Params.paper().replace(m0=123.0, d_L=0.7, alpha_R=2.0, l5=1.9)
+    v = dict(zip(names, cc.load_model(P).p))
+    assert (v["base.mass"], v["arm0.grip.x"], v["arm1.grip.alpha"], v["arm1.link1.length"]) == (123.0, -0.7, 2.0, 1.9)
 
 
 def test_key_covers_exactly_the_generation_sources(tmp_path):
@@ -173,7 +180,10 @@ def test_damaged_library_in_the_cli_is_rebuilt_with_a_note_on_stderr(built_dir, 
     (d / ".build.999999999.abcd.tmp").mkdir()  # a killed build's leftovers
     (d / ".manifest.json.999999999.abcd.json.tmp").write_text("{")
     out = tmp_path / "r.npz"
-    env = {**os.environ, "CAPTURE_CTRL_CACHE": str(d)}
+    root = tmp_path / "root"
+    root.mkdir()
+    d = Path(shutil.move(d, root / PAPER.slug))
+    env = {**os.environ, "CAPTURE_CTRL_CACHE": str(root)}
     p = subprocess.run([sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "0.1", "--out", str(out)],
                        env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert p.returncode == 0, p.stderr

@@ -9,11 +9,15 @@ import sympy as sp
 from conftest import assert_close, random_params, random_q, random_qf_near_capture
 
 import capture_ctrl as cc
-from capture_ctrl_codegen.derive import PARAM_NAMES, derive
+from capture_ctrl.params import PARAM_FIELDS
+from capture_ctrl_codegen.derive import derive
 from capture_ctrl_codegen.lambdified import LambdifiedModel
+from capture_ctrl_codegen.structure import PAPER
+
+PARAM_NAMES = [f.name for f in PARAM_FIELDS]
 
 N_STATES = 20
-PRIMITIVES = ["M", "J", "J_l", "J_lL", "J_L", "G_L", "G_R", "q_l", "X", "J_0", "points"]
+PRIMITIVES = ["M", "J", "J_l", "J_lL", "G_f", "G_d", "q_l", "X", "points"]
 RATE_PRIMITIVES = ["H"]
 
 
@@ -45,12 +49,13 @@ def _weld_states(seed=1, n=N_STATES):
         masses = {k: getattr(P0, k) * rng.uniform(0.5, 1.5) for k in PARAM_NAMES if k[0] in "mI"}
         P = P0.replace(**masses)
         sys = ref.build(P)
-        while True:  # rejection: keep the q_f for which the right arm reaches
+        while True:  # rejection: keep the q_f for which the right arm reaches, well-conditioned
             try:
                 q12 = ref.weld_state(sys, P, random_qf_near_capture(rng, q_cap))
-                break
             except cc.UnreachablePoseError:
                 continue
+            if np.linalg.cond(cc.load_model(P).G_R(q12[:9])) < 1e3:
+                break
         out.append((P, sys, q12, rng.normal(scale=0.3, size=6), rng.normal(scale=50, size=9)))
     return out
 
@@ -126,7 +131,7 @@ def test_closed_chain_against_projection(model):
 def test_parameter_change_needs_no_rebuild_and_is_exact(model, capture_q):
     """M is linear in m0: M(m0 + d) - M(m0) = d dM/dm0 from the symbolic formula."""
     prims = derive()
-    dM_dm0 = sp.lambdify([*prims.q, *prims.p], prims.expr["M"].diff(prims.p[PARAM_NAMES.index("m0")]))
+    dM_dm0 = sp.lambdify([*prims.q, *prims.p], prims.expr["M"].diff(prims.p[PAPER.param_names().index("base.mass")]))
     P = cc.Params.paper()
     m2 = model.with_params(P.replace(m0=P.m0 + 37.5))
     assert m2.library is model.library and m2.hash == model.hash

@@ -65,11 +65,12 @@ def test_equivalent_grip_angles_give_identical_runs(model, field, value, same_as
 
 def test_weld_residual_is_compared_modulo_two_pi(model, capture_q):
     """The generated residual itself, at a parameter vector that bypasses Params' wrapping."""
-    from capture_ctrl_codegen.layout import PARAM_NAMES
+    PARAM_NAMES = model.param_names
 
     weld = model.fn("weld")
     ql = model.q_l(capture_q)
-    for name, shift in [("alpha_R", -2 * math.pi), ("alpha_L", 2 * math.pi), ("alpha_L", 1e6 * 2 * math.pi)]:
+    for name, shift in [("arm1.grip.alpha", -2 * math.pi), ("arm0.grip.alpha", 2 * math.pi),
+                        ("arm0.grip.alpha", 1e6 * 2 * math.pi)]:  # fmt: skip
         p = model.p.copy()
         p[PARAM_NAMES.index(name)] += shift
         assert np.abs(weld(capture_q, ql, p)).max() < 1e-6, name

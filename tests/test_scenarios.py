@@ -53,7 +53,7 @@ def test_controller_measures_the_true_plant_not_its_model(model, capture_q):
 
 def test_disturbance_forces_are_in_the_plant_only(model, capture_q):
     c = load_config("disturbed")
-    d = c.scenario.disturbance
+    d = c.scenario.disturbance()
     rng = np.random.default_rng(0)
     qfd = rng.normal(scale=0.2, size=6)
     qd, _ = model.qd_full(capture_q, qfd)

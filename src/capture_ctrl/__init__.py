@@ -25,6 +25,7 @@ from .errors import (
 from .model import Model, load_model
 from .params import Params
 from .results import SimResult
+from .robot import Arm, Grip, Link, Robot
 from .simulate import simulate
 
 __all__ = [
@@ -36,7 +37,11 @@ __all__ = [
     "Interrupted",
     "Model",
     "PRESETS",
+    "Arm",
+    "Grip",
+    "Link",
     "Params",
+    "Robot",
     "RiccatiError",
     "SimResult",
     "SimulationError",

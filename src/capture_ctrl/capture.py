@@ -1,4 +1,4 @@
-"""The capture pose: closed-form inverse kinematics of both arms to the touch points."""
+"""The capture pose: inverse kinematics of every arm to its grip on the target."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ import numpy as np
 
 from .config import CaptureSpec
 from .errors import UnreachablePoseError
-from .params import Params
 
-__all__ = ["CapturePose", "arm_ik", "capture_pose"]
+__all__ = ["CapturePose", "arm_ik", "arm_ik_numeric", "capture_pose"]
 
 #: |cos(elbow)| above this is a stretched or folded arm: a kinematic singularity.
 SINGULAR_COS = 1.0 - 1e-9
@@ -76,38 +75,134 @@ def arm_ik(
 class CapturePose:
     """Robot and load at the instant of capture."""
 
-    q: np.ndarray  # (9,) robot coordinates
+    q: np.ndarray  # (n,) robot coordinates
     q_l: np.ndarray  # (3,) load pose
 
 
-def capture_pose(params: Params, spec: CaptureSpec) -> CapturePose:
-    """Inverse kinematics of both arms to the touch points of the load (model.md).
+def _outward_sign(shoulder: np.ndarray, wrist: np.ndarray, base: np.ndarray) -> float:
+    """Elbow sign that puts the elbow on the side of the shoulder-wrist line away from the
+    base centre (``+1``: right of the line, ``-1``: left); the paper's "outward"."""
+    d, b = wrist - shoulder, base - shoulder
+    return 1.0 if d[0] * b[1] - d[1] * b[0] >= 0 else -1.0
 
-    The hands grip the load at ``b'_L = p_l + R(th_l)[-d_L, 0]`` and
-    ``b'_R = p_l + R(th_l)[d_R, 0]`` with orientations ``th_l + alpha_L`` and
-    ``th_l + alpha_R``. "outward" elbows: left elbow left of its shoulder-wrist line,
-    right elbow right of it.
+
+def _chain(shoulder, th0, angles, lengths):
+    """Tip position, tip angle and the (3, k) Jacobian of ``[tip; angle]`` in the angles."""
+    phi = th0 + np.cumsum(angles)
+    ends = shoulder + np.cumsum(np.c_[lengths * np.cos(phi), lengths * np.sin(phi)], axis=0)
+    tip = ends[-1]
+    J = np.zeros((3, len(angles)))
+    starts = np.vstack([shoulder, ends[:-1]])
+    for j in range(len(angles)):
+        r = tip - starts[j]
+        J[:, j] = [-r[1], r[0], 1.0]
+    return tip, phi[-1], J
+
+
+def arm_ik_numeric(arm: str, shoulder: np.ndarray, th0: float, hand: np.ndarray, phi_hand: float,
+                   lengths, guess) -> np.ndarray:  # fmt: skip
+    """Joint angles of an arm of any number of links reaching ``hand`` with orientation
+    ``phi_hand``: Newton with minimum-norm steps (damped near singularities) from ``guess``,
+    so that a redundant arm takes the solution nearest the guess.
 
     Parameters
     ----------
-    params : Params
-        Physical parameters (link lengths, shoulder placement, grip).
+    arm : str
+        The arm's name, for messages.
+    shoulder : (2,) array
+        First joint [m].
+    th0 : float
+        Base attitude [rad].
+    hand, phi_hand : (2,) array, float
+        Tip position [m] and absolute orientation [rad].
+    lengths : sequence of float
+        Link lengths [m].
+    guess : sequence of float
+        Start of Newton (relative joint angles) [rad].
+
+    Raises
+    ------
+    UnreachablePoseError
+        No solution within 1e-10 m / rad from the guess (out of reach, or too few links
+        for a position and an orientation).
+    """
+    lengths = np.asarray(lengths, dtype=float)
+    th = np.array(guess, dtype=float)
+    goal = np.array([hand[0], hand[1], phi_hand])
+    best = (np.inf, th)
+    for _ in range(200):
+        tip, phi, J = _chain(shoulder, th0, th, lengths)
+        r = np.array([tip[0] - goal[0], tip[1] - goal[1], math.remainder(phi - goal[2], 2 * math.pi)])
+        err = float(np.linalg.norm(r))
+        if err < best[0]:
+            best = (err, th.copy())
+        if err < 1e-13:
+            break
+        lam = 1e-9 + min(err, 1.0) * 1e-3  # damping: tiny near the solution (quadratic convergence)
+        th = th - J.T @ np.linalg.solve(J @ J.T + lam * np.eye(3), r)
+    err, th = best
+    if err > 1e-10:
+        raise UnreachablePoseError(
+            f"{arm} arm cannot reach its grip: the closest pose found from the guess {np.round(guess, 3).tolist()} "
+            f"misses by {err:.3g} (m and rad); with {len(lengths)} links the grip may be out of reach or "
+            "over-constrained (an arm of 2 links fixes its tip angle by its position)"
+        )
+    return np.array([_wrap(a) for a in th])
+
+
+def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
+    """Inverse kinematics of every arm at the capture (model.md, generalised).
+
+    A gripping arm puts its tip at its grip point ``p_l + R(th_l) (x, y)`` with its last
+    link at ``th_l + alpha``: in closed form for three links (the elbow on the side that
+    ``capture.elbow_L`` / ``elbow_R`` ask, for the first and second arm; "outward" is away
+    from the base centre, the paper's convention), otherwise by Newton from the arm's
+    ``rest`` angles or from a bent guess toward the grip, taking the solution nearest the
+    guess. A free arm takes its ``rest`` angles, or points radially out of its mount.
+
+    Parameters
+    ----------
+    robot : Robot or Params
+        The robot (the paper's from flat parameters).
     spec : CaptureSpec
         Base and load poses at contact, and the elbow branches.
+
+    Raises
+    ------
+    UnreachablePoseError
+        Naming the arm that cannot reach its grip.
     """
-    P = params
+    from .robot import Robot
+
+    robot = robot if isinstance(robot, Robot) else Robot.from_params(robot)
     x0, y0, th0 = spec.base_pose
     xl, yl, thl = spec.load_pose
     p0, pl = np.array([x0, y0]), np.array([xl, yl])
     R = np.array([[math.cos(thl), -math.sin(thl)], [math.sin(thl), math.cos(thl)]])
-    out = {}
-    for arm, psi, d, alpha, lengths, outward_sign, elbow in (
-        ("left", P.psi1, -P.d_L, P.alpha_L, (P.l1, P.l2, P.l3), -1.0, spec.elbow_L),
-        ("right", P.psi2, P.d_R, P.alpha_R, (P.l4, P.l5, P.l6), 1.0, spec.elbow_R),
-    ):
-        shoulder = p0 + P.d0 * np.array([math.cos(th0 + psi), math.sin(th0 + psi)])
-        hand = pl + R @ np.array([d, 0.0])
-        sign = outward_sign if elbow == "outward" else -outward_sign
-        out[arm] = arm_ik(arm, shoulder, th0, hand, thl + alpha, lengths, sign)
-    q = np.concatenate([[x0, y0, th0], out["left"], out["right"]])
+    elbows = {0: spec.elbow_L, 1: spec.elbow_R}
+    angles = []
+    for k, arm in enumerate(robot.arms):
+        shoulder = p0 + arm.d * np.array([math.cos(th0 + arm.psi), math.sin(th0 + arm.psi)])
+        lengths = [link.length for link in arm.links]
+        if arm.grip is None:
+            angles.append(np.array(arm.rest) if arm.rest is not None else np.r_[arm.psi, np.zeros(len(lengths) - 1)])
+            continue
+        hand = pl + R @ np.array([arm.grip.x, arm.grip.y])
+        phi_hand = thl + arm.grip.alpha
+        if len(lengths) == 3 and arm.rest is None:
+            wrist = hand - lengths[2] * np.array([math.cos(phi_hand), math.sin(phi_hand)])
+            sign = _outward_sign(shoulder, wrist, p0)
+            sign = sign if elbows.get(k, "outward") == "outward" else -sign
+            angles.append(arm_ik(arm.name, shoulder, th0, hand, phi_hand, tuple(lengths), sign))
+            continue
+        if arm.rest is not None:
+            guess = np.array(arm.rest)
+        else:  # point at the grip, bend alternately outward
+            to = hand - shoulder
+            sign = _outward_sign(shoulder, hand, p0) if elbows.get(k, "outward") == "outward" else -_outward_sign(
+                shoulder, hand, p0)  # fmt: skip
+            bend = 0.6 * sign * np.array([(-1) ** j for j in range(len(lengths))])
+            guess = np.r_[math.atan2(to[1], to[0]) - th0 - 0.3 * sign, bend[1:]]
+        angles.append(arm_ik_numeric(arm.name, shoulder, th0, hand, phi_hand, lengths, guess))
+    q = np.concatenate([[x0, y0, th0], *angles])
     return CapturePose(q=q, q_l=np.array([xl, yl, thl]))

@@ -29,6 +29,7 @@ from .errors import ConfigError, suggest
 from .io import read_toml, write_toml_tables
 from .names import CONTROLLERS, ELBOWS, REFERENCES
 from .params import PARAM_FIELDS, Params, check_value
+from .robot import Robot
 
 __all__ = [
     "CaptureSpec",
@@ -60,11 +61,12 @@ def _validate(obj, table: str) -> None:
                 raise ConfigError(f"{label}{f.name} must be an integer >= 1 [{m['unit']}], got {v!r}")
             v = int(v)
         elif kind.startswith("vec"):
-            n = int(kind[3:])
+            n = None if kind == "vec*" else int(kind[3:])
             if isinstance(v, (int, float)) and not isinstance(v, bool) and f.name in _SCALAR_OK:
-                v = [v] * n
-            if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != n:
-                raise ConfigError(f"{label}{f.name} must be a list of {n} numbers [{m['unit']}], got {v!r}")
+                v = [v] * (n or 1)
+            if not isinstance(v, (list, tuple, np.ndarray)) or (len(v) != n if n else not len(v)):
+                what = f"a list of {n} numbers" if n else "a non-empty list of numbers"
+                raise ConfigError(f"{label}{f.name} must be {what} [{m['unit']}], got {v!r}")
             v = tuple(check_value(f"{f.name}[{i}]", x, m["unit"], m["rule"], label) for i, x in enumerate(v))
         elif kind.startswith("choice:"):
             choices = kind.split(":", 1)[1].split(",")
@@ -91,8 +93,8 @@ class CaptureSpec:
     x_l_dot: float = _f(-0.4, "m/s", "finite", "pre-impact load velocity x", "section IV")
     y_l_dot: float = _f(-0.2, "m/s", "finite", "pre-impact load velocity y", "section IV")
     th_l_dot: float = _f(-0.3, "rad/s", "finite", "pre-impact load spin", "section IV")
-    q_dot: tuple = _f([0.0] * 9, "m/s, rad/s", "finite", "pre-impact robot rates [x0 y0 th0 th1..th6]_dot",
-                      "section IV (robot at rest)", kind="vec9")  # fmt: skip
+    q_dot: tuple = _f([0.0] * 9, "m/s, rad/s", "finite", "pre-impact robot rates [x0 y0 th0 th1..th6]_dot (one per "
+                      "coordinate; equal entries fit any robot)", "section IV (robot at rest)", kind="vec*")  # fmt: skip
     elbow_L: str = _f("outward", "-", "choice", "left elbow: outward = left of its shoulder-wrist line",
                       "model.md", kind="choice:" + ",".join(ELBOWS))  # fmt: skip
     elbow_R: str = _f("outward", "-", "choice", "right elbow: outward = right of its shoulder-wrist line",
@@ -144,8 +146,13 @@ class ControllerSettings:
                         "not in the paper: 0 = the paper's law")  # fmt: skip
     max_weight_norm: float = _f(0.0, "-", "nonnegative", "projection: keep ||W||_F <= this (0 = off)",
                                 "not in the paper: robustness option for long runs")  # fmt: skip
-    E: tuple = _f([1.0] * 6, "-", "positive", "diagonal of E in eq. 47 (larger E_ii: more torque on joint i)",
-                  "not in the paper: E is not given; identity = plain minimum norm")  # fmt: skip
+    E: tuple = _f([1.0] * 6, "-", "positive", "diagonal of E in eq. 47, one per joint or one for all (larger E_ii: "
+                  "more torque on joint i)", "not in the paper: E is not given; identity = plain minimum norm",
+                  kind="vec*")  # fmt: skip
+    null_K_p: float = _f(1.0, "1/s^2", "positive", "null-space stiffness toward the capture posture (robots with "
+                         "more than 6 degrees of freedom)", "not in the paper: redundant robots only")  # fmt: skip
+    null_K_v: float = _f(2.0, "1/s", "positive", "null-space damping of the internal motion (robots with more than 6 "
+                         "degrees of freedom)", "not in the paper: redundant robots only")  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "controller")
@@ -193,10 +200,10 @@ class ScenarioSettings:
                                  "not in the paper: unknown-target scenario")  # fmt: skip
     bias: tuple = _f([0.0] * 3, "N, N, N m", "finite", "constant base thruster bias (plant only)",
                      "not in the paper: disturbed scenario")  # fmt: skip
-    viscous: tuple = _f([0.0] * 6, "N m s/rad", "nonnegative", "viscous friction of joints 1-6 (plant only)",
-                        "not in the paper: disturbed scenario")  # fmt: skip
-    coulomb: tuple = _f([0.0] * 6, "N m", "nonnegative", "Coulomb friction of joints 1-6, smoothed (plant only)",
-                        "not in the paper: disturbed scenario")  # fmt: skip
+    viscous: tuple = _f([0.0] * 6, "N m s/rad", "nonnegative", "viscous friction of each joint (plant only)",
+                        "not in the paper: disturbed scenario", kind="vec*")  # fmt: skip
+    coulomb: tuple = _f([0.0] * 6, "N m", "nonnegative", "Coulomb friction of each joint, smoothed (plant only)",
+                        "not in the paper: disturbed scenario", kind="vec*")  # fmt: skip
     coulomb_speed: float = _f(0.01, "rad/s", "positive", "Coulomb smoothing: F_c tanh(w / coulomb_speed)",
                               "not in the paper: disturbed scenario")  # fmt: skip
     reference: str = _f("regulation", "-", "choice", "regulation to the capture pose, or a quintic move",
@@ -216,15 +223,38 @@ class ScenarioSettings:
     def __post_init__(self) -> None:
         _validate(self, "scenario")
 
-    @property
-    def disturbance(self) -> np.ndarray:
-        """The plant's disturbance vector d (16,) of :meth:`Model.disturbance`."""
-        return np.concatenate([self.bias, self.viscous, self.coulomb, [self.coulomb_speed]])
+    def disturbance(self, n_joints: int = 6) -> np.ndarray:
+        """The plant's disturbance vector d of :meth:`Model.disturbance` for a robot of
+        ``n_joints`` joints (the friction lists fitted to it).
+
+        Parameters
+        ----------
+        n_joints : int
+            Joints of the robot.
+        """
+        return np.concatenate([self.bias, fit("scenario.viscous", self.viscous, n_joints),
+                               fit("scenario.coulomb", self.coulomb, n_joints), [self.coulomb_speed]])  # fmt: skip
 
     @property
     def model_factors(self) -> dict[str, float]:
         return {"m_l": self.model_m_l_factor, "I_l": self.model_I_l_factor,
                 "d_L": self.model_d_L_factor, "d_R": self.model_d_R_factor}  # fmt: skip
+
+
+def fit(label: str, values, n: int) -> np.ndarray:
+    """``values`` as n entries: a list of n, or of equal entries (any length) spread to n.
+
+    Raises
+    ------
+    ConfigError
+        A list of other length with different entries.
+    """
+    v = np.asarray(values, dtype=float)
+    if len(v) == n:
+        return v
+    if len(v) and np.all(v == v[0]):
+        return np.full(n, v[0])
+    raise ConfigError(f"{label} must have {n} entries for this robot (or equal entries), got {len(v)}")
 
 
 _TABLES = {"capture": CaptureSpec, "controller": ControllerSettings, "simulation": SimSettings,
@@ -245,9 +275,10 @@ def schema() -> dict[str, list[str]]:
 
 #: Keys a config file must give: the physical parameters and the capture pose. Every
 #: other key defaults to the default preset's value.
+POSE = ["x0", "y0", "th0", "x_l", "y_l", "th_l"]
 REQUIRED: dict[str, list[str]] = {
     **{t: [f.name for f in fs] for t, fs in _PARAM_TABLES.items()},
-    "capture": _CAPTURE_PARAMS + ["x0", "y0", "th0", "x_l", "y_l", "th_l"],
+    "capture": _CAPTURE_PARAMS + POSE,
 }
 
 
@@ -274,12 +305,28 @@ def _check_keys(data: Mapping, where: str, required: dict[str, list[str]]) -> No
 class Config:
     """A whole scenario: physical parameters, capture, controller and simulation."""
 
-    params: Params = field(default_factory=Params.paper)
+    params: Params | None = field(default_factory=Params.paper)
     capture: CaptureSpec = field(default_factory=CaptureSpec)
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     simulation: SimSettings = field(default_factory=SimSettings)
     scenario: ScenarioSettings = field(default_factory=ScenarioSettings)
     name: str = "custom"
+    robot: Robot | None = None  # the description; the paper's kind when built from params
+
+    def __post_init__(self) -> None:
+        if self.robot is None:
+            if self.params is None:
+                raise ConfigError("a config needs a robot: flat [robot] and [load] tables or a [robot] description")
+            object.__setattr__(self, "robot", Robot.from_params(self.params))
+        nj = self.robot.n - 3
+        fit("capture.q_dot", self.capture.q_dot, self.robot.n)
+        fit("controller.E", self.controller.E, nj)
+        self.scenario.disturbance(nj)
+
+    @property
+    def q_dot(self) -> np.ndarray:
+        """The pre-impact robot rates fitted to the robot (n,)."""
+        return fit("capture.q_dot", self.capture.q_dot, self.robot.n)
 
     @classmethod
     def from_mapping(cls, data: Mapping, where: str = "config", name: str = "custom") -> Config:
@@ -303,9 +350,22 @@ class Config:
             An unknown table or key (the closest known one suggested), a missing
             required key, or a value of the wrong type or out of range.
         """
-        _check_keys(data, where, REQUIRED)
-        params = Params(**{n: data[t][n] for t, names in REQUIRED.items() for n in names if t != "capture"
-                           or n in _CAPTURE_PARAMS})  # fmt: skip
+        robot = None
+        if isinstance(data.get("robot"), Mapping) and "arms" in data["robot"]:  # a robot description
+            if "load" in data:
+                raise ConfigError(f"{where}: with a [robot] description the target is robot.target; remove [load]")
+            for k in _CAPTURE_PARAMS:
+                if k in data.get("capture", {}):
+                    raise ConfigError(f"{where}: capture.{k} belongs to the arm's grip (grip = {{x, y, alpha}}) in "
+                                      "a [robot] description")  # fmt: skip
+            robot = Robot.from_mapping(data["robot"], f"{where}: robot")
+            data = {k: v for k, v in data.items() if k != "robot"}
+            _check_keys(data, where, {"capture": POSE})
+            params = None
+        else:
+            _check_keys(data, where, REQUIRED)
+            params = Params(**{n: data[t][n] for t, names in REQUIRED.items() for n in names if t != "capture"
+                               or n in _CAPTURE_PARAMS})  # fmt: skip
         defaults = cls.preset(DEFAULT_PRESET)
         parts = {}
         for table in _TABLES:
@@ -314,7 +374,7 @@ class Config:
                 parts[table] = dataclasses.replace(getattr(defaults, table), **body)
             except TypeError as exc:  # pragma: no cover - keys are checked above
                 raise ConfigError(f"{where}: [{table}] {exc}") from None
-        return cls(params=params, name=name, **parts)
+        return cls(params=params, name=name, robot=robot, **parts)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Config:
@@ -357,12 +417,14 @@ class Config:
         return dataclasses.replace(out, name=f"{self.name}+{spec}" if spec != "paper" else self.name)
 
     @property
-    def controller_params(self) -> Params:
-        """The physical parameters of the controller's model (the scenario's load errors)."""
+    def controller_robot(self) -> Robot:
+        """The robot of the controller's model: the scenario's target errors (mass,
+        inertia, the grip points of the first two arms) applied to the true one."""
         f = self.scenario.model_factors
         if all(v == 1.0 for v in f.values()):
-            return self.params
-        return self.params.replace(**{k: getattr(self.params, k) * v for k, v in f.items()})
+            return self.robot
+        r = self.robot
+        return r.with_target(r.target_mass * f["m_l"], r.target_inertia * f["I_l"], {0: f["d_L"], 1: f["d_R"]})
 
     def with_changes(self, changes: Mapping[str, Mapping[str, Any]], name: str | None = None) -> Config:
         """A copy with ``{table: {key: value}}`` changed (validated).
@@ -381,8 +443,11 @@ class Config:
                 if table not in known or key not in known[table]:
                     raise ConfigError(f"unknown key {table}.{key}")
             if table in _PARAM_TABLES or (table == "capture" and set(body) & set(_CAPTURE_PARAMS)):
+                if out.params is None:
+                    raise ConfigError(f"{table}.{', '.join(body)}: this config describes its robot in [robot]; "
+                                      "change the description instead")  # fmt: skip
                 pk = {k: v for k, v in body.items() if table != "capture" or k in _CAPTURE_PARAMS}
-                out = dataclasses.replace(out, params=out.params.replace(**pk))
+                out = dataclasses.replace(out, params=out.params.replace(**pk), robot=None)
             if table in _TABLES:
                 sub = {k: v for k, v in body.items() if not (table == "capture" and k in _CAPTURE_PARAMS)}
                 if sub:
@@ -396,8 +461,11 @@ class Config:
         ----------
         """
         tables: dict[str, dict[str, Any]] = {}
-        for f in PARAM_FIELDS:
-            tables.setdefault(f.table, {})[f.name] = getattr(self.params, f.name)
+        if self.params is None:
+            tables["robot"] = self.robot.as_dict()
+        else:
+            for f in PARAM_FIELDS:
+                tables.setdefault(f.table, {})[f.name] = getattr(self.params, f.name)
         for table in _TABLES:
             obj = getattr(self, table)
             for f in dataclasses.fields(obj):
@@ -428,8 +496,13 @@ class Config:
                 note += f"; {was}, this config ({self.name}) changes it"
             return note
 
+        if self.params is None:  # the robot description first, then the flat tables
+            head = self.robot.toml()
+            tables = {k: v for k, v in tables.items() if k != "robot"}
+        else:
+            head = ""
         write_toml_tables(path, tables, comment=comment if annotate else None,
-                          title=f"capture_ctrl configuration: {self.name}")  # fmt: skip
+                          title=f"capture_ctrl configuration: {self.name}", head=head)  # fmt: skip
 
 
 #: Named configurations. ``changes`` are applied to the defaults, which are the paper's

@@ -23,9 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from capture_ctrl_codegen.layout import LAW_SETTINGS, N_LAW_SETTINGS
+from capture_ctrl_codegen.layout import law_settings_layout
 
 from .config import ControllerSettings
+from .errors import ConfigError
 from .hinf import HinfDesign, design_hinf
 from .model import Model
 from .rfnn import RFNN, bind_kernel
@@ -66,19 +67,36 @@ class Controller:
         ``computed-torque-exact``.
     reference : Reference
         The desired output X_d(t) and its derivatives.
-    q_capture : (9,) array
-        Capture pose (for ``pd``'s constant gain matrix).
+    q_capture : (n,) array
+        Capture pose (for ``pd``'s constant gain matrix and the null-space posture).
     max_condition : float
         Largest condition number of the model's G_R, J_lL, J_0, M_bar it accepts.
+
+    Notes
+    -----
+    With more than 6 degrees of freedom (a redundant robot) the law is eq. 34 written
+    with the dynamically consistent inverse of J_0 (``M_X = J_0^T Lambda``, n_f x 6) plus
+    a null-space term that damps the internal motion toward the capture posture; the
+    RFNN then has n_f outputs. With fewer than 6 the task X cannot be controlled and the
+    controller is refused.
     """
 
     def __init__(self, settings: ControllerSettings, model: Model, reference: Reference, q_capture,
                  max_condition: float = 1e8):  # fmt: skip
         c = settings
+        nf, nj = model.n_f, model.n - 3
+        if nf < 6:
+            raise ConfigError(
+                f"controller {c.name}: the closed chain has {nf} degrees of freedom, fewer than the 6 of the task "
+                f"X = [base pose; target pose]; this robot ({model.structure.slug}) cannot be controlled this way"
+            )
         self.name = c.name
         self.settings = settings
+        self.redundant = nf > 6
         self.K_p, self.K_v = np.asarray(c.K_p), np.asarray(c.K_v)
-        self.E = np.asarray(c.E)
+        self.E = np.broadcast_to(np.asarray(c.E, dtype=float), (nj,)) if np.size(c.E) in (1, nj) else None
+        if self.E is None:
+            raise ConfigError(f"controller.E must have one entry per joint ({nj}) or one for all, got {len(c.E)}")
         self.reference = reference
         self.dt = c.period
         self.max_condition = max_condition
@@ -93,15 +111,23 @@ class Controller:
             self.hinf = design_hinf(c.K_p, c.K_v, c.Q, c.Gamma, c.omega)
         self.rfnn: RFNN | None = None
         if self.use_rfnn:
-            self.rfnn = RFNN(12, c.centres, c.widths, 6, c.Lambda, bind_kernel(model.library), c.recurrence,
+            self.rfnn = RFNN(12, c.centres, c.widths, nf, c.Lambda, bind_kernel(model.library), c.recurrence,
                              c.leakage, c.max_weight_norm)  # fmt: skip
-        self.pd_gain = c.model_scale * model.M_bar_X(q_capture) if c.name == "pd" else None
+        self.q_f_capture = np.asarray(q_capture)[list(model.independent)]
+        self.pd_gain = None
+        if c.name == "pd":  # constant gains: the nominal model's matrices frozen at the capture pose
+            if self.redundant:
+                M_X, _, MXp, N_M = (np.array(a) for a in self._ctrl.into(q_capture, np.zeros(nf), model.p)[2:-2])
+                self.pd_gain = [c.model_scale * M_X, np.zeros(nf), MXp / c.model_scale, c.model_scale * N_M]
+            else:
+                self.pd_gain = [c.model_scale * model.M_bar_X(q_capture), np.zeros((6, 6))]
         self._law = model.fn("control_law")
         self._settings = law_settings(
             self.K_p, self.K_v, 1.0 if self.pd_gain is not None else self.scale, self.use_mu, self.E,
             self.hinf.gain if self.hinf else None, self.hinf.BtP if self.hinf else None,
+            K_null=(c.null_K_p, c.null_K_v) if self.redundant else None,
         )  # fmt: skip
-        self._zeros6, self._zeros36 = np.zeros(6), np.zeros(36)
+        self._zeros6, self._zeros_nf = np.zeros(6), np.zeros(nf)
 
     def step(self, t: float, y: Measurement) -> ControlOutput:
         """The input over the next sample period for the measurement ``y`` at time ``t``.
@@ -123,22 +149,29 @@ class Controller:
         SingularConfigurationError
             The controller's own model is ill-conditioned at ``y.q``.
         """
-        _, _, M_X, H_X, Omega, guards = self._ctrl.into(y.q, y.qfd, self.model.p)
+        model_out = self._ctrl.into(y.q, y.qfd, self.model.p)
+        Omega, guards = model_out[-2], model_out[-1]
         if not guards.max() <= self.max_condition:  # a bound; NaN also fails
             self.model.check_condition(t, y.q, self.max_condition)
         X_d, X_d_dot, X_d_ddot = self.reference(t)
         err = np.concatenate([X_d - y.X, X_d_dot - y.X_dot])  # Y = [e; e_dot] (eq. 36)
         terms = ControlTerms()
-        w_phi, mu_ = self._zeros6, None
+        w_phi, mu_ = self._zeros_nf, None
         if self.rfnn is not None:
             mu_ = self.rfnn.memberships(err)
             w_phi = terms.rfnn = self.rfnn.output(mu_).copy()  # W^T Phi, eq. 22
-        if self.pd_gain is not None:  # constant gains: M_X := the frozen matrix, no H term
-            M_flat, H_flat, X_d_ddot = self.pd_gain.ravel(order="F"), self._zeros36, self._zeros6
+        mats = list(model_out[2:-2])  # M_X, H_X (square) or M_X, h_X, M_X_pinv, N_M (redundant)
+        if self.pd_gain is not None:  # constant gains: the frozen matrices, no velocity term
+            mats, X_d_ddot = self.pd_gain, self._zeros6
+        flat = [a.ravel(order="F") for a in mats]
+        O_flat = Omega.ravel(order="F")
+        if self.redundant:
+            e_null = y.q[list(self.model.independent)] - self.q_f_capture
+            e_null[3:] = np.arctan2(np.sin(e_null[3:]), np.cos(e_null[3:]))  # joint angles modulo 2 pi
+            args = (*flat, O_flat, err, X_d_ddot, w_phi, e_null, y.qfd, self._settings)
         else:
-            M_flat, H_flat = M_X.ravel(order="F"), H_X.ravel(order="F")
-        tau, u_model, u_mu, g = self._law.into(M_flat, H_flat, Omega.ravel(order="F"), y.X_dot, err, X_d_ddot,
-                                               w_phi, self._settings)  # fmt: skip
+            args = (*flat, O_flat, y.X_dot, err, X_d_ddot, w_phi, self._settings)
+        tau, u_model, u_mu, g = self._law.into(*args)
         terms.model, terms.mu = u_model.copy(), u_mu.copy()
         if mu_ is not None:
             self.rfnn.update(mu_, g, self.dt, out=w_phi)  # eq. 40
@@ -146,8 +179,8 @@ class Controller:
         return ControlOutput(tau=tau.copy(), terms=terms)
 
 
-def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None) -> np.ndarray:
-    """The ``settings`` vector of the generated ``control_law`` (layout ``LAW_SETTINGS``).
+def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None, K_null=None) -> np.ndarray:
+    """The ``settings`` vector of the generated ``control_law`` (``layout.law_settings_layout``).
 
     Parameters
     ----------
@@ -157,20 +190,23 @@ def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None
         Nominal model factor (``M_X_hat = scale M_X``).
     use_mu : bool
         Whether the H-infinity term of eq. 38 is on.
-    E : (6,) array
-        Diagonal of eq. 47's weight.
+    E : (n - 3,) array
+        Diagonal of eq. 47's weight, one entry per joint.
     mu_gain, BtP : (6, 12) arrays, optional
         ``Gamma^-1 B^T P`` and ``B^T P`` of the H-infinity design (zeros if omitted).
+    K_null : (2,) array, optional
+        Null-space stiffness and damping of a redundant robot.
 
     Returns
     -------
-    ndarray, shape (N_LAW_SETTINGS,)
+    ndarray
     """
-    out = np.zeros(N_LAW_SETTINGS)
+    layout, size = law_settings_layout(len(E), redundant=K_null is not None)
+    out = np.zeros(size)
     values = {"K_p": K_p, "K_v": K_v, "scale": [scale], "use_mu": [1.0 if use_mu else 0.0], "E": E,
               "mu_gain": np.zeros((6, 12)) if mu_gain is None else mu_gain,
-              "BtP": np.zeros((6, 12)) if BtP is None else BtP}  # fmt: skip
-    for name, (off, n) in LAW_SETTINGS.items():
+              "BtP": np.zeros((6, 12)) if BtP is None else BtP, "K_null": K_null}  # fmt: skip
+    for name, (off, n) in layout.items():
         out[off : off + n] = np.ravel(values[name], order="F")
     return out
 
@@ -187,7 +223,7 @@ def make_controller(settings: ControllerSettings, model: Model, reference: Refer
         The controller's own model.
     reference : Reference
         Desired output.
-    q_capture : (9,) array
+    q_capture : (n,) array
         Capture pose.
     max_condition : float
         Largest accepted condition number.

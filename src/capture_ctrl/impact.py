@@ -19,11 +19,11 @@ class ImpactResult:
     :meth:`Model.invariants`).
     """
 
-    q: np.ndarray  # (9,) pose at impact
-    qd_pre: np.ndarray  # (9,)
+    q: np.ndarray  # (n,) pose at impact
+    qd_pre: np.ndarray  # (n,)
     ql_dot_pre: np.ndarray  # (3,)
-    qfd: np.ndarray  # (6,) post-impact independent rates
-    qd_post: np.ndarray  # (9,)
+    qfd: np.ndarray  # (n_f,) post-impact independent rates
+    qd_post: np.ndarray  # (n,)
     ql_dot_post: np.ndarray  # (3,)
     invariants_pre: np.ndarray  # (4,)
     invariants_post: np.ndarray  # (4,)
@@ -44,9 +44,9 @@ def capture_impact(model: Model, q, qd_pre, ql_dot_pre) -> ImpactResult:
     Parameters
     ----------
     model : Model
-    q : (9,) array
+    q : (n,) array
         Robot pose at contact; the load pose is the one the left weld implies.
-    qd_pre : (9,) array
+    qd_pre : (n,) array
         Robot rates just before contact (zeros in the paper).
     ql_dot_pre : (3,) array
         Load rates just before contact [m/s, m/s, rad/s].

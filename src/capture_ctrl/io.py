@@ -82,12 +82,9 @@ def toml_value(v: Any) -> str:
     raise ConfigError(f"cannot write a {type(v).__name__} to TOML")
 
 
-def write_toml_tables(
-    path: str | Path,
-    tables: Mapping[str, Mapping[str, Any]],
-    comment: Callable[[str, str], str] | None = None,
-    title: str = "capture_ctrl",
-) -> None:
+def write_toml_tables(path: str | Path, tables: Mapping[str, Mapping[str, Any]],
+                      comment: Callable[[str, str], str] | None = None, title: str = "capture_ctrl",
+                      head: str = "") -> None:  # fmt: skip
     """Write ``{table: {key: value}}`` as TOML, atomically.
 
     Parameters
@@ -101,8 +98,12 @@ def write_toml_tables(
         ``comment(table, key)`` returns a trailing comment (without ``#``) or ``""``.
     title : str
         First comment line.
+    head : str
+        TOML text written before the tables (e.g. a ``[robot]`` description).
     """
     lines = [f"# {title}", "# Units SI, angles in rad. Source: the paper's section/equation, or why chosen.", ""]
+    if head:
+        lines += [head.rstrip(), ""]
     for table, body in tables.items():
         lines.append(f"[{table}]")
         for key, v in body.items():

@@ -1,11 +1,12 @@
 """The compiled model: every term of section II as a fast function of the state.
 
-Shapes and units. ``q`` (9,) = ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7], relative
-joint angles (model.md). ``qd`` (9,) its rates. ``qfd`` (6,) the closed chain's
-independent rates ``[x0, y0, th0, th1, th2, th3]_dot``. ``tau`` (9,) =
-``[tau_B (Fx, Fy [N], torque [N m]); tau_L; tau_R [N m]]``. Functions that need the load
-pose use the one implied by the left weld (``q_l(q)``), so they are meaningful on the
-weld manifold, where every simulated state lies.
+Shapes and units, for a robot of n coordinates and n_f degrees of freedom (the paper's:
+9 and 6). ``q`` (n,) = ``[x0, y0, th0, joint angles]`` [m, m, rad...], relative joint
+angles (model.md). ``qd`` (n,) its rates. ``qfd`` (n_f,) the closed chain's independent
+rates (``model.independent`` says which; the paper's ``[x0, y0, th0, th1, th2,
+th3]_dot``). ``tau`` (n,) = ``[tau_B (Fx, Fy [N], torque [N m]); joint torques [N m]]``.
+Functions that need the load pose use the one implied by the primary weld (``q_l(q)``),
+so they are meaningful on the weld manifold, where every simulated state lies.
 """
 
 from __future__ import annotations
@@ -17,16 +18,17 @@ from functools import cached_property
 import numpy as np
 
 from capture_ctrl_codegen import ensure_built
-from capture_ctrl_codegen.layout import PARAM_NAMES
+from capture_ctrl_codegen.structure import Structure
 
 from ._ffi import CompiledFunction, Library
 from .errors import CodegenError, SingularConfigurationError
 from .params import Params
+from .robot import Robot
 
 __all__ = ["Model", "NO_DISTURBANCE", "load_model"]
 
-#: The disturbance vector of a plant without bias or friction (the Coulomb speed is 1 to
-#: keep tanh(w / v) defined).
+#: The disturbance vector of the paper's plant without bias or friction (the Coulomb
+#: speed is 1 to keep tanh(w / v) defined); ``Model.no_disturbance`` for any robot.
 NO_DISTURBANCE = np.concatenate([np.zeros(15), [1.0]])
 
 log = logging.getLogger(__name__)
@@ -41,22 +43,34 @@ class Model:
     Parameters
     ----------
     library : Library
-        A loaded, verified library (:func:`capture_ctrl_codegen.load`).
-    params : Params
-        Physical parameters, passed to every generated function as ``p`` in the order
-        the library was generated with (checked).
+        A loaded, verified library (:func:`capture_ctrl_codegen.load`) of the robot's
+        structure.
+    params : Robot or Params
+        The robot (or the flat parameters of the paper's robot), passed to every generated
+        function as ``p`` in the runtime's own order, which must be the library's.
     """
 
-    def __init__(self, library: Library, params: Params):
-        if list(library.manifest["param_names"]) != list(PARAM_NAMES):
+    def __init__(self, library: Library, params: Robot | Params):
+        robot = params if isinstance(params, Robot) else Robot.from_params(params)
+        st = robot.structure
+        if library.manifest["structure"] != st.as_json():
+            raise CodegenError(f"the library in {library.directory} is for the structure "
+                               f"{Structure.from_json(library.manifest['structure']).slug}, the robot is {st.slug}")  # fmt: skip
+        if list(library.manifest["param_names"]) != list(st.param_names()):
             raise CodegenError(
                 f"the library in {library.directory} takes its parameters in another order than this runtime "
                 "(param_names); run `capture-ctrl generate --force`"
             )
         self.library = library
-        self.params = params
-        self.param_names: tuple[str, ...] = PARAM_NAMES  # the runtime's own order, checked against the library's
-        self.p = params.vector(self.param_names)
+        self.robot = robot
+        self.structure = st
+        self.params: Params | None = params if isinstance(params, Params) else robot.to_params()
+        self.param_names: tuple[str, ...] = st.param_names()  # the runtime's own order, checked against the library's
+        self.p = robot.vector(self.param_names)
+        self.n, self.n_f = st.n, st.n_f
+        self.independent, self.dependent = st.independent, st.dependent
+        #: The disturbance vector of a plant without bias or friction (Coulomb speed 1 keeps tanh(w / v) defined).
+        self.no_disturbance = np.concatenate([np.zeros(st.n_dist - 1), [1.0]])
         self._fns: dict[str, CompiledFunction] = {}
 
     def __repr__(self) -> str:
@@ -67,12 +81,12 @@ class Model:
         """Build key of the library (derivation source, settings, tool versions)."""
         return self.library.hash
 
-    def with_params(self, params: Params) -> Model:
-        """The same compiled library at other physical parameters.
+    def with_params(self, params: Robot | Params) -> Model:
+        """The same compiled library at other physical parameters (same structure).
 
         Parameters
         ----------
-        params : Params
+        params : Robot or Params
 
         Returns
         -------
@@ -94,6 +108,9 @@ class Model:
         """
         f = self._fns.get(name)
         if f is None:
+            if name not in self.library.manifest["functions"]:
+                raise CodegenError(f"the library of structure {self.structure.slug} (n_f = {self.n_f} degrees of "
+                                   f"freedom) has no function {name!r}")  # fmt: skip
             f = self._fns[name] = CompiledFunction(self.library, name)
         return f
 
@@ -119,12 +136,12 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (9, 9)
+        ndarray, shape (n, n)
         """
         return self.call("M", q)
 
@@ -134,14 +151,14 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qd : (9,) array
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qd : (n,) array
             Robot rates [m/s, rad/s].
 
         Returns
         -------
-        ndarray, shape (9, 9)
+        ndarray, shape (n, n)
         """
         return self.call("H", q, qd)
 
@@ -150,12 +167,12 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (6, 9)
+        ndarray, shape (3 g, n)
         """
         return self.call("J", q)
 
@@ -164,12 +181,12 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (6, 3)
+        ndarray, shape (3 g, 3)
         """
         return self.call("J_l", q)
 
@@ -178,8 +195,8 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
@@ -192,50 +209,52 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (3, 6)
+        ndarray, shape (3, n_f)
         """
         return self.call("J_L", q)
 
     def G_L(self, q) -> np.ndarray:
-        """G_L of eq. 11 in base axes, rows (x, y, angle relative to the base).
+        """G_f of eq. 11 (the paper's G_L): the other arms' weld equations differentiated in
+        the independent joint angles, base axes, ``G_d dq_d = G_f dq_f``.
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (3, 3)
+        ndarray, shape (c, n_f - 3)
         """
-        return self.call("G_L", q)
+        return self.call("G_f", q)
 
     def G_R(self, q) -> np.ndarray:
-        """G_R of eq. 11 for the cut point b_L carried through link 6 and the load.
+        """G_d of eq. 11 (the paper's G_R): the same in the dependent coordinates, each arm's
+        cut point being the primary grip point carried through the arm and the load.
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (3, 3)
+        ndarray, shape (c, c)
         """
-        return self.call("G_R", q)
+        return self.call("G_d", q)
 
     def q_l(self, q) -> np.ndarray:
         """Load pose ``[x_l, y_l, th_l]`` implied by the left weld [m, m, rad].
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
@@ -248,8 +267,8 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
@@ -262,14 +281,14 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
         ql : (3,) array
             Load pose ``[x_l, y_l, th_l]`` [m, m, rad].
 
         Returns
         -------
-        ndarray, shape (6,)  [m, m, rad, m, m, rad]
+        ndarray, shape (3 g,)  [m, m, rad, ...]
         """
         return self.call("weld", q, ql)
 
@@ -279,12 +298,12 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (2, 16)  [m]
+        ndarray, shape (2, k)  [m]
         """
         return self.call("points", q)
 
@@ -293,7 +312,7 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
+        q : (n,) array
             Robot coordinates.
 
         Returns
@@ -308,12 +327,12 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (6, 9)
+        ndarray, shape (n_f, n)
         """
         return self.call("U", q)
 
@@ -322,14 +341,14 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qfd : (6,) array
-            Independent rates ``[x0, y0, th0, th1, th2, th3]_dot`` [m/s, rad/s].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qfd : (n_f,) array
+            Independent rates [m/s, rad/s].
 
         Returns
         -------
-        ndarray, shape (6, 9)
+        ndarray, shape (n_f, n)
         """
         return self.call("U_dot", q, qfd)
 
@@ -338,12 +357,12 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (6, 6)
+        ndarray, shape (n_f, n_f)
         """
         return self.call("M_bar", q)
 
@@ -352,14 +371,14 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
+        q : (n,) array
             Robot coordinates.
-        qfd : (6,) array
+        qfd : (n_f,) array
             Independent rates.
 
         Returns
         -------
-        qd : ndarray, shape (9,)
+        qd : ndarray, shape (n,)
         ql_dot : ndarray, shape (3,)
         """
         return self.call("qd_full", q, qfd)
@@ -369,14 +388,14 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qfd : (6,) array
-            Independent rates ``[x0, y0, th0, th1, th2, th3]_dot`` [m/s, rad/s].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qfd : (n_f,) array
+            Independent rates [m/s, rad/s].
 
         Returns
         -------
-        ndarray, shape (6, 6)
+        ndarray, shape (n_f, n_f)
         """
         return self.call("H_bar", q, qfd)
 
@@ -385,34 +404,74 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qfd : (6,) array
-            Independent rates ``[x0, y0, th0, th1, th2, th3]_dot`` [m/s, rad/s].
-        tau : (9,) array
-            Inputs ``[F_x, F_y, T_B, tau1..tau6]`` [N, N, N m x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qfd : (n_f,) array
+            Independent rates [m/s, rad/s].
+        tau : (n,) array
+            Inputs ``[F_x, F_y, T_B, joint torques]`` [N, N, N m...].
 
         Returns
         -------
-        ndarray, shape (6,)
+        ndarray, shape (n_f,)
         """
         return self.call("fdyn", q, qfd, tau)
 
-    def impact(self, q, qd_pre, ql_dot_pre) -> np.ndarray:
-        """Post-impact qfd of eq. 15 (plastic capture, both welds at once).
+    def accel(self, q, qd, tau) -> np.ndarray:
+        """Closed-chain acceleration of all n robot coordinates, the target welded (eq. 16-17).
+
+        ``qd`` must satisfy the welds (``qd = U^T qd[independent]``); its independent
+        entries are the state.
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qd_pre : (9,) array
+        q : (n,) array
+            Robot coordinates on the weld manifold.
+        qd : (n,) array
+            Robot rates.
+        tau : (n,) array
+            Generalized forces on the robot coordinates.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
+        return self.call("accel", q, qd, tau)
+
+    def impact_full(self, q, qd_pre, ql_dot_pre) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. 15 for all coordinates: the robot and load rates just after the capture.
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates at contact (on the weld manifold).
+        qd_pre : (n,) array
             Robot rates just before the capture.
         ql_dot_pre : (3,) array
             Load rates just before the capture [m/s, m/s, rad/s].
 
         Returns
         -------
-        ndarray, shape (6,)
+        qd_post : ndarray, shape (n,)
+        ql_dot_post : ndarray, shape (3,)
+        """
+        return self.call("impact_full", q, qd_pre, ql_dot_pre)
+
+    def impact(self, q, qd_pre, ql_dot_pre) -> np.ndarray:
+        """Post-impact qfd of eq. 15 (plastic capture, both welds at once).
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qd_pre : (n,) array
+            Robot rates just before the capture.
+        ql_dot_pre : (3,) array
+            Load rates just before the capture [m/s, m/s, rad/s].
+
+        Returns
+        -------
+        ndarray, shape (n_f,)
         """
         return self.call("impact", q, qd_pre, ql_dot_pre)
 
@@ -422,10 +481,10 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qfd : (6,) array
-            Independent rates ``[x0, y0, th0, th1, th2, th3]_dot`` [m/s, rad/s].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qfd : (n_f,) array
+            Independent rates [m/s, rad/s].
 
         Returns
         -------
@@ -439,9 +498,9 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qd : (9,) array
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qd : (n,) array
             Robot rates [m/s, rad/s].
         ql_dot : (3,) array
             Load rates [m/s, m/s, rad/s].
@@ -453,16 +512,16 @@ class Model:
         return self.call("open_invariants", q, qd, ql_dot)
 
     def project(self, q) -> np.ndarray:
-        """q with the right joint angles corrected (Newton) so that the right weld closes.
+        """q with the dependent coordinates corrected (Newton) so that the other welds close.
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (9,)
+        ndarray, shape (n,)
         """
         return self.call("project", q)
 
@@ -471,38 +530,37 @@ class Model:
 
         Parameters
         ----------
-        x : (15,) array
+        x : (n + n_f,) array
             State ``[q; qfd]``.
-        tau : (9,) array
+        tau : (n,) array
             Inputs held over the step.
         h : float
             Step [s].
-        d : (16,) array, optional
+        d : (n_dist,) array, optional
             Plant-only disturbance (see :meth:`disturbance`); none by default.
 
         Returns
         -------
-        ndarray, shape (15,)
+        ndarray, shape (n + n_f,)
         """
-        return self.fn("step")(x, tau, self.p, [h], NO_DISTURBANCE if d is None else d)
+        return self.fn("step")(x, tau, self.p, [h], self.no_disturbance if d is None else d)
 
     def disturbance(self, q, qfd, d) -> np.ndarray:
         """Plant-only generalized forces added to tau: base thruster bias ``d[0:3]``
-        [N, N, N m] and joint friction ``-d[3:9] w - d[9:15] tanh(w / d[15])`` at the
-        joint rates w [N m].
+        [N, N, N m] and joint friction ``-b w - F_c tanh(w / v_s)`` at the joint rates w [N m].
 
         Parameters
         ----------
-        q : (9,) array
+        q : (n,) array
             Robot coordinates.
-        qfd : (6,) array
+        qfd : (n_f,) array
             Independent rates.
-        d : (16,) array
-            ``[bias (3); viscous (6); Coulomb (6); Coulomb speed]``.
+        d : (n_dist,) array
+            ``[bias (3); viscous, Coulomb (one per joint each); Coulomb speed]``.
 
         Returns
         -------
-        ndarray, shape (9,)
+        ndarray, shape (n,)
         """
         return self.fn("disturbance")(q, qfd, self.p, d)
 
@@ -512,12 +570,12 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (6, 6)
+        ndarray, shape (6, n_f)
         """
         return self.call("J_0", q)
 
@@ -526,14 +584,14 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qfd : (6,) array
-            Independent rates ``[x0, y0, th0, th1, th2, th3]_dot`` [m/s, rad/s].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qfd : (n_f,) array
+            Independent rates [m/s, rad/s].
 
         Returns
         -------
-        ndarray, shape (6, 6)
+        ndarray, shape (6, n_f)
         """
         return self.call("J_0_dot", q, qfd)
 
@@ -542,8 +600,8 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
@@ -556,10 +614,10 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qfd : (6,) array
-            Independent rates ``[x0, y0, th0, th1, th2, th3]_dot`` [m/s, rad/s].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qfd : (n_f,) array
+            Independent rates [m/s, rad/s].
 
         Returns
         -------
@@ -572,14 +630,18 @@ class Model:
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
 
         Returns
         -------
-        ndarray, shape (3, 6)
+        ndarray, shape (n_f - 3, n - 3)
         """
         return self.call("Omega", q)
+
+    def robot_labels(self) -> list[tuple[str, str]]:
+        """The robot coordinates with units, ``[("x0", "m"), ("y0", "m"), ("th0", "rad"), ...]``."""
+        return [(n, "m" if i < 2 else "rad") for i, n in enumerate(self.robot.q_labels())]
 
     @cached_property
     def guard_names(self) -> list[str]:
@@ -587,19 +649,20 @@ class Model:
         return self.library.manifest["guard_names"]
 
     def guards(self, q, qfd) -> np.ndarray:
-        """Upper bounds of the condition numbers of G_R, J_lL, J_0, M_bar (inf if
-        singular); cheap, and the exact value is computed only when a bound is large.
+        """Upper bounds of the condition numbers of :attr:`guard_names` (G_d or the paper's
+        G_R, J_lL, J_0, M_bar; inf if singular); cheap, the exact value is computed only
+        when a bound is large.
 
         Parameters
         ----------
-        q : (9,) array
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, m, rad x 7].
-        qfd : (6,) array
-            Independent rates ``[x0, y0, th0, th1, th2, th3]_dot`` [m/s, rad/s].
+        q : (n,) array
+            Robot coordinates [m, m, rad...].
+        qfd : (n_f,) array
+            Independent rates [m/s, rad/s].
 
         Returns
         -------
-        ndarray, shape (4,)
+        ndarray, shape (len(guard_names),)
         """
         return self.call("guards", q, qfd)
 
@@ -610,7 +673,7 @@ class Model:
         ----------
         t : float
             Time [s], for the message.
-        q : (9,) array
+        q : (n,) array
             Robot pose.
         max_condition : float
             The bound (``simulation.max_condition``).
@@ -620,8 +683,9 @@ class Model:
         SingularConfigurationError
             Naming the time, the matrix and its condition number.
         """
-        for name in ("G_R", "J_lL", "J_0", "M_bar"):
-            cond = float(np.linalg.cond(getattr(self, name)(q)))
+        for name in self.guard_names:
+            A = {"G_R": self.G_R, "G_d": self.G_R, "J_lL": self.J_lL, "J_0": self.J_0, "M_bar": self.M_bar}[name](q)
+            cond = float(np.linalg.cond(A))
             if not np.isfinite(cond) or cond > max_condition:
                 raise SingularConfigurationError(
                     f"t = {t:.4f} s: {name} is singular or ill-conditioned (condition number {cond:.3g} > "
@@ -629,17 +693,20 @@ class Model:
                 )
 
 
-def load_model(params: Params | None = None, cache_dir: str | pathlib.Path | None = None, build: bool = True) -> Model:
-    """Load the compiled model, building it first if no valid build exists.
+def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Path | None = None,
+               build: bool = True) -> Model:  # fmt: skip
+    """Load the compiled model of a robot, building it first if no valid build exists.
 
     Parameters
     ----------
-    params : Params, optional
-        Physical parameters (default :meth:`Params.paper`). They are a runtime input:
-        any values use the same build.
+    params : Robot or Params, optional
+        The robot (default: the paper's), or the flat parameters of the paper's robot.
+        Numbers are a runtime input; the structure (arms, links, grips) selects the
+        library, built once per structure and cached side by side.
     cache_dir : path, optional
-        Build cache (default: ``$CAPTURE_CTRL_CACHE``, else ``generated/`` of the source
-        checkout, else ``~/.cache/capture_ctrl``).
+        Build folder of this structure (default: ``$CAPTURE_CTRL_CACHE``, else
+        ``generated/`` of the source checkout, else ``~/.cache/capture_ctrl``, then a
+        folder per structure).
     build : bool
         Generate and compile when the cache is not usable (default). With False, only a
         valid cached build is opened, and a :class:`CodegenError` says why it is not.
@@ -650,6 +717,8 @@ def load_model(params: Params | None = None, cache_dir: str | pathlib.Path | Non
         The cached build is not usable and cannot be rebuilt (no C compiler, compiler
         error). A valid cached build is used without a compiler.
     """
+    robot = params if isinstance(params, Robot) else Robot.from_params(params or Params.paper())
+    st = robot.structure
 
     def say(msg: str) -> None:  # a build takes 10-40 s: say so before it starts, not only after
         (log.warning if msg.startswith("building") else log.info)(msg)
@@ -658,6 +727,7 @@ def load_model(params: Params | None = None, cache_dir: str | pathlib.Path | Non
         from capture_ctrl_codegen import default_cache_dir, load
         from capture_ctrl_codegen.manifest import build_key
 
-        return Model(load(cache_dir or default_cache_dir(), build_key().digest), params or Params.paper())
-    result = ensure_built(cache_dir, log=say)
-    return Model(result.library, params or Params.paper())
+        lib = load(cache_dir or default_cache_dir(st), build_key(structure=st).digest)
+        return Model(lib, params if isinstance(params, Params) else robot)
+    result = ensure_built(cache_dir, log=say, structure=st)
+    return Model(result.library, params if isinstance(params, Params) else robot)

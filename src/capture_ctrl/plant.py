@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import NO_DISTURBANCE, Model
+from .model import Model
 
 __all__ = ["Plant"]
 
@@ -16,27 +16,27 @@ class Plant:
     ----------
     model : Model
         The compiled model at the true physical parameters.
-    disturbance : (16,) array, optional
+    disturbance : (n_dist,) array, optional
         Plant-only forces ``d`` of :meth:`Model.disturbance` (default none).
     """
 
     def __init__(self, model: Model, disturbance=None):
         self.model = model
-        self.d = NO_DISTURBANCE.copy() if disturbance is None else np.asarray(disturbance, dtype=float)
+        self.d = model.no_disturbance.copy() if disturbance is None else np.asarray(disturbance, dtype=float)
         self._step, self._outputs, self._guards = model.fn("step"), model.fn("outputs"), model.fn("guards")
         self._h = np.zeros(1)
 
     def step(self, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
-        """The state ``x = [q; qfd]`` (15,) after ``h`` seconds of input ``tau`` (9,) held.
+        """The state ``x = [q; qfd]`` after ``h`` seconds of input ``tau`` (n,) held.
 
         One RK4 step of eq. 17 driven by ``U (tau + tau_d)``, then the right arm is put
         back on its weld (Newton). Returns a new array.
 
         Parameters
         ----------
-        x : (15,) array
+        x : (n + n_f,) array
             State ``[q; qfd]``.
-        tau : (9,) array
+        tau : (n,) array
             Inputs held over the step.
         h : float
             Step [s].
@@ -50,10 +50,11 @@ class Plant:
 
         Parameters
         ----------
-        x : (15,) array
+        x : (n + n_f,) array
             State ``[q; qfd]``.
         """
-        return tuple(self._outputs.into(x[:9], x[9:], self.model.p))
+        n = self.model.n
+        return tuple(self._outputs.into(x[:n], x[n:], self.model.p))
 
     def guard(self, t: float, x: np.ndarray, max_condition: float) -> None:
         """Raise :class:`SingularConfigurationError` if the plant's G_R, J_lL, J_0 or M_bar
@@ -63,10 +64,11 @@ class Plant:
         ----------
         t : float
             Time [s], for the message.
-        x : (15,) array
+        x : (n + n_f,) array
             State ``[q; qfd]``.
         max_condition : float
             The bound.
         """
-        if not self._guards.into(x[:9], x[9:], self.model.p)[0].max() <= max_condition:  # NaN fails too
-            self.model.check_condition(t, x[:9], max_condition)
+        n = self.model.n
+        if not self._guards.into(x[:n], x[n:], self.model.p)[0].max() <= max_condition:  # NaN fails too
+            self.model.check_condition(t, x[:n], max_condition)

@@ -16,7 +16,7 @@ from capture_ctrl_codegen.fsutil import atomic_path
 
 from .errors import ConfigError
 
-__all__ = ["ARRAYS", "SimResult", "atomic_path", "columns"]
+__all__ = ["ARRAYS", "SimResult", "array_columns", "atomic_path", "columns"]
 
 from .names import INV_LABELS as INV_LABELS_U
 from .names import Q_LABELS
@@ -32,37 +32,62 @@ def _rate(unit: str) -> str:
     return unit + "/s"
 
 
-#: Arrays of a result: name -> (column labels with units, or None for a 1-D array, its
-#: label and unit), in file order.
-ARRAYS: dict[str, list[tuple[str, str]] | None] = {
-    "t": None,
-    "q": Q_LABELS,
-    "qd": [(n + "_dot", _rate(u)) for n, u in Q_LABELS],
-    "X": X_LABELS_U,
-    "X_dot": [(n + "_dot", _rate(u)) for n, u in X_LABELS_U],
-    "X_d": [(n + "_d", u) for n, u in X_LABELS_U],
-    "tau": TAU_LABELS_U,
-    "closure": None,
-    "invariants": INV_LABELS_U,
-    "u_model": [(f"u_model_{i}", u) for i, u in enumerate(_FORCE_U)],
-    "u_rfnn": [(f"u_rfnn_{i}", u) for i, u in enumerate(_FORCE_U)],
-    "u_mu": [(f"u_mu_{i}", u) for i, u in enumerate(_FORCE_U)],
-    "w_norm": None,
-}
+def array_columns(q_labels: list[tuple[str, str]] | None = None, n_f: int = 6) -> dict[str, list | None]:
+    """Arrays of a result: name -> column labels with units (None for a 1-D array), in
+    file order, for a robot with coordinates ``q_labels`` and ``n_f`` degrees of freedom.
+
+    Parameters
+    ----------
+    q_labels : list of (name, unit), optional
+        The robot coordinates (default: the paper's nine).
+    n_f : int
+        Degrees of freedom (the width of the terms of eq. 34).
+    """
+    q_labels = q_labels or Q_LABELS
+    n_j = len(q_labels) - 3
+    force = ["N", "N", "N m"] + ["N m"] * (n_f - 3)  # tau_bar components along q_f
+    tau = TAU_LABELS_U[:3] + [(f"tau{i}", "N m") for i in range(1, n_j + 1)]
+    return {
+        "t": None,
+        "q": q_labels,
+        "qd": [(n + "_dot", _rate(u)) for n, u in q_labels],
+        "X": X_LABELS_U,
+        "X_dot": [(n + "_dot", _rate(u)) for n, u in X_LABELS_U],
+        "X_d": [(n + "_d", u) for n, u in X_LABELS_U],
+        "tau": tau,
+        "closure": None,
+        "invariants": INV_LABELS_U,
+        "u_model": [(f"u_model_{i}", u) for i, u in enumerate(force)],
+        "u_rfnn": [(f"u_rfnn_{i}", u) for i, u in enumerate(force)],
+        "u_mu": [(f"u_mu_{i}", u) for i, u in enumerate(force)],
+        "w_norm": None,
+    }
+
+
+#: The arrays of the paper's robot (their names are the same for every robot).
+ARRAYS: dict[str, list[tuple[str, str]] | None] = array_columns()
 _SCALAR_UNITS = {"t": "s", "closure": "m, rad", "w_norm": "-"}
 _DOCS = {
     "t": "sample time", "q": "robot coordinates", "qd": "robot rates (eq. 14)", "X": "output (eq. 28)",
     "X_dot": "output rate (eq. 29)", "X_d": "desired output", "tau": "input held from the sample on (eq. 25, 47)",
-    "closure": "norm of the six weld residuals", "invariants": "kinetic energy and momenta of robot + load",
+    "closure": "norm of the weld residuals", "invariants": "kinetic energy and momenta of robot + load",
     "u_model": "M_X_hat v + H_X_hat X_dot of eq. 34", "u_rfnn": "W^T Phi of eq. 34", "u_mu": "mu of eq. 34, 38",
     "w_norm": "||W||_F of the RFNN",
 }  # fmt: skip
 
 
-def columns() -> dict[str, dict]:
-    """``{array: {"doc", "columns": [names], "units": [units]}}``, as stored in ``meta``."""
+def columns(q_labels: list[tuple[str, str]] | None = None, n_f: int = 6) -> dict[str, dict]:
+    """``{array: {"doc", "columns": [names], "units": [units]}}``, as stored in ``meta``.
+
+    Parameters
+    ----------
+    q_labels : list of (name, unit), optional
+        The robot coordinates (default: the paper's nine).
+    n_f : int
+        Degrees of freedom.
+    """
     out = {}
-    for k, labels in ARRAYS.items():
+    for k, labels in array_columns(q_labels, n_f).items():
         names, units = ([k], [_SCALAR_UNITS[k]]) if labels is None else ([n for n, _ in labels], [u for _, u in labels])
         out[k] = {"doc": _DOCS[k], "columns": names, "units": units}
     return out
@@ -98,7 +123,10 @@ class SimResult:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.meta.setdefault("columns", columns())
+        if "columns" not in self.meta:
+            n, n_f = self.q.shape[1] if self.q.ndim == 2 else 9, self.u_model.shape[1] if self.u_model.ndim == 2 else 6
+            q = Q_LABELS if n == 9 else Q_LABELS[:3] + [(f"th{i}", "rad") for i in range(1, n - 2)]
+            self.meta["columns"] = columns(q, n_f)
 
     @property
     def status(self) -> str:
@@ -188,7 +216,8 @@ class SimResult:
 
     def _write_csv(self, path: Path) -> None:
         cols, names = [], []
-        for k, info in columns().items():
+        for k in ARRAYS:  # file order; widths from meta (they follow the robot)
+            info = self.meta["columns"][k]
             a = getattr(self, k)
             cols.append(a.reshape(len(self.t), -1))
             names += [k if info["columns"] == [k] else f"{k}.{c}" for c in info["columns"]]
@@ -221,9 +250,9 @@ class SimResult:
                     header = f.readline().strip().split(",")
                     data = np.loadtxt(f, delimiter=",", ndmin=2)
                 out, j = {}, 0
-                for k, labels in ARRAYS.items():
-                    w = len(labels) if labels else 1
-                    out[k] = data[:, j : j + w] if labels else data[:, j]
+                for k in ARRAYS:
+                    w = len(meta["columns"][k]["columns"])
+                    out[k] = data[:, j : j + w] if ARRAYS[k] else data[:, j]
                     j += w
                 if not header[0].startswith("t"):
                     raise ValueError("first column is not t")

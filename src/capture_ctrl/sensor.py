@@ -19,8 +19,8 @@ class Measurement:
     errors from the measured output ``X``, ``X_dot`` (eq. 28-30).
     """
 
-    q: np.ndarray  # (9,) robot pose
-    qfd: np.ndarray  # (6,) independent rates
+    q: np.ndarray  # (n,) robot pose
+    qfd: np.ndarray  # (n_f,) independent rates
     X: np.ndarray  # (6,) measured output [m, m, rad, m, m, rad]
     X_dot: np.ndarray  # (6,) its rate
 
@@ -58,8 +58,8 @@ class Sensor:
 
         Parameters
         ----------
-        q : (9,) array
-        qfd : (6,) array
+        q : (n,) array
+        qfd : (n_f,) array
         X, X_dot : (6,) arrays
             The plant's output (eq. 28-29) at that state.
 

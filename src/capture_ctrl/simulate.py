@@ -26,14 +26,11 @@ from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
 from .impact import ImpactResult, capture_impact
 from .model import Model, load_model
 from .plant import Plant
-from .results import ARRAYS, SimResult
+from .results import SimResult, array_columns, columns
 from .sensor import Sensor
 from .trajectory import Reference
 
 __all__ = ["ClosureError", "Scenario", "prepare", "simulate"]
-
-#: Columns of the recorded arrays (their total width), for the memory estimate.
-_RECORD_WIDTH = 1 + 9 + 9 + 6 + 6 + 6 + 9 + 1 + 4 + 6 + 6 + 6 + 1
 
 
 class ClosureError(DivergenceError):
@@ -56,7 +53,7 @@ class Scenario:
     sensor: Sensor
     controller: Controller | None
     reference: Reference
-    q_capture: np.ndarray  # (9,)
+    q_capture: np.ndarray  # (n,)
     X_d: np.ndarray  # (6,) the capture pose
     impact: ImpactResult
     n_steps: int  # whole plant steps; a last partial one lands on t_end
@@ -81,9 +78,11 @@ def _check_budget(config: Config) -> tuple[int, int, int]:
     n_sub = _divisor(c.period, sim.dt, "controller period 1/controller.rate")
     n_samp = _divisor(1.0 / sim.sample_rate, sim.dt, "output period 1/simulation.sample_rate")
     n_steps = int(math.floor(steps + 1e-9))
-    mb = (n_steps // n_samp + 3) * _RECORD_WIDTH * 8 / 2**20
-    if c.name in ("rfnn-hinf", "rfnn-only"):  # the network's dual form keeps 36 + 6 numbers a sample
-        mb += max(sim.t_end - c.t_on, 0.0) * c.rate * (36 + 6 + 1) * 8 * 2 / 2**20
+    n, n_f = config.robot.n, config.robot.structure.n_f
+    width = sum(len(v) if v else 1 for v in array_columns([("", "")] * n, n_f).values())
+    mb = (n_steps // n_samp + 3) * width * 8 / 2**20
+    if c.name in ("rfnn-hinf", "rfnn-only"):  # the network's dual form keeps 36 + n_f numbers a sample
+        mb += max(sim.t_end - c.t_on, 0.0) * c.rate * (36 + n_f + 1) * 8 * 2 / 2**20
     if mb > sim.max_memory:
         raise ConfigError(
             f"the run would need about {mb:.4g} MB ({n_steps // n_samp + 1} output samples"
@@ -111,9 +110,10 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
         Bad input, found before the run starts.
     """
     n_steps, n_sub, n_samp = _check_budget(config)
-    model = model.with_params(config.params) if model is not None else load_model(config.params)
-    pose = capture_pose(config.params, config.capture)
-    impact = capture_impact(model, pose.q, config.capture.q_dot, config.capture.load_velocity)
+    true = config.params if config.params is not None else config.robot
+    model = model.with_params(true) if model is not None else load_model(true)
+    pose = capture_pose(config.robot, config.capture)
+    impact = capture_impact(model, pose.q, config.q_dot, config.capture.load_velocity)
     X_d = model.X(pose.q)
     sc = config.scenario
     moving = sc.reference == "quintic"
@@ -122,9 +122,10 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     if c.name == "computed-torque-exact":
         ctrl_model = model
     elif ctrl_model is None:
-        ctrl_model = model if config.controller_params == config.params else model.with_params(config.controller_params)
+        ctrl_model = model if config.controller_robot == config.robot else model.with_params(config.controller_robot)
     ctrl = make_controller(c, ctrl_model, reference, pose.q, config.simulation.max_condition)
-    return Scenario(config=config, plant=Plant(model, sc.disturbance), sensor=Sensor.from_settings(sc),
+    plant = Plant(model, sc.disturbance(model.n - 3))
+    return Scenario(config=config, plant=plant, sensor=Sensor.from_settings(sc),
                     controller=ctrl, reference=reference, q_capture=pose.q, X_d=X_d, impact=impact,
                     n_steps=n_steps, n_sub=n_sub, n_samp=n_samp)  # fmt: skip
 
@@ -135,17 +136,18 @@ class _Recorder:
     def __init__(self, sc: Scenario):
         n = sc.n_steps // sc.n_samp + 3
         self.n, self.sc, self.last_t = 0, sc, -math.inf
-        self.a = {k: np.zeros((n, len(labels)) if labels else n) for k, labels in ARRAYS.items()}
+        self.columns = array_columns([(v, "") for v in sc.model.robot.q_labels()], sc.model.n_f)
+        self.a = {k: np.zeros((n, len(labels)) if labels else n) for k, labels in self.columns.items()}
 
     def add(self, t: float, x: np.ndarray, tau: np.ndarray, terms: ControlTerms | None) -> None:
         """Record the state at ``t``, then check the closure and the load's position."""
         X, X_dot, weld, inv = self.sc.plant.outputs(x)
-        k, a = self.n, self.a
-        a["t"][k], a["q"][k], a["X"][k], a["X_dot"][k], a["tau"][k] = t, x[:9], X, X_dot, tau
+        k, a, n = self.n, self.a, self.sc.model.n
+        a["t"][k], a["q"][k], a["X"][k], a["X_dot"][k], a["tau"][k] = t, x[:n], X, X_dot, tau
         a["X_d"][k] = self.sc.reference(t)[0]
         closure = a["closure"][k] = np.linalg.norm(weld)
         a["invariants"][k] = inv
-        a["qd"][k] = self.sc.model.qd_full(x[:9], x[9:])[0]
+        a["qd"][k] = self.sc.model.qd_full(x[:n], x[n:])[0]
         if terms is not None:
             a["u_model"][k], a["u_rfnn"][k], a["u_mu"][k] = terms.model, terms.rfnn, terms.mu
             a["w_norm"][k] = terms.w_norm
@@ -204,7 +206,8 @@ def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None) -> None:
             plant.guard(t, st.x, sim.max_condition)
             if ctrl is not None and t >= c.t_on - 1e-12:
                 X, X_dot = plant.outputs(st.x)[:2]
-                out = ctrl.step(t, sensor.measure(st.x[:9], st.x[9:], X, X_dot))  # checks its own model
+                n = plant.model.n
+                out = ctrl.step(t, sensor.measure(st.x[:n], st.x[n:], X, X_dot))  # checks its own model
                 st.tau, st.terms = out.tau, out.terms
         if i % sc.n_samp == 0:
             rec.add(t, st.x, st.tau, st.terms)
@@ -257,7 +260,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     t_wall = time.perf_counter()
     sc = prepare(config, model, ctrl_model)
     rec = _Recorder(sc)
-    st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qfd]), tau=np.zeros(9))
+    st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qfd]), tau=np.zeros(sc.model.n))
     bar = None
     if progress:
         from tqdm import tqdm
@@ -283,7 +286,9 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
             rec.add(st.t, st.x, st.tau, st.terms)  # the state where it stopped
         except SimulationError:
             pass
-    result = SimResult(**rec.arrays(), meta=_meta(sc, status, message, time.perf_counter() - t_wall))
+    meta = _meta(sc, status, message, time.perf_counter() - t_wall)
+    meta["columns"] = columns(sc.model.robot_labels(), sc.model.n_f)
+    result = SimResult(**rec.arrays(), meta=meta)
     if interrupt is not None:
         raise Interrupted(interrupt, result) from None
     if check and error is not None:
@@ -302,7 +307,9 @@ def _meta(sc: Scenario, status: str, message: str, wall: float) -> dict:
         "scenario": cfg.name,
         "controller": cfg.controller.name,
         "config": cfg.as_tables(),
-        "params": cfg.params.as_dict(),
+        "params": cfg.params.as_dict() if cfg.params is not None else None,
+        "robot": cfg.robot.as_dict(),
+        "structure": cfg.robot.structure.slug,
         "X_d": sc.X_d.tolist(),
         "impact": {
             "qfd_post": imp.qfd.tolist(),

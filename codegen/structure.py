@@ -1,0 +1,175 @@
+"""The structure of a planar space robot: what the derivation depends on.
+
+A structure says how many arms there are, how many links each has, and which arms grip
+the target. Everything else (masses, lengths, mass-centre fractions, mounts, grip points
+and angles) is a number, a runtime input ``p`` of the generated code. A new structure
+builds its own library; new numbers never rebuild.
+
+The coordinates are ``q = [x0, y0, th0, then each arm's joint angles in order]``; with
+the target welded, the chain has ``n + 3 - 3 g`` degrees of freedom (``g`` gripping
+arms). The first gripping arm is the *primary* arm: the target pose follows from it
+(paper eq. 10). Each other gripping arm adds three weld equations, solved for
+*dependent* joint angles chosen by :meth:`Structure.dependent` (documented there).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+
+__all__ = ["ArmStructure", "PAPER", "Structure"]
+
+
+@dataclass(frozen=True)
+class ArmStructure:
+    """One arm: its number of revolute links and whether it grips the target."""
+
+    n_links: int
+    grips: bool
+
+
+@dataclass(frozen=True)
+class Structure:
+    """The arms of a robot, in file order (see the module docstring)."""
+
+    arms: tuple[ArmStructure, ...]
+
+    @property
+    def n(self) -> int:
+        """Number of robot coordinates."""
+        return 3 + sum(a.n_links for a in self.arms)
+
+    @property
+    def gripping(self) -> tuple[int, ...]:
+        """Indices of the gripping arms; the first is the primary arm."""
+        return tuple(i for i, a in enumerate(self.arms) if a.grips)
+
+    @property
+    def primary(self) -> int:
+        """Index of the primary arm (the first that grips)."""
+        return self.gripping[0]
+
+    @property
+    def n_constraints(self) -> int:
+        """Weld equations beyond the primary arm's: 3 per other gripping arm."""
+        return 3 * (len(self.gripping) - 1)
+
+    @property
+    def n_f(self) -> int:
+        """Degrees of freedom of the closed chain."""
+        return self.n - self.n_constraints
+
+    def joints(self, arm: int) -> tuple[int, ...]:
+        """Indices in q of the joint angles of arm ``arm``, proximal first.
+
+        Parameters
+        ----------
+        arm : int
+            Arm index.
+        """
+        start = 3 + sum(a.n_links for a in self.arms[:arm])
+        return tuple(range(start, start + self.arms[arm].n_links))
+
+    @property
+    def dependent(self) -> tuple[int, ...]:
+        """Indices in q of the dependent coordinates, in the order of their weld equations.
+
+        The rule: for each gripping arm after the primary one (in file order), its last
+        ``min(3, links)`` joint angles; an arm with fewer than three links takes the rest
+        from the primary arm's joints, distal first. The base coordinates are never
+        dependent (moving the base with all joint angles fixed moves the whole closed
+        chain rigidly).
+        """
+        out: list[int] = []
+        spare = list(reversed(self.joints(self.primary)))
+        for a in self.gripping[1:]:
+            own = self.joints(a)[-3:]
+            out += own
+            for _ in range(3 - len(own)):
+                out.append(spare.pop(0))
+        return tuple(out)
+
+    @property
+    def independent(self) -> tuple[int, ...]:
+        """Indices in q of the independent coordinates ``q_f``, in q order."""
+        dep = set(self.dependent)
+        return tuple(i for i in range(self.n) if i not in dep)
+
+    @property
+    def primary_has_dependent(self) -> bool:
+        """Whether a joint of the primary arm is dependent (an arm of two links grips too)."""
+        return bool(set(self.dependent) & set(self.joints(self.primary)))
+
+    @property
+    def n_dist(self) -> int:
+        """Length of the plant disturbance vector d: base bias (3), viscous and Coulomb
+        friction per joint, the Coulomb speed (1)."""
+        return 3 + 2 * (self.n - 3) + 1
+
+    def param_names(self) -> tuple[str, ...]:
+        """Order of the parameter vector ``p`` of the generated code."""
+        names = ["base.mass", "base.inertia", "target.mass", "target.inertia"]
+        for k, arm in enumerate(self.arms):
+            names += [f"arm{k}.mount.d", f"arm{k}.mount.psi"]
+            if arm.grips:
+                names += [f"arm{k}.grip.x", f"arm{k}.grip.y", f"arm{k}.grip.alpha"]
+            for j in range(arm.n_links):
+                names += [f"arm{k}.link{j}.{f}" for f in ("length", "mass", "inertia", "com")]
+        return tuple(names)
+
+    @property
+    def slug(self) -> str:
+        """A short name, e.g. ``3g-3g`` for two gripping three-link arms (``f``: free arm)."""
+        return "-".join(f"{a.n_links}{'g' if a.grips else 'f'}" for a in self.arms)
+
+    def as_json(self) -> dict:
+        """The structure as JSON data (for the manifest and the build key)."""
+        return {"arms": [{"n_links": a.n_links, "grips": a.grips} for a in self.arms]}
+
+    @classmethod
+    def from_slug(cls, slug: str) -> Structure:
+        """Inverse of :attr:`slug` (``"4g-3f"``: a gripping 4-link arm and a free 3-link one).
+
+        Parameters
+        ----------
+        slug : str
+            For example ``3g-3g``.
+
+        Raises
+        ------
+        CodegenError
+            Not of that form.
+        """
+        from .errors import CodegenError
+
+        arms = []
+        for part in slug.split("-"):
+            if len(part) < 2 or not part[:-1].isdigit() or part[-1] not in "gf":
+                raise CodegenError(
+                    f"structure {slug!r}: each arm is <links>g (gripping) or <links>f (free), e.g. 3g-3g"
+                )
+            arms.append(ArmStructure(int(part[:-1]), part[-1] == "g"))
+        if not any(a.grips for a in arms):
+            raise CodegenError(f"structure {slug!r}: no arm grips the target")
+        return cls(tuple(arms))
+
+    @classmethod
+    def from_json(cls, data: dict) -> Structure:
+        """Inverse of :meth:`as_json`.
+
+        Parameters
+        ----------
+        data : dict
+            As written by :meth:`as_json`.
+        """
+        return cls(tuple(ArmStructure(int(a["n_links"]), bool(a["grips"])) for a in data["arms"]))
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of the structure (part of the build key)."""
+        return hashlib.sha256(json.dumps(self.as_json(), sort_keys=True).encode()).hexdigest()
+
+
+#: The paper's robot: two three-link arms, both gripping.
+PAPER = Structure((ArmStructure(3, True), ArmStructure(3, True)))

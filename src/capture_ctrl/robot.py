@@ -1,0 +1,362 @@
+"""Robot descriptions: any planar space robot of arms of revolute links, some gripping the target.
+
+A description is the ``[robot]`` table of a config file (or a file of its own), read by
+:meth:`Robot.from_toml`; :meth:`Robot.paper` is the paper's robot. The schema::
+
+    [robot]
+    base = { mass = 200.0, inertia = 50.0 }        # kg, kg m^2 (central)
+    target = { mass = 50.0, inertia = 20.0 }
+
+    [[robot.arms]]
+    name = "left"
+    mount = { d = 1.062, psi = 2.791 }             # first joint at d (cos psi, sin psi) in the base frame
+    grip = { x = -0.5, y = 0.0, alpha = 0.0 }      # weld: tip at (x, y) in the target frame, last link at
+                                                   # angle alpha to the target's x-axis; no grip = free arm
+    links = [                                      # proximal to distal, revolute, relative angles
+      { length = 2.0, mass = 10.0, inertia = 5.0, com = 0.5 },   # com: fraction of length from the joint
+      ...
+    ]
+    rest = [2.0, -1.0, -1.0]                       # optional: joint angles of a free arm at capture [rad]
+
+Coordinates ``q = [x0, y0, th0, then each arm's joint angles in file order]`` (the first
+angle of an arm from the base x-axis, the others relative). The *structure* (arms,
+links, which grip: :class:`capture_ctrl_codegen.structure.Structure`) decides the
+generated code; every number is a runtime input.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from capture_ctrl_codegen.structure import PAPER, ArmStructure, Structure
+
+from .errors import ConfigError, suggest
+from .io import read_toml, toml_value
+from .params import Params, check_value
+
+__all__ = ["Arm", "Grip", "Link", "Robot", "MAX_ARMS", "MAX_LINKS"]
+
+MAX_ARMS, MAX_LINKS = 4, 8
+
+
+def _table(data: Any, where: str, keys: dict[str, bool]) -> dict:
+    """``data`` as a table whose keys are those of ``keys`` (value: required)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where} must be a table ({{...}}), got {type(data).__name__} {data!r}")
+    for k in data:
+        if k not in keys:
+            raise ConfigError(f"unknown key {where}.{k}{suggest(k, keys)}; {where} takes {', '.join(keys)}")
+    for k, required in keys.items():
+        if required and k not in data:
+            raise ConfigError(f"missing key {where}.{k}")
+    return dict(data)
+
+
+@dataclass(frozen=True)
+class Link:
+    """A straight link: length [m], mass [kg], central inertia [kg m^2], mass centre at
+    ``com`` x length from its joint."""
+
+    length: float
+    mass: float
+    inertia: float
+    com: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f, rule in (("length", "positive"), ("mass", "positive"), ("inertia", "positive"), ("com", "finite")):
+            object.__setattr__(self, f, check_value(f, getattr(self, f), _UNITS[f], rule, "link."))
+        if not 0.0 <= self.com <= 1.0:
+            raise ConfigError(f"link.com must be in [0, 1] (a fraction of the length), got {self.com}")
+
+
+_UNITS = {"length": "m", "mass": "kg", "inertia": "kg m^2", "com": "-", "d": "m", "psi": "rad", "x": "m", "y": "m",
+          "alpha": "rad"}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Grip:
+    """A weld on the target: tip at ``(x, y)`` of the target frame [m], last link at angle
+    ``alpha`` to the target's x-axis [rad] (stored in (-pi, pi])."""
+
+    x: float
+    y: float
+    alpha: float
+
+    def __post_init__(self) -> None:
+        for f, rule in (("x", "finite"), ("y", "finite"), ("alpha", "angle")):
+            object.__setattr__(self, f, check_value(f, getattr(self, f), _UNITS[f], rule, "grip."))
+
+
+@dataclass(frozen=True)
+class Arm:
+    """An arm: a name, its mount on the base, its links (proximal first), its grip or
+    None for a free arm, and optionally its joint angles at capture (``rest``)."""
+
+    name: str
+    d: float
+    psi: float
+    links: tuple[Link, ...]
+    grip: Grip | None = None
+    rest: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or not self.name.replace("_", "").replace("-", "").isalnum():
+            raise ConfigError(f"arm name must be a word (letters, digits, _ or -), got {self.name!r}")
+        object.__setattr__(self, "d", check_value("d", self.d, "m", "nonnegative", f"arm {self.name}: mount."))
+        object.__setattr__(self, "psi", check_value("psi", self.psi, "rad", "angle", f"arm {self.name}: mount."))
+        if not 1 <= len(self.links) <= MAX_LINKS:
+            raise ConfigError(f"arm {self.name} has {len(self.links)} links; 1 to {MAX_LINKS} are supported")
+        if self.rest is not None:
+            if len(self.rest) != len(self.links):
+                raise ConfigError(
+                    f"arm {self.name}: rest must give {len(self.links)} joint angles, got {len(self.rest)}"
+                )
+            object.__setattr__(self, "rest", tuple(check_value(f"rest[{i}]", v, "rad", "finite", f"arm {self.name}: ")
+                                                   for i, v in enumerate(self.rest)))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A planar space robot and its target (see the module docstring for the TOML schema).
+
+    Parameters
+    ----------
+    base_mass, base_inertia : float
+        Base mass [kg] and central inertia [kg m^2].
+    target_mass, target_inertia : float
+        Target mass [kg] and central inertia [kg m^2].
+    arms : tuple of Arm
+        In file order; at least one grips.
+    """
+
+    base_mass: float
+    base_inertia: float
+    target_mass: float
+    target_inertia: float
+    arms: tuple[Arm, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        for f, unit in (("base_mass", "kg"), ("base_inertia", "kg m^2"), ("target_mass", "kg"),
+                        ("target_inertia", "kg m^2")):  # fmt: skip
+            label = f.replace("_", ".", 1)
+            object.__setattr__(self, f, check_value(label, getattr(self, f), unit, "positive", "robot."))
+        object.__setattr__(self, "arms", tuple(self.arms))
+        if not 1 <= len(self.arms) <= MAX_ARMS:
+            raise ConfigError(f"robot has {len(self.arms)} arms; 1 to {MAX_ARMS} are supported")
+        names = [a.name for a in self.arms]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"robot arm names must differ, got {names}")
+        if not any(a.grip for a in self.arms):
+            raise ConfigError("no arm of the robot grips the target (give at least one arm a grip = {x, y, alpha})")
+        grips = [(a.grip.x, a.grip.y) for a in self.arms if a.grip]
+        if len(set(grips)) != len(grips):
+            raise ConfigError(f"two arms grip the target at the same point {grips}; grip points must differ")
+
+    # --- structure and parameter vector ------------------------------------------------
+    @property
+    def structure(self) -> Structure:
+        """The structure (arms, links, grips) that decides the generated code."""
+        return Structure(tuple(ArmStructure(len(a.links), a.grip is not None) for a in self.arms))
+
+    @property
+    def n(self) -> int:
+        """Number of robot coordinates."""
+        return self.structure.n
+
+    def values(self) -> dict[str, float]:
+        """Every number by its name in :meth:`Structure.param_names`."""
+        out = {"base.mass": self.base_mass, "base.inertia": self.base_inertia, "target.mass": self.target_mass,
+               "target.inertia": self.target_inertia}  # fmt: skip
+        for k, arm in enumerate(self.arms):
+            out[f"arm{k}.mount.d"], out[f"arm{k}.mount.psi"] = arm.d, arm.psi
+            if arm.grip:
+                out.update({f"arm{k}.grip.x": arm.grip.x, f"arm{k}.grip.y": arm.grip.y,
+                            f"arm{k}.grip.alpha": arm.grip.alpha})  # fmt: skip
+            for j, link in enumerate(arm.links):
+                for f in ("length", "mass", "inertia", "com"):
+                    out[f"arm{k}.link{j}.{f}"] = getattr(link, f)
+        return out
+
+    def vector(self, names=None) -> np.ndarray:
+        """The parameter vector ``p`` in the order ``names`` (default: the structure's).
+
+        Parameters
+        ----------
+        names : sequence of str, optional
+            Parameter names.
+        """
+        v = self.values()
+        return np.array([v[k] for k in (names or self.structure.param_names())], dtype=float)
+
+    def q_labels(self) -> list[str]:
+        """Names of the coordinates: ``x0, y0, th0`` and ``th1, th2, ...`` over the joints."""
+        return ["x0", "y0", "th0"] + [f"th{i}" for i in range(1, self.n - 2)]
+
+    # --- the paper's robot ---------------------------------------------------------------
+    @classmethod
+    def paper(cls) -> Robot:
+        """The robot of the paper's section IV with the grip of model.md."""
+        return cls.from_params(Params.paper())
+
+    @classmethod
+    def from_params(cls, P: Params) -> Robot:
+        """The two-arm robot of the flat parameters (``m0``, ``l1``, ... of model.md).
+
+        Parameters
+        ----------
+        P : Params
+        """
+
+        def arm(name, i0, psi, x, alpha):
+            links = tuple(Link(getattr(P, f"l{i}"), getattr(P, f"m{i}"), getattr(P, f"I{i}"), 0.5)
+                          for i in range(i0, i0 + 3))  # fmt: skip
+            return Arm(name, P.d0, psi, links, Grip(x, 0.0, alpha))
+
+        return cls(P.m0, P.I0, P.m_l, P.I_l, (arm("left", 1, P.psi1, -P.d_L, P.alpha_L),
+                                               arm("right", 4, P.psi2, P.d_R, P.alpha_R)))  # fmt: skip
+
+    def to_params(self) -> Params | None:
+        """The flat parameters of this robot if it is the paper's kind (two gripping
+        three-link arms on one mount radius, mass centres at the midpoints, grips on the
+        target's x-axis, left of centre then right), else None."""
+        if self.structure != PAPER:
+            return None
+        L, R = self.arms
+        if (L.d != R.d or L.grip.y != 0 or R.grip.y != 0 or L.grip.x > 0 or R.grip.x < 0
+                or any(k.com != 0.5 for k in L.links + R.links) or L.rest or R.rest):  # fmt: skip
+            return None
+        v = {"m0": self.base_mass, "I0": self.base_inertia, "m_l": self.target_mass, "I_l": self.target_inertia,
+             "d0": L.d, "psi1": L.psi, "psi2": R.psi, "d_L": -L.grip.x, "d_R": R.grip.x, "alpha_L": L.grip.alpha,
+             "alpha_R": R.grip.alpha}  # fmt: skip
+        for i, link in enumerate(L.links + R.links, start=1):
+            v[f"l{i}"], v[f"m{i}"], v[f"I{i}"] = link.length, link.mass, link.inertia
+        if v["d_L"] + v["d_R"] <= 0:
+            return None
+        return Params(**v)
+
+    # --- TOML ----------------------------------------------------------------------------
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "robot") -> Robot:
+        """A robot from the parsed ``[robot]`` table.
+
+        Parameters
+        ----------
+        data : mapping
+            The table.
+        where : str
+            For messages.
+
+        Raises
+        ------
+        ConfigError
+            An unknown or missing key, a bad value, or a structure that is not supported.
+        """
+        t = _table(data, where, {"base": True, "target": True, "arms": True})
+        base = _table(t["base"], f"{where}.base", {"mass": True, "inertia": True})
+        target = _table(t["target"], f"{where}.target", {"mass": True, "inertia": True})
+        arms_data = t["arms"]
+        if not isinstance(arms_data, list) or not arms_data:
+            raise ConfigError(f"{where}.arms must be a list of [[robot.arms]] tables, got {arms_data!r}")
+        arms = []
+        for k, a in enumerate(arms_data):
+            w = f"{where}.arms[{k}]"
+            a = _table(a, w, {"name": True, "mount": True, "grip": False, "links": True, "rest": False})
+            mount = _table(a["mount"], f"{w}.mount", {"d": True, "psi": True})
+            grip = None
+            if "grip" in a:
+                g = _table(a["grip"], f"{w}.grip", {"x": True, "y": True, "alpha": True})
+                grip = Grip(g["x"], g["y"], g["alpha"])
+            links = a["links"]
+            if not isinstance(links, list):
+                raise ConfigError(f"{w}.links must be a list of {{length, mass, inertia, com}} tables")
+            links = tuple(Link(**_table(x, f"{w}.links[{j}]", {"length": True, "mass": True, "inertia": True,
+                                                              "com": False})) for j, x in enumerate(links))  # fmt: skip
+            rest = a.get("rest")
+            if rest is not None and not isinstance(rest, list):
+                raise ConfigError(f"{w}.rest must be a list of joint angles [rad], got {rest!r}")
+            arms.append(Arm(a["name"], mount["d"], mount["psi"], links, grip, None if rest is None else tuple(rest)))
+        return cls(base["mass"], base["inertia"], target["mass"], target["inertia"], tuple(arms))
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Robot:
+        """The robot of the ``[robot]`` table of a TOML file (a config or a description).
+
+        Parameters
+        ----------
+        path : path
+
+        Raises
+        ------
+        ConfigError
+        """
+        data = read_toml(path)
+        if "robot" not in data:
+            raise ConfigError(f"{path}: no [robot] table")
+        if "arms" not in data["robot"]:
+            params = Params.from_mapping(data, str(path))  # the flat keys of the paper's robot
+            return cls.from_params(params)
+        return cls.from_mapping(data["robot"], f"{path}: robot")
+
+    def as_dict(self) -> dict:
+        """The description as nested JSON data (the schema of the module docstring)."""
+        arms = []
+        for a in self.arms:
+            d = {"name": a.name, "mount": {"d": a.d, "psi": a.psi},
+                 "links": [{"length": k.length, "mass": k.mass, "inertia": k.inertia, "com": k.com} for k in a.links]}  # fmt: skip
+            if a.grip:
+                d["grip"] = {"x": a.grip.x, "y": a.grip.y, "alpha": a.grip.alpha}
+            if a.rest is not None:
+                d["rest"] = list(a.rest)
+            arms.append(d)
+        return {"base": {"mass": self.base_mass, "inertia": self.base_inertia},
+                "target": {"mass": self.target_mass, "inertia": self.target_inertia}, "arms": arms}  # fmt: skip
+
+    def toml(self) -> str:
+        """The ``[robot]`` table as TOML text (inline tables, one ``[[robot.arms]]`` per arm)."""
+
+        def inline(d: dict) -> str:
+            return "{ " + ", ".join(f"{k} = {toml_value(v)}" for k, v in d.items()) + " }"
+
+        lines = ["[robot]", f"base = {inline({'mass': self.base_mass, 'inertia': self.base_inertia})}  # kg, kg m^2",
+                 f"target = {inline({'mass': self.target_mass, 'inertia': self.target_inertia})}", ""]  # fmt: skip
+        for arm in self.arms:
+            lines += [
+                "[[robot.arms]]",
+                f"name = {toml_value(arm.name)}",
+                f"mount = {inline({'d': arm.d, 'psi': arm.psi})}",
+            ]
+            if arm.grip:
+                lines.append(f"grip = {inline({'x': arm.grip.x, 'y': arm.grip.y, 'alpha': arm.grip.alpha})}")
+            lines.append("links = [")
+            for link in arm.links:
+                vals = {"length": link.length, "mass": link.mass, "inertia": link.inertia, "com": link.com}
+                lines.append(f"  {inline(vals)},")
+            lines.append("]")
+            if arm.rest is not None:
+                lines.append(f"rest = {toml_value(list(arm.rest))}")
+            lines.append("")
+        return "\n".join(lines)
+
+    # --- variations ------------------------------------------------------------------------
+    def with_target(self, mass: float | None = None, inertia: float | None = None, grip_scale=None) -> Robot:
+        """This robot with another target: mass, inertia, and grip points scaled per arm.
+
+        Parameters
+        ----------
+        mass, inertia : float, optional
+            The target's mass [kg] and inertia [kg m^2] (default: unchanged).
+        grip_scale : dict of int to float, optional
+            Arm index -> factor on its grip point ``(x, y)``.
+        """
+        arms = list(self.arms)
+        for k, f in (grip_scale or {}).items():
+            a = arms[k]
+            if a.grip is not None and f != 1.0:
+                arms[k] = Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x * f, a.grip.y * f, a.grip.alpha), a.rest)
+        return Robot(self.base_mass, self.base_inertia, self.target_mass if mass is None else mass,
+                     self.target_inertia if inertia is None else inertia, tuple(arms))  # fmt: skip
