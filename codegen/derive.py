@@ -125,7 +125,7 @@ def derive(st: Structure = PAPER) -> Primitives:
 
     bodies = [(P["base.mass"], P["base.inertia"], p0, th0)]
     joint_pts, centres, tips, tip_angle = [], [], [], []
-    for k, arm in enumerate(st.arms):
+    for k in range(len(st.arms)):
         phi, pts, cs = th0, [p0 + P[f"arm{k}.mount.d"] * _e(th0 + P[f"arm{k}.mount.psi"])], []
         for j, qi in enumerate(st.joints(k)):
             phi = phi + q[qi]

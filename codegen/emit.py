@@ -211,7 +211,7 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     """All CasADi functions of the library, inputs and outputs named, C names ``prefix + name``."""
     b = _Builder(prims or derive())
     st = b.st
-    n, nf = st.n, st.n_f
+    nf = st.n_f
     q, qd, qfd, p, o = b.q, b.qd, b.qfd, b.p, b.o
     funcs: list[ca.Function] = []
 

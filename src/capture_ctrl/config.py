@@ -94,7 +94,7 @@ class CaptureSpec:
     y_l_dot: float = _f(-0.2, "m/s", "finite", "pre-impact load velocity y", "section IV")
     th_l_dot: float = _f(-0.3, "rad/s", "finite", "pre-impact load spin", "section IV")
     q_dot: tuple = _f([0.0] * 9, "m/s, rad/s", "finite", "pre-impact robot rates [x0 y0 th0 th1..th6]_dot (one per "
-                      "coordinate; equal entries fit any robot)", "section IV (robot at rest)", kind="vec*")  # fmt: skip
+                      "coordinate; equal entries fit any robot)", "section IV (at rest)", kind="vec*")  # fmt: skip
     elbow_L: str = _f("outward", "-", "choice", "left elbow: outward = left of its shoulder-wrist line",
                       "model.md", kind="choice:" + ",".join(ELBOWS))  # fmt: skip
     elbow_R: str = _f("outward", "-", "choice", "right elbow: outward = right of its shoulder-wrist line",

@@ -54,8 +54,10 @@ class Model:
         robot = params if isinstance(params, Robot) else Robot.from_params(params)
         st = robot.structure
         if library.manifest["structure"] != st.as_json():
-            raise CodegenError(f"the library in {library.directory} is for the structure "
-                               f"{Structure.from_json(library.manifest['structure']).slug}, the robot is {st.slug}")  # fmt: skip
+            built = Structure.from_json(library.manifest["structure"]).slug
+            raise CodegenError(
+                f"the library in {library.directory} is for the structure {built}, the robot is {st.slug}"
+            )
         if list(library.manifest["param_names"]) != list(st.param_names()):
             raise CodegenError(
                 f"the library in {library.directory} takes its parameters in another order than this runtime "

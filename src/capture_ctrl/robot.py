@@ -306,8 +306,8 @@ class Robot:
         """The description as nested JSON data (the schema of the module docstring)."""
         arms = []
         for a in self.arms:
-            d = {"name": a.name, "mount": {"d": a.d, "psi": a.psi},
-                 "links": [{"length": k.length, "mass": k.mass, "inertia": k.inertia, "com": k.com} for k in a.links]}  # fmt: skip
+            links = [{"length": k.length, "mass": k.mass, "inertia": k.inertia, "com": k.com} for k in a.links]
+            d = {"name": a.name, "mount": {"d": a.d, "psi": a.psi}, "links": links}
             if a.grip:
                 d["grip"] = {"x": a.grip.x, "y": a.grip.y, "alpha": a.grip.alpha}
             if a.rest is not None:
