@@ -200,7 +200,7 @@ def guard_names(st) -> list[str]:
     """Matrices whose condition bounds ``ctrl_model`` and ``guards`` return, in order
     (``G_R`` is the paper's name of ``G_d``)."""
     names = (["G_R"] if st == PAPER else ["G_d"]) if st.dependent else []
-    return names + ["J_lL", "J_0", "M_bar"]
+    return names + ["J_lL"] + (["J_0"] if st.n_f >= N_TASK else []) + ["M_bar"]
 
 
 #: Degrees of freedom of the task X (eq. 28): base pose and target pose.
@@ -273,7 +273,8 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     weld = b.prim("weld", q, ql=b.prim("q_l", q))
     J0_sq = J_0 if nf == N_TASK else J_0 @ J_0.T  # cond(J_0 J_0^T) = cond(J_0)^2 when redundant
     bounds = [_condition_bound(A) for A in ([b.prim("G_d", q)] if st.dependent else []) + [b.prim("J_lL", q)]]
-    bounds += [_condition_bound(J0_sq) if nf == N_TASK else ca.sqrt(_condition_bound(J0_sq))]
+    if nf >= N_TASK:  # with fewer degrees of freedom X is not a coordinate of the chain
+        bounds += [_condition_bound(J0_sq) if nf == N_TASK else ca.sqrt(_condition_bound(J0_sq))]
     bounds += [_condition_bound(c.M_bar)]
     guards = ca.vertcat(*bounds)
     add("outputs", [("q", q), ("qfd", qfd), ("p", p)],
@@ -345,12 +346,14 @@ def _control_law(st):
 def _control_law_redundant(st):
     """The law of :func:`_control_law` for ``n_f > 6`` degrees of freedom.
 
-    ``tau_bar = M_hat (v + mu_gain y) + scale h_X + W^T Phi + scale N_M a_null`` with
-    ``M_hat = scale M_X`` (n_f, 6) and ``h_X = H_bar qf_dot - M_X J_0_dot qf_dot``; the
-    null-space term ``a_null = -K_null_p e_null - K_null_v qf_dot`` damps the internal
-    motion toward the capture posture (``e_null = q_f - q_f(capture)``) and moves nothing
-    of X; ``g = M_hat^#T B^T P y`` with the left inverse ``M_hat^# = M_X_pinv / scale``.
-    Both reduce to :func:`_control_law` when ``n_f = 6`` and the null space is empty.
+    ``tau_bar = M_hat (v + mu_gain y) + scale h_X + M_X M_X^# W^T Phi + scale N_M a_null``
+    with ``M_hat = scale M_X`` (n_f, 6) and ``h_X = H_bar qf_dot - M_X J_0_dot qf_dot``;
+    the network's output is taken to the task (``M_X M_X^#``, the identity when n_f = 6),
+    so that only the null-space term ``a_null = -K_null_p e_null - K_null_v qf_dot``
+    moves the internal motion, toward the capture posture (``e_null = q_f -
+    q_f(capture)``), and it moves nothing of X; ``g = M_hat^#T B^T P y`` with the left
+    inverse ``M_hat^# = M_X_pinv / scale``. Both reduce to :func:`_control_law` when
+    ``n_f = 6`` and the null space is empty.
     """
     nj, nf = st.n - 3, st.n_f
     layout, n_set = law_settings_layout(nj, redundant=True)
@@ -371,8 +374,9 @@ def _control_law_redundant(st):
     a_null = -part("K_null")[0] * e_null - part("K_null")[1] * qfd
     u_model = M_hat @ v + scale * h_X + scale * (ca.reshape(N_v, nf, nf) @ a_null)  # eq. 34, model part
     u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), 6, 12) @ y))  # eq. 38
-    tau_bar = u_model + u_mu + w_phi  # eq. 34
-    g = ca.reshape(P_v, 6, nf).T @ (ca.reshape(part("BtP"), 6, 12) @ y) / scale  # eq. 40
+    M_pinv = ca.reshape(P_v, 6, nf)
+    tau_bar = u_model + u_mu + ca.reshape(M_v, nf, 6) @ (M_pinv @ w_phi)  # eq. 34, W^T Phi on the task only
+    g = M_pinv.T @ (ca.reshape(part("BtP"), 6, 12) @ y) / scale  # eq. 40
     EOt = ca.diag(part("E")) @ Omega.T  # eq. 47
     tau = ca.vertcat(tau_bar[:3], EOt @ ca.solve(Omega @ EOt, tau_bar[3:]))  # eq. 25 (base), eq. 47 (arms)
     ins = [("M_X", M_v), ("h_X", h_X), ("M_X_pinv", P_v), ("N_M", N_v), ("Omega", O_v), ("y", y),

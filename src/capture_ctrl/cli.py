@@ -47,8 +47,12 @@ def _config(args):
 def cmd_generate(args) -> int:
     from capture_ctrl_codegen.pipeline import ensure_built
 
+    from .robot import Robot
+
     t = time.perf_counter()
-    ensure_built(args.out, force=args.force, log=(lambda m: None) if args.quiet else print)
+    st = Robot.from_toml(args.robot).structure if args.robot else None
+    kw = {"structure": st} if st else {}
+    ensure_built(args.out, force=args.force, log=(lambda m: None) if args.quiet else print, **kw)
     if not args.quiet:
         print(f"total {time.perf_counter() - t:.2f} s")
     return 0
@@ -151,9 +155,20 @@ def cmd_config(args) -> int:
             sys.stdout.write(p.read_text())
         return 0
     path = check_output_file(args.path, args.force)
+    if args.robot:  # the full annotated config for a robot description, on the preset's settings
+        import dataclasses
+
+        from .capture import capture_pose
+        from .robot import Robot
+
+        data = __import__("capture_ctrl.io", fromlist=["read_toml"]).read_toml(args.robot)
+        robot = Robot.from_toml(args.robot)
+        changes = {"capture": {k: v for k, v in data.get("capture", {}).items()}} if "capture" in data else {}
+        cfg = dataclasses.replace(cfg, params=None, robot=robot, name=Path(args.robot).stem).with_changes(changes)
+        capture_pose(cfg.robot, cfg.capture)  # the pose must be reachable before it is written
     cfg.to_toml(path)
     if not args.quiet:
-        print(f"wrote {path} (preset {args.preset})")
+        print(f"wrote {path} (preset {args.preset}{', robot ' + args.robot if args.robot else ''})")
     return 0
 
 
@@ -207,7 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
     scn_help = f"uncertainty scenario(s) on top of --config: {', '.join(SCENARIOS)}; combine with '+'"
 
     p = sub.add_parser("generate", parents=[common], help="derive, generate C and compile the dynamics (cached)")
-    p.add_argument("--out", type=Path, default=None, help="build directory (default: generated/)")
+    p.add_argument("--out", type=Path, default=None, help="build directory (default: generated/<structure>)")
+    p.add_argument("--robot", default=None, help="a robot description or config (TOML); default: the paper's robot")
     p.add_argument("--force", action="store_true", help="rebuild even if the cached build is valid")
     p.set_defaults(func=cmd_generate)
 
@@ -257,6 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path", help="file to write")
     s.add_argument("--preset", default="corrected", choices=list(PRESETS) + [n for n in SCENARIOS if n not in PRESETS],
                    help="preset or scenario (default: %(default)s)")  # fmt: skip
+    s.add_argument("--robot", default=None, help="a robot description (TOML with [robot] and the [capture] pose)")
     s.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=cmd_config)
     return ap

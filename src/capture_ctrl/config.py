@@ -471,6 +471,10 @@ class Config:
             for f in dataclasses.fields(obj):
                 v = getattr(obj, f.name)
                 tables.setdefault(table, {})[f.name] = list(v) if isinstance(v, tuple) else v
+        n = self.robot.n  # lists with one entry per coordinate or joint, fitted to this robot
+        for table, key, size in (("capture", "q_dot", n), ("controller", "E", n - 3), ("scenario", "viscous", n - 3),
+                                 ("scenario", "coulomb", n - 3)):  # fmt: skip
+            tables[table][key] = fit(f"{table}.{key}", tables[table][key], size).tolist()
         return tables
 
     def to_toml(self, path: str | Path, annotate: bool = True) -> None:

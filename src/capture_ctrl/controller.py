@@ -25,7 +25,7 @@ import numpy as np
 
 from capture_ctrl_codegen.layout import law_settings_layout
 
-from .config import ControllerSettings
+from .config import ControllerSettings, fit
 from .errors import ConfigError
 from .hinf import HinfDesign, design_hinf
 from .model import Model
@@ -94,9 +94,7 @@ class Controller:
         self.settings = settings
         self.redundant = nf > 6
         self.K_p, self.K_v = np.asarray(c.K_p), np.asarray(c.K_v)
-        self.E = np.broadcast_to(np.asarray(c.E, dtype=float), (nj,)) if np.size(c.E) in (1, nj) else None
-        if self.E is None:
-            raise ConfigError(f"controller.E must have one entry per joint ({nj}) or one for all, got {len(c.E)}")
+        self.E = fit("controller.E", c.E, nj)
         self.reference = reference
         self.dt = c.period
         self.max_condition = max_condition

@@ -110,6 +110,12 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
         Bad input, found before the run starts.
     """
     n_steps, n_sub, n_samp = _check_budget(config)
+    nf = config.robot.structure.n_f
+    if config.controller.name != "none" and nf < 6:
+        raise ConfigError(
+            f"controller {config.controller.name}: the closed chain of this robot ({config.robot.structure.slug}) has "
+            f"{nf} degrees of freedom, fewer than the 6 of the task X = [base pose; target pose]; use controller none"
+        )
     true = config.params if config.params is not None else config.robot
     model = model.with_params(true) if model is not None else load_model(true)
     pose = capture_pose(config.robot, config.capture)

@@ -1,0 +1,206 @@
+"""Any planar robot from a description (issue 14): schema, dynamics against Pinocchio,
+closed-chain acceleration against a KKT solve, the impact against a projection, free
+motion invariants, and the controller on every example robot."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import reference as ref
+from conftest import assert_close
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import capture_ctrl as cc
+from capture_ctrl import cli
+from capture_ctrl_codegen.structure import ArmStructure, Structure
+
+ROBOTS = Path(__file__).resolve().parents[1] / "robots"
+EXAMPLES = ["paper", "single-arm", "redundant", "asymmetric", "free-arm"]
+
+
+@pytest.fixture(scope="module")
+def examples():
+    return {name: cc.Config.from_toml(ROBOTS / f"{name}.toml") for name in EXAMPLES}
+
+
+# --- the description ------------------------------------------------------------------
+
+
+def test_paper_description_is_the_paper_robot(examples):
+    r = examples["paper"].robot
+    assert r.structure == cc.Robot.paper().structure
+    assert np.array_equal(r.vector(), cc.Robot.paper().vector())
+    assert r.to_params() == cc.Params.paper()
+
+
+def test_description_round_trips(tmp_path, examples):
+    for name, cfg in examples.items():
+        p = tmp_path / f"{name}.toml"
+        cfg.to_toml(p)
+        back = cc.Config.from_toml(p)
+        assert back.robot == cfg.robot and back.as_tables() == cfg.as_tables(), name
+        assert cc.Robot.from_mapping(cfg.robot.as_dict()) == cfg.robot
+
+
+ARM = '{ name = "a", mount = { d = 1.0, psi = 0.0 }, grip = { x = 0.0, y = -0.5, alpha = 1.57 }, links = LINKS }'
+LINK = "{ length = 2.0, mass = 10.0, inertia = 5.0, com = 0.5 }"
+
+
+def _robot_file(tmp_path, arm=ARM, links=(LINK,) * 3, extra=""):
+    text = ("[robot]\nbase = { mass = 200.0, inertia = 50.0 }\ntarget = { mass = 50.0, inertia = 20.0 }\n"
+            f"arms = [{arm.replace('LINKS', '[' + ', '.join(links) + ']')}]\n{extra}"
+            "[capture]\nx0 = 0.0\ny0 = 0.0\nth0 = 0.0\nx_l = 0.0\ny_l = 4.0\nth_l = 0.0\n")  # fmt: skip
+    p = tmp_path / "r.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "arm,links,match",
+    [
+        (ARM.replace(", grip = { x = 0.0, y = -0.5, alpha = 1.57 }", ""), (LINK,) * 3, "no arm of the robot grips"),
+        (ARM.replace("psi", "psy"), (LINK,) * 3, "unknown key .*mount.psy.*did you mean 'psi'"),
+        (ARM, (LINK.replace("com = 0.5", "com = 1.5"),) * 3, r"link.com must be in \[0, 1\]"),
+        (ARM, (LINK.replace("mass = 10.0", "mass = -1.0"),) * 3, r"link.mass must be > 0 \[kg\]"),
+        (ARM, (), "has 0 links; 1 to 8 are supported"),
+        (ARM, (LINK,) * 9, "has 9 links; 1 to 8 are supported"),
+        (ARM.replace("grip", "gripp"), (LINK,) * 3, "unknown key .*gripp.*did you mean 'grip'"),
+        (ARM.replace('name = "a"', 'name = "a b"'), (LINK,) * 3, "arm name must be a word"),
+    ],
+)
+def test_bad_descriptions_are_one_line_errors(tmp_path, capsys, arm, links, match):
+    p = _robot_file(tmp_path, arm, links)
+    with pytest.raises(cc.ConfigError, match=match):
+        cc.Config.from_toml(p)
+    assert cli.main(["simulate", "--config", str(p), "--out", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_flat_keys_still_describe_the_paper_robot(examples):
+    flat = cc.Config.preset("corrected")
+    assert flat.robot.structure == examples["paper"].robot.structure
+    assert np.array_equal(flat.robot.vector(), examples["paper"].robot.vector())
+
+
+def test_a_description_alone_is_a_runnable_scenario(tmp_path, capsys):
+    out = tmp_path / "r.npz"
+    code = cli.main(["simulate", "--config", str(ROBOTS / "single-arm.toml"), "--t-end", "2.5", "--out", str(out), "-q"])
+    assert code == 0, capsys.readouterr().err
+    r = cc.SimResult.load(out)
+    assert r.q.shape[1] == 6 and r.tau.shape[1] == 6 and r.meta["structure"] == "3g"
+    assert r.meta["columns"]["q"]["columns"] == ["x0", "y0", "th0", "th1", "th2", "th3"]
+
+
+def test_fewer_than_six_degrees_of_freedom_is_refused(tmp_path, capsys):
+    two = '{ name = "b", mount = { d = 1.0, psi = 3.1 }, grip = { x = -0.5, y = 0.0, alpha = 0.0 }, links = LINKS2 }'
+    p = _robot_file(tmp_path, ARM + ", " + two.replace("LINKS2", f"[{LINK}, {LINK}]"))
+    cfg = cc.Config.from_toml(p)
+    assert cfg.robot.structure.n_f == 5
+    code = cli.main(["simulate", "--config", str(p), "--out", str(tmp_path / "x.npz")])
+    err = capsys.readouterr().err
+    assert code == 2 and "has 5 degrees of freedom, fewer than the 6" in err and err.count("\n") == 1
+
+
+# --- dynamics against Pinocchio ----------------------------------------------------------------
+
+
+def random_robot(rng, structure: Structure) -> tuple[cc.Robot, np.ndarray]:
+    """Random numbers on ``structure`` and a random pose that the welds close at: the
+    primary grip is random, every other grip is put where that arm's tip is."""
+    arms = []
+    for k, a in enumerate(structure.arms):
+        links = tuple(cc.Link(rng.uniform(0.4, 2.5), rng.uniform(1, 15), rng.uniform(0.2, 6), rng.uniform(0.1, 0.9))
+                      for _ in range(a.n_links))  # fmt: skip
+        grip = cc.Grip(rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), rng.uniform(-math.pi, math.pi)) if a.grips else None
+        arms.append(cc.Arm(f"a{k}", rng.uniform(0.3, 1.5), rng.uniform(-math.pi, math.pi), links, grip))
+    robot = cc.Robot(rng.uniform(50, 300), rng.uniform(10, 80), rng.uniform(5, 150), rng.uniform(2, 60), tuple(arms))
+    q = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi, robot.n - 2)])
+    sys = ref.build(robot)
+    q_l = ref.load_pose_from_primary(sys, q)
+    c, s = math.cos(q_l[2]), math.sin(q_l[2])
+    for k in structure.gripping[1:]:  # weld the other arms where their tips are
+        tip, phi = ref.frame_pose(sys, np.concatenate([q, q_l]), f"tip{k}")
+        local = np.array([[c, s], [-s, c]]) @ (tip - q_l[:2])
+        a = arms[k]
+        arms[k] = cc.Arm(a.name, a.d, a.psi, a.links, cc.Grip(local[0], local[1], phi - q_l[2]))
+    return cc.Robot(robot.base_mass, robot.base_inertia, robot.target_mass, robot.target_inertia, tuple(arms)), q
+
+
+STRUCTURES = [Structure.from_slug(s) for s in ("3g-3g", "3g", "4g-3g", "3g-3g-3f", "3g-2g")]
+
+
+def _check_against_pinocchio(robot: cc.Robot, q: np.ndarray, rng) -> None:
+    model = cc.load_model(robot)
+    n, nf = model.n, model.n_f
+    sys, sys_r = ref.build(robot), ref.build(robot, with_load=False)
+    q_full = np.concatenate([q, ref.load_pose_from_primary(sys, q)])
+    assert np.abs(ref.weld_residual(sys, robot, q_full)).max() < 1e-9
+    assert model.closure(q) < 1e-9
+    M_ref = ref.mass_matrix(sys_r, q)
+    assert_close(model.M(q), M_ref, rtol=1e-9, atol=1e-9 * np.abs(M_ref).max(), what=f"M {robot.structure.slug}")
+    qd = rng.normal(size=n)
+    h = ref.nonlinear(sys_r, q, qd)
+    assert_close(model.H(q, qd) @ qd, h, rtol=1e-9, atol=1e-9 * np.abs(h).max(), what="H qd vs RNEA")
+    idx = list(model.independent)
+    full_idx = idx  # the robot's independent coordinates index the full system too (robot first)
+    pr = ref.projection(sys, q_full, rng.normal(scale=0.3, size=nf), full_idx)
+    tau = rng.normal(scale=30, size=n)
+    a_ref = ref.kkt_accel(sys, q_full, pr.v, tau)
+    a = model.accel(q, pr.v[:n], tau)
+    assert_close(a, a_ref[:n], rtol=1e-8, atol=1e-9 * max(1.0, np.abs(a_ref).max()), what="accel vs KKT")
+    qd_pre, ql_pre = rng.normal(scale=0.2, size=n), rng.normal(scale=0.4, size=3)
+    v_post = ref.plastic_impact(sys, q_full, np.concatenate([qd_pre, ql_pre]), full_idx)
+    qd_post, ql_post = model.impact_full(q, qd_pre, ql_pre)
+    assert_close(qd_post, v_post[:n], rtol=1e-9, atol=1e-10, what="impact robot rates")
+    assert_close(ql_post, v_post[n:], rtol=1e-9, atol=1e-10, what="impact load rates")
+
+
+@pytest.mark.parametrize("structure", STRUCTURES, ids=[s.slug for s in STRUCTURES])
+def test_random_robots_against_pinocchio(structure):
+    rng = np.random.default_rng(abs(hash(structure.slug)) % 2**32)
+    done = 0
+    while done < 4:
+        robot, q = random_robot(rng, structure)
+        model = cc.load_model(robot)
+        if model.guards(q, np.zeros(model.n_f)).max() > 1e6:  # keep well-conditioned states
+            continue
+        _check_against_pinocchio(robot, q, rng)
+        done += 1
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(STRUCTURES), st.integers(0, 2**31))
+def test_hypothesis_descriptions_against_pinocchio(structure, seed):
+    rng = np.random.default_rng(seed)
+    robot, q = random_robot(rng, structure)
+    model = cc.load_model(robot)
+    if model.guards(q, np.zeros(model.n_f)).max() > 1e6:
+        return
+    _check_against_pinocchio(robot, q, rng)
+
+
+@pytest.mark.parametrize("name", EXAMPLES)
+def test_example_capture_conserves_momentum_and_energy(examples, name):
+    c = examples[name].with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 0.5}})
+    r = cc.simulate(c)
+    imp = r.meta["impact"]
+    assert_close(imp["invariants_post"][1:], imp["invariants_pre"][1:], rtol=1e-10, atol=1e-9, what="impact momenta")
+    for k in range(4):
+        assert_close(r.invariants[:, k], np.full(len(r.t), r.invariants[0, k]), rtol=1e-9, atol=1e-10, what=name)
+    assert r.closure.max() < 1e-12
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", EXAMPLES)
+def test_controller_restores_the_capture_pose_of_every_example(examples, name):
+    r = cc.simulate(examples[name])
+    assert r.success
+    e = np.abs(r.X_d[-1] - r.X[-1]).max()
+    assert np.abs(r.X_d - r.X)[r.t >= 2.0].max() > 1e-2  # it had something to do
+    assert e <= 1e-3, (name, e)
+    assert r.closure.max() <= 1e-9
