@@ -105,3 +105,37 @@ def test_compare_records_a_controller_that_cannot_start(tmp_path, capsys):
     code, _, err = run(capsys, "compare", "--config", "paper", "--controllers", "rfnn-hinf", "--t-end", "2.5",
                        "--out-dir", str(tmp_path / "none"))  # fmt: skip
     assert code == 2 and err.startswith("error: no controller could run: rfnn-hinf") and err.count("\n") == 1
+
+
+def test_plot_and_show_a_single_run(tmp_path, capsys):
+    out = tmp_path / "run.npz"
+    assert run(capsys, "simulate", "--t-end", "2.3", "--out", str(out), "-q")[0] == 0
+    code, stdout, err = run(capsys, "show", str(out))
+    assert (
+        code == 0 and stdout.startswith("status      complete") and "final error" in stdout and "peak input" in stdout
+    )
+    code, stdout, err = run(capsys, "plot", str(out), "--out", str(tmp_path / "figs"), "--no-gif", "-q")
+    assert code == 0, err
+    names = {p.name for p in (tmp_path / "figs").iterdir()}
+    assert {"outputs.png", "tracking_error.png", "torques.png", "snapshots.png"} <= names
+    code, _, err = run(capsys, "show", str(tmp_path / "missing.npz"))
+    assert code == 2 and "does not exist" in err and err.count("\n") == 1
+
+
+def test_verbose_before_or_after_the_subcommand(capsys):
+    for argv in (["-v", "simulate", "--config", "nowhere.toml"], ["simulate", "-v", "--config", "nowhere.toml"]):
+        code, _, err = run(capsys, *argv)
+        assert code == 2 and "Traceback" in err
+
+
+def test_result_repr_and_equality(tmp_path, capsys):
+    out = tmp_path / "run.npz"
+    assert run(capsys, "simulate", "--no-control", "--t-end", "0.2", "--out", str(out), "-q")[0] == 0
+    from capture_ctrl import SimResult
+
+    a, b = SimResult.load(out), SimResult.load(out)
+    assert len(repr(a)) < 200 and "status='complete'" in repr(a)
+    assert a == b and not (a != b)
+    b.q[0, 0] += 1.0
+    assert a != b
+    assert a.meta["columns"]["X_dot"]["units"][0] == "m/s"

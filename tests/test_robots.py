@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 import capture_ctrl as cc
 from capture_ctrl import cli
-from capture_ctrl_codegen.structure import ArmStructure, Structure
+from capture_ctrl_codegen.structure import Structure
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 EXAMPLES = ["paper", "single-arm", "redundant", "asymmetric", "free-arm"]
@@ -89,7 +89,9 @@ def test_flat_keys_still_describe_the_paper_robot(examples):
 
 def test_a_description_alone_is_a_runnable_scenario(tmp_path, capsys):
     out = tmp_path / "r.npz"
-    code = cli.main(["simulate", "--config", str(ROBOTS / "single-arm.toml"), "--t-end", "2.5", "--out", str(out), "-q"])
+    code = cli.main(
+        ["simulate", "--config", str(ROBOTS / "single-arm.toml"), "--t-end", "2.5", "--out", str(out), "-q"]
+    )
     assert code == 0, capsys.readouterr().err
     r = cc.SimResult.load(out)
     assert r.q.shape[1] == 6 and r.tau.shape[1] == 6 and r.meta["structure"] == "3g"
@@ -116,7 +118,9 @@ def random_robot(rng, structure: Structure) -> tuple[cc.Robot, np.ndarray]:
     for k, a in enumerate(structure.arms):
         links = tuple(cc.Link(rng.uniform(0.4, 2.5), rng.uniform(1, 15), rng.uniform(0.2, 6), rng.uniform(0.1, 0.9))
                       for _ in range(a.n_links))  # fmt: skip
-        grip = cc.Grip(rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), rng.uniform(-math.pi, math.pi)) if a.grips else None
+        grip = (
+            cc.Grip(rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), rng.uniform(-math.pi, math.pi)) if a.grips else None
+        )
         arms.append(cc.Arm(f"a{k}", rng.uniform(0.3, 1.5), rng.uniform(-math.pi, math.pi), links, grip))
     robot = cc.Robot(rng.uniform(50, 300), rng.uniform(10, 80), rng.uniform(5, 150), rng.uniform(2, 60), tuple(arms))
     q = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi, robot.n - 2)])

@@ -109,11 +109,23 @@ def cmd_compare(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .plotting import plot_all
+    from .plotting import plot_all, plot_run
 
-    written = plot_all(Path(args.results), Path(args.out_dir) if args.out_dir else None, gif=not args.no_gif)
+    if args.run:  # one simulate output
+        run = Path(args.run)
+        out = Path(args.out or args.out_dir or run.with_name(run.stem + "_figures"))
+        written = plot_run(run, out, gif=not args.no_gif)
+    else:
+        written = plot_all(Path(args.results), Path(args.out_dir) if args.out_dir else None, gif=not args.no_gif)
     if not args.quiet:
         print(f"wrote {len(written)} files to {written[0].parent if written else args.out_dir}")
+    return 0
+
+
+def cmd_show(args) -> int:
+    from .results import SimResult
+
+    print(SimResult.load(args.run).summary())
     return 0
 
 
@@ -254,11 +266,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive_int, default=None, help="LocalCluster workers (default: one per core)")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("plot", parents=[common], help="figures (PNG, SVG, GIF) from a compare folder")
+    p = sub.add_parser("plot", parents=[common], help="figures (PNG, SVG, GIF) of one run, or of a compare folder")
+    p.add_argument("run", nargs="?", default=None, help="a result file of simulate (.npz or .csv)")
+    p.add_argument("--out", default=None, help="figure folder for RUN (default: RUN_figures/ beside it)")
     p.add_argument("--results", default="results", help="folder written by compare (default: %(default)s)")
     p.add_argument("--out-dir", default=None, help="figure folder (default: RESULTS/figures)")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("show", parents=[common], help="a short summary of one run")
+    p.add_argument("run", help="a result file of simulate (.npz or .csv)")
+    p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("report", parents=[common], help="results/report.md and report.html")
     p.add_argument("--results", default="results", help="folder written by compare and plot (default: %(default)s)")

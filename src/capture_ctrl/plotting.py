@@ -19,7 +19,7 @@ TAU_LABELS = [n for n, _ in _TAU]
 
 log = logging.getLogger(__name__)
 
-__all__ = ["plot_all"]
+__all__ = ["plot_all", "plot_run", "robot_of"]
 
 
 # (figure number for rfnn-hinf, for no-compensation, file stem, title, output indices, unit, scale)
@@ -33,6 +33,21 @@ HISTORIES = [
 NAMES = ["$x_0$", "$y_0$", r"$\theta_0$", "$x_l$", "$y_l$", r"$\theta_l$"]
 COLORS = {"rfnn-hinf": "C0", "no-compensation": "C1", "pd": "C2", "computed-torque-exact": "C3",
           "mu-only": "C4", "rfnn-only": "C5", "none": "C7"}  # fmt: skip
+
+
+def robot_of(r: SimResult):
+    """The robot a result was made with (from its ``meta``).
+
+    Parameters
+    ----------
+    r : SimResult
+    """
+    from .params import Params
+    from .robot import Robot
+
+    if r.meta.get("robot"):
+        return Robot.from_mapping(r.meta["robot"])
+    return Robot.from_params(Params(**r.meta["params"]))
 
 
 def _shade_free(ax, r: SimResult) -> None:
@@ -88,10 +103,11 @@ def _torques(r: SimResult):
     for ax in (a, b):
         _shade_free(ax, r)
         ax.grid(alpha=0.3)
+    labels = r.meta["columns"]["tau"]["columns"]
     for i in range(3):
-        a.step(r.t, r.tau[:, i], where="post", label=TAU_LABELS[i] + (" [N]" if i < 2 else " [N m]"))
-    for i in range(3, 9):
-        b.step(r.t, r.tau[:, i], where="post", label=TAU_LABELS[i])
+        a.step(r.t, r.tau[:, i], where="post", label=labels[i] + (" [N]" if i < 2 else " [N m]"))
+    for i in range(3, r.tau.shape[1]):
+        b.step(r.t, r.tau[:, i], where="post", label=labels[i])
     a.set_ylabel("base force [N] / torque [N m]")
     b.set_ylabel("joint torque [N m]")
     b.set_xlabel("time t [s]")
@@ -118,33 +134,46 @@ def _errors(runs: dict[str, SimResult]):
 
 
 def _chain_artists(ax, model, q, X, color="C0", alpha=1.0):
+    """The base (a square), every arm (joints as dots, the mount as a thin line) and the
+    target (thick red bars from its centre to its grip points)."""
     pts = model.points(q)
-    P = model.params
     lines = []
-    for seg in ([1, 2, 3, 4], [5, 6, 7, 8]):
+    start = 1
+    for arm in model.robot.arms:
+        seg = list(range(start, start + len(arm.links) + 1))
         lines += ax.plot(pts[0, seg], pts[1, seg], "-o", color=color, ms=2.5, lw=2, alpha=alpha)
+        lines += ax.plot([pts[0, 0], pts[0, start]], [pts[1, 0], pts[1, start]], color=color, lw=0.8, alpha=alpha)
+        start += len(arm.links) + 1
     c, s = np.cos(X[2]), np.sin(X[2])
-    half = 0.75
-    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * half
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * 0.75
     base = X[:2] + sq @ np.array([[c, s], [-s, c]])
     lines += ax.plot(base[:, 0], base[:, 1], color=color, lw=1.5, alpha=alpha)
-    lines += ax.plot([pts[0, 0], pts[0, 1]], [pts[1, 0], pts[1, 1]], color=color, lw=0.8, alpha=alpha)
-    lines += ax.plot([pts[0, 0], pts[0, 5]], [pts[1, 0], pts[1, 5]], color=color, lw=0.8, alpha=alpha)
     cl, sl = np.cos(X[5]), np.sin(X[5])
-    ends = X[3:5] + np.outer([-P.d_L, P.d_R], [cl, sl])
-    lines += ax.plot(ends[:, 0], ends[:, 1], color="C3", lw=5, alpha=alpha, solid_capstyle="butt")
+    R = np.array([[cl, -sl], [sl, cl]])
+    for arm in model.robot.arms:
+        if arm.grip:
+            end = X[3:5] + R @ np.array([arm.grip.x, arm.grip.y])
+            lines += ax.plot([X[3], end[0]], [X[4], end[1]], color="C3", lw=5, alpha=alpha, solid_capstyle="butt")
     return lines
+
+
+def _extent(model, r: SimResult, frames) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Axis limits that hold the chain in every frame, with a margin."""
+    pts = np.hstack([model.points(r.q[k]) for k in frames])
+    lo, hi = pts.min(axis=1) - 1.0, pts.max(axis=1) + 1.0
+    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
 
 
 def _snapshots(r: SimResult, model):
     times = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, r.t[-1]]
     fig, axes = plt.subplots(1, len(times), figsize=(2.1 * len(times), 3.2), sharey=True)
-    for ax, t in zip(axes, times):
-        k = int(np.argmin(np.abs(r.t - t)))
+    ks = [int(np.argmin(np.abs(r.t - t))) for t in times]
+    xlim, ylim = _extent(model, r, ks)
+    for ax, k in zip(axes, ks):
         _chain_artists(ax, model, r.q[k], r.X[k])
         ax.set_aspect("equal")
-        ax.set_xlim(-2.5, 3.0)
-        ax.set_ylim(-0.8, 5.0)
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
         ax.set_title(f"t = {r.t[k]:.1f} s", fontsize=9)
         ax.set_xlabel("x [m]")
     axes[0].set_ylabel("y [m]")
@@ -157,14 +186,15 @@ def _animate(r: SimResult, model, path: Path, fps: int = 10) -> None:
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     fig, ax = plt.subplots(figsize=(5, 5))
+    frames = np.unique(np.searchsorted(r.t, np.arange(0, r.t[-1] + 1e-9, 1.0 / fps * 2)))
+    frames = frames[frames < len(r.t)]
+    xlim, ylim = _extent(model, r, frames)
     ax.set_aspect("equal")
-    ax.set_xlim(-2.5, 3.0)
-    ax.set_ylim(-0.8, 5.0)
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(alpha=0.3)
-    frames = np.unique(np.searchsorted(r.t, np.arange(0, r.t[-1] + 1e-9, 1.0 / fps * 2)))
-    frames = frames[frames < len(r.t)]
     state = {"artists": []}
     title = ax.set_title("")
 
@@ -195,7 +225,6 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -
     """
     from .errors import CodegenError, ConfigError
     from .model import load_model
-    from .params import Params
 
     runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}
     if not runs:
@@ -217,7 +246,7 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -
         _save(_torques(r), out, f"torques_{name}", written)
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
     try:  # the chain's drawing points come from the compiled model; never build it just to draw
-        model = load_model(Params(**main.meta["params"]), build=False)
+        model = load_model(robot_of(main), build=False)
     except CodegenError as exc:
         log.warning("no snapshot figure or animation: %s", exc)
         return written
@@ -225,5 +254,48 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -
     if gif:
         p = out / "capture.gif"
         _animate(main, model, p)
+        written.append(p)
+    return written
+
+
+def plot_run(path: Path, out_dir: Path, gif: bool = True) -> list[Path]:
+    """The figures of one ``simulate`` output: outputs against the desired ones, the error,
+    the inputs, the snapshots of the chain and (optionally) the animation.
+
+    Parameters
+    ----------
+    path : path
+        A result file (``.npz`` or ``.csv``).
+    out_dir : path
+        Figure folder (created).
+    gif : bool
+        Also write the animation.
+
+    Returns
+    -------
+    list of Path
+    """
+    from .errors import CodegenError, ConfigError
+    from .model import load_model
+
+    r = SimResult.load(path)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create the figure folder {out_dir}: {exc.strerror or exc}") from None
+    written: list[Path] = []
+    name = r.meta.get("controller", "run")
+    _save(_overlay({name: r}), out_dir, "outputs", written)
+    _save(_errors({name: r}), out_dir, "tracking_error", written)
+    _save(_torques(r), out_dir, "torques", written)
+    try:
+        model = load_model(robot_of(r), build=False)
+    except CodegenError as exc:
+        log.warning("no snapshot figure or animation: %s", exc)
+        return written
+    _save(_snapshots(r, model), out_dir, "snapshots", written)
+    if gif:
+        p = out_dir / "capture.gif"
+        _animate(r, model, p)
         written.append(p)
     return written
