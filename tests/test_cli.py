@@ -139,3 +139,18 @@ def test_result_repr_and_equality(tmp_path, capsys):
     b.q[0, 0] += 1.0
     assert a != b
     assert a.meta["columns"]["X_dot"]["units"][0] == "m/s"
+
+
+@pytest.mark.slow
+def test_quickstart_notebook_runs_headless():
+    """examples/quickstart.ipynb is committed without outputs and runs from top to bottom."""
+    import pathlib
+
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    path = pathlib.Path(__file__).resolve().parents[1] / "examples" / "quickstart.ipynb"
+    nb = nbformat.read(path, as_version=4)
+    assert all(not c.get("outputs") and c.get("execution_count") is None for c in nb.cells if c.cell_type == "code")
+    nbclient.NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert "symmetric: True" in text and "same library: True" in text and "rfnn-hinf" in text

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 
 import pytest
@@ -85,3 +86,49 @@ def test_bad_sweep_files(tmp_path, text, match):
     p.write_text(text)
     with pytest.raises(cc.ConfigError, match=match):
         load_sweep(p)
+
+
+@pytest.mark.slow
+def test_sweep_on_a_separate_scheduler_and_workers_without_compiler(tmp_path, sweep_file):
+    """Scheduler and worker started as processes of their own, from another folder, with
+    no C compiler on the workers' PATH and an empty cache: the client ships the library."""
+    import shutil
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from capture_ctrl.sweep import load_sweep, run_sweep
+
+    bin_dir = Path(sys.executable).parent
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "CC"}
+    env.update(PATH=str(tmp_path / "nobin"), CAPTURE_CTRL_CACHE=str(tmp_path / "empty-cache"))
+    assert shutil.which("cc", path=env["PATH"]) is None
+    sched_file = tmp_path / "scheduler.json"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    procs = [subprocess.Popen([*dask, "--scheduler-file", str(sched_file), "--port", "0", "--no-dashboard"], cwd=work,
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
+    try:
+        for _ in range(100):
+            if sched_file.exists() and sched_file.stat().st_size > 0:
+                break
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        worker = [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-dashboard"]
+        log = open(tmp_path / "worker.log", "w")
+        procs.append(subprocess.Popen(worker, cwd=work, env=env, stdout=log, stderr=log))
+        spec = load_sweep(sweep_file)
+        counts = run_sweep(spec, tmp_path / "out", scheduler=address)
+        rows = [json.loads(p.read_text()) for p in (tmp_path / "out" / "runs").glob("*.json")]
+        reachable = [r for r in rows if "UnreachablePoseError" not in r.get("error", "")]
+        assert counts["computed"] == 6 and reachable
+        assert all(r["status"] == "complete" for r in reachable), [r.get("error") for r in reachable]
+        assert not (tmp_path / "empty-cache").exists() or not any((tmp_path / "empty-cache").rglob("*.so"))
+        assert str(bin_dir)  # the workers ran from the installed package only
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)

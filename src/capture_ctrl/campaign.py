@@ -24,7 +24,7 @@ from .config import Config
 from .errors import CaptureCtrlError, ConfigError
 from .results import SimResult
 
-__all__ = ["BACKENDS", "Job", "Outcome", "ShipLibrary", "check_scheduler", "library_files", "run_campaign", "run_job"]
+__all__ = ["BACKENDS", "Job", "Outcome", "check_scheduler", "library_files", "run_campaign", "run_job"]
 
 T = TypeVar("T")
 BACKENDS = ("serial", "processes", "dask")
@@ -90,60 +90,26 @@ def check_scheduler(address: str) -> str:
     return address
 
 
-def library_files(directory: str | os.PathLike | None = None) -> dict[str, bytes]:
-    """The files of a verified build (manifest and library), to ship to remote workers.
+def library_files(robots=None) -> dict[str, bytes]:
+    """The files of the verified builds (manifest and library) of some robots, keyed by
+    their path in a cache root (``<structure>/<file>``), to ship to remote workers.
 
     Parameters
     ----------
-    directory : path, optional
-        The build cache (default: the default cache; built first if needed).
+    robots : iterable of Robot or Params, optional
+        The robots (default: the paper's); each structure is built first if needed.
     """
-    from capture_ctrl_codegen import ensure_built
     from capture_ctrl_codegen.manifest import MANIFEST
 
-    lib = ensure_built(directory).library
-    return {MANIFEST: (lib.directory / MANIFEST).read_bytes(), lib.path.name: lib.path.read_bytes()}
+    from .model import load_model
 
-
-class ShipLibrary:
-    """Dask worker plugin: installs the client's compiled library on every worker.
-
-    A worker (also one that joins later) writes the files into a cache folder of its own
-    and uses it, so it needs the installed package but neither SymPy's derivation nor a
-    C compiler. The loader checks the copy as it checks any cache.
-
-    Parameters
-    ----------
-    files : dict of str to bytes
-        File name -> content, from :func:`library_files`.
-    """
-
-    name = "capture-ctrl-library"
-
-    def __init__(self, files: dict[str, bytes]):
-        self.files = files
-
-    def setup(self, worker=None) -> None:
-        """Write the files into ``$TMPDIR/capture_ctrl-<sha>/`` and point the cache there.
-
-        Parameters
-        ----------
-        worker : distributed.Worker, optional
-            The worker being set up (unused).
-        """
-        import hashlib
-        import tempfile
-        from pathlib import Path
-
-        from capture_ctrl_codegen.fsutil import atomic_write
-
-        digest = hashlib.sha256(b"".join(self.files[k] for k in sorted(self.files))).hexdigest()[:16]
-        d = Path(tempfile.gettempdir()) / f"capture_ctrl-{digest}"
-        d.mkdir(parents=True, exist_ok=True)
-        for name, data in self.files.items():
-            if not (d / name).is_file() or (d / name).read_bytes() != data:
-                atomic_write(d / name, data)
-        os.environ["CAPTURE_CTRL_CACHE"] = str(d)
+    files: dict[str, bytes] = {}
+    for robot in robots or [None]:
+        lib = load_model(robot).library
+        slug = lib.directory.name
+        files[f"{slug}/{MANIFEST}"] = (lib.directory / MANIFEST).read_bytes()
+        files[f"{slug}/{lib.path.name}"] = lib.path.read_bytes()
+    return files
 
 
 def _dask_client(scheduler: str | None, workers: int | None):
@@ -189,7 +155,7 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
         when ``fn`` raised (``value`` is then None).
     ship : dict, optional
         ``dask`` only: files of a compiled library (:func:`library_files`) installed on
-        every worker (:class:`ShipLibrary`), so that workers need no compiler.
+        every worker (:class:`capture_ctrl._dask.ShipLibrary`), so that workers need no compiler.
 
     Raises
     ------
@@ -229,6 +195,8 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
             client, cluster = _dask_client(scheduler, workers)
             try:
                 if ship:
+                    from ._dask import ShipLibrary
+
                     client.register_plugin(ShipLibrary(ship))
                 futures = {client.submit(fn, task, pure=False): i for i, task in enumerate(tasks)}
                 for fut in dask_completed(futures):

@@ -101,11 +101,36 @@ def cmd_compare(args) -> int:
         print(f"scenario {cfg.name}: {len(names)} controllers, t_end = {cfg.simulation.t_end:g} s")
     from .compare import compare
 
-    compare(cfg, names, out, _progress(args), quiet=args.quiet)
+    _, rows = compare(cfg, names, out, _progress(args), quiet=args.quiet)
     if not args.quiet:
-        print(f"wrote {out / 'metrics.csv'}, {out / 'metrics.md'} and {out / 'runs'}/")
-        print((out / "metrics.md").read_text())
+        print(summary_table(rows))
+        print(f"wrote {out / 'metrics.csv'}, {out / 'metrics.md'} (every column) and {out / 'runs'}/")
     return 0
+
+
+def summary_table(rows: list[dict]) -> str:
+    """The compare summary in at most 100 columns: worst RMS error of the base and of the
+    load, settling, largest final error, peak input, effort (every metric is in the files).
+
+    Parameters
+    ----------
+    rows : list of dict
+        The rows of :func:`capture_ctrl.compare.compare`.
+    """
+    head = f"{'controller':22s} {'status':10s} {'rms base':>9s} {'rms load':>9s} {'settle':>7s} {'final':>9s} " \
+           f"{'peak tau':>9s} {'restored':>8s}"  # fmt: skip
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        if "rms_x0" not in r or not isinstance(r.get("rms_x0"), float) or r["rms_x0"] != r["rms_x0"]:
+            lines.append(f"{r['controller']:22s} {str(r['status'])[:76]}")
+            continue
+        base = max(r[f"rms_{n}"] for n in ("x0", "y0", "th0"))
+        load = max(r[f"rms_{n}"] for n in ("x_l", "y_l", "th_l"))
+        final = max(r[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l"))
+        peak = max(v for k, v in r.items() if k.startswith("peak_"))
+        lines.append(f"{r['controller']:22s} {r['status']:10s} {base:9.3g} {load:9.3g} {r['settling_time_s']:7.3g} "
+                     f"{final:9.2e} {peak:9.3g} {str(r.get('restored', '')):>8s}")  # fmt: skip
+    return "\n".join(lines)
 
 
 def cmd_plot(args) -> int:
@@ -116,7 +141,8 @@ def cmd_plot(args) -> int:
         out = Path(args.out or args.out_dir or run.with_name(run.stem + "_figures"))
         written = plot_run(run, out, gif=not args.no_gif)
     else:
-        written = plot_all(Path(args.results), Path(args.out_dir) if args.out_dir else None, gif=not args.no_gif)
+        written = plot_all(Path(args.results), Path(args.out_dir) if args.out_dir else None, gif=not args.no_gif,
+                           progress=_progress(args))  # fmt: skip
     if not args.quiet:
         print(f"wrote {len(written)} files to {written[0].parent if written else args.out_dir}")
     return 0
@@ -151,7 +177,8 @@ def cmd_sweep(args) -> int:
     if not args.quiet:
         print(
             f"{counts['computed']} computed, {counts['reused']} reused from {out / 'runs'}, "
-            f"{counts['complete']}/{counts['total']} complete; wrote {counts['table']} and {', '.join(map(str, figs))}"
+            f"{counts['complete']}/{counts['total']} finished, {counts['restored']} restored the pose; "
+            f"wrote {counts['table']} and {', '.join(map(str, figs))}"
         )
     return 0
 

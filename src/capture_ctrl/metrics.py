@@ -17,6 +17,7 @@ TAU_LABELS = [n for n, _ in _TAU]
 __all__ = ["metrics", "write_table"]
 
 SETTLING_BAND = 0.02  # fraction of the output's largest error during control
+RESTORED_ERROR = 1e-3  # [m, rad] the largest final error of a run that restored the capture pose
 
 
 def _settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
@@ -33,7 +34,9 @@ def metrics(r) -> dict[str, float | str]:
     largest closure residual; over the control phase ``t >= controller.t_on``.
 
     Settling time: the latest time, counted from ``t_on``, at which an output's error is
-    still outside 2 % of its own largest error in the control phase.
+    still outside 2 % of its own largest error in the control phase. ``restored``: the run
+    finished, every final error is at most :data:`RESTORED_ERROR` and every output
+    settled within the run.
 
     Parameters
     ----------
@@ -57,6 +60,11 @@ def metrics(r) -> dict[str, float | str]:
     dts = np.diff(t, append=t[-1])
     out["effort"] = float(np.sum(np.sum(tau**2, axis=1) * dts))
     out["closure_max"] = float(r.closure.max())
+    final = max(out[f"final_{n}"] for n in X_LABELS)
+    # Restored: the run finished, every output ends within RESTORED_ERROR, and every output
+    # settled in its 2 % band before the end of the run.
+    out["restored"] = bool(r.meta.get("status") == "complete" and final <= RESTORED_ERROR
+                           and np.isfinite(out["settling_time_s"]))  # fmt: skip
     return out
 
 
@@ -95,5 +103,5 @@ def write_table(rows: list[dict], csv_path: Path, md_path: Path, columns: list[s
 #: Columns of the Markdown summary.
 SUMMARY = (
     ["scenario", "controller", "status"] + [f"rms_{n}" for n in X_LABELS] + ["settling_time_s"]
-    + [f"final_{n}" for n in X_LABELS] + ["peak_T_B", "peak_tau1", "peak_tau4", "effort", "closure_max"]
+    + [f"final_{n}" for n in X_LABELS] + ["peak_T_B", "peak_tau1", "peak_tau4", "effort", "closure_max", "restored"]
 )  # fmt: skip

@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .names import CONTROLLERS  # noqa: E402
 from .names import TAU_LABELS as _TAU  # noqa: E402
 from .results import SimResult  # noqa: E402
 
@@ -133,27 +134,41 @@ def _errors(runs: dict[str, SimResult]):
     return fig
 
 
-def _chain_artists(ax, model, q, X, color="C0", alpha=1.0):
-    """The base (a square), every arm (joints as dots, the mount as a thin line) and the
-    target (thick red bars from its centre to its grip points)."""
+def _chain_segments(model, q, X) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """Polylines of the drawing: every arm (``arm``), its mount (``mount``), the base
+    (``base``, a square) and the target's bars to its grip points (``target``)."""
     pts = model.points(q)
-    lines = []
+    segs = []
     start = 1
     for arm in model.robot.arms:
         seg = list(range(start, start + len(arm.links) + 1))
-        lines += ax.plot(pts[0, seg], pts[1, seg], "-o", color=color, ms=2.5, lw=2, alpha=alpha)
-        lines += ax.plot([pts[0, 0], pts[0, start]], [pts[1, 0], pts[1, start]], color=color, lw=0.8, alpha=alpha)
+        segs.append((pts[0, seg], pts[1, seg], "arm"))
+        segs.append((pts[0, [0, start]], pts[1, [0, start]], "mount"))
         start += len(arm.links) + 1
     c, s = np.cos(X[2]), np.sin(X[2])
     sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * 0.75
     base = X[:2] + sq @ np.array([[c, s], [-s, c]])
-    lines += ax.plot(base[:, 0], base[:, 1], color=color, lw=1.5, alpha=alpha)
+    segs.append((base[:, 0], base[:, 1], "base"))
     cl, sl = np.cos(X[5]), np.sin(X[5])
     R = np.array([[cl, -sl], [sl, cl]])
     for arm in model.robot.arms:
         if arm.grip:
             end = X[3:5] + R @ np.array([arm.grip.x, arm.grip.y])
-            lines += ax.plot([X[3], end[0]], [X[4], end[1]], color="C3", lw=5, alpha=alpha, solid_capstyle="butt")
+            segs.append((np.array([X[3], end[0]]), np.array([X[4], end[1]]), "target"))
+    return segs
+
+
+_STYLE = {"arm": {"marker": "o", "ms": 2.5, "lw": 2}, "mount": {"lw": 0.8}, "base": {"lw": 1.5},
+          "target": {"color": "C3", "lw": 5, "solid_capstyle": "butt"}}  # fmt: skip
+
+
+def _chain_artists(ax, model, q, X, color="C0", alpha=1.0):
+    """The base (a square), every arm (joints as dots, the mount as a thin line) and the
+    target (thick red bars from its centre to its grip points)."""
+    lines = []
+    for xs, ys, kind in _chain_segments(model, q, X):
+        style = {"color": color, **_STYLE[kind]}
+        lines += ax.plot(xs, ys, alpha=alpha, **style)
     return lines
 
 
@@ -195,24 +210,47 @@ def _animate(r: SimResult, model, path: Path, fps: int = 10) -> None:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(alpha=0.3)
-    state = {"artists": []}
+    artists = _chain_artists(ax, model, r.q[frames[0]], r.X[frames[0]])
     title = ax.set_title("")
 
     def draw(k):
-        for a in state["artists"]:
-            a.remove()
-        state["artists"] = _chain_artists(ax, model, r.q[k], r.X[k])
+        for line, (xs, ys, _) in zip(artists, _chain_segments(model, r.q[k], r.X[k])):
+            line.set_data(xs, ys)  # move the artists, do not redraw them
         phase = "free motion" if r.t[k] < float(r.meta["config"]["controller"]["t_on"]) else r.meta["controller"]
         title.set_text(f"t = {r.t[k]:5.2f} s  ({phase})")
-        return state["artists"]
+        return [*artists, title]
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
     anim.save(path, writer=PillowWriter(fps=fps))
     plt.close(fig)
 
 
-def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -> list[Path]:
+def _draw(job: tuple) -> list[Path]:
+    """Draw one figure of :func:`plot_all` (a worker process may run it)."""
+    kind, out, stem, args = job
+    written: list[Path] = []
+    if kind == "gif":
+        from .model import load_model
+
+        r = args[0]
+        _animate(r, load_model(robot_of(r), build=False), out / "capture.gif")
+        return [out / "capture.gif"]
+    if kind == "snapshots":
+        from .model import load_model
+
+        r = args[0]
+        fig = _snapshots(r, load_model(robot_of(r), build=False))
+    else:
+        fig = {"history": _history, "overlay": _overlay, "errors": _errors, "torques": _torques}[kind](*args)
+    _save(fig, out, stem, written)
+    return written
+
+
+def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True, progress: bool = False,
+             workers: int | None = None) -> list[Path]:  # fmt: skip
     """Every figure from the runs in ``results_dir/runs``; returns the files written.
+
+    The figures are drawn in parallel, one per task, on the campaign runner.
 
     Parameters
     ----------
@@ -222,7 +260,12 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -
         Figure folder (default: ``results_dir/figures``).
     gif : bool
         Also write the animation.
+    progress : bool
+        Show a progress bar.
+    workers : int, optional
+        Worker processes (default: one per core).
     """
+    from .campaign import run_campaign
     from .errors import CodegenError, ConfigError
     from .model import load_model
 
@@ -231,31 +274,30 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True) -
         raise ConfigError(
             f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first"
         )
-    order = ["rfnn-hinf", "no-compensation", "pd", "computed-torque-exact", "mu-only", "rfnn-only", "none"]
-    runs = {k: runs[k] for k in sorted(runs, key=lambda k: order.index(k) if k in order else 99)}
+    runs = {k: runs[k] for k in sorted(runs, key=lambda k: CONTROLLERS.index(k) if k in CONTROLLERS else 99)}
     out = out_dir or results_dir / "figures"
     out.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
+    main = runs.get("rfnn-hinf") or next(iter(runs.values()))
+    jobs: list[tuple] = []
+    try:  # the chain's drawing points come from the compiled model; never build it just to draw
+        load_model(robot_of(main), build=False)
+        if gif:
+            jobs.append(("gif", out, "capture", (main,)))  # the longest first
+        jobs.append(("snapshots", out, "fig09_snapshots", (main,)))
+    except CodegenError as exc:
+        log.warning("no snapshot figure or animation: %s", exc)
     for fig_a, fig_b, stem, title, idx, unit, scale in HISTORIES:
         for name, num in (("rfnn-hinf", fig_a), ("no-compensation", fig_b)):
             if name in runs:
-                _save(_history(runs[name], idx, unit, scale, title), out, f"fig{num:02d}_{stem}_{name}", written)
-    _save(_overlay(runs), out, "outputs_all_controllers", written)
-    _save(_errors(runs), out, "tracking_error", written)
-    for name, r in runs.items():
-        _save(_torques(r), out, f"torques_{name}", written)
-    main = runs.get("rfnn-hinf") or next(iter(runs.values()))
-    try:  # the chain's drawing points come from the compiled model; never build it just to draw
-        model = load_model(robot_of(main), build=False)
-    except CodegenError as exc:
-        log.warning("no snapshot figure or animation: %s", exc)
-        return written
-    _save(_snapshots(main, model), out, "fig09_snapshots", written)
-    if gif:
-        p = out / "capture.gif"
-        _animate(main, model, p)
-        written.append(p)
-    return written
+                jobs.append(("history", out, f"fig{num:02d}_{stem}_{name}", (runs[name], idx, unit, scale, title)))
+    jobs.append(("overlay", out, "outputs_all_controllers", (runs,)))
+    jobs.append(("errors", out, "tracking_error", (runs,)))
+    jobs += [("torques", out, f"torques_{name}", (r,)) for name, r in runs.items()]
+    done = run_campaign(jobs, _draw, backend="processes", workers=workers, progress=progress)
+    failed = [err for _, _, err in done if err]
+    if failed:
+        raise ConfigError(f"{len(failed)} figures failed, first: {failed[0]}")
+    return [p for _, paths, _ in done for p in paths]
 
 
 def plot_run(path: Path, out_dir: Path, gif: bool = True) -> list[Path]:

@@ -44,6 +44,7 @@ from .campaign import check_scheduler, library_files, run_campaign
 from .config import Config, load_config, schema
 from .errors import CaptureCtrlError, ConfigError, suggest
 from .io import atomic_path, check_output_folder, read_toml
+from .metrics import RESTORED_ERROR
 from .names import CONTROLLERS
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "sample_configs"]
@@ -328,7 +329,9 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
     Returns
     -------
     dict
-        ``total``, ``computed``, ``reused``, ``complete`` (runs that finished), ``table``.
+        ``total``, ``computed``, ``reused``, ``complete`` (runs that finished),
+        ``restored`` (runs that restored the pose, :func:`capture_ctrl.metrics.metrics`),
+        ``table``.
 
     Raises
     ------
@@ -377,11 +380,14 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
             tmp.write_text(json.dumps(row, default=float))
 
     run_campaign(todo, _run_task, backend="dask", workers=n_workers, scheduler=scheduler, progress=progress,
-                 on_done=write, ship=library_files(library.directory) if scheduler else None)  # fmt: skip
+                 on_done=write, ship=library_files({s[2].robot.structure: s[2].robot for s in samples}.values())
+                 if scheduler else None)  # fmt: skip
     table = _write_table(out)
     rows = [_read_run(p) for p in (out / "runs").glob("*.json")]
     ok = sum(r.get("status") == "complete" for r in rows)
-    return {"total": total, "computed": len(todo), "reused": total - len(todo), "complete": ok, "table": str(table)}
+    restored = sum(bool(r.get("restored")) for r in rows)
+    return {"total": total, "computed": len(todo), "reused": total - len(todo), "complete": ok, "restored": restored,
+            "table": str(table)}  # fmt: skip
 
 
 _OUTPUTS = ("x0", "y0", "th0", "x_l", "y_l", "th_l")
@@ -404,31 +410,30 @@ def plot_sweep(out: Path) -> list[Path]:
         raise ConfigError(f"no finished runs in {out / 'runs'}")
     ctrls = sorted({r["controller"] for r in rows})
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
-    rate = [np.mean([r.get("status") == "complete" for r in rows if r["controller"] == c]) for c in ctrls]
+    rate = [np.mean([bool(r.get("restored")) for r in rows if r["controller"] == c]) for c in ctrls]
     axes[0, 0].bar(ctrls, np.array(rate) * 100, color=[f"C{i}" for i in range(len(ctrls))])
-    axes[0, 0].set_ylabel("complete runs [%]")
-    axes[0, 0].set_title(f"Success rate ({len(rows)} runs)")
+    axes[0, 0].set_ylabel("runs that restored the pose [%]")
+    axes[0, 0].set_title(f"Success: final error <= {RESTORED_ERROR:g} and settled ({len(rows)} runs)", fontsize=10)
     axes[0, 0].tick_params(axis="x", rotation=20)
     for ax, key, label, logx in [
         (axes[0, 1], "final_err", "largest final error [m or rad]", True),
         (axes[1, 0], "settling_time_s", "settling time [s]", False),
         (axes[1, 1], "peak_T_B", "peak base torque [N m]", False),
     ]:
-        for k, c in enumerate(ctrls):
-            vals = []
-            for r in rows:
-                if r["controller"] != c or r.get("status") != "complete":
-                    continue
-                v = (
-                    max(r[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l"))
-                    if key == "final_err"
-                    else r[key]
-                )
-                if np.isfinite(v):
-                    vals.append(v)
-            if vals:
-                data = np.log10(np.maximum(vals, 1e-16)) if logx else vals
-                ax.hist(data, bins=15, alpha=0.6, label=c, color=f"C{k}")
+        per = {c: [v for r in rows if r["controller"] == c and r.get("status") == "complete"
+                   for v in [_final_error(r) if key == "final_err" else r.get(key, float("nan"))] if np.isfinite(v)]
+               for c in ctrls}  # fmt: skip
+        allv = np.concatenate([np.log10(np.maximum(v, 1e-16)) if logx else v for v in per.values() if v] or [[]])
+        if allv.size:
+            bins = np.histogram_bin_edges(allv, bins=15)  # shared by every controller
+            for k, c in enumerate(ctrls):
+                if per[c]:
+                    data = np.log10(np.maximum(per[c], 1e-16)) if logx else per[c]
+                    ax.hist(data, bins=bins, alpha=0.6, label=c, color=f"C{k}")
+        else:
+            what = "settled within its run" if key == "settling_time_s" else "has a finite value"
+            ax.text(0.5, 0.5, f"no run {what}", ha="center", va="center", transform=ax.transAxes)
+            log.warning("sweep %s: no run %s (%s)", out, what, label)
         ax.set_xlabel(("log10 " if logx else "") + label)
         ax.set_ylabel("runs")
         if ax.get_legend_handles_labels()[0]:
@@ -444,11 +449,14 @@ def plot_sweep(out: Path) -> list[Path]:
     worst = sorted((r for r in rows if r.get("status") == "complete"),
                    key=lambda r: -_final_error(r))[:10]  # fmt: skip
     failed = [r for r in rows if r.get("status") != "complete"]
-    lines = ["| run | controller | status | largest final error | settling [s] | note |", "|---|---|---|---|---|---|"]
+    inputs = sorted({k for r in rows for k in r if k.startswith("in:")})
+    head = ["run", "controller", "status", "restored", "largest final error", "settling [s]", *inputs, "note"]
+    lines = ["| " + " | ".join(h.removeprefix("in:") for h in head) + " |", "|" + "---|" * len(head)]
     for r in failed + worst:
-        fe = max(r.get(f"final_{n}", float("nan")) for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l"))
-        lines.append(f"| {r['run']} | {r['controller']} | {r.get('status')} | {fe:.3g} | "
-                     f"{r.get('settling_time_s', float('nan')):.3g} | {r.get('error', '')[:120]} |")  # fmt: skip
+        sampled = [json.dumps(r[k]) if isinstance(r.get(k), list) else f"{r.get(k, '')}" for k in inputs]
+        lines.append(f"| {r['run']} | {r['controller']} | {r.get('status')} | {bool(r.get('restored'))} | "
+                     f"{_final_error(r):.3g} | {r.get('settling_time_s', float('nan')):.3g} | " + " | ".join(sampled)
+                     + f" | {r.get('error', '')[:120]} |")  # fmt: skip
     p = out / "worst.md"
     with atomic_path(p) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
