@@ -151,6 +151,8 @@ def test_quickstart_notebook_runs_headless():
     path = pathlib.Path(__file__).resolve().parents[1] / "examples" / "quickstart.ipynb"
     nb = nbformat.read(path, as_version=4)
     assert all(not c.get("outputs") and c.get("execution_count") is None for c in nb.cells if c.cell_type == "code")
-    nbclient.NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
+    nbclient.NotebookClient(
+        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+    ).execute()
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "symmetric: True" in text and "same library: True" in text and "rfnn-hinf" in text

@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
-__all__ = ["COMPARED", "CONTROLLERS", "ELBOWS", "INV_LABELS", "Q_LABELS", "REFERENCES", "TAU_LABELS", "X_LABELS"]
+__all__ = [
+    "COMPARED",
+    "CONTROLLERS",
+    "PAPER_X_2S",
+    "ELBOWS",
+    "INV_LABELS",
+    "Q_LABELS",
+    "REFERENCES",
+    "TAU_LABELS",
+    "X_LABELS",
+]
 
 #: Every controller (``controller.name``), in the order of tables and figures.
 CONTROLLERS: tuple[str, ...] = ("rfnn-hinf", "no-compensation", "pd", "computed-torque-exact", "mu-only",
@@ -31,3 +41,6 @@ TAU_LABELS: list[tuple[str, str]] = [("F_Bx", "N"), ("F_By", "N"), ("T_B", "N m"
 
 #: Invariants of robot + load with units.
 INV_LABELS: list[tuple[str, str]] = [("T", "J"), ("P_x", "kg m/s"), ("P_y", "kg m/s"), ("L_z", "kg m^2/s")]
+
+#: The paper's reported state at t = 2 s of free motion (section IV), [m, m, deg, m, m, deg].
+PAPER_X_2S: tuple[float, ...] = (0.3057, 0.2942, 1.28, -0.0779, 3.8946, -12.84)

@@ -8,13 +8,13 @@ import numpy as np
 
 from .errors import ConfigError
 from .io import atomic_path
-from .params import PARAM_FIELDS
+from .metrics import RESTORED_ERROR, metrics
+from .names import PAPER_X_2S as _PAPER_X_2S
 from .results import SimResult
 
 __all__ = ["PAPER_X_2S", "paper_vs_ours", "write_report"]
 
-#: The paper's reported state at t = 2 s (section IV), [m, m, deg, m, m, deg].
-PAPER_X_2S = np.array([0.3057, 0.2942, 1.28, -0.0779, 3.8946, -12.84])
+PAPER_X_2S = np.array(_PAPER_X_2S)  # the paper's reported state at t = 2 s [m, m, deg, m, m, deg]
 _X_ROWS = [("x0", "m"), ("y0", "m"), ("th0", "deg"), ("x_l", "m"), ("y_l", "m"), ("th_l", "deg")]
 
 
@@ -60,109 +60,290 @@ def _momentum_check(r: SimResult) -> str:
     )
 
 
+#: Figure stem -> (paper figure, caption: what it shows and what to look for).
+CAPTIONS = {
+    "fig04_base_position_rfnn-hinf": (
+        "Fig. 4",
+        "Base position x0, y0 with rfnn-hinf: free motion to 2 s (shaded), then the return to the capture pose. The paper's 2 s values are marked x.",
+    ),
+    "fig05_base_attitude_rfnn-hinf": ("Fig. 5", "Base attitude th0 with rfnn-hinf; the paper's 2 s value is marked."),
+    "fig06_load_x_rfnn-hinf": (
+        "Fig. 6",
+        "Target position x_l with rfnn-hinf; compare the 2 s value with the paper's mark: the difference is the largest of the reproduction (see Findings).",
+    ),
+    "fig07_load_y_rfnn-hinf": ("Fig. 7", "Target position y_l with rfnn-hinf; the paper's 2 s value is marked."),
+    "fig08_load_attitude_rfnn-hinf": (
+        "Fig. 8",
+        "Target attitude th_l with rfnn-hinf; the paper's 2 s value is marked.",
+    ),
+    "fig09_snapshots": ("Fig. 9", "The closed chain after the impact: both hands stay welded to the target."),
+    "fig10_base_position_no-compensation": (
+        "Fig. 10",
+        "Base position without compensation: the paper shows no convergence; look whether it returns here.",
+    ),
+    "fig11_base_attitude_no-compensation": ("Fig. 11", "Base attitude without compensation."),
+    "fig12_load_x_no-compensation": ("Fig. 12", "Target position x_l without compensation."),
+    "fig13_load_y_no-compensation": ("Fig. 13", "Target position y_l without compensation."),
+    "fig14_load_attitude_no-compensation": ("Fig. 14", "Target attitude th_l without compensation."),
+    "outputs_all_controllers": ("-", "Every output with every controller against the desired one."),
+    "tracking_error": (
+        "-",
+        "The norm of the output error (log scale): how fast and how far each controller converges.",
+    ),
+    "capture": ("Fig. 9 (animation)", "The capture in motion."),
+}
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return v if isinstance(v, str) else (f"{v:.3g}" if (v == 0 or abs(v) >= 1e-3) else f"{v:.2e}")
+
+
+def _table(rows: list[dict], cols: list[tuple[str, str]]) -> list[str]:
+    lines = ["| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
+    return lines + ["| " + " | ".join(_fmt(r.get(k, "")) for k, _ in cols) + " |" for r in rows]
+
+
+def _scenario_text(main: SimResult) -> list[str]:
+    """What this run is, from its own config (never a fixed sentence)."""
+    cfg = main.meta["config"]
+    cap, ctrl, sc = cfg["capture"], cfg["controller"], cfg["scenario"]
+    q_dot = np.asarray(cap["q_dot"])
+    robot = "robot at rest" if not np.any(q_dot) else f"robot rates {q_dot.tolist()}"
+    if sc["reference"] == "quintic":
+        ref = f"X_d moves by {sc['move']} (quintic, {sc['move_start']} s + {sc['move_duration']} s)"
+    else:
+        ref = "X_d = the capture pose (regulation)"
+    imp = main.meta["impact"]
+    return [
+        f"- Robot `{main.meta.get('structure', '3g-3g')}`; capture at base ({cap['x0']}, {cap['y0']}, {cap['th0']}) and "
+        f"target ({cap['x_l']}, {cap['y_l']}, {cap['th_l']}) [m, m, rad]; pre-impact target rates "
+        f"({cap['x_l_dot']}, {cap['y_l_dot']}, {cap['th_l_dot']}) [m/s, m/s, rad/s], {robot}.",
+        f"- Plastic impact (eq. 15): kinetic energy {imp['invariants_pre'][0]:.4g} J -> "
+        f"{imp['invariants_post'][0]:.4g} J ({100 * imp['energy_loss_fraction']:.1f} % dissipated).",
+        f"- Free motion 0-{ctrl['t_on']} s, then control at {ctrl['rate']:g} Hz to t = {cfg['simulation']['t_end']} s; "
+        f"{ref}.",
+        f"- Controller settings: K_p = {ctrl['K_p'][0]} I, K_v = {ctrl['K_v'][0]} I, omega = {ctrl['omega']}, "
+        f"Gamma = {ctrl['Gamma'][0]} I, Q = {ctrl['Q'][0]} I, Lambda = {ctrl['Lambda']}, nominal model = "
+        f"{ctrl['model_scale']} x true.",
+    ]
+
+
+def _differs_from_paper(main: SimResult) -> list[str]:
+    """The settings of this run that are not the paper's scenario (the corrected preset)."""
+    from .config import Config
+
+    ref = Config.preset("corrected").as_tables()
+    mine = main.meta["config"]
+    out = []
+    for table, body in mine.items():
+        for k, v in body.items():
+            if table in ref and ref[table].get(k) != v and table != "simulation":
+                out.append(f"{table}.{k} = {v!r} (paper scenario: {ref[table].get(k)!r})")
+    return out
+
+
+def findings(runs: dict[str, SimResult]) -> list[str]:
+    """The findings of the report, each computed from the runs it reports.
+
+    Parameters
+    ----------
+    runs : dict of str to SimResult
+        The runs of a ``compare`` folder, by controller.
+
+    Returns
+    -------
+    list of str
+        Markdown bullet lines.
+    """
+    main = runs.get("rfnn-hinf") or next(iter(runs.values()))
+    out: list[str] = []
+    k = int(np.argmin(np.abs(main.t - 2.0)))
+    if abs(main.t[k] - 2.0) < 1e-9:
+        ours = main.X[k].copy()
+        ours[[2, 5]] = np.degrees(ours[[2, 5]])
+        X0 = np.asarray(main.meta["X_d"]).copy()
+        X0[[2, 5]] = np.degrees(X0[[2, 5]])
+        moved = np.abs(PAPER_X_2S - X0)
+        off = np.abs(ours - PAPER_X_2S)
+        names = [n for n, _ in _X_ROWS]
+        close = [n for n, o, m in zip(names, off, moved) if o <= 0.1 * max(m, 1e-9)]
+        far = [f"{n} ({o:.3g} {u}, {100 * o / max(m, 1e-9):.0f} % of the paper's motion)"
+               for (n, u), o, m in zip(_X_ROWS, off, moved) if o > 0.1 * max(m, 1e-9)]  # fmt: skip
+        out.append(f"- **Free motion (Figs. 4-8 at 2 s):** within 10 % of the paper's motion: {', '.join(close) or 'none'}; "
+                   f"not reproduced: {', '.join(far) or 'none'}. The momentum balance below says why.")  # fmt: skip
+    m = {name: metrics(r) for name, r in runs.items() if len(r.t) > 1}
+    for name in ("rfnn-hinf", "no-compensation"):
+        if name not in m:
+            continue
+        mm = m[name]
+        final = max(mm[f"final_{n}"] for n, _ in _X_ROWS)
+        verdict = "restores the capture pose" if mm["restored"] else "does **not** restore the capture pose"
+        out.append(
+            f"- **{name}** {verdict}: largest final error {final:.2g} (m, rad), settling "
+            f"{mm['settling_time_s']:.3g} s after t_on, peak base torque {mm['peak_T_B']:.3g} N m."
+        )
+    if "no-compensation" in m:
+        claim = ("not reproduced: without compensation the pose is restored too" if m["no-compensation"]["restored"]
+                 else "reproduced: without compensation the pose is not restored")  # fmt: skip
+        out.append(f"- **The paper's Figs. 10-14** (no compensation fails): {claim}.")
+    if "rfnn-hinf" in m and "mu-only" in m:
+        parts = []
+        for n, _ in _X_ROWS:
+            a, b = m["rfnn-hinf"][f"rms_{n}"], m["mu-only"][f"rms_{n}"]
+            parts.append(f"{n} {100 * (a - b) / b:+.0f} %")
+        out.append("- **What the RFNN adds to mu** (RMS error of rfnn-hinf against mu-only, per output; negative is "
+                   f"better): {', '.join(parts)}; settling {m['rfnn-hinf']['settling_time_s']:.3g} s against "
+                   f"{m['mu-only']['settling_time_s']:.3g} s, effort x{m['rfnn-hinf']['effort'] / m['mu-only']['effort']:.2f}.")  # fmt: skip
+    if "rfnn-hinf" in m and "no-compensation" in m:
+        out.append(f"- **Torque cost:** rfnn-hinf needs x{m['rfnn-hinf']['peak_T_B'] / m['no-compensation']['peak_T_B']:.1f} "
+                   "the peak base torque of the uncompensated law.")  # fmt: skip
+    diff = _differs_from_paper(main)
+    if diff:
+        out.append("- **This run is not the paper's scenario:** " + "; ".join(diff) + ".")
+    out.append(
+        f"- Success criterion: a run restores the pose when it finishes, every final error is at most "
+        f"{RESTORED_ERROR:g} (m, rad) and every output settles in its 2 % band within the run."
+    )
+    return out
+
+
+def _embed(md_text: str, results_dir: Path) -> str:
+    """Markdown -> HTML with every image embedded (a self-contained file)."""
+    import base64
+    import re
+
+    import markdown
+
+    body = markdown.markdown(md_text, extensions=["tables"])
+
+    def inline(m):
+        path = results_dir / m.group(1)
+        if not path.is_file():
+            return m.group(0)
+        mime = "image/gif" if path.suffix == ".gif" else "image/png"
+        return f'src="data:{mime};base64,{base64.b64encode(path.read_bytes()).decode()}"'
+
+    return re.sub(r'src="([^"]+\.(?:png|gif))"', inline, body)
+
+
 def write_report(results_dir: Path) -> tuple[Path, Path]:
-    """Write the report from ``results_dir`` (runs/, metrics.md, figures/).
+    """Write the report from ``results_dir`` (runs/, metrics, figures/): findings first,
+    each computed from the runs; then metrics, figures with captions, the free-motion
+    comparison, and the parameters last.
 
     Parameters
     ----------
     results_dir : path
         A folder written by ``compare`` and ``plot``.
+
+    Returns
+    -------
+    tuple of Path
+        ``report.md`` and the self-contained ``report.html``.
     """
-    import markdown
+    from .names import CONTROLLERS
 
     runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}
     if not runs:
         raise ConfigError(
             f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first"
         )
+    runs = {k: runs[k] for k in sorted(runs, key=lambda k: CONTROLLERS.index(k) if k in CONTROLLERS else 99)}
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
-    cfg = main.meta["config"]
+    rows = [metrics(r) for r in runs.values() if len(r.t) > 1]
     figs = results_dir / "figures"
-    imp = main.meta["impact"]
     parts = [
         "# capture_ctrl reproduction report",
         "",
         "Cheng & Chen, *The fuzzy neural network control scheme with H-infinity tracking characteristic of space "
         "robot system with dual-arm after capturing a spin spacecraft*, IEEE/CAA JAS 7(5), 2020.",
         "",
-        f"Scenario **{main.meta['scenario']}**, library hash `{main.meta['library_hash'][:12]}`, "
-        f"capture_ctrl {main.meta['package_version']}.",
+        f"Scenario **{main.meta['scenario']}**, library `{main.meta['library_hash'][:12]}`, capture_ctrl "
+        f"{main.meta['package_version']}.",
+        "",
+        "## Findings",
+        "",
+        *findings(runs),
         "",
         "## Scenario",
-        f"- Capture at base ({cfg['capture']['x0']}, {cfg['capture']['y0']}, {cfg['capture']['th0']}) and load "
-        f"({cfg['capture']['x_l']}, {cfg['capture']['y_l']}, {cfg['capture']['th_l']}) [m, m, rad]; "
-        f"pre-impact load rates ({cfg['capture']['x_l_dot']}, {cfg['capture']['y_l_dot']}, "
-        f"{cfg['capture']['th_l_dot']}) [m/s, m/s, rad/s], robot at rest.",
-        f"- Plastic impact (eq. 15): kinetic energy {imp['invariants_pre'][0]:.4g} J -> "
-        f"{imp['invariants_post'][0]:.4g} J "
-        f"(loss {imp['energy_loss_J']:.4g} J, {100 * imp['energy_loss_fraction']:.1f} %); momenta unchanged.",
-        f"- Free motion 0-{cfg['controller']['t_on']} s, then control at {cfg['controller']['rate']:g} Hz "
-        f"(sample and hold) to t = {cfg['simulation']['t_end']} s; X_d = the capture pose.",
-        f"- Controller settings: K_p = {cfg['controller']['K_p'][0]} I, K_v = {cfg['controller']['K_v'][0]} I, "
-        f"omega = {cfg['controller']['omega']}, Gamma = {cfg['controller']['Gamma'][0]} I, "
-        f"Q = {cfg['controller']['Q'][0]} I, Lambda = {cfg['controller']['Lambda']}, nominal model = "
-        f"{cfg['controller']['model_scale']} x true, RFNN 12-36-3^12-6.",
         "",
-        "## Parameters",
-        "| table | key | value | unit |",
-        "|---|---|---|---|",
-    ]
-    for f in PARAM_FIELDS:
-        parts.append(f"| {f.table} | {f.name} | {main.meta['params'][f.name]:.6g} | {f.unit} |")
-    parts += ["", "## Metrics of every controller (control phase)", ""]
-    mt = results_dir / "metrics.md"
-    parts.append(mt.read_text() if mt.exists() else "_metrics.md missing: run `capture-ctrl compare`_")
-    parts += [
+        *_scenario_text(main),
         "",
-        "RMS and final errors in m or rad; settling time from t_on to the last exit from a 2 % band of each "
-        "output's largest error; peak inputs in N or N m; effort = integral of |tau|^2 dt.",
+        "## Metrics (control phase)",
         "",
-        "## Paper vs ours: the state after 2 s of free motion",
+        "Errors [m, rad]:",
         "",
-        paper_vs_ours(main),
+        *_table(
+            rows,
+            [("controller", "controller"), ("status", "status"), ("restored", "restored")]
+            + [(f"rms_{n}", f"rms {n}") for n, _ in _X_ROWS]
+            + [("settling_time_s", "settling [s]")],
+        ),
         "",
-        "Nothing was tuned to match: the conventions are those of docs/model.md. " + _momentum_check(main),
+        "Final errors and inputs:",
         "",
-    ]
-    abl = results_dir / "ablation" / "ablation.md"
-    parts += ["## Scenarios and ablation", ""]
-    if abl.exists():
-        parts += ["Scenario x controller (`make ablation`):", "", abl.read_text(), ""]
-        if abl.with_suffix(".png").exists():
-            parts += ["![ablation](ablation/ablation.png)", ""]
-    parts += [
-        "Findings per scenario, with the tuning search: docs/ablation.md. In short: the RFNN removes the "
-        "steady-state offsets that constant unmodelled disturbances leave in every other controller; mu "
-        "does the transient work; with inertia uncertainty alone the uncompensated law also succeeds, "
-        "with a fifth of the torque.",
+        *_table(
+            rows,
+            [("controller", "controller")]
+            + [(f"final_{n}", f"final {n}") for n, _ in _X_ROWS]
+            + [
+                ("peak_T_B", "peak T_B [N m]"),
+                ("peak_tau1", "peak tau1"),
+                ("effort", "effort"),
+                ("closure_max", "closure"),
+            ],
+        ),  # fmt: skip
+        "",
+        "Settling: from t_on to the last exit from a 2 % band of each output's largest error. Every column: "
+        "`metrics.csv`.",
         "",
         "## Figures",
         "",
     ]
     if figs.is_dir():
         for p in sorted(figs.glob("*.png")) + sorted(figs.glob("*.gif")):
-            parts += [f"### {p.stem.replace('_', ' ')}", "", f"![{p.stem}](figures/{p.name})", ""]
+            fig, caption = CAPTIONS.get(p.stem, ("-", p.stem.replace("_", " ")))
+            title = f"{fig} of the paper" if fig != "-" else p.stem.replace("_", " ")
+            parts += [f"### {title}", "", f"![{p.stem}](figures/{p.name})", "", f"*{caption}*", ""]
     parts += [
+        "## Paper vs ours: the state after 2 s of free motion",
+        "",
+        paper_vs_ours(main),
+        "",
+        "Nothing was tuned to match: the conventions are those of docs/model.md. " + _momentum_check(main),
+        "",
         "## Known defects of the paper",
         "",
-        "- Eq. 39 with the printed omega = 0.05 and Gamma = 0.2 I has no positive definite solution "
-        "(2 Gamma^-1 - omega^-2 I = -390 I); the default preset 'corrected' uses omega = 0.5.",
-        "- Eq. 39's identity is 6 x 6, eq. 19's exponent is (x - a)^2 / b^2, eq. 17's H-bar ends in J_L, "
-        "eq. 35 has K_p e, eq. 9's inverse is the pseudo-inverse of eq. 6, eq. 15's R qf_dot is U M q_dot, "
-        "eq. 1's input is the 9-vector of eq. 7 (actuated base). See docs/model.md.",
+        "- Eq. 39 with the printed omega = 0.05 and Gamma = 0.2 I has no positive definite solution (its Hamiltonian "
+        "has 12 eigenvalues on the imaginary axis); the default preset 'corrected' uses omega = 0.5.",
+        "- Eq. 39's identity is 6 x 6, eq. 19's exponent is (x - a)^2 / b^2, eq. 17's H-bar ends in J_L, eq. 35 has "
+        "K_p e, eq. 9's inverse is the pseudo-inverse of eq. 6, eq. 15's R qf_dot is U M q_dot, eq. 1's input is the "
+        "9-vector of eq. 7 (actuated base). See docs/model.md.",
         "- The Lambda of eq. 40 and the recurrence of eq. 20 are not given; see docs/controller.md.",
         "",
+        "## Parameters",
+        "",
     ]
-    text = "\n".join(parts)
+    params = main.meta.get("params")
+    if params:
+        parts += ["| parameter | value |", "|---|---|"] + [f"| {k} | {v:.6g} |" for k, v in params.items()]
+    else:
+        parts += ["```json", __import__("json").dumps(main.meta["robot"], indent=1), "```"]
+    abl = results_dir / "ablation" / "ablation.md"
+    if abl.exists():
+        parts += ["", "## Scenarios and ablation", "", abl.read_text()]
+    text = "\n".join(parts) + "\n"
     md_path, html_path = results_dir / "report.md", results_dir / "report.html"
     with atomic_path(md_path) as tmp:
         tmp.write_text(text)
-    body = markdown.markdown(text, extensions=["tables"])
     html = (
         "<!doctype html><html><head><meta charset='utf-8'><title>capture_ctrl report</title>"
-        "<style>body{font-family:sans-serif;max-width:60em;margin:auto;padding:1em}"
-        "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%}"
-        "img{max-width:100%}</style></head><body>" + body + "</body></html>"
+        "<style>body{font-family:sans-serif;max-width:62em;margin:auto;padding:1em}"
+        "table{border-collapse:collapse;display:block;overflow-x:auto;max-width:100%}"
+        "td,th{border:1px solid #ccc;padding:2px 6px;font-size:85%;white-space:nowrap}"
+        "img{max-width:100%}em{color:#444}</style></head><body>" + _embed(text, results_dir) + "</body></html>"
     )
     with atomic_path(html_path) as tmp:
         tmp.write_text(html)

@@ -1,0 +1,62 @@
+"""The report explains itself (issue 16): findings computed from the runs, captions, a
+self-contained HTML file, rendered in a real headless browser when one is installed."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from capture_ctrl import cli
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    assert cli.main(["compare", "--controllers", "rfnn-hinf,no-compensation,mu-only", "--t-end", "6",
+                     "--out-dir", str(out), "--force", "-q"]) == 0  # fmt: skip
+    assert cli.main(["plot", "--results", str(out), "--no-gif", "-q"]) == 0
+    assert cli.main(["report", "--results", str(out), "-q"]) == 0
+    return out
+
+
+def test_findings_are_computed_from_the_runs(report_dir):
+    text = (report_dir / "report.md").read_text()
+    assert text.index("## Findings") < text.index("## Metrics") < text.index("## Parameters")
+    findings = text.split("## Findings")[1].split("## Scenario")[0]
+    # 6 s runs have not settled: the findings must say so rather than repeat the 20 s result
+    assert "does **not** restore the capture pose" in findings
+    assert "What the RFNN adds to mu" in findings and "y0" in findings
+    assert "This run is not the paper's scenario" not in findings  # simulation.t_end is not a scenario setting
+    assert "X_d = the capture pose (regulation)" in text and "robot at rest" in text
+
+
+def test_figures_carry_the_paper_figure_and_a_caption(report_dir):
+    text = (report_dir / "report.md").read_text()
+    for fig in ("Fig. 4", "Fig. 8", "Fig. 10", "Fig. 14", "Fig. 9"):
+        assert f"### {fig} of the paper" in text
+    assert "The paper's 2 s values are marked" in text
+
+
+def test_html_is_self_contained(report_dir):
+    html = (report_dir / "report.html").read_text()
+    assert 'src="data:image/png;base64,' in html
+    assert not re.search(r'src="(?!data:)', html)  # no relative image paths
+    assert "overflow-x:auto" in html  # wide tables scroll instead of overflowing the page
+
+
+def test_html_renders_in_headless_chromium(report_dir, tmp_path):
+    browser = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+    if browser is None:
+        pytest.skip("no Chromium on this machine (apt-get install chromium); the HTML checks above still ran")
+    shot = tmp_path / "page.png"
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run",
+             f"--user-data-dir={tmp_path / 'profile'}"]  # fmt: skip
+    dom = subprocess.run([browser, *flags, "--dump-dom", (report_dir / "report.html").as_uri()],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert "Findings" in dom.stdout and "data:image/png" in dom.stdout
+    subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1200,2000",
+                    (report_dir / "report.html").as_uri()], capture_output=True, timeout=120)  # fmt: skip
+    assert shot.is_file() and shot.stat().st_size > 10_000
