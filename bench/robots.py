@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import re
 import subprocess
 import sys
 import tempfile
@@ -28,6 +29,7 @@ from capture_ctrl.plotting import _chain_artists  # noqa: E402
 from capture_ctrl_codegen.structure import Structure  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+TIMEOUT = 300.0  # [s] per structure; a slower one is reported as such
 EXAMPLES = ["paper", "single-arm", "redundant", "asymmetric", "free-arm"]
 
 
@@ -52,16 +54,25 @@ def figure(path: pathlib.Path) -> None:
 
 def cold_generation() -> list[dict]:
     rows = []
-    for slug in ("3g", "3g-3g", "4g-3g", "3g-3g-3f", "6g-6g", "6g-6g-6g"):
+    for slug in ("3g", "3g-3g", "4g-3g", "3g-3g-3f", "5g-4g", "6g-6g"):
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            out = subprocess.run([sys.executable, "-m", "capture_ctrl_codegen", "--structure", slug, "--out", d],
-                                 capture_output=True, text=True)  # fmt: skip
+            try:
+                out = subprocess.run([sys.executable, "-m", "capture_ctrl_codegen", "--structure", slug, "--out", d],
+                                     capture_output=True, text=True, timeout=TIMEOUT)  # fmt: skip
+            except subprocess.TimeoutExpired:
+                out = None
             wall = time.perf_counter() - t0
-        if out.returncode != 0:
+        if out is not None and out.returncode != 0:
             raise SystemExit(out.stderr)
         st = Structure.from_slug(slug)
-        rows.append({"structure": slug, "links": st.n - 3, "n": st.n, "n_f": st.n_f, "cold_s": wall})
+        stages = (
+            {k: float(v) for k, v in re.findall(r"^(derive|emit|compile)\s+\S+\s+([\d.]+) s", out.stdout, re.M)}
+            if out
+            else {}
+        )
+        rows.append({"structure": slug, "links": st.n - 3, "n": st.n, "n_f": st.n_f,
+                     "cold_s": wall if out else float("inf"), **stages})  # fmt: skip
     base = next(r["cold_s"] for r in rows if r["structure"] == "3g-3g")
     for r in rows:
         r["over_paper"] = r["cold_s"] / base
@@ -77,10 +88,13 @@ def main() -> int:
     print(f"wrote {args.out}")
     if not args.no_timing:
         rows = cold_generation()
-        print("| structure | links | n | DOF | cold generate + build [s] | / paper |\n|---|---|---|---|---|---|")
+        print("| structure | links | n | DOF | derive [s] | emit [s] | compile [s] | cold total [s] | / paper |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for r in rows:
+            stages = " | ".join(f"{r[k]:.1f}" if k in r else "-" for k in ("derive", "emit", "compile"))
+            total = f"{r['cold_s']:.1f}" if r["cold_s"] < float("inf") else f"> {TIMEOUT:.0f}"
             print(
-                f"| {r['structure']} | {r['links']} | {r['n']} | {r['n_f']} | {r['cold_s']:.1f} | {r['over_paper']:.2f} |"
+                f"| {r['structure']} | {r['links']} | {r['n']} | {r['n_f']} | {stages} | {total} | {r['over_paper']:.2f} |"
             )
         (ROOT / "bench" / "robots.json").write_text(json.dumps(rows, indent=1) + "\n")
     return 0
