@@ -182,18 +182,37 @@ def _scatter(q, idx, values):
     return out
 
 
+def _abs_det(A):
+    """``|det A|``: the cofactor expansion up to 6 x 6, beyond it the product of the
+    diagonal of the Cholesky factor of ``A A^T`` (O(n^3) instead of O(n!); NaN when
+    ``A A^T`` is not numerically positive definite, i.e. A is singular)."""
+    n = A.shape[0]
+    if n <= 6:
+        return ca.fabs(ca.det(A))
+    S = A @ A.T
+    L = [[None] * n for _ in range(n)]
+    out = 1
+    for j in range(n):
+        d = ca.sqrt(S[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), 0))
+        L[j][j] = d
+        out = out * d
+        for i in range(j + 1, n):
+            L[i][j] = (S[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), 0)) / d
+    return out
+
+
 def _condition_bound(A):
     """Cheap upper bound of the 2-norm condition number of a square A.
 
     With row norms r_i and the Hadamard ratio ``h = |det A| / prod r_i``, the row-scaled
     matrix has condition number below ``2 / h`` (Guggenheimer, Edelman & Johnson 1995),
-    so ``cond(A) <= 2 (max r_i / min r_i) / h``. Infinite for a singular A.
+    so ``cond(A) <= 2 (max r_i / min r_i) / h``. Infinite (or NaN) for a singular A.
     """
     norms = [ca.norm_2(A[i, :]) for i in range(A.shape[0])]
     prod, hi, lo = norms[0], norms[0], norms[0]
     for n in norms[1:]:
         prod, hi, lo = prod * n, ca.fmax(hi, n), ca.fmin(lo, n)
-    return 2 * hi * prod / (lo * ca.fabs(ca.det(A)))
+    return 2 * hi * prod / (lo * _abs_det(A))
 
 
 def guard_names(st) -> list[str]:
