@@ -55,4 +55,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src codegen tests bench
 
 clean:
-	rm -rf $(VENV) $(RESULTS) generated/*.so generated/*.c generated/manifest.json generated/.build.lock
+	rm -rf $(VENV) $(RESULTS) generated/*/ generated/*.so generated/*.c generated/*.json generated/.build.lock
