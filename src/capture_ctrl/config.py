@@ -455,11 +455,7 @@ class Config:
         return dataclasses.replace(out, name=name or out.name)
 
     def as_tables(self) -> dict[str, dict[str, Any]]:
-        """``{table: {key: value}}`` of every setting, in file order (tuples as lists).
-
-        Parameters
-        ----------
-        """
+        """``{table: {key: value}}`` of every setting, in file order (tuples as lists)."""
         tables: dict[str, dict[str, Any]] = {}
         if self.params is None:
             tables["robot"] = self.robot.as_dict()

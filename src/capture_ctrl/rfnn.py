@@ -297,9 +297,5 @@ class DenseRFNN(_Base):
             self.W *= self.max_norm / norm
 
     def weight_norm(self) -> float:
-        """Frobenius norm of W.
-
-        Parameters
-        ----------
-        """
+        """Frobenius norm of W."""
         return float(np.linalg.norm(self.W))
