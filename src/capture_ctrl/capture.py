@@ -150,6 +150,17 @@ def arm_ik_numeric(arm: str, shoulder: np.ndarray, th0: float, hand: np.ndarray,
     return np.array([_wrap(a) for a in th])
 
 
+def _guesses(to: np.ndarray, th0: float, k: int, sign: float):
+    """Starting poses for Newton: the first joint toward the grip, the others bent as an arc
+    or a zigzag, on the asked side first, then on the other."""
+    head = math.atan2(to[1], to[0]) - th0
+    for s in (sign, -sign):
+        for shape in ("arc", "zigzag"):
+            for mag in (0.6, 1.0, 0.3):
+                bends = [s * mag * ((-1) ** j if shape == "zigzag" else 1.0) for j in range(1, k)]
+                yield np.r_[head - 0.5 * sum(bends), bends]
+
+
 def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
     """Inverse kinematics of every arm at the capture (model.md, generalised).
 
@@ -157,8 +168,9 @@ def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
     link at ``th_l + alpha``: in closed form for three links (the elbow on the side that
     ``capture.elbow_L`` / ``elbow_R`` ask, for the first and second arm; "outward" is away
     from the base centre, the paper's convention), otherwise by Newton from the arm's
-    ``rest`` angles or from a bent guess toward the grip, taking the solution nearest the
-    guess. A free arm takes its ``rest`` angles, or points radially out of its mount.
+    ``rest`` angles, or from bent guesses toward the grip (the asked elbow side first),
+    taking the solution nearest the first guess that converges. A free arm takes its
+    ``rest`` angles, or points radially out of its mount.
 
     Parameters
     ----------
@@ -196,13 +208,17 @@ def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
             angles.append(arm_ik(arm.name, shoulder, th0, hand, phi_hand, tuple(lengths), sign))
             continue
         if arm.rest is not None:
-            guess = np.array(arm.rest)
-        else:  # point at the grip, bend alternately outward
-            to = hand - shoulder
-            sign = _outward_sign(shoulder, hand, p0) if elbows.get(k, "outward") == "outward" else -_outward_sign(
-                shoulder, hand, p0)  # fmt: skip
-            bend = 0.6 * sign * np.array([(-1) ** j for j in range(len(lengths))])
-            guess = np.r_[math.atan2(to[1], to[0]) - th0 - 0.3 * sign, bend[1:]]
-        angles.append(arm_ik_numeric(arm.name, shoulder, th0, hand, phi_hand, lengths, guess))
+            angles.append(arm_ik_numeric(arm.name, shoulder, th0, hand, phi_hand, lengths, np.array(arm.rest)))
+            continue
+        sign = _outward_sign(shoulder, hand, p0) * (1 if elbows.get(k, "outward") == "outward" else -1)
+        error = None
+        for guess in _guesses(hand - shoulder, th0, len(lengths), sign):  # the asked side first
+            try:
+                angles.append(arm_ik_numeric(arm.name, shoulder, th0, hand, phi_hand, lengths, guess))
+                break
+            except UnreachablePoseError as exc:
+                error = error or exc
+        else:
+            raise error
     q = np.concatenate([[x0, y0, th0], *angles])
     return CapturePose(q=q, q_l=np.array([xl, yl, thl]))
