@@ -208,3 +208,18 @@ def test_controller_restores_the_capture_pose_of_every_example(examples, name):
     assert np.abs(r.X_d - r.X)[r.t >= 2.0].max() > 1e-2  # it had something to do
     assert e <= 1e-3, (name, e)
     assert r.closure.max() <= 1e-9
+
+
+def test_compare_show_plot_and_report_for_a_robot_of_another_size(tmp_path, capsys):
+    """Three joints instead of six: metrics, the summary, the tables and the figures follow."""
+    cfg = ROBOTS / "single-arm.toml"
+    out = tmp_path / "cmp"
+    code = cli.main(["compare", "--config", str(cfg), "--controllers", "rfnn-hinf,pd", "--t-end", "3",
+                     "--out-dir", str(out), "-q"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    assert "peak_tau3" in (out / "metrics.csv").read_text() and "peak_tau4" not in (out / "metrics.csv").read_text()
+    assert cli.main(["show", str(out / "runs" / "pd.npz")]) == 0
+    assert "tau3" in capsys.readouterr().out
+    assert cli.main(["plot", "--results", str(out), "--no-gif", "-q"]) == 0
+    assert cli.main(["report", "--results", str(out), "-q"]) == 0
+    assert "Robot `3g`" in (out / "report.md").read_text()

@@ -66,7 +66,7 @@ def run_job(job: Job) -> Outcome:
 
     t0 = time.perf_counter()
     try:
-        model = load_model(job.config.params)  # opened once per process, parameters are inputs
+        model = load_model(job.config.robot)  # opened once per process, parameters are inputs
         result, error = simulate(job.config, model, check=False), None
     except CaptureCtrlError as exc:
         result, error = None, f"{type(exc).__name__}: {exc}"

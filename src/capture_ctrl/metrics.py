@@ -55,7 +55,8 @@ def metrics(r) -> dict[str, float | str]:
         out[f"final_{name}"] = float(abs(e[-1, i]))
     settle = [_settling_time(t, e[:, i], SETTLING_BAND * np.abs(e[:, i]).max()) for i in range(6)]
     out["settling_time_s"] = max(settle)
-    for i, name in enumerate(TAU_LABELS):
+    labels = r.meta.get("columns", {}).get("tau", {}).get("columns", TAU_LABELS)  # follows the robot
+    for i, name in enumerate(labels):
         out[f"peak_{name}"] = float(np.abs(tau[:, i]).max())
     dts = np.diff(t, append=t[-1])
     out["effort"] = float(np.sum(np.sum(tau**2, axis=1) * dts))
@@ -95,7 +96,7 @@ def write_table(rows: list[dict], csv_path: Path, md_path: Path, columns: list[s
         w.writerows(rows)
     cols = columns or keys
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(_fmt(row[c]) for c in cols) + " |" for row in rows]
+    lines += ["| " + " | ".join(_fmt(row.get(c, "")) for c in cols) + " |" for row in rows]
     with atomic_path(md_path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
 

@@ -72,7 +72,7 @@ def _history(r: SimResult, idx, unit, scale, title):
     for k, i in enumerate(idx):
         ax.plot(r.t, r.X[:, i] * scale, color=f"C{k}", label=f"{NAMES[i]} ({r.meta['controller']})")
         ax.plot(r.t, r.X_d[:, i] * scale, color=f"C{k}", ls="--", lw=1, label=f"{NAMES[i]} desired")
-        if r.meta.get("structure", "3g-3g") == "3g-3g" and r.t[-1] >= 2.0:  # the paper's reported 2 s state
+        if r.meta.get("params") and r.t[-1] >= 2.0:  # the paper's reported 2 s state (its robot only)
             ax.plot([2.0], [PAPER_X_2S[i]], "x", color="k", ms=8, mew=2, label=f"{NAMES[i]} paper, t = 2 s" if k == 0
                     else None)  # fmt: skip
     ax.set_xlabel("time t [s]")

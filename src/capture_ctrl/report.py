@@ -160,7 +160,12 @@ def findings(runs: dict[str, SimResult]) -> list[str]:
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
     out: list[str] = []
     k = int(np.argmin(np.abs(main.t - 2.0)))
-    if abs(main.t[k] - 2.0) < 1e-9:
+    if not main.meta.get("params"):
+        out.append(
+            f"- **This robot (`{main.meta.get('structure')}`) is not the paper's:** the paper's 2 s state and "
+            "Figs. 4-14 do not apply to it; the findings below are its own."
+        )
+    elif abs(main.t[k] - 2.0) < 1e-9:
         ours = main.X[k].copy()
         ours[[2, 5]] = np.degrees(ours[[2, 5]])
         X0 = np.asarray(main.meta["X_d"]).copy()
@@ -307,13 +312,16 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
             fig, caption = CAPTIONS.get(p.stem, ("-", p.stem.replace("_", " ")))
             title = f"{fig} of the paper" if fig != "-" else p.stem.replace("_", " ")
             parts += [f"### {title}", "", f"![{p.stem}](figures/{p.name})", "", f"*{caption}*", ""]
+    if main.meta.get("params") and main.t[-1] >= 2.0:
+        parts += [
+            "## Paper vs ours: the state after 2 s of free motion",
+            "",
+            paper_vs_ours(main),
+            "",
+            "Nothing was tuned to match: the conventions are those of docs/model.md. " + _momentum_check(main),
+            "",
+        ]
     parts += [
-        "## Paper vs ours: the state after 2 s of free motion",
-        "",
-        paper_vs_ours(main),
-        "",
-        "Nothing was tuned to match: the conventions are those of docs/model.md. " + _momentum_check(main),
-        "",
         "## Known defects of the paper",
         "",
         "- Eq. 39 with the printed omega = 0.05 and Gamma = 0.2 I has no positive definite solution (its Hamiltonian "

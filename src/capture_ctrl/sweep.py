@@ -245,7 +245,7 @@ def _run_one(cfg: Config) -> dict:
     t0 = time.perf_counter()
     row: dict[str, Any] = {}
     try:
-        model = load_model(cfg.params)  # built once per process, then reused (parameters are inputs)
+        model = load_model(cfg.robot)  # built once per process, then reused (parameters are inputs)
         r = simulate(cfg, model, check=False)
         if len(r.t) > 1 and r.t[-1] >= cfg.controller.t_on:
             row.update(metrics(r))
