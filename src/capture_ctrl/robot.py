@@ -355,8 +355,8 @@ class Robot:
         """
         arms = list(self.arms)
         for k, f in (grip_scale or {}).items():
-            a = arms[k]
-            if a.grip is not None and f != 1.0:
+            a = arms[k] if k < len(arms) else None
+            if a is not None and a.grip is not None and f != 1.0:
                 arms[k] = Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x * f, a.grip.y * f, a.grip.alpha), a.rest)
         return Robot(self.base_mass, self.base_inertia, self.target_mass if mass is None else mass,
                      self.target_inertia if inertia is None else inertia, tuple(arms))  # fmt: skip
