@@ -69,7 +69,8 @@ def test_sweep_on_local_cluster_records_failures_and_resumes(sweep_file, tmp_pat
 @pytest.mark.parametrize(
     "text,match",
     [
-        ("[sweep]\nruns = 0\n", "sweep.runs must be an integer >= 1"),
+        ("[sweep]\nruns = 0\n", "sweep.runs must be an integer from 1 to 100000"),
+        ("[sweep]\nruns = 100000000\n", "sweep.runs must be an integer from 1 to 100000"),
         (
             '[sweep]\nruns = 2\n[distributions]\n"load.mass" = {dist = "uniform", low = 1, high = 2}\n',
             "unknown parameter 'load.mass'",

@@ -51,6 +51,7 @@ __all__ = ["SweepSpec", "load_sweep", "run_sweep", "sample_configs"]
 
 log = logging.getLogger(__name__)
 DISTS = ("uniform", "normal", "loguniform", "choice")
+MAX_RUNS = 100_000  # samples of one campaign; each is a config in memory before anything runs
 
 
 @dataclass(frozen=True)
@@ -145,8 +146,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
         if k not in known:
             raise ConfigError(f"{where}: unknown key sweep.{k}{suggest(k, known)}")
     runs, seed = sw.get("runs"), sw.get("seed", 1)
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ConfigError(f"{where}: sweep.runs must be an integer >= 1, got {runs!r}")
+    if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS:
+        raise ConfigError(f"{where}: sweep.runs must be an integer from 1 to {MAX_RUNS}, got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"{where}: sweep.seed must be an integer >= 0, got {seed!r}")
     ctrls = sw.get("controllers", ["rfnn-hinf"])
