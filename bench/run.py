@@ -94,18 +94,18 @@ def bench_dynamics(model, q_cap, P) -> dict:
 def bench_control_period(cfg, model) -> dict:
     """The hot path (controller + 1 ms of plant) over the whole 20 s scenario, timed per period."""
     sc = prepare(cfg, model)
-    step = model.fn("step")
     x = np.concatenate([sc.q_capture, sc.impact.qfd])
-    h = np.array([cfg.simulation.dt])
     n = int(round(cfg.simulation.t_end * cfg.controller.rate))
     t_on = int(round(cfg.controller.t_on * cfg.controller.rate))
     times = np.zeros(n)
-    tau = np.zeros(9)
+    tau = np.zeros(model.n)
     for k in range(n):
         t0 = time.perf_counter()
-        if k >= t_on:
-            tau = sc.controller.step(k / cfg.controller.rate, x[:9], x[9:])
-        x = step.into(x, tau, model.p, h, cfg.scenario.disturbance)[0].copy()
+        if k >= t_on:  # sensor + controller: what the simulator does at a control instant
+            X, X_dot = sc.plant.outputs(x)[:2]
+            y = sc.sensor.measure(x[: model.n], x[model.n :], X, X_dot)
+            tau = sc.controller.step(k / cfg.controller.rate, y).tau
+        x = sc.plant.step(x, tau, cfg.simulation.dt)
         times[k] = time.perf_counter() - t0
     ctl = times[t_on:]
     return {"mean_s": float(ctl.mean()), "p99_s": float(np.percentile(ctl, 99)), "max_s": float(ctl.max()),
