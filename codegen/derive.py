@@ -208,6 +208,26 @@ def derive(st: Structure = PAPER) -> Primitives:
 
     points = sp.Matrix.hstack(p0, *[pt for pts in joint_pts for pt in pts], *[c_ for cs in centres for c_ in cs], p_l)
 
+    # Identification regressor: momentum [P_x, P_y, L_z] and kinetic energy T of robot +
+    # target, Y theta + b, linear in theta = [m_l, m_l c_x, m_l c_y, I_l + m_l |c|^2], c the
+    # target's mass centre from the primary grip point in the target frame (c = -g_p).
+    theta = sp.Matrix(sp.symbols("id_m id_mcx id_mcy id_Ic", real=True))
+    Jp = J[:3, :]
+    v_b, w = Jp[:2, :] * qd, (Jp[2, :] * qd)[0]
+    cvec = _rot(th_l) * theta[1:3, 0]  # m_l R c
+    Jc = sp.Matrix([-cvec[1], cvec[0]])
+
+    def cross(a, b_):
+        return a[0] * b_[1] - a[1] * b_[0]
+
+    tip = tips[pa]
+    P_id = momentum[:2, 0] + theta[0] * v_b + w * Jc
+    L_id = momentum[2] + theta[0] * cross(tip, v_b) + w * cross(tip, Jc) + cross(cvec, v_b) + w * theta[3]
+    T_id = (qd.T * M * qd)[0] / 2 + theta[0] * (v_b.T * v_b)[0] / 2 + w * (v_b.T * Jc)[0] + w**2 * theta[3] / 2
+    h_id = sp.Matrix([P_id[0], P_id[1], L_id, T_id])
+    id_Y = h_id.jacobian(theta)
+    id_b = h_id.subs(dict(zip(theta, [0, 0, 0, 0])))
+
     expr = {
         "M": M,
         "H": H,
@@ -225,6 +245,8 @@ def derive(st: Structure = PAPER) -> Primitives:
         "Jw_sec": Jw_sec,
         "points": points,
         "momentum": momentum,
+        "id_Y": id_Y,
+        "id_b": id_b,
         "T": (qd.T * M * qd) / 2,
     }
     for name in ("G_f", "G_d", "J_p", "J_lL", "J_X"):

@@ -283,6 +283,7 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     add("open_invariants", [("q", q), ("qd", qd), ("ql_dot", b.qld_pre), ("p", p)],
         [("invariants", b.invariants(q, qd, b.qld_pre))])  # fmt: skip
     add("project", [("q", q), ("p", p)], [("q_proj", b.project(q))])
+    add("id_regressor", [("q", q), ("qd", qd), ("p", p)], [("Y", b.prim("id_Y", q, qd)), ("b", b.prim("id_b", q, qd))])
 
     # Hot path: one call per plant step, one per control sample, one per recorded sample.
     add("step", [("x", b.x), ("tau", b.tau), ("p", p), ("h", b.h), ("d", b.d)],

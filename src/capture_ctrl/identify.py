@@ -1,0 +1,243 @@
+"""Identifying the captured target's inertia from the free motion after the capture.
+
+After the welds close and before control starts, no external force acts: the linear and
+angular momentum and the kinetic energy of robot + target are constant. Each is linear in
+``theta = [m_l, m_l c_x, m_l c_y, I_l + m_l |c|^2]`` (``c``: the target's mass centre seen
+from the primary grip point, in the target frame), with a regressor the generator derives
+(``id_regressor``: ``h(t) = Y(q, qd) theta + b(q, qd)``, exact, SymPy -> C). Every sample
+of the window gives four equations ``Y_t theta - h = -b_t`` in the eight unknowns
+``[theta; h]`` (``h``: the four conserved values, unknown too).
+
+Noise model: the robot's coordinates and rates are measured with independent Gaussian
+errors of standard deviation ``scenario.noise_q`` [m, rad] and ``scenario.noise_qd``
+[m/s, rad/s] per sample. The estimate is weighted least squares, each kind of equation
+(P_x, P_y, L_z, T) weighted by the inverse of its own residual variance (two passes);
+its covariance is ``(A^T W A)^-1`` and the 3-sigma intervals follow (the derived ``m_l``,
+``c``, ``I_l`` by the delta method). Identifiability: the columns of ``Y`` must vary over
+the window, i.e. the target must rotate and its grip point move; a target at rest (or a
+window of one sample) gives a singular system, refused with its condition number.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import CaptureCtrlError
+
+__all__ = ["Identification", "IdentificationError", "RecursiveLS", "estimate", "regressor_rows", "truth"]
+
+#: Largest condition number of the column-scaled normal equations that identifies theta.
+MAX_CONDITION = 1e10
+ROWS = ("P_x", "P_y", "L_z", "T")
+
+
+class IdentificationError(CaptureCtrlError, ValueError):
+    """The data cannot identify the target's parameters."""
+
+
+@dataclass(frozen=True)
+class Identification:
+    """An estimate of the target and its uncertainty."""
+
+    theta: np.ndarray  # (4,) [m_l, m_l c_x, m_l c_y, I_l + m_l |c|^2]
+    cov: np.ndarray  # (4, 4) covariance of theta
+    h: np.ndarray  # (4,) the conserved [P_x, P_y, L_z, T]
+    sigma: np.ndarray  # (4,) residual standard deviation of each kind of equation
+    condition: float  # of the column-scaled normal equations
+    n_samples: int
+
+    @property
+    def m_l(self) -> float:
+        """Target mass [kg]."""
+        return float(self.theta[0])
+
+    @property
+    def c(self) -> np.ndarray:
+        """Mass centre from the primary grip point, target frame [m]."""
+        return self.theta[1:3] / self.theta[0]
+
+    @property
+    def I_l(self) -> float:
+        """Central inertia [kg m^2]."""
+        return float(self.theta[3] - self.theta[0] * (self.c @ self.c))
+
+    def std(self) -> dict[str, float]:
+        """Standard deviations of ``m_l``, ``c_x``, ``c_y``, ``I_l`` (delta method)."""
+        m, mc, Ic = self.theta[0], self.theta[1:3], self.theta[3]
+        J = np.zeros((4, 4))  # d(m, c_x, c_y, I) / d(theta)
+        J[0, 0] = 1.0
+        J[1:3, 0] = -mc / m**2
+        J[1:3, 1:3] = np.eye(2) / m
+        J[3, 0] = (mc @ mc) / m**2
+        J[3, 1:3] = -2 * mc / m
+        J[3, 3] = 1.0
+        var = np.diag(J @ self.cov @ J.T)
+        return dict(zip(("m_l", "c_x", "c_y", "I_l"), np.sqrt(np.maximum(var, 0.0)).tolist()))
+
+    def as_dict(self) -> dict:
+        """The estimate, its standard deviations and 3-sigma intervals, as JSON data."""
+        est = {"m_l": self.m_l, "c_x": float(self.c[0]), "c_y": float(self.c[1]), "I_l": self.I_l}
+        std = self.std()
+        return {"estimate": est, "std": std,
+                "interval_3sigma": {k: [est[k] - 3 * std[k], est[k] + 3 * std[k]] for k in est},
+                "theta": self.theta.tolist(), "theta_cov": self.cov.tolist(), "conserved": dict(zip(ROWS, self.h.tolist())),
+                "residual_std": dict(zip(ROWS, self.sigma.tolist())), "condition": self.condition,
+                "samples": self.n_samples}  # fmt: skip
+
+
+def regressor_rows(model, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Y`` (N, 4, 4) and ``b`` (N, 4) of the samples ``q``, ``qd`` (N, n).
+
+    Parameters
+    ----------
+    model : Model
+        The compiled model of the robot (its target parameters are not used).
+    q, qd : (N, n) arrays
+        Measured robot coordinates and rates.
+    """
+    f = model.fn("id_regressor")
+    Y, b = np.zeros((len(q), 4, 4)), np.zeros((len(q), 4))
+    for k in range(len(q)):
+        Yk, bk = f.into(q[k], qd[k], model.p)
+        Y[k], b[k] = Yk, bk
+    return Y, b
+
+
+def _system(Y: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stacked ``A z = r`` with ``z = [theta; h]``, and the kind (0-3) of each row."""
+    N = len(Y)
+    A = np.zeros((4 * N, 8))
+    A[:, :4] = Y.reshape(4 * N, 4)
+    A[:, 4:] = -np.tile(np.eye(4), (N, 1))
+    return A, -b.reshape(4 * N), np.tile(np.arange(4), N)
+
+
+def _wls(A, r, w):
+    scale = np.sqrt((A**2 * w[:, None]).sum(axis=0))
+    scale[scale == 0] = 1.0
+    As = A * np.sqrt(w)[:, None] / scale
+    cond = float(np.linalg.cond(As.T @ As))
+    if not np.isfinite(cond) or cond > MAX_CONDITION:
+        raise IdentificationError(
+            f"the window does not identify the target: the normal equations have condition number {cond:.3g} "
+            f"(> {MAX_CONDITION:g}); the target must rotate and its grip point move during the window (a target at "
+            "rest, or too short a window, cannot be identified)"
+        )
+    z, *_ = np.linalg.lstsq(As, r * np.sqrt(w), rcond=None)
+    cov = np.linalg.inv(As.T @ As) / np.outer(scale, scale)
+    return z / scale, cov, cond
+
+
+def estimate(Y: np.ndarray, b: np.ndarray) -> Identification:
+    """Weighted least squares over a window (see the module docstring).
+
+    Parameters
+    ----------
+    Y : (N, 4, 4) array
+        Regressor of each sample.
+    b : (N, 4) array
+        Its constant part.
+
+    Returns
+    -------
+    Identification
+
+    Raises
+    ------
+    IdentificationError
+        The window does not identify theta (condition number named).
+    """
+    if len(Y) < 3:
+        raise IdentificationError(f"the window holds {len(Y)} samples; at least 3 are needed for 8 unknowns")
+    A, r, kind = _system(Y, b)
+    w = 1.0 / np.maximum(np.var(b, axis=0), 1e-300)[kind]  # first pass: each kind scaled by its spread
+    z, cov, cond = _wls(A, r, w)
+    res = A @ z - r
+    dof = max(len(Y) - 2, 1)  # 8 unknowns over 4 kinds of equation
+    sigma = np.sqrt(np.array([np.sum(res[kind == j] ** 2) / dof for j in range(4)]))
+    floor = 1e-15 * np.maximum(np.abs(b).max(axis=0), 1.0)  # rounding: a noise-free window
+    w = 1.0 / np.maximum(sigma, floor)[kind] ** 2
+    z, cov, cond = _wls(A, r, w)
+    return Identification(theta=z[:4], cov=cov[:4, :4], h=z[4:], sigma=sigma, condition=cond, n_samples=len(Y))
+
+
+class RecursiveLS:
+    """Recursive weighted least squares on the same equations, usable online.
+
+    Samples are added one at a time (``update``); :meth:`solution` equals the batch
+    estimate with the same weights. The information matrix is accumulated, so the cost
+    per sample is constant.
+
+    Parameters
+    ----------
+    weights : (4,) array
+        Weight of each kind of equation (P_x, P_y, L_z, T), the inverse noise variances.
+    """
+
+    def __init__(self, weights):
+        self.w = np.asarray(weights, dtype=float)
+        self.info = np.zeros((8, 8))
+        self.rhs = np.zeros(8)
+        self.n = 0
+
+    def update(self, Y: np.ndarray, b: np.ndarray) -> None:
+        """Add one sample: ``Y`` (4, 4), ``b`` (4,).
+
+        Parameters
+        ----------
+        Y : (4, 4) array
+        b : (4,) array
+        """
+        A = np.hstack([Y, -np.eye(4)])
+        self.info += A.T @ (A * self.w[:, None])
+        self.rhs += A.T @ (-b * self.w)
+        self.n += 1
+
+    def solution(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(theta, cov)`` so far.
+
+        Raises
+        ------
+        IdentificationError
+            Not identifiable yet.
+        """
+        s = np.sqrt(np.maximum(np.diag(self.info), 1e-300))
+        cond = float(np.linalg.cond(self.info / np.outer(s, s)))
+        if not np.isfinite(cond) or cond > MAX_CONDITION:
+            raise IdentificationError(f"not identifiable yet after {self.n} samples (condition number {cond:.3g})")
+        z = np.linalg.solve(self.info, self.rhs)
+        return z[:4], np.linalg.inv(self.info)[:4, :4]
+
+
+def truth(robot) -> dict[str, float]:
+    """The target's true ``m_l``, ``c_x``, ``c_y``, ``I_l`` of a robot description.
+
+    Parameters
+    ----------
+    robot : Robot
+    """
+    grip = next(a.grip for a in robot.arms if a.grip)
+    return {"m_l": robot.target_mass, "c_x": -grip.x, "c_y": -grip.y, "I_l": robot.target_inertia}
+
+
+def identified_robot(robot, est: Identification):
+    """The robot with the identified target: its mass and inertia, every grip moved so
+    that the mass centre sits at ``c`` from the primary grip (the grips' relative
+    placement is the robot's own geometry, known).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot as configured (its target parameters are replaced).
+    est : Identification
+    """
+    from .robot import Arm, Grip, Robot
+
+    primary = next(a.grip for a in robot.arms if a.grip)
+    shift = np.array([-est.c[0] - primary.x, -est.c[1] - primary.y])
+    arms = tuple(a if a.grip is None else Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x + shift[0], a.grip.y + shift[1],
+                                                                                  a.grip.alpha), a.rest)
+                 for a in robot.arms)  # fmt: skip
+    return Robot(robot.base_mass, robot.base_inertia, est.m_l, max(est.I_l, 1e-9), arms)

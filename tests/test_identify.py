@@ -1,0 +1,66 @@
+"""The identification regressor (issue 17, first part): exact, and refused when it cannot identify."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import assert_close
+
+import capture_ctrl as cc
+from capture_ctrl.capture import capture_pose
+from capture_ctrl.identify import IdentificationError, RecursiveLS, estimate, regressor_rows, truth
+
+
+def _theta(robot):
+    t = truth(robot)
+    m, cx, cy = t["m_l"], t["c_x"], t["c_y"]
+    return np.array([m, m * cx, m * cy, t["I_l"] + m * (cx**2 + cy**2)])
+
+
+@pytest.mark.parametrize("name", ["paper", "asymmetric", "single-arm"])
+def test_regressor_equals_the_compiled_momentum_and_energy(name):
+    from pathlib import Path
+
+    cfg = cc.Config.from_toml(Path(__file__).resolve().parents[1] / "robots" / f"{name}.toml")
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        robot = cfg.robot.with_target(rng.uniform(10, 200), rng.uniform(2, 80))
+        model = cc.load_model(robot)
+        q = capture_pose(robot, cfg.capture).q
+        qfd = rng.normal(size=model.n_f)
+        qd, _ = model.qd_full(q, qfd)
+        Y, b = model.fn("id_regressor")(q, qd, model.p)
+        inv = model.invariants(q, qfd)  # [T, P_x, P_y, L_z], independent of the regressor's derivation
+        assert_close(Y @ _theta(robot) + b, inv[[1, 2, 3, 0]], rtol=1e-10, atol=1e-10, what=f"Y theta + b ({name})")
+
+
+def test_noise_free_free_motion_recovers_the_target_exactly():
+    for m_l, I_l in [(50.0, 20.0), (12.0, 3.0), (180.0, 70.0)]:
+        c = cc.Config.preset("corrected").with_changes({"load": {"m_l": m_l, "I_l": I_l, "d_L": 0.35},
+                                                        "controller": {"name": "none"}, "simulation": {"t_end": 2.0}})  # fmt: skip
+        r = cc.simulate(c)
+        est = estimate(*regressor_rows(cc.load_model(c.robot), r.q, r.qd))
+        t = truth(c.robot)
+        assert abs(est.m_l - t["m_l"]) <= 1e-8 * t["m_l"] and abs(est.I_l - t["I_l"]) <= 1e-8 * t["I_l"]
+        assert_close(est.c, [t["c_x"], t["c_y"]], rtol=0, atol=1e-8, what="c")
+
+
+def test_recursive_equals_batch():
+    c = cc.Config.preset("corrected").with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 1.0}})
+    r = cc.simulate(c)
+    Y, b = regressor_rows(cc.load_model(c.robot), r.q, r.qd)
+    rls = RecursiveLS(np.ones(4))
+    for k in range(len(Y)):
+        rls.update(Y[k], b[k])
+    theta, _ = rls.solution()
+    assert_close(theta, _theta(c.robot), rtol=1e-7, atol=1e-7, what="recursive")
+
+
+def test_a_target_at_rest_is_refused_with_the_condition_number():
+    c = cc.Config.preset("corrected").with_changes({"capture": {"x_l_dot": 0.0, "y_l_dot": 0.0, "th_l_dot": 0.0},
+                                                    "controller": {"name": "none"}, "simulation": {"t_end": 1.0}})  # fmt: skip
+    r = cc.simulate(c)
+    with pytest.raises(IdentificationError, match="does not identify the target: the normal equations have condition"):
+        estimate(*regressor_rows(cc.load_model(c.robot), r.q, r.qd))
+    with pytest.raises(IdentificationError, match="at least 3"):
+        estimate(*regressor_rows(cc.load_model(c.robot), r.q[:2], r.qd[:2]))
