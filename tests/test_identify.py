@@ -36,8 +36,9 @@ def test_regressor_equals_the_compiled_momentum_and_energy(name):
 
 def test_noise_free_free_motion_recovers_the_target_exactly():
     for m_l, I_l in [(50.0, 20.0), (12.0, 3.0), (180.0, 70.0)]:
-        c = cc.Config.preset("corrected").with_changes({"load": {"m_l": m_l, "I_l": I_l, "d_L": 0.35},
-                                                        "controller": {"name": "none"}, "simulation": {"t_end": 2.0}})  # fmt: skip
+        changes = {"load": {"m_l": m_l, "I_l": I_l, "d_L": 0.35}, "controller": {"name": "none"},
+                   "simulation": {"t_end": 2.0}}  # fmt: skip
+        c = cc.Config.preset("corrected").with_changes(changes)
         r = cc.simulate(c)
         est = estimate(*regressor_rows(cc.load_model(c.robot), r.q, r.qd))
         t = truth(c.robot)
@@ -57,8 +58,9 @@ def test_recursive_equals_batch():
 
 
 def test_a_target_at_rest_is_refused_with_the_condition_number():
-    c = cc.Config.preset("corrected").with_changes({"capture": {"x_l_dot": 0.0, "y_l_dot": 0.0, "th_l_dot": 0.0},
-                                                    "controller": {"name": "none"}, "simulation": {"t_end": 1.0}})  # fmt: skip
+    changes = {"capture": {"x_l_dot": 0.0, "y_l_dot": 0.0, "th_l_dot": 0.0}, "controller": {"name": "none"},
+               "simulation": {"t_end": 1.0}}  # fmt: skip
+    c = cc.Config.preset("corrected").with_changes(changes)
     r = cc.simulate(c)
     with pytest.raises(IdentificationError, match="does not identify the target: the normal equations have condition"):
         estimate(*regressor_rows(cc.load_model(c.robot), r.q, r.qd))

@@ -228,8 +228,8 @@ def test_compare_show_plot_and_report_for_a_robot_of_another_size(tmp_path, caps
 def test_scenarios_apply_to_any_robot(examples):
     """unknown-target scales the target and the first two grips; a one-arm robot has one."""
     for name in ("single-arm", "free-arm"):
-        c = examples[name].with_scenario("unknown-target+noisy").with_changes({"simulation": {"t_end": 2.2},
-                                                                             "scenario": {"model_d_R_factor": 0.9}})  # fmt: skip
+        changes = {"simulation": {"t_end": 2.2}, "scenario": {"model_d_R_factor": 0.9}}
+        c = examples[name].with_scenario("unknown-target+noisy").with_changes(changes)
         r = cc.simulate(c, check=False)
         assert r.success, (name, r.message)
         assert c.controller_robot.target_mass == 0.5 * c.robot.target_mass

@@ -65,7 +65,7 @@ class Identification:
 
     def std(self) -> dict[str, float]:
         """Standard deviations of ``m_l``, ``c_x``, ``c_y``, ``I_l`` (delta method)."""
-        m, mc, Ic = self.theta[0], self.theta[1:3], self.theta[3]
+        m, mc = self.theta[0], self.theta[1:3]
         J = np.zeros((4, 4))  # d(m, c_x, c_y, I) / d(theta)
         J[0, 0] = 1.0
         J[1:3, 0] = -mc / m**2
@@ -82,7 +82,8 @@ class Identification:
         std = self.std()
         return {"estimate": est, "std": std,
                 "interval_3sigma": {k: [est[k] - 3 * std[k], est[k] + 3 * std[k]] for k in est},
-                "theta": self.theta.tolist(), "theta_cov": self.cov.tolist(), "conserved": dict(zip(ROWS, self.h.tolist())),
+                "theta": self.theta.tolist(), "theta_cov": self.cov.tolist(),
+                "conserved": dict(zip(ROWS, self.h.tolist())),
                 "residual_std": dict(zip(ROWS, self.sigma.tolist())), "condition": self.condition,
                 "samples": self.n_samples}  # fmt: skip
 
@@ -237,7 +238,9 @@ def identified_robot(robot, est: Identification):
 
     primary = next(a.grip for a in robot.arms if a.grip)
     shift = np.array([-est.c[0] - primary.x, -est.c[1] - primary.y])
-    arms = tuple(a if a.grip is None else Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x + shift[0], a.grip.y + shift[1],
-                                                                                  a.grip.alpha), a.rest)
-                 for a in robot.arms)  # fmt: skip
+
+    def moved(a):
+        return Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x + shift[0], a.grip.y + shift[1], a.grip.alpha), a.rest)
+
+    arms = tuple(a if a.grip is None else moved(a) for a in robot.arms)
     return Robot(robot.base_mass, robot.base_inertia, est.m_l, max(est.I_l, 1e-9), arms)
