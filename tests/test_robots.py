@@ -233,3 +233,15 @@ def test_scenarios_apply_to_any_robot(examples):
         r = cc.simulate(c, check=False)
         assert r.success, (name, r.message)
         assert c.controller_robot.target_mass == 0.5 * c.robot.target_mass
+
+
+@pytest.mark.slow
+def test_every_controller_restores_the_redundant_robot(tmp_path):
+    """The baselines too: the constant-gain pd takes its task matrix at the capture pose and
+    projects it on the current task space, so it does not drive the internal motion."""
+    from capture_ctrl.compare import compare
+    from capture_ctrl.names import COMPARED
+
+    cfg = cc.Config.from_toml(ROBOTS / "redundant.toml")
+    _, rows = compare(cfg, list(COMPARED), tmp_path, quiet=True)
+    assert {r["controller"]: r["restored"] for r in rows} == dict.fromkeys(COMPARED, True)

@@ -153,14 +153,19 @@ class Controller:
             self.model.check_condition(t, y.q, self.max_condition)
         X_d, X_d_dot, X_d_ddot = self.reference(t)
         err = np.concatenate([X_d - y.X, X_d_dot - y.X_dot])  # Y = [e; e_dot] (eq. 36)
-        terms = ControlTerms()
+        terms = ControlTerms(rfnn=self._zeros_nf.copy())
         w_phi, mu_ = self._zeros_nf, None
         if self.rfnn is not None:
             mu_ = self.rfnn.memberships(err)
             w_phi = terms.rfnn = self.rfnn.output(mu_).copy()  # W^T Phi, eq. 22
         mats = list(model_out[2:-2])  # M_X, H_X (square) or M_X, h_X, M_X_pinv, N_M (redundant)
         if self.pd_gain is not None:  # constant gains: the frozen matrices, no velocity term
-            mats, X_d_ddot = self.pd_gain, self._zeros6
+            if self.redundant:  # ... projected on the current task space, and the current null space
+                task = mats[0] @ mats[2]  # M_X M_X^#: the projector onto task forces, at this state
+                mats = [task @ self.pd_gain[0], self.pd_gain[1], self.pd_gain[2], self.settings.model_scale * mats[3]]
+            else:
+                mats = self.pd_gain
+            X_d_ddot = self._zeros6
         flat = [a.ravel(order="F") for a in mats]
         O_flat = Omega.ravel(order="F")
         if self.redundant:
