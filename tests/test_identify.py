@@ -66,3 +66,42 @@ def test_a_target_at_rest_is_refused_with_the_condition_number():
         estimate(*regressor_rows(cc.load_model(c.robot), r.q, r.qd))
     with pytest.raises(IdentificationError, match="at least 3"):
         estimate(*regressor_rows(cc.load_model(c.robot), r.q[:2], r.qd[:2]))
+
+
+def test_identify_command_recovers_held_out_targets_without_noise(tmp_path, capsys):
+    import json
+
+    from capture_ctrl import cli
+
+    for i, (m_l, I_l, d_L) in enumerate([(50.0, 20.0, 0.5), (120.0, 45.0, 0.3), (15.0, 4.0, 0.7)]):
+        cfg = tmp_path / f"c{i}.toml"
+        cc.Config.preset("corrected").with_changes({"load": {"m_l": m_l, "I_l": I_l, "d_L": d_L}}).to_toml(cfg)
+        out = tmp_path / f"id{i}.json"
+        code = cli.main(["identify", "--config", str(cfg), "--scenario", "unknown-target", "--out", str(out), "-q"])
+        assert code == 0, capsys.readouterr().err
+        est = json.loads(out.read_text())["estimate"]
+        assert abs(est["m_l"] - m_l) <= 1e-6 * m_l and abs(est["I_l"] - I_l) <= 1e-6 * I_l
+        assert abs(est["c_x"] - d_L) <= 1e-6
+    code = cli.main(["identify", "--window", "0,3", "--out", str(tmp_path / "w.json")])
+    err = capsys.readouterr().err
+    assert code == 2 and "must satisfy 0 <= T0 < T1 <= t_on" in err and err.count("\n") == 1
+
+
+def test_three_sigma_intervals_cover_the_truth_under_rate_noise():
+    """100 seeded draws of the noisy scenario's rate noise on one free motion: the
+    bias-compensated estimate's 3-sigma interval holds the true mass and inertia."""
+    from capture_ctrl.identify import estimate_noisy
+
+    c = cc.Config.preset("corrected").with_scenario("noisy").with_changes(
+        {"controller": {"name": "none"}, "simulation": {"t_end": 2.0}})  # fmt: skip
+    r = cc.simulate(c)
+    model = cc.load_model(c.robot)
+    t, sigma = truth(c.robot), c.scenario.noise_qd
+    inside_m = inside_I = 0
+    for seed in range(100):
+        qd = r.qd + np.random.default_rng(seed).normal(0.0, sigma, r.qd.shape)
+        e = estimate_noisy(model, r.q, qd, sigma)
+        s = e.std()
+        inside_m += abs(e.m_l - t["m_l"]) <= 3 * s["m_l"]
+        inside_I += abs(e.I_l - t["I_l"]) <= 3 * s["I_l"]
+    assert inside_m >= 95 and inside_I >= 95, (inside_m, inside_I)

@@ -148,6 +148,32 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def _window(text: str) -> tuple[float, float]:
+    try:
+        t0, t1 = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be T0,T1 in seconds, got {text!r}") from None
+    return t0, t1
+
+
+def cmd_identify(args) -> int:
+    import json
+
+    from .identify import identify
+    from .io import atomic_write
+
+    cfg = _config(args)
+    out = check_output_file(args.out, args.force)
+    _, record = identify(cfg, args.window)
+    atomic_write(out, json.dumps(record, indent=1) + "\n")
+    if not args.quiet:
+        est, std, tr = record["estimate"], record["std"], record["truth"]
+        for k in ("m_l", "I_l", "c_x", "c_y"):
+            print(f"{k:4s} = {est[k]:.6g} +- {3 * std[k]:.3g} (3 sigma)   truth {tr[k]:.6g}")
+        print(f"condition number {record['condition']:.3g}, {record['samples']} samples; wrote {out}")
+    return 0
+
+
 def cmd_show(args) -> int:
     from .results import SimResult
 
@@ -300,6 +326,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out-dir", default=None, help="figure folder (default: RESULTS/figures)")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("identify", parents=[common], help="identify the target's mass, inertia and mass centre from the "
+                       "free motion after the capture")  # fmt: skip
+    p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--scenario", default=None, help=scn_help)
+    p.add_argument("--window", type=_window, default=None, help="T0,T1 [s] within the free motion (default: 0,t_on)")
+    p.add_argument("--out", required=True, help="JSON file of the estimate")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=cmd_identify)
 
     p = sub.add_parser("show", parents=[common], help="a short summary of one run")
     p.add_argument("run", help="a result file of simulate (.npz or .csv)")

@@ -219,6 +219,10 @@ class ScenarioSettings:
                             "not in the paper: noisy scenario")  # fmt: skip
     noise_seed: int = _f(1, "-", "int", "seed of the measurement noise", "not in the paper: noisy scenario",
                          kind="int")  # fmt: skip
+    noise_q: float = _f(0.0, "m, rad", "nonnegative", "std of the measured robot coordinates (identification)",
+                        "not in the paper: noisy scenario")  # fmt: skip
+    noise_qd: float = _f(0.0, "m/s, rad/s", "nonnegative", "std of the measured robot rates (identification)",
+                         "not in the paper: noisy scenario")  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "scenario")
@@ -551,8 +555,9 @@ SCENARIOS: dict[str, dict[str, Any]] = {
         "changes": {"scenario": {"reference": "quintic", "move": [0.0, 0.0, 0.0, 0.2, -0.2, 0.15]}},
     },
     "noisy": {
-        "doc": "seeded Gaussian measurement noise, 1 mm / 1 mrad on X and 1 mm/s / 1 mrad/s on X_dot",
-        "changes": {"scenario": {"noise_X": [1e-3] * 6, "noise_X_dot": [1e-3] * 6}},
+        "doc": "seeded Gaussian measurement noise, 1 mm / 1 mrad on X and 1 mm/s / 1 mrad/s on X_dot; for the "
+        "identification 1e-4 m/s, rad/s on the robot rates",
+        "changes": {"scenario": {"noise_X": [1e-3] * 6, "noise_X_dot": [1e-3] * 6, "noise_qd": 1e-4}},
     },
 }
 

@@ -26,7 +26,16 @@ import numpy as np
 
 from .errors import CaptureCtrlError
 
-__all__ = ["Identification", "IdentificationError", "RecursiveLS", "estimate", "regressor_rows", "truth"]
+__all__ = [
+    "Identification",
+    "IdentificationError",
+    "RecursiveLS",
+    "estimate",
+    "estimate_noisy",
+    "identify",
+    "regressor_rows",
+    "truth",
+]
 
 #: Largest condition number of the column-scaled normal equations that identifies theta.
 MAX_CONDITION = 1e10
@@ -221,6 +230,138 @@ def truth(robot) -> dict[str, float]:
     """
     grip = next(a.grip for a in robot.arms if a.grip)
     return {"m_l": robot.target_mass, "c_x": -grip.x, "c_y": -grip.y, "I_l": robot.target_inertia}
+
+
+def _rate_parts(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The momentum rows of the regressor are linear in the rates: ``Y = sum_j Y_j qd_j``,
+    ``b = sum_j b_j qd_j``; returns ``Y_j`` (N, n, 3, 4) and ``b_j`` (N, n, 3)."""
+    f, n = model.fn("id_regressor"), model.n
+    Yj, bj = np.zeros((len(q), n, 3, 4)), np.zeros((len(q), n, 3))
+    eye = np.eye(n)
+    for k in range(len(q)):
+        for j in range(n):
+            Y, b = f.into(q[k], eye[j], model.p)
+            Yj[k, j], bj[k, j] = Y[:3], b[:3]
+    return Yj, bj
+
+
+def estimate_noisy(model, q: np.ndarray, qd: np.ndarray, sigma_qd: float) -> Identification:
+    """Bias-compensated generalised least squares on the momentum equations.
+
+    With rates measured as ``qd + e``, ``e ~ N(0, sigma_qd^2 I)``, the regressor carries the
+    noise too (errors in variables) and ordinary least squares is biased toward zero
+    mass. The momentum rows are linear in the rates, so the noise's contribution to the
+    normal equations is known and subtracted (``sum_j Y_j^T W Y_j sigma^2``); each sample is
+    weighted by the inverse covariance of its residual, ``sigma^2 sum_j g_j g_j^T`` with
+    ``g_j = Y_j theta + b_j`` (two passes), and the covariance of the estimate is the
+    sandwich ``H^-1 (sum A^T W C W A) H^-1``. The coordinates q are taken as exact (their
+    noise is not compensated; keep it well below the rates' effect).
+
+    Parameters
+    ----------
+    model : Model
+        The compiled model of the robot.
+    q, qd : (N, n) arrays
+        Measured coordinates and rates over the window.
+    sigma_qd : float
+        Standard deviation of the rate noise [m/s, rad/s].
+
+    Returns
+    -------
+    Identification
+        ``h`` holds the conserved momentum ``[P_x, P_y, L_z]`` and ``sigma`` the typical
+        residual standard deviation of each momentum row.
+
+    Raises
+    ------
+    IdentificationError
+        Too few samples, or a window that does not identify theta.
+    """
+    N = len(q)
+    if N < 3:
+        raise IdentificationError(f"the window holds {N} samples; at least 3 are needed")
+    Yj, bj = _rate_parts(model, q)
+    Y = np.einsum("kjab,kj->kab", Yj, qd)
+    b = np.einsum("kja,kj->ka", bj, qd)
+    A = np.concatenate([Y, -np.broadcast_to(np.eye(3), (N, 3, 3))], axis=2)  # (N, 3, 7)
+    s2 = float(sigma_qd) ** 2
+
+    def solve(W):
+        H = np.einsum("kai,kab,kbj->ij", A, W, A)
+        g = np.einsum("kai,kab,kb->i", A, W, -b)
+        H[:4, :4] -= s2 * np.einsum("kjai,kab,kjbl->il", Yj, W, Yj)
+        g[:4] += s2 * np.einsum("kjai,kab,kjb->i", Yj, W, bj)
+        return H, g
+
+    W = np.broadcast_to(np.diag(1.0 / np.maximum(np.var(b, axis=0), 1e-300)), (N, 3, 3))
+    for _ in range(3):  # weights from the residual covariance at the current estimate
+        H, g = solve(W)
+        s = np.sqrt(np.maximum(np.abs(np.diag(H)), 1e-300))
+        cond = float(np.linalg.cond(H / np.outer(s, s)))
+        if not np.isfinite(cond) or cond > MAX_CONDITION:
+            raise IdentificationError(
+                f"the window does not identify the target: the normal equations have condition number {cond:.3g} "
+                f"(> {MAX_CONDITION:g}); the target must rotate and its grip point move during the window"
+            )
+        z = np.linalg.solve(H, g)
+        gk = np.einsum("kjab,b->kja", Yj, z[:4]) + bj  # (N, n, 3)
+        C = s2 * np.einsum("kja,kjb->kab", gk, gk) + 1e-30 * np.eye(3)
+        W = np.linalg.inv(C)
+    Hi = np.linalg.inv(H)
+    cov = Hi @ np.einsum("kai,kab,kbc,kcd,kdj->ij", A, W, C, W, A) @ Hi
+    sigma = np.sqrt(np.mean(np.einsum("kaa->ka", C), axis=0))
+    return Identification(theta=z[:4], cov=cov[:4, :4], h=z[4:], sigma=sigma, condition=cond, n_samples=N)
+
+
+def identify(config, window: tuple[float, float] | None = None, model=None) -> tuple[Identification, dict]:
+    """Simulate the free motion of ``config`` and identify its target from the measured motion.
+
+    Parameters
+    ----------
+    config : Config
+        The scenario; ``scenario.noise_q``, ``noise_qd`` and ``noise_seed`` give the
+        measurement noise.
+    window : (float, float), optional
+        ``(t0, t1)`` [s] within the free motion ``[0, controller.t_on]`` (default: all of it).
+    model : Model, optional
+        The compiled model (loaded if omitted).
+
+    Returns
+    -------
+    Identification, dict
+        The estimate and a JSON record (estimate, std, 3-sigma intervals, condition
+        number, window, noise model, method, truth).
+
+    Raises
+    ------
+    ConfigError
+        A window outside the free motion.
+    IdentificationError
+        The window does not identify the target.
+    """
+    from .errors import ConfigError
+    from .model import load_model
+    from .simulate import simulate
+
+    t_on = config.controller.t_on
+    t0, t1 = window if window is not None else (0.0, t_on)
+    if not (0.0 <= t0 < t1 <= t_on + 1e-12):
+        raise ConfigError(f"--window {t0:g},{t1:g}: it must satisfy 0 <= T0 < T1 <= t_on = {t_on:g} s (free motion, "
+                          "when momentum and energy are conserved)")  # fmt: skip
+    model = load_model(config.robot) if model is None else model.with_params(config.robot)
+    run = simulate(config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": t1}}), model)
+    sel = (run.t >= t0 - 1e-12) & (run.t <= t1 + 1e-12)
+    sc = config.scenario
+    rng = np.random.default_rng([sc.noise_seed, 17])  # its own stream, not the controller's sensor noise
+    q = run.q[sel] + rng.normal(0.0, 1.0, run.q[sel].shape) * sc.noise_q
+    qd = run.qd[sel] + rng.normal(0.0, 1.0, run.qd[sel].shape) * sc.noise_qd
+    if sc.noise_qd > 0:
+        est, method = estimate_noisy(model, q, qd, sc.noise_qd), "bias-compensated GLS on momentum"
+    else:
+        est, method = estimate(*regressor_rows(model, q, qd)), "weighted least squares on momentum and energy"
+    record = {**est.as_dict(), "truth": truth(config.robot), "window": [t0, t1], "method": method,
+              "noise": {"q": sc.noise_q, "qd": sc.noise_qd, "seed": sc.noise_seed}, "scenario": config.name}  # fmt: skip
+    return est, record
 
 
 def identified_robot(robot, est: Identification):
