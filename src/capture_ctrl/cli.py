@@ -327,8 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("identify", parents=[common], help="identify the target's mass, inertia and mass centre from the "
-                       "free motion after the capture")  # fmt: skip
+    what = "identify the target's mass, inertia and mass centre from the free motion after the capture"
+    p = sub.add_parser("identify", parents=[common], help=what)
     p.add_argument("--config", default=None, help=cfg_help)
     p.add_argument("--scenario", default=None, help=scn_help)
     p.add_argument("--window", type=_window, default=None, help="T0,T1 [s] within the free motion (default: 0,t_on)")

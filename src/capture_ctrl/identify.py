@@ -359,8 +359,9 @@ def identify(config, window: tuple[float, float] | None = None, model=None) -> t
         est, method = estimate_noisy(model, q, qd, sc.noise_qd), "bias-compensated GLS on momentum"
     else:
         est, method = estimate(*regressor_rows(model, q, qd)), "weighted least squares on momentum and energy"
-    record = {**est.as_dict(), "truth": truth(config.robot), "window": [t0, t1], "method": method,
-              "noise": {"q": sc.noise_q, "qd": sc.noise_qd, "seed": sc.noise_seed}, "scenario": config.name}  # fmt: skip
+    noise = {"q": sc.noise_q, "qd": sc.noise_qd, "seed": sc.noise_seed}
+    record = {**est.as_dict(), "truth": truth(config.robot), "window": [t0, t1], "method": method, "noise": noise,
+              "scenario": config.name}  # fmt: skip
     return est, record
 
 
