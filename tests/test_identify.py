@@ -105,3 +105,20 @@ def test_three_sigma_intervals_cover_the_truth_under_rate_noise():
         inside_m += abs(e.m_l - t["m_l"]) <= 3 * s["m_l"]
         inside_I += abs(e.I_l - t["I_l"]) <= 3 * s["I_l"]
     assert inside_m >= 95 and inside_I >= 95, (inside_m, inside_I)
+
+
+def test_controller_on_the_identified_model():
+    """model = "identified": at t_on the controller's model is built from the estimate, so
+    an uncompensated law on a wrong nominal target behaves as with the true model."""
+    base = cc.load_config("unknown-target").with_changes({"simulation": {"t_end": 10.0}})
+    exact = cc.simulate(base.with_changes({"controller": {"name": "computed-torque-exact"}}))
+    nominal = cc.simulate(base.with_changes({"controller": {"name": "no-compensation"}}))
+    ident = cc.simulate(base.with_changes({"controller": {"name": "no-compensation", "model": "identified"}}))
+    assert abs(ident.meta["identification"]["estimate"]["m_l"] - 50.0) < 1e-6
+    assert np.abs(ident.tau - exact.tau).max() < 1e-6 * np.abs(exact.tau).max()  # the identified model is the true one
+    assert np.abs(nominal.tau - exact.tau).max() > 1.0
+    for name in ("rfnn-hinf", "mu-only", "rfnn-only", "pd"):
+        r = cc.simulate(
+            base.with_changes({"controller": {"name": name, "model": "identified"}, "simulation": {"t_end": 3.0}})
+        )
+        assert r.success and "identification" in r.meta, name

@@ -159,8 +159,8 @@ def _window(text: str) -> tuple[float, float]:
 def cmd_identify(args) -> int:
     import json
 
-    from .identify import identify
     from .io import atomic_write
+    from .simulate import identify
 
     cfg = _config(args)
     out = check_output_file(args.out, args.force)

@@ -149,6 +149,9 @@ class ControllerSettings:
     E: tuple = _f([1.0] * 6, "-", "positive", "diagonal of E in eq. 47, one per joint or one for all (larger E_ii: "
                   "more torque on joint i)", "not in the paper: E is not given; identity = plain minimum norm",
                   kind="vec*")  # fmt: skip
+    model: str = _f("nominal", "-", "choice", "the controller's model: nominal (model_scale x the configured one), or "
+                    "identified from the free motion at t_on (capture_ctrl.identify; scale 1)",
+                    "not in the paper: issue 17", kind="choice:nominal,identified")  # fmt: skip
     null_K_p: float = _f(1.0, "1/s^2", "positive", "null-space stiffness toward the capture posture (robots with "
                          "more than 6 degrees of freedom)", "not in the paper: redundant robots only")  # fmt: skip
     null_K_v: float = _f(2.0, "1/s", "positive", "null-space damping of the internal motion (robots with more than 6 "

@@ -92,6 +92,7 @@ class Controller:
             )
         self.name = c.name
         self.settings = settings
+        self.identification: dict | None = None  # set when the model was identified at t_on
         self.redundant = nf > 6
         self.K_p, self.K_v = np.asarray(c.K_p), np.asarray(c.K_v)
         self.E = fit("controller.E", c.E, nj)

@@ -32,7 +32,8 @@ __all__ = [
     "RecursiveLS",
     "estimate",
     "estimate_noisy",
-    "identify",
+    "from_measurements",
+    "identified_robot",
     "regressor_rows",
     "truth",
 ]
@@ -313,56 +314,28 @@ def estimate_noisy(model, q: np.ndarray, qd: np.ndarray, sigma_qd: float) -> Ide
     return Identification(theta=z[:4], cov=cov[:4, :4], h=z[4:], sigma=sigma, condition=cond, n_samples=N)
 
 
-def identify(config, window: tuple[float, float] | None = None, model=None) -> tuple[Identification, dict]:
-    """Simulate the free motion of ``config`` and identify its target from the measured motion.
+def from_measurements(model, q: np.ndarray, qd: np.ndarray, scenario) -> tuple[Identification, str]:
+    """The estimate from true samples ``q``, ``qd`` measured with the scenario's noise.
 
     Parameters
     ----------
-    config : Config
-        The scenario; ``scenario.noise_q``, ``noise_qd`` and ``noise_seed`` give the
-        measurement noise.
-    window : (float, float), optional
-        ``(t0, t1)`` [s] within the free motion ``[0, controller.t_on]`` (default: all of it).
-    model : Model, optional
-        The compiled model (loaded if omitted).
+    model : Model
+    q, qd : (N, n) arrays
+        The true coordinates and rates of the window.
+    scenario : ScenarioSettings
+        ``noise_q``, ``noise_qd`` and ``noise_seed``.
 
     Returns
     -------
-    Identification, dict
-        The estimate and a JSON record (estimate, std, 3-sigma intervals, condition
-        number, window, noise model, method, truth).
-
-    Raises
-    ------
-    ConfigError
-        A window outside the free motion.
-    IdentificationError
-        The window does not identify the target.
+    Identification, str
+        The estimate and the name of the method.
     """
-    from .errors import ConfigError
-    from .model import load_model
-    from .simulate import simulate
-
-    t_on = config.controller.t_on
-    t0, t1 = window if window is not None else (0.0, t_on)
-    if not (0.0 <= t0 < t1 <= t_on + 1e-12):
-        raise ConfigError(f"--window {t0:g},{t1:g}: it must satisfy 0 <= T0 < T1 <= t_on = {t_on:g} s (free motion, "
-                          "when momentum and energy are conserved)")  # fmt: skip
-    model = load_model(config.robot) if model is None else model.with_params(config.robot)
-    run = simulate(config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": t1}}), model)
-    sel = (run.t >= t0 - 1e-12) & (run.t <= t1 + 1e-12)
-    sc = config.scenario
-    rng = np.random.default_rng([sc.noise_seed, 17])  # its own stream, not the controller's sensor noise
-    q = run.q[sel] + rng.normal(0.0, 1.0, run.q[sel].shape) * sc.noise_q
-    qd = run.qd[sel] + rng.normal(0.0, 1.0, run.qd[sel].shape) * sc.noise_qd
-    if sc.noise_qd > 0:
-        est, method = estimate_noisy(model, q, qd, sc.noise_qd), "bias-compensated GLS on momentum"
-    else:
-        est, method = estimate(*regressor_rows(model, q, qd)), "weighted least squares on momentum and energy"
-    noise = {"q": sc.noise_q, "qd": sc.noise_qd, "seed": sc.noise_seed}
-    record = {**est.as_dict(), "truth": truth(config.robot), "window": [t0, t1], "method": method, "noise": noise,
-              "scenario": config.name}  # fmt: skip
-    return est, record
+    rng = np.random.default_rng([scenario.noise_seed, 17])  # its own stream, not the controller's sensor noise
+    q = q + rng.normal(0.0, 1.0, q.shape) * scenario.noise_q
+    qd = qd + rng.normal(0.0, 1.0, qd.shape) * scenario.noise_qd
+    if scenario.noise_qd > 0:
+        return estimate_noisy(model, q, qd, scenario.noise_qd), "bias-compensated GLS on momentum"
+    return estimate(*regressor_rows(model, q, qd)), "weighted least squares on momentum and energy"
 
 
 def identified_robot(robot, est: Identification):

@@ -11,6 +11,7 @@ loop and its guards) and the :class:`_Recorder` (the sampled arrays), composed b
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 import time
@@ -30,7 +31,7 @@ from .results import SimResult, array_columns, columns
 from .sensor import Sensor
 from .trajectory import Reference
 
-__all__ = ["ClosureError", "Scenario", "prepare", "simulate"]
+__all__ = ["ClosureError", "Scenario", "identify", "prepare", "simulate"]
 
 
 class ClosureError(DivergenceError):
@@ -59,6 +60,7 @@ class Scenario:
     n_steps: int  # whole plant steps; a last partial one lands on t_end
     n_sub: int  # plant steps per control period
     n_samp: int  # plant steps per output sample
+    identified: bool = False  # the controller is built at t_on from the identified target
 
     @property
     def model(self) -> Model:
@@ -125,15 +127,16 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     moving = sc.reference == "quintic"
     reference = Reference(X_d, np.asarray(sc.move) if moving else np.zeros(6), sc.move_start, sc.move_duration)
     c = config.controller
+    deferred = c.model == "identified" and c.name not in ("none", "computed-torque-exact") and ctrl_model is None
     if c.name == "computed-torque-exact":
         ctrl_model = model
     elif ctrl_model is None:
         ctrl_model = model if config.controller_robot == config.robot else model.with_params(config.controller_robot)
-    ctrl = make_controller(c, ctrl_model, reference, pose.q, config.simulation.max_condition)
+    ctrl = None if deferred else make_controller(c, ctrl_model, reference, pose.q, config.simulation.max_condition)
     plant = Plant(model, sc.disturbance(model.n - 3))
     return Scenario(config=config, plant=plant, sensor=Sensor.from_settings(sc),
                     controller=ctrl, reference=reference, q_capture=pose.q, X_d=X_d, impact=impact,
-                    n_steps=n_steps, n_sub=n_sub, n_samp=n_samp)  # fmt: skip
+                    n_steps=n_steps, n_sub=n_sub, n_samp=n_samp, identified=deferred)  # fmt: skip
 
 
 class _Recorder:
@@ -199,6 +202,22 @@ class _LoopState:
     x: np.ndarray
     tau: np.ndarray
     terms: ControlTerms | None = None
+    ctrl: Controller | None = None
+    identification: dict | None = None
+
+
+def _identified_controller(sc: Scenario, rec: _Recorder) -> Controller:
+    """The controller on the target identified from the free motion recorded so far."""
+    from .identify import from_measurements, identified_robot
+
+    a = {k: v[: rec.n] for k, v in rec.a.items()}
+    est, method = from_measurements(sc.model, a["q"], a["qd"], sc.config.scenario)
+    robot = identified_robot(sc.config.robot, est)
+    settings = dataclasses.replace(sc.config.controller, model_scale=1.0)  # the estimate replaces the nominal model
+    ctrl = make_controller(settings, sc.model.with_params(robot), sc.reference, sc.q_capture,
+                           sc.config.simulation.max_condition)  # fmt: skip
+    ctrl.identification = {**est.as_dict(), "method": method, "samples": rec.n}
+    return ctrl
 
 
 def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None) -> None:
@@ -210,6 +229,8 @@ def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None) -> None:
         st.t = t = i * dt
         if i % sc.n_sub == 0:
             plant.guard(t, st.x, sim.max_condition)
+            if ctrl is None and sc.identified and t >= c.t_on - 1e-12:
+                ctrl = st.ctrl = _identified_controller(sc, rec)
             if ctrl is not None and t >= c.t_on - 1e-12:
                 X, X_dot = plant.outputs(st.x)[:2]
                 n = plant.model.n
@@ -292,8 +313,10 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
             rec.add(st.t, st.x, st.tau, st.terms)  # the state where it stopped
         except SimulationError:
             pass
-    meta = _meta(sc, status, message, time.perf_counter() - t_wall)
+    meta = _meta(sc, status, message, time.perf_counter() - t_wall, st.ctrl)
     meta["columns"] = columns(sc.model.robot_labels(), sc.model.n_f)
+    if st.ctrl is not None and st.ctrl.identification:
+        meta["identification"] = st.ctrl.identification
     result = SimResult(**rec.arrays(), meta=meta)
     if interrupt is not None:
         raise Interrupted(interrupt, result) from None
@@ -303,8 +326,52 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     return result
 
 
-def _meta(sc: Scenario, status: str, message: str, wall: float) -> dict:
-    cfg, imp, ctrl = sc.config, sc.impact, sc.controller
+def identify(config: Config, window: tuple[float, float] | None = None, model: Model | None = None) -> tuple:
+    """Simulate the free motion of ``config`` and identify its target from the measured motion.
+
+    Parameters
+    ----------
+    config : Config
+        The scenario; ``scenario.noise_q``, ``noise_qd`` and ``noise_seed`` give the
+        measurement noise.
+    window : (float, float), optional
+        ``(t0, t1)`` [s] within the free motion ``[0, controller.t_on]`` (default: all of it).
+    model : Model, optional
+        The compiled model (loaded if omitted).
+
+    Returns
+    -------
+    Identification, dict
+        The estimate and a JSON record (estimate, std, 3-sigma intervals, condition
+        number, window, noise model, method, truth).
+
+    Raises
+    ------
+    ConfigError
+        A window outside the free motion.
+    IdentificationError
+        The window does not identify the target.
+    """
+    from .identify import from_measurements, truth
+
+    t_on = config.controller.t_on
+    t0, t1 = window if window is not None else (0.0, t_on)
+    if not (0.0 <= t0 < t1 <= t_on + 1e-12):
+        raise ConfigError(f"--window {t0:g},{t1:g}: it must satisfy 0 <= T0 < T1 <= t_on = {t_on:g} s (free motion, "
+                          "when momentum and energy are conserved)")  # fmt: skip
+    model = load_model(config.robot) if model is None else model.with_params(config.robot)
+    run = simulate(config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": t1}}), model)
+    sel = (run.t >= t0 - 1e-12) & (run.t <= t1 + 1e-12)
+    sc = config.scenario
+    est, method = from_measurements(model, run.q[sel], run.qd[sel], sc)
+    noise = {"q": sc.noise_q, "qd": sc.noise_qd, "seed": sc.noise_seed}
+    record = {**est.as_dict(), "truth": truth(config.robot), "window": [t0, t1], "method": method, "noise": noise,
+              "scenario": config.name}  # fmt: skip
+    return est, record
+
+
+def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller | None = None) -> dict:
+    cfg, imp, ctrl = sc.config, sc.impact, ctrl or sc.controller
     meta = {
         "status": status,
         "message": message,
