@@ -43,9 +43,11 @@ def noise_and_window() -> list[str]:
                 eI.append(abs(e.I_l - t["I_l"]) / t["I_l"])
                 sd.append(s["m_l"])
                 cov += abs(e.m_l - t["m_l"]) <= 3 * s["m_l"]
-            lines.append(
-                f"| {sigma:g} | 0-{t1:g} | {np.median(em):.2%} | {np.median(eI):.2%} | {np.median(sd):.3g} | {cov}/30 |"
-            )
+            if not em:
+                lines.append(f"| {sigma:g} | 0-{t1:g} | not identifiable (condition number > 1e10) | | | |")
+                continue
+            lines.append(f"| {sigma:g} | 0-{t1:g} | {np.median(em):.2%} | {np.median(eI):.2%} | {np.median(sd):.3g} | "
+                         f"{cov}/{len(em)} |")  # fmt: skip
     return lines
 
 
@@ -56,14 +58,15 @@ def closed_loop() -> list[str]:
         for ctrl in ("rfnn-hinf", "no-compensation", "computed-torque-exact"):
             models = ["true"] if ctrl == "computed-torque-exact" else ["nominal", "identified"]
             for mdl in models:
-                c = cc.load_config(scen).with_changes(
-                    {"controller": {"name": ctrl, "model": "nominal" if mdl == "true" else mdl}}
-                )
-                m = metrics(cc.simulate(c, check=False))
+                changes = {"controller": {"name": ctrl, "model": "nominal" if mdl == "true" else mdl}}
+                try:
+                    m = metrics(cc.simulate(cc.load_config(scen).with_changes(changes), check=False))
+                except IdentificationError as exc:
+                    lines.append(f"| {scen} | {ctrl} | {mdl} | not identifiable: {str(exc)[:60]} | | | | |")
+                    continue
                 final = max(m[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l"))
-                lines.append(
-                    f"| {scen} | {ctrl} | {mdl} | {m['rms_x_l']:.4g} | {m['rms_th_l']:.4g} | {m['settling_time_s']:.3g} | {final:.2e} | {m['peak_T_B']:.4g} |"
-                )
+                lines.append(f"| {scen} | {ctrl} | {mdl} | {m['rms_x_l']:.4g} | {m['rms_th_l']:.4g} | "
+                             f"{m['settling_time_s']:.3g} | {final:.2e} | {m['peak_T_B']:.4g} |")  # fmt: skip
     return lines
 
 
@@ -71,17 +74,18 @@ def mass_sweep() -> list[str]:
     lines = ["| target m_l [kg] | I_l [kg m^2] | error m_l (noise 1e-4) | 3 std m_l | no-compensation settling, nominal (m_l / 2) | identified |",
              "|---|---|---|---|---|---|"]  # fmt: skip
     for m_l, I_l in ((10, 4), (50, 20), (100, 40), (200, 80), (50, 5), (50, 60)):
-        c = cc.load_config("unknown-target+noisy").with_changes({"load": {"m_l": float(m_l), "I_l": float(I_l)},
-                                                                "controller": {"name": "no-compensation"}})  # fmt: skip
+        c = cc.load_config("unknown-target+noisy").with_changes(
+            {"load": {"m_l": float(m_l), "I_l": float(I_l)}, "controller": {"name": "no-compensation"}})  # fmt: skip
         free = cc.simulate(c.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 2.0}}))
-        e, _ = from_measurements(cc.load_model(c.robot), free.q, free.qd, c.scenario)
         nominal = metrics(cc.simulate(c, check=False))["settling_time_s"]
-        ident = metrics(cc.simulate(c.with_changes({"controller": {"model": "identified"}}), check=False))[
-            "settling_time_s"
-        ]
-        lines.append(
-            f"| {m_l} | {I_l} | {abs(e.m_l - m_l) / m_l:.2%} | {3 * e.std()['m_l']:.3g} | {nominal:.3g} | {ident:.3g} |"
-        )
+        try:
+            e, _ = from_measurements(cc.load_model(c.robot), free.q, free.qd, c.scenario)
+            ident = cc.simulate(c.with_changes({"controller": {"model": "identified"}}), check=False)
+            settle = metrics(ident)["settling_time_s"]
+            lines.append(f"| {m_l} | {I_l} | {abs(e.m_l - m_l) / m_l:.2%} | {3 * e.std()['m_l']:.3g} | {nominal:.3g} | "
+                         f"{settle:.3g} |")  # fmt: skip
+        except IdentificationError as exc:
+            lines.append(f"| {m_l} | {I_l} | not identifiable ({str(exc)[:60]}) | | {nominal:.3g} | - |")
     return lines
 
 
