@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 import capture_ctrl as cc
-from capture_ctrl.identify import estimate_noisy, from_measurements, truth
+from capture_ctrl.identify import IdentificationError, estimate_noisy, from_measurements, truth
 from capture_ctrl.metrics import metrics
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
