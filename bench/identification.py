@@ -71,21 +71,28 @@ def closed_loop() -> list[str]:
 
 
 def mass_sweep() -> list[str]:
-    lines = ["| target m_l [kg] | I_l [kg m^2] | error m_l (noise 1e-4) | 3 std m_l | no-compensation settling, nominal (m_l / 2) | identified |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    runs = (("no-compensation", "nominal"), ("no-compensation", "identified"), ("computed-torque-exact", "true"),
+            ("rfnn-hinf", "nominal"), ("rfnn-hinf", "identified"))  # fmt: skip
+    lines = ["| target m_l [kg] | I_l [kg m^2] | error m_l | 3 std m_l [kg] | "
+             + " | ".join(f"{c} {m}" for c, m in runs) + " |", "|---" * (4 + len(runs)) + "|"]  # fmt: skip
     for m_l, I_l in ((10, 4), (50, 20), (100, 40), (200, 80), (50, 5), (50, 60)):
-        c = cc.load_config("unknown-target+noisy").with_changes(
-            {"load": {"m_l": float(m_l), "I_l": float(I_l)}, "controller": {"name": "no-compensation"}})  # fmt: skip
+        c = cc.load_config("unknown-target+noisy").with_changes({"load": {"m_l": float(m_l), "I_l": float(I_l)}})
         free = cc.simulate(c.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 2.0}}))
-        nominal = metrics(cc.simulate(c, check=False))["settling_time_s"]
         try:
             e, _ = from_measurements(cc.load_model(c.robot), free.q, free.qd, c.scenario)
-            ident = cc.simulate(c.with_changes({"controller": {"model": "identified"}}), check=False)
-            settle = metrics(ident)["settling_time_s"]
-            lines.append(f"| {m_l} | {I_l} | {abs(e.m_l - m_l) / m_l:.2%} | {3 * e.std()['m_l']:.3g} | {nominal:.3g} | "
-                         f"{settle:.3g} |")  # fmt: skip
+            est = f"{abs(e.m_l - m_l) / m_l:.2%} | {3 * e.std()['m_l']:.3g}"
         except IdentificationError as exc:
-            lines.append(f"| {m_l} | {I_l} | not identifiable ({str(exc)[:60]}) | | {nominal:.3g} | - |")
+            est = f"not identifiable ({str(exc)[:60]}) |"
+        cells = []
+        for ctrl, mdl in runs:
+            try:
+                r = cc.simulate(c.with_changes({"controller": {"name": ctrl, "model": "nominal" if mdl == "true" else mdl}}),
+                                check=False)  # fmt: skip
+                m = metrics(r)
+                cells.append(f"{m['rms_x_l']:.4g} / {m['rms_th_l']:.4g}")
+            except IdentificationError:
+                cells.append("-")
+        lines.append(f"| {m_l} | {I_l} | {est} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -96,7 +103,7 @@ def main() -> int:
     parts = ["# Identification: measured (`python bench/identification.py`)", "",
              "## Estimation error against rate noise and window (paper's capture, 30 seeds each)", "", *noise_and_window(), "",
              "## Closed loop: nominal, identified and true model (20 s)", "", *closed_loop(), "",
-             "## Targets from 10 to 200 kg (`unknown-target+noisy`, the controller's nominal model has the target halved)", "",
+             "## Targets from 10 to 200 kg (`unknown-target+noisy`: the nominal model has the target halved; cells: rms x_l [m] / rms th_l [rad], 20 s)", "",
              *mass_sweep(), ""]  # fmt: skip
     args.out.write_text("\n".join(parts))
     print("\n".join(parts))

@@ -230,7 +230,7 @@ def truth(robot) -> dict[str, float]:
     robot : Robot
     """
     grip = next(a.grip for a in robot.arms if a.grip)
-    return {"m_l": robot.target_mass, "c_x": -grip.x, "c_y": -grip.y, "I_l": robot.target_inertia}
+    return {"m_l": robot.target_mass, "c_x": 0.0 - grip.x, "c_y": 0.0 - grip.y, "I_l": robot.target_inertia}
 
 
 def _rate_parts(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
