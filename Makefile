@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 RESULTS ?= results
 
-.PHONY: all demo test test-fast generate build bench ablation sweep lint clean help
+.PHONY: all demo test test-fast generate build bench bench-robots bench-identification ablation sweep lint clean help
 
 all: demo
 
@@ -15,6 +15,8 @@ help:
 	@echo "make test      venv + install + generate + pytest"
 	@echo "make generate  derive (SymPy) -> C (CasADi) -> shared library, cached in generated/"
 	@echo "make bench     benchmark suite -> bench/results.json"
+	@echo "make bench-robots          the example robots drawn, cold generation time per robot -> docs/img/robots.png"
+	@echo "make bench-identification  identification over noise, window, controllers -> docs/identification_results.md"
 	@echo "make ablation  scenario x controller table and tuning search -> results/ablation/"
 	@echo "make sweep     example Monte Carlo campaign on Dask -> results/sweep/"
 	@echo "make clean     remove the venv, generated/ build, results/"
@@ -42,6 +44,12 @@ test-fast: generate
 
 bench: generate
 	$(PY) bench/run.py
+
+bench-robots: generate
+	$(PY) bench/robots.py
+
+bench-identification: generate
+	$(PY) bench/identification.py
 
 ablation: generate
 	$(PY) bench/ablation.py --out-dir $(RESULTS)/ablation
