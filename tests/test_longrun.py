@@ -10,7 +10,8 @@ import capture_ctrl as cc
 
 @pytest.mark.slow
 def test_200_s_with_leakage_keeps_closure_and_bounded_weights(paper_config):
-    c = paper_config.with_changes({"controller": {"leakage": 5.0}, "simulation": {"t_end": 200.0}})
+    c = paper_config.with_changes({"controller": {"leakage": 5.0, "rfnn_algorithm": "dual"},
+                                   "simulation": {"t_end": 200.0}})  # fmt: skip
     r = cc.simulate(c)
     assert r.t[-1] == 200.0 and r.complete
     assert r.closure.max() < 1e-9

@@ -146,6 +146,16 @@ class ControllerSettings:
                         "not in the paper: 0 = the paper's law")  # fmt: skip
     max_weight_norm: float = _f(0.0, "-", "nonnegative", "projection: keep ||W||_F <= this (0 = off)",
                                 "not in the paper: robustness option for long runs")  # fmt: skip
+    rfnn_algorithm: str = _f("low-rank", "-", "choice", "how the network keeps W: low-rank (bounded cost per "
+                             "period, certified error bound, docs/rfnn.md) or dual (exact, one stored term per "
+                             "period: the cost grows with the run)", "not in the paper: issue 15",
+                             kind="choice:low-rank,dual")  # fmt: skip
+    rfnn_tolerance: float = _f(1.0e-9, "-", "fraction", "low-rank network: certified bound on |W^T Phi - exact| "
+                               "relative to the largest |W^T Phi| of the run",
+                               "not in the paper: issue 15")  # fmt: skip
+    rfnn_max_rank: int = _f(729, "-", "int", "low-rank network: capacity of each basis (memory is fixed by it; "
+                            "clamped to n^(m/2), where the representation is exact)", "not in the paper: issue 15",
+                            kind="int")  # fmt: skip
     E: tuple = _f([1.0] * 6, "-", "positive", "diagonal of E in eq. 47, one per joint or one for all (larger E_ii: "
                   "more torque on joint i)", "not in the paper: E is not given; identity = plain minimum norm",
                   kind="vec*")  # fmt: skip

@@ -29,7 +29,7 @@ from .config import ControllerSettings, fit
 from .errors import ConfigError
 from .hinf import HinfDesign, design_hinf
 from .model import Model
-from .rfnn import RFNN, bind_kernel
+from .rfnn import RFNN, LowRankRFNN, make_network
 from .sensor import Measurement
 from .trajectory import Reference
 
@@ -44,6 +44,7 @@ class ControlTerms:
     rfnn: np.ndarray = field(default_factory=lambda: np.zeros(6))  # W^T Phi
     mu: np.ndarray = field(default_factory=lambda: np.zeros(6))  # eq. 38
     w_norm: float = 0.0  # ||W||_F after the update
+    rfnn_bound: np.ndarray | None = None  # certified |W^T Phi - exact| per output (low-rank network)
 
 
 @dataclass(frozen=True)
@@ -108,10 +109,7 @@ class Controller:
         self.hinf: HinfDesign | None = None
         if self.use_rfnn or self.use_mu:
             self.hinf = design_hinf(c.K_p, c.K_v, c.Q, c.Gamma, c.omega)
-        self.rfnn: RFNN | None = None
-        if self.use_rfnn:
-            self.rfnn = RFNN(12, c.centres, c.widths, nf, c.Lambda, bind_kernel(model.library), c.recurrence,
-                             c.leakage, c.max_weight_norm)  # fmt: skip
+        self.rfnn: RFNN | LowRankRFNN | None = make_network(c, nf, model.library) if self.use_rfnn else None
         self.q_f_capture = np.asarray(q_capture)[list(model.independent)]
         self.pd_gain = None
         if c.name == "pd":  # constant gains: the nominal model's matrices frozen at the capture pose
@@ -158,7 +156,9 @@ class Controller:
         w_phi, mu_ = self._zeros_nf, None
         if self.rfnn is not None:
             mu_ = self.rfnn.memberships(err)
-            w_phi = terms.rfnn = self.rfnn.output(mu_).copy()  # W^T Phi, eq. 22
+            w_phi = terms.rfnn = self.rfnn.output(mu_)  # W^T Phi, eq. 22
+            if isinstance(self.rfnn, LowRankRFNN):
+                terms.rfnn_bound = self.rfnn.bound.copy()
         mats = list(model_out[2:-2])  # M_X, H_X (square) or M_X, h_X, M_X_pinv, N_M (redundant)
         if self.pd_gain is not None:  # constant gains: the frozen matrices, no velocity term
             if self.redundant:  # ... projected on the current task space, and the current null space

@@ -90,7 +90,7 @@ def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") ->
     value : object
         The value to check.
     rule : str
-        ``"positive"``, ``"nonnegative"``, ``"finite"``, or ``"angle"`` (any finite
+        ``"positive"``, ``"nonnegative"``, ``"fraction"`` (0 < v < 1), ``"finite"``, or ``"angle"`` (any finite
         angle, returned wrapped to (-pi, pi], so that equivalent angles give one model).
 
     Returns
@@ -114,6 +114,8 @@ def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") ->
         raise ConfigError(f"{label} must be finite [{unit}], got {v}")
     if rule == "positive" and not v > 0:
         raise ConfigError(f"{label} must be > 0 [{unit}], got {v}")
+    if rule == "fraction" and not 0 < v < 1:
+        raise ConfigError(f"{label} must be > 0 and < 1 [{unit}], got {v}")
     if rule == "nonnegative" and not v >= 0:
         raise ConfigError(f"{label} must be >= 0 [{unit}], got {v}")
     if rule == "angle":

@@ -61,6 +61,7 @@ def array_columns(q_labels: list[tuple[str, str]] | None = None, n_f: int = 6) -
         "u_rfnn": [(f"u_rfnn_{i}", u) for i, u in enumerate(force)],
         "u_mu": [(f"u_mu_{i}", u) for i, u in enumerate(force)],
         "w_norm": None,
+        "rfnn_err_bound": [(f"rfnn_err_bound_{i}", u) for i, u in enumerate(force)],
     }
 
 
@@ -73,6 +74,7 @@ _DOCS = {
     "closure": "norm of the weld residuals", "invariants": "kinetic energy and momenta of robot + load",
     "u_model": "M_X_hat v + H_X_hat X_dot of eq. 34", "u_rfnn": "W^T Phi of eq. 34", "u_mu": "mu of eq. 34, 38",
     "w_norm": "||W||_F of the RFNN",
+    "rfnn_err_bound": "certified bound on |W^T Phi - exact network| (low-rank network; 0 otherwise)",
 }  # fmt: skip
 
 
@@ -103,6 +105,8 @@ class SimResult:
     tau : (N, 9) input held from each sample on; closure : (N,) weld residual norm;
     invariants : (N, 4) ``[T, P_x, P_y, L_z]``; u_model, u_rfnn, u_mu : (N, 6) the
     terms of eq. 34; w_norm : (N,) Frobenius norm of the RFNN weights;
+    rfnn_err_bound : (N, 6) certified bound on the distance of u_rfnn from the exact
+    network's output (low-rank network, docs/rfnn.md; zeros otherwise);
     meta : dict (status, message, parameters, settings, version, library hash, and
     ``columns``: every array's column names and units).
     """
@@ -120,9 +124,12 @@ class SimResult:
     u_rfnn: np.ndarray
     u_mu: np.ndarray
     w_norm: np.ndarray
+    rfnn_err_bound: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.rfnn_err_bound is None:  # files written before issue 15
+            self.rfnn_err_bound = np.zeros_like(self.u_rfnn)
         if "columns" not in self.meta:
             n, n_f = self.q.shape[1] if self.q.ndim == 2 else 9, self.u_model.shape[1] if self.u_model.ndim == 2 else 6
             q = Q_LABELS if n == 9 else Q_LABELS[:3] + [(f"th{i}", "rad") for i in range(1, n - 2)]
@@ -251,6 +258,8 @@ class SimResult:
                     data = np.loadtxt(f, delimiter=",", ndmin=2)
                 out, j = {}, 0
                 for k in ARRAYS:
+                    if k not in meta["columns"]:  # an array added since the file was written
+                        continue
                     w = len(meta["columns"][k]["columns"])
                     out[k] = data[:, j : j + w] if ARRAYS[k] else data[:, j]
                     j += w
@@ -258,7 +267,7 @@ class SimResult:
                     raise ValueError("first column is not t")
                 return cls(**out, meta=meta)
             with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in ARRAYS}
+                arrays = {k: z[k] for k in ARRAYS if k in z.files or k != "rfnn_err_bound"}
                 meta = json.loads(str(z["meta"]))
             return cls(**arrays, meta=meta)
         except FileNotFoundError:

@@ -12,11 +12,19 @@ each membership node feeds back its own previous output,
 (``controller.recurrence``). ``r = 0`` is the static fuzzy network exactly. The memory
 stays per input, so every rule vector remains a Kronecker product of m short vectors.
 
-Cost. The weights start at zero and eq. 40 adds one rank-one term per sample,
-``W += Phi_k c_k^T`` with ``c_k = T / Lambda * M_X_hat^-T B^T P y_k``; hence
-``W^T Phi = sum_k c_k prod_i <mu_k,i, mu_i>``. :class:`RFNN` keeps only the
-``mu_k`` and ``c_k`` (m n + s numbers a sample) and evaluates that sum in C; it equals
-the dense network (:class:`DenseRFNN`, 3^12 x 6 weights) to rounding.
+Three ways to keep W. The weights start at zero and eq. 40 adds one rank-one term per
+sample, ``W += Phi_k c_k^T`` with ``c_k = T / Lambda * M_X_hat^-T B^T P y_k``:
+
+- :class:`LowRankRFNN` (the default, ``controller.rfnn_algorithm = "low-rank"``): with
+  ``Phi = P (x) Q`` split between the first and last m/2 inputs, each output's weights
+  are a 729 x 729 matrix kept as ``U S_j V^T`` with orthonormal bases grown by
+  Gram-Schmidt and truncated by SVD. The cost and memory of a period are bounded (by
+  the capacity, fixed at construction) and every output comes with a certified bound on
+  its distance from the exact network fed the same samples (docs/rfnn.md).
+- :class:`RFNN` (``"dual"``): ``W^T Phi = sum_k c_k prod_i <mu_k,i, mu_i>``; it keeps the
+  ``mu_k`` and ``c_k`` (m n + s numbers a sample) and evaluates that sum in C. Exact, but a
+  period costs in proportion to the samples so far, and a run in their square.
+- :class:`DenseRFNN`: the 3^12 x 6 weights themselves, the reference of the tests.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["DenseRFNN", "RFNN", "bind_kernel", "memberships"]
+__all__ = ["DenseRFNN", "LowRankRFNN", "RFNN", "bind_kernel", "make_network", "memberships"]
 
 _dbl_p = ctypes.POINTER(ctypes.c_double)
 
@@ -234,6 +242,144 @@ class RFNN(_Base):
         G = np.prod(np.einsum("aij,bij->abi", mu, mu), axis=2)
         C = self._c[:, live].T
         return float(self._scale * np.sqrt(max(np.sum(G * (C @ C.T)), 0.0)))
+
+
+class LowRankRFNN(_Base):
+    """The network as a truncated Tucker product, with a certified error bound (C kernel).
+
+    Parameters
+    ----------
+    n_inputs, centres, widths, n_out, gain, recurrence, leakage, max_norm
+        As for :class:`RFNN`.
+    library : Library
+        A loaded model library (its ``cc_lr_*`` kernel, codegen/kernels/rfnn_lowrank.c).
+    tolerance : float
+        The bound is kept below ``tolerance`` times the largest ``|W^T Phi|`` so far:
+        residuals above ``tolerance / 10`` of a rule vector extend the bases, and
+        singular values below ``tolerance / 1000`` of the core are truncated, while the
+        budget allows.
+    max_rank : int
+        Capacity of each basis (clamped to ``n^(m/2)``, where nothing is ever dropped).
+        Memory is fixed by it; once a basis is full, dropped residuals may push the bound
+        over the tolerance. Those samples, and samples whose residual is at the rounding
+        level when the budget is spent, are counted in :attr:`stats` ``"saturated"``.
+
+    Notes
+    -----
+    :meth:`output` also sets :attr:`bound` (s,): ``|W^T Phi - exact_j| <= bound_j`` for
+    the exact network that received the same samples.
+    """
+
+    #: Header slots of the kernel's buffer (enum in rfnn_lowrank.c).
+    _H = {"r1": 7, "r2": 8, "eps_F": 17, "ref": 18, "phi_max": 19, "norm2": 20, "recompressions": 21,
+          "samples": 22, "bound_max": 23, "saturated": 24, "extensions": 28, "truncated": 29}  # fmt: skip
+
+    def __init__(self, n_inputs, centres, widths, n_out, gain, library, recurrence=0.0, leakage=0.0, max_norm=0.0,
+                 tolerance=1e-9, max_rank=729):  # fmt: skip
+        super().__init__(n_inputs, centres, widths, n_out, gain, recurrence, leakage)
+        self.max_norm, self.tolerance = float(max_norm), float(tolerance)
+        m1 = self.m // 2
+        self.cap = int(min(max_rank, self.n**m1, self.n ** (self.m - m1)))
+        L, D = ctypes.c_long, _dbl_p
+        self._size_fn = _typed(library, "cc_lr_size", L, [L, L, L, L])
+        self._init_fn = _typed(library, "cc_lr_init", ctypes.c_int, [D, L, L, L, L, L, D])
+        self._output_fn = _typed(library, "cc_lr_output", None, [D, D, D, D])
+        self._update_fn = _typed(library, "cc_lr_update", None, [D, D, D, ctypes.c_double])
+        self._dense_fn = _typed(library, "cc_lr_dense", None, [D, D])
+        size = self._size_fn(self.m, self.n, self.s, self.cap)
+        self.buffer = np.zeros(size)  # the whole state: header, bases, cores, workspace
+        opts = np.array([self.tolerance, self.tolerance / 10, self.tolerance / 1000, self.gain, self.leakage,
+                         self.max_norm])  # fmt: skip
+        if self._init_fn(self._ptr(self.buffer), size, self.m, self.n, self.s, self.cap, self._ptr(opts)):
+            raise ValueError(f"low-rank network: cannot hold m = {self.m}, n = {self.n}, s = {self.s} (at most 64), "
+                             f"cap = {self.cap}")  # fmt: skip
+        self._buf_p = self._ptr(self.buffer)
+        self._out, self.bound = np.zeros(self.s), np.zeros(self.s)
+        self._out_p, self._bound_p = self._ptr(self._out), self._ptr(self.bound)
+
+    @staticmethod
+    def _ptr(a: np.ndarray):
+        return a.ctypes.data_as(_dbl_p)
+
+    @property
+    def n_terms(self) -> int:
+        """Basis vectors held (r1 + r2), the analogue of :attr:`RFNN.n_terms`."""
+        return int(self.buffer[7] + self.buffer[8])
+
+    @property
+    def stats(self) -> dict:
+        """Ranks, bound, budget reference and the counts of the kernel (for ``meta``)."""
+        out = {k: float(self.buffer[i]) for k, i in self._H.items()}
+        for k in ("r1", "r2", "recompressions", "samples", "saturated", "extensions"):
+            out[k] = int(out[k])
+        out["bound_rel"] = out["bound_max"] / out["ref"] if out["ref"] > 0 else 0.0
+        return out
+
+    def output(self, mu: np.ndarray) -> np.ndarray:
+        """``W^T Phi`` (s,) for the memberships ``mu`` (m, n); sets :attr:`bound`.
+
+        Parameters
+        ----------
+        mu : (m, n) array
+            Memberships.
+        """
+        mu = np.ascontiguousarray(mu, dtype=float)
+        self._output_fn(self._buf_p, self._ptr(mu), self._out_p, self._bound_p)
+        return self._out.copy()
+
+    def update(self, mu: np.ndarray, g, dt: float, out=None) -> None:
+        """Eq. 40 over one sample (see :meth:`RFNN.update`).
+
+        Parameters
+        ----------
+        mu : (m, n) array
+            Memberships of the sample.
+        g : (s,) array
+            ``M_X_hat^-T B^T P y``.
+        dt : float
+            Sample period [s].
+        out : ignored
+            The kernel keeps the projections of its last :meth:`output`.
+        """
+        mu = np.ascontiguousarray(mu, dtype=float)
+        g = np.ascontiguousarray(g, dtype=float)
+        self._update_fn(self._buf_p, self._ptr(mu), self._ptr(g), float(dt))
+
+    def weight_norm(self) -> float:
+        """Frobenius norm of the held W (tracked in O(1) per update)."""
+        return float(np.sqrt(self.buffer[20]))
+
+    def dense_weights(self) -> np.ndarray:
+        """The held W as (n^m, s) in :class:`DenseRFNN`'s rule order (small networks: checks)."""
+        W = np.zeros((self.s, self.n_rules))
+        self._dense_fn(self._buf_p, self._ptr(W))
+        return W.T
+
+
+def _typed(library, name: str, restype, argtypes):
+    fn = library.symbol(name)
+    fn.restype, fn.argtypes = restype, argtypes
+    return fn
+
+
+def make_network(settings, n_out: int, library):
+    """The network of a ``[controller]`` table: :class:`LowRankRFNN` or :class:`RFNN`.
+
+    Parameters
+    ----------
+    settings : ControllerSettings
+        Gains, memberships, leakage, projection and ``rfnn_algorithm``.
+    n_out : int
+        Outputs (n_f).
+    library : Library
+        The loaded model library holding the kernels.
+    """
+    c = settings
+    common = (12, c.centres, c.widths, n_out, c.Lambda)
+    if c.rfnn_algorithm == "dual":
+        return RFNN(*common, bind_kernel(library), c.recurrence, c.leakage, c.max_weight_norm)
+    return LowRankRFNN(*common, library, c.recurrence, c.leakage, c.max_weight_norm, c.rfnn_tolerance,
+                       c.rfnn_max_rank)  # fmt: skip
 
 
 class DenseRFNN(_Base):

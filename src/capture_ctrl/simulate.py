@@ -28,6 +28,7 @@ from .impact import ImpactResult, capture_impact
 from .model import Model, load_model
 from .plant import Plant
 from .results import SimResult, array_columns, columns
+from .rfnn import LowRankRFNN
 from .sensor import Sensor
 from .trajectory import Reference
 
@@ -83,8 +84,11 @@ def _check_budget(config: Config) -> tuple[int, int, int]:
     n, n_f = config.robot.n, config.robot.structure.n_f
     width = sum(len(v) if v else 1 for v in array_columns([("", "")] * n, n_f).values())
     mb = (n_steps // n_samp + 3) * width * 8 / 2**20
-    if c.name in ("rfnn-hinf", "rfnn-only"):  # the network's dual form keeps 36 + n_f numbers a sample
+    if c.name in ("rfnn-hinf", "rfnn-only") and c.rfnn_algorithm == "dual":  # 36 + n_f numbers a sample
         mb += max(sim.t_end - c.t_on, 0.0) * c.rate * (36 + n_f + 1) * 8 * 2 / 2**20
+    elif c.name in ("rfnn-hinf", "rfnn-only"):  # fixed by the capacity (rfnn_lowrank.c, layout)
+        cap = min(c.rfnn_max_rank, 729)
+        mb += ((n_f + 2) * cap * cap * 2 + 3 * cap * cap + 3 * 729 * cap) * 8 / 2**20
     if mb > sim.max_memory:
         raise ConfigError(
             f"the run would need about {mb:.4g} MB ({n_steps // n_samp + 1} output samples"
@@ -160,6 +164,8 @@ class _Recorder:
         if terms is not None:
             a["u_model"][k], a["u_rfnn"][k], a["u_mu"][k] = terms.model, terms.rfnn, terms.mu
             a["w_norm"][k] = terms.w_norm
+            if terms.rfnn_bound is not None:
+                a["rfnn_err_bound"][k] = terms.rfnn_bound
         self.n, self.last_t = self.n + 1, t
         sim = self.sc.config.simulation
         if not closure <= sim.max_closure:
@@ -400,5 +406,13 @@ def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller
             "P_eig_min": float(np.linalg.eigvalsh(ctrl.hinf.P).min()),
         }
     if ctrl is not None and ctrl.rfnn is not None:
-        meta["rfnn"] = {"terms": ctrl.rfnn.n_terms, "rules": ctrl.rfnn.n_rules}
+        net = ctrl.rfnn
+        meta["rfnn"] = {"algorithm": cfg.controller.rfnn_algorithm, "terms": net.n_terms, "rules": net.n_rules}
+        if isinstance(net, LowRankRFNN):  # the bound over every control period, not only the recorded samples
+            st = net.stats
+            meta["rfnn"].update({
+                "err_bound_max": st["bound_max"], "err_bound_rel": st["bound_rel"], "tolerance": net.tolerance,
+                "max_abs_output": st["ref"], "ranks": [st["r1"], st["r2"]], "capacity": net.cap,
+                "recompressions": st["recompressions"], "saturated": st["saturated"],
+            })  # fmt: skip
     return meta
