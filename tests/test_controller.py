@@ -188,7 +188,10 @@ def test_controller_sees_only_the_nominal_model(paper_config, model, capture_q):
     assert_close(terms.mu, mu, rtol=1e-12, atol=1e-12, what="mu")
     # the first adaptive step stores c = T / Lambda * M_hat^-T B^T P y (eq. 40)
     c = ctrl.dt / ctrl.rfnn.gain * np.linalg.solve(M_hat.T, ctrl.hinf.B.T @ ctrl.hinf.P @ y)
-    assert_close(ctrl.rfnn._c[:, 0], c, rtol=1e-10, atol=1e-14, what="eq. 40 coefficient")
+    # so W = Phi c^T, and the network now answers c |Phi|^2 at the same sample
+    mu_ = memberships(y, ctrl.rfnn.centres, ctrl.rfnn.widths)
+    phi2 = np.prod(np.sum(mu_**2, axis=1))
+    assert_close(ctrl.rfnn.output(mu_), c * phi2, rtol=1e-10, atol=1e-14, what="eq. 40 coefficient")
 
 
 @pytest.fixture(scope="module")

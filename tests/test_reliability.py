@@ -175,7 +175,7 @@ def test_binary_or_utf16_config_is_refused(tmp_path, capsys, content):
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
     out = tmp_path / "r.npz"
-    p = subprocess.Popen([sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "20", "--out", str(out)],
+    p = subprocess.Popen([sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "200", "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     time.sleep(4.0)
     assert p.poll() is None, p.communicate()
@@ -185,7 +185,7 @@ def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
     assert f"interrupted by {signal.Signals(sig).name} (partial result saved)" in err
     r = cc.SimResult.load(out)
     assert r.status == "incomplete" and f"interrupted by {signal.Signals(sig).name}" in r.message
-    assert 0 < r.t[-1] < 20 and not list(tmp_path.glob(".*.tmp"))
+    assert 0 < r.t[-1] < 200 and not list(tmp_path.glob(".*.tmp"))
 
 
 def test_interrupted_api_run_carries_its_partial_result(model, monkeypatch):

@@ -66,7 +66,7 @@ def test_low_rank_stays_within_its_bound_of_the_dense_network(model, m, recurren
         assert st["saturated"] > 0
     # the held weights themselves, against the dense ones: within the Frobenius bound
     W_err = np.linalg.norm(lr.dense_weights() - dense.W)
-    assert W_err <= np.sqrt(np.sum(lr.buffer[32 : 32 + 6] ** 2)) + st["eps_F"] + 1e-12 * np.linalg.norm(dense.W)
+    assert W_err <= np.linalg.norm(lr.beta) + st["eps_F"] + 1e-12 * np.linalg.norm(dense.W)
     if max_norm:
         assert lr.weight_norm() <= max_norm * (1 + 1e-12)
 

@@ -55,7 +55,8 @@ enum {
     H_M, H_N, H_S, H_M1, H_D1, H_D2, H_CAP, H_R1, H_R2, H_RLAST,
     H_TOL, H_TAU, H_DELTA, H_GAIN, H_LEAK, H_MAXNORM,
     H_SCALE, H_EPSF, H_REF, H_PHIMAX, H_NORM2, H_NRECOMP, H_NSAMP, H_BOUNDMAX,
-    H_SATURATED, H_CACHED, H_NP, H_NQ, H_NEXTEND, H_TRUNCATED, H_SIZE = 32
+    H_SATURATED, H_CACHED, H_NP, H_NQ, H_NEXTEND, H_TRUNCATED, H_R1MAX, H_R2MAX, H_RESP, H_RESQ,
+    H_SIZE = 40
 };
 
 typedef struct {
@@ -135,7 +136,20 @@ int cc_lr_init(double *buf, long size, long m, long n, long s, long cap, const d
     return 0;
 }
 
-/* P, Q, |P|, |Q| and the coordinates p = U^T P, q = V^T Q of the sample mu (m x n). */
+/* c = B^T x and the residual r = x - B c with its norm, in one pass over B (each column
+ * is still in cache for its axpy: classical Gram-Schmidt order, c against x itself). */
+CC_HOT static double coordinates(double *r, double *c, const double *x, const double *B, long n, long k)
+{
+    memcpy(r, x, sizeof(double) * (size_t)n);
+    for (long i = 0; i < k; ++i) {
+        c[i] = dot(B + i * n, x, n);
+        axpy(r, -c[i], B + i * n, n);
+    }
+    return sqrt(dot(r, r, n));
+}
+
+/* P, Q, |P|, |Q|, the coordinates p = U^T P, q = V^T Q of the sample mu (m x n) and the
+ * residuals P - U p, Q - V q. */
 CC_HOT static int project(view *v, const double *mu)
 {
     double *h = v->h;
@@ -146,8 +160,8 @@ CC_HOT static int project(view *v, const double *mu)
     kron(v->Q, mu + v->m1 * v->n, v->m - v->m1, v->n);
     h[H_NP] = sqrt(dot(v->P, v->P, v->d1));
     h[H_NQ] = sqrt(dot(v->Q, v->Q, v->d2));
-    for (long k = 0; k < r1; ++k) v->p[k] = dot(v->U + k * v->d1, v->P, v->d1);
-    for (long k = 0; k < r2; ++k) v->q[k] = dot(v->V + k * v->d2, v->Q, v->d2);
+    h[H_RESP] = coordinates(v->rp, v->p, v->P, v->U, v->d1, r1);
+    h[H_RESQ] = coordinates(v->rq, v->q, v->Q, v->V, v->d2, r2);
     h[H_CACHED] = 1.0;
     return 1;
 }
@@ -408,7 +422,7 @@ CC_HOT void cc_lr_update(double *buf, const double *mu, const double *g, double 
         cmax = fabs(c[j]) > cmax ? fabs(c[j]) : cmax;
         cc += c[j] * c[j], cw += c[j] * v.out[j];
     }
-    double a = residual(v.rp, v.P, v.U, v.p, v.d1, r1, 0), b = residual(v.rq, v.Q, v.V, v.q, v.d2, r2, 0);
+    double a = h[H_RESP], b = h[H_RESQ];
     int ext_p = a > h[H_TAU] * nP && r1 < cap, ext_q = b > h[H_TAU] * nQ && r2 < cap;
     double budget = h[H_PHIMAX] > 0 ? h[H_TOL] * h[H_REF] / h[H_PHIMAX] : 0.0;
     double e = (ext_p ? 0.0 : a) * nQ + nP * (ext_q ? 0.0 : b);
@@ -422,6 +436,8 @@ CC_HOT void cc_lr_update(double *buf, const double *mu, const double *g, double 
     if (ext_p) a = extend(&v, v.rp, v.P, v.U, v.p, v.d1, H_R1, a, nP);
     if (ext_q) b = extend(&v, v.rq, v.Q, v.V, v.q, v.d2, H_R2, b, nQ);
     r1 = (long)h[H_R1], r2 = (long)h[H_R2];
+    if (r1 > h[H_R1MAX]) h[H_R1MAX] = r1;
+    if (r2 > h[H_R2MAX]) h[H_R2MAX] = r2;
     e = a * nQ + nP * b;
     if (forced && e > 0.0) h[H_SATURATED] += 1; /* a basis is full, or the residual is at rounding level */
     double pp = dot(v.p, v.p, r1), qq = dot(v.q, v.q, r2);

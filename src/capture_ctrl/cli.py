@@ -174,6 +174,18 @@ def cmd_identify(args) -> int:
     return 0
 
 
+def cmd_export_controller(args) -> int:
+    from .export import export_controller
+
+    info = export_controller(_config(args), args.out, args.max_rank, args.force)
+    if not args.quiet:
+        net = info["rfnn"] or {}
+        extra = f", network bound {net['err_bound_rel']:.3g} of max |W^T Phi|" if "err_bound_rel" in net else ""
+        print(f"wrote {args.out}: {info['controller']} on {info['structure']}, replay of {info['steps']} steps{extra}; "
+              f"check it with: make -C {args.out} check")  # fmt: skip
+    return 0
+
+
 def cmd_show(args) -> int:
     from .results import SimResult
 
@@ -335,6 +347,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="JSON file of the estimate")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=cmd_identify)
+
+    p = sub.add_parser("export-controller", parents=[common], help="the controller as a standalone C library, with a "
+                       "replay check (make -C DIR check)")  # fmt: skip
+    p.add_argument("--out", required=True, type=Path, help="folder to write")
+    p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--scenario", default=None, help=scn_help)
+    p.add_argument("--max-rank", type=int, default=128, help="basis capacity of the exported network (fixed memory; "
+                   "default: %(default)s)")  # fmt: skip
+    p.add_argument("--force", action="store_true", help="replace an existing folder")
+    p.set_defaults(func=cmd_export_controller)
 
     p = sub.add_parser("show", parents=[common], help="a short summary of one run")
     p.add_argument("run", help="a result file of simulate (.npz or .csv)")

@@ -125,6 +125,8 @@ class Controller:
             K_null=(c.null_K_p, c.null_K_v) if self.redundant else None,
         )  # fmt: skip
         self._zeros6, self._zeros_nf = np.zeros(6), np.zeros(nf)
+        #: When a list, each step appends ``[t, q, qfd, X, X_dot, tau]`` (the replay of an export).
+        self.trace: list | None = None
 
     def step(self, t: float, y: Measurement) -> ControlOutput:
         """The input over the next sample period for the measurement ``y`` at time ``t``.
@@ -180,6 +182,8 @@ class Controller:
         if mu_ is not None:
             self.rfnn.update(mu_, g, self.dt, out=w_phi)  # eq. 40
             terms.w_norm = self.rfnn.weight_norm()
+        if self.trace is not None:
+            self.trace.append(np.concatenate([[t], y.q, y.qfd, y.X, y.X_dot, tau]))
         return ControlOutput(tau=tau.copy(), terms=terms)
 
 

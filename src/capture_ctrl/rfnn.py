@@ -272,7 +272,8 @@ class LowRankRFNN(_Base):
 
     #: Header slots of the kernel's buffer (enum in rfnn_lowrank.c).
     _H = {"r1": 7, "r2": 8, "eps_F": 17, "ref": 18, "phi_max": 19, "norm2": 20, "recompressions": 21,
-          "samples": 22, "bound_max": 23, "saturated": 24, "extensions": 28, "truncated": 29}  # fmt: skip
+          "samples": 22, "bound_max": 23, "saturated": 24, "extensions": 28, "truncated": 29, "r1_max": 30,
+          "r2_max": 31}  # fmt: skip
 
     def __init__(self, n_inputs, centres, widths, n_out, gain, library, recurrence=0.0, leakage=0.0, max_norm=0.0,
                  tolerance=1e-9, max_rank=729):  # fmt: skip
@@ -297,6 +298,14 @@ class LowRankRFNN(_Base):
         self._out, self.bound = np.zeros(self.s), np.zeros(self.s)
         self._out_p, self._bound_p = self._ptr(self._out), self._ptr(self.bound)
 
+    #: Length of the header; the error bounds beta (s,) follow it.
+    _HEADER = 40
+
+    @property
+    def beta(self) -> np.ndarray:
+        """Per-output bound on the 2-norm of the weight error from dropped residuals."""
+        return self.buffer[self._HEADER : self._HEADER + self.s].copy()
+
     @staticmethod
     def _ptr(a: np.ndarray):
         return a.ctypes.data_as(_dbl_p)
@@ -310,7 +319,7 @@ class LowRankRFNN(_Base):
     def stats(self) -> dict:
         """Ranks, bound, budget reference and the counts of the kernel (for ``meta``)."""
         out = {k: float(self.buffer[i]) for k, i in self._H.items()}
-        for k in ("r1", "r2", "recompressions", "samples", "saturated", "extensions"):
+        for k in ("r1", "r2", "r1_max", "r2_max", "recompressions", "samples", "saturated", "extensions"):
             out[k] = int(out[k])
         out["bound_rel"] = out["bound_max"] / out["ref"] if out["ref"] > 0 else 0.0
         return out

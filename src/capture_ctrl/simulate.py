@@ -255,7 +255,7 @@ def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None) -> None:
 
 
 def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | None = None, progress: bool = False,
-             check: bool = True) -> SimResult:  # fmt: skip
+             check: bool = True, trace: list | None = None) -> SimResult:  # fmt: skip
     """Run the scenario of ``config`` and return its sampled trajectory.
 
     Parameters
@@ -274,6 +274,9 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
         ``check=False`` the partial result is returned instead, with
         ``result.success`` false and the reason in ``result.message``: the one way for
         every caller to run and keep what was computed.
+    trace : list, optional
+        Receives one row ``[t, q, qfd, X, X_dot, tau]`` per control period (the
+        controller's inputs and output; :mod:`capture_ctrl.export` replays them).
 
     Returns
     -------
@@ -292,6 +295,8 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     """
     t_wall = time.perf_counter()
     sc = prepare(config, model, ctrl_model)
+    if trace is not None and sc.controller is not None:
+        sc.controller.trace = trace
     rec = _Recorder(sc)
     st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qfd]), tau=np.zeros(sc.model.n))
     bar = None
@@ -412,7 +417,8 @@ def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller
             st = net.stats
             meta["rfnn"].update({
                 "err_bound_max": st["bound_max"], "err_bound_rel": st["bound_rel"], "tolerance": net.tolerance,
-                "max_abs_output": st["ref"], "ranks": [st["r1"], st["r2"]], "capacity": net.cap,
+                "max_abs_output": st["ref"], "ranks": [st["r1"], st["r2"]], "peak_ranks": [st["r1_max"], st["r2_max"]],
+                "capacity": net.cap,
                 "recompressions": st["recompressions"], "saturated": st["saturated"],
             })  # fmt: skip
     return meta

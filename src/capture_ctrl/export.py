@@ -1,0 +1,172 @@
+"""The controller as a standalone C library (``capture-ctrl export-controller``).
+
+:func:`export_controller` writes, into one folder, the generated C of the controller's
+model and control law (``model_*.c``: eq. 31, 25, 34, 38, 47, as CasADi emitted them for
+the robot), the network kernel (``rfnn_lowrank.c``: eq. 19-22 and 40 at bounded cost),
+the loop around them (``capture_controller.c/.h``, from ``export_c/``), the exported
+values (``capture_controller_config.c/.h``), a replay of a closed-loop run of the same
+configuration (``replay.bin``, ``replay.json``) and a ``Makefile`` whose ``check`` target
+compiles it all and replays the run. See docs/export.md.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from capture_ctrl_codegen.pipeline import HERE as CODEGEN_DIR
+
+from .config import Config
+from .errors import ConfigError
+from .rfnn import LowRankRFNN
+
+__all__ = ["EXPORTED_CONTROLLERS", "export_controller"]
+
+TEMPLATES = Path(__file__).parent / "export_c"
+#: Controllers whose law is the generated ``control_law`` (``pd`` freezes its matrices).
+EXPORTED_CONTROLLERS = ("rfnn-hinf", "rfnn-only", "mu-only", "no-compensation", "computed-torque-exact")
+#: Default capacity of each basis of the exported network (memory is fixed by it).
+DEFAULT_MAX_RANK = 128
+
+
+def _work_sizes(library, names) -> tuple[int, int, int, int]:
+    """The largest (arg, res, iw, w) work sizes of the named generated functions."""
+    sizes = np.zeros(4, dtype=int)
+    for name in names:
+        fn = library.symbol(library.manifest["symbol_prefix"] + name + "_work")
+        sz = [ctypes.c_longlong() for _ in range(4)]
+        fn(*[ctypes.byref(s) for s in sz])
+        sizes = np.maximum(sizes, [s.value for s in sz])
+    return tuple(int(max(s, 1)) for s in sizes)
+
+
+def _c_array(values) -> str:
+    return "{" + ", ".join(f"{float(v):.17g}" for v in np.ravel(values)) + "}"
+
+
+def _check_exportable(config: Config) -> None:
+    c = config.controller
+    if c.name not in EXPORTED_CONTROLLERS:
+        raise ConfigError(f"export-controller: controller.name = {c.name!r} cannot be exported; one of "
+                          f"{', '.join(EXPORTED_CONTROLLERS)} can")  # fmt: skip
+    if config.robot.structure.n_f != 6:
+        raise ConfigError(f"export-controller: this robot ({config.robot.structure.slug}) has "
+                          f"{config.robot.structure.n_f} degrees of freedom; the export covers the square law "
+                          "(6, as the paper's robot)")  # fmt: skip
+    if c.model == "identified":
+        raise ConfigError("export-controller: controller.model = 'identified' builds its model during the run; "
+                          "export a config with the identified values written in instead")  # fmt: skip
+
+
+def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_MAX_RANK, force: bool = False) -> dict:
+    """Write the C library of ``config``'s controller and a replay of its closed loop.
+
+    Parameters
+    ----------
+    config : Config
+        The scenario; its controller is exported, and a run of it is recorded.
+    out : path
+        Folder to write (created; an existing non-empty one needs ``force``).
+    max_rank : int
+        Capacity of each basis of the exported network; the recorded run uses the same.
+    force : bool
+        Replace the files of an existing folder.
+
+    Returns
+    -------
+    dict
+        What ``replay.json`` holds: steps, the run's status and network statistics.
+
+    Raises
+    ------
+    ConfigError
+        A controller, robot or option the export does not cover, a folder in the way,
+        or a run that did not complete.
+    """
+    from .simulate import prepare, simulate
+
+    _check_exportable(config)
+    if isinstance(max_rank, bool) or not isinstance(max_rank, int) or not 1 <= max_rank <= 729:
+        raise ConfigError(f"--max-rank must be an integer in 1..729 (the network's 3^6), got {max_rank!r}")
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not force)):
+        raise ConfigError(f"{out} exists{'' if out.is_dir() else ' and is not a folder'}; "
+                          "use --force to replace its files")  # fmt: skip
+    config = config.with_changes({"controller": {"rfnn_max_rank": max_rank}})
+    trace: list = []
+    run = simulate(config, check=False, trace=trace)
+    if not run.success:
+        raise ConfigError(f"export-controller: the run to replay stopped ({run.message})")
+    ctrl_model = load_model(config.robot) if config.controller.name == "computed-torque-exact" else None
+
+    sc = prepare(config, ctrl_model=ctrl_model)
+    tmp = out.parent / f".{out.name}.{os.getpid()}.tmp"  # the folder appears whole, or not at all
+    tmp.mkdir(parents=True)
+    try:
+        _write_folder(tmp, config, sc, run, np.array(trace), max_rank)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return json.loads((out / "replay.json").read_text())
+
+
+def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray, max_rank: int) -> None:
+    ctrl, model = sc.controller, sc.controller.model
+    _copy_sources(Path(model.library.directory), out)
+    shutil.copyfile(CODEGEN_DIR / "kernels" / "rfnn_lowrank.c", out / "rfnn_lowrank.c")
+    for name in ("capture_controller.c", "capture_controller.h", "replay.c", "Makefile"):
+        shutil.copyfile(TEMPLATES / name, out / name)
+    n, nf = model.n, model.n_f
+    arg, res, iw, w = _work_sizes(model.library, ("ctrl_model", "control_law"))
+    cap = ctrl.rfnn.cap if ctrl.rfnn is not None else max_rank
+    net_size = LowRankRFNN(12, [0, 0, 0], [1, 1, 1], nf, 1.0, model.library, max_rank=cap).buffer.size
+    c = config.controller
+    defines = {"CC_N": (n, "robot coordinates q"), "CC_NF": (nf, "independent rates qfd"),
+               "CC_NP": (model.p.size, "model parameters"), "CC_NS": (ctrl._settings.size, "control_law settings"),
+               "CC_NG": (len(model.library.manifest["guard_names"]), "condition-number guards"),
+               "CC_NET_CAP": (cap, "basis capacity of the network"),
+               "CC_NET_SIZE": (net_size, "doubles of the network's state"),
+               "CC_ARG_SIZE": (arg, "work sizes of the generated functions"), "CC_RES_SIZE": (res, ""),
+               "CC_IW_SIZE": (iw, ""), "CC_W_SIZE": (w, "")}  # fmt: skip
+    lines = [f"#define {k} {v}" + (f"  /* {doc} */" if doc else "") for k, (v, doc) in defines.items()]
+    header = ("/* capture_controller_config.h: sizes fixed at export (capture-ctrl export-controller). */\n"
+              "#ifndef CAPTURE_CONTROLLER_CONFIG_H\n#define CAPTURE_CONTROLLER_CONFIG_H\n" + "\n".join(lines)
+              + "\n#endif\n")  # fmt: skip
+    ref = sc.reference
+    fields = {
+        "p": _c_array(model.p), "settings": _c_array(ctrl._settings), "centres": _c_array(c.centres),
+        "widths": _c_array(c.widths), "recurrence": f"{c.recurrence:.17g}", "Lambda": f"{c.Lambda:.17g}",
+        "leakage": f"{c.leakage:.17g}", "max_norm": f"{c.max_weight_norm:.17g}",
+        "tolerance": f"{c.rfnn_tolerance:.17g}", "use_rfnn": str(int(ctrl.rfnn is not None)),
+        "X0": _c_array(ref.X0), "move": _c_array(ref.move), "move_t0": f"{ref.t0:.17g}", "move_T": f"{ref.T:.17g}",
+        "period": f"{c.period:.17g}", "max_condition": f"{config.simulation.max_condition:.17g}",
+    }  # fmt: skip
+    body = ",\n".join(f"    .{k} = {v}" for k, v in fields.items())
+    source = (f"/* capture_controller_config.c: the values of {config.name!r} ({c.name}), exported by "
+              f"capture-ctrl export-controller. */\n#include \"capture_controller.h\"\n\n"
+              f"const cc_controller_config CC_DEFAULT_CONFIG = {{\n{body}\n}};\n")  # fmt: skip
+    (out / "capture_controller_config.h").write_text(header)
+    (out / "capture_controller_config.c").write_text(source)
+    with open(out / "replay.bin", "wb") as f:
+        np.array(rows.shape, dtype=np.int64).tofile(f)
+        rows.tofile(f)
+    info = {"steps": int(rows.shape[0]), "columns": ["t", f"q[{n}]", f"qfd[{nf}]", "X[6]", "X_dot[6]", f"tau[{n}]"],
+            "scenario": config.name, "controller": c.name, "status": run.status, "rfnn": run.meta.get("rfnn"),
+            "library_hash": model.hash, "structure": config.robot.structure.slug}  # fmt: skip
+    (out / "replay.json").write_text(json.dumps(info, indent=1) + "\n")
+
+
+def _copy_sources(build: Path, out: Path) -> None:
+    """The generated translation units of the model (``model_*.c``)."""
+    units = sorted(build.glob("model_*.c"))
+    if not units:
+        raise ConfigError(f"export-controller: no generated sources in {build} (run `capture-ctrl generate`)")
+    for u in units:
+        shutil.copyfile(u, out / u.name)

@@ -1,0 +1,105 @@
+/* capture_controller.c: one control period of capture_ctrl's controller (see the header).
+ * Written by `capture-ctrl export-controller` from src/capture_ctrl/export_c/; the model
+ * functions (model_*.c) and the network (rfnn_lowrank.c) are copied beside it. */
+#include <math.h>
+#include <string.h>
+
+#include "capture_controller.h"
+
+typedef long long int casadi_int;
+int cc_ctrl_model(const double **arg, double **res, casadi_int *iw, double *w, int mem);
+int cc_ctrl_model_work(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int cc_control_law(const double **arg, double **res, casadi_int *iw, double *w, int mem);
+int cc_control_law_work(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+long cc_lr_size(long m, long n, long s, long cap);
+int cc_lr_init(double *buf, long size, long m, long n, long s, long cap, const double *opts);
+void cc_lr_output(double *buf, const double *mu, double *out, double *bound);
+void cc_lr_update(double *buf, const double *mu, const double *g, double dt);
+
+static int fits(int (*work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *))
+{
+    casadi_int a, r, iw, w;
+    return work(&a, &r, &iw, &w) == 0 && a <= CC_ARG_SIZE && r <= CC_RES_SIZE && iw <= CC_IW_SIZE && w <= CC_W_SIZE;
+}
+
+void cc_controller_reset(cc_controller *c)
+{
+    const cc_controller_config *k = &c->cfg;
+    double opts[6] = {k->tolerance, k->tolerance / 10, k->tolerance / 1000, k->Lambda, k->leakage, k->max_norm};
+    cc_lr_init(c->net, CC_NET_SIZE, 12, 3, CC_NF, CC_NET_CAP, opts);
+    c->have_prev = 0;
+}
+
+int cc_controller_init(cc_controller *c, const cc_controller_config *cfg)
+{
+    memset(c, 0, sizeof *c);
+    c->cfg = *cfg;
+    if (!fits(cc_ctrl_model_work) || !fits(cc_control_law_work)) return CC_BAD_CONFIG;
+    if (cc_lr_size(12, 3, CC_NF, CC_NET_CAP) > CC_NET_SIZE) return CC_BAD_CONFIG;
+    if (!(cfg->period > 0) || !(cfg->Lambda > 0) || !(cfg->tolerance > 0 && cfg->tolerance < 1)) return CC_BAD_CONFIG;
+    for (int j = 0; j < 3; ++j)
+        if (!(cfg->widths[j] > 0)) return CC_BAD_CONFIG;
+    cc_controller_reset(c);
+    return CC_OK;
+}
+
+/* X_d(t) = X0 + s move, s = 10 u^3 - 15 u^4 + 6 u^5 (trajectory.py). */
+static void reference(const cc_controller_config *k, double t, double *X_d, double *X_d_dot, double *X_d_ddot)
+{
+    double u = k->move_T > 0 ? (t - k->move_t0) / k->move_T : 1.0, s, ds = 0.0, dds = 0.0;
+    u = u < 0 ? 0 : u > 1 ? 1 : u;
+    s = u * u * u * (10 - 15 * u + 6 * u * u);
+    if (u > 0.0 && u < 1.0) {
+        ds = 30 * u * u * (1 - u) * (1 - u) / k->move_T;
+        dds = 60 * u * (1 - u) * (1 - 2 * u) / (k->move_T * k->move_T);
+    }
+    for (int i = 0; i < 6; ++i) {
+        X_d[i] = k->X0[i] + s * k->move[i];
+        X_d_dot[i] = ds * k->move[i];
+        X_d_ddot[i] = dds * k->move[i];
+    }
+}
+
+int cc_controller_step(cc_controller *c, double t, const double *q, const double *qfd, const double *X,
+                       const double *X_dot, double *tau)
+{
+    const cc_controller_config *k = &c->cfg;
+    double X_d[6], X_d_dot[6], mu[36];
+    /* the model of eq. 34 at the measured state: M_X, H_X (eq. 31), Omega (eq. 25), guards */
+    c->arg[0] = q, c->arg[1] = qfd, c->arg[2] = k->p;
+    c->res[0] = c->X, c->res[1] = c->X_dot, c->res[2] = c->M_X, c->res[3] = c->H_X, c->res[4] = c->Omega;
+    c->res[5] = c->guards;
+    if (cc_ctrl_model(c->arg, c->res, c->iw, c->w, 0)) return CC_MODEL_ERROR;
+    c->guard_max = 0.0;
+    for (int i = 0; i < CC_NG; ++i) c->guard_max = c->guards[i] > c->guard_max ? c->guards[i] : c->guard_max;
+    if (!(c->guard_max <= k->max_condition)) { /* a bound: NaN also stops */
+        for (int i = 0; i < CC_N; ++i) tau[i] = 0.0;
+        return CC_ILL_CONDITIONED;
+    }
+    reference(k, t, X_d, X_d_dot, c->X_d_ddot);
+    for (int i = 0; i < 6; ++i) { /* Y = [e; e_dot] (eq. 36) */
+        c->err[i] = X_d[i] - X[i];
+        c->err[6 + i] = X_d_dot[i] - X_dot[i];
+    }
+    if (k->use_rfnn) { /* memberships (eq. 19, recurrent reading) and W^T Phi (eq. 22) */
+        for (int i = 0; i < 12; ++i)
+            for (int j = 0; j < 3; ++j) {
+                double u = c->err[i] + (c->have_prev && k->recurrence != 0.0 ? k->recurrence * c->mu_prev[3 * i + j] : 0.0);
+                double d = u - k->centres[j];
+                mu[3 * i + j] = exp(-(d * d) / (k->widths[j] * k->widths[j]));
+            }
+        memcpy(c->mu_prev, mu, sizeof mu);
+        c->have_prev = 1;
+        cc_lr_output(c->net, mu, c->w_phi, c->bound);
+    } else {
+        memset(c->w_phi, 0, sizeof c->w_phi);
+    }
+    /* eq. 34 with eq. 38, distributed by eq. 25 and 47 */
+    c->arg[0] = c->M_X, c->arg[1] = c->H_X, c->arg[2] = c->Omega, c->arg[3] = X_dot, c->arg[4] = c->err;
+    c->arg[5] = c->X_d_ddot, c->arg[6] = c->w_phi, c->arg[7] = k->settings;
+    c->res[0] = c->tau, c->res[1] = c->u_model, c->res[2] = c->u_mu, c->res[3] = c->g;
+    if (cc_control_law(c->arg, c->res, c->iw, c->w, 0)) return CC_MODEL_ERROR;
+    if (k->use_rfnn) cc_lr_update(c->net, mu, c->g, k->period); /* eq. 40 */
+    memcpy(tau, c->tau, sizeof c->tau);
+    return CC_OK;
+}

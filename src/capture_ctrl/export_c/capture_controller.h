@@ -1,0 +1,71 @@
+/* capture_controller.h: the RFNN + H-infinity task-space controller of capture_ctrl
+ * (Cheng & Chen 2020, eq. 34, 38, 40, 25, 47) as a standalone C library.
+ *
+ * Written by `capture-ctrl export-controller`; see docs/export.md. No Python, no heap:
+ * every buffer lives in cc_controller, whose size is fixed at export
+ * (capture_controller_config.h). Allocate it statically or on the heap once; it is
+ * large (the network's bases and cores), so not on a small stack.
+ */
+#ifndef CAPTURE_CONTROLLER_H
+#define CAPTURE_CONTROLLER_H
+
+#include "capture_controller_config.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* What the controller needs to know; CC_DEFAULT_CONFIG holds the exported values. */
+typedef struct {
+    double p[CC_NP];             /* parameters of the controller's (nominal) model, manifest order */
+    double settings[CC_NS];      /* control_law settings: K_p, K_v, scale, use_mu, Gamma^-1 B^T P, B^T P, E */
+    double centres[3], widths[3];/* Gaussian memberships a_j, b_j (eq. 19) */
+    double recurrence;           /* membership self-feedback r (0: static network) */
+    double Lambda;               /* adaptive-law gain (eq. 40) */
+    double leakage;              /* sigma of W_dot = eq. 40 - sigma W (0: the paper's law) */
+    double max_norm;             /* projection ||W||_F <= max_norm (0: off) */
+    double tolerance;            /* certified bound of the low-rank network, relative */
+    int use_rfnn;                /* 0: no network (no-compensation, mu-only) */
+    double X0[6], move[6];       /* reference X_d(t) = X0 + s((t - t0) / T) move, quintic s */
+    double move_t0, move_T;
+    double period;               /* control period [s] (the adaptive law's step) */
+    double max_condition;        /* largest accepted condition-number bound of the model */
+} cc_controller_config;
+
+typedef struct {
+    cc_controller_config cfg;
+    double mu_prev[36];
+    int have_prev;
+    double net[CC_NET_SIZE];     /* network state (rfnn_lowrank.c) */
+    double w[CC_W_SIZE];
+    long long iw[CC_IW_SIZE];
+    const double *arg[CC_ARG_SIZE];
+    double *res[CC_RES_SIZE];
+    double X[6], X_dot[6], M_X[36], H_X[36], Omega[3 * CC_NF], guards[CC_NG];
+    double err[12], X_d_ddot[6], w_phi[CC_NF], u_model[CC_NF], u_mu[CC_NF], g[CC_NF], tau[CC_N];
+    double bound[CC_NF];         /* certified |W^T Phi - exact| of the last step, per output */
+    double guard_max;            /* the largest condition-number bound of the last step */
+} cc_controller;
+
+enum { CC_OK = 0, CC_BAD_CONFIG = 1, CC_ILL_CONDITIONED = 2, CC_MODEL_ERROR = 3 };
+
+extern const cc_controller_config CC_DEFAULT_CONFIG;
+
+/* Copy cfg, size-check the generated functions, clear the network. Returns CC_OK or CC_BAD_CONFIG. */
+int cc_controller_init(cc_controller *c, const cc_controller_config *cfg);
+
+/* Forget what the network learnt and the memberships' memory (same config). */
+void cc_controller_reset(cc_controller *c);
+
+/* One control period at time t: the robot state q (CC_N) and independent rates qfd
+ * (CC_NF) give the model of eq. 34, X and X_dot (6) the measured output. Writes the
+ * input tau (CC_N: base force x, y, base torque, joint torques) to hold until the next
+ * period, and updates the network (eq. 40). Returns CC_OK, CC_ILL_CONDITIONED (tau is
+ * then zero and the network unchanged) or CC_MODEL_ERROR. */
+int cc_controller_step(cc_controller *c, double t, const double *q, const double *qfd, const double *X,
+                       const double *X_dot, double *tau);
+
+#ifdef __cplusplus
+}
+#endif
+#endif
