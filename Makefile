@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 RESULTS ?= results
 
-.PHONY: all demo test test-fast generate build bench bench-robots bench-identification ablation sweep lint clean help
+.PHONY: all demo test test-fast generate build bench bench-robots bench-identification bench-longrun ablation sweep lint clean help
 
 all: demo
 
@@ -17,6 +17,7 @@ help:
 	@echo "make bench     benchmark suite -> bench/results.json"
 	@echo "make bench-robots          the example robots drawn, cold generation time per robot -> docs/img/robots.png"
 	@echo "make bench-identification  identification over noise, window, controllers -> docs/identification_results.md"
+	@echo "make bench-longrun         200 s runs, per-period time of both networks, the C export -> bench/longrun.md"
 	@echo "make ablation  scenario x controller table and tuning search -> results/ablation/"
 	@echo "make sweep     example Monte Carlo campaign on Dask -> results/sweep/"
 	@echo "make clean     remove the venv, generated/ build, results/"
@@ -50,6 +51,9 @@ bench-robots: generate
 
 bench-identification: generate
 	$(PY) bench/identification.py
+
+bench-longrun: generate
+	$(PY) bench/longrun.py
 
 ablation: generate
 	$(PY) bench/ablation.py --out-dir $(RESULTS)/ablation

@@ -187,14 +187,17 @@ def bench_scaling(model, quick: bool) -> dict:
             row["dense_over_dual"] = row["dense_step_s"] / t_dual
         rows.append(row)
     durations = []
-    for t_end in (5.0, 10.0) if quick else (5.0, 10.0, 20.0, 40.0):
-        c = cc.Config.preset("corrected").with_changes({"simulation": {"t_end": t_end}})
-        t0 = time.perf_counter()
-        cc.simulate(c, model)
-        durations.append({"t_end_s": t_end, "wall_s": time.perf_counter() - t0})
-    base = durations[0]["wall_s"]
-    for d in durations:
-        d["over_shortest"] = d["wall_s"] / base
+    for algorithm in ("low-rank", "dual"):  # the network's two forms (bench/longrun.py: 200 s)
+        first = len(durations)
+        for t_end in (5.0, 10.0) if quick else (5.0, 10.0, 20.0, 40.0):
+            c = cc.Config.preset("corrected").with_changes(
+                {"simulation": {"t_end": t_end}, "controller": {"rfnn_algorithm": algorithm}}
+            )
+            t0 = time.perf_counter()
+            cc.simulate(c, model)
+            durations.append({"algorithm": algorithm, "t_end_s": t_end, "wall_s": time.perf_counter() - t0})
+        for d in durations[first:]:
+            d["over_shortest"] = d["wall_s"] / durations[first]["wall_s"]
     return {"rules": rows, "duration": durations}
 
 
@@ -270,7 +273,7 @@ def main() -> int:
         )
     for row in res["scaling"]["duration"]:
         lines.append(
-            f"| rfnn-hinf scenario, t_end = {row['t_end_s']:g} s | {fmt_t(row['wall_s'])} | t_end = {res['scaling']['duration'][0]['t_end_s']:g} s | {row['over_shortest']:.2f}x | |"
+            f"| rfnn-hinf scenario ({row['algorithm']} network), t_end = {row['t_end_s']:g} s | {fmt_t(row['wall_s'])} | t_end = {res['scaling']['duration'][0]['t_end_s']:g} s | {row['over_shortest']:.2f}x | |"
         )
     sw = res["sweep"]
     lines.append(

@@ -132,3 +132,20 @@ def test_bad_tolerance_is_a_config_error(paper_config):
             paper_config.with_changes({"controller": {"rfnn_tolerance": bad}})
     with pytest.raises(cc.ConfigError, match="rfnn_algorithm"):
         paper_config.with_changes({"controller": {"rfnn_algorithm": "svd"}})
+
+
+def test_result_files_from_before_the_bound_still_load(paper_config, tmp_path):
+    import json
+
+    r = cc.simulate(paper_config.with_changes({"simulation": {"t_end": 2.5}}))
+    r.save(tmp_path / "new.npz")
+    z = dict(np.load(tmp_path / "new.npz"))
+    z.pop("rfnn_err_bound")
+    meta = json.loads(str(z["meta"]))
+    meta["columns"].pop("rfnn_err_bound")
+    z["meta"] = json.dumps(meta)
+    np.savez(tmp_path / "old.npz", **z)
+    old = cc.SimResult.load(tmp_path / "old.npz")
+    assert np.all(old.rfnn_err_bound == 0) and np.array_equal(old.u_rfnn, r.u_rfnn)
+    old.save(tmp_path / "old.csv")
+    assert np.array_equal(cc.SimResult.load(tmp_path / "old.csv").tau, r.tau)

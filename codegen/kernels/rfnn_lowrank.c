@@ -23,7 +23,8 @@
  * bound: for any later rule vector Phi_q, |c_j Phi_q^T (..)| <= |c_j| (|r_P| |Q| + |P| |r_Q|)
  * |Phi_q| (Cauchy-Schwarz on each factor of the Kronecker product).
  *
- * Recompression. When the ranks have grown by half since the last time, the core is
+ * Recompression. When the ranks have grown by half since the last time (and REST samples
+ * have passed), the core is
  * truncated (HOSVD: Householder QR, then one-sided Jacobi SVD, of both unfoldings), and
  * the Frobenius norm of what was removed, computed explicitly, is charged to the bound.
  *
@@ -56,7 +57,7 @@ enum {
     H_TOL, H_TAU, H_DELTA, H_GAIN, H_LEAK, H_MAXNORM,
     H_SCALE, H_EPSF, H_REF, H_PHIMAX, H_NORM2, H_NRECOMP, H_NSAMP, H_BOUNDMAX,
     H_SATURATED, H_CACHED, H_NP, H_NQ, H_NEXTEND, H_TRUNCATED, H_R1MAX, H_R2MAX, H_RESP, H_RESQ,
-    H_SIZE = 40
+    H_LASTREC, H_SIZE = 40
 };
 
 typedef struct {
@@ -216,6 +217,9 @@ CC_HOT static double residual(double *r, const double *x, const double *B, doubl
  * FLOOR. A residual that small would pass the basis's own loss of orthogonality on to
  * the new vector, amplified by |x| / |r|. Returns the residual norm left to charge. */
 #define FLOOR 1e-11
+/* Samples between two recompressions (unless a basis is full): at most 0.5 % of the
+ * periods pay for one, so they stay out of the p99 of every window of 1000 periods. */
+#define REST 200
 static double extend(view *v, double *r, const double *x, double *B, double *c, long n, int slot, double a1,
                      double nx)
 {
@@ -472,7 +476,11 @@ CC_HOT void cc_lr_update(double *buf, const double *mu, const double *g, double 
     }
     h[H_NSAMP] += 1, h[H_CACHED] = 0.0;
     double last = h[H_RLAST], more = last / 2 > 16 ? last / 2 : 16;
-    if (r1 + r2 >= last + more || ((r1 == cap || r2 == cap) && r1 + r2 > last)) recompress(&v);
+    int full = (r1 == cap || r2 == cap) && r1 + r2 > last;
+    if (full || (r1 + r2 >= last + more && h[H_NSAMP] - h[H_LASTREC] >= REST)) {
+        recompress(&v);
+        h[H_LASTREC] = h[H_NSAMP];
+    }
 }
 
 /* The dense weights W (n^m x s, column-major) = scale * (U S_j V^T) flattened as

@@ -177,7 +177,11 @@ def cmd_identify(args) -> int:
 def cmd_export_controller(args) -> int:
     from .export import export_controller
 
-    info = export_controller(_config(args), args.out, args.max_rank, args.force)
+    try:
+        info = export_controller(_config(args), args.out, args.max_rank, args.force)
+    except Interrupted as exc:
+        exc.result = None  # nothing of the export is kept
+        raise
     if not args.quiet:
         net = info["rfnn"] or {}
         extra = f", network bound {net['err_bound_rel']:.3g} of max |W^T Phi|" if "err_bound_rel" in net else ""
@@ -353,6 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, help="folder to write")
     p.add_argument("--config", default=None, help=cfg_help)
     p.add_argument("--scenario", default=None, help=scn_help)
+    p.add_argument("--controller", choices=CONTROLLERS, default=None, help="override controller.name")
+    p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end of the recorded "
+                   "run [s]")  # fmt: skip
     p.add_argument("--max-rank", type=int, default=128, help="basis capacity of the exported network (fixed memory; "
                    "default: %(default)s)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an existing folder")

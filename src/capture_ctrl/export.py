@@ -94,17 +94,16 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
     if isinstance(max_rank, bool) or not isinstance(max_rank, int) or not 1 <= max_rank <= 729:
         raise ConfigError(f"--max-rank must be an integer in 1..729 (the network's 3^6), got {max_rank!r}")
     out = Path(out)
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not force)):
-        raise ConfigError(f"{out} exists{'' if out.is_dir() else ' and is not a folder'}; "
-                          "use --force to replace its files")  # fmt: skip
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise ConfigError(f"--out {out} exists and is not empty; use --force to replace it")
     config = config.with_changes({"controller": {"rfnn_max_rank": max_rank}})
     trace: list = []
     run = simulate(config, check=False, trace=trace)
     if not run.success:
         raise ConfigError(f"export-controller: the run to replay stopped ({run.message})")
-    ctrl_model = load_model(config.robot) if config.controller.name == "computed-torque-exact" else None
-
-    sc = prepare(config, ctrl_model=ctrl_model)
+    sc = prepare(config)
     tmp = out.parent / f".{out.name}.{os.getpid()}.tmp"  # the folder appears whole, or not at all
     tmp.mkdir(parents=True)
     try:

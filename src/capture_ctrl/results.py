@@ -130,6 +130,11 @@ class SimResult:
     def __post_init__(self) -> None:
         if self.rfnn_err_bound is None:  # files written before issue 15
             self.rfnn_err_bound = np.zeros_like(self.u_rfnn)
+            cols = self.meta.get("columns")
+            if cols and "u_rfnn" in cols and "rfnn_err_bound" not in cols:
+                units = cols["u_rfnn"]["units"]
+                cols["rfnn_err_bound"] = {"doc": _DOCS["rfnn_err_bound"], "units": units,
+                                          "columns": [f"rfnn_err_bound_{i}" for i in range(len(units))]}  # fmt: skip
         if "columns" not in self.meta:
             n, n_f = self.q.shape[1] if self.q.ndim == 2 else 9, self.u_model.shape[1] if self.u_model.ndim == 2 else 6
             q = Q_LABELS if n == 9 else Q_LABELS[:3] + [(f"th{i}", "rad") for i in range(1, n - 2)]
@@ -185,6 +190,10 @@ class SimResult:
             peaks = ", ".join(f"{n} {m[f'peak_{n}']:.3g}" for n in self.meta["columns"]["tau"]["columns"])
             lines.append(f"peak input  {peaks}  [N, N m]")
             lines.append(f"closure     max {m['closure_max']:.3g}")
+        net = self.meta.get("rfnn") or {}
+        if "err_bound_rel" in net:
+            lines.append(f"network     low-rank, ranks {net['ranks'][0]} + {net['ranks'][1]}, certified bound "
+                         f"{net['err_bound_rel']:.2g} of max |W^T Phi| (tolerance {net['tolerance']:g})")  # fmt: skip
         return "\n".join(lines)
 
     def arrays(self) -> dict[str, np.ndarray]:

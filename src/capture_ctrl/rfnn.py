@@ -294,9 +294,14 @@ class LowRankRFNN(_Base):
         if self._init_fn(self._ptr(self.buffer), size, self.m, self.n, self.s, self.cap, self._ptr(opts)):
             raise ValueError(f"low-rank network: cannot hold m = {self.m}, n = {self.n}, s = {self.s} (at most 64), "
                              f"cap = {self.cap}")  # fmt: skip
-        self._buf_p = self._ptr(self.buffer)
+        # the hot calls take addresses (c_void_p): arguments are copied into these buffers
         self._out, self.bound = np.zeros(self.s), np.zeros(self.s)
-        self._out_p, self._bound_p = self._ptr(self._out), self._ptr(self.bound)
+        self._mu_in, self._g_in = np.zeros((self.m, self.n)), np.zeros(self.s)
+        V = ctypes.c_void_p
+        self._output_fn.argtypes, self._update_fn.argtypes = [V, V, V, V], [V, V, V, ctypes.c_double]
+        self._output_args = (self.buffer.ctypes.data, self._mu_in.ctypes.data, self._out.ctypes.data,
+                             self.bound.ctypes.data)  # fmt: skip
+        self._update_args = (self.buffer.ctypes.data, self._mu_in.ctypes.data, self._g_in.ctypes.data)
 
     #: Length of the header; the error bounds beta (s,) follow it.
     _HEADER = 40
@@ -332,8 +337,8 @@ class LowRankRFNN(_Base):
         mu : (m, n) array
             Memberships.
         """
-        mu = np.ascontiguousarray(mu, dtype=float)
-        self._output_fn(self._buf_p, self._ptr(mu), self._out_p, self._bound_p)
+        self._mu_in[...] = mu
+        self._output_fn(*self._output_args)
         return self._out.copy()
 
     def update(self, mu: np.ndarray, g, dt: float, out=None) -> None:
@@ -350,9 +355,9 @@ class LowRankRFNN(_Base):
         out : ignored
             The kernel keeps the projections of its last :meth:`output`.
         """
-        mu = np.ascontiguousarray(mu, dtype=float)
-        g = np.ascontiguousarray(g, dtype=float)
-        self._update_fn(self._buf_p, self._ptr(mu), self._ptr(g), float(dt))
+        self._mu_in[...] = mu
+        self._g_in[...] = g
+        self._update_fn(*self._update_args, float(dt))
 
     def weight_norm(self) -> float:
         """Frobenius norm of the held W (tracked in O(1) per update)."""
@@ -361,7 +366,7 @@ class LowRankRFNN(_Base):
     def dense_weights(self) -> np.ndarray:
         """The held W as (n^m, s) in :class:`DenseRFNN`'s rule order (small networks: checks)."""
         W = np.zeros((self.s, self.n_rules))
-        self._dense_fn(self._buf_p, self._ptr(W))
+        self._dense_fn(self._ptr(self.buffer), self._ptr(W))
         return W.T
 
 

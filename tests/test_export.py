@@ -1,0 +1,107 @@
+"""The exported C controller (issue 15): it compiles with the system compiler, and its
+replay of a Python closed loop reproduces the torques; bad requests are one-line errors."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import capture_ctrl as cc
+from capture_ctrl.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                                reason="needs make and a C compiler")  # fmt: skip
+
+
+def _export(tmp_path, *extra, name="exp"):
+    out = tmp_path / name
+    assert main(["-q", "export-controller", "--out", str(out), "--t-end", "3.5", *extra]) == 0
+    return out
+
+
+def _check(out) -> subprocess.CompletedProcess:
+    return subprocess.run(["make", "-s", "-j2", "-C", str(out), "check"], capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    return _export(tmp_path_factory.mktemp("export"))
+
+
+def test_make_check_replays_the_python_loop(exported):
+    r = _check(exported)
+    assert r.returncode == 0, r.stdout + r.stderr
+    err = float(re.search(r"largest torque error (\S+) relative", r.stdout).group(1))
+    assert err <= 1e-9 and "OK" in r.stdout
+    assert re.search(r"step time \[us\]: mean \S+  p99 \S+  max \S+", r.stdout)
+    rows = np.fromfile(exported / "replay.bin", dtype=np.int64, count=2)
+    assert rows[0] == 1500 and rows[1] == 1 + 9 + 6 + 12 + 9  # 1.5 s at 1 kHz after t_on = 2 s
+
+
+def test_replay_fails_on_a_changed_torque(exported, tmp_path):
+    other = tmp_path / "tampered"
+    shutil.copytree(exported, other)
+    head = np.fromfile(other / "replay.bin", dtype=np.int64, count=2)
+    data = np.fromfile(other / "replay.bin", dtype=np.float64, offset=16).reshape(head)
+    data[700, -1] *= 1 + 1e-7  # one joint torque of one step
+    with open(other / "replay.bin", "wb") as f:
+        head.tofile(f)
+        data.tofile(f)
+    r = _check(other)
+    assert r.returncode != 0 and "FAIL: torques differ" in r.stdout and "(step 700;" in r.stdout
+
+
+def test_header_api_alone_runs_a_step(exported, tmp_path):
+    """The minimal example of docs/export.md, compiled against the library."""
+    text = (ROOT / "docs" / "export.md").read_text()
+    example = re.search(r"```c\n(.*?)```", text, re.S).group(1)
+    (tmp_path / "example.c").write_text(example)
+    subprocess.run(["make", "-s", "-j2", "-C", str(exported), "libcapture_controller.a"], check=True, timeout=300)
+    exe = tmp_path / "example"
+    subprocess.run(["cc", "-std=c99", "-O2", f"-I{exported}", str(tmp_path / "example.c"),
+                    str(exported / "libcapture_controller.a"), "-lm", "-o", str(exe)], check=True)  # fmt: skip
+    r = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60, cwd=exported)
+    assert r.returncode == 0, r.stdout + r.stderr
+    tau = [float(v) for v in r.stdout.split()]
+    assert len(tau) == 9 and all(np.isfinite(tau)) and max(map(abs, tau)) > 0
+
+
+def test_a_tracking_run_with_recurrence_and_leakage_replays(tmp_path):
+    cfg = cc.Config.preset("corrected").with_scenario("tracking")
+    cfg = cfg.with_changes({"controller": {"recurrence": 0.2, "leakage": 0.5}, "scenario": {"move_start": 2.5}})
+    path = tmp_path / "c.toml"
+    cfg.to_toml(path)
+    out = _export(tmp_path, "--config", str(path))
+    r = _check(out)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.parametrize(
+    "extra,match",
+    [(["--controller", "pd"], "controller.name = 'pd' cannot be exported"),
+     (["--max-rank", "0"], "--max-rank must be an integer in 1..729"),
+     (["--config", str(ROOT / "robots" / "redundant.toml")], "degrees of freedom; the export covers the square")],
+)  # fmt: skip
+def test_bad_requests_are_one_line_errors(tmp_path, capsys, extra, match):
+    out = tmp_path / "x"
+    assert main(["export-controller", "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert match in err and err.count("\n") == 1 and not out.exists()
+
+
+def test_an_existing_folder_is_kept_without_force(exported, tmp_path, capsys):
+    keep = tmp_path / "keep"
+    keep.mkdir()
+    (keep / "mine.txt").write_text("x")
+    assert main(["export-controller", "--out", str(keep), "--t-end", "2.1"]) == 2
+    assert "use --force" in capsys.readouterr().err and [p.name for p in keep.iterdir()] == ["mine.txt"]
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    assert main(["export-controller", "--out", str(a_file), "--force"]) == 2
+    assert "is not a folder" in capsys.readouterr().err and a_file.read_text() == "x"
