@@ -17,16 +17,16 @@
  * r1, r2 <= cap <= min(d1, d2) set at init: no allocation here, ever.
  *
  * One sample. P and Q are projected on U and V. A residual larger than tau times the
- * vector's norm extends its basis (Gram-Schmidt with one re-orthogonalisation), so the
- * sample is stored exactly; a smaller one is dropped, and the dropped part of the
+ * vector's norm extends its basis (Gram-Schmidt, repeated until a pass cancels little),
+ * so the sample is stored exactly; a smaller one is dropped, and the dropped part of the
  * rank-one term, c_j (P Q^T - P^ Q^^T) = c_j (r_P Q^T + P^ r_Q^T), is charged to the
  * bound: for any later rule vector Phi_q, |c_j Phi_q^T (..)| <= |c_j| (|r_P| |Q| + |P| |r_Q|)
  * |Phi_q| (Cauchy-Schwarz on each factor of the Kronecker product).
  *
  * Recompression. When the ranks have grown by half since the last time (and REST samples
- * have passed), the core is
- * truncated (HOSVD: Householder QR, then one-sided Jacobi SVD, of both unfoldings), and
- * the Frobenius norm of what was removed, computed explicitly, is charged to the bound.
+ * have passed), the core is truncated (HOSVD: Householder QR, then one-sided Jacobi SVD,
+ * of both unfoldings), and the Frobenius norm of what was removed, computed explicitly,
+ * is charged to the bound.
  *
  * The bound. beta_j bounds the 2-norm of column j's error (dropped residuals), eps_F the
  * Frobenius norm of the whole error (truncations); |out_j - exact_j| <= (beta_j + eps_F)
@@ -121,14 +121,18 @@ static void kron(double *out, const double *mu, long k, long n)
             for (long j = n - 1; j >= 0; --j) out[a * n + j] = out[a] * mu[i * n + j];
 }
 
-long cc_lr_size(long m, long n, long s, long cap) { return layout(m, n, s, cap, NULL, NULL); }
+long cc_lr_size(long m, long n, long s, long cap)
+{
+    view unused;
+    return layout(m, n, s, cap, &unused, NULL);
+}
 
 /* opts: tol, tau, delta, gain (Lambda), leakage (sigma), max_norm (R, 0 = off). */
 int cc_lr_init(double *buf, long size, long m, long n, long s, long cap, const double *opts)
 {
     view v;
     long m1 = m / 2, d = ipow(n, m1) < ipow(n, m - m1) ? ipow(n, m1) : ipow(n, m - m1);
-    if (m < 2 || n < 1 || s < 1 || s > CC_LR_MAX_OUT || cap < 1 || cap > d || size < layout(m, n, s, cap, NULL, NULL)) return 1;
+    if (m < 2 || n < 1 || s < 1 || s > CC_LR_MAX_OUT || cap < 1 || cap > d || size < cc_lr_size(m, n, s, cap)) return 1;
     memset(buf, 0, sizeof(double) * (size_t)layout(m, n, s, cap, &v, buf));
     double *h = buf;
     h[H_M] = m, h[H_N] = n, h[H_S] = s, h[H_M1] = m1, h[H_D1] = v.d1, h[H_D2] = v.d2, h[H_CAP] = cap;
@@ -420,7 +424,7 @@ CC_HOT void cc_lr_update(double *buf, const double *mu, const double *g, double 
     if (project(&v, mu)) core_out(&v); /* not the sample of the last output */
     r1 = (long)h[H_R1], r2 = (long)h[H_R2];
     double nP = h[H_NP], nQ = h[H_NQ], c[CC_LR_MAX_OUT], cmax = 0.0, cc = 0.0, cw = 0.0;
-    double f = h[H_LEAK] > 0 ? 1.0 - dt * h[H_LEAK] : 1.0;
+    double f = h[H_LEAK] > 0 ? 1.0 - dt * h[H_LEAK] : 1.0, fa = fabs(f); /* the error scales with |f| */
     for (long j = 0; j < s; ++j) {
         c[j] = dt / h[H_GAIN] * g[j];
         cmax = fabs(c[j]) > cmax ? fabs(c[j]) : cmax;
@@ -432,7 +436,7 @@ CC_HOT void cc_lr_update(double *buf, const double *mu, const double *g, double 
     double e = (ext_p ? 0.0 : a) * nQ + nP * (ext_q ? 0.0 : b);
     double grow = h[H_MAXNORM] > 0.0 ? sqrt(cc) * e : cmax * e; /* what this sample adds to error_now */
     int forced = 0;
-    if (f * error_now(&v) + grow > 0.5 * budget && cmax > 0.0) { /* keep the budget: store exactly */
+    if (fa * error_now(&v) + grow > 0.5 * budget && cmax > 0.0) { /* keep the budget: store exactly */
         ext_p = ext_p || (a > FLOOR * nP && r1 < cap);
         ext_q = ext_q || (b > FLOOR * nQ && r2 < cap);
         forced = 1;
@@ -448,13 +452,13 @@ CC_HOT void cc_lr_update(double *buf, const double *mu, const double *g, double 
     /* |f W + Phi^ c^T|^2 = f^2 |W|^2 + 2 f c^T W^T Phi^ + |Phi^|^2 |c|^2 */
     h[H_NORM2] = f * f * h[H_NORM2] + 2.0 * f * cw + pp * qq * cc;
     if (h[H_NORM2] < 0.0) h[H_NORM2] = 0.0;
-    h[H_SCALE] *= f, h[H_EPSF] *= f;
+    h[H_SCALE] *= f, h[H_EPSF] *= fa;
     for (long j = 0; j < s; ++j) {
         double *Sj = v.S + j * cap * cap, cj = c[j] / h[H_SCALE];
-        v.beta[j] = f * v.beta[j] + fabs(c[j]) * e;
+        v.beta[j] = fa * v.beta[j] + fabs(c[j]) * e;
         for (long k = 0; k < r2; ++k) axpy(Sj + k * cap, cj * v.q[k], v.p, r1);
     }
-    if (h[H_SCALE] < 1e-150) { /* fold the common factor in before it underflows */
+    if (fabs(h[H_SCALE]) < 1e-150) { /* fold the common factor in before it underflows */
         for (long j = 0; j < s; ++j)
             for (long k = 0; k < r2; ++k)
                 for (long i = 0; i < r1; ++i) v.S[j * cap * cap + k * cap + i] *= h[H_SCALE];
