@@ -144,10 +144,11 @@ def bench_export(tmp: pathlib.Path, quick: bool) -> dict:
     folder = tmp / "export"
     r = run_cli(["-q", "export-controller", "--out", str(folder), "--t-end", str(t_end)])
     p = subprocess.run(["make", "-s", "-j2", "-C", str(folder), "check"], capture_output=True, text=True)
-    m = re.search(r"mean (\S+)  p99 (\S+)  max (\S+)", p.stdout)
+    m = re.search(r"mean (\S+)  p99 (\S+)  max (\S+)  worst p99 of 1000-step windows (\S+)", p.stdout)
     err = re.search(r"largest torque error (\S+) relative", p.stdout)
     out = {"t_end_s": t_end, "export_wall_s": r["wall_s"], "check_exit": p.returncode,
            "step_mean_us": float(m.group(1)), "step_p99_us": float(m.group(2)), "step_max_us": float(m.group(3)),
+           "worst_window_p99_us": float(m.group(4)),
            "torque_error_rel": float(err.group(1))}  # fmt: skip
     print(f"  export: make check exit {p.returncode}, step mean {out['step_mean_us']} us, p99 {out['step_p99_us']} "
           f"us, max {out['step_max_us']} us", flush=True)  # fmt: skip
@@ -208,6 +209,7 @@ def main() -> int:
         f"| network bound over the {c['t_end_s']:g} s run (relative to max W^T Phi) | {c['rfnn']['err_bound_rel']:.2g} | ranks {c['rfnn']['ranks']}, {c['rfnn']['recompressions']} recompressions | | <= 1e-9 |",
         f"| 20 s default, low-rank vs dual closed loop | tau {d['tau']:.1g} N m ({d['tau_rel']:.1g} rel.), q {d['q']:.1g} | bound {d['rfnn']['err_bound_rel']:.2g} of max W^T Phi, ranks {d['rfnn']['ranks']} (peak {d['rfnn']['peak_ranks']}) | | within the bound |",
         f"| exported C controller, {e['t_end_s']} s replay (`make check`) | step mean {e['step_mean_us']:.0f} us, p99 {e['step_p99_us']:.0f} us | max {e['step_max_us']:.0f} us | torque error {e['torque_error_rel']:.1g} | exit 0, <= 1e-9 |",
+        f"| same, worst p99 of 1000-step (1 s) windows | {e['worst_window_p99_us']:.0f} us | | | <= 200 us |",
     ]  # fmt: skip
     table = "\n".join(lines)
     print(table)

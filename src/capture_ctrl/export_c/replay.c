@@ -6,11 +6,13 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <time.h>
 
 #include "capture_controller.h"
 
 #define CHECK_RTOL 1e-9
+#define WINDOW 1000 /* steps: 1 s at 1 kHz */
 #define WIDTH (1 + CC_N + CC_NF + 12 + CC_N) /* t, q, qfd, X, X_dot, tau */
 
 static cc_controller ctrl; /* static: the network's buffers are large */
@@ -66,12 +68,19 @@ int main(int argc, char **argv)
             if (!(e <= worst)) worst = e, worst_step = k; /* NaN counts as the worst */
         }
     }
-    double mean = 0.0;
+    double mean = 0.0, worst_window = 0.0, *win = malloc(sizeof(double) * WINDOW);
     for (long k = 0; k < n; ++k) mean += dt[k] / n;
+    for (long k0 = 0; win && k0 + WINDOW <= n; k0 += WINDOW) { /* p99 of every WINDOW consecutive steps */
+        memcpy(win, dt + k0, sizeof(double) * WINDOW);
+        qsort(win, WINDOW, sizeof *win, by_value);
+        if (win[(long)(0.99 * (WINDOW - 1))] > worst_window) worst_window = win[(long)(0.99 * (WINDOW - 1))];
+    }
+    free(win);
     qsort(dt, n, sizeof *dt, by_value);
     printf("replayed %ld steps of %s: largest torque error %.3g relative (step %ld; limit %g)\n", n, path, worst,
            worst_step, CHECK_RTOL);
-    printf("step time [us]: mean %.1f  p99 %.1f  max %.1f\n", mean, dt[(long)(0.99 * (n - 1))], dt[n - 1]);
+    printf("step time [us]: mean %.1f  p99 %.1f  max %.1f  worst p99 of %d-step windows %.1f\n", mean,
+           dt[(long)(0.99 * (n - 1))], dt[n - 1], WINDOW, worst_window);
     printf("network: ranks %.0f + %.0f of %d, certified bound %.3g of max |W^T Phi|\n", ctrl.net[7], ctrl.net[8],
            CC_NET_CAP, ctrl.net[18] > 0 ? ctrl.net[23] / ctrl.net[18] : 0.0);
     free(rows), free(dt);
