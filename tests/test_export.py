@@ -72,6 +72,13 @@ def test_header_api_alone_runs_a_step(exported, tmp_path):
     assert len(tau) == 9 and all(np.isfinite(tau)) and max(map(abs, tau)) > 0
 
 
+def test_a_controller_without_network_replays(tmp_path):
+    out = _export(tmp_path, "--controller", "mu-only")
+    assert "#define CC_NET_CAP 1 " in (out / "capture_controller_config.h").read_text()
+    r = _check(out)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
 def test_a_tracking_run_with_recurrence_and_leakage_replays(tmp_path):
     cfg = cc.Config.preset("corrected").with_scenario("tracking")
     cfg = cfg.with_changes({"controller": {"recurrence": 0.2, "leakage": 0.5}, "scenario": {"move_start": 2.5}})

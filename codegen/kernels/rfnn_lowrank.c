@@ -133,7 +133,10 @@ int cc_lr_init(double *buf, long size, long m, long n, long s, long cap, const d
     view v;
     long m1 = m / 2, d = ipow(n, m1) < ipow(n, m - m1) ? ipow(n, m1) : ipow(n, m - m1);
     if (m < 2 || n < 1 || s < 1 || s > CC_LR_MAX_OUT || cap < 1 || cap > d || size < cc_lr_size(m, n, s, cap)) return 1;
-    memset(buf, 0, sizeof(double) * (size_t)layout(m, n, s, cap, &v, buf));
+    layout(m, n, s, cap, &v, buf);
+    /* the header and the small arrays; the bases and cores are cleared as they grow, so
+     * the pages of an unused capacity are never touched */
+    memset(buf, 0, sizeof(double) * (size_t)(v.U - buf));
     double *h = buf;
     h[H_M] = m, h[H_N] = n, h[H_S] = s, h[H_M1] = m1, h[H_D1] = v.d1, h[H_D2] = v.d2, h[H_CAP] = cap;
     h[H_TOL] = opts[0], h[H_TAU] = opts[1], h[H_DELTA] = opts[2], h[H_GAIN] = opts[3];
@@ -216,6 +219,19 @@ CC_HOT static double residual(double *r, const double *x, const double *B, doubl
     return sqrt(dot(r, r, n));
 }
 
+/* Zero the cores' new row (slot H_R1) or column (H_R2) k before a basis grows into it. */
+static void clear_core_slice(view *v, int slot, long k)
+{
+    long r1 = (long)v->h[H_R1], r2 = (long)v->h[H_R2], cap = v->cap;
+    for (long j = 0; j < v->s; ++j) {
+        double *Sj = v->S + j * cap * cap;
+        if (slot == H_R1)
+            for (long b = 0; b < r2; ++b) Sj[b * cap + k] = 0.0;
+        else
+            memset(Sj + k * cap, 0, sizeof(double) * (size_t)r1);
+    }
+}
+
 /* Store x exactly: Gram-Schmidt passes until one cancels little ("twice is enough",
  * Kahan-Parlett), then the new basis vector; or keep the basis if x is in its span to
  * FLOOR. A residual that small would pass the basis's own loss of orthogonality on to
@@ -236,6 +252,7 @@ static double extend(view *v, double *r, const double *x, double *B, double *c, 
         if (a2 >= 0.5 * before) {
             for (long i = 0; i < n; ++i) B[k * n + i] = r[i] / a2;
             c[k] = a2;
+            clear_core_slice(v, slot, k);
             v->h[slot] = k + 1, v->h[H_NEXTEND] += 1;
             return 0.0;
         }

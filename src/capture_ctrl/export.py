@@ -73,7 +73,8 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
     out : path
         Folder to write (created; an existing non-empty one needs ``force``).
     max_rank : int
-        Capacity of each basis of the exported network; the recorded run uses the same.
+        Capacity of each basis of the exported network. The recorded run uses the same,
+        and the low-rank network whatever ``controller.rfnn_algorithm`` says.
     force : bool
         Replace the files of an existing folder.
 
@@ -98,7 +99,8 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
         raise ConfigError(f"--out {out} exists and is not a folder")
     if out.exists() and any(out.iterdir()) and not force:
         raise ConfigError(f"--out {out} exists and is not empty; use --force to replace it")
-    config = config.with_changes({"controller": {"rfnn_max_rank": max_rank}})
+    # the recorded run uses the arithmetic that ships: the low-rank network at this capacity
+    config = config.with_changes({"controller": {"rfnn_max_rank": max_rank, "rfnn_algorithm": "low-rank"}})
     trace: list = []
     run = simulate(config, check=False, trace=trace)
     if not run.success:
@@ -107,7 +109,7 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
     tmp = out.parent / f".{out.name}.{os.getpid()}.tmp"  # the folder appears whole, or not at all
     tmp.mkdir(parents=True)
     try:
-        _write_folder(tmp, config, sc, run, np.array(trace), max_rank)
+        _write_folder(tmp, config, sc, run, np.array(trace))
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
@@ -116,7 +118,7 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
     return json.loads((out / "replay.json").read_text())
 
 
-def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray, max_rank: int) -> None:
+def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     ctrl, model = sc.controller, sc.controller.model
     _copy_sources(Path(model.library.directory), out)
     shutil.copyfile(CODEGEN_DIR / "kernels" / "rfnn_lowrank.c", out / "rfnn_lowrank.c")
@@ -124,7 +126,7 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray, max_rank
         shutil.copyfile(TEMPLATES / name, out / name)
     n, nf = model.n, model.n_f
     arg, res, iw, w = _work_sizes(model.library, ("ctrl_model", "control_law"))
-    cap = ctrl.rfnn.cap if ctrl.rfnn is not None else max_rank
+    cap = ctrl.rfnn.cap if ctrl.rfnn is not None else 1  # no network: a token buffer
     net_size = LowRankRFNN(12, [0, 0, 0], [1, 1, 1], nf, 1.0, model.library, max_rank=cap).buffer.size
     c = config.controller
     defines = {"CC_N": (n, "robot coordinates q"), "CC_NF": (nf, "independent rates qfd"),
