@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
 import re
 import subprocess
@@ -30,18 +29,25 @@ import time
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "capture_ctrl.cli"]
+# The CLI in a fresh process that reports its own peak memory (VmHWM belongs to the new
+# address space; getrusage's ru_maxrss would include the parent's pages at fork).
+CLI = [
+    sys.executable,
+    "-c",
+    "import re, sys\nfrom capture_ctrl.cli import main\nrc = main(sys.argv[1:])\n"
+    "hwm = re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1)\n"
+    "print('VmHWM_kB', hwm, file=sys.stderr)\nsys.exit(rc)",
+]
 
 
 def run_cli(args: list[str]) -> dict:
-    """Wall time and peak RSS of one CLI command in a fresh process."""
+    """Wall time and peak memory of one CLI command in a fresh process."""
     t0 = time.perf_counter()
-    p = subprocess.Popen(CLI + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(p.pid, 0)
+    p = subprocess.run(CLI + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - t0
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise RuntimeError(f"{' '.join(args)} failed: {p.stderr.read().decode()}")
-    return {"wall_s": wall, "peak_rss_MB": usage.ru_maxrss / 1024}
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(args)} failed: {p.stderr}")
+    return {"wall_s": wall, "peak_rss_MB": int(re.search(r"VmHWM_kB (\d+)", p.stderr).group(1)) / 1024}
 
 
 def simulate_config(tmp: pathlib.Path, algorithm: str) -> pathlib.Path:

@@ -116,10 +116,11 @@ def bench_control_period(cfg, model) -> dict:
 def bench_scenario(cfg_name: str, rfnn_steps: int) -> dict:
     """End to end in a fresh process (wall time, peak RSS), and the dense-RFNN baseline."""
     code = (
-        "import time,resource,capture_ctrl as cc\n"
+        "import time,capture_ctrl as cc\n"
         "from capture_ctrl.simulate import simulate\n"
         f"c=cc.Config.preset({cfg_name!r}); m=cc.load_model(c.params); t=time.perf_counter(); simulate(c, m)\n"
-        "print(time.perf_counter()-t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        # VmHWM is the new address space's peak; ru_maxrss would include the parent's pages at fork
+        "import re; print(time.perf_counter()-t, re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read())[1])\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     wall, rss_kb = out.stdout.split()
