@@ -141,8 +141,8 @@ class ControllerSettings:
     widths: tuple = _f([0.5] * 3, "-", "positive", "Gaussian widths b_ij", "section IV", kind="vec3")
     recurrence: float = _f(0.0, "-", "finite", "membership self-feedback gain r (eq. 20 reading; 0 = static)",
                            "not in the paper: eq. 20 gives no value (docs/controller.md)")  # fmt: skip
-    leakage: float = _f(0.0, "1/s", "nonnegative", "sigma-modification: W_dot = eq. 40 - leakage W; also bounds "
-                        "the cost per sample (terms older than ln(1e16)/leakage s are dropped)",
+    leakage: float = _f(0.0, "1/s", "nonnegative", "sigma-modification: W_dot = eq. 40 - leakage W; with the dual "
+                        "network it also bounds the cost per sample (terms older than ln(1e16)/leakage s are dropped)",
                         "not in the paper: 0 = the paper's law")  # fmt: skip
     max_weight_norm: float = _f(0.0, "-", "nonnegative", "projection: keep ||W||_F <= this (0 = off)",
                                 "not in the paper: robustness option for long runs")  # fmt: skip
