@@ -24,9 +24,9 @@
  * |Phi_q| (Cauchy-Schwarz on each factor of the Kronecker product).
  *
  * Recompression. When the ranks have grown by half since the last time (and REST samples
- * have passed), the core is truncated (HOSVD: Householder QR, then one-sided Jacobi SVD,
- * of both unfoldings), and the Frobenius norm of what was removed, computed explicitly,
- * is charged to the bound.
+ * have passed), the core is truncated along both modes (a column-pivoted Householder QR
+ * of each unfolding orders its directions), and the Frobenius norm of what was removed,
+ * computed explicitly, is charged to the bound.
  *
  * The bound. beta_j bounds the 2-norm of column j's error (dropped residuals), eps_F the
  * Frobenius norm of the whole error (truncations); |out_j - exact_j| <= (beta_j + eps_F)
@@ -262,95 +262,69 @@ static double extend(view *v, double *r, const double *x, double *B, double *c, 
 
 /* ---- recompression ---------------------------------------------------------------- */
 
-/* Householder QR of A (rows x cols, column-major, ld rows), R (cols x cols, ld cols) out. */
-static void qr_r(double *A, long rows, long cols, double *R)
-{
-    long k_end = rows < cols ? rows : cols;
-    for (long k = 0; k < k_end; ++k) {
-        double *a = A + k * rows + k;
-        long len = rows - k;
-        double nrm = sqrt(dot(a, a, len));
-        if (nrm == 0.0) continue;
-        double alpha = a[0] > 0 ? -nrm : nrm;
-        a[0] -= alpha; /* v = a - alpha e1, H = I - 2 v v^T / v^T v */
-        double vv = dot(a, a, len);
-        for (long j = k + 1; j < cols; ++j) {
-            double *c = A + j * rows + k;
-            axpy(c, -2.0 * dot(a, c, len) / vv, a, len);
-        }
-        a[0] = alpha;
-        for (long i = 1; i < len; ++i) a[i] = 0.0;
-    }
-    for (long j = 0; j < cols; ++j)
-        for (long i = 0; i < cols; ++i) R[j * cols + i] = (i <= j && i < rows) ? A[j * rows + i] : 0.0;
-}
-
-/* One-sided Jacobi: A (r x r) -> A X with orthogonal columns; X (r x r, ld r) the right
- * singular vectors, sig the column norms, sorted descending (X's columns with them). */
-static void jacobi_svd(double *A, long r, double *X, double *sig, double *tmp)
-{
-    for (long j = 0; j < r; ++j)
-        for (long i = 0; i < r; ++i) X[j * r + i] = i == j;
-    for (int sweep = 0; sweep < 80; ++sweep) {
-        int rotated = 0;
-        for (long i = 0; i < r - 1; ++i)
-            for (long k = i + 1; k < r; ++k) {
-                double *ai = A + i * r, *ak = A + k * r;
-                double al = dot(ai, ai, r), be = dot(ak, ak, r), ga = dot(ai, ak, r);
-                if (ga == 0.0 || fabs(ga) <= 1e-15 * sqrt(al * be)) continue;
-                rotated = 1;
-                double zeta = (be - al) / (2.0 * ga);
-                double t = (zeta >= 0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
-                double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
-                for (int pass = 0; pass < 2; ++pass) {
-                    double *x = pass ? X + i * r : ai, *y = pass ? X + k * r : ak;
-                    for (long l = 0; l < r; ++l) {
-                        double xl = x[l], yl = y[l];
-                        x[l] = c * xl - s * yl;
-                        y[l] = s * xl + c * yl;
-                    }
-                }
-            }
-        if (!rotated) break;
-    }
-    for (long j = 0; j < r; ++j) sig[j] = sqrt(dot(A + j * r, A + j * r, r));
-    for (long j = 0; j < r; ++j) { /* selection sort, moving X's columns along */
-        long best = j;
-        for (long k = j + 1; k < r; ++k)
-            if (sig[k] > sig[best]) best = k;
-        if (best == j) continue;
-        double t = sig[j]; sig[j] = sig[best]; sig[best] = t;
-        memcpy(tmp, X + j * r, sizeof(double) * (size_t)r);
-        memcpy(X + j * r, X + best * r, sizeof(double) * (size_t)r);
-        memcpy(X + best * r, tmp, sizeof(double) * (size_t)r);
-    }
-}
-
-/* Rank to keep: drop singular values below delta |S| while the dropped tail stays <= room. */
-static long keep_rank(const double *sig, long r, double floor_, double room)
+/* Rank to keep: drop trailing directions of norm below floor_ while their total stays <= room. */
+static long keep_rank(const double *norms, long r, double floor_, double room)
 {
     long k = r;
     double tail2 = 0.0;
-    while (k > 1 && sig[k - 1] <= floor_ && tail2 + sig[k - 1] * sig[k - 1] <= room * room) {
-        tail2 += sig[k - 1] * sig[k - 1];
+    while (k > 1 && norms[k - 1] <= floor_ && tail2 + norms[k - 1] * norms[k - 1] <= room * room) {
+        tail2 += norms[k - 1] * norms[k - 1];
         --k;
     }
     return k;
 }
 
-/* Left singular vectors of the unfolding [S_1 .. S_s] (mode 1) or [S_1^T .. S_s^T] (mode 2). */
-static void mode_svd(view *v, long r1, long r2, int mode, double *X, double *sig)
+/* An orthonormal basis X (r x r, ld r) of the column space of the unfolding A (r x c,
+ * column-major) = [S_1 .. S_s] (mode 1, r = r1) or [S_1^T .. S_s^T] (mode 2, r = r2),
+ * ordered by a column-pivoted Householder QR, A P = X R: the part of A along X[:, k:]
+ * has norm |R[k:, :]|, so norms[i] = |R[i, :]| says what dropping direction i removes
+ * (rank revealing in practice; what is dropped is measured exactly afterwards anyway).
+ * One QR, no iteration: a recompression costs O(s r^3). */
+static void mode_basis(view *v, long r1, long r2, int mode, double *X, double *norms)
 {
-    long cap = v->cap, rows = v->s * (mode == 1 ? r2 : r1), cols = mode == 1 ? r1 : r2;
-    for (long j = 0; j < v->s; ++j) /* column c of W1 = the unfolding's row c */
+    long cap = v->cap, r = mode == 1 ? r1 : r2, c = v->s * (mode == 1 ? r2 : r1), kmax = r < c ? r : c;
+    double *A = v->W1, *cn = v->tmp, *beta = v->R;
+    for (long j = 0; j < v->s; ++j)
         for (long a = 0; a < r1; ++a)
             for (long b = 0; b < r2; ++b) {
                 double x = v->S[j * cap * cap + b * cap + a];
-                if (mode == 1) v->W1[a * rows + j * r2 + b] = x;
-                else v->W1[b * rows + j * r1 + a] = x;
+                if (mode == 1) A[(j * r2 + b) * r + a] = x;
+                else A[(j * r1 + a) * r + b] = x;
             }
-    qr_r(v->W1, rows, cols, v->R);
-    jacobi_svd(v->R, cols, X, sig, v->tmp);
+    for (long j = 0; j < c; ++j) cn[j] = dot(A + j * r, A + j * r, r);
+    for (long k = 0; k < kmax; ++k) {
+        long piv = k;
+        for (long j = k + 1; j < c; ++j)
+            if (cn[j] > cn[piv]) piv = j;
+        if (piv != k) {
+            for (long i = 0; i < r; ++i) {
+                double t = A[k * r + i]; A[k * r + i] = A[piv * r + i]; A[piv * r + i] = t;
+            }
+            double t = cn[k]; cn[k] = cn[piv]; cn[piv] = t;
+        }
+        double *x = A + k * r + k, nx = sqrt(dot(x, x, r - k));
+        double alpha = x[0] > 0 ? -nx : nx;
+        x[0] -= alpha; /* v = x - alpha e1 stored in place; H = I - beta v v^T */
+        double vv = dot(x, x, r - k);
+        beta[k] = vv > 0 ? 2.0 / vv : 0.0;
+        for (long j = k + 1; j < c; ++j) {
+            double *y = A + j * r + k;
+            axpy(y, -beta[k] * dot(x, y, r - k), x, r - k);
+            cn[j] = dot(y + 1, y + 1, r - k - 1); /* the rest of column j, exactly */
+        }
+        norms[k] = alpha * alpha; /* |R[k, :]|^2 = R_kk^2 + the rest of row k */
+        for (long j = k + 1; j < c; ++j) norms[k] += A[j * r + k] * A[j * r + k];
+    }
+    for (long k = 0; k < r; ++k) norms[k] = k < kmax ? sqrt(norms[k]) : 0.0;
+    for (long j = 0; j < r; ++j) /* X = H_0 .. H_{kmax-1} I */
+        for (long i = 0; i < r; ++i) X[j * r + i] = i == j;
+    for (long k = kmax - 1; k >= 0; --k) {
+        const double *x = A + k * r + k;
+        for (long j = 0; j < r; ++j) {
+            double *y = X + j * r + k;
+            axpy(y, -beta[k] * dot(x, y, r - k), x, r - k);
+        }
+    }
 }
 
 /* B (n x r) <- B X[:, :k] (X r x r, ld r), through tmp. */
@@ -387,8 +361,8 @@ static void recompress(view *v)
     h[H_RLAST] = r1 + r2;
     if (room <= 0.0) return;
     double *sig1 = v->sig, *sig2 = v->sig + cap, floor_ = h[H_DELTA] * sqrt(nS2);
-    mode_svd(v, r1, r2, 1, v->X1, sig1);
-    mode_svd(v, r1, r2, 2, v->X2, sig2);
+    mode_basis(v, r1, r2, 1, v->X1, sig1);
+    mode_basis(v, r1, r2, 2, v->X2, sig2);
     long k1 = keep_rank(sig1, r1, floor_, 0.5 * room), k2 = keep_rank(sig2, r2, floor_, 0.5 * room);
     if (k1 == r1 && k2 == r2) return;
     /* S'_j = X1^T S_j X2 (k1 x k2); the removed part S_j - X1 S'_j X2^T, explicitly. */
