@@ -204,18 +204,15 @@ CC_HOT void cc_lr_output(double *buf, const double *mu, double *out, double *bou
     if (big > h[H_BOUNDMAX]) h[H_BOUNDMAX] = big;
 }
 
-/* Residual r = x - B c (n x r basis), its norm; with refine, one more Gram-Schmidt pass
- * whose coefficients are added to c (so that x = B c + r to rounding). */
-CC_HOT static double residual(double *r, const double *x, const double *B, double *c, long n, long k, int refine)
+/* One more Gram-Schmidt pass on the residual r = x - B c (B: n x k orthonormal columns),
+ * its coefficients added to c so that x = B c + r still holds; returns |r|. */
+CC_HOT static double refine(double *r, const double *B, double *c, long n, long k)
 {
-    memcpy(r, x, sizeof(double) * (size_t)n);
-    for (long i = 0; i < k; ++i) axpy(r, -c[i], B + i * n, n);
-    if (refine)
-        for (long i = 0; i < k; ++i) {
-            double e = dot(B + i * n, r, n);
-            c[i] += e;
-            axpy(r, -e, B + i * n, n);
-        }
+    for (long i = 0; i < k; ++i) {
+        double e = dot(B + i * n, r, n);
+        c[i] += e;
+        axpy(r, -e, B + i * n, n);
+    }
     return sqrt(dot(r, r, n));
 }
 
@@ -240,14 +237,13 @@ static void clear_core_slice(view *v, int slot, long k)
 /* Samples between two recompressions (unless a basis is full): at most 0.5 % of the
  * periods pay for one, so they stay out of the p99 of every window of 1000 periods. */
 #define REST 200
-static double extend(view *v, double *r, const double *x, double *B, double *c, long n, int slot, double a1,
-                     double nx)
+static double extend(view *v, double *r, double *B, double *c, long n, int slot, double a1, double nx)
 {
     long k = (long)v->h[slot];
     double a2 = a1;
     for (int pass = 0; pass < 3; ++pass) {
         double before = a2;
-        a2 = residual(r, x, B, c, n, k, 1);
+        a2 = refine(r, B, c, n, k);
         if (a2 <= FLOOR * nx) return a2;
         if (a2 >= 0.5 * before) {
             for (long i = 0; i < n; ++i) B[k * n + i] = r[i] / a2;
@@ -432,8 +428,8 @@ CC_HOT void cc_lr_update(double *buf, const double *mu, const double *g, double 
         ext_q = ext_q || (b > FLOOR * nQ && r2 < cap);
         forced = 1;
     }
-    if (ext_p) a = extend(&v, v.rp, v.P, v.U, v.p, v.d1, H_R1, a, nP);
-    if (ext_q) b = extend(&v, v.rq, v.Q, v.V, v.q, v.d2, H_R2, b, nQ);
+    if (ext_p) a = extend(&v, v.rp, v.U, v.p, v.d1, H_R1, a, nP); /* v.rp = P - U p, from project */
+    if (ext_q) b = extend(&v, v.rq, v.V, v.q, v.d2, H_R2, b, nQ);
     r1 = (long)h[H_R1], r2 = (long)h[H_R2];
     if (r1 > h[H_R1MAX]) h[H_R1MAX] = r1;
     if (r2 > h[H_R2MAX]) h[H_R2MAX] = r2;
