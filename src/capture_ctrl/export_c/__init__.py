@@ -1,0 +1,1 @@
+"""C sources of the exported controller (copied by capture_ctrl.export)."""
