@@ -5,6 +5,7 @@ motion invariants, and the controller on every example robot."""
 from __future__ import annotations
 
 import math
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -166,7 +167,7 @@ def _check_against_pinocchio(robot: cc.Robot, q: np.ndarray, rng) -> None:
 
 @pytest.mark.parametrize("structure", STRUCTURES, ids=[s.slug for s in STRUCTURES])
 def test_random_robots_against_pinocchio(structure):
-    rng = np.random.default_rng(abs(hash(structure.slug)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(structure.slug.encode()))  # hash() of a str changes per process
     done = 0
     while done < 4:
         robot, q = random_robot(rng, structure)
