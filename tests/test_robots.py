@@ -172,7 +172,7 @@ def test_random_robots_against_pinocchio(structure):
     while done < 4:
         robot, q = random_robot(rng, structure)
         model = cc.load_model(robot)
-        if model.guards(q, np.zeros(model.n_f)).max() > 1e6:  # keep well-conditioned states
+        if not model.guards(q, np.zeros(model.n_f)).max() <= 1e6:  # keep well-conditioned states (NaN: not)
             continue
         _check_against_pinocchio(robot, q, rng)
         done += 1
@@ -184,7 +184,7 @@ def test_hypothesis_descriptions_against_pinocchio(structure, seed):
     rng = np.random.default_rng(seed)
     robot, q = random_robot(rng, structure)
     model = cc.load_model(robot)
-    if model.guards(q, np.zeros(model.n_f)).max() > 1e6:
+    if not model.guards(q, np.zeros(model.n_f)).max() <= 1e6:  # NaN (a failed Cholesky bound) is not
         return
     _check_against_pinocchio(robot, q, rng)
 
