@@ -1,12 +1,29 @@
 """Closed-chain composites (paper eq. 12-17, 29-31, 15), written once for two backends.
 
 The same formulas run on CasADi SX (to generate C) and on NumPy (the lambdified
-reference path of tests and benchmarks), through a tiny :class:`Ops` interface. The
-small inverses (``G_d^-1``, ``J_lL^-1``, ``J_0^-1``, ``(J_l^T)^+``) stay linear solves.
+reference path of tests and benchmarks), through a tiny :class:`Ops` interface.
+Every inverse is a solve through an orthogonal (Householder QR) or Cholesky
+factorisation; nothing forms normal equations or an explicit inverse.
+
+Two forms of the same physics live here:
+
+- **Partition-free** (the plant, ``accel``, ``impact_full``): the admissible rates are
+  ``qd = N z`` with ``N`` an orthonormal basis of the null space of the weld Jacobian
+  ``A_w`` (Householder QR of ``A_w^T``), and the robot's acceleration solves the
+  constrained equations of motion by the null-space method. It is regular wherever
+  ``A_w`` has full row rank, whatever arm is straight.
+- **Partitioned** (the paper's eq. 12-17, the controller): the welds solved for chosen
+  dependent joint angles (a *partition*, given as a permutation of the joints, a runtime
+  input), giving ``U``, ``M_bar``, ``H_bar``, ``J_0``. Regular where the dependent
+  block ``A_d`` of ``A_w`` is; a partition is chosen where it is (see docs/model.md).
+
+Both eliminate the target by the primary weld: its pose ``q_l(q)`` and Jacobian
+``J_ql = J_lL^-1 J_p``, so that robot + target have the inertia ``M_t = M + J_ql^T M_l
+J_ql``. Eq. 17's load term is the same thing: internal weld forces do no work on
+admissible motions, so ``U J^T (J_l^T)^+ = U J_ql^T`` and ``C_l J_L = U J_ql^T M_l J_ql U^T``.
 
 ``prim(name, q, qd)`` returns the primitive ``name`` of :mod:`derive` at a state; ``p``
-is bound inside it. ``st`` is the robot's :class:`~capture_ctrl_codegen.structure.Structure`;
-``f`` and ``d`` below are its independent and dependent coordinates.
+is bound inside it. ``st`` is the robot's :class:`~capture_ctrl_codegen.structure.Structure`.
 """
 
 from __future__ import annotations
@@ -14,6 +31,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from .structure import Structure
 
@@ -24,51 +43,231 @@ Prim = Callable[..., Any]
 class Ops:
     """Matrix operations of one backend."""
 
-    solve: Callable[[Any, Any], Any]
     zeros: Callable[[int, int], Any]
     eye: Callable[[int], Any]
     hcat: Callable[[list], Any]
     vcat: Callable[[list], Any]
     diag: Callable[[list], Any]
-    cols: Callable[[Any, list], Any]  # the columns ``idx`` of a matrix
-    rows: Callable[[Any, list], Any]  # the rows ``idx`` of a matrix
+    const: Callable[[np.ndarray], Any]  # a numeric matrix in this backend
+    qr: Callable[[Any], tuple[Any, Any]]  # A (m, k), m >= k -> Q (m, m) orthogonal, R (m, k): A = Q R
+    solve_upper: Callable[[Any, Any], Any]  # U X = B, U square upper triangular
+    solve_lower: Callable[[Any, Any], Any]  # L X = B, L square lower triangular
+    cholesky: Callable[[Any], Any]  # S = L L^T, S symmetric positive definite
 
 
 def numpy_ops() -> Ops:
-    """The NumPy backend."""
-    import numpy as np
+    """The NumPy backend (LAPACK factorisations)."""
+    from scipy.linalg import solve_triangular
 
     return Ops(
-        solve=np.linalg.solve,
         zeros=lambda r, c: np.zeros((r, c)),
         eye=np.eye,
         hcat=np.hstack,
         vcat=np.vstack,
         diag=lambda v: np.diag(np.asarray(v, dtype=float)),
-        cols=lambda A, idx: A[:, list(idx)],
-        rows=lambda A, idx: A[list(idx), :],
+        const=lambda a: np.asarray(a, dtype=float),
+        qr=lambda A: np.linalg.qr(A, mode="complete"),
+        solve_upper=lambda U, B: solve_triangular(U, B, lower=False),
+        solve_lower=lambda L, B: solve_triangular(L, B, lower=True),
+        cholesky=np.linalg.cholesky,
     )
 
 
+def _sx_qr(A):
+    """Householder QR of an SX matrix, unrolled (the sign of each reflector follows its
+    pivot, so no cancellation)."""
+    import casadi as ca
+
+    m, k = A.shape
+    R, Q = ca.SX(A), ca.SX.eye(m)
+    for j in range(min(k, m - 1)):
+        x = R[j:, j]
+        nx = ca.sqrt(ca.sumsqr(x))
+        v = ca.vertcat(x[0] + ca.if_else(x[0] >= 0, 1, -1) * nx, x[1:])
+        vv = ca.sumsqr(v)
+        beta = ca.if_else(vv > 0, 2 / vv, 0)
+        R[j:, j:] = R[j:, j:] - beta * v @ (v.T @ R[j:, j:])
+        Q[:, j:] = Q[:, j:] - beta * (Q[:, j:] @ v) @ v.T
+        for i in range(j + 1, m):
+            R[i, j] = 0
+    return Q, R
+
+
+def _sx_solve_triangular(T, B, lower: bool):
+    import casadi as ca
+
+    k = T.shape[0]
+    if k == 0:
+        return ca.SX(0, B.shape[1])
+    X = [None] * k
+    for i in range(k) if lower else reversed(range(k)):
+        acc = B[i, :]
+        for m in range(i) if lower else range(i + 1, k):
+            acc = acc - T[i, m] * X[m]
+        X[i] = acc / T[i, i]
+    return ca.vertcat(*X)
+
+
+def _sx_cholesky(S):
+    import casadi as ca
+
+    k = S.shape[0]
+    L = ca.SX.zeros(k, k)
+    for j in range(k):
+        L[j, j] = ca.sqrt(S[j, j] - sum((L[j, m] * L[j, m] for m in range(j)), 0))
+        for i in range(j + 1, k):
+            L[i, j] = (S[i, j] - sum((L[i, m] * L[j, m] for m in range(j)), 0)) / L[j, j]
+    return L
+
+
 def casadi_ops() -> Ops:
-    """The CasADi SX backend."""
+    """The CasADi SX backend (factorisations unrolled into the expression graph)."""
     import casadi as ca
 
     return Ops(
-        solve=ca.solve,
         zeros=ca.SX.zeros,
         eye=ca.SX.eye,
         hcat=lambda xs: ca.horzcat(*xs),
         vcat=lambda xs: ca.vertcat(*xs),
         diag=lambda v: ca.diag(ca.vertcat(*v)),
-        cols=lambda A, idx: A[:, list(idx)],
-        rows=lambda A, idx: A[list(idx), :],
+        const=lambda a: ca.SX(ca.DM(np.asarray(a, dtype=float))),
+        qr=_sx_qr,
+        solve_upper=lambda U, B: _sx_solve_triangular(U, B, lower=False),
+        solve_lower=lambda L, B: _sx_solve_triangular(L, B, lower=True),
+        cholesky=_sx_cholesky,
     )
+
+
+# --- factorisations ----------------------------------------------------------------------
+
+
+def qr_solver(o: Ops, A) -> Callable[[Any], Any]:
+    """``B -> A^-1 B`` for a square A, through one Householder QR of A."""
+    Q, R = o.qr(A)
+    return lambda B: o.solve_upper(R, Q.T @ B)
+
+
+def spd_solver(o: Ops, S) -> Callable[[Any], Any]:
+    """``B -> S^-1 B`` for a symmetric positive definite S, through one Cholesky factor."""
+    L = o.cholesky(S)
+    return lambda B: o.solve_upper(L.T, o.solve_lower(L, B))
+
+
+def _blockdiag_base(o: Ops, B, identity: bool = True):
+    """``[[I_3 (or 0), 0], [0, B]]``: the base coordinates never enter a weld equation."""
+    r, c = B.shape
+    top = o.hcat([o.eye(3) if identity else o.zeros(3, 3), o.zeros(3, c)])
+    return o.vcat([top, o.hcat([o.zeros(r, 3), B])])
+
+
+@dataclass(frozen=True)
+class WeldBasis:
+    """The weld Jacobian ``A_w`` (c, n - 3) factored: ``A_w^T = Q1 R1``, and ``N`` (n, n_f)
+    an orthonormal basis of the admissible rates (``A_w qd[3:] = 0``)."""
+
+    Q1: Any  # (n - 3, c)
+    R1: Any  # (c, c) upper triangular; cond(R1) = cond(A_w)
+    N: Any  # (n, n_f)
+
+    def min_norm(self, o: Ops, b):
+        """The least-norm joint rates x (n - 3) with ``A_w x = b``: ``Q1 R1^-T b``."""
+        return self.Q1 @ o.solve_lower(self.R1.T, b)
+
+
+def weld_basis(o: Ops, st: Structure, prim: Prim, q) -> WeldBasis:
+    """Householder QR of ``A_w^T`` at ``q`` (``N`` the identity when only one arm grips)."""
+    c = st.n_constraints
+    if c == 0:
+        return WeldBasis(None, None, o.eye(st.n))
+    Q, R = o.qr(prim("A_w", q).T)
+    return WeldBasis(Q[:, :c], R[:c, :], _blockdiag_base(o, Q[:, c:]))
+
+
+def closed_inertia(o: Ops, prim: Prim, q, mass_l):
+    """``M_t = M + J_ql^T M_l J_ql`` (n, n): robot + welded target (eq. 17's ``M_bar`` is
+    ``U M_t U^T``)."""
+    J_ql = prim("J_ql", q)
+    return prim("M", q) + J_ql.T @ o.diag(mass_l) @ J_ql
+
+
+def closed_coriolis(o: Ops, prim: Prim, q, qd, mass_l):
+    """``H_t`` (n, n) with ``H_t qd`` the velocity terms of robot + welded target:
+    ``H + J_ql^T M_l J_ql_dot``."""
+    return prim("H", q, qd) + prim("J_ql", q).T @ o.diag(mass_l) @ prim("J_ql_dot", q, qd)
+
+
+# --- partition-free: the plant -----------------------------------------------------------
+
+
+def accel_free(o: Ops, st: Structure, prim: Prim, q, qd, tau, mass_l):
+    """The robot's acceleration (n, 1) with the target welded, by the null-space method.
+
+    ``qdd = a_p + N z``: ``a_p`` the least-norm joint acceleration meeting the weld's
+    drift ``A_w qdd[3:] = -A_w_dot qd[3:]``, and ``(N^T M_t N) z = N^T (tau - H_t qd -
+    M_t a_p)``. The same as the KKT system ``[M_t A^T; A 0]``, factored by QR and
+    Cholesky instead of eliminating a fixed set of coordinates.
+    """
+    W = weld_basis(o, st, prim, q)
+    M_t = closed_inertia(o, prim, q, mass_l)
+    rhs = tau - closed_coriolis(o, prim, q, qd, mass_l) @ qd
+    if st.n_constraints:
+        a_p = o.vcat([o.zeros(3, 1), -W.min_norm(o, prim("A_w_dot", q, qd) @ qd[3:, :])])
+        rhs = rhs - M_t @ a_p
+    else:
+        a_p = o.zeros(st.n, 1)
+    return a_p + W.N @ spd_solver(o, W.N.T @ M_t @ W.N)(W.N.T @ rhs)
+
+
+def impact_free(o: Ops, st: Structure, prim: Prim, q, qd_pre, ql_dot_pre, mass_l):
+    """Eq. 15, plastic capture, without a partition: the admissible rates ``qd(+) = N z``
+    whose momentum equals the pre-impact momentum on every admissible motion,
+    ``N^T M_t N z = N^T (M qd(-) + J_ql^T M_l ql_dot(-))``. Returns ``(qd(+), ql_dot(+))``.
+    """
+    W = weld_basis(o, st, prim, q)
+    J_ql = prim("J_ql", q)
+    M_t = closed_inertia(o, prim, q, mass_l)
+    momentum = prim("M", q) @ qd_pre + J_ql.T @ (o.diag(mass_l) @ ql_dot_pre)
+    qd = W.N @ spd_solver(o, W.N.T @ M_t @ W.N)(W.N.T @ momentum)
+    return qd, J_ql @ qd
+
+
+def project_rates(o: Ops, st: Structure, prim: Prim, q, qd, mass_l):
+    """The admissible rates nearest to ``qd`` in the kinetic metric (an internal impulse:
+    momenta are kept): ``N (N^T M_t N)^-1 N^T M_t qd``."""
+    if not st.n_constraints:
+        return qd
+    W = weld_basis(o, st, prim, q)
+    M_t = closed_inertia(o, prim, q, mass_l)
+    return W.N @ spd_solver(o, W.N.T @ M_t @ W.N)(W.N.T @ (M_t @ qd))
+
+
+def project_pose(o: Ops, st: Structure, prim: Prim, q, iterations: int, refactor: bool = False):
+    """Gauss-Newton with least-norm joint steps on the other arms' welds. For drift control
+    after a step (residuals at rounding level) one factorisation serves every iteration;
+    ``refactor`` factors at each iterate (quadratic convergence from farther away)."""
+    if not st.n_constraints:
+        return q
+    W = weld_basis(o, st, prim, q)
+    for k in range(iterations):
+        if refactor and k:
+            W = weld_basis(o, st, prim, q)
+        q = q - o.vcat([o.zeros(3, 1), W.min_norm(o, prim("weld_sec", q))])
+    return q
+
+
+def projected_inertia(o: Ops, st: Structure, prim: Prim, q, mass_l):
+    """``N^T M_t N`` (n_f, n_f): the mass matrix of the closed chain in orthonormal
+    coordinates; its conditioning is the chain's, whatever the partition."""
+    N = weld_basis(o, st, prim, q).N
+    return N.T @ closed_inertia(o, prim, q, mass_l) @ N
+
+
+# --- partitioned: the paper's eq. 12-17 ----------------------------------------------------
 
 
 @dataclass(frozen=True)
 class Chain:
-    """Closed-chain quantities at one state ``(q, qf_dot)``."""
+    """Closed-chain quantities at one state ``(q, qf_dot)`` in one partition."""
 
     U: Any  # (n_f, n) eq. 12
     U_dot: Any  # (n_f, n)
@@ -76,44 +275,12 @@ class Chain:
     ql_dot: Any  # (3, 1) load rates, eq. 10
     M_bar: Any  # (n_f, n_f) eq. 17
     H_bar: Any  # (n_f, n_f) eq. 17, last factor J_L (model.md)
-    C_l: Any  # (n_f, 3) U J^T (J_l^T)^+ M_l J_lL^-1, the load's share
     J_L: Any  # (3, n_f) primary hand Jacobian in q_f (eq. 10)
-    M: Any  # (n, n)
+    A_d: Any  # (c, c) the weld Jacobian's dependent block (G_R for the paper), or None
 
 
-def _assemble_Ut(o: Ops, st: Structure, S, identity: bool = True):
-    """``U^T`` (n, n_f): identity rows (zero rows if not ``identity``) at the independent
-    coordinates, the rows of ``[0_base, S]`` at the dependent ones (eq. 12-13 for any
-    partition)."""
-    dep, nf = st.dependent, st.n_f
-    S_full = o.hcat([o.zeros(len(dep), 3), S])  # the base never enters a weld equation
-    eye = o.eye(nf) if identity else o.zeros(nf, nf)
-    rows = []
-    for i in range(st.n):
-        rows.append(o.rows(eye, [st.independent.index(i)]) if i in st.independent else o.rows(S_full, [dep.index(i)]))
-    return o.vcat(rows)
-
-
-def U_matrix(o: Ops, st: Structure, G_f, G_d):
-    """Eq. 12-13: ``U`` (n_f, n) with ``qd = U^T qf_dot``, and ``S = G_d^-1 G_f`` (c, n_f - 3)."""
-    if not st.dependent:
-        return o.eye(st.n), None
-    S = o.solve(G_d, G_f)
-    if st.dependent == tuple(range(st.n_f, st.n)):  # the paper's layout: U = [I  U_1^T], U_1 = [O  S]
-        U1 = o.hcat([o.zeros(len(st.dependent), 3), S])  # eq. 13
-        return o.hcat([o.eye(st.n_f), U1.T]), S
-    return _assemble_Ut(o, st, S).T, S
-
-
-def _in_qf(o: Ops, st: Structure, A, A_dot, Ut, Ut_dot):
-    """A Jacobian in q (rows, n) and its rate, taken to q_f: ``A U^T`` and its derivative."""
-    if not st.primary_has_dependent:  # A has no column at a dependent coordinate
-        return o.cols(A, st.independent), o.cols(A_dot, st.independent)
-    return A @ Ut, A_dot @ Ut + A @ Ut_dot
-
-
-def chain(o: Ops, st: Structure, prim: Prim, q, qf_dot, mass_l) -> Chain:
-    """Evaluate eq. 12-17 at ``(q, qf_dot)``.
+def chain(o: Ops, st: Structure, prim: Prim, q, qf_dot, mass_l, partition) -> Chain:
+    """Evaluate eq. 12-17 at ``(q, qf_dot)`` with the dependent joints of ``partition``.
 
     Parameters
     ----------
@@ -126,39 +293,44 @@ def chain(o: Ops, st: Structure, prim: Prim, q, qf_dot, mass_l) -> Chain:
     q : (n, 1)
         Robot coordinates on the weld manifold.
     qf_dot : (n_f, 1)
-        Independent rates.
+        Independent rates: the base's, then the independent joints' in q order.
     mass_l : sequence of 3
         ``(m_l, m_l, I_l)``, the load's inertia matrix ``M_l`` (eq. 3).
+    partition : (n - 3, n - 3)
+        Permutation of the joints (:meth:`Structure.partition`): ``n_f - 3`` rows selecting
+        the independent joints ``F``, then ``c`` rows selecting the dependent ones ``D``.
+
+    Notes
+    -----
+    With ``A_d = A_w D^T`` and ``A_f = A_w F^T``: ``U^T = diag(I_3, F^T - D^T A_d^-1 A_f)``
+    (eq. 12-13; the paper's ``G_R^-1 G_L``) and ``U_dot^T = -diag(0, D^T A_d^-1 A_w_dot
+    U_j^T)`` (the dependent rates follow from the independent ones). Eq. 17 becomes
+    ``M_bar = U M_t U^T`` and ``H_bar = U (H_t U^T + M_t U_dot^T)``, equal to the printed
+    form with ``C_l = U J^T (J_l^T)^+ M_l J_lL^-1`` (model.md).
     """
-    G_f, G_d = (prim("G_f", q), prim("G_d", q)) if st.dependent else (None, None)
-    U, S = U_matrix(o, st, G_f, G_d)
-    qd = U.T @ qf_dot  # eq. 14
-    if st.dependent:
-        # d/dt (G_d^-1 G_f) = G_d^-1 (G_f_dot - G_d_dot G_d^-1 G_f), with the true dependent rates.
-        S_dot = o.solve(G_d, prim("G_f_dot", q, qd) - prim("G_d_dot", q, qd) @ S)
-        if st.dependent == tuple(range(st.n_f, st.n)):
-            U_dot = o.hcat([o.zeros(st.n_f, st.n_f), o.vcat([o.zeros(3, len(st.dependent)), S_dot.T])])
-        else:
-            U_dot = _assemble_Ut(o, st, S_dot, identity=False).T
+    c, nj = st.n_constraints, st.n - 3
+    if c:
+        A = prim("A_w", q)
+        F, D = partition[: nj - c, :], partition[nj - c :, :]
+        A_d = A @ D.T
+        inv_A_d = qr_solver(o, A_d)
+        U_j_T = F.T - D.T @ inv_A_d(A @ F.T)
+        Ut = _blockdiag_base(o, U_j_T)
+        qd = Ut @ qf_dot  # eq. 14
+        Ut_dot = _blockdiag_base(o, -D.T @ inv_A_d(prim("A_w_dot", q, qd) @ U_j_T), identity=False)
     else:
-        U_dot = o.zeros(st.n, st.n)
-    M, H, J = prim("M", q), prim("H", q, qd), prim("J", q)
-    J_l, J_lL = prim("J_l", q), prim("J_lL", q)
-    J_L, J_L_dot = _in_qf(o, st, prim("J_p", q), prim("J_p_dot", q, qd), U.T, U_dot.T)
-    M_l = o.diag(mass_l)
-    # (J_l^T)^+ = J_l (J_l^T J_l)^-1, since J_l^T (3 x 3g) has full row rank (eq. 6).
-    Jlt_pinv = o.solve(J_l.T @ J_l, J_l.T).T
-    C_l = U @ J.T @ Jlt_pinv @ M_l @ o.solve(J_lL, o.eye(3))  # eq. 17, load term
-    M_bar = U @ M @ U.T + C_l @ J_L  # eq. 17
-    J_lL_dot = prim("J_lL_dot", q, qd)
-    H_bar = U @ (H @ U.T + M @ U_dot.T) + C_l @ (J_L_dot - J_lL_dot @ o.solve(J_lL, J_L))  # eq. 17 (last factor J_L)
-    ql_dot = o.solve(J_lL, J_L @ qf_dot)  # eq. 10
-    return Chain(U=U, U_dot=U_dot, qd=qd, ql_dot=ql_dot, M_bar=M_bar, H_bar=H_bar, C_l=C_l, J_L=J_L, M=M)
+        A_d, Ut, Ut_dot = None, o.eye(st.n), o.zeros(st.n, st.n)
+        qd = qf_dot
+    M_t = closed_inertia(o, prim, q, mass_l)
+    M_bar = Ut.T @ M_t @ Ut  # eq. 17
+    H_bar = Ut.T @ (closed_coriolis(o, prim, q, qd, mass_l) @ Ut + M_t @ Ut_dot)  # eq. 17
+    return Chain(U=Ut.T, U_dot=Ut_dot.T, qd=qd, ql_dot=prim("J_ql", q) @ qd, M_bar=M_bar, H_bar=H_bar,
+                 J_L=prim("J_p", q) @ Ut, A_d=A_d)  # fmt: skip
 
 
 def forward_dynamics(o: Ops, c: Chain, qf_dot, tau):
     """Eq. 17/27 solved for ``qf_ddot``, driven by the n inputs through ``U tau``."""
-    return o.solve(c.M_bar, c.U @ tau - c.H_bar @ qf_dot)  # eq. 17
+    return spd_solver(o, c.M_bar)(c.U @ tau - c.H_bar @ qf_dot)  # eq. 17
 
 
 def accel(o: Ops, c: Chain, qf_dot, qf_ddot):
@@ -166,40 +338,23 @@ def accel(o: Ops, c: Chain, qf_dot, qf_ddot):
     return c.U.T @ qf_ddot + c.U_dot.T @ qf_dot  # eq. 16
 
 
-def output_jacobian(o: Ops, st: Structure, prim: Prim, c: Chain, q):
+def output_jacobian(o: Ops, prim: Prim, c: Chain, q):
     """Eq. 29: ``J_0`` (6, n_f) with ``X_dot = J_0 qf_dot``, and its rate."""
-    return _in_qf(o, st, prim("J_X", q), prim("J_X_dot", q, c.qd), c.U.T, c.U_dot.T)
+    J_X = prim("J_X", q)
+    return J_X @ c.U.T, prim("J_X_dot", q, c.qd) @ c.U.T + J_X @ c.U_dot.T
 
 
-def task_space(o: Ops, st: Structure, prim: Prim, c: Chain, q):
+def task_space(o: Ops, prim: Prim, c: Chain, q):
     """Eq. 29-31 for a square J_0: ``J_0``, ``J_0_dot``, ``M_bar_X = M_bar J_0^-1`` and
     ``H_bar_X = H_bar J_0^-1 - M_bar J_0^-1 J_0_dot J_0^-1``."""
-    J_0, J_0_dot = output_jacobian(o, st, prim, c, q)
-    M_bar_X = o.solve(J_0.T, c.M_bar.T).T  # eq. 31
-    H_bar_X = o.solve(J_0.T, c.H_bar.T).T - M_bar_X @ o.solve(J_0.T, J_0_dot.T).T  # eq. 31
+    J_0, J_0_dot = output_jacobian(o, prim, c, q)
+    right_inv = qr_solver(o, J_0.T)  # A J_0^-1 = (J_0^-T A^T)^T
+    M_bar_X = right_inv(c.M_bar.T).T  # eq. 31
+    H_bar_X = right_inv(c.H_bar.T).T - M_bar_X @ right_inv(J_0_dot.T).T  # eq. 31
     return J_0, J_0_dot, M_bar_X, H_bar_X
 
 
-def impact(o: Ops, st: Structure, prim: Prim, q, qd_pre, ql_dot_pre, mass_l):
-    """Eq. 15, plastic capture: post-impact ``qf_dot`` from the pre-impact rates.
-
-    ``qf_dot(+) = M_bar^-1 [U M qd(-) + U J^T (J_l^T)^+ M_l ql_dot(-)]``. The paper's
-    ``R qf_dot(t0)`` is ``U M qd(t0)`` for a robot whose pre-impact rates do not satisfy
-    eq. 14 (model.md); the two agree for a robot at rest.
-    """
-    G_f, G_d = (prim("G_f", q), prim("G_d", q)) if st.dependent else (None, None)
-    U, _ = U_matrix(o, st, G_f, G_d)
-    M, J, J_l, J_lL = (prim(n, q) for n in ("M", "J", "J_l", "J_lL"))
-    J_p = prim("J_p", q)
-    J_L = o.cols(J_p, st.independent) if not st.primary_has_dependent else J_p @ U.T
-    M_l = o.diag(mass_l)
-    Jlt_pinv = o.solve(J_l.T @ J_l, J_l.T).T
-    B = U @ J.T @ Jlt_pinv @ M_l
-    L = U @ M @ U.T + B @ o.solve(J_lL, J_L)  # eq. 15
-    return o.solve(L, U @ M @ qd_pre + B @ ql_dot_pre)  # eq. 15 (U M qd, model.md)
-
-
-def distribution_matrix(o: Ops, st: Structure, U):
+def distribution_matrix(c: Chain):
     """Eq. 26: ``Omega`` (n_f - 3, n - 3), the joint block of U, so that
     ``Omega tau_joints = tau_bar_b``; for the paper ``[I_3  (G_R^-1 G_L)^T]``."""
-    return U[3:, 3:]  # eq. 26
+    return c.U[3:, 3:]  # eq. 26

@@ -73,10 +73,6 @@ def _rate(matrix: sp.Matrix, q: sp.Matrix, qd: sp.Matrix) -> sp.Matrix:
     return out
 
 
-def _cols(matrix: sp.Matrix, cols) -> sp.Matrix:
-    return sp.Matrix.hstack(*[matrix[:, c] for c in cols]) if cols else sp.zeros(matrix.rows, 0)
-
-
 @functools.lru_cache(maxsize=8)
 def derive(st: Structure = PAPER) -> Primitives:
     """Derive every primitive expression of the model of structure ``st``.
@@ -90,31 +86,30 @@ def derive(st: Structure = PAPER) -> Primitives:
     -------
     Primitives
         ``expr`` holds, as SymPy matrices (g gripping arms, c = 3 (g - 1) weld equations
-        beyond the primary arm's, ``f`` / ``d`` the independent / dependent coordinates):
+        beyond the primary arm's):
 
         - ``M`` (n, n) mass matrix and ``H`` (n, n) Christoffel Coriolis matrix (eq. 1);
         - ``J`` (3g, n) Jacobian of every gripping hand's ``[x, y, absolute angle]`` (eq. 2),
           ``J_p`` its primary rows;
         - ``J_l`` (3g, 3) touch-point Jacobian of the load (eq. 4), ``J_lL`` its primary
           rows (eq. 10);
-        - ``G_f`` (c, n_f - 3) and ``G_d`` (c, c): the weld equations of the other
-          gripping arms differentiated in base axes, ``G_d dq_d = G_f dq_f`` (eq. 11;
-          ``G_L`` and ``G_R`` in the paper), each arm's cut point being the primary grip
-          point carried rigidly through the arm and the target;
+        - ``A_w`` (c, n - 3): the weld equations of the other gripping arms differentiated
+          in the joint angles, in base axes, ``A_w dq_joints = 0`` (eq. 11: for the paper's
+          partition ``G_R = A_w[:, right]`` and ``G_L = -A_w[:, left]``), each arm's cut
+          point being the primary grip point carried rigidly through the arm and the target;
         - ``X`` (6,) output of eq. 28, ``J_X`` (6, n) its Jacobian in q, ``q_l`` (3,)
-          the load pose implied by the primary weld;
-        - the exact rates ``G_f_dot``, ``G_d_dot``, ``J_p_dot``, ``J_lL_dot``, ``J_X_dot``;
+          the load pose implied by the primary weld and ``J_ql`` (3, n) its Jacobian
+          (``J_lL^-1 J_p``, eq. 10);
+        - the exact rates ``A_w_dot``, ``J_ql_dot``, ``J_X_dot``;
         - ``weld`` (3g,) every weld residual for a load pose ``ql`` (angles wrapped);
-        - ``weld_sec`` (c,) the other arms' residuals at the implied pose and ``Jw_sec``
-          (c, c) their Jacobian in the dependent coordinates (for projection);
+        - ``weld_sec`` (c,) the other arms' residuals at the implied pose, in base axes
+          (their Jacobian is ``A_w``);
         - ``points`` (2, k): the base centre, each arm's shoulder, joints and tip, every
           link's mass centre, the load centre (for plots);
         - ``momentum`` (3,) linear momentum and angular momentum about the origin of the
           robot alone, and ``T`` (1, 1) its kinetic energy.
     """
     n, G = st.n, st.gripping
-    dep, ind = st.dependent, st.independent
-    ind_joints = [i for i in ind if i >= 3]
     q = sp.Matrix(sp.symbols(" ".join(q_names(st)), real=True))
     qd = sp.Matrix(sp.symbols(" ".join(f"{v}_dot" for v in q_names(st)), real=True))
     names = st.param_names()
@@ -184,23 +179,19 @@ def derive(st: Structure = PAPER) -> Primitives:
 
     # Eq. 11 for every other gripping arm, cut at the primary hand, in base axes: arm a
     # reaches the primary grip point through its tip and the welded target,
-    # c_a = b_a + R(phi_a - alpha_a) (g_p - g_a).
-    R0T = _rot(th0).T
-    sec_raw, G_f_rows, G_d_rows = [], [], []
+    # c_a = b_a + R(phi_a - alpha_a) (g_p - g_a). In base axes the residual does not
+    # depend on the base pose, so its Jacobian A_w is in the joint angles alone.
+    joints = q[3:, 0]
+    at_origin = {x0: 0, y0: 0, th0: 0}  # the base frame: R(th0)^T (c_a - b_p) is c_a - b_p with the base at rest
+    sec_raw = []
     for a in G[1:]:
         c_a = tips[a] + _rot(tip_angle[a] - alpha[a]) * (grip[pa] - grip[a])
-        raw = (c_a - tips[pa]).col_join(sp.Matrix([(tip_angle[a] - alpha[a]) - th_l]))
-        sec_raw.append(raw)
-        G_f_rows.append((R0T * _cols((tips[pa] - c_a).jacobian(q), ind_joints)).col_join(
-            _cols(sp.Matrix([tip_angle[pa] - tip_angle[a]]).jacobian(q), ind_joints)))  # fmt: skip
-        G_d_rows.append((R0T * _cols((c_a - tips[pa]).jacobian(q), dep)).col_join(
-            _cols(sp.Matrix([tip_angle[a] - tip_angle[pa]]).jacobian(q), dep)))  # fmt: skip
+        sec_raw.append((c_a - tips[pa]).subs(at_origin).col_join(sp.Matrix([(tip_angle[a] - alpha[a]) - th_l])))
     c = st.n_constraints
     weld_raw = sp.Matrix.vstack(*sec_raw) if sec_raw else sp.zeros(0, 1)
     weld_sec = sp.Matrix([_wrap(weld_raw[i]) if i % 3 == 2 else weld_raw[i] for i in range(c)])
-    G_f = sp.Matrix.vstack(*G_f_rows) if G_f_rows else sp.zeros(0, len(ind_joints))
-    G_d = sp.Matrix.vstack(*G_d_rows) if G_d_rows else sp.zeros(0, 0)
-    Jw_sec = _cols(weld_raw.jacobian(q), dep) if c else sp.zeros(0, 0)
+    A_w = weld_raw.jacobian(joints) if c else sp.zeros(0, n - 3)
+    A_w = A_w.applyfunc(sp.expand)
 
     # Output X (eq. 28) and its Jacobian in q.
     X = sp.Matrix([x0, y0, th0, q_l[0], q_l[1], q_l[2]])
@@ -235,20 +226,19 @@ def derive(st: Structure = PAPER) -> Primitives:
         "J_p": J[:3, :],
         "J_l": J_l,
         "J_lL": J_l[:3, :],
-        "G_f": G_f,
-        "G_d": G_d,
+        "A_w": A_w,
         "q_l": q_l,
+        "J_ql": q_l.jacobian(q),
         "X": X,
         "J_X": J_X,
         "weld": weld,
         "weld_sec": weld_sec,
-        "Jw_sec": Jw_sec,
         "points": points,
         "momentum": momentum,
         "id_Y": id_Y,
         "id_b": id_b,
         "T": (qd.T * M * qd) / 2,
     }
-    for name in ("G_f", "G_d", "J_p", "J_lL", "J_X"):
+    for name in ("A_w", "J_ql", "J_X"):
         expr[name + "_dot"] = _rate(expr[name], q, qd)
     return Primitives(structure=st, q=q, qd=qd, ql=ql_sym, p=p, expr=expr)

@@ -18,7 +18,7 @@ from .errors import CodegenError
 from .layout import law_settings_layout
 from .structure import PAPER
 
-NEWTON_ITERATIONS = 3  # projection of the dependent coordinates onto the welds, quadratic convergence
+NEWTON_ITERATIONS = 2  # weld projection after a step: residuals start at rounding level
 
 
 def sympy_to_sx(matrix: sp.Matrix, env: dict[sp.Symbol, ca.SX], memo: dict) -> ca.SX:
@@ -99,11 +99,10 @@ class _Builder:
         self.qfd = ca.SX.sym("qfd", nf)
         self.tau = ca.SX.sym("tau", n)
         self.p = ca.SX.sym("p", len(st.param_names()))
-        self.h = ca.SX.sym("h")
-        self.x = ca.SX.sym("x", n + nf)
         self.d = ca.SX.sym("d", st.n_dist)
         self.qd_pre = ca.SX.sym("qd_pre", n)
         self.qld_pre = ca.SX.sym("ql_dot_pre", 3)
+        self.partition = ca.SX.sym("partition", n - 3, n - 3)
         # Primitives as SX functions of (q, qd, ql, p), so they can be called at any state.
         env = {}
         for s_sym, s_sx in [(prims.q, self.q), (prims.qd, self.qd), (prims.ql, self.ql), (prims.p, self.p)]:
@@ -114,6 +113,7 @@ class _Builder:
             for name, m in prims.expr.items()
         }
         self.o = cx.casadi_ops()
+        self.default_partition = self.o.const(st.partition())
 
     def prim(self, name, q, qd=None, ql=None):
         zn, z3 = ca.SX.zeros(self.st.n), ca.SX.zeros(3)
@@ -125,8 +125,10 @@ class _Builder:
         i_m, i_I = names.index("target.mass"), names.index("target.inertia")
         return [self.p[i_m], self.p[i_m], self.p[i_I]]
 
-    def chain(self, q, qfd) -> cx.Chain:
-        return cx.chain(self.o, self.st, self.prim, q, qfd, self.mass_l)
+    def chain(self, q, qfd, partition=None) -> cx.Chain:
+        """Eq. 12-17 in ``partition`` (default: the structure's, :attr:`Structure.dependent`)."""
+        part = self.default_partition if partition is None else partition
+        return cx.chain(self.o, self.st, self.prim, q, qfd, self.mass_l, part)
 
     def invariants(self, q, qd, v_l):
         """Kinetic energy, linear momentum (x, y) and angular momentum about the origin of
@@ -138,18 +140,6 @@ class _Builder:
         L_l = m_l * (q_l[0] * v_l[1] - q_l[1] * v_l[0]) + I_l * v_l[2]
         return ca.vertcat(T, mom[0] + m_l * v_l[0], mom[1] + m_l * v_l[1], mom[2] + L_l)
 
-    def project(self, q):
-        """Newton on the dependent coordinates so that the other welds close (drift control)."""
-        st = self.st
-        if not st.dependent:
-            return q
-        dep = list(st.dependent)
-        q_d = q[dep]
-        for _ in range(NEWTON_ITERATIONS):
-            qq = _scatter(q, dep, q_d)
-            q_d = q_d - ca.solve(self.prim("Jw_sec", qq), self.prim("weld_sec", qq))
-        return _scatter(q, dep, q_d)
-
     def disturbance(self, qd, d):
         """Plant-only generalized forces (n,): a constant base thruster bias and smoothed
         viscous + Coulomb friction ``-b w - F_c tanh(w / v_s)`` at the joint rates w."""
@@ -158,28 +148,45 @@ class _Builder:
         friction = -d[3 : 3 + nj] * w - d[3 + nj : 3 + 2 * nj] * ca.tanh(w / d[3 + 2 * nj])
         return ca.vertcat(d[:3], friction)
 
-    def rhs(self, x, tau, d):
-        n = self.st.n
-        q, qfd = x[:n], x[n:]
-        c = self.chain(q, qfd)
-        return ca.vertcat(c.qd, cx.forward_dynamics(self.o, c, qfd, tau + self.disturbance(c.qd, d)))
+    def accel(self, q, qd, tau):
+        return cx.accel_free(self.o, self.st, self.prim, q, qd, tau, self.mass_l)
 
-    def rk4(self, x, tau, h, d):
-        n = self.st.n
-        k1 = self.rhs(x, tau, d)
-        k2 = self.rhs(x + h / 2 * k1, tau, d)
-        k3 = self.rhs(x + h / 2 * k2, tau, d)
-        k4 = self.rhs(x + h * k3, tau, d)
-        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return ca.vertcat(self.project(x_next[:n]), x_next[n:])
+    def project(self, q, qd):
+        """Both welds closed again after a step: the pose (Gauss-Newton), then the rates
+        (kinetic-metric projection at the new pose)."""
+        q = cx.project_pose(self.o, self.st, self.prim, q, NEWTON_ITERATIONS)
+        return q, cx.project_rates(self.o, self.st, self.prim, q, qd, self.mass_l)
 
 
-def _scatter(q, idx, values):
-    """``q`` with the entries ``idx`` replaced by ``values`` (a new SX column)."""
-    out = ca.SX(q)
-    for k, i in enumerate(idx):
-        out[i] = values[k]
-    return out
+def plant_step(b: _Builder, prefix: str) -> tuple[ca.Function, ca.Function]:
+    """The plant's right-hand side (SX) and one RK4 step + weld projection (MX) that
+    calls it four times, so the dynamics are compiled once, not inlined per stage.
+
+    The state is ``x = [q; qd]`` (2n) in all robot coordinates: no coordinate is singled
+    out as dependent, so the step is regular wherever the weld Jacobian has full rank.
+    """
+    n = b.st.n
+    q, qd, tau, p, d = b.q, b.qd, b.tau, b.p, b.d
+    qdd = b.accel(q, qd, tau + b.disturbance(qd, d))
+    rhs = ca.Function(prefix + "rhs", [q, qd, tau, p, d], ca.cse([ca.vertcat(qd, qdd)]),
+                      ["q", "qd", "tau", "p", "d"], ["x_dot"])  # fmt: skip
+    q_p, qd_p = b.project(q, qd)
+    proj = ca.Function(prefix + "project_state", [q, qd, p], ca.cse([ca.vertcat(q_p, qd_p)]),
+                       ["q", "qd", "p"], ["x"])  # fmt: skip
+    x, T, P = ca.MX.sym("x", 2 * n), ca.MX.sym("tau", n), ca.MX.sym("p", p.numel())
+    h, D = ca.MX.sym("h"), ca.MX.sym("d", d.numel())
+
+    def f(y):
+        return rhs(y[:n], y[n:], T, P, D)
+
+    k1 = f(x)
+    k2 = f(x + h / 2 * k1)
+    k3 = f(x + h / 2 * k2)
+    k4 = f(x + h * k3)
+    y = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function(prefix + "step", [x, T, P, h, D], [proj(y[:n], y[n:], P)],
+                       ["x", "tau", "p", "h", "d"], ["x_next"])  # fmt: skip
+    return rhs, step
 
 
 def _abs_det(A):
@@ -216,10 +223,17 @@ def _condition_bound(A):
 
 
 def guard_names(st) -> list[str]:
-    """Matrices whose condition bounds ``ctrl_model`` and ``guards`` return, in order
-    (``G_R`` is the paper's name of ``G_d``)."""
-    names = (["G_R"] if st == PAPER else ["G_d"]) if st.dependent else []
-    return names + ["J_lL"] + (["J_0"] if st.n_f >= N_TASK else []) + ["M_bar"]
+    """Matrices whose condition bounds the controller's ``ctrl_model`` and ``guards``
+    return, in order: the partition's dependent block (``G_R``, the paper's name, or
+    ``A_d``), ``J_0`` and ``M_bar``."""
+    names = (["G_R"] if st == PAPER else ["A_d"]) if st.n_constraints else []
+    return names + (["J_0"] if st.n_f >= N_TASK else []) + ["M_bar"]
+
+
+def chain_guard_names(st) -> list[str]:
+    """Matrices whose condition bounds ``chain_guards`` returns: the weld Jacobian
+    ``A_w`` and the projected mass matrix ``M_N = N^T M_t N`` (partition-free)."""
+    return (["A_w"] if st.n_constraints else []) + ["M_N"]
 
 
 #: Degrees of freedom of the task X (eq. 28): base pose and target pose.
@@ -230,7 +244,7 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     """All CasADi functions of the library, inputs and outputs named, C names ``prefix + name``."""
     b = _Builder(prims or derive())
     st = b.st
-    nf = st.n_f
+    nf, c_n = st.n_f, st.n_constraints
     q, qd, qfd, p, o = b.q, b.qd, b.qfd, b.p, b.o
     funcs: list[ca.Function] = []
 
@@ -242,15 +256,48 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
         funcs.append(ca.Function(prefix + name, [s for _, s in ins], outs_cse, in_names, out_names))
 
     # Primitives.
-    for name in ("M", "J", "J_l", "J_lL", "q_l", "X", "points"):
+    for name in ("M", "J", "J_l", "J_lL", "q_l", "J_ql", "X", "J_X", "points"):
         add(name, [("q", q), ("p", p)], [(name, b.prim(name, q))])
-    if st.dependent:
-        add("G_f", [("q", q), ("p", p)], [("G_f", b.prim("G_f", q))])
-        add("G_d", [("q", q), ("p", p)], [("G_d", b.prim("G_d", q))])
+    if c_n:
+        A_w = b.prim("A_w", q)
+        part = st.partition()
+        add("A_w", [("q", q), ("p", p)], [("A_w", A_w)])
+        add("G_f", [("q", q), ("p", p)], [("G_f", -A_w @ o.const(part[: st.n - 3 - c_n]).T)])  # eq. 11, G_L
+        add("G_d", [("q", q), ("p", p)], [("G_d", A_w @ o.const(part[st.n - 3 - c_n :]).T)])  # eq. 11, G_R
     add("H", [("q", q), ("qd", qd), ("p", p)], [("H", b.prim("H", q, qd))])
     add("weld", [("q", q), ("ql", b.ql), ("p", p)], [("weld", b.prim("weld", q, ql=b.ql))])
+    M_t = cx.closed_inertia(o, b.prim, q, b.mass_l)
+    add("M_t", [("q", q), ("p", p)], [("M_t", M_t)])
 
-    # Closed chain.
+    # Closed chain, partition-free: the plant, its conditioning, accel and the impact (eq. 15).
+    rhs, step = plant_step(b, prefix)
+    funcs += [rhs, step]
+    add("accel", [("q", q), ("qd", qd), ("tau", b.tau), ("p", p)], [("qdd", b.accel(q, qd, b.tau))])
+    qd_post, ql_post = cx.impact_free(o, st, b.prim, q, b.qd_pre, b.qld_pre, b.mass_l)
+    add("impact_full", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],
+        [("qd_post", qd_post), ("ql_dot_post", ql_post)])  # fmt: skip
+    independent = list(st.independent)
+    add("impact", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],
+        [("qfd", qd_post[independent])])  # fmt: skip
+    q_proj = cx.project_pose(o, st, b.prim, q, 2 * NEWTON_ITERATIONS, refactor=True)
+    add("project", [("q", q), ("p", p)], [("q_proj", q_proj)])
+    W = cx.weld_basis(o, st, b.prim, q)
+    M_N = W.N.T @ M_t @ W.N
+    add("chain_guards", [("q", q), ("p", p)],
+        [("guards", ca.vertcat(*([_condition_bound(W.R1)] if c_n else []), _condition_bound(M_N)))])  # fmt: skip
+    add("null_basis", [("q", q), ("p", p)], [("N", W.N), ("M_N", M_N)])
+    ql_dot = b.prim("J_ql", q) @ qd
+    X = b.prim("X", q)
+    weld = b.prim("weld", q, ql=b.prim("q_l", q))
+    inv = b.invariants(q, qd, ql_dot)
+    add("outputs", [("q", q), ("qd", qd), ("p", p)],
+        [("X", X), ("X_dot", b.prim("J_X", q) @ qd), ("weld", weld), ("invariants", inv)])  # fmt: skip
+    add("open_invariants", [("q", q), ("qd", qd), ("ql_dot", b.qld_pre), ("p", p)],
+        [("invariants", b.invariants(q, qd, b.qld_pre))])  # fmt: skip
+    add("disturbance", [("qd", qd), ("p", p), ("d", b.d)], [("tau_d", b.disturbance(qd, b.d))])
+    add("id_regressor", [("q", q), ("qd", qd), ("p", p)], [("Y", b.prim("id_Y", q, qd)), ("b", b.prim("id_b", q, qd))])
+
+    # Closed chain in the structure's partition (the paper's eq. 12-17 for its robot).
     c = b.chain(q, qfd)
     add("U", [("q", q), ("p", p)], [("U", c.U)])
     add("J_L", [("q", q), ("p", p)], [("J_L", c.J_L)])
@@ -258,66 +305,44 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     add("M_bar", [("q", q), ("p", p)], [("M_bar", c.M_bar)])
     add("H_bar", [("q", q), ("qfd", qfd), ("p", p)], [("H_bar", c.H_bar)])
     add("qd_full", [("q", q), ("qfd", qfd), ("p", p)], [("qd", c.qd), ("ql_dot", c.ql_dot)])
-    J_0, J_0_dot = cx.output_jacobian(o, st, b.prim, c, q)
+    J_0, J_0_dot = cx.output_jacobian(o, b.prim, c, q)
     add("J_0", [("q", q), ("p", p)], [("J_0", J_0)])
     add("J_0_dot", [("q", q), ("qfd", qfd), ("p", p)], [("J_0_dot", J_0_dot)])
-    Omega = cx.distribution_matrix(o, st, c.U)
-    add("Omega", [("q", q), ("p", p)], [("Omega", Omega)])
-    qfdd = cx.forward_dynamics(o, c, qfd, b.tau)
-    add("fdyn", [("q", q), ("qfd", qfd), ("tau", b.tau), ("p", p)], [("qfdd", qfdd)])
-    # model.accel: the closed-chain acceleration of all n coordinates (eq. 16-17).
-    c_qd = b.chain(q, qd[list(st.independent)])
-    qf_dd = cx.forward_dynamics(o, c_qd, qd[list(st.independent)], b.tau)
-    add("accel", [("q", q), ("qd", qd), ("tau", b.tau), ("p", p)],
-        [("qdd", cx.accel(o, c_qd, qd[list(st.independent)], qf_dd))])  # fmt: skip
-    tau_d = b.disturbance(c.qd, b.d)
-    add("disturbance", [("q", q), ("qfd", qfd), ("p", p), ("d", b.d)], [("tau_d", tau_d)])
-    qfd_post = cx.impact(o, st, b.prim, q, b.qd_pre, b.qld_pre, b.mass_l)
-    add("impact", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],
-        [("qfd", qfd_post)])  # fmt: skip
-    c_post = b.chain(q, qfd_post)
-    add("impact_full", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],
-        [("qd_post", c_post.qd), ("ql_dot_post", c_post.ql_dot)])  # fmt: skip
-    inv = b.invariants(q, c.qd, c.ql_dot)
-    add("invariants", [("q", q), ("qfd", qfd), ("p", p)], [("invariants", inv)])
-    add("open_invariants", [("q", q), ("qd", qd), ("ql_dot", b.qld_pre), ("p", p)],
-        [("invariants", b.invariants(q, qd, b.qld_pre))])  # fmt: skip
-    add("project", [("q", q), ("p", p)], [("q_proj", b.project(q))])
-    add("id_regressor", [("q", q), ("qd", qd), ("p", p)], [("Y", b.prim("id_Y", q, qd)), ("b", b.prim("id_b", q, qd))])
+    add("Omega", [("q", q), ("p", p)], [("Omega", cx.distribution_matrix(c))])
+    add("fdyn", [("q", q), ("qfd", qfd), ("tau", b.tau), ("p", p)], [("qfdd", cx.forward_dynamics(o, c, qfd, b.tau))])
+    add("invariants", [("q", q), ("qfd", qfd), ("p", p)], [("invariants", b.invariants(q, c.qd, c.ql_dot))])
 
-    # Hot path: one call per plant step, one per control sample, one per recorded sample.
-    add("step", [("x", b.x), ("tau", b.tau), ("p", p), ("h", b.h), ("d", b.d)],
-        [("x_next", b.rk4(b.x, b.tau, b.h, b.d))])  # fmt: skip
-    X = b.prim("X", q)
+    # The controller's model in a partition given at run time (eq. 29-31, 25).
+    cp = b.chain(q, qfd, b.partition)
+    J_0, J_0_dot = cx.output_jacobian(o, b.prim, cp, q)
     X_dot = J_0 @ qfd  # eq. 29
-    weld = b.prim("weld", q, ql=b.prim("q_l", q))
     J0_sq = J_0 if nf == N_TASK else J_0 @ J_0.T  # cond(J_0 J_0^T) = cond(J_0)^2 when redundant
-    bounds = [_condition_bound(A) for A in ([b.prim("G_d", q)] if st.dependent else []) + [b.prim("J_lL", q)]]
+    bounds = [_condition_bound(cp.A_d)] if c_n else []
     if nf >= N_TASK:  # with fewer degrees of freedom X is not a coordinate of the chain
         bounds += [_condition_bound(J0_sq) if nf == N_TASK else ca.sqrt(_condition_bound(J0_sq))]
-    bounds += [_condition_bound(c.M_bar)]
+    bounds += [_condition_bound(cp.M_bar)]
     guards = ca.vertcat(*bounds)
-    add("outputs", [("q", q), ("qfd", qfd), ("p", p)],
-        [("X", X), ("X_dot", X_dot), ("weld", weld), ("invariants", inv)])  # fmt: skip
-    add("guards", [("q", q), ("qfd", qfd), ("p", p)], [("guards", guards)])
+    ins = [("q", q), ("qfd", qfd), ("partition", b.partition), ("p", p)]
+    add("guards", ins, [("guards", guards)])
+    Omega = cx.distribution_matrix(cp)
     if nf == N_TASK:  # eq. 31 as printed
-        _, _, M_bar_X, H_bar_X = cx.task_space(o, st, b.prim, c, q)
-        add("M_bar_X", [("q", q), ("p", p)], [("M_bar_X", M_bar_X)])
-        add("H_bar_X", [("q", q), ("qfd", qfd), ("p", p)], [("H_bar_X", H_bar_X)])
-        add("ctrl_model", [("q", q), ("qfd", qfd), ("p", p)],
-            [("X", X), ("X_dot", X_dot), ("M_bar_X", M_bar_X), ("H_bar_X", H_bar_X),
-             ("Omega", Omega), ("guards", guards)])  # fmt: skip
+        _, _, M_bar_X, H_bar_X = cx.task_space(o, b.prim, cp, q)
+        _, _, M_bar_X0, H_bar_X0 = cx.task_space(o, b.prim, c, q)
+        add("M_bar_X", [("q", q), ("p", p)], [("M_bar_X", M_bar_X0)])
+        add("H_bar_X", [("q", q), ("qfd", qfd), ("p", p)], [("H_bar_X", H_bar_X0)])
+        add("ctrl_model", ins, [("X", X), ("X_dot", X_dot), ("M_bar_X", M_bar_X), ("H_bar_X", H_bar_X),
+                                ("Omega", Omega), ("guards", guards)])  # fmt: skip
         add(*_control_law(st))
     elif nf > N_TASK:  # redundant: eq. 31 through the dynamically consistent inverse of J_0
-        Minv_J0T = o.solve(c.M_bar, J_0.T)
-        Lam = o.solve(J_0 @ Minv_J0T, o.eye(N_TASK))  # task inertia (J_0 M_bar^-1 J_0^T)^-1
+        inv_M = cx.spd_solver(o, cp.M_bar)
+        Minv_J0T = inv_M(J_0.T)
+        Lam = cx.spd_solver(o, J_0 @ Minv_J0T)(o.eye(N_TASK))  # task inertia (J_0 M_bar^-1 J_0^T)^-1
         M_X = J_0.T @ Lam  # (n_f, 6); M_bar J_0^-1 when J_0 is square
-        h_X = c.H_bar @ qfd - M_X @ (J_0_dot @ qfd)  # H_bar_X X_dot when J_0 is square
+        h_X = cp.H_bar @ qfd - M_X @ (J_0_dot @ qfd)  # H_bar_X X_dot when J_0 is square
         MXp = Minv_J0T.T  # J_0 M_bar^-1 (6, n_f), a left inverse of M_X
-        Nt = c.M_bar - J_0.T @ Lam @ J_0  # N^T M_bar, N = I - J_0^# J_0: moves nothing of X
-        add("ctrl_model", [("q", q), ("qfd", qfd), ("p", p)],
-            [("X", X), ("X_dot", X_dot), ("M_X", M_X), ("h_X", h_X), ("M_X_pinv", MXp), ("N_M", Nt),
-             ("Omega", Omega), ("guards", guards)])  # fmt: skip
+        Nt = cp.M_bar - J_0.T @ Lam @ J_0  # N^T M_bar, N = I - J_0^# J_0: moves nothing of X
+        add("ctrl_model", ins, [("X", X), ("X_dot", X_dot), ("M_X", M_X), ("h_X", h_X), ("M_X_pinv", MXp),
+                                ("N_M", Nt), ("Omega", Omega), ("guards", guards)])  # fmt: skip
         add(*_control_law_redundant(st))
     return funcs
 

@@ -46,17 +46,24 @@ class LambdifiedModel:
         ql = np.zeros(3) if ql is None else np.ravel(ql)
         return np.asarray(_lambdified(self.st, name)(*np.ravel(q), *qd, *ql, *self.p), dtype=float)
 
-    def chain(self, q, qfd) -> cx.Chain:
-        return cx.chain(self.o, self.st, self.prim, q, np.reshape(qfd, (-1, 1)), self._mass_l)
+    def chain(self, q, qfd, partition=None) -> cx.Chain:
+        part = self.st.partition() if partition is None else partition
+        return cx.chain(self.o, self.st, self.prim, _col(q), _col(qfd), self._mass_l, part)
 
     def fdyn(self, q, qfd, tau) -> np.ndarray:
         c = self.chain(q, qfd)
-        return cx.forward_dynamics(self.o, c, np.reshape(qfd, (-1, 1)), np.reshape(tau, (-1, 1))).ravel()
+        return cx.forward_dynamics(self.o, c, _col(qfd), _col(tau)).ravel()
 
-    def task_space(self, q, qfd):
-        return cx.task_space(self.o, self.st, self.prim, self.chain(q, qfd), q)
+    def accel(self, q, qd, tau) -> np.ndarray:
+        return cx.accel_free(self.o, self.st, self.prim, _col(q), _col(qd), _col(tau), self._mass_l).ravel()
 
-    def impact(self, q, qd_pre, ql_dot_pre) -> np.ndarray:
-        out = cx.impact(self.o, self.st, self.prim, q, np.reshape(qd_pre, (-1, 1)), np.reshape(ql_dot_pre, (3, 1)),
-                        self._mass_l)  # fmt: skip
-        return out.ravel()
+    def task_space(self, q, qfd, partition=None):
+        return cx.task_space(self.o, self.prim, self.chain(q, qfd, partition), _col(q))
+
+    def impact_full(self, q, qd_pre, ql_dot_pre) -> tuple[np.ndarray, np.ndarray]:
+        qd, ql = cx.impact_free(self.o, self.st, self.prim, _col(q), _col(qd_pre), _col(ql_dot_pre), self._mass_l)
+        return qd.ravel(), ql.ravel()
+
+
+def _col(x) -> np.ndarray:
+    return np.reshape(np.asarray(x, dtype=float), (-1, 1))

@@ -174,6 +174,7 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         "param_names": list(structure.param_names()),
         "q_names": list(derive.q_names(structure)),
         "guard_names": emit.guard_names(structure),
+        "chain_guard_names": emit.chain_guard_names(structure),
         "functions": {s.name: s.as_dict() for s in (emit.spec_of(f, mf.SYMBOL_PREFIX) for f in funcs)},
         "kernels": [k.name for k in kernels],
     }

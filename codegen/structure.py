@@ -93,8 +93,54 @@ class Structure:
     @property
     def independent(self) -> tuple[int, ...]:
         """Indices in q of the independent coordinates ``q_f``, in q order."""
-        dep = set(self.dependent)
+        return self.independent_of(self.dependent)
+
+    def independent_of(self, dependent) -> tuple[int, ...]:
+        """The independent coordinates (q order) when ``dependent`` are the dependent ones.
+
+        Parameters
+        ----------
+        dependent : sequence of int
+            Indices in q.
+        """
+        dep = set(dependent)
         return tuple(i for i in range(self.n) if i not in dep)
+
+    def partition(self, dependent=None):
+        """The permutation (n - 3, n - 3) of the joints that a partition of eq. 12-17 is
+        given by: rows selecting the independent joints (q order), then the dependent ones.
+
+        Parameters
+        ----------
+        dependent : sequence of int, optional
+            :attr:`n_constraints` joint indices in q (default :attr:`dependent`).
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        import numpy as np
+
+        dep = list(self.dependent if dependent is None else dependent)
+        if len(dep) != self.n_constraints or len(set(dep)) != len(dep) or not all(3 <= i < self.n for i in dep):
+            from .errors import CodegenError
+
+            raise CodegenError(f"a partition of {self.slug} takes {self.n_constraints} distinct joints, got {dep}")
+        joints = [i - 3 for i in self.independent_of(dep) if i >= 3] + [i - 3 for i in dep]
+        return np.eye(self.n - 3)[joints]
+
+    def dependent_of(self, partition) -> tuple[int, ...]:
+        """Inverse of :meth:`partition`: the dependent coordinates (indices in q).
+
+        Parameters
+        ----------
+        partition : (n - 3, n - 3) array
+            A permutation of the joints.
+        """
+        import numpy as np
+
+        rows = np.asarray(partition)[self.n - 3 - self.n_constraints :]
+        return tuple(int(np.argmax(r)) + 3 for r in rows)
 
     @property
     def primary_has_dependent(self) -> bool:

@@ -57,3 +57,22 @@ def assert_close(actual, desired, rtol, atol=0.0, what=""):
             f"{what}: largest violation at {i}: {actual[i]!r} vs {desired[i]!r} (|diff| {err[i]:.3e}, "
             f"tol {tol[i]:.3e}); max |diff| {err.max():.3e}"
         )
+
+
+def rk4_projected(model: cc.Model, x: np.ndarray, force, h: float) -> np.ndarray:
+    """One RK4 step of ``[q; qd]`` on the public ``model.accel`` with inputs ``force(q, qd)``,
+    then the pose projected (``model.project``) and the rates in the kinetic metric."""
+    n = model.n
+
+    def f(y):
+        q, v = y[:n], y[n:]
+        return np.concatenate([v, model.accel(q, v, force(q, v))])
+
+    k1 = f(x)
+    k2 = f(x + h / 2 * k1)
+    k3 = f(x + h / 2 * k2)
+    k4 = f(x + h * k3)
+    y = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    q = model.project(y[:n])
+    N, M_N = model.null_basis(q)
+    return np.concatenate([q, N @ np.linalg.solve(M_N, N.T @ model.M_t(q) @ y[n:])])

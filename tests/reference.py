@@ -222,3 +222,36 @@ def weld_state(sys: PinSystem, P, q_f) -> np.ndarray:
         return close_welds(sys, guess, [6, 7, 8])
     except ValueError:
         raise UnreachablePoseError("right arm does not reach from this q_f") from None
+
+
+def kkt_impact(sys: PinSystem, q_full, v_pre) -> np.ndarray:
+    """Perfectly plastic welds from the KKT system ``[M A^T; A 0] [v+; impulse] = [M v-; 0]``
+    (no partition of the coordinates)."""
+    M = mass_matrix(sys, q_full)
+    A, _ = constraint_jacobian(sys, q_full)
+    nv, m = M.shape[0], A.shape[0]
+    K = np.block([[M, A.T], [A, np.zeros((m, m))]])
+    return np.linalg.solve(K, np.concatenate([M @ np.asarray(v_pre, float), np.zeros(m)]))[:nv]
+
+
+def admissible_rates(sys: PinSystem, q_full, z) -> np.ndarray:
+    """Full rates ``N z`` satisfying every weld, ``N`` an orthonormal basis of the null space
+    of the constraint Jacobian (SVD)."""
+    A, _ = constraint_jacobian(sys, q_full)
+    _, s, Vt = np.linalg.svd(A)
+    return Vt[len(s) :].T @ np.asarray(z, float) if len(s) < Vt.shape[0] else np.zeros(Vt.shape[0])
+
+
+def kkt_free_motion(sys: PinSystem, q_full, v_full, t_end: float, rtol: float = 1e-11):
+    """Free motion of the welded system from ``(q_full, v_full)``: the KKT acceleration
+    integrated by DOP853 (SciPy); returns the ``solve_ivp`` solution with dense output."""
+    from scipy.integrate import solve_ivp
+
+    nv = sys.model.nv
+    zero = np.zeros(sys.robot.n)
+
+    def rhs(_, y):
+        return np.concatenate([y[nv:], kkt_accel(sys, y[:nv], y[nv:], zero)])
+
+    return solve_ivp(rhs, (0.0, t_end), np.concatenate([q_full, v_full]), method="DOP853", rtol=rtol, atol=1e-13,
+                     dense_output=True)  # fmt: skip

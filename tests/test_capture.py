@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import reference as ref
-from conftest import assert_close
+from conftest import assert_close, rk4_projected
 
 import capture_ctrl as cc
 from capture_ctrl.capture import capture_pose
@@ -166,34 +166,26 @@ def test_meta_records_provenance(free_run, model):
 
 
 def test_ill_conditioned_state_stops_with_time_and_quantity(paper_config):
-    c = paper_config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 1.0, "max_condition": 50.0}})
-    with pytest.raises(cc.SingularConfigurationError, match=r"t = 0.0000 s: M_bar is singular or ill-conditioned "
-                       r"\(condition number 3\d\d > simulation.max_condition = 50\)") as info:  # fmt: skip
+    """The plant's guard measures the closed chain itself (its weld Jacobian) and names the arms."""
+    c = paper_config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 1.0, "max_condition": 2.0}})
+    with pytest.raises(cc.SingularConfigurationError, match=r"t = 0.0000 s: the welds are not independent: the weld "
+                       r"Jacobian A_w has condition number \d\.\d+ > simulation.max_condition = 2; nearest to "
+                       r"singular: arm '(left|right)'") as info:  # fmt: skip
         simulate(c)
     partial = info.value.result
-    assert partial.meta["status"] == "incomplete" and "M_bar" in partial.meta["message"]
+    assert partial.meta["status"] == "incomplete" and "A_w" in partial.meta["message"]
 
 
 def test_diverging_state_stops_and_keeps_the_partial_result(paper_config):
     c = paper_config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 2.0, "max_rate": 0.2}})
-    with pytest.raises(cc.DivergenceError, match=r"t = \d\.\d+ s: \|qf_dot\| = .* exceeds simulation.max_rate = 0.2"):
+    with pytest.raises(cc.DivergenceError, match=r"t = \d\.\d+ s: \|qd\[\d\]\| = .* exceeds simulation.max_rate = 0.2"):
         simulate(c)
 
 
 def test_generated_step_equals_the_straightforward_path(model, capture_q):
-    """One generated call (RK4 + projection) vs RK4 in NumPy on the public fdyn and project."""
+    """One generated call (RK4 + projection) vs RK4 in NumPy on the public accel and projections."""
     rng = np.random.default_rng(7)
-    x = np.concatenate([capture_q, rng.normal(scale=0.1, size=6)])
+    x = np.concatenate([capture_q, model.qd_full(capture_q, rng.normal(scale=0.1, size=6))[0]])
     tau, h = rng.normal(scale=20, size=9), 1e-3
-
-    def f(x):
-        qd, _ = model.qd_full(x[:9], x[9:])
-        return np.concatenate([qd, model.fdyn(x[:9], x[9:], tau)])
-
-    k1 = f(x)
-    k2 = f(x + h / 2 * k1)
-    k3 = f(x + h / 2 * k2)
-    k4 = f(x + h * k3)
-    y = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    expected = np.concatenate([model.project(y[:9]), y[9:]])
-    assert_close(model.step(x, tau, h), expected, rtol=1e-12, atol=1e-12, what="step")
+    assert_close(model.step(x, tau, h), rk4_projected(model, x, lambda q, v: tau, h), rtol=1e-12, atol=1e-12,
+                 what="step")  # fmt: skip

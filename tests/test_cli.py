@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from capture_ctrl import cli
+from capture_ctrl.cli import main
 
 
 def run(capsys, *argv):
@@ -156,3 +157,37 @@ def test_quickstart_notebook_runs_headless():
     ).execute()
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "symmetric: True" in text and "same library: True" in text and "rfnn-hinf" in text
+
+
+def test_damaged_or_inconsistent_result_files_are_one_line_errors(tmp_path, capsys):
+    """Issue 23, A6 and B12: truncated, empty, a list as meta, q shorter than t, random bytes."""
+    run = tmp_path / "run.npz"
+    assert main(["simulate", "--no-control", "--t-end", "0.3", "--out", str(run)]) == 0
+    capsys.readouterr()
+    good = dict(np.load(run))
+    cases = {"truncated.npz": run.read_bytes()[: run.stat().st_size // 2], "empty.npz": b"",
+             "random.npz": np.random.default_rng(0).bytes(4000)}  # fmt: skip
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+    np.savez(tmp_path / "list_meta.npz", **{**good, "meta": np.array("[1, 2]")})
+    np.savez(tmp_path / "short_q.npz", **{**good, "q": good["q"][:-5]})
+    np.savez(tmp_path / "no_samples.npz", **{k: (v[:0] if v.ndim else v) for k, v in good.items()})
+    np.save(tmp_path / "pickled.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    (tmp_path / "pickled.npz").write_bytes((tmp_path / "pickled.npy").read_bytes())
+    for name in [*cases, "list_meta.npz", "short_q.npz", "no_samples.npz", "pickled.npz"]:
+        for cmd in (["show"], ["plot", "--out", str(tmp_path / f"fig_{name}")]):
+            assert main([*cmd[:1], str(tmp_path / name), *cmd[1:]]) == 2, (name, cmd)
+            err = capsys.readouterr().err
+            assert "is not a capture_ctrl result file" in err and err.count("\n") == 1, err
+            assert "allow_pickle" not in err
+        assert not (tmp_path / f"fig_{name}").exists()
+
+
+def test_show_of_a_run_that_never_settles(tmp_path, capsys):
+    """An all-NaN error never settles: not 'settling 0 s' (issue 23, A6)."""
+    from capture_ctrl.metrics import _settling_time
+
+    t = np.linspace(0, 1, 11)
+    assert _settling_time(t, np.full(11, np.nan), np.nan) == float("inf")
+    assert _settling_time(t, np.r_[np.zeros(10), np.nan], 1.0) == float("inf")
+    assert _settling_time(t, np.zeros(11), 1.0) == 0.0

@@ -170,7 +170,7 @@ def test_memberships_follow_eq_19_and_the_recurrence_by_hand():
 def _measure(model, q, qfd):
     from capture_ctrl.sensor import Measurement
 
-    return Measurement(q=q, qfd=qfd, X=model.X(q), X_dot=model.J_0(q) @ qfd)
+    return Measurement(q=q, qd=model.qd_full(q, qfd)[0], X=model.X(q), X_dot=model.J_0(q) @ qfd)
 
 
 def test_controller_sees_only_the_nominal_model(paper_config, model, capture_q):

@@ -112,3 +112,41 @@ def test_an_existing_folder_is_kept_without_force(exported, tmp_path, capsys):
     a_file.write_text("x")
     assert main(["export-controller", "--out", str(a_file), "--force"]) == 2
     assert "is not a folder" in capsys.readouterr().err and a_file.read_text() == "x"
+
+
+@pytest.mark.parametrize("where", ["nan_recorded", "nan_then_finite"])
+def test_replay_fails_on_a_nan_torque(exported, tmp_path, where):
+    """A NaN is never overwritten by a later finite error (issue 23, A3)."""
+    other = tmp_path / "nan"
+    shutil.copytree(exported, other)
+    head = np.fromfile(other / "replay.bin", dtype=np.int64, count=2)
+    data = np.fromfile(other / "replay.bin", dtype=np.float64, offset=16).reshape(head)
+    data[10 if where == "nan_then_finite" else -1, -2] = np.nan
+    with open(other / "replay.bin", "wb") as f:
+        head.tofile(f)
+        data.tofile(f)
+    r = _check(other)
+    assert r.returncode != 0 and "not finite" in r.stdout, r.stdout
+
+
+def test_force_replaces_only_an_earlier_export(exported, tmp_path, capsys, monkeypatch):
+    """--force never deletes the working folder, its ancestors or a folder of other files (A2)."""
+    user = tmp_path / "mine"
+    user.mkdir()
+    (user / "notes.txt").write_text("keep me")
+    (user / "replay.json").write_text("{}")
+    monkeypatch.chdir(user)
+    for target, match in [(".", "working folder or one of its ancestors"), ("..", "working folder or one of its"),
+                          (str(user), "working folder"), (str(exported.parent), "no replay.json")]:  # fmt: skip
+        assert main(["-q", "export-controller", "--out", target, "--force", "--t-end", "2.5"]) == 2
+        err = capsys.readouterr().err
+        assert match in err and err.count("\n") == 1, err
+    monkeypatch.chdir(tmp_path)
+    assert main(["-q", "export-controller", "--out", str(user), "--force", "--t-end", "2.5"]) == 2
+    assert "holds files that are not an export's (notes.txt)" in capsys.readouterr().err
+    assert (user / "notes.txt").read_text() == "keep me" and exported.is_dir()
+    again = tmp_path / "again"
+    shutil.copytree(exported, again)
+    (again / "replay").write_bytes(b"")  # what make check leaves is part of an export
+    assert main(["-q", "export-controller", "--out", str(again), "--force", "--t-end", "2.5"]) == 0
+    assert (again / "replay.json").is_file()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import assert_close
@@ -9,6 +11,7 @@ from conftest import assert_close
 import capture_ctrl as cc
 from capture_ctrl.capture import capture_pose
 from capture_ctrl.identify import IdentificationError, RecursiveLS, estimate, regressor_rows, truth
+from capture_ctrl.simulate import identify
 
 
 def _theta(robot):
@@ -122,3 +125,23 @@ def test_controller_on_the_identified_model():
             base.with_changes({"controller": {"name": name, "model": "identified"}, "simulation": {"t_end": 3.0}})
         )
         assert r.success and "identification" in r.meta, name
+
+
+def test_an_unphysical_estimate_is_refused_naming_window_and_noise(monkeypatch):
+    """A negative mass is never written or used (issue 23, A5)."""
+    from capture_ctrl import identify as ident
+
+    real = ident.estimate
+
+    def negative(*args, **kwargs):
+        est = real(*args, **kwargs)
+        return dataclasses.replace(est, theta=est.theta * np.array([-1.0, 1.0, 1.0, 1.0]))
+
+    monkeypatch.setattr(ident, "estimate", negative)
+    config = cc.Config.preset("corrected")
+    match = (
+        r"not a physical body \(m_l = -\d+\.?\d* kg; mass and central inertia must be > 0\) from \d+ "
+        r"samples \(window 0-2 s, noise_q = 0, noise_qd = 0\)"
+    )
+    with pytest.raises(ident.IdentificationError, match=match):
+        identify(config)

@@ -17,7 +17,7 @@ from capture_ctrl_codegen.structure import PAPER
 PARAM_NAMES = [f.name for f in PARAM_FIELDS]
 
 N_STATES = 20
-PRIMITIVES = ["M", "J", "J_l", "J_lL", "G_f", "G_d", "q_l", "X", "points"]
+PRIMITIVES = ["M", "J", "J_l", "J_lL", "A_w", "q_l", "J_ql", "X", "J_X", "points"]
 RATE_PRIMITIVES = ["H"]
 
 
@@ -74,8 +74,15 @@ def test_composites_equal_lambdified(model):
         for got, exp, what in [(m.J_0_dot(q, qfd), J_0_dot, "J_0_dot"), (m.M_bar_X(q), MX, "M_bar_X"),
                                (m.H_bar_X(q, qfd), HX, "H_bar_X")]:  # fmt: skip
             assert_close(got, exp, rtol=1e-10, atol=1e-12 * np.abs(exp).max(), what=what)
-        assert_close(m.impact(q, np.zeros(9), qfd[:3]), lam.impact(q, np.zeros(9), qfd[:3]), rtol=1e-10,
-                     atol=1e-13, what="impact")  # fmt: skip
+        qd_pre, ql_pre = np.zeros(9), qfd[:3]
+        for got, exp in zip(m.impact_full(q, qd_pre, ql_pre), lam.impact_full(q, qd_pre, ql_pre)):
+            assert_close(got, exp, rtol=1e-10, atol=1e-13, what="impact_full")
+        qd = m.qd_full(q, qfd)[0]
+        assert_close(m.accel(q, qd, tau), lam.accel(q, qd, tau), rtol=1e-10, atol=1e-12, what="accel")
+        # eq. 11's G_L and G_R are the paper's partition of the weld Jacobian
+        A_w = lam.prim("A_w", q)
+        assert_close(m.G_L(q), -A_w[:, :3], rtol=1e-12, atol=1e-14, what="G_L")
+        assert_close(m.G_R(q), A_w[:, 3:], rtol=1e-12, atol=1e-14, what="G_R")
 
 
 def test_mass_matrix_symmetric_positive_definite(model):

@@ -75,7 +75,8 @@ def test_weld_residual_is_compared_modulo_two_pi(model, capture_q):
         p[PARAM_NAMES.index(name)] += shift
         assert np.abs(weld(capture_q, ql, p)).max() < 1e-6, name
     q_proj = model.fn("project")(capture_q + 1e-3 * np.r_[np.zeros(6), 1, -1, 1], p)
-    assert np.abs(q_proj - capture_q).max() < 1e-9  # Newton goes to the weld, not 2 pi away
+    assert np.abs(weld(q_proj, model.q_l(q_proj), p)).max() < 1e-8  # the 1e6-turn angle keeps 1e-9 rad
+    assert np.abs(q_proj - capture_q).max() < 3e-3  # Newton goes to the weld nearby, not 2 pi away
 
 
 def test_huge_grip_angle_is_a_valid_grip(model):

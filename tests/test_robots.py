@@ -112,9 +112,10 @@ def test_fewer_than_six_degrees_of_freedom_is_refused(tmp_path, capsys):
 # --- dynamics against Pinocchio ----------------------------------------------------------------
 
 
-def random_robot(rng, structure: Structure) -> tuple[cc.Robot, np.ndarray]:
+def random_robot(rng, structure: Structure, straighten: int | None = None) -> tuple[cc.Robot, np.ndarray]:
     """Random numbers on ``structure`` and a random pose that the welds close at: the
-    primary grip is random, every other grip is put where that arm's tip is."""
+    primary grip is random, every other grip is put where that arm's tip is. With
+    ``straighten``, that arm's inner joints are bent by at most 3 degrees."""
     arms = []
     for k, a in enumerate(structure.arms):
         links = tuple(cc.Link(rng.uniform(0.4, 2.5), rng.uniform(1, 15), rng.uniform(0.2, 6), rng.uniform(0.1, 0.9))
@@ -125,6 +126,9 @@ def random_robot(rng, structure: Structure) -> tuple[cc.Robot, np.ndarray]:
         arms.append(cc.Arm(f"a{k}", rng.uniform(0.3, 1.5), rng.uniform(-math.pi, math.pi), links, grip))
     robot = cc.Robot(rng.uniform(50, 300), rng.uniform(10, 80), rng.uniform(5, 150), rng.uniform(2, 60), tuple(arms))
     q = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi, robot.n - 2)])
+    if straighten is not None:
+        inner = list(structure.joints(straighten))[1:-1]
+        q[inner] = rng.uniform(-0.05, 0.05, len(inner))
     sys = ref.build(robot)
     q_l = ref.load_pose_from_primary(sys, q)
     c, s = math.cos(q_l[2]), math.sin(q_l[2])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import assert_close
+from conftest import assert_close, rk4_projected
 
 import capture_ctrl as cc
 from capture_ctrl.config import SCENARIOS, load_config
@@ -42,7 +42,7 @@ def test_controller_measures_the_true_plant_not_its_model(model, capture_q):
     plant's; the measurement the controller receives is the plant's."""
     c = load_config("unknown-target").with_changes({"scenario": {"model_d_L_factor": 0.5}})
     sc = prepare(c, model)
-    x = np.concatenate([capture_q, np.zeros(6)])
+    x = np.concatenate([capture_q, np.zeros(9)])
     X_true = sc.plant.outputs(x)[0].copy()
     X_model = sc.controller.model.X(capture_q)
     assert np.abs(X_true - X_model).max() > 0.1  # the load pose through a 0.25 m shorter grip
@@ -59,27 +59,17 @@ def test_disturbance_forces_are_in_the_plant_only(model, capture_q):
     qd, _ = model.qd_full(capture_q, qfd)
     w = qd[3:]
     expected = np.concatenate([[2.0, -1.0, 1.5], -2.0 * w - 1.0 * np.tanh(w / 0.01)])
-    assert_close(model.disturbance(capture_q, qfd, d), expected, rtol=1e-12, atol=1e-12, what="tau_d")
-    # the plant's step integrates fdyn(tau + tau_d) ...
-    x, tau, h = np.concatenate([capture_q, qfd]), rng.normal(scale=10, size=9), 1e-3
-
-    def f(x):
-        q, v = x[:9], x[9:]
-        return np.concatenate([model.qd_full(q, v)[0], model.fdyn(q, v, tau + model.disturbance(q, v, d))])
-
-    k1 = f(x)
-    k2 = f(x + h / 2 * k1)
-    k3 = f(x + h / 2 * k2)
-    k4 = f(x + h * k3)
-    y = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    assert_close(model.step(x, tau, h, d), np.concatenate([model.project(y[:9]), y[9:]]), rtol=1e-12, atol=1e-12,
-                 what="disturbed step")  # fmt: skip
+    assert_close(model.disturbance(qd, d), expected, rtol=1e-12, atol=1e-12, what="tau_d")
+    # the plant's step integrates accel(tau + tau_d) ...
+    x, tau, h = np.concatenate([capture_q, qd]), rng.normal(scale=10, size=9), 1e-3
+    expected = rk4_projected(model, x, lambda q, v: tau + model.disturbance(v, d), h)
+    assert_close(model.step(x, tau, h, d), expected, rtol=1e-12, atol=1e-12, what="disturbed step")
     assert np.abs(model.step(x, tau, h, d) - model.step(x, tau, h)).max() > 1e-9
     # ... while the controller computes the same input with or without it
     from capture_ctrl.sensor import Measurement
 
     plain, dist = prepare(cc.Config.preset("corrected"), model).controller, prepare(c, model).controller
-    y = Measurement(q=capture_q, qfd=qfd, X=model.X(capture_q), X_dot=model.J_0(capture_q) @ qfd)
+    y = Measurement(q=capture_q, qd=qd, X=model.X(capture_q), X_dot=model.J_0(capture_q) @ qfd)
     assert np.array_equal(plain.step(2.0, y).tau, dist.step(2.0, y).tau)
 
 

@@ -220,5 +220,10 @@ def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
                 error = error or exc
         else:
             raise error
+    # The target's angle implied by the primary weld, th0 + sum(joints) - alpha, on the branch
+    # of the asked one: its last joint takes the whole turns (the same posture).
+    pa = robot.structure.primary
+    turns = round((th0 + float(np.sum(angles[pa])) - robot.arms[pa].grip.alpha - thl) / (2 * math.pi))
+    angles[pa] = np.r_[angles[pa][:-1], angles[pa][-1] - 2 * math.pi * turns]
     q = np.concatenate([[x0, y0, th0], *angles])
     return CapturePose(q=q, q_l=np.array([xl, yl, thl]))

@@ -35,6 +35,11 @@ from .trajectory import Reference
 
 __all__ = ["ControlOutput", "ControlTerms", "Controller", "law_settings", "make_controller"]
 
+#: Condition bound of the partition's dependent block A_d (the paper's G_R) above which the
+#: controller takes other dependent joints (pivoted QR of A_w), and below which it returns
+#: to the robot's own partition (the paper's for its robot).
+PARTITION_SWITCH, PARTITION_RETURN = 1e3, 1e2
+
 
 @dataclass
 class ControlTerms:
@@ -110,11 +115,16 @@ class Controller:
         if self.use_rfnn or self.use_mu:
             self.hinf = design_hinf(c.K_p, c.K_v, c.Q, c.Gamma, c.omega)
         self.rfnn: RFNN | LowRankRFNN | None = make_network(c, nf, model.library) if self.use_rfnn else None
-        self.q_f_capture = np.asarray(q_capture)[list(model.independent)]
+        self.q_capture = np.asarray(q_capture, dtype=float)
+        self._default = model.default_partition.ravel(order="F")
+        self._set_partition(model.default_partition)
+        #: ``[t, dependent coordinates]`` each time the partition changed during the run.
+        self.partition_changes: list[tuple[float, list[str]]] = []
         self.pd_gain = None
         if c.name == "pd":  # constant gains: the nominal model's matrices frozen at the capture pose
             if self.redundant:
-                M_X, _, MXp, N_M = (np.array(a) for a in self._ctrl.into(q_capture, np.zeros(nf), model.p)[2:-2])
+                M_X, _, MXp, N_M = (np.array(a) for a in self._ctrl.into(q_capture, np.zeros(nf), self._part,
+                                                                          model.p)[2:-2])  # fmt: skip
                 self.pd_gain = [c.model_scale * M_X, np.zeros(nf), MXp / c.model_scale, c.model_scale * N_M]
             else:
                 self.pd_gain = [c.model_scale * model.M_bar_X(q_capture), np.zeros((6, 6))]
@@ -127,6 +137,37 @@ class Controller:
         self._zeros6, self._zeros_nf = np.zeros(6), np.zeros(nf)
         #: When a list, each step appends ``[t, q, qfd, X, X_dot, tau]`` (the replay of an export).
         self.trace: list | None = None
+
+    def _set_partition(self, partition: np.ndarray) -> None:
+        self._part = np.asarray(partition, dtype=float).ravel(order="F")
+        st = self.model.structure
+        self._indep = list(st.independent_of(st.dependent_of(partition)))
+
+    def _model_at(self, q, qd) -> list[np.ndarray]:
+        return self._ctrl.into(q, qd[self._indep], self._part, self.model.p)
+
+    def _evaluate_model(self, t: float, q, qd) -> list[np.ndarray]:
+        """``ctrl_model`` at ``(q, qd)`` in a partition whose dependent joints follow from the
+        others: the robot's own while it is well-conditioned, else the best one (pivoted QR
+        of the weld Jacobian), with hysteresis. eq. 31's model terms and eq. 47's torques are
+        the same in any valid partition (tested); the coordinates of tau_bar change."""
+        st = self.model.structure
+        if st.n_constraints and not np.array_equal(self._part, self._default):
+            home = self._ctrl.into(q, qd[list(self.model.independent)], self._default, self.model.p)
+            if home[-1][0] <= PARTITION_RETURN:
+                self._change_partition(t, self.model.default_partition)
+        out = self._model_at(q, qd)
+        if st.n_constraints and not out[-1][0] <= PARTITION_SWITCH:
+            self._change_partition(t, self.model.best_partition(q))
+            out = self._model_at(q, qd)
+        return out
+
+    def _change_partition(self, t: float, partition: np.ndarray) -> None:
+        if np.array_equal(np.ravel(partition, order="F"), self._part):
+            return
+        self._set_partition(partition)
+        labels = self.model.robot.q_labels()
+        self.partition_changes.append((t, [labels[i] for i in self.model.structure.dependent_of(partition)]))
 
     def step(self, t: float, y: Measurement) -> ControlOutput:
         """The input over the next sample period for the measurement ``y`` at time ``t``.
@@ -148,10 +189,12 @@ class Controller:
         SingularConfigurationError
             The controller's own model is ill-conditioned at ``y.q``.
         """
-        model_out = self._ctrl.into(y.q, y.qfd, self.model.p)
+        model_out = self._evaluate_model(t, y.q, y.qd)
         Omega, guards = model_out[-2], model_out[-1]
+        qfd = y.qd[self._indep]
         if not guards.max() <= self.max_condition:  # a bound; NaN also fails
-            self.model.check_condition(t, y.q, self.max_condition)
+            self.model.check_condition(t, y.q, self.max_condition, self._part.reshape((self.model.n - 3,) * 2,
+                                                                                       order="F"))  # fmt: skip
         X_d, X_d_dot, X_d_ddot = self.reference(t)
         err = np.concatenate([X_d - y.X, X_d_dot - y.X_dot])  # Y = [e; e_dot] (eq. 36)
         terms = ControlTerms(rfnn=self._zeros_nf.copy())
@@ -172,9 +215,9 @@ class Controller:
         flat = [a.ravel(order="F") for a in mats]
         O_flat = Omega.ravel(order="F")
         if self.redundant:
-            e_null = y.q[list(self.model.independent)] - self.q_f_capture
+            e_null = y.q[self._indep] - self.q_capture[self._indep]
             e_null[3:] = np.arctan2(np.sin(e_null[3:]), np.cos(e_null[3:]))  # joint angles modulo 2 pi
-            args = (*flat, O_flat, err, X_d_ddot, w_phi, e_null, y.qfd, self._settings)
+            args = (*flat, O_flat, err, X_d_ddot, w_phi, e_null, qfd, self._settings)
         else:
             args = (*flat, O_flat, y.X_dot, err, X_d_ddot, w_phi, self._settings)
         tau, u_model, u_mu, g = self._law.into(*args)
@@ -183,7 +226,7 @@ class Controller:
             self.rfnn.update(mu_, g, self.dt, out=w_phi)  # eq. 40
             terms.w_norm = self.rfnn.weight_norm()
         if self.trace is not None:
-            self.trace.append(np.concatenate([[t], y.q, y.qfd, y.X, y.X_dot, tau]))
+            self.trace.append(np.concatenate([[t], y.q, y.qd[list(self.model.independent)], y.X, y.X_dot, tau]))
         return ControlOutput(tau=tau.copy(), terms=terms)
 
 

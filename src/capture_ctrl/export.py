@@ -63,6 +63,30 @@ def _check_exportable(config: Config) -> None:
                           "export a config with the identified values written in instead")  # fmt: skip
 
 
+#: What an export folder holds: the files written, and what its Makefile builds.
+EXPORT_FILES = ("Makefile", "replay.c", "replay.bin", "replay.json", "capture_controller.c", "capture_controller.h",
+                "capture_controller_config.c", "capture_controller_config.h", "rfnn_lowrank.c", "model_*.c", "*.o",
+                "libcapture_controller.a", "replay")  # fmt: skip
+
+
+def _check_replaceable(out: Path) -> None:
+    """``--force`` replaces an earlier export only: never the working folder or one of its
+    ancestors, never a folder without ``replay.json``, never one holding other files."""
+    here, target = Path.cwd().resolve(), out.resolve()
+    if target == here or target in here.parents:
+        raise ConfigError(f"--out {out} is the working folder or one of its ancestors; --force replaces only an "
+                          "earlier export folder")  # fmt: skip
+    if not (out / "replay.json").is_file():
+        raise ConfigError(f"--out {out} is not an earlier export (it has no replay.json); --force replaces only "
+                          "an earlier export folder")  # fmt: skip
+    other = sorted(p.name for p in out.iterdir() if not any(p.match(pat) for pat in EXPORT_FILES) or p.is_dir())
+    if other:
+        raise ConfigError(
+            f"--out {out} holds files that are not an export's ({', '.join(other[:3])}"
+            f"{', ...' if len(other) > 3 else ''}); --force replaces only an earlier export folder"
+        )
+
+
 def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_MAX_RANK, force: bool = False) -> dict:
     """Write the C library of ``config``'s controller and a replay of its closed loop.
 
@@ -97,14 +121,21 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not force:
-        raise ConfigError(f"--out {out} exists and is not empty; use --force to replace it")
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise ConfigError(f"--out {out} exists and is not empty; use --force to replace an earlier export")
+        _check_replaceable(out)
     # the recorded run uses the arithmetic that ships: the low-rank network at this capacity
     config = config.with_changes({"controller": {"rfnn_max_rank": max_rank, "rfnn_algorithm": "low-rank"}})
     trace: list = []
     run = simulate(config, check=False, trace=trace)
     if not run.success:
         raise ConfigError(f"export-controller: the run to replay stopped ({run.message})")
+    changes = run.meta.get("partition", {}).get("changes")
+    if changes:
+        raise ConfigError(f"export-controller: at t = {changes[0]['t']:.4f} s the run's controller took the dependent "
+                          f"joints {changes[0]['dependent']} (its own were ill-conditioned); the exported controller "
+                          "keeps the robot's own partition, so this run cannot be replayed")  # fmt: skip
     sc = prepare(config)
     tmp = out.parent / f".{out.name}.{os.getpid()}.tmp"  # the folder appears whole, or not at all
     tmp.mkdir(parents=True)
@@ -130,6 +161,7 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     net_size = LowRankRFNN(12, [0, 0, 0], [1, 1, 1], nf, 1.0, model.library, max_rank=cap).buffer.size
     c = config.controller
     defines = {"CC_N": (n, "robot coordinates q"), "CC_NF": (nf, "independent rates qfd"),
+               "CC_NJ": (n - 3, "joints"),
                "CC_NP": (model.p.size, "model parameters"), "CC_NS": (ctrl._settings.size, "control_law settings"),
                "CC_NG": (len(model.library.manifest["guard_names"]), "condition-number guards"),
                "CC_NET_CAP": (cap, "basis capacity of the network"),
@@ -142,7 +174,8 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
               + "\n#endif\n")  # fmt: skip
     ref = sc.reference
     fields = {
-        "p": _c_array(model.p), "settings": _c_array(ctrl._settings), "centres": _c_array(c.centres),
+        "p": _c_array(model.p), "partition": _c_array(model.default_partition.ravel(order="F")),
+        "settings": _c_array(ctrl._settings), "centres": _c_array(c.centres),
         "widths": _c_array(c.widths), "recurrence": f"{c.recurrence:.17g}", "Lambda": f"{c.Lambda:.17g}",
         "leakage": f"{c.leakage:.17g}", "max_norm": f"{c.max_weight_norm:.17g}",
         "tolerance": f"{c.rfnn_tolerance:.17g}", "use_rfnn": str(int(ctrl.rfnn is not None)),

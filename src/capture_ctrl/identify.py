@@ -314,7 +314,8 @@ def estimate_noisy(model, q: np.ndarray, qd: np.ndarray, sigma_qd: float) -> Ide
     return Identification(theta=z[:4], cov=cov[:4, :4], h=z[4:], sigma=sigma, condition=cond, n_samples=N)
 
 
-def from_measurements(model, q: np.ndarray, qd: np.ndarray, scenario) -> tuple[Identification, str]:
+def from_measurements(model, q: np.ndarray, qd: np.ndarray, scenario,
+                      window: tuple[float, float] | None = None) -> tuple[Identification, str]:  # fmt: skip
     """The estimate from true samples ``q``, ``qd`` measured with the scenario's noise.
 
     Parameters
@@ -324,18 +325,35 @@ def from_measurements(model, q: np.ndarray, qd: np.ndarray, scenario) -> tuple[I
         The true coordinates and rates of the window.
     scenario : ScenarioSettings
         ``noise_q``, ``noise_qd`` and ``noise_seed``.
+    window : (float, float), optional
+        The window's times [s], for the message of a refused estimate.
 
     Returns
     -------
     Identification, str
         The estimate and the name of the method.
+
+    Raises
+    ------
+    IdentificationError
+        The estimate is not a physical body (mass or central inertia not positive).
     """
     rng = np.random.default_rng([scenario.noise_seed, 17])  # its own stream, not the controller's sensor noise
     q = q + rng.normal(0.0, 1.0, q.shape) * scenario.noise_q
     qd = qd + rng.normal(0.0, 1.0, qd.shape) * scenario.noise_qd
     if scenario.noise_qd > 0:
-        return estimate_noisy(model, q, qd, scenario.noise_qd), "bias-compensated GLS on momentum"
-    return estimate(*regressor_rows(model, q, qd)), "weighted least squares on momentum and energy"
+        est, method = estimate_noisy(model, q, qd, scenario.noise_qd), "bias-compensated GLS on momentum"
+    else:
+        est, method = estimate(*regressor_rows(model, q, qd)), "weighted least squares on momentum and energy"
+    if not (est.m_l > 0 and est.I_l > 0):
+        bad = f"m_l = {est.m_l:.4g} kg" if not est.m_l > 0 else f"I_l = {est.I_l:.4g} kg m^2"
+        span = f"window {window[0]:g}-{window[1]:g} s, " if window is not None else ""
+        raise IdentificationError(
+            f"the estimate is not a physical body ({bad}; mass and central inertia must be > 0) from {len(q)} samples "
+            f"({span}noise_q = {scenario.noise_q:g}, noise_qd = {scenario.noise_qd:g}): use a longer window or less "
+            "noise"
+        )
+    return est, method
 
 
 def identified_robot(robot, est: Identification):

@@ -22,7 +22,7 @@ class ImpactResult:
     q: np.ndarray  # (n,) pose at impact
     qd_pre: np.ndarray  # (n,)
     ql_dot_pre: np.ndarray  # (3,)
-    qfd: np.ndarray  # (n_f,) post-impact independent rates
+    qfd: np.ndarray  # (n_f,) post-impact independent rates (the robot's partition)
     qd_post: np.ndarray  # (n,)
     ql_dot_post: np.ndarray  # (3,)
     invariants_pre: np.ndarray  # (4,)
@@ -54,10 +54,9 @@ def capture_impact(model: Model, q, qd_pre, ql_dot_pre) -> ImpactResult:
     q = np.asarray(q, dtype=float)
     qd_pre = np.asarray(qd_pre, dtype=float)
     ql_dot_pre = np.asarray(ql_dot_pre, dtype=float)
-    qfd = model.impact(q, qd_pre, ql_dot_pre)
-    qd_post, ql_dot_post = model.qd_full(q, qfd)
+    qd_post, ql_dot_post = model.impact_full(q, qd_pre, ql_dot_pre)
     return ImpactResult(
-        q=q, qd_pre=qd_pre, ql_dot_pre=ql_dot_pre, qfd=qfd, qd_post=qd_post, ql_dot_post=ql_dot_post,
-        invariants_pre=model.open_invariants(q, qd_pre, ql_dot_pre),
-        invariants_post=model.invariants(q, qfd),
+        q=q, qd_pre=qd_pre, ql_dot_pre=ql_dot_pre, qfd=qd_post[list(model.independent)], qd_post=qd_post,
+        ql_dot_post=ql_dot_post, invariants_pre=model.open_invariants(q, qd_pre, ql_dot_pre),
+        invariants_post=model.open_invariants(q, qd_post, ql_dot_post),
     )  # fmt: skip

@@ -21,8 +21,9 @@ RESTORED_ERROR = 1e-3  # [m, rad] the largest final error of a run that restored
 
 
 def _settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
-    """Time from t[0] after which |err| stays within ``band`` (inf if it never does)."""
-    outside = np.flatnonzero(np.abs(err) > band)
+    """Time from t[0] after which |err| stays within ``band`` (inf if it never does; a
+    non-finite error is outside any band)."""
+    outside = np.flatnonzero(~(np.abs(err) <= band))
     if len(outside) == 0:
         return 0.0
     k = outside[-1]

@@ -25,11 +25,7 @@ from .errors import CodegenError, SingularConfigurationError
 from .params import Params
 from .robot import Robot
 
-__all__ = ["Model", "NO_DISTURBANCE", "load_model"]
-
-#: The disturbance vector of the paper's plant without bias or friction (the Coulomb
-#: speed is 1 to keep tanh(w / v) defined); ``Model.no_disturbance`` for any robot.
-NO_DISTURBANCE = np.concatenate([np.zeros(15), [1.0]])
+__all__ = ["Model", "load_model"]
 
 log = logging.getLogger(__name__)
 
@@ -422,8 +418,9 @@ class Model:
     def accel(self, q, qd, tau) -> np.ndarray:
         """Closed-chain acceleration of all n robot coordinates, the target welded (eq. 16-17).
 
-        ``qd`` must satisfy the welds (``qd = U^T qd[independent]``); its independent
-        entries are the state.
+        Solved without a partition (null-space method on the weld Jacobian, QR and
+        Cholesky), so it is regular wherever the closed chain is, also where an arm is
+        straight. ``qd`` must satisfy the welds (``A_w qd[3:] = 0``).
 
         Parameters
         ----------
@@ -514,7 +511,8 @@ class Model:
         return self.call("open_invariants", q, qd, ql_dot)
 
     def project(self, q) -> np.ndarray:
-        """q with the dependent coordinates corrected (Newton) so that the other welds close.
+        """q with the joint angles corrected (Gauss-Newton, least-norm steps) so that the
+        other welds close.
 
         Parameters
         ----------
@@ -528,12 +526,13 @@ class Model:
         return self.call("project", q)
 
     def step(self, x, tau, h: float, d=None) -> np.ndarray:
-        """One RK4 step of size h of ``x = [q; qfd]``, then projection onto the welds.
+        """One RK4 step of size h of ``x = [q; qd]``, then projection onto the welds (the
+        pose by Gauss-Newton, the rates in the kinetic metric).
 
         Parameters
         ----------
-        x : (n + n_f,) array
-            State ``[q; qfd]``.
+        x : (2 n,) array
+            State ``[q; qd]``, all robot coordinates and rates.
         tau : (n,) array
             Inputs held over the step.
         h : float
@@ -543,20 +542,18 @@ class Model:
 
         Returns
         -------
-        ndarray, shape (n + n_f,)
+        ndarray, shape (2 n,)
         """
         return self.fn("step")(x, tau, self.p, [h], self.no_disturbance if d is None else d)
 
-    def disturbance(self, q, qfd, d) -> np.ndarray:
+    def disturbance(self, qd, d) -> np.ndarray:
         """Plant-only generalized forces added to tau: base thruster bias ``d[0:3]``
         [N, N, N m] and joint friction ``-b w - F_c tanh(w / v_s)`` at the joint rates w [N m].
 
         Parameters
         ----------
-        q : (n,) array
-            Robot coordinates.
-        qfd : (n_f,) array
-            Independent rates.
+        qd : (n,) array
+            Robot rates.
         d : (n_dist,) array
             ``[bias (3); viscous, Coulomb (one per joint each); Coulomb speed]``.
 
@@ -564,7 +561,147 @@ class Model:
         -------
         ndarray, shape (n,)
         """
-        return self.fn("disturbance")(q, qfd, self.p, d)
+        return self.fn("disturbance")(qd, self.p, d)
+
+    # --- the closed chain without a partition --------------------------------------
+    def A_w(self, q) -> np.ndarray:
+        """Weld Jacobian of the gripping arms after the primary one in the joint angles,
+        base axes: admissible rates satisfy ``A_w qd[3:] = 0`` (eq. 11 before a partition).
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates.
+
+        Returns
+        -------
+        ndarray, shape (c, n - 3)
+        """
+        if not self.structure.n_constraints:
+            return np.zeros((0, self.n - 3))
+        return self.call("A_w", q)
+
+    def M_t(self, q) -> np.ndarray:
+        """Inertia of robot + welded target in the robot coordinates, ``M + J_ql^T M_l J_ql``
+        (``M_bar = U M_t U^T``, eq. 17).
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates.
+
+        Returns
+        -------
+        ndarray, shape (n, n)
+        """
+        return self.call("M_t", q)
+
+    def null_basis(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """An orthonormal basis N (n, n_f) of the admissible rates and ``M_N = N^T M_t N``,
+        the closed chain's mass matrix in those coordinates.
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates.
+
+        Returns
+        -------
+        N : ndarray, shape (n, n_f)
+        M_N : ndarray, shape (n_f, n_f)
+        """
+        return self.call("null_basis", q)
+
+    def outputs(self, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(X, X_dot, weld, invariants)`` at the state ``(q, qd)``: output (eq. 28-29), the
+        weld residuals, and ``[T, P_x, P_y, L_z]`` of robot + load.
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates.
+        qd : (n,) array
+            Robot rates (admissible).
+
+        Returns
+        -------
+        tuple of ndarray, shapes (6,), (6,), (3 g,), (4,)
+        """
+        return self.call("outputs", q, qd)
+
+    def chain_guards(self, q) -> np.ndarray:
+        """Upper bounds of the condition numbers of :attr:`chain_guard_names` (the weld
+        Jacobian A_w and ``M_N``): the closed chain's own conditioning, whatever partition.
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates.
+
+        Returns
+        -------
+        ndarray
+        """
+        return self.call("chain_guards", q)
+
+    def check_chain(self, t: float, q, max_condition: float) -> None:
+        """Raise if the closed chain itself is singular or ill-conditioned at ``q``: the
+        weld Jacobian ``A_w`` (the welds are not independent) or ``M_N``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s], for the message.
+        q : (n,) array
+            Robot pose.
+        max_condition : float
+            The bound (``simulation.max_condition``).
+
+        Raises
+        ------
+        SingularConfigurationError
+            Naming the time, the matrix, its condition number and the arms whose own
+            Jacobian is nearest to singular (straight or folded).
+        """
+        if self.structure.n_constraints:
+            cond = float(np.linalg.cond(self.A_w(q)))
+            if not np.isfinite(cond) or cond > max_condition:
+                raise SingularConfigurationError(
+                    f"t = {t:.4f} s: the welds are not independent: the weld Jacobian A_w has condition number "
+                    f"{cond:.3g} > simulation.max_condition = {max_condition:.3g}; {self._arm_postures(q)}"
+                )
+        cond = float(np.linalg.cond(self.null_basis(q)[1]))
+        if not np.isfinite(cond) or cond > max_condition:
+            raise SingularConfigurationError(
+                f"t = {t:.4f} s: the closed chain's mass matrix N^T M_t N has condition number {cond:.3g} > "
+                f"simulation.max_condition = {max_condition:.3g} (a body of almost no inertia moves freely)"
+            )
+
+    def arm_singular_values(self, q) -> dict[str, float]:
+        """Smallest singular value of each gripping arm's hand Jacobian in its own joints
+        (0 where the arm is straight or folded).
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot pose.
+
+        Returns
+        -------
+        dict
+            Arm name -> smallest singular value [m or rad per rad].
+        """
+        J, st = self.J(q), self.structure
+        out = {}
+        for row, k in enumerate(st.gripping):
+            block = J[3 * row : 3 * row + 3][:, list(st.joints(k))]
+            out[self.robot.arms[k].name] = float(np.linalg.svd(block, compute_uv=False)[-1])
+        return out
+
+    def _arm_postures(self, q) -> str:
+        sv = sorted(self.arm_singular_values(q).items(), key=lambda kv: kv[1])
+        return "nearest to singular: " + ", ".join(f"arm {name!r} (smallest singular value of its Jacobian "
+                                                   f"{v:.3g})" for name, v in sv[:2])  # fmt: skip
 
     # --- task space (eq. 29-31) ------------------------------------------------------
     def J_0(self, q) -> np.ndarray:
@@ -650,10 +787,43 @@ class Model:
         """The matrices whose condition :meth:`guards` bounds, in order."""
         return self.library.manifest["guard_names"]
 
-    def guards(self, q, qfd) -> np.ndarray:
-        """Upper bounds of the condition numbers of :attr:`guard_names` (G_d or the paper's
-        G_R, J_lL, J_0, M_bar; inf if singular); cheap, the exact value is computed only
-        when a bound is large.
+    @cached_property
+    def chain_guard_names(self) -> list[str]:
+        """The matrices whose condition :meth:`chain_guards` bounds, in order."""
+        return self.library.manifest["chain_guard_names"]
+
+    @cached_property
+    def default_partition(self) -> np.ndarray:
+        """The permutation of the joints that puts :attr:`independent` first (the paper's
+        partition for its robot): an input of :meth:`guards` and ``ctrl_model``."""
+        return self.structure.partition()
+
+    def best_partition(self, q) -> np.ndarray:
+        """The partition whose dependent joints are best determined at ``q``: the first
+        pivots of a column-pivoted QR of the weld Jacobian (coordinate partitioning).
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot pose.
+
+        Returns
+        -------
+        ndarray, shape (n - 3, n - 3)
+            As :meth:`Structure.partition`.
+        """
+        from scipy.linalg import qr
+
+        c = self.structure.n_constraints
+        if not c:
+            return self.default_partition
+        piv = qr(self.A_w(q), pivoting=True, mode="r")[1]
+        return self.structure.partition(sorted(int(i) + 3 for i in piv[:c]))
+
+    def guards(self, q, qfd, partition=None) -> np.ndarray:
+        """Upper bounds of the condition numbers of :attr:`guard_names` (the partition's
+        dependent block ``A_d``, the paper's G_R; J_0; M_bar; inf if singular); cheap, the
+        exact value is computed only when a bound is large.
 
         Parameters
         ----------
@@ -661,15 +831,20 @@ class Model:
             Robot coordinates [m, m, rad...].
         qfd : (n_f,) array
             Independent rates [m/s, rad/s].
+        partition : (n - 3, n - 3) array, optional
+            The partition (:meth:`Structure.partition`); default :attr:`default_partition`.
 
         Returns
         -------
         ndarray, shape (len(guard_names),)
         """
-        return self.call("guards", q, qfd)
+        part = self.default_partition if partition is None else partition
+        return self.fn("guards")(q, qfd, np.asarray(part, dtype=float).ravel(order="F"), self.p)
 
-    def check_condition(self, t: float, q, max_condition: float) -> None:
-        """Raise if G_R, J_lL, J_0 or M_bar at ``q`` has condition number above ``max_condition``.
+    def check_condition(self, t: float, q, max_condition: float, partition=None) -> None:
+        """Raise if J_0 or M_bar of ``partition`` at ``q`` has condition number above
+        ``max_condition`` (the controller's model; the closed chain's own conditioning is
+        :meth:`check_chain`).
 
         Parameters
         ----------
@@ -679,14 +854,32 @@ class Model:
             Robot pose.
         max_condition : float
             The bound (``simulation.max_condition``).
+        partition : (n - 3, n - 3) array, optional
+            The partition; default :attr:`default_partition`.
 
         Raises
         ------
         SingularConfigurationError
             Naming the time, the matrix and its condition number.
         """
-        for name in self.guard_names:
-            A = {"G_R": self.G_R, "G_d": self.G_R, "J_lL": self.J_lL, "J_0": self.J_0, "M_bar": self.M_bar}[name](q)
+        self.check_chain(t, q, max_condition)
+        part = self.default_partition if partition is None else np.asarray(partition, dtype=float)
+        dep = self.structure.dependent_of(part)
+        N, M_N = self.null_basis(q)
+        T = N[list(self.structure.independent_of(dep))]  # qf_dot = T z for rates N z
+        if self.structure.n_constraints:
+            cond = float(np.linalg.cond(T))
+            if not np.isfinite(cond) or cond > max_condition:
+                raise SingularConfigurationError(
+                    f"t = {t:.4f} s: the dependent joints {[self.robot.q_labels()[i] for i in dep]} do not follow "
+                    f"from the others (condition number {cond:.3g} > simulation.max_condition = "
+                    f"{max_condition:.3g}); {self._arm_postures(q)}"
+                )
+        T_inv = np.linalg.inv(T) if self.structure.n_constraints else np.eye(self.n_f)
+        mats = {"M_bar": T_inv.T @ M_N @ T_inv}
+        if self.n_f >= 6:
+            mats["J_0"] = self.call("J_X", q) @ N @ T_inv  # eq. 29 in this partition
+        for name, A in mats.items():
             cond = float(np.linalg.cond(A))
             if not np.isfinite(cond) or cond > max_condition:
                 raise SingularConfigurationError(

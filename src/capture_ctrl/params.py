@@ -37,7 +37,16 @@ def _fields() -> tuple[ParamField, ...]:
         side = "left" if i <= 3 else "right"
         out.append(ParamField(f"m{i}", "robot", "kg", "positive", f"mass of link {i} ({side} arm)", "section IV"))
     for i in range(1, 7):
-        out.append(ParamField(f"I{i}", "robot", "kg m^2", "positive", f"central inertia of link {i}", "section IV"))
+        out.append(
+            ParamField(
+                f"I{i}",
+                "robot",
+                "kg m^2",
+                "nonnegative",
+                f"central inertia of link {i} (0: a point mass)",
+                "section IV",
+            )
+        )
     for i in range(1, 7):
         out.append(ParamField(f"l{i}", "robot", "m", "positive", f"length of link {i}", "section IV"))
     out += [

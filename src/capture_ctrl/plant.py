@@ -12,6 +12,11 @@ __all__ = ["Plant"]
 class Plant:
     """The compiled model at the true parameters, stepped by the generated RK4 + projection.
 
+    The state is ``x = [q; qd]``, all robot coordinates and rates: the plant singles out
+    no coordinate as dependent, so it is regular wherever the closed chain is (the
+    paper's partition of eq. 12-17 is singular where the right arm is straight; see
+    docs/model.md).
+
     Parameters
     ----------
     model : Model
@@ -23,19 +28,20 @@ class Plant:
     def __init__(self, model: Model, disturbance=None):
         self.model = model
         self.d = model.no_disturbance.copy() if disturbance is None else np.asarray(disturbance, dtype=float)
-        self._step, self._outputs, self._guards = model.fn("step"), model.fn("outputs"), model.fn("guards")
+        self._step, self._outputs, self._guards = model.fn("step"), model.fn("outputs"), model.fn("chain_guards")
         self._h = np.zeros(1)
 
     def step(self, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
-        """The state ``x = [q; qfd]`` after ``h`` seconds of input ``tau`` (n,) held.
+        """The state ``x = [q; qd]`` after ``h`` seconds of input ``tau`` (n,) held.
 
-        One RK4 step of eq. 17 driven by ``U (tau + tau_d)``, then the right arm is put
-        back on its weld (Newton). Returns a new array.
+        One RK4 step of the welded system driven by ``tau + tau_d`` (the acceleration by
+        the null-space method), then the pose and the rates are put back on the welds.
+        Returns a new array.
 
         Parameters
         ----------
-        x : (n + n_f,) array
-            State ``[q; qfd]``.
+        x : (2 n,) array
+            State ``[q; qd]``.
         tau : (n,) array
             Inputs held over the step.
         h : float
@@ -45,30 +51,31 @@ class Plant:
         return self._step.into(x, tau, self.model.p, self._h, self.d)[0].copy()
 
     def outputs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(X, X_dot, weld, invariants)`` at ``x``: output (eq. 28-29), the six weld
+        """``(X, X_dot, weld, invariants)`` at ``x``: output (eq. 28-29), the weld
         residuals, and ``[T, P_x, P_y, L_z]``. Buffers, overwritten by the next call.
 
         Parameters
         ----------
-        x : (n + n_f,) array
-            State ``[q; qfd]``.
+        x : (2 n,) array
+            State ``[q; qd]``.
         """
         n = self.model.n
         return tuple(self._outputs.into(x[:n], x[n:], self.model.p))
 
     def guard(self, t: float, x: np.ndarray, max_condition: float) -> None:
-        """Raise :class:`SingularConfigurationError` if the plant's G_R, J_lL, J_0 or M_bar
-        is ill-conditioned at ``x`` (a cheap bound first, the exact value only if needed).
+        """Raise :class:`SingularConfigurationError` if the closed chain itself is singular
+        or ill-conditioned at ``x`` (its weld Jacobian, its projected mass matrix; a cheap
+        bound first, the exact value only if needed).
 
         Parameters
         ----------
         t : float
             Time [s], for the message.
-        x : (n + n_f,) array
-            State ``[q; qfd]``.
+        x : (2 n,) array
+            State ``[q; qd]``.
         max_condition : float
             The bound.
         """
-        n = self.model.n
-        if not self._guards.into(x[:n], x[n:], self.model.p)[0].max() <= max_condition:  # NaN fails too
-            self.model.check_condition(t, x[:n], max_condition)
+        q = x[: self.model.n]
+        if not self._guards.into(q, self.model.p)[0].max() <= max_condition:  # NaN fails too
+            self.model.check_chain(t, q, max_condition)

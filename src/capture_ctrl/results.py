@@ -7,6 +7,7 @@ are written into ``meta["columns"]`` of every file and into the CSV header.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -274,12 +275,27 @@ class SimResult:
                     j += w
                 if not header[0].startswith("t"):
                     raise ValueError("first column is not t")
+                _check_shapes(out, meta)
                 return cls(**out, meta=meta)
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in ARRAYS if k in z.files or k != "rfnn_err_bound"}
                 meta = json.loads(str(z["meta"]))
+            _check_shapes(arrays, meta)
             return cls(**arrays, meta=meta)
         except FileNotFoundError:
             raise ConfigError(f"result file {path} does not exist") from None
-        except (OSError, ValueError, KeyError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{path} is not a capture_ctrl result file ({type(exc).__name__}: {exc})") from None
+        except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, EOFError, zipfile.BadZipFile) as exc:
+            reason = f"{type(exc).__name__}: {exc}" if "pickle" not in str(exc) else "pickled data, not arrays"
+            raise ConfigError(f"{path} is not a capture_ctrl result file ({reason})") from None
+
+
+def _check_shapes(arrays: dict[str, np.ndarray], meta) -> None:
+    """A result file's arrays are one row per sample and its meta a JSON object with a status."""
+    if not isinstance(meta, dict) or not isinstance(meta.get("status"), str):
+        raise ValueError("its meta is not a JSON object with a status")
+    n = len(arrays["t"])
+    if n == 0:
+        raise ValueError("it holds no sample")
+    for k, a in arrays.items():
+        if a.ndim == 0 or a.shape[0] != n:
+            raise ValueError(f"array {k!r} has {a.shape[0] if a.ndim else 0} rows for {n} samples of t")

@@ -68,7 +68,7 @@ class Link:
     com: float = 0.5
 
     def __post_init__(self) -> None:
-        for f, rule in (("length", "positive"), ("mass", "positive"), ("inertia", "positive"), ("com", "finite")):
+        for f, rule in (("length", "positive"), ("mass", "positive"), ("inertia", "nonnegative"), ("com", "finite")):
             object.__setattr__(self, f, check_value(f, getattr(self, f), _UNITS[f], rule, "link."))
         if not 0.0 <= self.com <= 1.0:
             raise ConfigError(f"link.com must be in [0, 1] (a fraction of the length), got {self.com}")

@@ -15,12 +15,12 @@ __all__ = ["Measurement", "Sensor"]
 class Measurement:
     """One sample of the sensor.
 
-    The controller evaluates its own model at the state ``(q, qfd)`` and forms its
+    The controller evaluates its own model at the state ``(q, qd)`` and forms its
     errors from the measured output ``X``, ``X_dot`` (eq. 28-30).
     """
 
     q: np.ndarray  # (n,) robot pose
-    qfd: np.ndarray  # (n_f,) independent rates
+    qd: np.ndarray  # (n,) robot rates
     X: np.ndarray  # (6,) measured output [m, m, rad, m, m, rad]
     X_dot: np.ndarray  # (6,) its rate
 
@@ -53,13 +53,13 @@ class Sensor:
         """
         return cls(scenario.noise_X, scenario.noise_X_dot, scenario.noise_seed)
 
-    def measure(self, q, qfd, X, X_dot) -> Measurement:
-        """The measurement of the true state ``(q, qfd)`` with true output ``(X, X_dot)``.
+    def measure(self, q, qd, X, X_dot) -> Measurement:
+        """The measurement of the true state ``(q, qd)`` with true output ``(X, X_dot)``.
 
         Parameters
         ----------
         q : (n,) array
-        qfd : (n_f,) array
+        qd : (n,) array
         X, X_dot : (6,) arrays
             The plant's output (eq. 28-29) at that state.
 
@@ -71,4 +71,4 @@ class Sensor:
         if self.noisy:
             X = X + self._rng.normal(0.0, self.noise_X)
             X_dot = X_dot + self._rng.normal(0.0, self.noise_X_dot)
-        return Measurement(q=np.array(q, dtype=float), qfd=np.array(qfd, dtype=float), X=X, X_dot=X_dot)
+        return Measurement(q=np.array(q, dtype=float), qd=np.array(qd, dtype=float), X=X, X_dot=X_dot)

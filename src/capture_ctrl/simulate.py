@@ -160,7 +160,7 @@ class _Recorder:
         a["X_d"][k] = self.sc.reference(t)[0]
         closure = a["closure"][k] = np.linalg.norm(weld)
         a["invariants"][k] = inv
-        a["qd"][k] = self.sc.model.qd_full(x[:n], x[n:])[0]
+        a["qd"][k] = x[n:]
         if terms is not None:
             a["u_model"][k], a["u_rfnn"][k], a["u_mu"][k] = terms.model, terms.rfnn, terms.mu
             a["w_norm"][k] = terms.w_norm
@@ -186,20 +186,22 @@ class _Recorder:
 
 
 def _check_state(t: float, x: np.ndarray, sim) -> None:
+    """Stop a run whose state ``[q; qd]`` is not finite or leaves the position and rate bounds."""
+    n = x.size // 2
     if not np.all(np.isfinite(x)):
         i = int(np.flatnonzero(~np.isfinite(x))[0])
-        raise DivergenceError(
-            f"t = {t:.4f} s: the state is not finite ({'q' if i < 9 else 'qf_dot'}[{i % 9}] = {x[i]})"
-        )
+        raise DivergenceError(f"t = {t:.4f} s: the state is not finite ({'q' if i < n else 'qd'}[{i % n}] = {x[i]})")
     pos = np.abs(x[:2]).max()
     if pos > sim.max_position:
         raise DivergenceError(
             f"t = {t:.4f} s: base position |x0|, |y0| = {pos:.4g} m exceeds "
             f"simulation.max_position = {sim.max_position:g} m"
         )
-    rate = np.abs(x[9:]).max()
-    if rate > sim.max_rate:
-        raise DivergenceError(f"t = {t:.4f} s: |qf_dot| = {rate:.4g} exceeds simulation.max_rate = {sim.max_rate:g}")
+    i = int(np.argmax(np.abs(x[n:])))
+    if abs(x[n + i]) > sim.max_rate:
+        raise DivergenceError(
+            f"t = {t:.4f} s: |qd[{i}]| = {abs(x[n + i]):.4g} exceeds simulation.max_rate = {sim.max_rate:g}"
+        )
 
 
 @dataclass
@@ -217,7 +219,7 @@ def _identified_controller(sc: Scenario, rec: _Recorder) -> Controller:
     from .identify import from_measurements, identified_robot
 
     a = {k: v[: rec.n] for k, v in rec.a.items()}
-    est, method = from_measurements(sc.model, a["q"], a["qd"], sc.config.scenario)
+    est, method = from_measurements(sc.model, a["q"], a["qd"], sc.config.scenario, (0.0, rec.last_t))
     robot = identified_robot(sc.config.robot, est)
     settings = dataclasses.replace(sc.config.controller, model_scale=1.0)  # the estimate replaces the nominal model
     ctrl = make_controller(settings, sc.model.with_params(robot), sc.reference, sc.q_capture,
@@ -298,7 +300,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     if trace is not None and sc.controller is not None:
         sc.controller.trace = trace
     rec = _Recorder(sc)
-    st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qfd]), tau=np.zeros(sc.model.n))
+    st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qd_post]), tau=np.zeros(sc.model.n))
     bar = None
     if progress:
         from tqdm import tqdm
@@ -374,7 +376,7 @@ def identify(config: Config, window: tuple[float, float] | None = None, model: M
     run = simulate(config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": t1}}), model)
     sel = (run.t >= t0 - 1e-12) & (run.t <= t1 + 1e-12)
     sc = config.scenario
-    est, method = from_measurements(model, run.q[sel], run.qd[sel], sc)
+    est, method = from_measurements(model, run.q[sel], run.qd[sel], sc, (t0, t1))
     noise = {"q": sc.noise_q, "qd": sc.noise_qd, "seed": sc.noise_seed}
     record = {**est.as_dict(), "truth": truth(config.robot), "window": [t0, t1], "method": method, "noise": noise,
               "scenario": config.name}  # fmt: skip
@@ -405,6 +407,12 @@ def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller
         },
         "wall_time_s": wall,
     }
+    if sc.model.structure.n_constraints:
+        labels = sc.model.robot.q_labels()
+        meta["partition"] = {
+            "dependent": [labels[i] for i in sc.model.dependent],
+            "changes": [{"t": t, "dependent": dep} for t, dep in (ctrl.partition_changes if ctrl is not None else [])],
+        }
     if ctrl is not None and ctrl.hinf is not None:
         meta["hinf"] = {
             "riccati_residual": ctrl.hinf.residual,

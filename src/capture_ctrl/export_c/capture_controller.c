@@ -66,7 +66,7 @@ int cc_controller_step(cc_controller *c, double t, const double *q, const double
     const cc_controller_config *k = &c->cfg;
     double X_d[6], X_d_dot[6], mu[36];
     /* the model of eq. 34 at the measured state: M_X, H_X (eq. 31), Omega (eq. 25), guards */
-    c->arg[0] = q, c->arg[1] = qfd, c->arg[2] = k->p;
+    c->arg[0] = q, c->arg[1] = qfd, c->arg[2] = k->partition, c->arg[3] = k->p;
     c->res[0] = c->X, c->res[1] = c->X_dot, c->res[2] = c->M_X, c->res[3] = c->H_X, c->res[4] = c->Omega;
     c->res[5] = c->guards;
     if (cc_ctrl_model(c->arg, c->res, c->iw, c->w, 0)) return CC_MODEL_ERROR;

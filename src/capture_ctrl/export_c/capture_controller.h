@@ -18,6 +18,7 @@ extern "C" {
 /* What the controller needs to know; CC_DEFAULT_CONFIG holds the exported values. */
 typedef struct {
     double p[CC_NP];             /* parameters of the controller's (nominal) model, manifest order */
+    double partition[CC_NJ * CC_NJ]; /* permutation of the joints, column-major: independent first (eq. 12) */
     double settings[CC_NS];      /* control_law settings: K_p, K_v, scale, use_mu, Gamma^-1 B^T P, B^T P, E */
     double centres[3], widths[3];/* Gaussian memberships a_j, b_j (eq. 19) */
     double recurrence;           /* membership self-feedback r (0: static network) */

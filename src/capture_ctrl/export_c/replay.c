@@ -56,7 +56,7 @@ int main(int argc, char **argv)
         return 2;
     }
     double worst = 0.0, tau[CC_N];
-    long worst_step = 0, failed = 0;
+    long worst_step = 0, failed = 0, nonfinite = 0;
     for (long k = 0; k < n; ++k) {
         const double *r = rows + k * WIDTH;
         double t0 = now();
@@ -65,7 +65,11 @@ int main(int argc, char **argv)
         if (rc != CC_OK) ++failed;
         for (int i = 0; i < CC_N; ++i) {
             double e = fabs(tau[i] - r[WIDTH - CC_N + i]) / (scale[i] > 0 ? scale[i] : 1.0);
-            if (!(e <= worst)) worst = e, worst_step = k; /* NaN counts as the worst */
+            if (!isfinite(e) || !isfinite(tau[i]) || !isfinite(r[WIDTH - CC_N + i])) {
+                if (!nonfinite++) worst_step = k; /* a NaN or inf is never overwritten by a finite error */
+            } else if (e > worst && !nonfinite) {
+                worst = e, worst_step = k;
+            }
         }
     }
     double mean = 0.0, worst_window = 0.0, *win = malloc(sizeof(double) * WINDOW);
@@ -85,8 +89,10 @@ int main(int argc, char **argv)
            CC_NET_CAP, ctrl.net[18] > 0 ? ctrl.net[23] / ctrl.net[18] : 0.0);
     free(rows), free(dt);
     if (failed) printf("FAIL: %ld steps did not return CC_OK\n", failed);
+    if (nonfinite) printf("FAIL: %ld torques or recorded torques are not finite (first at step %ld)\n", nonfinite,
+                          worst_step);
     if (!(worst <= CHECK_RTOL)) printf("FAIL: torques differ by more than %g\n", CHECK_RTOL);
-    if (failed || !(worst <= CHECK_RTOL)) return 1;
+    if (failed || nonfinite || !(worst <= CHECK_RTOL)) return 1;
     printf("OK\n");
     return 0;
 }
