@@ -194,31 +194,32 @@ def test_controller_changes_partition_where_its_own_is_singular(model, capture_q
     assert len(ctrl.partition_changes) == 2 and ctrl.partition_changes[1][1] == ["th4", "th5", "th6"]
 
 
-STRUCTURES = [Structure.from_slug(s) for s in ("3g-3g", "4g-3g", "3g-3g-3f", "3g-3g-3g")]
+STRUCTURES = [Structure.from_slug(s) for s in ("3g-3g", "4g-3g", "3g-3g-3f", "3g-3g-3g", "3f-3g-3g", "5g-3g")]
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(hst.sampled_from(STRUCTURES), hst.integers(0, 2**31))
 def test_random_robots_move_through_a_straight_arm_conserving_invariants(structure, seed):
     """Random descriptions started with a gripping arm bent by a few degrees, moving so that it
-    passes through straight: 3 s of free motion conserve energy and momenta."""
+    passes through straight: 20 s of free motion conserve energy and momenta."""
     rng = np.random.default_rng(seed)
     arm = structure.gripping[1]
     robot, q = random_robot(rng, structure, straighten=arm)
     model = cc.load_model(robot)
-    assume(model.chain_guards(q).max() < 1e6)
+    assume(np.linalg.cond(model.null_basis(q)[1]) < 1e6 and np.linalg.cond(model.A_w(q)) < 1e6)  # a regular chain
     plant = Plant(model)
     inner = list(structure.joints(arm))[1:-1]
     N, _ = model.null_basis(q)
     # rates that open the bend: a basis direction with the largest inner-joint component
     k = int(np.argmax(np.abs(N[inner[0]])))
     qd = -np.sign(N[inner[0], k] * q[inner[0]]) * N[:, k] * 0.5 / max(abs(N[inner[0], k]), 1e-3)
-    x = np.concatenate([q, qd])
+    x, tau = np.concatenate([q, qd]), np.zeros(model.n)
     inv, signs = [plant.outputs(x)[3].copy()], [np.sign(q[inner[0]])]
-    for _ in range(3000):
-        x = plant.step(x, np.zeros(model.n), 1e-3)
-        inv.append(plant.outputs(x)[3].copy())
+    for i in range(1, 20001):
+        x = plant.step(x, tau, 1e-3)
         signs.append(np.sign(x[inner[0]]))
+        if i % 10 == 0:
+            inv.append(plant.outputs(x)[3].copy())
     assume(np.any(np.diff(signs) != 0))  # it did pass through straight
     assert np.all(np.isfinite(x))
     assert _relative_drift(np.array(inv)).max() < 1e-9
@@ -241,3 +242,44 @@ def test_point_mass_links_and_angles_on_the_capture_branch(tmp_path):
     assert r.X_d[0, 5] == pytest.approx(0.1, abs=1e-12) and abs(r.X[0, 5] - 0.1) < 1e-12
     assert np.abs(np.diff(r.X[:, 5])).max() < 0.1  # continuous in time
     assert math.isfinite(r.invariants[-1, 0])
+
+
+HELD_OUT_LIKE = [  # the issue's held-out kinds: (structure, options)
+    ("3f-3g-3g", {}),  # a free arm listed first
+    ("5g-3g", {}),
+    ("3g-3g", {"primary_alpha": math.pi - 1e-3, "point_mass": True}),  # grips near +-pi, a zero-inertia link
+    ("4g-3g", {"target_mass": 5000.0}),  # a 4-link arm on a heavy target
+]
+
+
+@pytest.mark.parametrize("slug,options", HELD_OUT_LIKE, ids=[h[0] for h in HELD_OUT_LIKE])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_random_welded_states_near_a_straight_arm_against_pinocchio(slug, options, seed):
+    """M, H qd, accel and impact_full within 1e-9 relative of Pinocchio and its KKT systems,
+    the second gripping arm bent by 5e-2 down to 5e-4 rad."""
+    structure = Structure.from_slug(slug)
+    arm = structure.gripping[1]
+    for bend in (5e-2, 5e-3, 5e-4):
+        rng = np.random.default_rng([seed, int(-math.log10(bend))])
+        for _ in range(50):  # a pose whose chain is regular (the random primary arm may not be)
+            robot, q = random_robot(rng, structure, straighten=arm, bend=bend, **options)
+            model = cc.load_model(robot)
+            if model.chain_guards(q).max() < 1e7:
+                break
+        sys, sys_r = ref.build(robot), ref.build(robot, with_load=False)
+        n = model.n
+        q_full = np.concatenate([q, ref.load_pose_from_primary(sys, q)])
+        M_ref = ref.mass_matrix(sys_r, q)
+        assert_close(model.M(q), M_ref, rtol=1e-9, atol=1e-9 * np.abs(M_ref).max(), what=f"{slug} M")
+        v = ref.admissible_rates(sys, q_full, rng.normal(scale=0.3, size=model.n_f))
+        h = ref.nonlinear(sys_r, q, v[:n])
+        assert_close(model.H(q, v[:n]) @ v[:n], h, rtol=1e-9, atol=1e-9 * np.abs(h).max(), what=f"{slug} H qd")
+        tau = rng.normal(scale=30, size=n)
+        a_ref = ref.kkt_accel(sys, q_full, v, tau)[:n]
+        assert_close(model.accel(q, v[:n], tau), a_ref, rtol=1e-9, atol=1e-9 * np.abs(a_ref).max(),
+                     what=f"{slug} accel, bend {bend:g}")  # fmt: skip
+        v_pre = np.concatenate([rng.normal(scale=0.2, size=n), rng.normal(scale=0.4, size=3)])
+        v_post = ref.kkt_impact(sys, q_full, v_pre)
+        for got, exp in zip(model.impact_full(q, v_pre[:n], v_pre[n:]), (v_post[:n], v_post[n:])):
+            assert_close(got, exp, rtol=1e-9, atol=1e-9 * np.abs(v_post).max(), what=f"{slug} impact, bend {bend:g}")
+

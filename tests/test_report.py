@@ -48,7 +48,8 @@ def test_html_is_self_contained(report_dir):
 
 
 def test_html_renders_in_headless_chromium(report_dir, tmp_path):
-    browser = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+    names = ("chromium", "chromium-browser", "chromium-headless-shell", "google-chrome", "headless_shell")
+    browser = next((shutil.which(n) for n in names if shutil.which(n)), None)  # issue 23, C26
     if browser is None:
         pytest.skip("no Chromium on this machine (apt-get install chromium); the HTML checks above still ran")
     shot = tmp_path / "page.png"
@@ -60,3 +61,23 @@ def test_html_renders_in_headless_chromium(report_dir, tmp_path):
     subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1200,2000",
                     (report_dir / "report.html").as_uri()], capture_output=True, timeout=120)  # fmt: skip
     assert shot.is_file() and shot.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("change,what", [(["--t-end", "2.5"], "lengths"), (["--scenario", "disturbed"], "scenarios"),
+                                         (["--config", "single-arm"], "robots")])  # fmt: skip
+def test_runs_of_different_robots_scenarios_or_lengths_are_not_mixed(report_dir, tmp_path, capsys, change, what):
+    """Issue 23, A4: report and plot refuse a folder whose runs cannot be compared."""
+    mixed = tmp_path / "mixed"
+    shutil.copytree(report_dir / "runs", mixed / "runs")
+    if change[0] == "--config":
+        from pathlib import Path
+
+        change = ["--config", str(Path(__file__).resolve().parents[1] / "robots" / "single-arm.toml")]
+    assert cli.main(["simulate", *change, "--controller", "pd", "--out", str(mixed / "runs" / "pd.npz"), "-q"]) in (0, 1)
+    capsys.readouterr()
+    for argv in (["report", "--results", str(mixed)], ["plot", "--results", str(mixed), "--no-gif"]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"mixes runs of different {what}" in err and "pd.npz" in err and err.count("\n") == 1, err
+    assert not (mixed / "report.md").exists() and not (mixed / "figures").exists()
+

@@ -112,23 +112,29 @@ def test_fewer_than_six_degrees_of_freedom_is_refused(tmp_path, capsys):
 # --- dynamics against Pinocchio ----------------------------------------------------------------
 
 
-def random_robot(rng, structure: Structure, straighten: int | None = None) -> tuple[cc.Robot, np.ndarray]:
+def random_robot(rng, structure: Structure, straighten: int | None = None, bend: float = 0.05,
+                 primary_alpha: float | None = None, point_mass: bool = False,
+                 target_mass: float | None = None) -> tuple[cc.Robot, np.ndarray]:  # fmt: skip
     """Random numbers on ``structure`` and a random pose that the welds close at: the
     primary grip is random, every other grip is put where that arm's tip is. With
-    ``straighten``, that arm's inner joints are bent by at most 3 degrees."""
+    ``straighten``, that arm's inner joints are bent by at most ``bend`` rad;
+    ``primary_alpha`` fixes the primary grip angle, ``point_mass`` gives the first link
+    zero central inertia, ``target_mass`` fixes the target's mass."""
     arms = []
     for k, a in enumerate(structure.arms):
         links = tuple(cc.Link(rng.uniform(0.4, 2.5), rng.uniform(1, 15), rng.uniform(0.2, 6), rng.uniform(0.1, 0.9))
                       for _ in range(a.n_links))  # fmt: skip
-        grip = (
-            cc.Grip(rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), rng.uniform(-math.pi, math.pi)) if a.grips else None
-        )
+        if point_mass and k == 0:
+            links = (cc.Link(links[0].length, links[0].mass, 0.0, links[0].com), *links[1:])
+        alpha = primary_alpha if primary_alpha is not None and k == structure.primary else rng.uniform(-math.pi, math.pi)
+        grip = cc.Grip(rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), alpha) if a.grips else None
         arms.append(cc.Arm(f"a{k}", rng.uniform(0.3, 1.5), rng.uniform(-math.pi, math.pi), links, grip))
-    robot = cc.Robot(rng.uniform(50, 300), rng.uniform(10, 80), rng.uniform(5, 150), rng.uniform(2, 60), tuple(arms))
+    m_l = rng.uniform(5, 150) if target_mass is None else target_mass
+    robot = cc.Robot(rng.uniform(50, 300), rng.uniform(10, 80), m_l, rng.uniform(2, 60), tuple(arms))
     q = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi, robot.n - 2)])
     if straighten is not None:
         inner = list(structure.joints(straighten))[1:-1]
-        q[inner] = rng.uniform(-0.05, 0.05, len(inner))
+        q[inner] = rng.uniform(-bend, bend, len(inner))
     sys = ref.build(robot)
     q_l = ref.load_pose_from_primary(sys, q)
     c, s = math.cos(q_l[2]), math.sin(q_l[2])

@@ -133,3 +133,80 @@ def test_sweep_on_a_separate_scheduler_and_workers_without_compiler(tmp_path, sw
             p.terminate()
         for p in procs:
             p.wait(timeout=30)
+
+
+def _start_dask(tmp_path, port: int, tag: str) -> list:
+    """A scheduler on ``port`` and one worker, as processes of their own."""
+    import subprocess
+    import sys
+    import time
+
+    log = open(tmp_path / f"dask-{tag}.log", "w")
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--port", str(port),
+                              "--no-dashboard"], stdout=log, stderr=log)  # fmt: skip
+    address = f"tcp://127.0.0.1:{port}"
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                               "--no-dashboard"], stdout=log, stderr=log)  # fmt: skip
+    from dask.distributed import Client
+
+    for _ in range(150):  # until the worker is connected
+        try:
+            with Client(address, timeout="2s") as c:
+                if c.nthreads():
+                    return [sched, worker]
+        except OSError:
+            pass
+        time.sleep(0.2)
+    raise RuntimeError("dask did not start")
+
+
+@pytest.mark.slow
+def test_a_lost_scheduler_stores_nothing_and_the_rerun_computes_the_rest(tmp_path):
+    """Issue 23, A1: kill the scheduler mid-sweep. The sweep says so within seconds and exits
+    non-zero; no lost run is stored; after a restart the rerun computes exactly the rest."""
+    import socket
+    import threading
+    import time
+
+    p = tmp_path / "long.toml"
+    p.write_text(SWEEP.replace("runs = 3", "runs = 6").replace("t_end = 2.6", "t_end = 6.0").replace("9.0", "4.2"))
+    spec, out = load_sweep(p), tmp_path / "out"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    procs = _start_dask(tmp_path, port, "first")
+    address = f"tcp://127.0.0.1:{port}"
+
+    def kill_after_two_runs():
+        for _ in range(600):
+            if len(list((out / "runs").glob("*.json"))) >= 2:
+                break
+            time.sleep(0.05)
+        for proc in procs:
+            proc.kill()
+
+    killer = threading.Thread(target=kill_after_two_runs)
+    killer.start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(cc.CampaignIncomplete, match=r"\d+ of 12 runs were lost to the Dask cluster"):
+            run_sweep(spec, out, scheduler=address)
+        assert time.monotonic() - t0 < 90
+    finally:
+        killer.join()
+        for proc in procs:
+            proc.wait(timeout=30)
+    stored = {q.name: json.loads(q.read_text()) for q in (out / "runs").glob("*.json")}
+    assert 2 <= len(stored) < 12
+    assert not [r for r in stored.values() if "Cancelled" in r.get("error", "") or "Comm" in r.get("error", "")]
+    procs = _start_dask(tmp_path, port, "second")
+    try:
+        counts = run_sweep(spec, out, scheduler=address)
+    finally:
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.wait(timeout=30)
+    assert counts["computed"] == 12 - len(stored) and counts["reused"] == len(stored)
+    rows = [json.loads(q.read_text()) for q in (out / "runs").glob("*.json")]
+    assert len(rows) == 12 and all(r.get("status") == "complete" for r in rows), [r.get("error") for r in rows]

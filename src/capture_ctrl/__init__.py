@@ -12,6 +12,7 @@ Implements Cheng & Chen, IEEE/CAA JAS 7(5) 2020, with the conventions of docs/mo
 from ._version import __version__
 from .config import PRESETS, Config, load_config
 from .errors import (
+    CampaignIncomplete,
     CaptureCtrlError,
     CodegenError,
     ConfigError,
@@ -29,6 +30,7 @@ from .robot import Arm, Grip, Link, Robot
 from .simulate import simulate
 
 __all__ = [
+    "CampaignIncomplete",
     "CaptureCtrlError",
     "CodegenError",
     "Config",

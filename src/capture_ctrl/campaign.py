@@ -5,8 +5,10 @@ A campaign is a list of tasks and a picklable function of one task. Backends:
 ``"serial"`` (this process, in order), ``"processes"`` (a local process pool) and
 ``"dask"`` (a Dask ``LocalCluster``, or an existing scheduler given by its address).
 Every finished task is handed to ``on_done`` as soon as it returns, so a caller can
-write it to disk before the next one finishes; a task that raises, or a lost worker,
-is reported to ``on_done`` with its error and the others go on.
+write it to disk before the next one finishes; a task that raises is reported to
+``on_done`` with its error and the others go on. A run that the *cluster* loses (its
+scheduler or every worker gone, a cancelled or killed task) is never a result: the
+campaign raises :class:`CampaignIncomplete` after the others, so a rerun computes it.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from .config import Config
-from .errors import CaptureCtrlError, ConfigError
+from .errors import CampaignIncomplete, CaptureCtrlError, ConfigError
 from .results import SimResult
 
 __all__ = ["BACKENDS", "Job", "Outcome", "check_scheduler", "library_files", "run_campaign", "run_job"]
@@ -115,6 +117,8 @@ def library_files(robots=None) -> dict[str, bytes]:
 def _dask_client(scheduler: str | None, workers: int | None):
     from dask.distributed import Client, LocalCluster
 
+    if logging.getLogger().getEffectiveLevel() >= logging.WARNING:  # a lost scheduler is our one-line error
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
     if scheduler is not None:
         check_scheduler(scheduler)
         try:
@@ -122,8 +126,6 @@ def _dask_client(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there within 10 s "
                               f"({type(exc).__name__})") from None  # fmt: skip
-    if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
-        logging.getLogger("distributed").setLevel(logging.WARNING)
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
     return Client(cluster), cluster
@@ -190,25 +192,94 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
                 for fut in as_completed(futures):
                     _collect(fut, futures[fut], finish)
         elif tasks:
-            from dask.distributed import as_completed as dask_completed
-
             client, cluster = _dask_client(scheduler, workers)
+            lost: list[tuple[int, str]] = []
             try:
                 if ship:
                     from ._dask import ShipLibrary
 
                     client.register_plugin(ShipLibrary(ship))
-                futures = {client.submit(fn, task, pure=False): i for i, task in enumerate(tasks)}
-                for fut in dask_completed(futures):
-                    _collect(fut, futures[fut], finish)
+                _run_dask(client, tasks, fn, finish, lost)
             finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+                _close_quietly(client, cluster)
+            if lost:
+                reasons = sorted({why for _, why in lost})
+                raise CampaignIncomplete(
+                    f"{len(lost)} of {len(tasks)} runs were lost to the Dask cluster ({'; '.join(reasons)}); nothing "
+                    f"was stored for them ({len(done)} finished runs are kept): rerun the same command to compute "
+                    "the rest"
+                )
     finally:
         if bar is not None:
             bar.close()
     return [done[i] for i in sorted(done)]
+
+
+#: Seconds without a worker (or without an answer from the scheduler) before a campaign
+#: gives up on its pending runs.
+NO_WORKER_GRACE = 10.0
+
+#: Exceptions of a Dask future that come from the cluster, not from the task.
+_INFRASTRUCTURE = ("CancelledError", "FutureCancelledError", "KilledWorker", "CommClosedError", "TimeoutError",
+                   "StreamClosedError", "FutureLostError")  # fmt: skip
+
+
+def _run_dask(client, tasks: Sequence, fn: Callable, finish: Callable, lost: list) -> None:
+    """Submit every task and collect them as they finish; a run the cluster lost (the
+    scheduler gone, every worker gone for :data:`NO_WORKER_GRACE` s, a cancelled or killed
+    task) goes to ``lost``, never to ``finish``."""
+    from dask.distributed import wait
+
+    futures = {client.submit(fn, task, pure=False): i for i, task in enumerate(tasks)}
+    pending, trouble_since = set(futures), None
+    while pending:
+        try:
+            done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+        except Exception:  # the timeout, or a scheduler that is gone
+            done = set()
+        for fut in done:
+            try:
+                value = fut.result()
+            except Exception as exc:
+                if type(exc).__name__ in _INFRASTRUCTURE or fut.status == "cancelled":
+                    lost.append((futures[fut], f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"))
+                else:  # the task raised: its result, recorded
+                    finish(futures[fut], None, f"{type(exc).__name__}: {exc}")
+            else:
+                finish(futures[fut], value, None)
+        if done:
+            trouble_since = None
+            continue
+        problem = _cluster_problem(client)
+        if problem is None:
+            trouble_since = None
+        elif trouble_since is None:
+            trouble_since = time.monotonic()
+        elif time.monotonic() - trouble_since >= NO_WORKER_GRACE:
+            lost += [(futures[f], f"{problem} for {NO_WORKER_GRACE:g} s") for f in pending]
+            try:
+                client.cancel(list(pending))
+            except Exception:
+                pass
+            return
+
+
+def _cluster_problem(client) -> str | None:
+    """Why the cluster cannot run anything now (no worker, no scheduler), or None."""
+    try:
+        n = len(client.nthreads())
+    except Exception as exc:
+        return f"the scheduler does not answer ({type(exc).__name__})"
+    return None if n else "no worker is connected to the scheduler"
+
+
+def _close_quietly(client, cluster) -> None:
+    """Close the client (and a LocalCluster) without waiting long for a scheduler that is gone."""
+    for closing in (lambda: client.close(timeout=5), lambda: cluster is not None and cluster.close(timeout=10)):
+        try:
+            closing()
+        except Exception:
+            pass
 
 
 def _collect(fut, i: int, finish) -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ._version import __version__
 from .config import PRESETS, SCENARIOS, load_config
-from .errors import CaptureCtrlError, CodegenError, Interrupted, SimulationError
+from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, Interrupted, SimulationError
 from .io import check_output_file
 from .names import COMPARED, CONTROLLERS
 
@@ -406,6 +406,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.verbose:
             traceback.print_exc()
         print(f"error: run stopped: {exc}", file=sys.stderr)
+        return 1
+    except CampaignIncomplete as exc:
+        if args.verbose:
+            traceback.print_exc()
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
     except (CaptureCtrlError, CodegenError) as exc:
         if args.verbose:

@@ -7,6 +7,7 @@ import difflib
 from capture_ctrl_codegen.errors import CaptureCtrlError, CodegenError
 
 __all__ = [
+    "CampaignIncomplete",
     "CaptureCtrlError",
     "CodegenError",
     "ConfigError",
@@ -67,6 +68,12 @@ class SimulationError(CaptureCtrlError, RuntimeError):
     def __init__(self, message: str, result=None):
         super().__init__(message)
         self.result = result
+
+
+class CampaignIncomplete(CaptureCtrlError, RuntimeError):
+    """Runs of a campaign were lost to the infrastructure (a scheduler or every worker
+    gone, a cancelled or killed task). Nothing is stored for them, so a rerun computes them;
+    what finished is kept."""
 
 
 class Interrupted(KeyboardInterrupt):

@@ -12,9 +12,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .names import CONTROLLERS, PAPER_X_2S  # noqa: E402
+from .names import PAPER_X_2S  # noqa: E402
 from .names import TAU_LABELS as _TAU  # noqa: E402
-from .results import SimResult  # noqa: E402
+from .results import SimResult, load_runs  # noqa: E402
 
 TAU_LABELS = [n for n, _ in _TAU]
 
@@ -272,12 +272,7 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True, p
     from .errors import CodegenError, ConfigError
     from .model import load_model
 
-    runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}
-    if not runs:
-        raise ConfigError(
-            f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first"
-        )
-    runs = {k: runs[k] for k in sorted(runs, key=lambda k: CONTROLLERS.index(k) if k in CONTROLLERS else 99)}
+    runs = load_runs(results_dir)
     out = out_dir or results_dir / "figures"
     out.mkdir(parents=True, exist_ok=True)
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))

@@ -6,11 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError
 from .io import atomic_path
 from .metrics import RESTORED_ERROR, metrics
 from .names import PAPER_X_2S as _PAPER_X_2S
-from .results import SimResult
+from .results import SimResult, load_runs
 
 __all__ = ["PAPER_X_2S", "paper_vs_ours", "write_report"]
 
@@ -248,14 +247,7 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     tuple of Path
         ``report.md`` and the self-contained ``report.html``.
     """
-    from .names import CONTROLLERS
-
-    runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}
-    if not runs:
-        raise ConfigError(
-            f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first"
-        )
-    runs = {k: runs[k] for k in sorted(runs, key=lambda k: CONTROLLERS.index(k) if k in CONTROLLERS else 99)}
+    runs = load_runs(results_dir)
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
     rows = [metrics(r) for r in runs.values() if len(r.t) > 1]
     figs = results_dir / "figures"

@@ -299,3 +299,54 @@ def _check_shapes(arrays: dict[str, np.ndarray], meta) -> None:
     for k, a in arrays.items():
         if a.ndim == 0 or a.shape[0] != n:
             raise ValueError(f"array {k!r} has {a.shape[0] if a.ndim else 0} rows for {n} samples of t")
+
+
+def load_runs(results_dir: str | Path) -> dict[str, SimResult]:
+    """The runs of a ``compare`` folder (``runs/*.npz``), controllers in the usual order.
+
+    Parameters
+    ----------
+    results_dir : path
+        A folder written by ``capture-ctrl compare``.
+
+    Raises
+    ------
+    ConfigError
+        No run, a damaged one, or runs that cannot be compared side by side (another robot,
+        scenario, length or control start), naming the two files and what differs.
+    """
+    from .names import CONTROLLERS
+
+    results_dir = Path(results_dir)
+    runs = {p.stem: SimResult.load(p) for p in sorted((results_dir / "runs").glob("*.npz"))}
+    if not runs:
+        raise ConfigError(
+            f"no runs in {results_dir / 'runs'}: run `capture-ctrl compare --out-dir {results_dir}` first"
+        )
+    first, ref = next(iter(runs.items()))
+    for name, r in runs.items():
+        for what, get in _COMPARABLE:
+            a, b = get(ref.meta), get(r.meta)
+            if a != b:
+                raise ConfigError(
+                    f"{results_dir / 'runs'} mixes runs of different {what}: {first}.npz ({_short(a)}) and {name}.npz "
+                    f"({_short(b)}); report and plot them from separate folders"
+                )
+    return {k: runs[k] for k in sorted(runs, key=lambda k: CONTROLLERS.index(k) if k in CONTROLLERS else 99)}
+
+
+#: What the runs of one report share: the same robot, scenario, length and control start.
+_COMPARABLE = (
+    ("robots", lambda m: m.get("robot") or m.get("structure")),
+    ("scenarios", lambda m: m.get("scenario")),
+    ("lengths (simulation.t_end)", lambda m: (m.get("config") or {}).get("simulation", {}).get("t_end")),
+    ("control starts (controller.t_on)", lambda m: (m.get("config") or {}).get("controller", {}).get("t_on")),
+)
+
+
+def _short(value) -> str:
+    if isinstance(value, dict):  # a robot: its arms, shortly
+        arms = value.get("arms") or []
+        return "arms " + ", ".join(f"{a.get('name')} ({len(a.get('links') or [])} links)" for a in arms)
+    return f"{value:g} s" if isinstance(value, float) else str(value)
+

@@ -380,10 +380,12 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
         with atomic_path(out / "runs" / f"{task.run}.json") as tmp:
             tmp.write_text(json.dumps(row, default=float))
 
-    run_campaign(todo, _run_task, backend="dask", workers=n_workers, scheduler=scheduler, progress=progress,
-                 on_done=write, ship=library_files({s[2].robot.structure: s[2].robot for s in samples}.values())
-                 if scheduler else None)  # fmt: skip
-    table = _write_table(out)
+    try:
+        run_campaign(todo, _run_task, backend="dask", workers=n_workers, scheduler=scheduler, progress=progress,
+                     on_done=write, ship=library_files({s[2].robot.structure: s[2].robot for s in samples}.values())
+                     if scheduler else None)  # fmt: skip
+    finally:  # what finished is in the table, also when runs were lost
+        table = _write_table(out)
     rows = [_read_run(p) for p in (out / "runs").glob("*.json")]
     ok = sum(r.get("status") == "complete" for r in rows)
     restored = sum(bool(r.get("restored")) for r in rows)
