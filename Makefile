@@ -6,13 +6,14 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 RESULTS ?= results
 
-.PHONY: all demo test test-fast generate build bench bench-robots bench-identification bench-longrun bench-partition ablation sweep lint clean help
+.PHONY: all demo test test-all generate build bench bench-robots bench-identification bench-longrun bench-partition ablation sweep lint clean help
 
 all: demo
 
 help:
 	@echo "make demo      venv + install + generate + every controller on the paper scenario + figures + report"
-	@echo "make test      venv + install + generate + pytest"
+	@echo "make test      venv + install + generate + pytest on 2 workers, without the tests marked slow (< 6 min)"
+	@echo "make test-all  the same with the slow tests (200 s runs, Dask clusters, every controller on every robot)"
 	@echo "make generate  derive (SymPy) -> C (CasADi) -> shared library, cached in generated/"
 	@echo "make bench     benchmark suite -> bench/results.json"
 	@echo "make bench-robots          the example robots drawn, cold generation time per robot -> docs/img/robots.png"
@@ -38,11 +39,13 @@ demo: generate
 	$(VENV)/bin/capture-ctrl report --results $(RESULTS)
 	@echo "report: $(RESULTS)/report.md (and .html); figures: $(RESULTS)/figures/"
 
-test: generate
-	$(PY) -m pytest
+PYTEST := $(PY) -m pytest -n 2 --dist loadfile
 
-test-fast: generate
-	$(PY) -m pytest -m "not slow"
+test: generate
+	$(PYTEST) -m "not slow"
+
+test-all: generate
+	$(PYTEST)
 
 bench: generate
 	$(PY) bench/run.py

@@ -222,6 +222,22 @@ def _condition_bound(A):
     return 2 * hi * prod / (lo * _abs_det(A))
 
 
+def _triangular_condition_bound(o, R):
+    """``||R||_F ||R^-1||_F >= cond_2(R)`` for a square triangular R (upper), over by at
+    most its size; infinite or NaN for a singular R."""
+    R_inv = o.solve_upper(R, o.eye(R.shape[0]))
+    return ca.norm_fro(R) * ca.norm_fro(R_inv)
+
+
+def _spd_condition_bound(o, S):
+    """``||S||_F ||L^-1||_F^2 >= cond_2(S)`` for a symmetric positive definite S = L L^T,
+    over by at most n^1.5 (the Hadamard bound is over by orders of magnitude where the
+    diagonal spans decades); NaN when the Cholesky factorisation fails (not definite)."""
+    L = o.cholesky(S)
+    L_inv = o.solve_lower(L, o.eye(S.shape[0]))
+    return ca.norm_fro(S) * ca.sumsqr(L_inv)
+
+
 def guard_names(st) -> list[str]:
     """Matrices whose condition bounds the controller's ``ctrl_model`` and ``guards``
     return, in order: the partition's dependent block (``G_R``, the paper's name, or
@@ -284,7 +300,8 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     W = cx.weld_basis(o, st, b.prim, q)
     M_N = W.N.T @ M_t @ W.N
     add("chain_guards", [("q", q), ("p", p)],
-        [("guards", ca.vertcat(*([_condition_bound(W.R1)] if c_n else []), _condition_bound(M_N)))])  # fmt: skip
+        [("guards", ca.vertcat(*([_triangular_condition_bound(o, W.R1)] if c_n else []),
+                               _spd_condition_bound(o, M_N)))])  # fmt: skip
     add("null_basis", [("q", q), ("p", p)], [("N", W.N), ("M_N", M_N)])
     ql_dot = b.prim("J_ql", q) @ qd
     X = b.prim("X", q)
@@ -320,7 +337,7 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     bounds = [_condition_bound(cp.A_d)] if c_n else []
     if nf >= N_TASK:  # with fewer degrees of freedom X is not a coordinate of the chain
         bounds += [_condition_bound(J0_sq) if nf == N_TASK else ca.sqrt(_condition_bound(J0_sq))]
-    bounds += [_condition_bound(cp.M_bar)]
+    bounds += [_spd_condition_bound(o, cp.M_bar)]
     guards = ca.vertcat(*bounds)
     ins = [("q", q), ("qfd", qfd), ("partition", b.partition), ("p", p)]
     add("guards", ins, [("guards", guards)])

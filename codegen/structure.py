@@ -82,13 +82,34 @@ class Structure:
         chain rigidly).
         """
         out: list[int] = []
-        spare = list(reversed(self.joints(self.primary)))
         for a in self.gripping[1:]:
-            own = self.joints(a)[-3:]
-            out += own
-            for _ in range(3 - len(own)):
-                out.append(spare.pop(0))
+            out += self.joints(a)[-3:]
+        # an arm of fewer than three links: the primary's joints, distal first, then the
+        # other gripping arms' (a free arm's joints never enter a weld)
+        spare = [i for a in self.gripping for i in reversed(self.joints(a)) if i not in out]
+        for k, a in enumerate(self.gripping[1:]):
+            short = 3 - min(3, self.arms[a].n_links)
+            at = 3 * (k + 1) - short
+            out[at:at] = spare[:short]
+            spare = spare[short:]
+        if len(out) != self.n_constraints:
+            raise self.over_constrained_error()
         return tuple(out)
+
+    @property
+    def weld_joints(self) -> int:
+        """Joint angles that enter the welds: those of the gripping arms."""
+        return sum(self.arms[a].n_links for a in self.gripping)
+
+    def over_constrained_error(self):
+        """The error for a structure whose welds outnumber the joints that can satisfy them."""
+        from .errors import CodegenError
+
+        return CodegenError(
+            f"structure {self.slug} is over-constrained: its {len(self.gripping)} gripping arms add "
+            f"{self.n_constraints} weld equations beyond the first arm's, more than the {self.weld_joints} joint "
+            "angles of the gripping arms (give the gripping arms more links, or fewer arms a grip)"
+        )
 
     @property
     def independent(self) -> tuple[int, ...]:
@@ -198,7 +219,10 @@ class Structure:
             arms.append(ArmStructure(int(part[:-1]), part[-1] == "g"))
         if not any(a.grips for a in arms):
             raise CodegenError(f"structure {slug!r}: no arm grips the target")
-        return cls(tuple(arms))
+        st = cls(tuple(arms))
+        if st.n_constraints > st.weld_joints:
+            raise st.over_constrained_error()
+        return st
 
     @classmethod
     def from_json(cls, data: dict) -> Structure:

@@ -37,6 +37,23 @@ def test_riccati_solvability_is_decided_by_the_hamiltonian_not_the_sufficient_co
     assert np.linalg.eigvals(A + B @ S @ B.T @ d.P).real.max() < 0  # stabilising
 
 
+@pytest.mark.parametrize("Gamma", [[0.5] * 6, [0.5] * 3 + [0.2] * 3])
+def test_the_boundary_gamma_equal_2_omega_squared_is_solvable(Gamma):
+    """Issue 23, C15: there eq. 39 loses its quadratic term (a Lyapunov equation where all
+    Gamma_ii = 2 omega^2); the solution is checked against scipy's Lyapunov solver."""
+    c = cc.Config.preset("corrected").controller
+    d = design_hinf(c.K_p, c.K_v, c.Q, Gamma, 0.5)
+    S = np.diag(1 / 0.5**2 - 2 / np.asarray(Gamma))
+    res = d.P @ d.A + d.A.T @ d.P + d.P @ d.B @ S @ d.B.T @ d.P + 12 * np.eye(12)
+    assert np.abs(res).max() < 1e-9 and np.linalg.eigvalsh(d.P).min() > 0
+    if len(set(Gamma)) == 1:
+        import scipy.linalg
+
+        P_lyap = scipy.linalg.solve_continuous_lyapunov(d.A.T, -12 * np.eye(12))
+        assert_close(d.P, P_lyap, rtol=1e-10, atol=1e-10, what="P at the boundary")
+        assert np.linalg.eigvalsh(d.P).min() == pytest.approx(3.51, abs=0.01)
+
+
 @pytest.mark.parametrize("preset", ["corrected", "gamma-reduced"])
 def test_corrected_presets_solve_eq_39(preset):
     c = cc.Config.preset(preset).controller

@@ -88,6 +88,9 @@ def test_identify_command_recovers_held_out_targets_without_noise(tmp_path, caps
     code = cli.main(["identify", "--window", "0,3", "--out", str(tmp_path / "w.json")])
     err = capsys.readouterr().err
     assert code == 2 and "must satisfy 0 <= T0 < T1 <= t_on" in err and err.count("\n") == 1
+    code = cli.main(["identify", "--window", "0,2.0000001", "--out", str(tmp_path / "w.json")])
+    err = capsys.readouterr().err  # issue 23, C24: the value as given, not rounded to "2"
+    assert code == 2 and "--window 0.0,2.0000001:" in err and "t_on = 2.0 s" in err
 
 
 def test_three_sigma_intervals_cover_the_truth_under_rate_noise():

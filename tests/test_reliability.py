@@ -79,14 +79,27 @@ def test_weld_residual_is_compared_modulo_two_pi(model, capture_q):
     assert np.abs(q_proj - capture_q).max() < 3e-3  # Newton goes to the weld nearby, not 2 pi away
 
 
-def test_huge_grip_angle_is_a_valid_grip(model):
-    c = cc.Config.preset("corrected").with_changes({"capture": {"alpha_L": 1e300}, "simulation": {"t_end": 2.2}})
-    assert -math.pi < c.params.alpha_L <= math.pi
-    try:
-        r = cc.simulate(c, model)
-    except cc.UnreachablePoseError:
-        return
-    assert r.closure.max() < 1e-9
+def test_a_large_grip_angle_is_a_valid_grip_and_a_huge_one_is_refused(model):
+    """Issue 23, C18: above 1e15 rad an angle has no digit of its direction left."""
+    c = cc.Config.preset("corrected").with_changes({"capture": {"alpha_L": 1e6 * 2 * math.pi},
+                                                    "simulation": {"t_end": 2.2}})  # fmt: skip
+    assert abs(c.params.alpha_L) < 1e-8
+    assert cc.simulate(c, model).closure.max() < 1e-9
+    with pytest.raises(cc.ConfigError, match=r"alpha_L = 1e\+300 \[rad\] is not a usable angle: above 1e\+15 rad"):
+        cc.Config.preset("corrected").with_changes({"capture": {"alpha_L": 1e300}})
+
+
+@pytest.mark.parametrize("changes,match", [
+    ({"controller": {"leakage": 1000.0}}, r"controller.leakage \* period = 1000 1/s x 0.001 s = 1 must be < 1"),
+    ({"controller": {"widths": [1e-300, 0.5, 0.5]}}, r"widths\[0\] = 1e-300 is outside \|widths\[0\]\| in \[1e-06, 1e\+06\]"),
+    ({"controller": {"recurrence": 1e300}}, r"recurrence = 1e\+300 is outside"),
+    ({"scenario": {"noise_qd": 1e300}}, r"noise_qd = 1e\+300 is outside \|noise_qd\| in \[0, 1000\]"),
+    ({"scenario": {"noise_X": [1e300] * 6}}, r"noise_X\[0\] = 1e\+300 is outside"),
+])  # fmt: skip
+def test_settings_whose_arithmetic_breaks_are_refused(changes, match):
+    """Issue 23, B13, B14, C25: NaN at 2.002 s, an OverflowError or RuntimeWarnings before."""
+    with pytest.raises(cc.ConfigError, match=match):
+        cc.Config.preset("corrected").with_changes(changes)
 
 
 def test_closure_guard_stops_the_run_and_keeps_the_partial_result(tmp_path, capsys, base_toml):
@@ -247,6 +260,7 @@ def test_bad_sweep_distributions_are_one_line_errors(tmp_path, capsys, dist, mat
 
 @pytest.mark.parametrize("args,match", [(["--workers", "-1"], "must be an integer >= 1"),
                                         (["--workers", "0"], "must be an integer >= 1"),
+                                        (["--workers", "100000"], "is more than 4 per core of this machine"),
                                         (["--scheduler", "not a url"], "is not a Dask scheduler address")])  # fmt: skip
 def test_bad_sweep_options(tmp_path, capsys, args, match):
     p = tmp_path / "s.toml"
@@ -264,6 +278,20 @@ def test_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
     code, _, err = run(capsys, "sweep", "--config", p, "--out", tmp_path / "out", "--scheduler", "tcp://127.0.0.1:1")
     one_line_error(code, err, "cannot reach a Dask scheduler")
     assert time.perf_counter() - t < 40
+    assert not (tmp_path / "out").exists()  # issue 23, C16: a corrected spec into the same folder is not refused
+
+
+def test_duplicate_sweep_controllers_and_a_corrupted_sweep_record(tmp_path, capsys):
+    """Issue 23, C22 and C23."""
+    p = tmp_path / "s.toml"
+    p.write_text(SWEEP.replace('["no-compensation"]', '["pd", "pd"]'))
+    code, _, err = run(capsys, "sweep", "--config", p, "--out", tmp_path / "out")
+    one_line_error(code, err, "sweep.controllers names pd more than once")
+    p.write_text(SWEEP)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "sweep.json").write_text("{ not json")
+    code, _, err = run(capsys, "sweep", "--config", p, "--out", tmp_path / "out")
+    one_line_error(code, err, "sweep.json is not a sweep record (JSONDecodeError); delete")
 
 
 @pytest.mark.slow

@@ -5,6 +5,7 @@ motion invariants, and the controller on every example robot."""
 from __future__ import annotations
 
 import math
+import re
 import zlib
 from pathlib import Path
 
@@ -65,8 +66,8 @@ def _robot_file(tmp_path, arm=ARM, links=(LINK,) * 3, extra=""):
     [
         (ARM.replace(", grip = { x = 0.0, y = -0.5, alpha = 1.57 }", ""), (LINK,) * 3, "no arm of the robot grips"),
         (ARM.replace("psi", "psy"), (LINK,) * 3, "unknown key .*mount.psy.*did you mean 'psi'"),
-        (ARM, (LINK.replace("com = 0.5", "com = 1.5"),) * 3, r"link.com must be in \[0, 1\]"),
-        (ARM, (LINK.replace("mass = 10.0", "mass = -1.0"),) * 3, r"link.mass must be > 0 \[kg\]"),
+        (ARM, (LINK.replace("com = 0.5", "com = 1.5"),) * 3, r"robot.arms\[0\].links\[0\].com must be in \[0, 1\]"),
+        (ARM, (LINK, LINK.replace("mass = 10.0", "mass = -1.0")), r"robot.arms\[0\].links\[1\].mass must be > 0 \[kg\]"),
         (ARM, (), "has 0 links; 1 to 8 are supported"),
         (ARM, (LINK,) * 9, "has 9 links; 1 to 8 are supported"),
         (ARM.replace("grip", "gripp"), (LINK,) * 3, "unknown key .*gripp.*did you mean 'grip'"),
@@ -256,3 +257,21 @@ def test_every_controller_restores_the_redundant_robot(tmp_path):
     cfg = cc.Config.from_toml(ROBOTS / "redundant.toml")
     _, rows = compare(cfg, list(COMPARED), tmp_path, quiet=True)
     assert {r["controller"]: r["restored"] for r in rows} == dict.fromkeys(COMPARED, True)
+
+
+@pytest.mark.parametrize("arms,match", [
+    ("[]", r"a robot description needs 1 to 4 arms \(\[\[robot.arms\]\] tables\), got none"),
+    ("[" + ", ".join([ARM.replace('"a"', f'"a{k}"').replace("y = -0.5", f"y = {k / 10}").replace("LINKS", f"[{LINK}]")
+                      for k in range(4)]) + "]", "is over-constrained: its 4 gripping arms add 9 weld equations"),
+])  # fmt: skip
+def test_no_arm_and_over_constrained_robots_are_refused_before_any_work(tmp_path, capsys, arms, match):
+    """Issue 23, B7 and C17: config show refuses them too, and nothing is generated."""
+    text = ("[robot]\nbase = { mass = 200.0, inertia = 50.0 }\ntarget = { mass = 50.0, inertia = 20.0 }\n"
+            f"arms = {arms}\n")  # fmt: skip
+    p = tmp_path / "r.toml"
+    p.write_text(text)
+    for argv in (["config", "show", "--config", str(p)], ["generate", "--robot", str(p)]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert re.search(match, err) and err.count("\n") == 1, err
+    assert not list(ROBOTS.parent.glob("generated/1g-1g-1g-1g"))

@@ -26,7 +26,8 @@ from .config import Config
 from .errors import CampaignIncomplete, CaptureCtrlError, ConfigError
 from .results import SimResult
 
-__all__ = ["BACKENDS", "Job", "Outcome", "check_scheduler", "library_files", "run_campaign", "run_job"]
+__all__ = ["BACKENDS", "Job", "Outcome", "check_scheduler", "library_files", "probe_scheduler", "run_campaign",
+           "run_job"]
 
 T = TypeVar("T")
 BACKENDS = ("serial", "processes", "dask")
@@ -90,6 +91,22 @@ def check_scheduler(address: str) -> str:
     if not _ADDRESS.match(address):
         raise ConfigError(f"--scheduler {address!r} is not a Dask scheduler address such as tcp://host:8786")
     return address
+
+
+def probe_scheduler(address: str) -> None:
+    """Refuse a scheduler address that is malformed or does not answer within 10 s.
+
+    Parameters
+    ----------
+    address : str
+        What ``--scheduler`` was given.
+
+    Raises
+    ------
+    ConfigError
+    """
+    client, _ = _dask_client(address, None)
+    _close_quietly(client, None)
 
 
 def library_files(robots=None) -> dict[str, bytes]:

@@ -178,7 +178,7 @@ def cmd_export_controller(args) -> int:
     from .export import export_controller
 
     try:
-        info = export_controller(_config(args), args.out, args.max_rank, args.force)
+        info = export_controller(_config(args), args.out, args.max_rank, args.force, args.allow_saturated)
     except Interrupted as exc:
         exc.result = None  # nothing of the export is kept
         raise
@@ -362,7 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "run [s]")  # fmt: skip
     p.add_argument("--max-rank", type=int, default=128, help="basis capacity of the exported network (fixed memory; "
                    "default: %(default)s)")  # fmt: skip
-    p.add_argument("--force", action="store_true", help="replace an existing folder")
+    p.add_argument("--force", action="store_true", help="replace an earlier export in that folder")
+    p.add_argument("--allow-saturated", action="store_true", help="export even when the recorded run's network "
+                   "saturated (its certified bound exceeded the tolerance)")  # fmt: skip
     p.set_defaults(func=cmd_export_controller)
 
     p = sub.add_parser("show", parents=[common], help="a short summary of one run")

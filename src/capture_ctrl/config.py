@@ -41,12 +41,23 @@ __all__ = [
 ]
 
 
-def _f(default, unit: str, rule: str, doc: str, source: str, kind: str | None = None):
-    """A dataclass field carrying its unit, rule, meaning and source."""
+def _f(default, unit: str, rule: str, doc: str, source: str, kind: str | None = None,
+       within: tuple[float, float, str] | None = None):  # fmt: skip
+    """A dataclass field carrying its unit, rule, meaning and source; ``within = (lo, hi,
+    why)`` bounds the magnitude of every entry to ``[lo, hi]`` (0 always allowed where the
+    rule allows it)."""
     if isinstance(default, (list, tuple)):
         kind, default = kind or f"vec{len(default)}", tuple(default)
-    meta = {"unit": unit, "rule": rule, "doc": doc, "source": source, "kind": kind or "float"}
+    meta = {"unit": unit, "rule": rule, "doc": doc, "source": source, "kind": kind or "float", "within": within}
     return field(default=default, metadata=meta)
+
+
+def _check_within(name: str, v: float, m, label: str) -> None:
+    if m.get("within") is None or v == 0:
+        return
+    lo, hi, why = m["within"]
+    if not lo <= abs(v) <= hi:
+        raise ConfigError(f"{label}{name} = {v:g} is outside |{name}| in [{lo:g}, {hi:g}] [{m['unit']}]: {why}")
 
 
 def _validate(obj, table: str) -> None:
@@ -56,6 +67,7 @@ def _validate(obj, table: str) -> None:
         kind = m["kind"]
         if kind == "float":
             v = check_value(f.name, v, m["unit"], m["rule"], label)
+            _check_within(f.name, v, m, label)
         elif kind == "int":
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ConfigError(f"{label}{f.name} must be an integer >= 1 [{m['unit']}], got {v!r}")
@@ -68,6 +80,8 @@ def _validate(obj, table: str) -> None:
                 what = f"a list of {n} numbers" if n else "a non-empty list of numbers"
                 raise ConfigError(f"{label}{f.name} must be {what} [{m['unit']}], got {v!r}")
             v = tuple(check_value(f"{f.name}[{i}]", x, m["unit"], m["rule"], label) for i, x in enumerate(v))
+            for i, x in enumerate(v):
+                _check_within(f"{f.name}[{i}]", x, m, label)
         elif kind.startswith("choice:"):
             choices = kind.split(":", 1)[1].split(",")
             if v not in choices:
@@ -138,9 +152,11 @@ class ControllerSettings:
                        "network's output then exceeds the model term")  # fmt: skip
     centres: tuple = _f([-0.5, 0.0, 0.5], "-", "finite", "Gaussian centres a_ij, same for every input",
                         "section IV", kind="vec3")  # fmt: skip
-    widths: tuple = _f([0.5] * 3, "-", "positive", "Gaussian widths b_ij", "section IV", kind="vec3")
+    widths: tuple = _f([0.5] * 3, "-", "positive", "Gaussian widths b_ij", "section IV", kind="vec3",
+                       within=(1e-6, 1e6, "narrower or wider Gaussians lose every digit of the memberships"))
     recurrence: float = _f(0.0, "-", "finite", "membership self-feedback gain r (eq. 20 reading; 0 = static)",
-                           "not in the paper: eq. 20 gives no value (docs/controller.md)")  # fmt: skip
+                           "not in the paper: eq. 20 gives no value (docs/controller.md)",
+                           within=(0.0, 1e3, "the fed-back membership (<= 1) would swamp every error"))  # fmt: skip
     leakage: float = _f(0.0, "1/s", "nonnegative", "sigma-modification: W_dot = eq. 40 - leakage W; with the dual "
                         "network it also bounds the cost per sample (terms older than ln(1e16)/leakage s are dropped)",
                         "not in the paper: 0 = the paper's law")  # fmt: skip
@@ -169,6 +185,12 @@ class ControllerSettings:
 
     def __post_init__(self) -> None:
         _validate(self, "controller")
+        if self.leakage * self.period >= 1:
+            raise ConfigError(
+                f"controller.leakage * period = {self.leakage:g} 1/s x {self.period:g} s = "
+                f"{self.leakage * self.period:g} must be < 1: the discrete update W <- (1 - leakage T) W ... would "
+                "flip the weights' sign every period (lower controller.leakage or raise controller.rate)"
+            )
 
     @property
     def period(self) -> float:
@@ -227,15 +249,19 @@ class ScenarioSettings:
     move_start: float = _f(2.0, "s", "nonnegative", "start of the quintic move", "not in the paper: tracking")
     move_duration: float = _f(6.0, "s", "positive", "duration of the quintic move", "not in the paper: tracking")
     noise_X: tuple = _f([0.0] * 6, "m, m, rad, m, m, rad", "nonnegative", "std of measurement noise on X",
-                        "not in the paper: noisy scenario")  # fmt: skip
+                        "not in the paper: noisy scenario",
+                        within=(0.0, 1e3, "a noise this large swamps every signal of the model"))  # fmt: skip
     noise_X_dot: tuple = _f([0.0] * 6, "m/s, rad/s", "nonnegative", "std of measurement noise on X_dot",
-                            "not in the paper: noisy scenario")  # fmt: skip
+                            "not in the paper: noisy scenario",
+                        within=(0.0, 1e3, "a noise this large swamps every signal of the model"))  # fmt: skip
     noise_seed: int = _f(1, "-", "int", "seed of the measurement noise", "not in the paper: noisy scenario",
                          kind="int")  # fmt: skip
     noise_q: float = _f(0.0, "m, rad", "nonnegative", "std of the measured robot coordinates (identification)",
-                        "not in the paper: noisy scenario")  # fmt: skip
+                        "not in the paper: noisy scenario",
+                        within=(0.0, 1e3, "a noise this large swamps every signal of the model"))  # fmt: skip
     noise_qd: float = _f(0.0, "m/s, rad/s", "nonnegative", "std of the measured robot rates (identification)",
-                         "not in the paper: noisy scenario")  # fmt: skip
+                         "not in the paper: noisy scenario",
+                        within=(0.0, 1e3, "a noise this large swamps every signal of the model"))  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "scenario")
@@ -368,7 +394,7 @@ class Config:
             required key, or a value of the wrong type or out of range.
         """
         robot = None
-        if isinstance(data.get("robot"), Mapping) and "arms" in data["robot"]:  # a robot description
+        if isinstance(data.get("robot"), Mapping) and {"arms", "base", "target"} & set(data["robot"]):  # a description
             if "load" in data:
                 raise ConfigError(f"{where}: with a [robot] description the target is robot.target; remove [load]")
             for k in _CAPTURE_PARAMS:

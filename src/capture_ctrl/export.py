@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from capture_ctrl_codegen.fsutil import clean_stale_temporaries
 from capture_ctrl_codegen.pipeline import HERE as CODEGEN_DIR
 
 from .config import Config
@@ -87,7 +88,8 @@ def _check_replaceable(out: Path) -> None:
         )
 
 
-def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_MAX_RANK, force: bool = False) -> dict:
+def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_MAX_RANK, force: bool = False,
+                      allow_saturated: bool = False) -> dict:  # fmt: skip
     """Write the C library of ``config``'s controller and a replay of its closed loop.
 
     Parameters
@@ -100,7 +102,10 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
         Capacity of each basis of the exported network. The recorded run uses the same,
         and the low-rank network whatever ``controller.rfnn_algorithm`` says.
     force : bool
-        Replace the files of an existing folder.
+        Replace an earlier export in ``out`` (a folder of other files is never replaced).
+    allow_saturated : bool
+        Export even when the recorded run's network saturated (its certified bound
+        exceeded the tolerance); refused by default.
 
     Returns
     -------
@@ -118,7 +123,12 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
     _check_exportable(config)
     if isinstance(max_rank, bool) or not isinstance(max_rank, int) or not 1 <= max_rank <= 729:
         raise ConfigError(f"--max-rank must be an integer in 1..729 (the network's 3^6), got {max_rank!r}")
+    t_on, t_end = config.controller.t_on, config.simulation.t_end
+    if t_end < t_on + config.controller.period:
+        raise ConfigError(f"export-controller: the recorded run ends at t = {t_end:g} s, before its first control "
+                          f"period (controller.t_on = {t_on:g} s): give --t-end > {t_on:g}")  # fmt: skip
     out = Path(out)
+    clean_stale_temporaries(out.parent, out.name)  # of exports killed before they finished
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder")
     if out.exists() and any(out.iterdir()):
@@ -131,13 +141,18 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
     run = simulate(config, check=False, trace=trace)
     if not run.success:
         raise ConfigError(f"export-controller: the run to replay stopped ({run.message})")
+    net = run.meta.get("rfnn") or {}
+    if net.get("saturated") and not allow_saturated:
+        raise ConfigError(f"export-controller: the recorded run's network saturated {net['saturated']} times (certified "
+                          f"bound {net['err_bound_rel']:.3g} of max |W^T Phi| > tolerance {net['tolerance']:g}): raise "
+                          "--max-rank, or pass --allow-saturated to export it anyway")  # fmt: skip
     changes = run.meta.get("partition", {}).get("changes")
     if changes:
         raise ConfigError(f"export-controller: at t = {changes[0]['t']:.4f} s the run's controller took the dependent "
                           f"joints {changes[0]['dependent']} (its own were ill-conditioned); the exported controller "
                           "keeps the robot's own partition, so this run cannot be replayed")  # fmt: skip
     sc = prepare(config)
-    tmp = out.parent / f".{out.name}.{os.getpid()}.tmp"  # the folder appears whole, or not at all
+    tmp = out.parent / f".{out.name}.{os.getpid()}.{os.urandom(3).hex()}.tmp"  # appears whole, or not at all
     tmp.mkdir(parents=True)
     try:
         _write_folder(tmp, config, sc, run, np.array(trace))

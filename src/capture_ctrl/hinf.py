@@ -121,7 +121,10 @@ def design_hinf(K_p, K_v, Q, Gamma, omega: float) -> HinfDesign:
             f"'gamma-reduced' (Gamma = 0.004 I) solve it"
         )
     try:
-        P = scipy.linalg.solve_continuous_are(A, B, Q, np.diag(1.0 / R_inv))
+        if np.all(np.abs(R_inv) > 1e-12 * np.abs(2.0 / Gamma).max()):
+            P = scipy.linalg.solve_continuous_are(A, B, Q, np.diag(1.0 / R_inv))
+        else:  # Gamma_ii = 2 omega^2: no quadratic term there (eq. 39 is a Lyapunov equation if all are)
+            P = _stable_subspace_solution(hamiltonian(A, B, Q, R_inv))
     except (np.linalg.LinAlgError, ValueError, ZeroDivisionError) as exc:
         raise RiccatiError(f"eq. 39: the Riccati solver failed for omega = {omega:g}, Gamma = {_diag_text(Gamma)}: "
                            f"{exc}") from None  # fmt: skip
@@ -136,3 +139,14 @@ def design_hinf(K_p, K_v, Q, Gamma, omega: float) -> HinfDesign:
             f"smallest eigenvalue of P {eig_min:.3g}, closed-loop spectral abscissa {closed:.3g})"
         )
     return HinfDesign(A=A, B=B, P=P, Q=Q, Gamma=Gamma, omega=float(omega), residual=residual)
+
+
+def _stable_subspace_solution(Hm: np.ndarray) -> np.ndarray:
+    """``P = U21 U11^-1`` from the stable invariant subspace of the Hamiltonian (ordered real
+    Schur form); valid for any weight G, also a singular one."""
+    n = Hm.shape[0] // 2
+    _, Z, sdim = scipy.linalg.schur(Hm, output="real", sort="lhp")
+    if sdim != n:
+        raise np.linalg.LinAlgError(f"the Hamiltonian has {sdim} stable eigenvalues, not {n}")
+    return np.linalg.solve(Z[:n, :n].T, Z[n:, :n].T).T
+

@@ -89,6 +89,10 @@ def wrap_angle(a: float) -> float:
     return math.pi if r <= -math.pi else r
 
 
+#: Largest accepted angle [rad]: a float's spacing there is 1/8 rad, so the direction is lost.
+MAX_ANGLE = 1e15
+
+
 def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") -> float:
     """Validate one scalar: a real number, finite, and satisfying ``rule``.
 
@@ -128,6 +132,9 @@ def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") ->
     if rule == "nonnegative" and not v >= 0:
         raise ConfigError(f"{label} must be >= 0 [{unit}], got {v}")
     if rule == "angle":
+        if abs(v) > MAX_ANGLE:
+            raise ConfigError(f"{label} = {v:g} [{unit}] is not a usable angle: above {MAX_ANGLE:g} rad a float keeps "
+                              "no digit of its direction (give it in (-pi, pi])")  # fmt: skip
         return wrap_angle(v)
     return v
 

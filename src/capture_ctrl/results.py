@@ -193,8 +193,9 @@ class SimResult:
             lines.append(f"closure     max {m['closure_max']:.3g}")
         net = self.meta.get("rfnn") or {}
         if "err_bound_rel" in net:
+            over = "; EXCEEDS the tolerance" if net["err_bound_rel"] > net["tolerance"] else ""
             lines.append(f"network     low-rank, ranks {net['ranks'][0]} + {net['ranks'][1]}, certified bound "
-                         f"{net['err_bound_rel']:.2g} of max |W^T Phi| (tolerance {net['tolerance']:g})")  # fmt: skip
+                         f"{net['err_bound_rel']:.2g} of max |W^T Phi| (tolerance {net['tolerance']:g}{over})")  # fmt: skip
         return "\n".join(lines)
 
     def arrays(self) -> dict[str, np.ndarray]:

@@ -156,6 +156,9 @@ class Robot:
         grips = [(a.grip.x, a.grip.y) for a in self.arms if a.grip]
         if len(set(grips)) != len(grips):
             raise ConfigError(f"two arms grip the target at the same point {grips}; grip points must differ")
+        st = self.structure
+        if st.n_constraints > st.weld_joints:
+            raise ConfigError(str(st.over_constrained_error()))
 
     # --- structure and parameter vector ------------------------------------------------
     @property
@@ -256,6 +259,9 @@ class Robot:
         ConfigError
             An unknown or missing key, a bad value, or a structure that is not supported.
         """
+        if isinstance(data, dict) and not data.get("arms"):
+            raise ConfigError(f"{where}: a robot description needs 1 to {MAX_ARMS} arms ([[robot.arms]] tables), "
+                              "got none")  # fmt: skip
         t = _table(data, where, {"base": True, "target": True, "arms": True})
         base = _table(t["base"], f"{where}.base", {"mass": True, "inertia": True})
         target = _table(t["target"], f"{where}.target", {"mass": True, "inertia": True})
@@ -274,8 +280,7 @@ class Robot:
             links = a["links"]
             if not isinstance(links, list):
                 raise ConfigError(f"{w}.links must be a list of {{length, mass, inertia, com}} tables")
-            links = tuple(Link(**_table(x, f"{w}.links[{j}]", {"length": True, "mass": True, "inertia": True,
-                                                              "com": False})) for j, x in enumerate(links))  # fmt: skip
+            links = tuple(_link(x, f"{w}.links[{j}]") for j, x in enumerate(links))
             rest = a.get("rest")
             if rest is not None and not isinstance(rest, list):
                 raise ConfigError(f"{w}.rest must be a list of joint angles [rad], got {rest!r}")
@@ -297,7 +302,7 @@ class Robot:
         data = read_toml(path)
         if "robot" not in data:
             raise ConfigError(f"{path}: no [robot] table")
-        if "arms" not in data["robot"]:
+        if not {"arms", "base", "target"} & set(data["robot"]):
             params = Params.from_mapping(data, str(path))  # the flat keys of the paper's robot
             return cls.from_params(params)
         return cls.from_mapping(data["robot"], f"{path}: robot")
@@ -360,3 +365,13 @@ class Robot:
                 arms[k] = Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x * f, a.grip.y * f, a.grip.alpha), a.rest)
         return Robot(self.base_mass, self.base_inertia, self.target_mass if mass is None else mass,
                      self.target_inertia if inertia is None else inertia, tuple(arms))  # fmt: skip
+
+
+def _link(data, where: str) -> Link:
+    """A link of a description; its errors name the arm and the link (``robot.arms[0].links[2].mass``)."""
+    t = _table(data, where, {"length": True, "mass": True, "inertia": True, "com": False})
+    try:
+        return Link(**t)
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace("link.", f"{where}.", 1)) from None
+

@@ -12,6 +12,7 @@ loop and its guards) and the :class:`_Recorder` (the sampled arrays), composed b
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import signal
 import time
@@ -33,6 +34,8 @@ from .sensor import Sensor
 from .trajectory import Reference
 
 __all__ = ["ClosureError", "Scenario", "identify", "prepare", "simulate"]
+
+log = logging.getLogger(__name__)
 
 
 class ClosureError(DivergenceError):
@@ -331,6 +334,11 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     if st.ctrl is not None and st.ctrl.identification:
         meta["identification"] = st.ctrl.identification
     result = SimResult(**rec.arrays(), meta=meta)
+    net = meta.get("rfnn") or {}
+    if net.get("err_bound_rel", 0.0) > net.get("tolerance", math.inf):
+        log.warning(f"the network's certified bound {net['err_bound_rel']:.3g} of max |W^T Phi| exceeds "
+                    f"controller.rfnn_tolerance = {net['tolerance']:g} ({net['saturated']} saturated periods): raise "
+                    "controller.rfnn_max_rank")  # fmt: skip
     if interrupt is not None:
         raise Interrupted(interrupt, result) from None
     if check and error is not None:
@@ -370,7 +378,7 @@ def identify(config: Config, window: tuple[float, float] | None = None, model: M
     t_on = config.controller.t_on
     t0, t1 = window if window is not None else (0.0, t_on)
     if not (0.0 <= t0 < t1 <= t_on + 1e-12):
-        raise ConfigError(f"--window {t0:g},{t1:g}: it must satisfy 0 <= T0 < T1 <= t_on = {t_on:g} s (free motion, "
+        raise ConfigError(f"--window {t0!r},{t1!r}: it must satisfy 0 <= T0 < T1 <= t_on = {t_on!r} s (free motion, "
                           "when momentum and energy are conserved)")  # fmt: skip
     model = load_model(config.robot) if model is None else model.with_params(config.robot)
     run = simulate(config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": t1}}), model)

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .campaign import check_scheduler, library_files, run_campaign
+from .campaign import library_files, probe_scheduler, run_campaign
 from .config import Config, load_config, schema
 from .errors import CaptureCtrlError, ConfigError, suggest
 from .io import atomic_path, check_output_folder, read_toml
@@ -155,6 +155,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise ConfigError(
             f"{where}: sweep.controllers must be a non-empty list of {', '.join(CONTROLLERS)}, got {ctrls!r}"
         )
+    if len(set(ctrls)) != len(ctrls):
+        twice = sorted({c for c in ctrls if ctrls.count(c) > 1})
+        raise ConfigError(f"{where}: sweep.controllers names {', '.join(twice)} more than once; each is run once")
     t_end = sw.get("t_end")
     if t_end is not None and (isinstance(t_end, bool) or not isinstance(t_end, (int, float)) or not t_end > 0):
         raise ConfigError(f"{where}: sweep.t_end must be > 0 [s], got {t_end!r}")
@@ -235,6 +238,10 @@ def sample_configs(spec: SweepSpec) -> list[tuple[int, dict, Config]]:
     return out
 
 
+#: Local workers per core at most (each is a process with its own compiled library).
+MAX_WORKERS_PER_CORE = 4
+
+
 def _run_one(cfg: Config) -> dict:
     """Run one configuration on a worker; never raises (status and error in the row)."""
     import time
@@ -282,6 +289,10 @@ def _write_table(out: Path) -> Path:
 
 
 def _read_run(path: Path) -> dict:
+    return _read_record(path, "a run record", "delete it to recompute the run")
+
+
+def _read_record(path: Path, what: str, remedy: str) -> dict:
     try:
         row = json.loads(path.read_text())
         if not isinstance(row, dict):
@@ -289,7 +300,7 @@ def _read_run(path: Path) -> dict:
         return row
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         why = type(exc).__name__
-        raise ConfigError(f"{path} is not a run record ({why}); delete it to recompute the run") from None
+        raise ConfigError(f"{path} is not {what} ({why}); {remedy}") from None
 
 
 @dataclass(frozen=True)
@@ -344,13 +355,17 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
 
     if n_workers is not None and (isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1):
         raise ConfigError(f"--workers must be an integer >= 1, got {n_workers!r}")
+    cores = os.cpu_count() or 1
+    if n_workers is not None and n_workers > MAX_WORKERS_PER_CORE * cores:
+        raise ConfigError(f"--workers {n_workers} is more than {MAX_WORKERS_PER_CORE} per core of this machine "
+                          f"({MAX_WORKERS_PER_CORE * cores} for {cores} cores); each worker is a process")  # fmt: skip
     if scheduler is not None:
-        check_scheduler(scheduler)
+        probe_scheduler(scheduler)  # before anything is written
     out = Path(out)
     digest = spec_digest(spec)
     samples = sample_configs(spec)
     if (out / "sweep.json").exists():
-        old = _read_run(out / "sweep.json")
+        old = _read_record(out / "sweep.json", "a sweep record", f"delete {out} to start over")
         if old.get("spec_digest") != digest:
             raise ConfigError(
                 f"{out} holds a campaign of another sweep spec (its sweep.json differs: seed, runs, controllers, "
