@@ -56,8 +56,8 @@ DESCRIPTION_KEYS = ("format", "hash", "structure", "symbol_prefix", "param_names
                     "chain_guard_names", "functions", "kernels")  # fmt: skip
 
 #: Compiler settings; part of the key.
-CFLAGS = ("-O2", "-fPIC", "-std=c99")
-KERNEL_CFLAGS = ("-O3", "-fPIC", "-std=c99")  # hand-written kernels: let the loops vectorise
+CFLAGS = ("-O2", "-fPIC", "-std=c99", "-pipe")  # -pipe: no temporary files between the stages
+KERNEL_CFLAGS = ("-O3", "-fPIC", "-std=c99", "-pipe")  # hand-written kernels: let the loops vectorise
 N_UNITS = 2  # translation units compiled in parallel (the machine has 2 cores)
 
 

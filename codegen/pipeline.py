@@ -14,16 +14,15 @@ loads and verifies is used as it is (a machine without a compiler can run everyt
 sources that are still current are compiled without being generated again. Builds take
 a file lock (two at once produce one build) and write every file under a temporary name
 that is renamed into place; leftovers of a killed build are removed by the next one, and
-the compiler is killed with the process that started it.
+the compiler and all its stages are killed with the process that started it
+(:mod:`._compile_guard`).
 """
 
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -235,17 +234,11 @@ def read_sources(directory: Path, key: str | None = None) -> dict:
     return record
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child
-    """preexec_fn: the compiler gets SIGKILL if the process that started it dies."""
-    try:
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
-    except (OSError, AttributeError):
-        pass
-
-
 def _run(args: list[str]) -> None:
-    preexec = _die_with_parent if sys.platform.startswith("linux") else None
-    r = subprocess.run(args, capture_output=True, text=True, preexec_fn=preexec)
+    """Run a compiler command; on Linux through :mod:`._compile_guard`, so that the driver
+    and every stage it started die with this process, even when it is SIGKILLed."""
+    cmd = [sys.executable, "-m", "capture_ctrl_codegen._compile_guard", *args] if sys.platform == "linux" else args
+    r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         raise CodegenError(f"C compiler failed ({' '.join(args[:3])} ...):\n{r.stderr.strip()}")
 

@@ -234,3 +234,48 @@ def test_missing_compiler_is_a_clear_error(monkeypatch):
     monkeypatch.setenv("CC", "no-such-cc-xyz")
     with pytest.raises(CodegenError, match="no C compiler found.*no-such-cc-xyz"):
         pipeline.find_compiler()
+
+
+def _compilers_of(folder: Path) -> list[int]:
+    """Pids of compiler processes (driver or stage) whose command line names ``folder``."""
+    out = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                cmd = (p / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if str(folder) in cmd and "_compile_guard" not in cmd and "python" not in cmd.split(" ")[0]:
+                out.append(int(p.name))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the guarantee is Linux's PR_SET_PDEATHSIG")
+def test_sigkill_mid_compile_leaves_no_compiler_and_no_temporary(tmp_path):
+    """Issue 23, B10: the compiler driver and its stages (cc1, as) die with a SIGKILLed build."""
+    import signal
+
+    cache, tmp = tmp_path / "cache", tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    proc = subprocess.Popen([sys.executable, "-m", "capture_ctrl_codegen", "--out", str(cache), "--force"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        for _ in range(1200):
+            if _compilers_of(cache):
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("no compiler started")
+        time.sleep(0.3)  # the stages are running
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        for _ in range(100):
+            if not _compilers_of(cache):
+                break
+            time.sleep(0.05)
+        assert _compilers_of(cache) == []
+        assert list(tmp.iterdir()) == []  # -pipe: no cc*.s between the stages
+    finally:
+        if proc.poll() is None:
+            proc.kill()

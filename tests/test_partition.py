@@ -66,16 +66,15 @@ def test_paper_free_motion_crosses_the_straight_right_arm_conserving_invariants(
 
 
 def test_paper_free_motion_through_the_straight_arm_against_a_kkt_integration(paper_free_20s, model):
-    """From the run's own state at 10 s, 1.5 s through th5 = 0, against Pinocchio KKT + DOP853."""
+    """The whole 20 s from the run's own post-impact state, against Pinocchio KKT + DOP853."""
     r = paper_free_20s
-    i0, i1 = np.searchsorted(r.t, [10.0, 11.5])
     sys = ref.build(cc.Params.paper())
-    q_full, v_full = _full_state(sys, r.q[i0], r.qd[i0])
-    sol = ref.kkt_free_motion(sys, q_full, v_full, r.t[i1] - r.t[i0])
+    q_full, v_full = _full_state(sys, r.q[0], r.qd[0])
+    sol = ref.kkt_free_motion(sys, q_full, v_full, r.t[-1], rtol=1e-12)
     assert sol.success
-    y = sol.sol(r.t[i0 : i1 + 1] - r.t[i0])
+    y = sol.sol(r.t)
     X_ref = np.vstack([y[:3], y[9:12]]).T
-    assert_close(r.X[i0 : i1 + 1], X_ref, rtol=0, atol=1e-8, what="X vs KKT through th5 = 0")
+    assert_close(r.X, X_ref, rtol=0, atol=1e-8, what="X vs KKT over 20 s, through th5 = 0 at 10.9 s")
 
 
 @pytest.mark.parametrize("name", CLOSED_EXAMPLES + ["single-arm"])
@@ -282,4 +281,3 @@ def test_random_welded_states_near_a_straight_arm_against_pinocchio(slug, option
         v_post = ref.kkt_impact(sys, q_full, v_pre)
         for got, exp in zip(model.impact_full(q, v_pre[:n], v_pre[n:]), (v_post[:n], v_post[n:])):
             assert_close(got, exp, rtol=1e-9, atol=1e-9 * np.abs(v_post).max(), what=f"{slug} impact, bend {bend:g}")
-

@@ -91,7 +91,8 @@ def test_a_large_grip_angle_is_a_valid_grip_and_a_huge_one_is_refused(model):
 
 @pytest.mark.parametrize("changes,match", [
     ({"controller": {"leakage": 1000.0}}, r"controller.leakage \* period = 1000 1/s x 0.001 s = 1 must be < 1"),
-    ({"controller": {"widths": [1e-300, 0.5, 0.5]}}, r"widths\[0\] = 1e-300 is outside \|widths\[0\]\| in \[1e-06, 1e\+06\]"),
+    ({"controller": {"widths": [1e-300, 0.5, 0.5]}},
+     r"widths\[0\] = 1e-300 is outside \|widths\[0\]\| in \[1e-06, 1e\+06\]"),
     ({"controller": {"recurrence": 1e300}}, r"recurrence = 1e\+300 is outside"),
     ({"scenario": {"noise_qd": 1e300}}, r"noise_qd = 1e\+300 is outside \|noise_qd\| in \[0, 1000\]"),
     ({"scenario": {"noise_X": [1e300] * 6}}, r"noise_X\[0\] = 1e\+300 is outside"),
@@ -322,3 +323,18 @@ def test_sweep_rerun_with_another_spec_is_refused_and_corrupt_runs_named(tmp_pat
     other.write_text(json.dumps(row))
     again = run_sweep(load_sweep(p), out, n_workers=1)
     assert again["computed"] == 2 and again["reused"] == 0
+
+
+def test_a_full_disk_at_save_is_one_line_and_leaves_nothing(tmp_path):
+    """Issue 23, B11: a file-size limit (as a full disk) while the result is written."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    cli_path = Path(sys.executable).parent / "capture-ctrl"
+    r = subprocess.run(["bash", "-c", f"ulimit -f 100; {cli_path} simulate --t-end 3 --out run.npz"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().startswith("error: cannot write run.npz: File too large; nothing was written")
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []

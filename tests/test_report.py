@@ -73,11 +73,11 @@ def test_runs_of_different_robots_scenarios_or_lengths_are_not_mixed(report_dir,
         from pathlib import Path
 
         change = ["--config", str(Path(__file__).resolve().parents[1] / "robots" / "single-arm.toml")]
-    assert cli.main(["simulate", *change, "--controller", "pd", "--out", str(mixed / "runs" / "pd.npz"), "-q"]) in (0, 1)
+    code = cli.main(["simulate", *change, "--controller", "pd", "--out", str(mixed / "runs" / "pd.npz"), "-q"])
+    assert code in (0, 1)
     capsys.readouterr()
     for argv in (["report", "--results", str(mixed)], ["plot", "--results", str(mixed), "--no-gif"]):
         assert cli.main(argv) == 2
         err = capsys.readouterr().err
         assert f"mixes runs of different {what}" in err and "pd.npz" in err and err.count("\n") == 1, err
     assert not (mixed / "report.md").exists() and not (mixed / "figures").exists()
-

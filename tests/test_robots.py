@@ -67,7 +67,11 @@ def _robot_file(tmp_path, arm=ARM, links=(LINK,) * 3, extra=""):
         (ARM.replace(", grip = { x = 0.0, y = -0.5, alpha = 1.57 }", ""), (LINK,) * 3, "no arm of the robot grips"),
         (ARM.replace("psi", "psy"), (LINK,) * 3, "unknown key .*mount.psy.*did you mean 'psi'"),
         (ARM, (LINK.replace("com = 0.5", "com = 1.5"),) * 3, r"robot.arms\[0\].links\[0\].com must be in \[0, 1\]"),
-        (ARM, (LINK, LINK.replace("mass = 10.0", "mass = -1.0")), r"robot.arms\[0\].links\[1\].mass must be > 0 \[kg\]"),
+        (
+            ARM,
+            (LINK, LINK.replace("mass = 10.0", "mass = -1.0")),
+            r"robot.arms\[0\].links\[1\].mass must be > 0 \[kg\]",
+        ),
         (ARM, (), "has 0 links; 1 to 8 are supported"),
         (ARM, (LINK,) * 9, "has 9 links; 1 to 8 are supported"),
         (ARM.replace("grip", "gripp"), (LINK,) * 3, "unknown key .*gripp.*did you mean 'grip'"),
@@ -127,11 +131,13 @@ def random_robot(rng, structure: Structure, straighten: int | None = None, bend:
                       for _ in range(a.n_links))  # fmt: skip
         if point_mass and k == 0:
             links = (cc.Link(links[0].length, links[0].mass, 0.0, links[0].com), *links[1:])
-        alpha = primary_alpha if primary_alpha is not None and k == structure.primary else rng.uniform(-math.pi, math.pi)
-        grip = cc.Grip(rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), alpha) if a.grips else None
+        grip = None
+        if a.grips:  # (the draws in this order, so that seeded robots stay the same)
+            x, y, alpha = rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), rng.uniform(-math.pi, math.pi)
+            grip = cc.Grip(x, y, primary_alpha if primary_alpha is not None and k == structure.primary else alpha)
         arms.append(cc.Arm(f"a{k}", rng.uniform(0.3, 1.5), rng.uniform(-math.pi, math.pi), links, grip))
-    m_l = rng.uniform(5, 150) if target_mass is None else target_mass
-    robot = cc.Robot(rng.uniform(50, 300), rng.uniform(10, 80), m_l, rng.uniform(2, 60), tuple(arms))
+    m0, I0, m_l, I_l = rng.uniform(50, 300), rng.uniform(10, 80), rng.uniform(5, 150), rng.uniform(2, 60)
+    robot = cc.Robot(m0, I0, m_l if target_mass is None else target_mass, I_l, tuple(arms))
     q = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi, robot.n - 2)])
     if straighten is not None:
         inner = list(structure.joints(straighten))[1:-1]

@@ -26,8 +26,16 @@ from .config import Config
 from .errors import CampaignIncomplete, CaptureCtrlError, ConfigError
 from .results import SimResult
 
-__all__ = ["BACKENDS", "Job", "Outcome", "check_scheduler", "library_files", "probe_scheduler", "run_campaign",
-           "run_job"]
+__all__ = [
+    "BACKENDS",
+    "Job",
+    "Outcome",
+    "check_scheduler",
+    "library_files",
+    "probe_scheduler",
+    "run_campaign",
+    "run_job",
+]
 
 T = TypeVar("T")
 BACKENDS = ("serial", "processes", "dask")

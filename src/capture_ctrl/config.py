@@ -152,8 +152,15 @@ class ControllerSettings:
                        "network's output then exceeds the model term")  # fmt: skip
     centres: tuple = _f([-0.5, 0.0, 0.5], "-", "finite", "Gaussian centres a_ij, same for every input",
                         "section IV", kind="vec3")  # fmt: skip
-    widths: tuple = _f([0.5] * 3, "-", "positive", "Gaussian widths b_ij", "section IV", kind="vec3",
-                       within=(1e-6, 1e6, "narrower or wider Gaussians lose every digit of the memberships"))
+    widths: tuple = _f(
+        [0.5] * 3,
+        "-",
+        "positive",
+        "Gaussian widths b_ij",
+        "section IV",
+        kind="vec3",
+        within=(1e-6, 1e6, "narrower or wider Gaussians lose every digit of the memberships"),
+    )
     recurrence: float = _f(0.0, "-", "finite", "membership self-feedback gain r (eq. 20 reading; 0 = static)",
                            "not in the paper: eq. 20 gives no value (docs/controller.md)",
                            within=(0.0, 1e3, "the fed-back membership (<= 1) would swamp every error"))  # fmt: skip

@@ -143,9 +143,10 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
         raise ConfigError(f"export-controller: the run to replay stopped ({run.message})")
     net = run.meta.get("rfnn") or {}
     if net.get("saturated") and not allow_saturated:
-        raise ConfigError(f"export-controller: the recorded run's network saturated {net['saturated']} times (certified "
-                          f"bound {net['err_bound_rel']:.3g} of max |W^T Phi| > tolerance {net['tolerance']:g}): raise "
-                          "--max-rank, or pass --allow-saturated to export it anyway")  # fmt: skip
+        raise ConfigError(f"export-controller: the recorded run's network saturated {net['saturated']} times "
+                          f"(certified bound {net['err_bound_rel']:.3g} of max |W^T Phi| > tolerance "
+                          f"{net['tolerance']:g}): raise --max-rank, or pass --allow-saturated to export it "
+                          "anyway")  # fmt: skip
     changes = run.meta.get("partition", {}).get("changes")
     if changes:
         raise ConfigError(f"export-controller: at t = {changes[0]['t']:.4f} s the run's controller took the dependent "

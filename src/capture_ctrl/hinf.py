@@ -149,4 +149,3 @@ def _stable_subspace_solution(Hm: np.ndarray) -> np.ndarray:
     if sdim != n:
         raise np.linalg.LinAlgError(f"the Hamiltonian has {sdim} stable eigenvalues, not {n}")
     return np.linalg.solve(Z[:n, :n].T, Z[n:, :n].T).T
-

@@ -195,7 +195,8 @@ class SimResult:
         if "err_bound_rel" in net:
             over = "; EXCEEDS the tolerance" if net["err_bound_rel"] > net["tolerance"] else ""
             lines.append(f"network     low-rank, ranks {net['ranks'][0]} + {net['ranks'][1]}, certified bound "
-                         f"{net['err_bound_rel']:.2g} of max |W^T Phi| (tolerance {net['tolerance']:g}{over})")  # fmt: skip
+                         f"{net['err_bound_rel']:.2g} of max |W^T Phi| "
+                         f"(tolerance {net['tolerance']:g}{over})")  # fmt: skip
         return "\n".join(lines)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -219,17 +220,21 @@ class SimResult:
         Raises
         ------
         ConfigError
-            If ``path`` exists and ``force`` is False.
+            If ``path`` exists and ``force`` is False, or it cannot be written (a full
+            disk): nothing is left behind.
         """
         path = Path(path)
         if path.exists() and not force:
             raise ConfigError(f"output file {path} exists; pass --force to overwrite it")
-        with atomic_path(path) as tmp:
-            if path.suffix == ".csv":
-                self._write_csv(tmp)
-            else:
-                with open(tmp, "wb") as f:
-                    np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
+        try:
+            with atomic_path(path) as tmp:
+                if path.suffix == ".csv":
+                    self._write_csv(tmp)
+                else:
+                    with open(tmp, "wb") as f:
+                        np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
+        except OSError as exc:  # a full disk, a file-size limit: the temporary is gone, the target untouched
+            raise ConfigError(f"cannot write {path}: {exc.strerror or exc}; nothing was written") from None
         return path
 
     def _write_csv(self, path: Path) -> None:
@@ -350,4 +355,3 @@ def _short(value) -> str:
         arms = value.get("arms") or []
         return "arms " + ", ".join(f"{a.get('name')} ({len(a.get('links') or [])} links)" for a in arms)
     return f"{value:g} s" if isinstance(value, float) else str(value)
-

@@ -374,4 +374,3 @@ def _link(data, where: str) -> Link:
         return Link(**t)
     except ConfigError as exc:
         raise ConfigError(str(exc).replace("link.", f"{where}.", 1)) from None
-
