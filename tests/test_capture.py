@@ -189,3 +189,19 @@ def test_generated_step_equals_the_straightforward_path(model, capture_q):
     tau, h = rng.normal(scale=20, size=9), 1e-3
     assert_close(model.step(x, tau, h), rk4_projected(model, x, lambda q, v: tau, h), rtol=1e-12, atol=1e-12,
                  what="step")  # fmt: skip
+
+
+def test_inverse_kinematics_returns_wrapped_angles():
+    """Issue 23, mutant: unwrapped IK angles. Poses whose raw angles pass +-pi."""
+    from capture_ctrl.capture import arm_ik, arm_ik_numeric
+
+    for th0 in (-3.0, 3.0, 2.5):
+        shoulder, hand, phi_hand = np.array([0.0, 0.0]), np.array([-2.0, -1.5]), -2.9
+        closed = arm_ik("left", shoulder, th0, hand, phi_hand, (2.0, 2.0, 0.5), 1.0)
+        numeric = arm_ik_numeric("left", shoulder, th0, hand, phi_hand, [2.0, 2.0, 0.5], [0.3, 1.0, 0.5])
+        for angles in (closed, numeric):
+            assert np.all(angles > -math.pi) and np.all(angles <= math.pi), (th0, angles)
+            phi = th0 + np.cumsum(angles)  # and it still reaches: tip and orientation
+            tip = shoulder + [2.0, 2.0, 0.5] @ np.array([np.cos(phi), np.sin(phi)]).T
+            assert np.allclose(tip, hand, atol=1e-9)
+            assert math.isclose(math.remainder(phi[-1] - phi_hand, 2 * math.pi), 0.0, abs_tol=1e-9)

@@ -191,3 +191,14 @@ def test_show_of_a_run_that_never_settles(tmp_path, capsys):
     assert _settling_time(t, np.full(11, np.nan), np.nan) == float("inf")
     assert _settling_time(t, np.r_[np.zeros(10), np.nan], 1.0) == float("inf")
     assert _settling_time(t, np.zeros(11), 1.0) == 0.0
+
+
+def test_rate_units_in_meta_and_csv_are_literal(tmp_path, capsys):
+    """Issue 23, mutant: qd losing its /s in meta and in the CSV header."""
+    assert main(["simulate", "--no-control", "--t-end", "0.2", "--out", str(tmp_path / "r.npz"), "--csv"]) == 0
+    capsys.readouterr()
+    meta = json.loads(str(np.load(tmp_path / "r.npz")["meta"]))
+    assert meta["columns"]["qd"]["units"] == ["m/s", "m/s"] + ["rad/s"] * 7
+    assert meta["columns"]["q"]["units"] == ["m", "m"] + ["rad"] * 7
+    header = (tmp_path / "r.csv").read_text().splitlines()[1]
+    assert "qd.x0_dot [m/s]" in header and "qd.th6_dot [rad/s]" in header and "q.th6 [rad]" in header

@@ -148,3 +148,13 @@ def test_an_unphysical_estimate_is_refused_naming_window_and_noise(monkeypatch):
     )
     with pytest.raises(ident.IdentificationError, match=match):
         identify(config)
+
+
+@pytest.mark.parametrize("scenario,window,samples", [("corrected", (0.5, 1.5), 101), ("corrected", (0.0, 2.0), 201),
+                                                     ("noisy", (0.5, 2.0), 151)])  # fmt: skip
+def test_the_window_holds_every_sample_of_its_closed_interval(scenario, window, samples):
+    """Issue 23, mutant: a window that drops its first (or last) sample; 100 Hz samples."""
+    from capture_ctrl.config import load_config
+
+    est, record = identify(load_config(scenario), window)
+    assert est.n_samples == record["samples"] == samples

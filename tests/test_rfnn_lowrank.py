@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import assert_close
 
 import capture_ctrl as cc
 from capture_ctrl.rfnn import RFNN, DenseRFNN, LowRankRFNN, bind_kernel
@@ -149,3 +150,46 @@ def test_result_files_from_before_the_bound_still_load(paper_config, tmp_path):
     assert np.all(old.rfnn_err_bound == 0) and np.array_equal(old.u_rfnn, r.u_rfnn)
     old.save(tmp_path / "old.csv")
     assert np.array_equal(cc.SimResult.load(tmp_path / "old.csv").tau, r.tau)
+
+
+@pytest.mark.parametrize("form", ["dense", "dual"])
+def test_one_adaptive_step_is_dt_over_lambda_phi_g(model, form):
+    """Issue 23, mutant: eq. 40's coefficient of the Python forms, against literal numbers:
+    from W = 0 one step gives W = (dt / Lambda) Phi g^T, so at the same sample the output is
+    (dt / Lambda) |Phi|^2 g = (0.01 / 0.5) |Phi|^2 g."""
+    args = (2, CENTRES, WIDTHS, 3, 0.5)
+    net = DenseRFNN(*args) if form == "dense" else RFNN(*args, bind_kernel(model.library))
+    mu = net.memberships(np.array([0.1, -0.3]))
+    phi2 = np.prod(np.sum(mu**2, axis=1))
+    g = np.array([1.0, -2.0, 0.5])
+    assert np.array_equal(net.output(mu), np.zeros(3))
+    net.update(mu, g, 0.01)
+    assert_close(net.output(mu), 0.02 * phi2 * g, rtol=1e-13, atol=0, what=f"{form}: one step of eq. 40")
+
+
+def test_truncation_is_charged_to_the_bound(model):
+    """Issue 23, mutant: a loose tolerance lets recompression truncate the core. At every step
+    the change of the held W, less the exact step of eq. 40 (a dense network started from
+    the same W), must be covered by what the step adds to the bound: the drop bounds
+    ``beta`` and the Frobenius part ``eps_F`` that truncation is charged to."""
+    args = (6, CENTRES, WIDTHS, 2, 0.05)
+    lr = LowRankRFNN(*args, model.library, tolerance=0.3, max_rank=27)
+    exact = DenseRFNN(*args)
+    rng = np.random.default_rng(5)
+    xs = _inputs(rng, 6, 1500, noise=0.3, decay=50.0)
+    G = rng.normal(size=(2, 12))
+    truncating_steps = 0
+    for x in xs:
+        W0, beta0, eps0, rec0 = lr.dense_weights(), lr.beta.copy(), lr.stats["eps_F"], lr.stats["recompressions"]
+        exact.W = W0.copy()
+        mu = lr.memberships(x)
+        exact.memberships(x)
+        g = G @ np.concatenate([x, x]) * 1e2
+        lr.update(mu, g, 1e-3, out=lr.output(mu))
+        exact.update(mu, g, 1e-3)
+        miss = np.linalg.norm(lr.dense_weights() - exact.W)
+        charged = np.linalg.norm(lr.beta - beta0) + lr.stats["eps_F"] - eps0
+        assert miss <= charged + 1e-12 * max(1.0, np.linalg.norm(exact.W)), (miss, charged)
+        if lr.stats["recompressions"] > rec0 and miss > 1e-9 and np.array_equal(lr.beta, beta0):
+            truncating_steps += 1  # only truncation explains this step's miss
+    assert truncating_steps > 0

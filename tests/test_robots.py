@@ -281,3 +281,27 @@ def test_no_arm_and_over_constrained_robots_are_refused_before_any_work(tmp_path
         err = capsys.readouterr().err
         assert re.search(match, err) and err.count("\n") == 1, err
     assert not list(ROBOTS.parent.glob("generated/1g-1g-1g-1g"))
+
+
+def test_a_whole_turn_of_a_joint_is_no_null_space_error():
+    """Issue 23, mutant: the redundant robot's null-space posture error is taken modulo 2 pi,
+    so a joint a whole turn away gives the same torque, and half a turn another one."""
+    from capture_ctrl.capture import capture_pose
+    from capture_ctrl.controller import Controller
+    from capture_ctrl.sensor import Measurement
+    from capture_ctrl.trajectory import Reference
+
+    cfg = cc.Config.from_toml(ROBOTS / "redundant.toml").with_changes({"controller": {"name": "no-compensation"}})
+    model = cc.load_model(cfg.robot)
+    q0 = capture_pose(cfg.robot, cfg.capture).q
+    reference = Reference(model.X(q0), np.zeros(6))
+    qd = model.qd_full(q0, np.r_[np.zeros(6), 0.01])[0]
+
+    def tau(shift):
+        q = q0.copy()
+        q[4] += shift  # the left arm's second joint: it moves the internal motion
+        y = Measurement(q=q, qd=qd, X=model.X(q0), X_dot=model.outputs(q0, qd)[1])
+        return Controller(cfg.controller, model, reference, q0).step(2.0, y).tau
+
+    assert np.array_equal(tau(0.0), tau(0.0)) and np.abs(tau(2 * math.pi) - tau(0.0)).max() < 1e-9
+    assert np.abs(tau(0.5) - tau(0.0)).max() > 1e-3

@@ -97,15 +97,15 @@ def test_sweep_on_a_separate_scheduler_and_workers_without_compiler(tmp_path, sw
     import subprocess
     import sys
     import time
-    from pathlib import Path
 
     from capture_ctrl.sweep import load_sweep, run_sweep
 
-    bin_dir = Path(sys.executable).parent
     work = tmp_path / "elsewhere"
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "CC"}
-    env.update(PATH=str(tmp_path / "nobin"), CAPTURE_CTRL_CACHE=str(tmp_path / "empty-cache"))
+    worker_tmp = tmp_path / "worker-tmp"
+    worker_tmp.mkdir()
+    env.update(PATH=str(tmp_path / "nobin"), CAPTURE_CTRL_CACHE=str(tmp_path / "empty-cache"), TMPDIR=str(worker_tmp))
     assert shutil.which("cc", path=env["PATH"]) is None
     sched_file = tmp_path / "scheduler.json"
     dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
@@ -127,7 +127,11 @@ def test_sweep_on_a_separate_scheduler_and_workers_without_compiler(tmp_path, sw
         assert counts["computed"] == 6 and reachable
         assert all(r["status"] == "complete" for r in reachable), [r.get("error") for r in reachable]
         assert not (tmp_path / "empty-cache").exists() or not any((tmp_path / "empty-cache").rglob("*.so"))
-        assert str(bin_dir)  # the workers ran from the installed package only
+        shipped = list(worker_tmp.glob("capture_ctrl-*/3g-3g/libccmodel_*.so"))  # ShipLibrary's copy, used
+        assert len(shipped) == 1 and shipped[0].with_name("manifest.json").is_file()
+        assert {r["pid"] for r in rows} - {os.getpid()} == {r["pid"] for r in rows}  # run by the worker process
+        log.flush()
+        assert "building the compiled model" not in (tmp_path / "worker.log").read_text()
     finally:
         for p in procs:
             p.terminate()
