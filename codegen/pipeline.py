@@ -135,6 +135,38 @@ def _replaceable(path: Path) -> None:
         shutil.rmtree(path)
 
 
+#: Longest estimated cold build that is started [s]; ``$CAPTURE_CTRL_BUILD_LIMIT`` overrides it.
+BUILD_LIMIT = 300.0
+
+
+def check_build_cost(structure: Structure) -> float:
+    """The estimated cold build of ``structure`` [s], refused above the limit.
+
+    Parameters
+    ----------
+    structure : Structure
+
+    Raises
+    ------
+    CodegenError
+        The estimate exceeds :data:`BUILD_LIMIT` (or ``$CAPTURE_CTRL_BUILD_LIMIT``).
+    """
+    estimate = structure.build_estimate()
+    raw = os.environ.get("CAPTURE_CTRL_BUILD_LIMIT")
+    try:
+        limit = float(raw) if raw else BUILD_LIMIT
+    except ValueError:
+        raise CodegenError(f"CAPTURE_CTRL_BUILD_LIMIT = {raw!r} is not a number of seconds") from None
+    if estimate > limit:
+        raise CodegenError(
+            f"structure {structure.slug} ({structure.n} coordinates, arms of up to "
+            f"{max(a.n_links for a in structure.arms)} links) would take about {estimate / 60:.0f} min to derive and "
+            f"compile, more than the limit of {limit:g} s: use fewer or shorter arms, or set "
+            "CAPTURE_CTRL_BUILD_LIMIT (seconds) to build it anyway"
+        )
+    return estimate
+
+
 def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _quiet) -> dict:
     """Stage 1: derive the model of ``structure`` and write its C sources into ``directory``.
 
@@ -155,8 +187,11 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
     """
     from . import derive, emit
 
+    estimate = check_build_cost(structure)
     directory = _prepare_dir(Path(directory))
     key = mf.build_key(structure=structure)
+    if estimate > 30:
+        log(f"a cold build of {structure.slug}: about {estimate:.0f} s in all (derive, emit, compile)")
     t = time.perf_counter()
     prims = derive.derive(structure)
     t_derive = time.perf_counter() - t
@@ -343,6 +378,7 @@ def ensure_built(directory: str | Path | None = None, force: bool = False, log: 
             return BuildResult(lib, built=False, timings=timings)
         except CodegenError as exc:
             log(f"building the compiled model: {exc}".replace("; run `capture-ctrl generate` to rebuild", ""))
+    check_build_cost(structure)  # before anything is created
     from filelock import FileLock
 
     _prepare_dir(directory)

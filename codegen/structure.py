@@ -96,6 +96,13 @@ class Structure:
             raise self.over_constrained_error()
         return tuple(out)
 
+    def build_estimate(self) -> float:
+        """Seconds a cold build (derive, emit, compile) takes on a 2-core machine, roughly:
+        ``11 s (n / 9)^1.5 (L / 3)^2.3`` for n coordinates and arms of up to L links, fitted
+        to measured builds (the paper's 3g-3g 10 s, 4g-4g-4g 50 s, 6g-6g 89 s)."""
+        longest = max(a.n_links for a in self.arms)
+        return 11.0 * (self.n / 9) ** 1.5 * (longest / 3) ** 2.3
+
     @property
     def weld_joints(self) -> int:
         """Joint angles that enter the welds: those of the gripping arms."""

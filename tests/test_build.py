@@ -279,3 +279,27 @@ def test_sigkill_mid_compile_leaves_no_compiler_and_no_temporary(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_a_build_beyond_the_cost_limit_is_refused_with_its_estimate(tmp_path, capsys, monkeypatch):
+    """Issue 23, B8: four arms of eight links stayed in SymPy past 300 s; now refused at once,
+    naming the estimate, and nothing is created. The estimate fits the measured builds."""
+    from capture_ctrl import cli
+    from capture_ctrl_codegen.structure import Structure
+
+    for slug, measured in (("3g-3g", 9.6), ("4g-4g-4g", 50.2), ("6g-6g", 88.7)):  # cold builds here
+        assert 0.5 < Structure.from_slug(slug).build_estimate() / measured < 2
+    link = "{ length = 0.5, mass = 1.0, inertia = 0.1, com = 0.5 }"
+    grip = "grip = {{ x = {x}, y = 0.0, alpha = 0.0 }}"
+    arms = ", ".join(f'{{ name = "a{k}", mount = {{ d = 1.0, psi = {k} }}, {grip.format(x=k / 10)}, '
+                     f"links = [{', '.join([link] * 8)}] }}" for k in range(4))  # fmt: skip
+    p = tmp_path / "big.toml"
+    p.write_text(f"[robot]\nbase = {{ mass = 200.0, inertia = 50.0 }}\ntarget = {{ mass = 50.0, inertia = 20.0 }}\n"
+                 f"arms = [{arms}]\n")  # fmt: skip
+    monkeypatch.setenv("CAPTURE_CTRL_CACHE", str(tmp_path / "cache"))
+    t = time.perf_counter()
+    assert cli.main(["generate", "--robot", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "structure 8g-8g-8g-8g (35 coordinates, arms of up to 8 links) would take about" in err, err
+    assert "CAPTURE_CTRL_BUILD_LIMIT" in err and err.count("\n") == 1
+    assert time.perf_counter() - t < 5 and not (tmp_path / "cache").exists()

@@ -150,3 +150,27 @@ def test_force_replaces_only_an_earlier_export(exported, tmp_path, capsys, monke
     (again / "replay").write_bytes(b"")  # what make check leaves is part of an export
     assert main(["-q", "export-controller", "--out", str(again), "--force", "--t-end", "2.5"]) == 0
     assert (again / "replay.json").is_file()
+
+
+THIRD_ARM = """[[robot.arms]]
+name = "middle"
+mount = { d = 1.062, psi = 1.5707963267948966 }
+grip = { x = 0.0, y = -0.5, alpha = 1.5707963267948966 }
+links = [
+  { length = 1.2, mass = 6.0, inertia = 2.0, com = 0.5 },
+  { length = 1.2, mass = 6.0, inertia = 2.0, com = 0.5 },
+  { length = 0.5, mass = 2.5, inertia = 2.0, com = 0.5 },
+]
+
+[capture]"""
+
+
+def test_a_robot_with_three_gripping_arms_exports_and_replays(tmp_path):
+    """Issue 22: Omega is (n_f - 3) x (n - 3) = 3 x 9 there, sized by the export, not 3 x n_f."""
+    robot = tmp_path / "three.toml"
+    robot.write_text((ROOT / "robots" / "paper.toml").read_text().replace("[capture]", THIRD_ARM))
+    out = tmp_path / "exp3"
+    assert main(["-q", "export-controller", "--config", str(robot), "--out", str(out), "--t-end", "2.6"]) == 0
+    r = _check(out)
+    assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr
+    assert "#define CC_NJ 9" in (out / "capture_controller_config.h").read_text()

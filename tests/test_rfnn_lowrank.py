@@ -193,3 +193,33 @@ def test_truncation_is_charged_to_the_bound(model):
         if lr.stats["recompressions"] > rec0 and miss > 1e-9 and np.array_equal(lr.beta, beta0):
             truncating_steps += 1  # only truncation explains this step's miss
     assert truncating_steps > 0
+
+
+SHAPES = [(2, 3, 6, 3), (4, 3, 12, 9), (6, 3, 6, 27), (2, 3, 64, 3), (3, 2, 5, 2)]  # m, n, s, cap
+
+
+def test_the_kernel_is_memory_safe_under_address_sanitizer(tmp_path):
+    """Issue 22: the kernel built with -fsanitize=address,undefined over shapes that once
+    wrote past its workspace (more outputs than rules per half) and a few others."""
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    cc_ = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if cc_ is None:
+        pytest.skip("no C compiler")
+    exe = tmp_path / "driver"
+    build = subprocess.run([cc_, "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1", "-std=c99",
+                            str(root / "codegen/kernels/rfnn_lowrank.c"), str(root / "tests/c/lowrank_driver.c"),
+                            "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
+    if build.returncode != 0:
+        pytest.skip(f"the compiler does not build with sanitizers here: {build.stderr.strip()[:200]}")
+    for shape in SHAPES:
+        r = subprocess.run([str(exe), *map(str, shape), "400"], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0 and "ran 400 steps" in r.stdout, (shape, r.stderr[-2000:])
+
+
+def test_a_network_too_large_to_index_is_refused(model):
+    with pytest.raises(ValueError, match="too large to index|cannot hold"):
+        LowRankRFNN(60, CENTRES, WIDTHS, 6, 1.0, model.library, max_rank=3)

@@ -305,3 +305,14 @@ def test_a_whole_turn_of_a_joint_is_no_null_space_error():
 
     assert np.array_equal(tau(0.0), tau(0.0)) and np.abs(tau(2 * math.pi) - tau(0.0)).max() < 1e-9
     assert np.abs(tau(0.5) - tau(0.0)).max() > 1e-3
+
+
+def test_the_rate_guard_reads_the_rates_of_any_robot():
+    """Issue 22: on the redundant robot (n = 10) the guard once took q[9] for a rate."""
+    cfg = cc.Config.from_toml(ROBOTS / "redundant.toml").with_changes(
+        {"controller": {"name": "none"}, "simulation": {"t_end": 2.0, "max_rate": 1.0}}
+    )
+    r = cc.simulate(cfg)
+    assert r.status == "complete" and np.abs(r.qd).max() < 1.0 < np.abs(r.q[:, 3:]).max()
+    with pytest.raises(cc.DivergenceError, match=r"\|qd\[\d\]\| = 0\.\d+ exceeds simulation.max_rate = 0.1"):
+        cc.simulate(cfg.with_changes({"simulation": {"max_rate": 0.1}}))

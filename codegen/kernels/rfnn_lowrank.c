@@ -66,12 +66,23 @@ typedef struct {
     long m, n, s, m1, d1, d2, cap;
 } view;
 
-static long ipow(long b, long e) { long r = 1; while (e-- > 0) r *= b; return r; }
+/* b^e, or -1 when it passes 2^40 (no network of that size fits in memory anyway). */
+static long ipow(long b, long e)
+{
+    long r = 1;
+    while (e-- > 0) {
+        if (r > (1L << 40) / (b > 1 ? b : 1)) return -1;
+        r *= b;
+    }
+    return r;
+}
 
 /* Offsets of the arrays after the header; returns the total number of doubles. */
 static long layout(long m, long n, long s, long cap, view *v, double *buf)
 {
     long m1 = m / 2, d1 = ipow(n, m1), d2 = ipow(n, m - m1), dm = d1 > d2 ? d1 : d2;
+    if (d1 < 0 || d2 < 0) return -1;
+    dm = dm > s ? dm : s; /* tmp holds a rotated basis (d x cap) or the s cap column norms of an unfolding */
     long sizes[] = {s, m * n, d1, d2, cap, cap, d1, d2, s, d1 * cap, d2 * cap, s * cap * cap,
                     (s + 2) * cap * cap, cap * cap, cap * cap, cap * cap, 2 * cap, dm * cap};
     double **slots[] = {&v->beta, &v->mu, &v->P, &v->Q, &v->p, &v->q, &v->rp, &v->rq, &v->out,
@@ -131,8 +142,9 @@ long cc_lr_size(long m, long n, long s, long cap)
 int cc_lr_init(double *buf, long size, long m, long n, long s, long cap, const double *opts)
 {
     view v;
-    long m1 = m / 2, d = ipow(n, m1) < ipow(n, m - m1) ? ipow(n, m1) : ipow(n, m - m1);
-    if (m < 2 || n < 1 || s < 1 || s > CC_LR_MAX_OUT || cap < 1 || cap > d || size < cc_lr_size(m, n, s, cap)) return 1;
+    if (m < 2 || m > 64 || n < 1 || s < 1 || s > CC_LR_MAX_OUT || cap < 1) return 1;
+    long m1 = m / 2, d = ipow(n, m1) < ipow(n, m - m1) ? ipow(n, m1) : ipow(n, m - m1), need = cc_lr_size(m, n, s, cap);
+    if (ipow(n, m1) < 0 || ipow(n, m - m1) < 0 || cap > d || need < 0 || size < need) return 1;
     layout(m, n, s, cap, &v, buf);
     /* the header and the small arrays; the bases and cores are cleared as they grow, so
      * the pages of an unused capacity are never touched */

@@ -288,6 +288,8 @@ class LowRankRFNN(_Base):
         self._update_fn = _typed(library, "cc_lr_update", None, [D, D, D, ctypes.c_double])
         self._dense_fn = _typed(library, "cc_lr_dense", None, [D, D])
         size = self._size_fn(self.m, self.n, self.s, self.cap)
+        if size < 0:
+            raise ValueError(f"low-rank network: {self.n}^{self.m} rules is too large to index")
         self.buffer = np.zeros(size)  # the whole state: header, bases, cores, workspace
         opts = np.array([self.tolerance, self.tolerance / 10, self.tolerance / 1000, self.gain, self.leakage,
                          self.max_norm])  # fmt: skip

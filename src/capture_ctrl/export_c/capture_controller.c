@@ -22,12 +22,12 @@ static int fits(int (*work)(casadi_int *, casadi_int *, casadi_int *, casadi_int
     return work(&a, &r, &iw, &w) == 0 && a <= CC_ARG_SIZE && r <= CC_RES_SIZE && iw <= CC_IW_SIZE && w <= CC_W_SIZE;
 }
 
-void cc_controller_reset(cc_controller *c)
+int cc_controller_reset(cc_controller *c)
 {
     const cc_controller_config *k = &c->cfg;
     double opts[6] = {k->tolerance, k->tolerance / 10, k->tolerance / 1000, k->Lambda, k->leakage, k->max_norm};
-    cc_lr_init(c->net, CC_NET_SIZE, 12, 3, CC_NF, CC_NET_CAP, opts);
     c->have_prev = 0;
+    return cc_lr_init(c->net, CC_NET_SIZE, 12, 3, CC_NF, CC_NET_CAP, opts) ? CC_BAD_CONFIG : CC_OK;
 }
 
 int cc_controller_init(cc_controller *c, const cc_controller_config *cfg)
@@ -39,8 +39,7 @@ int cc_controller_init(cc_controller *c, const cc_controller_config *cfg)
     if (!(cfg->period > 0) || !(cfg->Lambda > 0) || !(cfg->tolerance > 0 && cfg->tolerance < 1)) return CC_BAD_CONFIG;
     for (int j = 0; j < 3; ++j)
         if (!(cfg->widths[j] > 0)) return CC_BAD_CONFIG;
-    cc_controller_reset(c);
-    return CC_OK;
+    return cc_controller_reset(c);
 }
 
 /* X_d(t) = X0 + s move, s = 10 u^3 - 15 u^4 + 6 u^5 (trajectory.py). */

@@ -42,7 +42,7 @@ typedef struct {
     long long iw[CC_IW_SIZE];
     const double *arg[CC_ARG_SIZE];
     double *res[CC_RES_SIZE];
-    double X[6], X_dot[6], M_X[36], H_X[36], Omega[3 * CC_NF], guards[CC_NG];
+    double X[6], X_dot[6], M_X[36], H_X[36], Omega[(CC_NF - 3) * CC_NJ], guards[CC_NG];
     double err[12], X_d_ddot[6], w_phi[CC_NF], u_model[CC_NF], u_mu[CC_NF], g[CC_NF], tau[CC_N];
     double bound[CC_NF];         /* certified |W^T Phi - exact| of the last step, per output */
     double guard_max;            /* the largest condition-number bound of the last step */
@@ -56,7 +56,7 @@ extern const cc_controller_config CC_DEFAULT_CONFIG;
 int cc_controller_init(cc_controller *c, const cc_controller_config *cfg);
 
 /* Forget what the network learnt and the memberships' memory (same config). */
-void cc_controller_reset(cc_controller *c);
+int cc_controller_reset(cc_controller *c); /* CC_OK, or CC_BAD_CONFIG if the network does not fit */
 
 /* One control period at time t: the robot state q (CC_N) and independent rates qfd
  * (CC_NF) give the model of eq. 34, X and X_dot (6) the measured output. Writes the
