@@ -81,3 +81,43 @@ def test_runs_of_different_robots_scenarios_or_lengths_are_not_mixed(report_dir,
         err = capsys.readouterr().err
         assert f"mixes runs of different {what}" in err and "pd.npz" in err and err.count("\n") == 1, err
     assert not (mixed / "report.md").exists() and not (mixed / "figures").exists()
+
+
+def test_the_report_of_another_robot_is_that_robots_report(tmp_path):
+    """Issue 22: no 'reproduction', no paper figure numbers, no paper claims, no raw dicts;
+    settings that differ as a table, arms' names on the torques."""
+    from pathlib import Path
+
+    robot = Path(__file__).resolve().parents[1] / "robots" / "asymmetric.toml"
+    out = tmp_path / "asym"
+    assert cli.main(["compare", "--config", str(robot), "--controllers", "rfnn-hinf,no-compensation", "--t-end", "4",
+                     "--out-dir", str(out), "-q"]) == 0  # fmt: skip
+    assert cli.main(["plot", "--results", str(out), "--no-gif", "-q"]) == 0
+    assert cli.main(["report", "--results", str(out), "-q"]) == 0
+    text = (out / "report.md").read_text()
+    assert text.startswith("# capture_ctrl report: robot `3g-3g`: left (3 links, gripping), right (3 links, gripping)")
+    for paper_only in ("reproduction", "of the paper\n", "Figs. 10-14", "paper's 2 s", "is marked"):
+        assert paper_only not in text, paper_only
+    assert not re.search(r"\{'|\[\{", text)  # no Python dict or list of dicts
+    assert "| setting | this run | default |" in text and "| simulation" not in text
+    assert "| arm | mount d [m], psi [rad] |" in text
+
+
+def test_compare_exits_1_when_a_run_stopped_and_keeps_it(tmp_path, capsys):
+    out = tmp_path / "stop"
+    code = cli.main(["compare", "--controllers", "no-compensation", "--t-end", "3", "--out-dir", str(out), "-q",
+                     "--config", "corrected"])  # fmt: skip
+    assert code == 0
+    import capture_ctrl as cc
+
+    cfg = cc.Config.preset("corrected").with_changes({"simulation": {"max_rate": 0.05, "t_end": 3.0}})
+    p = tmp_path / "c.toml"
+    cfg.to_toml(p)
+    capsys.readouterr()
+    code = cli.main(["compare", "--config", str(p), "--controllers", "no-compensation", "--out-dir", str(out),
+                     "--force", "-q"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 1 and "runs stopped before t_end: no-compensation (partial results kept)" in err
+    assert (out / "runs" / "no-compensation.npz").is_file()
+    assert cli.main(["report", "--results", str(out), "-q"]) == 0
+    assert "- **no-compensation stopped** at t = " in (out / "report.md").read_text()

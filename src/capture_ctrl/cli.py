@@ -105,6 +105,10 @@ def cmd_compare(args) -> int:
     if not args.quiet:
         print(summary_table(rows))
         print(f"wrote {out / 'metrics.csv'}, {out / 'metrics.md'} (every column) and {out / 'runs'}/")
+    stopped = [r["controller"] for r in rows if r.get("status") == "incomplete"]
+    if stopped:  # the partial runs are kept; the exit code says they are partial
+        print(f"error: runs stopped before t_end: {', '.join(stopped)} (partial results kept)", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -46,6 +46,8 @@ def metrics(r) -> dict[str, float | str]:
     """
     t_on = float(r.meta["config"]["controller"]["t_on"])
     sel = r.t >= t_on - 1e-12
+    if not sel.any():  # stopped before the control phase: judge its last sample
+        sel = np.arange(len(r.t)) == len(r.t) - 1
     t, X, tau = r.t[sel], r.X[sel], r.tau[sel]
     e = r.X_d[sel] - X
     out: dict[str, float | str] = {"scenario": r.meta["scenario"], "controller": r.meta["controller"],

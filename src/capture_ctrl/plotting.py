@@ -97,7 +97,8 @@ def _overlay(runs: dict[str, SimResult]):
     for ax in axes[-1]:
         ax.set_xlabel("time t [s]")
     axes[0, 0].legend(fontsize=7, loc="best")
-    fig.suptitle("Outputs X (eq. 28) of every controller")
+    whose = "of every controller" if len(runs) > 1 else f"of {first.meta['controller']}"
+    fig.suptitle(f"Outputs X (eq. 28) {whose}")
     fig.tight_layout()
     return fig
 
@@ -108,10 +109,11 @@ def _torques(r: SimResult):
         _shade_free(ax, r)
         ax.grid(alpha=0.3)
     labels = r.meta["columns"]["tau"]["columns"]
+    joints = [f"{arm.name} {j + 1}" for arm in robot_of(r).arms for j in range(len(arm.links))]  # by arm, not tau_i
     for i in range(3):
         a.step(r.t, r.tau[:, i], where="post", label=labels[i] + (" [N]" if i < 2 else " [N m]"))
     for i in range(3, r.tau.shape[1]):
-        b.step(r.t, r.tau[:, i], where="post", label=labels[i])
+        b.step(r.t, r.tau[:, i], where="post", label=joints[i - 3] if len(joints) == r.tau.shape[1] - 3 else labels[i])
     a.set_ylabel("base force [N] / torque [N m]")
     b.set_ylabel("joint torque [N m]")
     b.set_xlabel("time t [s]")

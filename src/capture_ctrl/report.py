@@ -1,4 +1,9 @@
-"""The reproduction report: ``results/report.md`` and ``results/report.html``."""
+"""The report of a ``compare`` folder: ``results/report.md`` and ``results/report.html``.
+
+For the paper's robot it is the reproduction report (the paper's figures, its 2 s state,
+its claims); for any other robot it is that robot's report: its own title, captions and
+findings, and the settings that differ from the default as a table.
+"""
 
 from __future__ import annotations
 
@@ -59,38 +64,56 @@ def _momentum_check(r: SimResult) -> str:
     )
 
 
-#: Figure stem -> (paper figure, caption: what it shows and what to look for).
+#: Figure stem -> (paper figure, caption: what it shows and what to look for, the sentence
+#: that holds for the paper's robot only).
 CAPTIONS = {
     "fig04_base_position_rfnn-hinf": (
         "Fig. 4",
-        "Base position x0, y0 with rfnn-hinf: free motion to 2 s (shaded), then the return to the capture pose. The paper's 2 s values are marked x.",
+        "Base position x0, y0 with rfnn-hinf: free motion (shaded), then the return to the capture pose.",
+        "The paper's 2 s values are marked x.",
     ),
-    "fig05_base_attitude_rfnn-hinf": ("Fig. 5", "Base attitude th0 with rfnn-hinf; the paper's 2 s value is marked."),
+    "fig05_base_attitude_rfnn-hinf": ("Fig. 5", "Base attitude th0 with rfnn-hinf.", "The paper's 2 s value is marked."),
     "fig06_load_x_rfnn-hinf": (
         "Fig. 6",
-        "Target position x_l with rfnn-hinf; compare the 2 s value with the paper's mark: the difference is the largest of the reproduction (see Findings).",
+        "Target position x_l with rfnn-hinf.",
+        "Compare the 2 s value with the paper's mark: the difference is the largest of the reproduction (see Findings).",
     ),
-    "fig07_load_y_rfnn-hinf": ("Fig. 7", "Target position y_l with rfnn-hinf; the paper's 2 s value is marked."),
-    "fig08_load_attitude_rfnn-hinf": (
-        "Fig. 8",
-        "Target attitude th_l with rfnn-hinf; the paper's 2 s value is marked.",
-    ),
-    "fig09_snapshots": ("Fig. 9", "The closed chain after the impact: both hands stay welded to the target."),
+    "fig07_load_y_rfnn-hinf": ("Fig. 7", "Target position y_l with rfnn-hinf.", "The paper's 2 s value is marked."),
+    "fig08_load_attitude_rfnn-hinf": ("Fig. 8", "Target attitude th_l with rfnn-hinf.", "The paper's 2 s value is marked."),
+    "fig09_snapshots": ("Fig. 9", "The closed chain after the impact: every gripping hand stays welded to the target.", ""),
     "fig10_base_position_no-compensation": (
         "Fig. 10",
-        "Base position without compensation: the paper shows no convergence; look whether it returns here.",
+        "Base position without compensation.",
+        "The paper shows no convergence; look whether it returns here.",
     ),
-    "fig11_base_attitude_no-compensation": ("Fig. 11", "Base attitude without compensation."),
-    "fig12_load_x_no-compensation": ("Fig. 12", "Target position x_l without compensation."),
-    "fig13_load_y_no-compensation": ("Fig. 13", "Target position y_l without compensation."),
-    "fig14_load_attitude_no-compensation": ("Fig. 14", "Target attitude th_l without compensation."),
-    "outputs_all_controllers": ("-", "Every output with every controller against the desired one."),
+    "fig11_base_attitude_no-compensation": ("Fig. 11", "Base attitude without compensation.", ""),
+    "fig12_load_x_no-compensation": ("Fig. 12", "Target position x_l without compensation.", ""),
+    "fig13_load_y_no-compensation": ("Fig. 13", "Target position y_l without compensation.", ""),
+    "fig14_load_attitude_no-compensation": ("Fig. 14", "Target attitude th_l without compensation.", ""),
+    "outputs_all_controllers": ("-", "Every output with every controller against the desired one.", ""),
     "tracking_error": (
         "-",
         "The norm of the output error (log scale): how fast and how far each controller converges.",
+        "",
     ),
-    "capture": ("Fig. 9 (animation)", "The capture in motion."),
+    "capture": ("Fig. 9 (animation)", "The capture in motion.", ""),
 }
+
+
+def is_paper_robot(r: SimResult) -> bool:
+    """Whether a run is of the paper's robot (its flat parameters are recorded).
+
+    Parameters
+    ----------
+    r : SimResult
+    """
+    return bool(r.meta.get("params"))
+
+
+def _robot_name(r: SimResult) -> str:
+    arms = (r.meta.get("robot") or {}).get("arms") or []
+    names = ", ".join(f"{a['name']} ({len(a['links'])} links{', gripping' if a.get('grip') else ''})" for a in arms)
+    return f"`{r.meta.get('structure')}`" + (f": {names}" if names else "")
 
 
 def _fmt(v) -> str:
@@ -129,18 +152,26 @@ def _scenario_text(main: SimResult) -> list[str]:
     ]
 
 
-def _differs_from_paper(main: SimResult) -> list[str]:
-    """The settings of this run that are not the paper's scenario (the corrected preset)."""
+def _changed_settings(main: SimResult) -> list[tuple[str, str, str]]:
+    """``(key, this run, default)`` for every setting that differs from the default preset
+    (the paper's scenario), robot tables left to the Parameters section."""
     from .config import Config
 
     ref = Config.preset("corrected").as_tables()
-    mine = main.meta["config"]
     out = []
-    for table, body in mine.items():
+    for table, body in main.meta["config"].items():
+        if table in ("simulation", "robot") or table not in ref or not isinstance(body, dict):
+            continue
         for k, v in body.items():
-            if table in ref and ref[table].get(k) != v and table != "simulation":
-                out.append(f"{table}.{k} = {v!r} (paper scenario: {ref[table].get(k)!r})")
+            if ref[table].get(k) != v:
+                out.append((f"{table}.{k}", _value(v), _value(ref[table].get(k))))
     return out
+
+
+def _value(v) -> str:
+    if isinstance(v, (list, tuple)):
+        return ", ".join(_value(x) for x in v) if len(set(map(str, v))) > 1 else f"{_value(v[0])} (each)"
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
 def findings(runs: dict[str, SimResult]) -> list[str]:
@@ -157,14 +188,14 @@ def findings(runs: dict[str, SimResult]) -> list[str]:
         Markdown bullet lines.
     """
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
+    paper = is_paper_robot(main)
     out: list[str] = []
     k = int(np.argmin(np.abs(main.t - 2.0)))
-    if not main.meta.get("params"):
-        out.append(
-            f"- **This robot (`{main.meta.get('structure')}`) is not the paper's:** the paper's 2 s state and "
-            "Figs. 4-14 do not apply to it; the findings below are its own."
-        )
-    elif abs(main.t[k] - 2.0) < 1e-9:
+    for name, r in runs.items():  # a run that stopped is a finding first
+        if r.meta.get("status") != "complete":
+            out.append(f"- **{name} stopped** at t = {r.t[-1]:.4g} s: {r.meta.get('message') or 'no message'} "
+                       "(its metrics cover the run up to there).")  # fmt: skip
+    if paper and abs(main.t[k] - 2.0) < 1e-9:
         ours = main.X[k].copy()
         ours[[2, 5]] = np.degrees(ours[[2, 5]])
         X0 = np.asarray(main.meta["X_d"]).copy()
@@ -188,7 +219,7 @@ def findings(runs: dict[str, SimResult]) -> list[str]:
             f"- **{name}** {verdict}: largest final error {final:.2g} (m, rad), settling "
             f"{mm['settling_time_s']:.3g} s after t_on, peak base torque {mm['peak_T_B']:.3g} N m."
         )
-    if "no-compensation" in m:
+    if "no-compensation" in m and paper:
         claim = ("not reproduced: without compensation the pose is restored too" if m["no-compensation"]["restored"]
                  else "reproduced: without compensation the pose is not restored")  # fmt: skip
         out.append(f"- **The paper's Figs. 10-14** (no compensation fails): {claim}.")
@@ -203,9 +234,8 @@ def findings(runs: dict[str, SimResult]) -> list[str]:
     if "rfnn-hinf" in m and "no-compensation" in m:
         out.append(f"- **Torque cost:** rfnn-hinf needs x{m['rfnn-hinf']['peak_T_B'] / m['no-compensation']['peak_T_B']:.1f} "
                    "the peak base torque of the uncompensated law.")  # fmt: skip
-    diff = _differs_from_paper(main)
-    if diff:
-        out.append("- **This run is not the paper's scenario:** " + "; ".join(diff) + ".")
+    if paper and _changed_settings(main):
+        out.append("- **This run is not the paper's scenario:** its settings that differ are in the table below.")
     out.append(
         f"- Success criterion: a run restores the pose when it finishes, every final error is at most "
         f"{RESTORED_ERROR:g} (m, rad) and every output settles in its 2 % band within the run."
@@ -251,11 +281,14 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
     rows = [metrics(r) for r in runs.values() if len(r.t) > 1]
     figs = results_dir / "figures"
+    paper = is_paper_robot(main)
+    cite = ("Cheng & Chen, *The fuzzy neural network control scheme with H-infinity tracking characteristic of space "
+            "robot system with dual-arm after capturing a spin spacecraft*, IEEE/CAA JAS 7(5), 2020.")  # fmt: skip
+    changed = _changed_settings(main)
     parts = [
-        "# capture_ctrl reproduction report",
+        "# capture_ctrl reproduction report" if paper else f"# capture_ctrl report: robot {_robot_name(main)}",
         "",
-        "Cheng & Chen, *The fuzzy neural network control scheme with H-infinity tracking characteristic of space "
-        "robot system with dual-arm after capturing a spin spacecraft*, IEEE/CAA JAS 7(5), 2020.",
+        cite if paper else f"The controllers of {cite} on this robot, which is not the paper's.",
         "",
         f"Scenario **{main.meta['scenario']}**, library `{main.meta['library_hash'][:12]}`, capture_ctrl "
         f"{main.meta['package_version']}.",
@@ -268,6 +301,9 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
         "",
         *_scenario_text(main),
         "",
+        *(["Settings that differ from the default (the paper's scenario):", "",
+           "| setting | this run | default |", "|---|---|---|", *[f"| {k} | {a} | {b} |" for k, a, b in changed], ""]
+          if changed else []),  # fmt: skip
         "## Metrics (control phase)",
         "",
         "Errors [m, rad]:",
@@ -301,10 +337,11 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     ]
     if figs.is_dir():
         for p in sorted(figs.glob("*.png")) + sorted(figs.glob("*.gif")):
-            fig, caption = CAPTIONS.get(p.stem, ("-", p.stem.replace("_", " ")))
-            title = f"{fig} of the paper" if fig != "-" else p.stem.replace("_", " ")
+            fig, caption, paper_only = CAPTIONS.get(p.stem, ("-", p.stem.replace("_", " "), ""))
+            title = f"{fig} of the paper" if fig != "-" and paper else _figure_title(p.stem)
+            caption = f"{caption} {paper_only}".strip() if paper else caption
             parts += [f"### {title}", "", f"![{p.stem}](figures/{p.name})", "", f"*{caption}*", ""]
-    if main.meta.get("params") and main.t[-1] >= 2.0:
+    if paper and main.t[-1] >= 2.0:
         parts += [
             "## Paper vs ours: the state after 2 s of free motion",
             "",
@@ -314,7 +351,7 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
             "",
         ]
     parts += [
-        "## Known defects of the paper",
+        "## Known defects of the paper" if paper else "## Defects of the paper's equations (they concern the controller on any robot)",
         "",
         "- Eq. 39 with the printed omega = 0.05 and Gamma = 0.2 I has no positive definite solution (its Hamiltonian "
         "has 12 eigenvalues on the imaginary axis); the default preset 'corrected' uses omega = 0.5.",
@@ -330,7 +367,7 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     if params:
         parts += ["| parameter | value |", "|---|---|"] + [f"| {k} | {v:.6g} |" for k, v in params.items()]
     else:
-        parts += ["```json", __import__("json").dumps(main.meta["robot"], indent=1), "```"]
+        parts += _robot_table(main.meta["robot"])
     abl = results_dir / "ablation" / "ablation.md"
     if abl.exists():
         parts += ["", "## Scenarios and ablation", "", abl.read_text()]
@@ -348,3 +385,32 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     with atomic_path(html_path) as tmp:
         tmp.write_text(html)
     return md_path, html_path
+
+
+def _figure_title(stem: str) -> str:
+    """A figure's own title from its file stem (``fig04_base_position_rfnn-hinf`` ->
+    ``Base position, rfnn-hinf``), without the paper's figure number."""
+    words = stem.split("_")
+    if words[0].startswith("fig") and words[0][3:].isdigit():
+        words = words[1:]
+    controller = words[-1] if "-" in words[-1] or words[-1] == "pd" else None
+    text = " ".join(words[:-1] if controller else words).replace("load", "target")
+    return text.capitalize() + (f", {controller}" if controller else "")
+
+
+def _robot_table(robot: dict) -> list[str]:
+    """The robot description as tables: base and target, then one row per link."""
+    lines = ["| body | mass [kg] | central inertia [kg m^2] |", "|---|---|---|",
+             f"| base | {robot['base']['mass']:.6g} | {robot['base']['inertia']:.6g} |",
+             f"| target | {robot['target']['mass']:.6g} | {robot['target']['inertia']:.6g} |", "",
+             "| arm | mount d [m], psi [rad] | grip x, y [m], alpha [rad] | link | length [m] | mass [kg] | "
+             "inertia [kg m^2] | com |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for a in robot["arms"]:
+        g = a.get("grip")
+        grip = f"{g['x']:.6g}, {g['y']:.6g}, {g['alpha']:.6g}" if g else "free"
+        for j, k in enumerate(a["links"]):
+            head = (a["name"], f"{a['mount']['d']:.6g}, {a['mount']['psi']:.6g}", grip) if j == 0 else ("", "", "")
+            lines.append(f"| {' | '.join(head)} | {j + 1} | {k['length']:.6g} | {k['mass']:.6g} | {k['inertia']:.6g} | "
+                         f"{k['com']:.6g} |")  # fmt: skip
+    return lines
+
