@@ -202,3 +202,18 @@ def test_rate_units_in_meta_and_csv_are_literal(tmp_path, capsys):
     assert meta["columns"]["q"]["units"] == ["m", "m"] + ["rad"] * 7
     header = (tmp_path / "r.csv").read_text().splitlines()[1]
     assert "qd.x0_dot [m/s]" in header and "qd.th6_dot [rad/s]" in header and "q.th6 [rad]" in header
+
+
+def test_a_network_bound_above_its_tolerance_is_said(tmp_path, capsys, caplog):
+    """Issue 23, C21: a warning on stderr and a mark in show."""
+    import capture_ctrl as cc
+
+    cfg = cc.Config.preset("corrected").with_changes({"controller": {"rfnn_max_rank": 1}, "simulation": {"t_end": 2.3}})
+    p = tmp_path / "c.toml"
+    cfg.to_toml(p)
+    with caplog.at_level("WARNING"):
+        assert main(["simulate", "--config", str(p), "--out", str(tmp_path / "r.npz")]) == 0
+    assert "exceeds controller.rfnn_tolerance" in caplog.text
+    capsys.readouterr()
+    assert main(["show", str(tmp_path / "r.npz")]) == 0
+    assert "EXCEEDS the tolerance" in capsys.readouterr().out

@@ -174,3 +174,22 @@ def test_a_robot_with_three_gripping_arms_exports_and_replays(tmp_path):
     r = _check(out)
     assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr
     assert "#define CC_NJ 9" in (out / "capture_controller_config.h").read_text()
+
+
+def test_a_replay_without_control_or_saturated_is_refused_and_killed_exports_are_cleaned(tmp_path, capsys):
+    """Issue 23, C19-C21: no control period in the recorded run; a network that saturated
+    (--max-rank 1) unless asked for; the temporary folder of a killed export."""
+    out = tmp_path / "e"
+    assert main(["-q", "export-controller", "--out", str(out), "--t-end", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "ends at t = 1 s, before its first control period" in err and not out.exists()
+    stale = tmp_path / ".e.999999999.abcdef.tmp"  # a writer that is gone
+    stale.mkdir()
+    (stale / "Makefile").write_text("")
+    assert main(["-q", "export-controller", "--out", str(out), "--t-end", "2.3", "--max-rank", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "network saturated" in err and "--allow-saturated" in err and not out.exists()
+    assert not stale.exists()
+    assert main(["-q", "export-controller", "--out", str(out), "--t-end", "2.3", "--max-rank", "1",
+                 "--allow-saturated"]) == 0  # fmt: skip
+    assert (out / "replay.json").is_file()

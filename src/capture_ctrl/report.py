@@ -217,7 +217,7 @@ def findings(runs: dict[str, SimResult]) -> list[str]:
         verdict = "restores the capture pose" if mm["restored"] else "does **not** restore the capture pose"
         out.append(
             f"- **{name}** {verdict}: largest final error {final:.2g} (m, rad), settling "
-            f"{mm['settling_time_s']:.3g} s after t_on, peak base torque {mm['peak_T_B']:.3g} N m."
+            f"{_settling(mm['settling_time_s'])}, peak base torque {mm['peak_T_B']:.3g} N m."
         )
     if "no-compensation" in m and paper:
         claim = ("not reproduced: without compensation the pose is restored too" if m["no-compensation"]["restored"]
@@ -288,7 +288,7 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     parts = [
         "# capture_ctrl reproduction report" if paper else f"# capture_ctrl report: robot {_robot_name(main)}",
         "",
-        cite if paper else f"The controllers of {cite} on this robot, which is not the paper's.",
+        cite if paper else f"The controllers of {cite.rstrip('.')}, on this robot, which is not the paper's.",
         "",
         f"Scenario **{main.meta['scenario']}**, library `{main.meta['library_hash'][:12]}`, capture_ctrl "
         f"{main.meta['package_version']}.",
@@ -385,6 +385,10 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     with atomic_path(html_path) as tmp:
         tmp.write_text(html)
     return md_path, html_path
+
+
+def _settling(seconds: float) -> str:
+    return f"{seconds:.3g} s after t_on" if np.isfinite(seconds) else "never within the run"
 
 
 def _figure_title(stem: str) -> str:
