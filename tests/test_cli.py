@@ -174,7 +174,15 @@ def test_damaged_or_inconsistent_result_files_are_one_line_errors(tmp_path, caps
     np.savez(tmp_path / "no_samples.npz", **{k: (v[:0] if v.ndim else v) for k, v in good.items()})
     np.save(tmp_path / "pickled.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
     (tmp_path / "pickled.npz").write_bytes((tmp_path / "pickled.npy").read_bytes())
-    for name in [*cases, "list_meta.npz", "short_q.npz", "no_samples.npz", "pickled.npz"]:
+    assert main(["simulate", "--no-control", "--t-end", "0.3", "--out", str(tmp_path / "c.npz"), "--csv"]) == 0
+    capsys.readouterr()
+    lines = (tmp_path / "c.csv").read_text().splitlines()
+    fewer = [",".join(x.split(",")[:-3]) for x in lines[2:]]
+    csv_cases = {"no_rows.csv": lines[:2], "few_columns.csv": lines[:2] + fewer,
+                 "list_meta.csv": ["# meta: [1, 2]", *lines[1:]], "half.csv": lines[: len(lines) // 2]}  # fmt: skip
+    for name, rows in csv_cases.items():
+        (tmp_path / name).write_text("\n".join(rows) + "\n")
+    for name in [*cases, "list_meta.npz", "short_q.npz", "no_samples.npz", "pickled.npz", *csv_cases]:
         for cmd in (["show"], ["plot", "--out", str(tmp_path / f"fig_{name}")]):
             assert main([*cmd[:1], str(tmp_path / name), *cmd[1:]]) == 2, (name, cmd)
             err = capsys.readouterr().err

@@ -122,22 +122,26 @@ def test_accel_and_impact_near_a_straight_arm_against_kkt(name):
     model = cc.load_model(config.robot)
     sys = ref.build(config.robot)
     rng = np.random.default_rng(21)
-    n, seen = model.n, []
+    seen = []
     for q, sigma in _near_straight_states(config):
         seen.append(sigma)
         q_full = np.concatenate([q, ref.load_pose_from_primary(sys, q)])
         for _ in range(2):
             v = ref.admissible_rates(sys, q_full, rng.normal(scale=0.3, size=model.n_f))
-            tau = rng.normal(scale=30, size=n)
-            a_ref = ref.kkt_accel(sys, q_full, v, tau)[:n]
-            assert_close(model.accel(q, v[:n], tau), a_ref, rtol=1e-9, atol=1e-9 * np.abs(a_ref).max(),
-                         what=f"{name} accel, sigma {sigma:.1e}")  # fmt: skip
-            v_pre = np.concatenate([rng.normal(scale=0.2, size=n), rng.normal(scale=0.4, size=3)])
-            v_post = ref.kkt_impact(sys, q_full, v_pre)
-            qd_post, ql_post = model.impact_full(q, v_pre[:n], v_pre[n:])
-            assert_close(qd_post, v_post[:n], rtol=1e-9, atol=1e-9 * np.abs(v_post).max(), what=f"{name} impact")
-            assert_close(ql_post, v_post[n:], rtol=1e-9, atol=1e-9 * np.abs(v_post).max(), what=f"{name} target")
+            _check_accel_and_impact(model, sys, q_full, v, rng, f"{name}, sigma {sigma:.1e}")
     assert min(seen) <= 1e-3
+
+
+def _check_accel_and_impact(model, sys, q_full, v, rng, what: str) -> None:
+    """``accel`` and ``impact_full`` at a welded state within 1e-9 of Pinocchio's KKT systems."""
+    n, q = model.n, q_full[: model.n]
+    tau = rng.normal(scale=30, size=n)
+    a_ref = ref.kkt_accel(sys, q_full, v, tau)[:n]
+    assert_close(model.accel(q, v[:n], tau), a_ref, rtol=1e-9, atol=1e-9 * np.abs(a_ref).max(), what=f"accel {what}")
+    v_pre = np.concatenate([rng.normal(scale=0.2, size=n), rng.normal(scale=0.4, size=3)])
+    v_post = ref.kkt_impact(sys, q_full, v_pre)
+    for got, exp in zip(model.impact_full(q, v_pre[:n], v_pre[n:]), (v_post[:n], v_post[n:])):
+        assert_close(got, exp, rtol=1e-9, atol=1e-9 * np.abs(v_post).max(), what=f"impact {what}")
 
 
 def test_a_fixed_partition_is_ill_conditioned_where_the_chain_is_not(model):
@@ -214,10 +218,12 @@ def test_random_robots_move_through_a_straight_arm_conserving_invariants(structu
     qd = -np.sign(N[inner[0], k] * q[inner[0]]) * N[:, k] * 0.5 / max(abs(N[inner[0], k]), 1e-3)
     x, tau = np.concatenate([q, qd]), np.zeros(model.n)
     inv, signs = [plant.outputs(x)[3].copy()], [np.sign(q[inner[0]])]
-    for i in range(1, 20001):
-        x = plant.step(x, tau, 1e-3)
+    # 0.5 ms: RK4's own energy error (h^4) of a light random robot can reach 1e-9 at 1 ms
+    # (16 times less at 0.5 ms); the crossing itself costs nothing
+    for i in range(1, 40001):
+        x = plant.step(x, tau, 5e-4)
         signs.append(np.sign(x[inner[0]]))
-        if i % 10 == 0:
+        if i % 20 == 0:
             inv.append(plant.outputs(x)[3].copy())
     assume(np.any(np.diff(signs) != 0))  # it did pass through straight
     assert np.all(np.isfinite(x))
@@ -273,11 +279,4 @@ def test_random_welded_states_near_a_straight_arm_against_pinocchio(slug, option
         v = ref.admissible_rates(sys, q_full, rng.normal(scale=0.3, size=model.n_f))
         h = ref.nonlinear(sys_r, q, v[:n])
         assert_close(model.H(q, v[:n]) @ v[:n], h, rtol=1e-9, atol=1e-9 * np.abs(h).max(), what=f"{slug} H qd")
-        tau = rng.normal(scale=30, size=n)
-        a_ref = ref.kkt_accel(sys, q_full, v, tau)[:n]
-        assert_close(model.accel(q, v[:n], tau), a_ref, rtol=1e-9, atol=1e-9 * np.abs(a_ref).max(),
-                     what=f"{slug} accel, bend {bend:g}")  # fmt: skip
-        v_pre = np.concatenate([rng.normal(scale=0.2, size=n), rng.normal(scale=0.4, size=3)])
-        v_post = ref.kkt_impact(sys, q_full, v_pre)
-        for got, exp in zip(model.impact_full(q, v_pre[:n], v_pre[n:]), (v_post[:n], v_post[n:])):
-            assert_close(got, exp, rtol=1e-9, atol=1e-9 * np.abs(v_post).max(), what=f"{slug} impact, bend {bend:g}")
+        _check_accel_and_impact(model, sys, q_full, v, rng, f"{slug}, bend {bend:g}")

@@ -664,18 +664,10 @@ class Model:
             Jacobian is nearest to singular (straight or folded).
         """
         if self.structure.n_constraints:
-            cond = float(np.linalg.cond(self.A_w(q)))
-            if not np.isfinite(cond) or cond > max_condition:
-                raise SingularConfigurationError(
-                    f"t = {t:.4f} s: the welds are not independent: the weld Jacobian A_w has condition number "
-                    f"{cond:.3g} > simulation.max_condition = {max_condition:.3g}; {self._arm_postures(q)}"
-                )
-        cond = float(np.linalg.cond(self.null_basis(q)[1]))
-        if not np.isfinite(cond) or cond > max_condition:
-            raise SingularConfigurationError(
-                f"t = {t:.4f} s: the closed chain's mass matrix N^T M_t N has condition number {cond:.3g} > "
-                f"simulation.max_condition = {max_condition:.3g} (a body of almost no inertia moves freely)"
-            )
+            _refuse_ill(t, "the welds are not independent: the weld Jacobian A_w", self.A_w(q), max_condition,
+                        f"; {self._arm_postures(q)}")  # fmt: skip
+        _refuse_ill(t, "the closed chain's mass matrix N^T M_t N", self.null_basis(q)[1], max_condition,
+                    " (a body of almost no inertia moves freely)")  # fmt: skip
 
     def arm_singular_values(self, q) -> dict[str, float]:
         """Smallest singular value of each gripping arm's hand Jacobian in its own joints
@@ -867,25 +859,24 @@ class Model:
         dep = self.structure.dependent_of(part)
         N, M_N = self.null_basis(q)
         T = N[list(self.structure.independent_of(dep))]  # qf_dot = T z for rates N z
-        if self.structure.n_constraints:
-            cond = float(np.linalg.cond(T))
-            if not np.isfinite(cond) or cond > max_condition:
-                raise SingularConfigurationError(
-                    f"t = {t:.4f} s: the dependent joints {[self.robot.q_labels()[i] for i in dep]} do not follow "
-                    f"from the others (condition number {cond:.3g} > simulation.max_condition = "
-                    f"{max_condition:.3g}); {self._arm_postures(q)}"
-                )
-        T_inv = np.linalg.inv(T) if self.structure.n_constraints else np.eye(self.n_f)
-        mats = {"M_bar": T_inv.T @ M_N @ T_inv}
+        labels = self.robot.q_labels()
+        _refuse_ill(t, f"the dependent joints {[labels[i] for i in dep]} do not follow from the others: their block", T,
+                    max_condition, f"; {self._arm_postures(q)}")  # fmt: skip
+
+        def right_inv(A):  # A T^-1, by a solve
+            return np.linalg.solve(T.T, A.T).T
+
+        _refuse_ill(t, "M_bar (singular or ill-conditioned)", right_inv(np.linalg.solve(T.T, M_N)), max_condition)
         if self.n_f >= 6:
-            mats["J_0"] = self.call("J_X", q) @ N @ T_inv  # eq. 29 in this partition
-        for name, A in mats.items():
-            cond = float(np.linalg.cond(A))
-            if not np.isfinite(cond) or cond > max_condition:
-                raise SingularConfigurationError(
-                    f"t = {t:.4f} s: {name} is singular or ill-conditioned (condition number {cond:.3g} > "
-                    f"simulation.max_condition = {max_condition:.3g})"
-                )
+            _refuse_ill(t, "J_0 (singular or ill-conditioned)", right_inv(self.call("J_X", q) @ N), max_condition)
+
+
+def _refuse_ill(t: float, what: str, A: np.ndarray, max_condition: float, extra: str = "") -> None:
+    """Raise :class:`SingularConfigurationError` if ``cond(A)`` exceeds ``max_condition``."""
+    cond = float(np.linalg.cond(A))
+    if not np.isfinite(cond) or cond > max_condition:
+        raise SingularConfigurationError(f"t = {t:.4f} s: {what} has condition number {cond:.3g} > "
+                                         f"simulation.max_condition = {max_condition:.3g}{extra}")  # fmt: skip
 
 
 def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Path | None = None,

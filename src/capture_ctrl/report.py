@@ -72,15 +72,27 @@ CAPTIONS = {
         "Base position x0, y0 with rfnn-hinf: free motion (shaded), then the return to the capture pose.",
         "The paper's 2 s values are marked x.",
     ),
-    "fig05_base_attitude_rfnn-hinf": ("Fig. 5", "Base attitude th0 with rfnn-hinf.", "The paper's 2 s value is marked."),
+    "fig05_base_attitude_rfnn-hinf": (
+        "Fig. 5",
+        "Base attitude th0 with rfnn-hinf.",
+        "The paper's 2 s value is marked.",
+    ),
     "fig06_load_x_rfnn-hinf": (
         "Fig. 6",
         "Target position x_l with rfnn-hinf.",
         "Compare the 2 s value with the paper's mark: the difference is the largest of the reproduction (see Findings).",
     ),
     "fig07_load_y_rfnn-hinf": ("Fig. 7", "Target position y_l with rfnn-hinf.", "The paper's 2 s value is marked."),
-    "fig08_load_attitude_rfnn-hinf": ("Fig. 8", "Target attitude th_l with rfnn-hinf.", "The paper's 2 s value is marked."),
-    "fig09_snapshots": ("Fig. 9", "The closed chain after the impact: every gripping hand stays welded to the target.", ""),
+    "fig08_load_attitude_rfnn-hinf": (
+        "Fig. 8",
+        "Target attitude th_l with rfnn-hinf.",
+        "The paper's 2 s value is marked.",
+    ),
+    "fig09_snapshots": (
+        "Fig. 9",
+        "The closed chain after the impact: every gripping hand stays welded to the target.",
+        "",
+    ),
     "fig10_base_position_no-compensation": (
         "Fig. 10",
         "Base position without compensation.",
@@ -301,9 +313,18 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
         "",
         *_scenario_text(main),
         "",
-        *(["Settings that differ from the default (the paper's scenario):", "",
-           "| setting | this run | default |", "|---|---|---|", *[f"| {k} | {a} | {b} |" for k, a, b in changed], ""]
-          if changed else []),  # fmt: skip
+        *(
+            [
+                "Settings that differ from the default (the paper's scenario):",
+                "",
+                "| setting | this run | default |",
+                "|---|---|---|",
+                *[f"| {k} | {a} | {b} |" for k, a, b in changed],
+                "",
+            ]
+            if changed
+            else []
+        ),  # fmt: skip
         "## Metrics (control phase)",
         "",
         "Errors [m, rad]:",
@@ -351,7 +372,9 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
             "",
         ]
     parts += [
-        "## Known defects of the paper" if paper else "## Defects of the paper's equations (they concern the controller on any robot)",
+        "## Known defects of the paper"
+        if paper
+        else "## Defects of the paper's equations (they concern the controller on any robot)",
         "",
         "- Eq. 39 with the printed omega = 0.05 and Gamma = 0.2 I has no positive definite solution (its Hamiltonian "
         "has 12 eigenvalues on the imaginary axis); the default preset 'corrected' uses omega = 0.5.",
@@ -417,4 +440,3 @@ def _robot_table(robot: dict) -> list[str]:
             lines.append(f"| {' | '.join(head)} | {j + 1} | {k['length']:.6g} | {k['mass']:.6g} | {k['inertia']:.6g} | "
                          f"{k['com']:.6g} |")  # fmt: skip
     return lines
-

@@ -7,6 +7,7 @@ are written into ``meta["columns"]`` of every file and into the CSV header.
 from __future__ import annotations
 
 import json
+import warnings
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -268,15 +269,19 @@ class SimResult:
         path = Path(path)
         try:
             if path.suffix == ".csv":
-                with open(path) as f:
+                with open(path) as f, warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # an empty table is our error, not numpy's warning
                     meta = json.loads(f.readline().removeprefix("# meta: "))
                     header = f.readline().strip().split(",")
                     data = np.loadtxt(f, delimiter=",", ndmin=2)
+                if not isinstance(meta, dict) or not isinstance(meta.get("columns"), dict):
+                    raise ValueError("its meta line is not a JSON object with columns")
+                widths = {k: len(meta["columns"][k]["columns"]) for k in ARRAYS if k in meta["columns"]}
+                if data.shape[0] == 0 or data.shape[1] != sum(widths.values()):
+                    raise ValueError(f"its table has {data.shape[1]} columns and {data.shape[0]} rows for the "
+                                     f"{sum(widths.values())} columns its meta names")  # fmt: skip
                 out, j = {}, 0
-                for k in ARRAYS:
-                    if k not in meta["columns"]:  # an array added since the file was written
-                        continue
-                    w = len(meta["columns"][k]["columns"])
+                for k, w in widths.items():  # arrays added since the file was written are missing
                     out[k] = data[:, j : j + w] if ARRAYS[k] else data[:, j]
                     j += w
                 if not header[0].startswith("t"):
@@ -305,6 +310,15 @@ def _check_shapes(arrays: dict[str, np.ndarray], meta) -> None:
     for k, a in arrays.items():
         if a.ndim == 0 or a.shape[0] != n:
             raise ValueError(f"array {k!r} has {a.shape[0] if a.ndim else 0} rows for {n} samples of t")
+    t_end = ((meta.get("config") or {}).get("simulation") or {}).get("t_end")
+    if (
+        meta["status"] == "complete"
+        and isinstance(t_end, (int, float))
+        and abs(arrays["t"][-1] - t_end) > 1e-9 * max(1.0, t_end)
+    ):
+        raise ValueError(
+            f"it says complete but ends at t = {arrays['t'][-1]:g} s, not at simulation.t_end = {t_end:g} s"
+        )
 
 
 def load_runs(results_dir: str | Path) -> dict[str, SimResult]:
