@@ -338,3 +338,16 @@ def test_a_full_disk_at_save_is_one_line_and_leaves_nothing(tmp_path):
     assert r.stderr.strip().startswith("error: cannot write run.npz: File too large; nothing was written")
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_network_memory_is_the_kernels_own_layout():
+    """Issue 22: the estimate is the kernel's cc_lr_size, not a layout restated in Python."""
+    from capture_ctrl.rfnn import LowRankRFNN, network_bytes
+    from capture_ctrl.simulate import prepare
+
+    model = cc.load_model()
+    net = LowRankRFNN(12, [-0.5, 0, 0.5], [0.5] * 3, 6, 1.0, model.library, max_rank=729)
+    assert network_bytes(model.library, 12, 3, 6, 729) == net.buffer.nbytes > 50 * 2**20
+    with pytest.raises(cc.ConfigError, match=r"more than simulation.max_memory = 50 MB"):
+        prepare(cc.Config.preset("corrected").with_changes({"simulation": {"max_memory": 50.0}}))
+    prepare(cc.Config.preset("corrected").with_changes({"simulation": {"max_memory": 200.0}}))

@@ -21,6 +21,7 @@ from ._version import __version__
 from .config import PRESETS, SCENARIOS, load_config
 from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, Interrupted, SimulationError
 from .io import check_output_file
+from .kinds import controller_names
 from .names import COMPARED, CONTROLLERS
 
 log = logging.getLogger("capture_ctrl")
@@ -92,8 +93,8 @@ def cmd_compare(args) -> int:
     cfg = _config(args)
     names = args.controllers.split(",") if args.controllers else list(COMPARED)
     for n in names:
-        if n not in CONTROLLERS:
-            raise CaptureCtrlError(f"--controllers: unknown controller {n!r}, known: {', '.join(CONTROLLERS)}")
+        if n not in controller_names():
+            raise CaptureCtrlError(f"--controllers: unknown controller {n!r}, known: {', '.join(controller_names())}")
     out = Path(args.out_dir)
     if (out / "metrics.csv").exists() and not args.force:
         raise CaptureCtrlError(f"{out / 'metrics.csv'} exists; pass --force to overwrite it")
@@ -315,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", parents=[common], help="run the capture scenario")
     p.add_argument("--config", default=None, help=cfg_help)
     p.add_argument("--scenario", default=None, help=scn_help)
-    p.add_argument("--controller", choices=CONTROLLERS, default=None, help="override controller.name")
+    p.add_argument("--controller", default=None, help=f"override controller.name ({', '.join(CONTROLLERS)})")
     p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end [s]")
     p.add_argument("--no-control", action="store_true", help="free motion only (controller none)")
     p.add_argument("--out", default="run.npz", help="result file (.npz) (default: %(default)s)")
@@ -361,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, help="folder to write")
     p.add_argument("--config", default=None, help=cfg_help)
     p.add_argument("--scenario", default=None, help=scn_help)
-    p.add_argument("--controller", choices=CONTROLLERS, default=None, help="override controller.name")
+    p.add_argument("--controller", default=None, help=f"override controller.name ({', '.join(CONTROLLERS)})")
     p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end of the recorded "
                    "run [s]")  # fmt: skip
     p.add_argument("--max-rank", type=int, default=128, help="basis capacity of the exported network (fixed memory; "

@@ -27,7 +27,8 @@ import numpy as np
 
 from .errors import ConfigError, suggest
 from .io import read_toml, write_toml_tables
-from .names import CONTROLLERS, ELBOWS, REFERENCES
+from .kinds import controller_names
+from .names import ELBOWS, REFERENCES
 from .params import PARAM_FIELDS, Params, check_value
 from .robot import Robot
 
@@ -82,8 +83,8 @@ def _validate(obj, table: str) -> None:
             v = tuple(check_value(f"{f.name}[{i}]", x, m["unit"], m["rule"], label) for i, x in enumerate(v))
             for i, x in enumerate(v):
                 _check_within(f"{f.name}[{i}]", x, m, label)
-        elif kind.startswith("choice:"):
-            choices = kind.split(":", 1)[1].split(",")
+        elif kind.startswith("choice:") or kind == "controller":
+            choices = list(controller_names()) if kind == "controller" else kind.split(":", 1)[1].split(",")
             if v not in choices:
                 raise ConfigError(
                     f"{label}{f.name} must be one of {', '.join(choices)}, got {v!r}{suggest(str(v), choices)}"
@@ -134,8 +135,8 @@ class CaptureSpec:
 class ControllerSettings:
     """Section III controller and its digital implementation."""
 
-    name: str = _f("rfnn-hinf", "-", "choice", "controller (rfnn-hinf is the paper's)", "section III",
-                   kind="choice:" + ",".join(CONTROLLERS))  # fmt: skip
+    name: str = _f("rfnn-hinf", "-", "choice", "controller (rfnn-hinf is the paper's; capture_ctrl.kinds."
+                   "register_controller adds your own)", "section III", kind="controller")  # fmt: skip
     t_on: float = _f(2.0, "s", "nonnegative", "control starts (free motion before)", "section IV")
     rate: float = _f(1000.0, "Hz", "positive", "sample-and-hold rate",
                      "not in the paper: chosen as a typical digital servo rate")  # fmt: skip

@@ -28,6 +28,7 @@ from capture_ctrl_codegen.layout import law_settings_layout
 from .config import ControllerSettings, fit
 from .errors import ConfigError
 from .hinf import HinfDesign, design_hinf
+from .kinds import controller_kind
 from .model import Model
 from .rfnn import RFNN, LowRankRFNN, make_network
 from .sensor import Measurement
@@ -105,9 +106,8 @@ class Controller:
         self.reference = reference
         self.dt = c.period
         self.max_condition = max_condition
-        self.use_rfnn = c.name in ("rfnn-hinf", "rfnn-only")
-        self.use_mu = c.name in ("rfnn-hinf", "mu-only")
-        self.exact = c.name == "computed-torque-exact"
+        kind = controller_kind(c.name)
+        self.use_rfnn, self.use_mu, self.exact = kind.network, kind.mu, kind.exact_model
         self.scale = 1.0 if self.exact else c.model_scale
         self.model = model
         self._ctrl = model.fn("ctrl_model")
@@ -121,7 +121,7 @@ class Controller:
         #: ``[t, dependent coordinates]`` each time the partition changed during the run.
         self.partition_changes: list[tuple[float, list[str]]] = []
         self.pd_gain = None
-        if c.name == "pd":  # constant gains: the nominal model's matrices frozen at the capture pose
+        if kind.frozen_gains:  # pd: the nominal model's matrices frozen at the capture pose
             if self.redundant:
                 M_X, _, MXp, N_M = (np.array(a) for a in self._ctrl.into(q_capture, np.zeros(nf), self._part,
                                                                           model.p)[2:-2])  # fmt: skip
@@ -279,6 +279,9 @@ def make_controller(settings: ControllerSettings, model: Model, reference: Refer
     max_condition : float
         Largest accepted condition number.
     """
-    if settings.name == "none":
+    kind = controller_kind(settings.name)
+    if not kind.acts:
         return None
+    if kind.factory is not None:  # a user controller (capture_ctrl.kinds.register_controller)
+        return kind.factory(settings, model, reference, q_capture, max_condition)
     return Controller(settings, model, reference, q_capture, max_condition)

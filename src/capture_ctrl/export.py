@@ -24,13 +24,14 @@ from capture_ctrl_codegen.pipeline import HERE as CODEGEN_DIR
 
 from .config import Config
 from .errors import ConfigError
-from .rfnn import LowRankRFNN
+from .kinds import BUILTIN
+from .rfnn import N_INPUTS, LowRankRFNN
 
 __all__ = ["EXPORTED_CONTROLLERS", "export_controller"]
 
 TEMPLATES = Path(__file__).parent / "export_c"
 #: Controllers whose law is the generated ``control_law`` (``pd`` freezes its matrices).
-EXPORTED_CONTROLLERS = ("rfnn-hinf", "rfnn-only", "mu-only", "no-compensation", "computed-torque-exact")
+EXPORTED_CONTROLLERS = tuple(k.name for k in BUILTIN if k.exportable)
 #: Default capacity of each basis of the exported network (memory is fixed by it).
 DEFAULT_MAX_RANK = 128
 
@@ -174,10 +175,13 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     n, nf = model.n, model.n_f
     arg, res, iw, w = _work_sizes(model.library, ("ctrl_model", "control_law"))
     cap = ctrl.rfnn.cap if ctrl.rfnn is not None else 1  # no network: a token buffer
-    net_size = LowRankRFNN(12, [0, 0, 0], [1, 1, 1], nf, 1.0, model.library, max_rank=cap).buffer.size
     c = config.controller
+    ctrl_inputs = N_INPUTS
+    net_size = LowRankRFNN(ctrl_inputs, c.centres, c.widths, nf, 1.0, model.library, max_rank=cap).buffer.size
     defines = {"CC_N": (n, "robot coordinates q"), "CC_NF": (nf, "independent rates qfd"),
-               "CC_NJ": (n - 3, "joints"),
+               "CC_NJ": (n - 3, "joints"), "CC_NX": (N_INPUTS // 2, "task outputs X (eq. 28)"),
+               "CC_NY": (ctrl_inputs, "network inputs Y = [e; e_dot] (eq. 36)"),
+               "CC_NMF": (len(c.centres), "membership functions per input (eq. 19)"),
                "CC_NP": (model.p.size, "model parameters"), "CC_NS": (ctrl._settings.size, "control_law settings"),
                "CC_NG": (len(model.library.manifest["guard_names"]), "condition-number guards"),
                "CC_NET_CAP": (cap, "basis capacity of the network"),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from .kinds import BUILTIN
+
 __all__ = [
     "COMPARED",
     "CONTROLLERS",
@@ -14,9 +16,9 @@ __all__ = [
     "X_LABELS",
 ]
 
-#: Every controller (``controller.name``), in the order of tables and figures.
-CONTROLLERS: tuple[str, ...] = ("rfnn-hinf", "no-compensation", "pd", "computed-torque-exact", "mu-only",
-                                "rfnn-only", "none")  # fmt: skip
+#: The built-in controllers (``controller.name``), in the order of tables and figures
+#: (:mod:`capture_ctrl.kinds`; registered user controllers come after them).
+CONTROLLERS: tuple[str, ...] = tuple(k.name for k in BUILTIN)
 
 #: The controllers that ``compare`` runs by default (all but free motion).
 COMPARED: tuple[str, ...] = ("rfnn-hinf", "no-compensation", "mu-only", "rfnn-only", "pd", "computed-torque-exact")

@@ -33,7 +33,19 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["DenseRFNN", "LowRankRFNN", "RFNN", "bind_kernel", "make_network", "memberships"]
+__all__ = [
+    "DenseRFNN",
+    "LowRankRFNN",
+    "N_INPUTS",
+    "RFNN",
+    "bind_kernel",
+    "make_network",
+    "memberships",
+    "network_bytes",
+]
+
+#: Inputs of the paper's network, ``Y = [e; e_dot]`` of the 6 task outputs (eq. 36).
+N_INPUTS = 12
 
 _dbl_p = ctypes.POINTER(ctypes.c_double)
 
@@ -391,7 +403,7 @@ def make_network(settings, n_out: int, library):
         The loaded model library holding the kernels.
     """
     c = settings
-    common = (12, c.centres, c.widths, n_out, c.Lambda)
+    common = (N_INPUTS, c.centres, c.widths, n_out, c.Lambda)
     if c.rfnn_algorithm == "dual":
         return RFNN(*common, bind_kernel(library), c.recurrence, c.leakage, c.max_weight_norm)
     return LowRankRFNN(*common, library, c.recurrence, c.leakage, c.max_weight_norm, c.rfnn_tolerance,
@@ -461,3 +473,22 @@ class DenseRFNN(_Base):
     def weight_norm(self) -> float:
         """Frobenius norm of W."""
         return float(np.linalg.norm(self.W))
+
+
+def network_bytes(library, n_inputs: int, n_sets: int, n_out: int, capacity: int) -> int:
+    """Memory of a low-rank network's state as its kernel lays it out (``cc_lr_size``).
+
+    Parameters
+    ----------
+    library : Library
+        The loaded model library holding the kernel.
+    n_inputs, n_sets, n_out, capacity : int
+        m, n (membership functions per input), s and the basis capacity.
+
+    Returns
+    -------
+    int
+        Bytes, or -1 for a network too large to index.
+    """
+    size = _typed(library, "cc_lr_size", ctypes.c_long, [ctypes.c_long] * 4)(n_inputs, n_sets, n_out, capacity)
+    return 8 * size if size >= 0 else -1

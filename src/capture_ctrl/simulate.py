@@ -26,10 +26,11 @@ from .config import Config
 from .controller import Controller, ControlTerms, make_controller
 from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
 from .impact import ImpactResult, capture_impact
+from .kinds import controller_kind
 from .model import Model, load_model
 from .plant import Plant
 from .results import SimResult, array_columns, columns
-from .rfnn import LowRankRFNN
+from .rfnn import N_INPUTS, LowRankRFNN, network_bytes
 from .sensor import Sensor
 from .trajectory import Reference
 
@@ -72,8 +73,9 @@ class Scenario:
         return self.plant.model
 
 
-def _check_budget(config: Config) -> tuple[int, int, int]:
-    """Steps of the run and their cost, refused with the estimate when over the bounds."""
+def _check_budget(config: Config, library=None) -> tuple[int, int, int]:
+    """Steps of the run and their cost, refused with the estimate when over the bounds (the
+    low-rank network's memory once the model ``library`` that lays it out is loaded)."""
     sim, c = config.simulation, config.controller
     steps = sim.t_end / sim.dt
     if steps > sim.max_steps:
@@ -87,15 +89,16 @@ def _check_budget(config: Config) -> tuple[int, int, int]:
     n, n_f = config.robot.n, config.robot.structure.n_f
     width = sum(len(v) if v else 1 for v in array_columns([("", "")] * n, n_f).values())
     mb = (n_steps // n_samp + 3) * width * 8 / 2**20
-    if c.name in ("rfnn-hinf", "rfnn-only") and c.rfnn_algorithm == "dual":  # 36 + n_f numbers a sample
-        mb += max(sim.t_end - c.t_on, 0.0) * c.rate * (36 + n_f + 1) * 8 * 2 / 2**20
-    elif c.name in ("rfnn-hinf", "rfnn-only"):  # fixed by the capacity (rfnn_lowrank.c, layout)
-        cap = min(c.rfnn_max_rank, 729)
-        mb += ((n_f + 2) * cap * cap * 2 + 3 * cap * cap + 3 * 729 * cap) * 8 / 2**20
+    network = controller_kind(c.name).network
+    if network and c.rfnn_algorithm == "dual":  # the stored memberships and coefficients of a sample
+        mb += max(sim.t_end - c.t_on, 0.0) * c.rate * (N_INPUTS * len(c.centres) + n_f + 1) * 8 * 2 / 2**20
+    elif network and library is not None:  # fixed by the capacity, as the kernel lays it out
+        half = len(c.centres) ** (N_INPUTS // 2)
+        mb += network_bytes(library, N_INPUTS, len(c.centres), n_f, min(c.rfnn_max_rank, half)) / 2**20
     if mb > sim.max_memory:
         raise ConfigError(
             f"the run would need about {mb:.4g} MB ({n_steps // n_samp + 1} output samples"
-            f"{', the RFNN history' if c.name in ('rfnn-hinf', 'rfnn-only') else ''}), more than "
+            f"{', the RFNN history' if network else ''}), more than "
             f"simulation.max_memory = {sim.max_memory:g} MB (lower simulation.t_end or sample_rate, or raise it)"
         )
     return n_steps, n_sub, n_samp
@@ -120,13 +123,15 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     """
     n_steps, n_sub, n_samp = _check_budget(config)
     nf = config.robot.structure.n_f
-    if config.controller.name != "none" and nf < 6:
+    kind = controller_kind(config.controller.name)
+    if kind.builtin and kind.acts and nf < 6:
         raise ConfigError(
             f"controller {config.controller.name}: the closed chain of this robot ({config.robot.structure.slug}) has "
             f"{nf} degrees of freedom, fewer than the 6 of the task X = [base pose; target pose]; use controller none"
         )
     true = config.params if config.params is not None else config.robot
     model = model.with_params(true) if model is not None else load_model(true)
+    _check_budget(config, model.library)
     pose = capture_pose(config.robot, config.capture)
     impact = capture_impact(model, pose.q, config.q_dot, config.capture.load_velocity)
     X_d = model.X(pose.q)
@@ -134,8 +139,8 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     moving = sc.reference == "quintic"
     reference = Reference(X_d, np.asarray(sc.move) if moving else np.zeros(6), sc.move_start, sc.move_duration)
     c = config.controller
-    deferred = c.model == "identified" and c.name not in ("none", "computed-torque-exact") and ctrl_model is None
-    if c.name == "computed-torque-exact":
+    deferred = c.model == "identified" and kind.acts and not kind.exact_model and ctrl_model is None
+    if kind.exact_model:
         ctrl_model = model
     elif ctrl_model is None:
         ctrl_model = model if config.controller_robot == config.robot else model.with_params(config.controller_robot)
@@ -246,7 +251,10 @@ def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None) -> None:
                 X, X_dot = plant.outputs(st.x)[:2]
                 n = plant.model.n
                 out = ctrl.step(t, sensor.measure(st.x[:n], st.x[n:], X, X_dot))  # checks its own model
-                st.tau, st.terms = out.tau, out.terms
+                st.tau, st.terms = np.asarray(out.tau, dtype=float), out.terms
+                if st.tau.shape != (n,):
+                    raise ConfigError(f"controller {c.name}: step() returned tau of shape {st.tau.shape}, not "
+                                      f"({n},) (the base's 3 then one per joint)")  # fmt: skip
         if i % sc.n_samp == 0:
             rec.add(t, st.x, st.tau, st.terms)
         h = last if i == sc.n_steps else dt
@@ -331,7 +339,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
             pass
     meta = _meta(sc, status, message, time.perf_counter() - t_wall, st.ctrl)
     meta["columns"] = columns(sc.model.robot_labels(), sc.model.n_f)
-    if st.ctrl is not None and st.ctrl.identification:
+    if getattr(st.ctrl, "identification", None):
         meta["identification"] = st.ctrl.identification
     result = SimResult(**rec.arrays(), meta=meta)
     net = meta.get("rfnn") or {}
@@ -419,14 +427,14 @@ def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller
         labels = sc.model.robot.q_labels()
         meta["partition"] = {
             "dependent": [labels[i] for i in sc.model.dependent],
-            "changes": [{"t": t, "dependent": dep} for t, dep in (ctrl.partition_changes if ctrl is not None else [])],
+            "changes": [{"t": t, "dependent": dep} for t, dep in getattr(ctrl, "partition_changes", [])],
         }
-    if ctrl is not None and ctrl.hinf is not None:
+    if getattr(ctrl, "hinf", None) is not None:
         meta["hinf"] = {
             "riccati_residual": ctrl.hinf.residual,
             "P_eig_min": float(np.linalg.eigvalsh(ctrl.hinf.P).min()),
         }
-    if ctrl is not None and ctrl.rfnn is not None:
+    if getattr(ctrl, "rfnn", None) is not None:
         net = ctrl.rfnn
         meta["rfnn"] = {"algorithm": cfg.controller.rfnn_algorithm, "terms": net.n_terms, "rules": net.n_rules}
         if isinstance(net, LowRankRFNN):  # the bound over every control period, not only the recorded samples

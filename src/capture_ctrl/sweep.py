@@ -44,8 +44,8 @@ from .campaign import library_files, probe_scheduler, run_campaign
 from .config import Config, load_config, schema
 from .errors import CaptureCtrlError, ConfigError, suggest
 from .io import atomic_path, check_output_folder, read_toml
+from .kinds import controller_names, user_kinds
 from .metrics import RESTORED_ERROR
-from .names import CONTROLLERS
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "sample_configs"]
 
@@ -151,9 +151,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"{where}: sweep.seed must be an integer >= 0, got {seed!r}")
     ctrls = sw.get("controllers", ["rfnn-hinf"])
-    if not isinstance(ctrls, list) or not ctrls or any(c not in CONTROLLERS for c in ctrls):
+    if not isinstance(ctrls, list) or not ctrls or any(c not in controller_names() for c in ctrls):
         raise ConfigError(
-            f"{where}: sweep.controllers must be a non-empty list of {', '.join(CONTROLLERS)}, got {ctrls!r}"
+            f"{where}: sweep.controllers must be a non-empty list of {', '.join(controller_names())}, got {ctrls!r}"
         )
     if len(set(ctrls)) != len(ctrls):
         twice = sorted({c for c in ctrls if ctrls.count(c) > 1})
@@ -311,9 +311,14 @@ class _Task:
     inputs: dict
     config: Config
     key: str
+    kinds: tuple = ()  # the user controllers registered in the client, for the workers
 
 
 def _run_task(task: _Task) -> dict:
+    from .kinds import register_controller
+
+    for kind in task.kinds:  # a worker process knows only the built-in controllers
+        register_controller(kind.name, kind.factory, label=kind.label, color=kind.color)
     return _run_one(task.config)
 
 
@@ -381,7 +386,7 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
             cfg_c = cfg.with_changes({"controller": {"name": c}})
             key = run_key(cfg_c, c, library_hash)
             if existing.get(rid, {}).get("key") != key:
-                todo.append(_Task(rid, i, c, inputs, cfg_c, key))
+                todo.append(_Task(rid, i, c, inputs, cfg_c, key, user_kinds()))
     total = len(samples) * len(spec.controllers)
     check_output_folder(out / "runs")
     with atomic_path(out / "sweep.json") as tmp:

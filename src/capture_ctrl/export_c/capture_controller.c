@@ -27,7 +27,7 @@ int cc_controller_reset(cc_controller *c)
     const cc_controller_config *k = &c->cfg;
     double opts[6] = {k->tolerance, k->tolerance / 10, k->tolerance / 1000, k->Lambda, k->leakage, k->max_norm};
     c->have_prev = 0;
-    return cc_lr_init(c->net, CC_NET_SIZE, 12, 3, CC_NF, CC_NET_CAP, opts) ? CC_BAD_CONFIG : CC_OK;
+    return cc_lr_init(c->net, CC_NET_SIZE, CC_NY, CC_NMF, CC_NF, CC_NET_CAP, opts) ? CC_BAD_CONFIG : CC_OK;
 }
 
 int cc_controller_init(cc_controller *c, const cc_controller_config *cfg)
@@ -35,9 +35,9 @@ int cc_controller_init(cc_controller *c, const cc_controller_config *cfg)
     memset(c, 0, sizeof *c);
     c->cfg = *cfg;
     if (!fits(cc_ctrl_model_work) || !fits(cc_control_law_work)) return CC_BAD_CONFIG;
-    if (cc_lr_size(12, 3, CC_NF, CC_NET_CAP) > CC_NET_SIZE) return CC_BAD_CONFIG;
+    if (cc_lr_size(CC_NY, CC_NMF, CC_NF, CC_NET_CAP) > CC_NET_SIZE) return CC_BAD_CONFIG;
     if (!(cfg->period > 0) || !(cfg->Lambda > 0) || !(cfg->tolerance > 0 && cfg->tolerance < 1)) return CC_BAD_CONFIG;
-    for (int j = 0; j < 3; ++j)
+    for (int j = 0; j < CC_NMF; ++j)
         if (!(cfg->widths[j] > 0)) return CC_BAD_CONFIG;
     return cc_controller_reset(c);
 }
@@ -63,7 +63,7 @@ int cc_controller_step(cc_controller *c, double t, const double *q, const double
                        const double *X_dot, double *tau)
 {
     const cc_controller_config *k = &c->cfg;
-    double X_d[6], X_d_dot[6], mu[36];
+    double X_d[CC_NX], X_d_dot[CC_NX], mu[CC_NY * CC_NMF];
     /* the model of eq. 34 at the measured state: M_X, H_X (eq. 31), Omega (eq. 25), guards */
     c->arg[0] = q, c->arg[1] = qfd, c->arg[2] = k->partition, c->arg[3] = k->p;
     c->res[0] = c->X, c->res[1] = c->X_dot, c->res[2] = c->M_X, c->res[3] = c->H_X, c->res[4] = c->Omega;
@@ -76,16 +76,16 @@ int cc_controller_step(cc_controller *c, double t, const double *q, const double
         return CC_ILL_CONDITIONED;
     }
     reference(k, t, X_d, X_d_dot, c->X_d_ddot);
-    for (int i = 0; i < 6; ++i) { /* Y = [e; e_dot] (eq. 36) */
+    for (int i = 0; i < CC_NX; ++i) { /* Y = [e; e_dot] (eq. 36) */
         c->err[i] = X_d[i] - X[i];
-        c->err[6 + i] = X_d_dot[i] - X_dot[i];
+        c->err[CC_NX + i] = X_d_dot[i] - X_dot[i];
     }
     if (k->use_rfnn) { /* memberships (eq. 19, recurrent reading) and W^T Phi (eq. 22) */
-        for (int i = 0; i < 12; ++i)
-            for (int j = 0; j < 3; ++j) {
-                double u = c->err[i] + (c->have_prev && k->recurrence != 0.0 ? k->recurrence * c->mu_prev[3 * i + j] : 0.0);
-                double d = u - k->centres[j];
-                mu[3 * i + j] = exp(-(d * d) / (k->widths[j] * k->widths[j]));
+        for (int i = 0; i < CC_NY; ++i)
+            for (int j = 0; j < CC_NMF; ++j) {
+                double prev = c->have_prev && k->recurrence != 0.0 ? k->recurrence * c->mu_prev[CC_NMF * i + j] : 0.0;
+                double d = c->err[i] + prev - k->centres[j];
+                mu[CC_NMF * i + j] = exp(-(d * d) / (k->widths[j] * k->widths[j]));
             }
         memcpy(c->mu_prev, mu, sizeof mu);
         c->have_prev = 1;

@@ -20,14 +20,14 @@ typedef struct {
     double p[CC_NP];             /* parameters of the controller's (nominal) model, manifest order */
     double partition[CC_NJ * CC_NJ]; /* permutation of the joints, column-major: independent first (eq. 12) */
     double settings[CC_NS];      /* control_law settings: K_p, K_v, scale, use_mu, Gamma^-1 B^T P, B^T P, E */
-    double centres[3], widths[3];/* Gaussian memberships a_j, b_j (eq. 19) */
+    double centres[CC_NMF], widths[CC_NMF]; /* Gaussian memberships a_j, b_j (eq. 19) */
     double recurrence;           /* membership self-feedback r (0: static network) */
     double Lambda;               /* adaptive-law gain (eq. 40) */
     double leakage;              /* sigma of W_dot = eq. 40 - sigma W (0: the paper's law) */
     double max_norm;             /* projection ||W||_F <= max_norm (0: off) */
     double tolerance;            /* certified bound of the low-rank network, relative */
     int use_rfnn;                /* 0: no network (no-compensation, mu-only) */
-    double X0[6], move[6];       /* reference X_d(t) = X0 + s((t - t0) / T) move, quintic s */
+    double X0[CC_NX], move[CC_NX]; /* reference X_d(t) = X0 + s((t - t0) / T) move, quintic s */
     double move_t0, move_T;
     double period;               /* control period [s] (the adaptive law's step) */
     double max_condition;        /* largest accepted condition-number bound of the model */
@@ -35,15 +35,15 @@ typedef struct {
 
 typedef struct {
     cc_controller_config cfg;
-    double mu_prev[36];
+    double mu_prev[CC_NY * CC_NMF];
     int have_prev;
     double net[CC_NET_SIZE];     /* network state (rfnn_lowrank.c) */
     double w[CC_W_SIZE];
     long long iw[CC_IW_SIZE];
     const double *arg[CC_ARG_SIZE];
     double *res[CC_RES_SIZE];
-    double X[6], X_dot[6], M_X[36], H_X[36], Omega[(CC_NF - 3) * CC_NJ], guards[CC_NG];
-    double err[12], X_d_ddot[6], w_phi[CC_NF], u_model[CC_NF], u_mu[CC_NF], g[CC_NF], tau[CC_N];
+    double X[CC_NX], X_dot[CC_NX], M_X[CC_NF * CC_NX], H_X[CC_NF * CC_NX], Omega[(CC_NF - 3) * CC_NJ], guards[CC_NG];
+    double err[CC_NY], X_d_ddot[CC_NX], w_phi[CC_NF], u_model[CC_NF], u_mu[CC_NF], g[CC_NF], tau[CC_N];
     double bound[CC_NF];         /* certified |W^T Phi - exact| of the last step, per output */
     double guard_max;            /* the largest condition-number bound of the last step */
 } cc_controller;

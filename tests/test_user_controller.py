@@ -1,0 +1,84 @@
+"""A controller of the user's own, registered by name (issue 22): the registry of kinds, the
+Controller protocol, and the same name in simulate, compare and a Dask sweep."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import capture_ctrl as cc
+from capture_ctrl.compare import compare
+from capture_ctrl.controller import ControlOutput, ControlTerms
+from capture_ctrl.kinds import BUILTIN, controller_kind, register_controller, unregister_controller
+from capture_ctrl.sweep import load_sweep, run_sweep
+
+
+class JointPD:
+    """A joint-space PD toward the capture posture: tau = -K_p (q - q_capture) - K_d qd."""
+
+    def __init__(self, settings, model, reference, q_capture, max_condition):
+        self.q_capture, self.n = np.asarray(q_capture, dtype=float), model.n
+
+    def step(self, t, y):
+        tau = -400.0 * (y.q - self.q_capture) - 800.0 * y.qd
+        return ControlOutput(tau=tau, terms=ControlTerms())
+
+
+class WrongSize(JointPD):
+    def step(self, t, y):
+        return ControlOutput(tau=np.zeros(3), terms=ControlTerms())
+
+
+@pytest.fixture
+def joint_pd():
+    kind = register_controller("joint-pd", JointPD, label="joint-space PD")
+    yield kind
+    unregister_controller("joint-pd")
+
+
+def test_the_builtin_kinds_say_what_each_uses():
+    uses = {k.name: (k.network, k.mu, k.exact_model, k.frozen_gains, k.exportable, k.acts) for k in BUILTIN}
+    assert uses["rfnn-hinf"] == (True, True, False, False, True, True)
+    assert uses["pd"] == (False, False, False, True, False, True)
+    assert uses["none"][-1] is False and uses["computed-torque-exact"][2] is True
+    with pytest.raises(cc.ConfigError, match="unknown controller 'rfnn-hinv'.*did you mean 'rfnn-hinf'"):
+        controller_kind("rfnn-hinv")
+    with pytest.raises(cc.ConfigError, match="is built in"):
+        register_controller("pd", JointPD)
+
+
+def test_a_user_controller_runs_in_simulate_and_compare(joint_pd, tmp_path):
+    config = cc.Config.preset("corrected").with_changes({"controller": {"name": "joint-pd"},
+                                                         "simulation": {"t_end": 12.0}})  # fmt: skip
+    r = cc.simulate(config)
+    free = cc.simulate(config.with_changes({"controller": {"name": "none"}}))
+    assert r.status == "complete" and r.meta["controller"] == "joint-pd"
+    err, err_free = np.abs(r.X_d[-1] - r.X[-1]).max(), np.abs(free.X_d[-1] - free.X[-1]).max()
+    assert err < 0.05 * err_free  # it brings the chain back toward the capture pose
+    results, rows = compare(config, ["joint-pd", "no-compensation"], tmp_path, quiet=True)
+    assert set(results) == {"joint-pd", "no-compensation"} and (tmp_path / "runs" / "joint-pd.npz").is_file()
+    unregister_controller("joint-pd")
+    with pytest.raises(cc.ConfigError, match="controller.name must be one of rfnn-hinf, .*got 'joint-pd'"):
+        config.controller.__class__(name="joint-pd")
+
+
+def test_a_user_controller_with_a_wrong_torque_size_is_named(tmp_path):
+    register_controller("wrong-size", WrongSize)
+    try:
+        config = cc.Config.preset("corrected").with_changes({"controller": {"name": "wrong-size"},
+                                                             "simulation": {"t_end": 2.1}})  # fmt: skip
+        with pytest.raises(
+            cc.ConfigError, match=r"controller wrong-size: step\(\) returned tau of shape \(3,\), not \(9,\)"
+        ):
+            cc.simulate(config)
+    finally:
+        unregister_controller("wrong-size")
+
+
+@pytest.mark.slow
+def test_a_user_controller_runs_in_a_dask_sweep(joint_pd, tmp_path):
+    p = tmp_path / "s.toml"
+    head = '[sweep]\nbase = "corrected"\nruns = 2\nseed = 3\ncontrollers = ["joint-pd"]\nt_end = 3.0\n\n'
+    p.write_text(head + '[distributions]\n"load.m_l" = { dist = "uniform", low = 0.8, high = 1.2, mode = "factor" }\n')
+    counts = run_sweep(load_sweep(p), tmp_path / "out", n_workers=1)
+    assert counts["computed"] == 2 and counts["complete"] == 2, counts
