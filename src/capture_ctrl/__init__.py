@@ -9,6 +9,7 @@ Implements Cheng & Chen, IEEE/CAA JAS 7(5) 2020, with the conventions of docs/mo
 >>> r.status, r.message                          # "complete", or why it stopped
 """
 
+from . import kinds
 from ._version import __version__
 from .config import PRESETS, Config, load_config
 from .errors import (
@@ -30,6 +31,7 @@ from .robot import Arm, Grip, Link, Robot
 from .simulate import simulate
 
 __all__ = [
+    "kinds",
     "CampaignIncomplete",
     "CaptureCtrlError",
     "CodegenError",

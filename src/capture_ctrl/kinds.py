@@ -28,7 +28,21 @@ class ControllerProtocol(Protocol):
     the ``terms`` of eq. 34 for the record, zeros where they do not apply).
     """
 
-    def step(self, t: float, y: Any) -> Any: ...
+    def step(self, t: float, y: Any) -> Any:
+        """The input to hold over the next sample period.
+
+        Parameters
+        ----------
+        t : float
+            Sample time [s].
+        y : Measurement
+            The state ``(q, qd)`` and the measured output ``X``, ``X_dot``.
+
+        Returns
+        -------
+        ControlOutput
+        """
+        ...
 
 
 #: ``factory(settings, model, reference, q_capture, max_condition)`` -> a controller.
