@@ -214,3 +214,30 @@ def test_a_lost_scheduler_stores_nothing_and_the_rerun_computes_the_rest(tmp_pat
     assert counts["computed"] == 12 - len(stored) and counts["reused"] == len(stored)
     rows = [json.loads(q.read_text()) for q in (out / "runs").glob("*.json")]
     assert len(rows) == 12 and all(r.get("status") == "complete" for r in rows), [r.get("error") for r in rows]
+
+
+@pytest.mark.slow
+def test_a_cluster_without_workers_is_said_within_seconds(tmp_path):
+    """Issue 23, A1: every worker gone: the sweep stops waiting after its grace period."""
+    import socket
+    import time
+
+    from capture_ctrl import campaign
+
+    p = tmp_path / "long.toml"
+    p.write_text(SWEEP.replace("runs = 3", "runs = 4").replace("t_end = 2.6", "t_end = 8.0").replace("9.0", "4.2"))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    sched, worker = _start_dask(tmp_path, port, "noworker")
+    try:
+        worker.kill()
+        worker.wait(timeout=30)
+        t0 = time.monotonic()
+        with pytest.raises(cc.CampaignIncomplete, match="no worker is connected to the scheduler"):
+            run_sweep(load_sweep(p), tmp_path / "out", scheduler=f"tcp://127.0.0.1:{port}")
+        assert time.monotonic() - t0 < campaign.NO_WORKER_GRACE + 30
+        assert not list((tmp_path / "out" / "runs").glob("*.json"))
+    finally:
+        sched.kill()
+        sched.wait(timeout=30)
