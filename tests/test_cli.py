@@ -225,3 +225,21 @@ def test_a_network_bound_above_its_tolerance_is_said(tmp_path, capsys, caplog):
     capsys.readouterr()
     assert main(["show", str(tmp_path / "r.npz")]) == 0
     assert "EXCEEDS the tolerance" in capsys.readouterr().out
+
+
+def test_help_version_and_show_import_no_scipy_casadi_or_sympy(tmp_path, capsys):
+    """Issue 25, start-up: the heavy libraries load only where they are used."""
+    import subprocess
+    import sys
+
+    assert main(["simulate", "--no-control", "--t-end", "0.1", "--out", str(tmp_path / "r.npz")]) == 0
+    heavy = "('scipy', 'casadi', 'sympy', 'matplotlib', 'distributed')"
+    code = (
+        "import sys\nfrom capture_ctrl import cli\n"
+        "for argv in (['--help'], ['--version'], ['show', sys.argv[1]]):\n"
+        "    try:\n        cli.main(argv)\n    except SystemExit:\n        pass\n"
+        f"print(sorted(m for m in {heavy} if m in sys.modules))"
+    )
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "r.npz")], capture_output=True, text=True,
+                       timeout=120)  # fmt: skip
+    assert r.returncode == 0 and r.stdout.strip().splitlines()[-1] == "[]", r.stdout + r.stderr

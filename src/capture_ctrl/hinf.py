@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from .errors import RiccatiError
 
@@ -105,6 +104,8 @@ def design_hinf(K_p, K_v, Q, Gamma, omega: float) -> HinfDesign:
         The Hamiltonian has eigenvalues on the imaginary axis (the message gives their
         number, the values and presets that solve it), or the solution fails a check.
     """
+    import scipy.linalg  # here, not at import: `capture-ctrl --help` and `show` need no SciPy
+
     Gamma = np.asarray(Gamma, dtype=float)
     Q = np.diag(np.asarray(Q, dtype=float)) if np.ndim(Q) == 1 else np.asarray(Q, dtype=float)
     R_inv = 2.0 / Gamma - 1.0 / omega**2
@@ -144,6 +145,8 @@ def design_hinf(K_p, K_v, Q, Gamma, omega: float) -> HinfDesign:
 def _stable_subspace_solution(Hm: np.ndarray) -> np.ndarray:
     """``P = U21 U11^-1`` from the stable invariant subspace of the Hamiltonian (ordered real
     Schur form); valid for any weight G, also a singular one."""
+    import scipy.linalg
+
     n = Hm.shape[0] // 2
     _, Z, sdim = scipy.linalg.schur(Hm, output="real", sort="lhp")
     if sdim != n:
