@@ -124,3 +124,45 @@ def test_public_api_has_numpydoc_sections(name, obj):
     documented = {n.strip() for p in parsed["Parameters"] for n in p.name.split(",")}
     missing = [p for p in wanted if p not in documented]
     assert not missing, f"{name}: parameters not in a numpydoc Parameters section: {', '.join(missing)}"
+
+
+def _cited_names() -> list[tuple[str, str, str]]:
+    """``(doc, file, name)`` for every ``path.py: name`` and ``capture_ctrl...`` that the docs cite."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = []
+    for doc in sorted((root / "docs").glob("*.md")) + [root / "README.md"]:
+        text = doc.read_text()
+        for path, names in re.findall(r"`((?:capture_ctrl|codegen)/[\w/]+\.py): ([\w.]+(?:, [\w.]+)*)`", text):
+            for name in re.findall(r"[A-Za-z_][\w.]*", names):
+                out.append((doc.name, path, name))
+        for dotted in re.findall(r"`(capture_ctrl(?:_codegen)?(?:\.[A-Za-z_]\w*)+)`", text):
+            out.append((doc.name, "", dotted))
+    return out
+
+
+@pytest.mark.parametrize("doc,path,name", _cited_names())
+def test_every_name_the_docs_cite_exists(doc, path, name):
+    """Issue 22: docs that name a module, function or constant name one that exists."""
+    import importlib
+
+    if path:
+        module = ("capture_ctrl_codegen." if path.startswith("codegen/") else "capture_ctrl.") + path.split("/", 1)[
+            1
+        ].removesuffix(".py").replace("/", ".")
+        obj = importlib.import_module(module)
+        parts = name.split(".")
+    else:
+        parts = name.split(".")
+        for k in range(len(parts), 0, -1):
+            try:
+                obj = importlib.import_module(".".join(parts[:k]))
+                parts = parts[k:]
+                break
+            except ImportError:
+                continue
+    for p in parts:
+        assert hasattr(obj, p), f"{doc} cites {path + ': ' if path else ''}{name}, which does not exist"
+        obj = getattr(obj, p)

@@ -27,7 +27,6 @@ from .names import X_LABELS as X_LABELS_U
 
 X_LABELS = [n for n, _ in X_LABELS_U]
 TAU_LABELS = [n for n, _ in TAU_LABELS_U]
-_FORCE_U = ["N", "N", "N m", "N m", "N m", "N m"]  # tau_bar components along q_f
 
 
 def _rate(unit: str) -> str:

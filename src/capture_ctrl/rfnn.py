@@ -18,7 +18,7 @@ sample, ``W += Phi_k c_k^T`` with ``c_k = T / Lambda * M_X_hat^-T B^T P y_k``:
 - :class:`LowRankRFNN` (the default, ``controller.rfnn_algorithm = "low-rank"``): with
   ``Phi = P (x) Q`` split between the first and last m/2 inputs, each output's weights
   are a 729 x 729 matrix kept as ``U S_j V^T`` with orthonormal bases grown by
-  Gram-Schmidt and truncated by SVD. The cost and memory of a period are bounded (by
+  Gram-Schmidt and truncated by column-pivoted QR. The cost and memory of a period are bounded (by
   the capacity, fixed at construction) and every output comes with a certified bound on
   its distance from the exact network fed the same samples (docs/rfnn.md).
 - :class:`RFNN` (``"dual"``): ``W^T Phi = sum_k c_k prod_i <mu_k,i, mu_i>``; it keeps the

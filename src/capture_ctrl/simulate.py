@@ -114,7 +114,7 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
         A compiled model (its library is used at ``config.params``); loaded if omitted.
     ctrl_model : Model, optional
         The controller's model; by default the plant's library at
-        ``config.controller_params`` (the true one for ``computed-torque-exact``).
+        ``config.controller_robot`` (the true one for ``computed-torque-exact``).
 
     Raises
     ------
