@@ -244,9 +244,10 @@ def test_compare_show_plot_and_report_for_a_robot_of_another_size(tmp_path, caps
 
 
 def test_scenarios_apply_to_any_robot(examples):
-    """unknown-target scales the target and the first two grips; a one-arm robot has one."""
+    """unknown-target scales the target and the first two grips; a one-arm robot has one (a
+    factor for a second arm it lacks is refused: test_a_setting_of_an_arm_that_does_not_exist...)."""
     for name in ("single-arm", "free-arm"):
-        changes = {"simulation": {"t_end": 2.2}, "scenario": {"model_d_R_factor": 0.9}}
+        changes = {"simulation": {"t_end": 2.2}, "scenario": {"model_d_R_factor": 0.9 if name == "free-arm" else 1.0}}
         c = examples[name].with_scenario("unknown-target+noisy").with_changes(changes)
         r = cc.simulate(c, check=False)
         assert r.success, (name, r.message)
@@ -316,3 +317,13 @@ def test_the_rate_guard_reads_the_rates_of_any_robot():
     assert r.status == "complete" and np.abs(r.qd).max() < 1.0 < np.abs(r.q[:, 3:]).max()
     with pytest.raises(cc.DivergenceError, match=r"\|qd\[\d\]\| = 0\.\d+ exceeds simulation.max_rate = 0.1"):
         cc.simulate(cfg.with_changes({"simulation": {"max_rate": 0.1}}))
+
+
+@pytest.mark.parametrize("changes,match", [
+    ({"capture": {"elbow_R": "inward"}}, r"capture.elbow_R = 'inward' sets the second arm, but this robot has one arm"),
+    ({"scenario": {"model_d_R_factor": 0.5}}, r"model_d_R_factor = 0.5 sets the second arm, but this robot has one"),
+])  # fmt: skip
+def test_a_setting_of_an_arm_that_does_not_exist_is_an_error(examples, changes, match):
+    """Issue 22: it was ignored silently on a one-arm robot."""
+    with pytest.raises(cc.ConfigError, match=match):
+        examples["single-arm"].with_changes(changes)

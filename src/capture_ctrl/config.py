@@ -373,6 +373,20 @@ class Config:
         fit("capture.q_dot", self.capture.q_dot, self.robot.n)
         fit("controller.E", self.controller.E, nj)
         self.scenario.disturbance(nj)
+        self._check_per_arm_settings()
+
+    def _check_per_arm_settings(self) -> None:
+        """The settings of the second arm (``*_R``) need a robot with one: never ignored."""
+        arms = [a.name for a in self.robot.arms]
+        grips = [a.name for a in self.robot.arms if a.grip]
+        set_R = [f"capture.elbow_R = {self.capture.elbow_R!r}"] if self.capture.elbow_R != "outward" else []
+        if self.scenario.model_d_R_factor != 1.0:
+            set_R.append(f"scenario.model_d_R_factor = {self.scenario.model_d_R_factor:g}")
+        if set_R and len(arms) < 2:
+            raise ConfigError(f"{' and '.join(set_R)} sets the second arm, but this robot has one arm ({arms[0]!r})")
+        if self.scenario.model_d_R_factor != 1.0 and not self.robot.arms[1].grip:
+            raise ConfigError(f"scenario.model_d_R_factor = {self.scenario.model_d_R_factor:g} scales the second "
+                              f"arm's grip, but arm {arms[1]!r} is free (gripping: {', '.join(grips)})")  # fmt: skip
 
     @property
     def q_dot(self) -> np.ndarray:
