@@ -84,11 +84,13 @@ def _replay(rows: np.ndarray, algorithm: str, n_f: int) -> np.ndarray:
     from capture_ctrl.simulate import prepare
 
     cfg = cc.Config.preset("corrected").with_changes({"controller": {"rfnn_algorithm": algorithm}})
-    ctrl = prepare(cfg).controller
-    n = 9
+    sc = prepare(cfg)
+    ctrl, model = sc.controller, sc.model
+    n = model.n
     times = np.empty(len(rows))
-    for k, r in enumerate(rows):
-        y = Measurement(q=r[1 : 1 + n], qfd=r[1 + n : 1 + n + n_f], X=r[1 + n + n_f : 7 + n + n_f],
+    for k, r in enumerate(rows):  # a replay row holds the robot's own q_f rates: all rates from them
+        q = r[1 : 1 + n]
+        y = Measurement(q=q, qd=model.qd_full(q, r[1 + n : 1 + n + n_f])[0], X=r[1 + n + n_f : 7 + n + n_f],
                         X_dot=r[7 + n + n_f : 13 + n + n_f])  # fmt: skip
         t0 = time.perf_counter()
         ctrl.step(r[0], y)

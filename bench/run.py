@@ -94,7 +94,7 @@ def bench_dynamics(model, q_cap, P) -> dict:
 def bench_control_period(cfg, model) -> dict:
     """The hot path (controller + 1 ms of plant) over the whole 20 s scenario, timed per period."""
     sc = prepare(cfg, model)
-    x = np.concatenate([sc.q_capture, sc.impact.qfd])
+    x = np.concatenate([sc.q_capture, sc.impact.qd_post])
     n = int(round(cfg.simulation.t_end * cfg.controller.rate))
     t_on = int(round(cfg.controller.t_on * cfg.controller.rate))
     times = np.zeros(n)

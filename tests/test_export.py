@@ -193,3 +193,18 @@ def test_a_replay_without_control_or_saturated_is_refused_and_killed_exports_are
     assert main(["-q", "export-controller", "--out", str(out), "--t-end", "2.3", "--max-rank", "1",
                  "--allow-saturated"]) == 0  # fmt: skip
     assert (out / "replay.json").is_file()
+
+
+def test_the_capacity_is_measured_so_a_noisy_replay_keeps_its_bound(tmp_path):
+    """Issue 25, item 4: the exported capacity comes from the recorded run's peak ranks, so the
+    noisy scenario (which saturated the fixed 128) stays within its tolerance."""
+    import json
+
+    out = tmp_path / "noisy"
+    assert main(["-q", "export-controller", "--scenario", "noisy", "--t-end", "3", "--out", str(out)]) == 0
+    info = json.loads((out / "replay.json").read_text())
+    net = info["rfnn"]
+    assert net["saturated"] == 0 and net["err_bound_rel"] <= net["tolerance"]
+    assert net["capacity"] >= 1.25 * max(net["peak_ranks"]) and net["capacity"] > max(net["peak_ranks"])
+    r = _check(out)
+    assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr

@@ -365,8 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default=None, help=f"override controller.name ({', '.join(CONTROLLERS)})")
     p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end of the recorded "
                    "run [s]")  # fmt: skip
-    p.add_argument("--max-rank", type=int, default=128, help="basis capacity of the exported network (fixed memory; "
-                   "default: %(default)s)")  # fmt: skip
+    p.add_argument("--max-rank", type=int, default=None, help="basis capacity of the exported network (fixed memory; "
+                   "default: the recorded run's peak ranks x 1.25 + 8, measured by a first run)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an earlier export in that folder")
     p.add_argument("--allow-saturated", action="store_true", help="export even when the recorded run's network "
                    "saturated (its certified bound exceeded the tolerance)")  # fmt: skip

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -27,13 +28,13 @@ from .errors import ConfigError
 from .kinds import BUILTIN
 from .rfnn import N_INPUTS, LowRankRFNN
 
-__all__ = ["EXPORTED_CONTROLLERS", "export_controller"]
+__all__ = ["CAPACITY_EXTRA", "CAPACITY_MARGIN", "EXPORTED_CONTROLLERS", "export_controller"]
 
 TEMPLATES = Path(__file__).parent / "export_c"
 #: Controllers whose law is the generated ``control_law`` (``pd`` freezes its matrices).
 EXPORTED_CONTROLLERS = tuple(k.name for k in BUILTIN if k.exportable)
-#: Default capacity of each basis of the exported network (memory is fixed by it).
-DEFAULT_MAX_RANK = 128
+#: The exported capacity is the recorded run's peak rank times this, plus a few vectors.
+CAPACITY_MARGIN, CAPACITY_EXTRA = 1.25, 8
 
 
 def _work_sizes(library, names) -> tuple[int, int, int, int]:
@@ -89,7 +90,7 @@ def _check_replaceable(out: Path) -> None:
         )
 
 
-def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_MAX_RANK, force: bool = False,
+def export_controller(config: Config, out: str | Path, max_rank: int | None = None, force: bool = False,
                       allow_saturated: bool = False) -> dict:  # fmt: skip
     """Write the C library of ``config``'s controller and a replay of its closed loop.
 
@@ -99,9 +100,12 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
         The scenario; its controller is exported, and a run of it is recorded.
     out : path
         Folder to write (created; an existing non-empty one needs ``force``).
-    max_rank : int
-        Capacity of each basis of the exported network. The recorded run uses the same,
-        and the low-rank network whatever ``controller.rfnn_algorithm`` says.
+    max_rank : int, optional
+        Capacity of each basis of the exported network (memory is fixed by it). By default
+        it is measured: a first run at full capacity gives the peak ranks, and the export
+        takes them times :data:`CAPACITY_MARGIN` plus :data:`CAPACITY_EXTRA`. The recorded
+        run uses the exported capacity, and the low-rank network whatever
+        ``controller.rfnn_algorithm`` says.
     force : bool
         Replace an earlier export in ``out`` (a folder of other files is never replaced).
     allow_saturated : bool
@@ -122,8 +126,10 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
     from .simulate import prepare, simulate
 
     _check_exportable(config)
-    if isinstance(max_rank, bool) or not isinstance(max_rank, int) or not 1 <= max_rank <= 729:
-        raise ConfigError(f"--max-rank must be an integer in 1..729 (the network's 3^6), got {max_rank!r}")
+    full = len(config.controller.centres) ** (N_INPUTS // 2)  # a basis of this size is exact
+    if max_rank is not None and (isinstance(max_rank, bool) or not isinstance(max_rank, int)
+                                 or not 1 <= max_rank <= full):  # fmt: skip
+        raise ConfigError(f"--max-rank must be an integer in 1..{full} (the network's 3^6), got {max_rank!r}")
     t_on, t_end = config.controller.t_on, config.simulation.t_end
     if t_end < t_on + config.controller.period:
         raise ConfigError(f"export-controller: the recorded run ends at t = {t_end:g} s, before its first control "
@@ -136,8 +142,13 @@ def export_controller(config: Config, out: str | Path, max_rank: int = DEFAULT_M
         if not force:
             raise ConfigError(f"--out {out} exists and is not empty; use --force to replace an earlier export")
         _check_replaceable(out)
+    config = config.with_changes({"controller": {"rfnn_algorithm": "low-rank"}})
+    if max_rank is None:  # measured: the peak ranks of the same run at full capacity, with a margin
+        probe = simulate(config.with_changes({"controller": {"rfnn_max_rank": full}}), check=False)
+        peak = max((probe.meta.get("rfnn") or {}).get("peak_ranks") or [1])
+        max_rank = min(full, int(math.ceil(CAPACITY_MARGIN * peak)) + CAPACITY_EXTRA)
     # the recorded run uses the arithmetic that ships: the low-rank network at this capacity
-    config = config.with_changes({"controller": {"rfnn_max_rank": max_rank, "rfnn_algorithm": "low-rank"}})
+    config = config.with_changes({"controller": {"rfnn_max_rank": max_rank}})
     trace: list = []
     run = simulate(config, check=False, trace=trace)
     if not run.success:
