@@ -186,7 +186,6 @@ def test_binary_or_utf16_config_is_refused(tmp_path, capsys, content):
 # --- interruptions -----------------------------------------------------------------------
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
     out = tmp_path / "r.npz"

@@ -217,7 +217,6 @@ def test_example_capture_conserves_momentum_and_energy(examples, name):
     assert r.closure.max() < 1e-12
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", EXAMPLES)
 def test_controller_restores_the_capture_pose_of_every_example(examples, name):
     r = cc.simulate(examples[name])
