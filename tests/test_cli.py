@@ -243,3 +243,13 @@ def test_help_version_and_show_import_no_scipy_casadi_or_sympy(tmp_path, capsys)
     r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "r.npz")], capture_output=True, text=True,
                        timeout=120)  # fmt: skip
     assert r.returncode == 0 and r.stdout.strip().splitlines()[-1] == "[]", r.stdout + r.stderr
+
+
+def test_version_names_the_cache_the_library_key_and_the_compiler(capsys, monkeypatch, tmp_path):
+    """Issue 26: what a bug report needs."""
+    monkeypatch.setenv("CAPTURE_CTRL_CACHE", str(tmp_path / "c"))
+    with pytest.raises(SystemExit) as exc:
+        cli.build_parser().parse_args(["--version"])
+    out = capsys.readouterr().out
+    assert exc.value.code == 0 and out.startswith("capture_ctrl ")
+    assert f"cache: {tmp_path / 'c'}" in out and "library key of the paper's robot: " in out and "compiler: " in out

@@ -289,13 +289,32 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
+class _Version(argparse.Action):
+    """``--version``: what a bug report needs (no SciPy, CasADi or SymPy is imported)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from capture_ctrl_codegen.errors import CodegenError
+        from capture_ctrl_codegen.manifest import build_key
+        from capture_ctrl_codegen.pipeline import default_cache_dir, find_compiler
+
+        try:
+            cc = find_compiler()
+        except CodegenError:
+            cc = "none found (a valid cache is used without one)"
+        cache = default_cache_dir()
+        print(f"capture_ctrl {__version__}\ncache: {cache.parent} (CAPTURE_CTRL_CACHE overrides)\n"
+              f"library key of the paper's robot: {build_key().digest[:12]}\ncompiler: {cc}")  # fmt: skip
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="capture-ctrl",
         description="Dynamics and control of a dual-arm space robot after capturing a spinning target "
         "(Cheng & Chen, IEEE/CAA JAS 2020).",
     )
-    ap.add_argument("--version", action="version", version=f"capture_ctrl {__version__}")
+    ap.add_argument("--version", action=_Version, nargs=0, help="the version, the build cache, the library key "
+                    "and the C compiler")  # fmt: skip
     # -v and -q work before and after the subcommand: the subcommands' copies leave the
     # main parser's value alone unless given.
     ap.add_argument("-v", "--verbose", action="count", default=0, help="more logging; tracebacks on errors")

@@ -72,7 +72,9 @@ class Model:
         self._fns: dict[str, CompiledFunction] = {}
 
     def __repr__(self) -> str:
-        return f"Model(hash={self.hash[:12]}, library={self.library.path})"
+        arms = ", ".join(f"{a.name} {len(a.links)}{'g' if a.grip else 'f'}" for a in self.robot.arms)
+        return (f"Model({self.structure.slug}: n = {self.n} coordinates, n_f = {self.n_f} degrees of freedom; "
+                f"arms {arms}; hash {self.hash[:12]}, library {self.library.path})")  # fmt: skip
 
     @property
     def hash(self) -> str:
