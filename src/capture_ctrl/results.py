@@ -187,7 +187,9 @@ class SimResult:
             m = metrics(self)
             finals = ", ".join(f"{n} {m[f'final_{n}']:.3g}" for n in X_LABELS)
             lines.append(f"final error {finals}  [m, rad]")
-            lines.append(f"settling    {m['settling_time_s']:.3g} s after t_on (2 % band)")
+            settle = m["settling_time_s"]
+            when = f"{settle:.3g} s after t_on" if np.isfinite(settle) else "never within the run"
+            lines.append(f"settling    {when} (2 % band)")
             peaks = ", ".join(f"{n} {m[f'peak_{n}']:.3g}" for n in self.meta["columns"]["tau"]["columns"])
             lines.append(f"peak input  {peaks}  [N, N m]")
             lines.append(f"closure     max {m['closure_max']:.3g}")
