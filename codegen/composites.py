@@ -255,13 +255,6 @@ def project_pose(o: Ops, st: Structure, prim: Prim, q, iterations: int, refactor
     return q
 
 
-def projected_inertia(o: Ops, st: Structure, prim: Prim, q, mass_l):
-    """``N^T M_t N`` (n_f, n_f): the mass matrix of the closed chain in orthonormal
-    coordinates; its conditioning is the chain's, whatever the partition."""
-    N = weld_basis(o, st, prim, q).N
-    return N.T @ closed_inertia(o, prim, q, mass_l) @ N
-
-
 # --- partitioned: the paper's eq. 12-17 ----------------------------------------------------
 
 
@@ -331,11 +324,6 @@ def chain(o: Ops, st: Structure, prim: Prim, q, qf_dot, mass_l, partition) -> Ch
 def forward_dynamics(o: Ops, c: Chain, qf_dot, tau):
     """Eq. 17/27 solved for ``qf_ddot``, driven by the n inputs through ``U tau``."""
     return spd_solver(o, c.M_bar)(c.U @ tau - c.H_bar @ qf_dot)  # eq. 17
-
-
-def accel(o: Ops, c: Chain, qf_dot, qf_ddot):
-    """All robot accelerations from the independent ones (eq. 16): ``U^T qf_ddot + U_dot^T qf_dot``."""
-    return c.U.T @ qf_ddot + c.U_dot.T @ qf_dot  # eq. 16
 
 
 def output_jacobian(o: Ops, prim: Prim, c: Chain, q):
