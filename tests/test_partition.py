@@ -280,3 +280,23 @@ def test_random_welded_states_near_a_straight_arm_against_pinocchio(slug, option
         h = ref.nonlinear(sys_r, q, v[:n])
         assert_close(model.H(q, v[:n]) @ v[:n], h, rtol=1e-9, atol=1e-9 * np.abs(h).max(), what=f"{slug} H qd")
         _check_accel_and_impact(model, sys, q_full, v, rng, f"{slug}, bend {bend:g}")
+
+
+def test_a_chain_with_a_freely_spinning_point_mass_stops_at_once_and_writes_nothing(tmp_path, capsys):
+    """A point mass at its own joint (zero inertia, com = 0) on a free arm: N^T M_t N is
+    singular; the run stops at t = 0 naming it, and no empty result file is left."""
+    import re as _re
+
+    from capture_ctrl import cli
+
+    text = (ROBOTS / "free-arm.toml").read_text()
+    head, tool = text.split('name = "tool"')
+    last = [line for line in tool.splitlines() if "length" in line][-1]
+    point = _re.sub(r"com = [0-9.]+", "com = 0.0", _re.sub(r"inertia = [0-9.]+", "inertia = 0.0", last))
+    p = tmp_path / "point.toml"
+    p.write_text(head + 'name = "tool"' + tool.replace(last, point, 1))
+    out = tmp_path / "r.npz"
+    assert cli.main(["simulate", "--config", str(p), "--no-control", "--t-end", "1", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "the closed chain's mass matrix N^T M_t N has condition number" in err and err.count("\n") == 1
+    assert not out.exists()

@@ -60,6 +60,8 @@ def cmd_generate(args) -> int:
 
 
 def _save(result, outputs: list[Path], args) -> None:
+    if len(result.t) == 0:  # stopped before its first sample (its error line follows): no empty file
+        return
     for p in outputs:
         result.save(p, force=True)  # checked before the run
     if not args.quiet:
