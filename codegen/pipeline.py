@@ -54,7 +54,8 @@ def default_cache_dir(structure: Structure = PAPER) -> Path:
     """Where the library of ``structure`` is built and looked for: ``<root>/<slug>``.
 
     The root is ``$CAPTURE_CTRL_CACHE`` if set; else ``generated/`` of a source checkout;
-    else ``~/.cache/capture_ctrl``. Each structure has a folder of its own (``3g-3g`` for
+    else the platform's user cache folder (platformdirs: ``$XDG_CACHE_HOME/capture_ctrl``,
+    by default ``~/.cache/capture_ctrl`` on Linux). Each structure has a folder of its own (``3g-3g`` for
     the paper's robot), so that libraries of several robots are cached side by side.
 
     Parameters
@@ -69,7 +70,9 @@ def default_cache_dir(structure: Structure = PAPER) -> Path:
     elif checkout.is_dir() and os.access(checkout, os.W_OK):
         root = checkout
     else:
-        root = Path("~/.cache/capture_ctrl").expanduser()
+        from platformdirs import user_cache_dir
+
+        root = Path(user_cache_dir("capture_ctrl", appauthor=False))
     return root / structure.slug
 
 

@@ -303,3 +303,13 @@ def test_a_build_beyond_the_cost_limit_is_refused_with_its_estimate(tmp_path, ca
     assert "structure 8g-8g-8g-8g (35 coordinates, arms of up to 8 links) would take about" in err, err
     assert "CAPTURE_CTRL_BUILD_LIMIT" in err and err.count("\n") == 1
     assert time.perf_counter() - t < 5 and not (tmp_path / "cache").exists()
+
+
+def test_the_cache_outside_a_checkout_follows_xdg(tmp_path, monkeypatch):
+    """Issue 26: platform conventions (XDG_CACHE_HOME on Linux); CAPTURE_CTRL_CACHE overrides."""
+    monkeypatch.delenv("CAPTURE_CTRL_CACHE", raising=False)
+    monkeypatch.setattr(pipeline, "HERE", tmp_path / "site-packages" / "capture_ctrl_codegen")  # no checkout
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert pipeline.default_cache_dir(PAPER) == tmp_path / "xdg" / "capture_ctrl" / "3g-3g"
+    monkeypatch.setenv("CAPTURE_CTRL_CACHE", str(tmp_path / "mine"))
+    assert pipeline.default_cache_dir(PAPER) == (tmp_path / "mine" / "3g-3g").resolve()

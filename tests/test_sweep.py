@@ -137,6 +137,7 @@ def test_sweep_on_a_separate_scheduler_and_workers_without_compiler(tmp_path, sw
             p.terminate()
         for p in procs:
             p.wait(timeout=30)
+    assert not list(worker_tmp.glob("capture_ctrl-*"))  # the worker removed what it received (issue 26)
 
 
 def _start_dask(tmp_path, port: int, tag: str) -> list:

@@ -49,3 +49,18 @@ class ShipLibrary(WorkerPlugin):
             if not (d / name).is_file() or (d / name).read_bytes() != data:
                 atomic_write(d / name, data, make_parents=True)
         os.environ["CAPTURE_CTRL_CACHE"] = str(d)
+        self._dir = d
+
+    def teardown(self, worker=None) -> None:
+        """Remove the received library when the worker closes.
+
+        Parameters
+        ----------
+        worker : distributed.Worker, optional
+            The worker closing (unused).
+        """
+        import shutil
+
+        d = getattr(self, "_dir", None)
+        if d is not None:
+            shutil.rmtree(d, ignore_errors=True)

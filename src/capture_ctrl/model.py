@@ -893,7 +893,7 @@ def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Pa
         library, built once per structure and cached side by side.
     cache_dir : path, optional
         Build folder of this structure (default: ``$CAPTURE_CTRL_CACHE``, else
-        ``generated/`` of the source checkout, else ``~/.cache/capture_ctrl``, then a
+        ``generated/`` of the source checkout, else the user cache folder (``$XDG_CACHE_HOME/capture_ctrl``), then a
         folder per structure).
     build : bool
         Generate and compile when the cache is not usable (default). With False, only a
