@@ -70,8 +70,8 @@ sweep: generate
 
 lint: $(STAMP)
 	$(PY) -m pip install --quiet "ruff>=0.5"
-	$(VENV)/bin/ruff check src codegen tests bench
-	$(VENV)/bin/ruff format --check src codegen tests bench
+	$(VENV)/bin/ruff check src core codegen tests bench
+	$(VENV)/bin/ruff format --check src core codegen tests bench
 
 clean:
 	rm -rf $(VENV) $(RESULTS) generated/*/ generated/*.so generated/*.c generated/*.json generated/.build.lock

@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import capture_ctrl as cc  # noqa: E402
 from capture_ctrl.capture import capture_pose  # noqa: E402
 from capture_ctrl.plotting import _chain_artists  # noqa: E402
-from capture_ctrl_codegen.structure import Structure  # noqa: E402
+from capture_ctrl_core.structure import Structure  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TIMEOUT = 300.0  # [s] per structure; a slower one is reported as such

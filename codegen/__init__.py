@@ -2,14 +2,11 @@
 
 Stages: :func:`generate` (``derive``: SymPy primitives -> ``composites``: closed-chain
 formulas -> ``emit``: CasADi SX -> C sources), :func:`build` (C compiler -> library and
-``manifest.json``), :func:`load` (check and open, no compiler). :func:`ensure_built`
+``manifest.json``), ``capture_ctrl_core.loader.load`` (check and open, no compiler). :func:`ensure_built`
 chains them, skipping what is valid. Run ``python -m capture_ctrl_codegen`` (or
 ``make generate``).
 """
 
-from .errors import CaptureCtrlError, CodegenError
-from .loader import Library, load
-from .pipeline import BuildResult, build, default_cache_dir, ensure_built, generate
+from .pipeline import BuildResult, build, ensure_built, find_compiler, generate
 
-__all__ = ["BuildResult", "CaptureCtrlError", "CodegenError", "Library", "build", "default_cache_dir",
-           "ensure_built", "generate", "load"]  # fmt: skip
+__all__ = ["BuildResult", "build", "ensure_built", "find_compiler", "generate"]

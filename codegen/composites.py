@@ -23,7 +23,7 @@ J_ql``. Eq. 17's load term is the same thing: internal weld forces do no work on
 admissible motions, so ``U J^T (J_l^T)^+ = U J_ql^T`` and ``C_l J_L = U J_ql^T M_l J_ql U^T``.
 
 ``prim(name, q, qd)`` returns the primitive ``name`` of :mod:`derive` at a state; ``p``
-is bound inside it. ``st`` is the robot's :class:`~capture_ctrl_codegen.structure.Structure`.
+is bound inside it. ``st`` is the robot's :class:`~capture_ctrl_core.structure.Structure`.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .structure import Structure
+from capture_ctrl_core.structure import Structure
 
 Prim = Callable[..., Any]
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .structure import PAPER, Structure
+from capture_ctrl_core.structure import PAPER, Structure
 
 __all__ = ["Primitives", "derive", "q_names"]
 

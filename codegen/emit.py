@@ -12,11 +12,12 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
+from capture_ctrl_core.errors import CodegenError
+from capture_ctrl_core.layout import law_settings_layout
+from capture_ctrl_core.structure import PAPER
+
 from . import composites as cx
 from .derive import Primitives, derive
-from .errors import CodegenError
-from .layout import law_settings_layout
-from .structure import PAPER
 
 NEWTON_ITERATIONS = 2  # weld projection after a step: residuals start at rounding level
 

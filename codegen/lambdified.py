@@ -11,9 +11,10 @@ import functools
 import numpy as np
 import sympy as sp
 
+from capture_ctrl_core.structure import PAPER, Structure
+
 from . import composites as cx
 from .derive import derive
-from .structure import PAPER, Structure
 
 
 @functools.cache

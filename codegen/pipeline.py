@@ -32,15 +32,15 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import manifest as mf
-from .errors import CodegenError
-from .fsutil import atomic_write, clean_stale_temporaries
-from .loader import Library, load
-from .structure import PAPER, Structure
+from capture_ctrl_core import KERNELS, default_cache_dir
+from capture_ctrl_core import manifest as mf
+from capture_ctrl_core.errors import CodegenError
+from capture_ctrl_core.fsutil import atomic_write, clean_stale_temporaries
+from capture_ctrl_core.loader import Library, load
+from capture_ctrl_core.structure import PAPER, Structure
 
 __all__ = ["BuildResult", "build", "default_cache_dir", "ensure_built", "find_compiler", "generate"]
 
-HERE = Path(__file__).resolve().parent
 SOURCES = "sources.json"
 
 Log = Callable[[str], None]
@@ -48,32 +48,6 @@ Log = Callable[[str], None]
 
 def _quiet(msg: str) -> None:
     pass
-
-
-def default_cache_dir(structure: Structure = PAPER) -> Path:
-    """Where the library of ``structure`` is built and looked for: ``<root>/<slug>``.
-
-    The root is ``$CAPTURE_CTRL_CACHE`` if set; else ``generated/`` of a source checkout;
-    else the platform's user cache folder (platformdirs: ``$XDG_CACHE_HOME/capture_ctrl``,
-    by default ``~/.cache/capture_ctrl`` on Linux). Each structure has a folder of its own (``3g-3g`` for
-    the paper's robot), so that libraries of several robots are cached side by side.
-
-    Parameters
-    ----------
-    structure : Structure
-        The robot's structure (default: the paper's).
-    """
-    env = os.environ.get("CAPTURE_CTRL_CACHE")
-    checkout = HERE.parent / "generated"
-    if env:
-        root = Path(env).expanduser().resolve()
-    elif checkout.is_dir() and os.access(checkout, os.W_OK):
-        root = checkout
-    else:
-        from platformdirs import user_cache_dir
-
-        root = Path(user_cache_dir("capture_ctrl", appauthor=False))
-    return root / structure.slug
 
 
 def find_compiler() -> str:
@@ -202,7 +176,7 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
 
     t = time.perf_counter()
     funcs = emit.build_functions(prims, prefix=mf.SYMBOL_PREFIX)
-    kernels = sorted((HERE / "kernels").glob("*.c"))
+    kernels = sorted(KERNELS.glob("*.c"))
     description = {
         "format": mf.FORMAT,
         "hash": key.digest,
@@ -227,7 +201,7 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         files[f"model_{i}.c"] = emit.c_source(g, mf.HEADER, unit=f"model_{i}")
     files["describe.c"] = emit.describe_source(description, mf.HEADER)
     for k in kernels:
-        files[k.name] = f"/* copied by `make generate` from codegen/kernels/{k.name}; do not edit */\n" + k.read_text()
+        files[k.name] = f"/* copied by `make generate` from core/kernels/{k.name}; do not edit */\n" + k.read_text()
     for name, text in files.items():
         _replaceable(directory / name)
         atomic_write(directory / name, text)

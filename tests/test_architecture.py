@@ -13,10 +13,12 @@ from numpydoc.docscrape import ClassDoc, FunctionDoc
 
 import capture_ctrl
 import capture_ctrl_codegen
+import capture_ctrl_core
 
 ROOTS = {
     "capture_ctrl": Path(capture_ctrl.__file__).parent,
     "capture_ctrl_codegen": Path(capture_ctrl_codegen.__file__).parent,
+    "capture_ctrl_core": Path(capture_ctrl_core.__file__).parent,
 }
 
 
@@ -71,15 +73,30 @@ def test_no_import_cycles():
 
 
 def test_data_flows_one_way():
-    """The derivation never imports the runtime."""
+    """The derivation never imports the runtime; the core imports neither; the runtime
+    uses the pipeline only through its package API (``ensure_built``, ``find_compiler``)."""
     graph = import_graph()
     for mod, deps in graph.items():
+        top = {d.split(".")[0] for d in deps}
         if mod.startswith("capture_ctrl_codegen"):
-            assert not [d for d in deps if d.split(".")[0] == "capture_ctrl"], mod
+            assert "capture_ctrl" not in top, mod
+        elif mod.startswith("capture_ctrl_core"):
+            assert not top - {"capture_ctrl_core"}, mod
+        else:
+            assert not [d for d in deps if d.startswith("capture_ctrl_codegen.")], mod
+
+
+def test_the_core_imports_no_heavy_library():
+    """The loader and the manifest run where neither SymPy nor CasADi is importable."""
+    for f in ROOTS["capture_ctrl_core"].rglob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])  # fmt: skip
+            assert not [n for n in names if n.split(".")[0] in ("sympy", "casadi", "scipy")], f
 
 
 def _public_objects():
-    for pkg in (capture_ctrl, capture_ctrl_codegen):
+    for pkg in (capture_ctrl, capture_ctrl_codegen, capture_ctrl_core):
         for info in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + "."):
             if info.name.rsplit(".", 1)[1].startswith("_") or info.name.endswith(("__main__", "lambdified")):
                 continue
@@ -135,10 +152,10 @@ def _cited_names() -> list[tuple[str, str, str]]:
     out = []
     for doc in sorted((root / "docs").glob("*.md")) + [root / "README.md"]:
         text = doc.read_text()
-        for path, names in re.findall(r"`((?:capture_ctrl|codegen)/[\w/]+\.py): ([\w.]+(?:, [\w.]+)*)`", text):
+        for path, names in re.findall(r"`((?:capture_ctrl|codegen|core)/[\w/]+\.py): ([\w.]+(?:, [\w.]+)*)`", text):
             for name in re.findall(r"[A-Za-z_][\w.]*", names):
                 out.append((doc.name, path, name))
-        for dotted in re.findall(r"`(capture_ctrl(?:_codegen)?(?:\.[A-Za-z_]\w*)+)`", text):
+        for dotted in re.findall(r"`(capture_ctrl(?:_codegen|_core)?(?:\.[A-Za-z_]\w*)+)`", text):
             out.append((doc.name, "", dotted))
     return out
 
@@ -149,9 +166,9 @@ def test_every_name_the_docs_cite_exists(doc, path, name):
     import importlib
 
     if path:
-        module = ("capture_ctrl_codegen." if path.startswith("codegen/") else "capture_ctrl.") + path.split("/", 1)[
-            1
-        ].removesuffix(".py").replace("/", ".")
+        packages = {"codegen": "capture_ctrl_codegen", "core": "capture_ctrl_core"}
+        package = packages.get(path.split("/")[0], "capture_ctrl")
+        module = package + "." + path.split("/", 1)[1].removesuffix(".py").replace("/", ".")
         obj = importlib.import_module(module)
         parts = name.split(".")
     else:

@@ -19,11 +19,12 @@ import numpy as np
 import pytest
 
 import capture_ctrl as cc
-from capture_ctrl_codegen import manifest as mf
+import capture_ctrl_core
 from capture_ctrl_codegen import pipeline
-from capture_ctrl_codegen.errors import CaptureCtrlError, CodegenError
-from capture_ctrl_codegen.loader import load
-from capture_ctrl_codegen.structure import PAPER
+from capture_ctrl_core import manifest as mf
+from capture_ctrl_core.errors import CaptureCtrlError, CodegenError
+from capture_ctrl_core.loader import load
+from capture_ctrl_core.structure import PAPER
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -110,19 +111,23 @@ def test_generated_parameter_order_is_the_runtimes(model):
 
 
 def test_key_covers_exactly_the_generation_sources(tmp_path):
-    root = tmp_path / "codegen"
-    shutil.copytree(ROOT / "codegen", root, ignore=shutil.ignore_patterns("__pycache__"))
-    key = mf.build_key(root).digest
+    roots = {"capture_ctrl_codegen": tmp_path / "codegen", "capture_ctrl_core": tmp_path / "core"}
+    for path in roots.values():
+        shutil.copytree(ROOT / path.name, path, ignore=shutil.ignore_patterns("__pycache__"))
+    key = mf.build_key(roots).digest
     assert key == mf.build_key().digest
-    for name in ("lambdified.py", "pipeline.py", "__main__.py"):  # reference backend, build driver
-        (root / name).write_text((root / name).read_text() + "\n# edited\n")
-        assert mf.build_key(root).digest == key, name
-    for name in ("derive.py", "emit.py", "composites.py", "layout.py", "kernels/rfnn.c"):
-        changed = tmp_path / f"cg_{name.replace('/', '_')}"
-        shutil.copytree(root, changed)
-        (changed / name).write_text((changed / name).read_text() + "\n/* edited */\n" if name.endswith(".c")
-                                    else (changed / name).read_text() + "\n# edited\n")  # fmt: skip
-        assert mf.build_key(changed).digest != key, name
+    for name in ("codegen/lambdified.py", "codegen/pipeline.py", "codegen/__main__.py", "core/loader.py"):
+        path = tmp_path / name  # reference backend, build driver, loader: not the generated code
+        path.write_text(path.read_text() + "\n# edited\n")
+        assert mf.build_key(roots).digest == key, name
+    for name in ("codegen/derive.py", "codegen/emit.py", "codegen/composites.py", "core/layout.py",
+                 "core/structure.py", "core/kernels/rfnn.c"):  # fmt: skip
+        changed = tmp_path / f"edit_{name.replace('/', '_')}"
+        shutil.copytree(tmp_path, changed, ignore=shutil.ignore_patterns("edit_*"))
+        path = changed / name
+        path.write_text(path.read_text() + ("\n/* edited */\n" if name.endswith(".c") else "\n# edited\n"))
+        edited = {k: changed / v.name for k, v in roots.items()}
+        assert mf.build_key(edited).digest != key, name
 
 
 @pytest.mark.parametrize(
@@ -285,7 +290,7 @@ def test_a_build_beyond_the_cost_limit_is_refused_with_its_estimate(tmp_path, ca
     """Issue 23, B8: four arms of eight links stayed in SymPy past 300 s; now refused at once,
     naming the estimate, and nothing is created. The estimate fits the measured builds."""
     from capture_ctrl import cli
-    from capture_ctrl_codegen.structure import Structure
+    from capture_ctrl_core.structure import Structure
 
     for slug, measured in (("3g-3g", 9.6), ("4g-4g-4g", 50.2), ("6g-6g", 88.7)):  # cold builds here
         assert 0.5 < Structure.from_slug(slug).build_estimate() / measured < 2
@@ -308,8 +313,8 @@ def test_a_build_beyond_the_cost_limit_is_refused_with_its_estimate(tmp_path, ca
 def test_the_cache_outside_a_checkout_follows_xdg(tmp_path, monkeypatch):
     """Issue 26: platform conventions (XDG_CACHE_HOME on Linux); CAPTURE_CTRL_CACHE overrides."""
     monkeypatch.delenv("CAPTURE_CTRL_CACHE", raising=False)
-    monkeypatch.setattr(pipeline, "HERE", tmp_path / "site-packages" / "capture_ctrl_codegen")  # no checkout
+    monkeypatch.setattr(capture_ctrl_core, "HERE", tmp_path / "site-packages" / "capture_ctrl_core")  # no checkout
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert pipeline.default_cache_dir(PAPER) == tmp_path / "xdg" / "capture_ctrl" / "3g-3g"
+    assert capture_ctrl_core.default_cache_dir(PAPER) == tmp_path / "xdg" / "capture_ctrl" / "3g-3g"
     monkeypatch.setenv("CAPTURE_CTRL_CACHE", str(tmp_path / "mine"))
-    assert pipeline.default_cache_dir(PAPER) == (tmp_path / "mine" / "3g-3g").resolve()
+    assert capture_ctrl_core.default_cache_dir(PAPER) == (tmp_path / "mine" / "3g-3g").resolve()

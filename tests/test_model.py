@@ -12,7 +12,7 @@ import capture_ctrl as cc
 from capture_ctrl.params import PARAM_FIELDS
 from capture_ctrl_codegen.derive import derive
 from capture_ctrl_codegen.lambdified import LambdifiedModel
-from capture_ctrl_codegen.structure import PAPER
+from capture_ctrl_core.structure import PAPER
 
 PARAM_NAMES = [f.name for f in PARAM_FIELDS]
 

@@ -27,7 +27,7 @@ from capture_ctrl.controller import Controller
 from capture_ctrl.plant import Plant
 from capture_ctrl.sensor import Measurement
 from capture_ctrl.trajectory import Reference
-from capture_ctrl_codegen.structure import Structure
+from capture_ctrl_core.structure import Structure
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 CLOSED_EXAMPLES = ["paper", "redundant", "asymmetric", "free-arm"]  # single-arm has no second weld

@@ -211,7 +211,7 @@ def test_the_kernel_is_memory_safe_under_address_sanitizer(tmp_path):
         pytest.skip("no C compiler")
     exe = tmp_path / "driver"
     build = subprocess.run([cc_, "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1", "-std=c99",
-                            str(root / "codegen/kernels/rfnn_lowrank.c"), str(root / "tests/c/lowrank_driver.c"),
+                            str(root / "core/kernels/rfnn_lowrank.c"), str(root / "tests/c/lowrank_driver.c"),
                             "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
     if build.returncode != 0:
         pytest.skip(f"the compiler does not build with sanitizers here: {build.stderr.strip()[:200]}")

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 import capture_ctrl as cc
 from capture_ctrl import cli
-from capture_ctrl_codegen.structure import Structure
+from capture_ctrl_core.structure import Structure
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 EXAMPLES = ["paper", "single-arm", "redundant", "asymmetric", "free-arm"]

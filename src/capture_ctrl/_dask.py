@@ -40,7 +40,7 @@ class ShipLibrary(WorkerPlugin):
         import tempfile
         from pathlib import Path
 
-        from capture_ctrl_codegen.fsutil import atomic_write
+        from capture_ctrl_core.fsutil import atomic_write
 
         digest = hashlib.sha256(b"".join(self.files[k] for k in sorted(self.files))).hexdigest()[:16]
         d = Path(tempfile.gettempdir()) / f"capture_ctrl-{digest}"

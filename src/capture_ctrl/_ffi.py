@@ -4,7 +4,7 @@ Calling a CasADi function through its Python wrapper costs tens of microseconds;
 same C function through ctypes with buffers allocated once costs about one. Each
 :class:`CompiledFunction` owns its buffers, so one instance must not be shared between
 threads (processes are fine). Buffers are sized from the manifest, whose every port
-:func:`capture_ctrl_codegen.loader.load` has checked against the library itself.
+:func:`capture_ctrl_core.loader.load` has checked against the library itself.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import ctypes
 
 import numpy as np
 
-from capture_ctrl_codegen.errors import CodegenError
-from capture_ctrl_codegen.loader import Library
+from capture_ctrl_core.errors import CodegenError
+from capture_ctrl_core.loader import Library
 
 __all__ = ["CompiledFunction", "Library"]
 

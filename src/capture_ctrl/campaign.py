@@ -126,7 +126,7 @@ def library_files(robots=None) -> dict[str, bytes]:
     robots : iterable of Robot or Params, optional
         The robots (default: the paper's); each structure is built first if needed.
     """
-    from capture_ctrl_codegen.manifest import MANIFEST
+    from capture_ctrl_core.manifest import MANIFEST
 
     from .model import load_model
 

@@ -46,7 +46,7 @@ def _config(args):
 
 
 def cmd_generate(args) -> int:
-    from capture_ctrl_codegen.pipeline import ensure_built
+    from capture_ctrl_codegen import ensure_built
 
     from .robot import Robot
 
@@ -295,9 +295,10 @@ class _Version(argparse.Action):
     """``--version``: what a bug report needs (no SciPy, CasADi or SymPy is imported)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
-        from capture_ctrl_codegen.errors import CodegenError
-        from capture_ctrl_codegen.manifest import build_key
-        from capture_ctrl_codegen.pipeline import default_cache_dir, find_compiler
+        from capture_ctrl_codegen import find_compiler
+        from capture_ctrl_core import default_cache_dir
+        from capture_ctrl_core.errors import CodegenError
+        from capture_ctrl_core.manifest import build_key
 
         try:
             cc = find_compiler()

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from capture_ctrl_codegen.layout import law_settings_layout
+from capture_ctrl_core.layout import law_settings_layout
 
 from .config import ControllerSettings, fit
 from .errors import ConfigError

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import difflib
 
-from capture_ctrl_codegen.errors import CaptureCtrlError, CodegenError
+from capture_ctrl_core.errors import CaptureCtrlError, CodegenError
 
 __all__ = [
     "CampaignIncomplete",

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from capture_ctrl_codegen.fsutil import clean_stale_temporaries
-from capture_ctrl_codegen.pipeline import HERE as CODEGEN_DIR
+from capture_ctrl_core import KERNELS
+from capture_ctrl_core.fsutil import clean_stale_temporaries
 
 from .config import Config
 from .errors import ConfigError
@@ -180,7 +180,7 @@ def export_controller(config: Config, out: str | Path, max_rank: int | None = No
 def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     ctrl, model = sc.controller, sc.controller.model
     _copy_sources(Path(model.library.directory), out)
-    shutil.copyfile(CODEGEN_DIR / "kernels" / "rfnn_lowrank.c", out / "rfnn_lowrank.c")
+    shutil.copyfile(KERNELS / "rfnn_lowrank.c", out / "rfnn_lowrank.c")
     for name in ("capture_controller.c", "capture_controller.h", "replay.c", "Makefile"):
         shutil.copyfile(TEMPLATES / name, out / name)
     n, nf = model.n, model.n_f

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from capture_ctrl_codegen.fsutil import atomic_path, atomic_write, clean_stale_temporaries
+from capture_ctrl_core.fsutil import atomic_path, atomic_write, clean_stale_temporaries
 
 from .errors import ConfigError
 

@@ -18,7 +18,7 @@ from functools import cached_property
 import numpy as np
 
 from capture_ctrl_codegen import ensure_built
-from capture_ctrl_codegen.structure import Structure
+from capture_ctrl_core.structure import Structure
 
 from ._ffi import CompiledFunction, Library
 from .errors import CodegenError, SingularConfigurationError
@@ -39,7 +39,7 @@ class Model:
     Parameters
     ----------
     library : Library
-        A loaded, verified library (:func:`capture_ctrl_codegen.load`) of the robot's
+        A loaded, verified library (:func:`capture_ctrl_core.loader.load`) of the robot's
         structure.
     params : Robot or Params
         The robot (or the flat parameters of the paper's robot), passed to every generated
@@ -912,8 +912,9 @@ def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Pa
         (log.warning if msg.startswith("building") else log.info)(msg)
 
     if not build:
-        from capture_ctrl_codegen import default_cache_dir, load
-        from capture_ctrl_codegen.manifest import build_key
+        from capture_ctrl_core import default_cache_dir
+        from capture_ctrl_core.loader import load
+        from capture_ctrl_core.manifest import build_key
 
         lib = load(cache_dir or default_cache_dir(st), build_key(structure=st).digest)
         return Model(lib, params if isinstance(params, Params) else robot)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capture_ctrl_codegen.fsutil import atomic_path
+from capture_ctrl_core.fsutil import atomic_path
 
 from .errors import ConfigError
 

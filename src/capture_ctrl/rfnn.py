@@ -264,7 +264,7 @@ class LowRankRFNN(_Base):
     n_inputs, centres, widths, n_out, gain, recurrence, leakage, max_norm
         As for :class:`RFNN`.
     library : Library
-        A loaded model library (its ``cc_lr_*`` kernel, codegen/kernels/rfnn_lowrank.c).
+        A loaded model library (its ``cc_lr_*`` kernel, core/kernels/rfnn_lowrank.c).
     tolerance : float
         The bound is kept below ``tolerance`` times the largest ``|W^T Phi|`` so far:
         residuals above ``tolerance / 10`` of a rule vector extend the bases, and

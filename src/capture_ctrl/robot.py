@@ -20,7 +20,7 @@ A description is the ``[robot]`` table of a config file (or a file of its own), 
 
 Coordinates ``q = [x0, y0, th0, then each arm's joint angles in file order]`` (the first
 angle of an arm from the base x-axis, the others relative). The *structure* (arms,
-links, which grip: :class:`capture_ctrl_codegen.structure.Structure`) decides the
+links, which grip: :class:`capture_ctrl_core.structure.Structure`) decides the
 generated code; every number is a runtime input.
 """
 
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from capture_ctrl_codegen.structure import PAPER, ArmStructure, Structure
+from capture_ctrl_core.structure import PAPER, ArmStructure, Structure
 
 from .errors import ConfigError, suggest
 from .io import read_toml, toml_value

@@ -1,4 +1,4 @@
-/* Drives the low-rank network kernel (codegen/kernels/rfnn_lowrank.c) through random
+/* Drives the low-rank network kernel (core/kernels/rfnn_lowrank.c) through random
  * samples for small shapes, so that a build with -fsanitize=address,undefined sees every
  * buffer the kernel touches. Usage: lowrank_driver m n s cap steps; exit 0 when it ran. */
 #include <stdio.h>

@@ -1,4 +1,4 @@
-/* part of capture_ctrl_codegen (codegen/kernels/rfnn.c), compiled into the model library
+/* part of capture_ctrl_core (core/kernels/rfnn.c), compiled into the model library
  * by `make generate`.
  *
  * Output of the fuzzy network kept in its dual form. The adaptive law (paper eq. 40)

@@ -1,4 +1,4 @@
-/* part of capture_ctrl_codegen (codegen/kernels/rfnn_lowrank.c), compiled into the model
+/* part of capture_ctrl_core (core/kernels/rfnn_lowrank.c), compiled into the model
  * library by `make generate` and copied verbatim by `capture-ctrl export-controller`.
  *
  * The fuzzy network's weights (paper eq. 21-22, adaptive law eq. 40) at a cost per control
