@@ -13,7 +13,7 @@ import casadi as ca
 import sympy as sp
 
 from capture_ctrl_core.errors import CodegenError
-from capture_ctrl_core.layout import law_settings_layout
+from capture_ctrl_core.layout import N_TASK, law_settings_layout
 from capture_ctrl_core.structure import PAPER
 
 from . import composites as cx
@@ -254,7 +254,6 @@ def chain_guard_names(st) -> list[str]:
 
 
 #: Degrees of freedom of the task X (eq. 28): base pose and target pose.
-N_TASK = 6
 
 
 def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[ca.Function]:
@@ -376,13 +375,13 @@ def _control_law(st):
     """
     nj = st.n - 3
     layout, n_set = law_settings_layout(nj, redundant=False)
-    sym = ca.SX.sym
-    M_v, H_v, O_v = sym("M_X", 36), sym("H_X", 36), sym("Omega", 3 * nj)
+    sym, nx = ca.SX.sym, N_TASK
+    M_v, H_v, O_v = sym("M_X", nx * nx), sym("H_X", nx * nx), sym("Omega", (nx - 3) * nj)
     X_dot, y, X_dd, w_phi, s_ = (
-        sym("X_dot", 6),
-        sym("y", 12),
-        sym("X_d_ddot", 6),
-        sym("w_phi", 6),
+        sym("X_dot", nx),
+        sym("y", 2 * nx),
+        sym("X_d_ddot", nx),
+        sym("w_phi", nx),
         sym("settings", n_set),
     )
 
@@ -391,14 +390,14 @@ def _control_law(st):
         return s_[off : off + size]
 
     scale, use_mu = part("scale"), part("use_mu")
-    M_hat, H_hat = scale * ca.reshape(M_v, 6, 6), scale * ca.reshape(H_v, 6, 6)
-    Omega = ca.reshape(O_v, 3, nj)
-    e, e_dot = y[:6], y[6:]
+    M_hat, H_hat = scale * ca.reshape(M_v, nx, nx), scale * ca.reshape(H_v, nx, nx)
+    Omega = ca.reshape(O_v, nx - 3, nj)
+    e, e_dot = y[:nx], y[nx:]
     v = X_dd + part("K_v") * e_dot + part("K_p") * e
     u_model = M_hat @ v + H_hat @ X_dot  # eq. 34, model part
-    u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), 6, 12) @ y))  # eq. 38
+    u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), nx, 2 * nx) @ y))  # eq. 38
     tau_bar = u_model + u_mu + w_phi  # eq. 34
-    g = ca.solve(M_hat.T, ca.reshape(part("BtP"), 6, 12) @ y)  # eq. 40: M_X_hat^-T B^T P y
+    g = ca.solve(M_hat.T, ca.reshape(part("BtP"), nx, 2 * nx) @ y)  # eq. 40: M_X_hat^-T B^T P y
     EOt = ca.diag(part("E")) @ Omega.T  # eq. 47
     tau = ca.vertcat(tau_bar[:3], EOt @ ca.solve(Omega @ EOt, tau_bar[3:]))  # eq. 25 (base), eq. 47 (arms)
     ins = [("M_X", M_v), ("H_X", H_v), ("Omega", O_v), ("X_dot", X_dot), ("y", y), ("X_d_ddot", X_dd),
@@ -420,9 +419,9 @@ def _control_law_redundant(st):
     """
     nj, nf = st.n - 3, st.n_f
     layout, n_set = law_settings_layout(nj, redundant=True)
-    sym = ca.SX.sym
-    M_v, h_X, P_v, N_v = sym("M_X", nf * 6), sym("h_X", nf), sym("M_X_pinv", 6 * nf), sym("N_M", nf * nf)
-    O_v, y, X_dd, w_phi = sym("Omega", (nf - 3) * nj), sym("y", 12), sym("X_d_ddot", 6), sym("w_phi", nf)
+    sym, nx = ca.SX.sym, N_TASK
+    M_v, h_X, P_v, N_v = sym("M_X", nf * nx), sym("h_X", nf), sym("M_X_pinv", nx * nf), sym("N_M", nf * nf)
+    O_v, y, X_dd, w_phi = sym("Omega", (nf - 3) * nj), sym("y", 2 * nx), sym("X_d_ddot", nx), sym("w_phi", nf)
     e_null, qfd, s_ = sym("e_null", nf), sym("qfd", nf), sym("settings", n_set)
 
     def part(name):
@@ -430,16 +429,16 @@ def _control_law_redundant(st):
         return s_[off : off + size]
 
     scale, use_mu = part("scale"), part("use_mu")
-    M_hat = scale * ca.reshape(M_v, nf, 6)
+    M_hat = scale * ca.reshape(M_v, nf, nx)
     Omega = ca.reshape(O_v, nf - 3, nj)
-    e, e_dot = y[:6], y[6:]
+    e, e_dot = y[:nx], y[nx:]
     v = X_dd + part("K_v") * e_dot + part("K_p") * e
     a_null = -part("K_null")[0] * e_null - part("K_null")[1] * qfd
     u_model = M_hat @ v + scale * h_X + scale * (ca.reshape(N_v, nf, nf) @ a_null)  # eq. 34, model part
-    u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), 6, 12) @ y))  # eq. 38
-    M_pinv = ca.reshape(P_v, 6, nf)
-    tau_bar = u_model + u_mu + ca.reshape(M_v, nf, 6) @ (M_pinv @ w_phi)  # eq. 34, W^T Phi on the task only
-    g = M_pinv.T @ (ca.reshape(part("BtP"), 6, 12) @ y) / scale  # eq. 40
+    u_mu = use_mu * (M_hat @ (ca.reshape(part("mu_gain"), nx, 2 * nx) @ y))  # eq. 38
+    M_pinv = ca.reshape(P_v, nx, nf)
+    tau_bar = u_model + u_mu + ca.reshape(M_v, nf, nx) @ (M_pinv @ w_phi)  # eq. 34, W^T Phi on the task only
+    g = M_pinv.T @ (ca.reshape(part("BtP"), nx, 2 * nx) @ y) / scale  # eq. 40
     EOt = ca.diag(part("E")) @ Omega.T  # eq. 47
     tau = ca.vertcat(tau_bar[:3], EOt @ ca.solve(Omega @ EOt, tau_bar[3:]))  # eq. 25 (base), eq. 47 (arms)
     ins = [("M_X", M_v), ("h_X", h_X), ("M_X_pinv", P_v), ("N_M", N_v), ("Omega", O_v), ("y", y),

@@ -7,25 +7,58 @@ it to be its own.
 
 from __future__ import annotations
 
-__all__ = ["law_settings_layout"]
+__all__ = ["N_TASK", "law_settings_fields", "law_settings_layout"]
+
+#: Outputs of the planar task X = [base pose; target pose] (eq. 28).
+N_TASK = 6
 
 
-def law_settings_layout(n_joints: int, redundant: bool = False) -> tuple[dict[str, tuple[int, int]], int]:
-    """The ``settings`` vector of the generated ``control_law``: name -> (offset, size),
-    matrices column-major, and its length.
+def law_settings_fields(n_joints: int, redundant: bool = False, n_task: int = N_TASK) -> list[tuple[str, int, str]]:
+    """The fields of the generated ``control_law``'s ``settings`` vector, in order:
+    ``(name, size, meaning)``; matrices column-major.
 
     Parameters
     ----------
     n_joints : int
         Joints of the robot (the length of eq. 47's E).
     redundant : bool
-        Whether the chain has more than 6 degrees of freedom (adds the null-space gains
-        ``K_null = [K_null_p, K_null_v]``).
+        Whether the chain has more degrees of freedom than the task (adds the null-space
+        gains ``K_null = [K_null_p, K_null_v]``).
+    n_task : int
+        Outputs of the task X.
     """
-    layout = {"K_p": (0, 6), "K_v": (6, 6), "scale": (12, 1), "use_mu": (13, 1), "mu_gain": (14, 72),
-              "BtP": (86, 72), "E": (158, n_joints)}  # fmt: skip
-    end = 158 + n_joints
+    n_y = 2 * n_task  # Y = [e; e_dot] (eq. 36)
+    out = [
+        ("K_p", n_task, "diagonal of K_p (eq. 34) [1/s^2]"),
+        ("K_v", n_task, "diagonal of K_v (eq. 34) [1/s]"),
+        ("scale", 1, "nominal model factor: M_X_hat = scale M_X"),
+        ("use_mu", 1, "1: the H-infinity term mu of eq. 38"),
+        ("mu_gain", n_task * n_y, "Gamma^-1 B^T P of eq. 38, column-major"),
+        ("BtP", n_task * n_y, "B^T P of eq. 40, column-major"),
+        ("E", n_joints, "diagonal of eq. 47's weight E"),
+    ]
     if redundant:
-        layout["K_null"] = (end, 2)
-        end += 2
+        out.append(("K_null", 2, "null-space stiffness [1/s^2] and damping [1/s]"))
+    return out
+
+
+def law_settings_layout(
+    n_joints: int, redundant: bool = False, n_task: int = N_TASK
+) -> tuple[dict[str, tuple[int, int]], int]:
+    """The ``settings`` vector of the generated ``control_law``: name -> (offset, size),
+    and its length (the fields of :func:`law_settings_fields`, packed in order).
+
+    Parameters
+    ----------
+    n_joints : int
+        Joints of the robot (the length of eq. 47's E).
+    redundant : bool
+        Whether the chain has more degrees of freedom than the task.
+    n_task : int
+        Outputs of the task X.
+    """
+    layout, end = {}, 0
+    for name, size, _ in law_settings_fields(n_joints, redundant, n_task):
+        layout[name] = (end, size)
+        end += size
     return layout, end

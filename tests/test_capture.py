@@ -26,8 +26,8 @@ def test_capture_pose_closes_both_welds_and_matches_model_md(paper_config, model
 
 
 def test_inward_elbows_are_the_other_branch(paper_config):
-    c = paper_config.with_changes({"capture": {"elbow_L": "inward", "elbow_R": "inward"}})
-    q = capture_pose(c.params, c.capture).q
+    c = paper_config.with_changes({"capture": {"elbow": {"left": "inward", "right": "inward"}}})
+    q = capture_pose(c.robot, c.capture).q
     assert q[4] > 0 and q[7] < 0
 
 

@@ -92,8 +92,7 @@ def test_a_tracking_run_with_recurrence_and_leakage_replays(tmp_path):
 @pytest.mark.parametrize(
     "extra,match",
     [(["--controller", "pd"], "controller.name = 'pd' cannot be exported"),
-     (["--max-rank", "0"], "--max-rank must be an integer in 1..729"),
-     (["--config", str(ROOT / "robots" / "redundant.toml")], "degrees of freedom; the export covers the square")],
+     (["--max-rank", "0"], "--max-rank must be an integer in 1..729")],
 )  # fmt: skip
 def test_bad_requests_are_one_line_errors(tmp_path, capsys, extra, match):
     out = tmp_path / "x"
@@ -174,6 +173,19 @@ def test_a_robot_with_three_gripping_arms_exports_and_replays(tmp_path):
     r = _check(out)
     assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr
     assert "#define CC_NJ 9" in (out / "capture_controller_config.h").read_text()
+
+
+def test_a_redundant_robot_exports_its_null_space_law_and_replays(tmp_path):
+    """Issue 22: n_f = 7 > 6: the law through the dynamically consistent inverse, with the
+    null-space term toward the capture posture; the gains are the named cc_settings fields."""
+    out = tmp_path / "red"
+    cfg = ROOT / "robots" / "redundant.toml"
+    assert main(["-q", "export-controller", "--config", str(cfg), "--out", str(out), "--t-end", "2.6"]) == 0
+    header = (out / "capture_controller_config.h").read_text()
+    assert "#define CC_REDUNDANT 1" in header and "#define CC_NF 7" in header
+    assert "double K_null[2];" in header and "double K_p[6];" in header and "double E[7];" in header
+    r = _check(out)
+    assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr
 
 
 def test_a_replay_without_control_or_saturated_is_refused_and_killed_exports_are_cleaned(tmp_path, capsys):

@@ -243,10 +243,10 @@ def test_compare_show_plot_and_report_for_a_robot_of_another_size(tmp_path, caps
 
 
 def test_scenarios_apply_to_any_robot(examples):
-    """unknown-target scales the target and the first two grips; a one-arm robot has one (a
-    factor for a second arm it lacks is refused: test_a_setting_of_an_arm_that_does_not_exist...)."""
-    for name in ("single-arm", "free-arm"):
-        changes = {"simulation": {"t_end": 2.2}, "scenario": {"model_d_R_factor": 0.9 if name == "free-arm" else 1.0}}
+    """unknown-target scales the target, and a grip factor the grip of the arm it names (an
+    arm the robot lacks is refused: test_a_setting_of_an_arm_that_does_not_exist...)."""
+    for name, grip in (("single-arm", {"arm": 1.1}), ("free-arm", {"right": 0.9})):
+        changes = {"simulation": {"t_end": 2.2}, "scenario": {"model_grip_factor": grip}}
         c = examples[name].with_scenario("unknown-target+noisy").with_changes(changes)
         r = cc.simulate(c, check=False)
         assert r.success, (name, r.message)
@@ -318,11 +318,30 @@ def test_the_rate_guard_reads_the_rates_of_any_robot():
         cc.simulate(cfg.with_changes({"simulation": {"max_rate": 0.1}}))
 
 
-@pytest.mark.parametrize("changes,match", [
-    ({"capture": {"elbow_R": "inward"}}, r"capture.elbow_R = 'inward' sets the second arm, but this robot has one arm"),
-    ({"scenario": {"model_d_R_factor": 0.5}}, r"model_d_R_factor = 0.5 sets the second arm, but this robot has one"),
+@pytest.mark.parametrize("robot,changes,match", [
+    ("single-arm", {"capture": {"elbow_R": "inward"}}, r"capture.elbow.right names no arm of this robot \(arms: arm\)"),
+    ("single-arm", {"capture": {"elbow": {"rigth": "inward"}}}, r"capture.elbow.rigth names no arm .*arms: arm\)"),
+    ("single-arm", {"scenario": {"model_d_R_factor": 0.5}}, r"scenario.model_grip_factor.right names no arm"),
+    ("free-arm", {"scenario": {"model_grip_factor": {"tool": 0.5}}},
+     r"model_grip_factor.tool names no gripping arm of this robot \(gripping arms: left, right\)"),
+    ("free-arm", {"capture": {"elbow": {"left": "sideways"}}}, r"capture.elbow.left must be one of outward, inward"),
 ])  # fmt: skip
-def test_a_setting_of_an_arm_that_does_not_exist_is_an_error(examples, changes, match):
-    """Issue 22: it was ignored silently on a one-arm robot."""
+def test_a_setting_of_an_arm_that_does_not_exist_is_an_error(examples, robot, changes, match):
+    """Issue 22: per-arm settings are keyed by arm name; one for an arm the robot lacks was
+    once ignored silently."""
     with pytest.raises(cc.ConfigError, match=match):
-        examples["single-arm"].with_changes(changes)
+        examples[robot].with_changes(changes)
+
+
+def test_per_arm_settings_act_on_the_arm_they_name(examples):
+    """The elbow of the arm named, not of an index: flipping ``right`` moves only its joints,
+    and the paper's spelling ``elbow_R`` is the same setting."""
+    from capture_ctrl.capture import capture_pose
+
+    c = examples["free-arm"]
+    q0 = capture_pose(c.robot, c.capture).q
+    flipped = c.with_changes({"capture": {"elbow": {"right": "inward"}}})
+    q1 = capture_pose(flipped.robot, flipped.capture).q
+    moved = np.flatnonzero(np.abs(q1 - q0) > 1e-9)
+    assert list(moved) == [6, 7, 8]  # th4..th6: the right arm's joints
+    assert flipped.capture == c.with_changes({"capture": {"elbow_R": "inward"}}).capture

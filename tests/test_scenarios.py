@@ -25,7 +25,7 @@ def test_unknown_target_nominal_model_differs_from_the_plant(model, capture_q):
     c = load_config("unknown-target")
     sc = prepare(c, model)
     ctrl = sc.controller
-    assert ctrl.model.params.m_l == 25.0 and ctrl.model.params.I_l == 10.0 and ctrl.scale == 1.0
+    assert ctrl.model.robot.target_mass == 25.0 and ctrl.model.robot.target_inertia == 10.0 and ctrl.scale == 1.0
     assert ctrl.model.library is model.library  # same build, other runtime parameters
     M_true, M_hat = sc.model.M_bar_X(capture_q), ctrl.model.M_bar_X(capture_q)
     assert np.abs(M_hat - M_true).max() > 0.05 * np.abs(M_true).max()

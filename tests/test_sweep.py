@@ -38,7 +38,7 @@ def test_sampling_is_seeded_and_reproducible(sweep_file):
     a, b = sample_configs(load_sweep(sweep_file)), sample_configs(load_sweep(sweep_file))
     assert [x[1] for x in a] == [x[1] for x in b]
     assert len({x[1]["load.m_l"] for x in a}) == 3
-    assert all(25 <= x[2].params.m_l <= 100 for x in a)
+    assert all(25 <= x[2].robot.target_mass <= 100 for x in a)
 
 
 @pytest.mark.slow

@@ -42,6 +42,7 @@
  */
 #include <math.h>
 #include <stddef.h>
+#include <stdio.h>
 #include <string.h>
 
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
@@ -52,13 +53,18 @@
 
 #define CC_LR_MAX_OUT 64
 
-enum {
-    H_M, H_N, H_S, H_M1, H_D1, H_D2, H_CAP, H_R1, H_R2, H_RLAST,
-    H_TOL, H_TAU, H_DELTA, H_GAIN, H_LEAK, H_MAXNORM,
-    H_SCALE, H_EPSF, H_REF, H_PHIMAX, H_NORM2, H_NRECOMP, H_NSAMP, H_BOUNDMAX,
-    H_SATURATED, H_CACHED, H_NP, H_NQ, H_NEXTEND, H_TRUNCATED, H_R1MAX, H_R2MAX, H_RESP, H_RESQ,
-    H_LASTREC, H_SIZE = 40
-};
+/* The header's slots, in order: (enum name, the name cc_lr_describe reports). */
+#define CC_LR_HEADER(X)                                                                                   \
+    X(M, "m") X(N, "n") X(S, "s") X(M1, "m1") X(D1, "d1") X(D2, "d2") X(CAP, "cap") X(R1, "r1")           \
+    X(R2, "r2") X(RLAST, "r_last") X(TOL, "tolerance") X(TAU, "tau") X(DELTA, "delta") X(GAIN, "gain")    \
+    X(LEAK, "leakage") X(MAXNORM, "max_norm") X(SCALE, "scale") X(EPSF, "eps_F") X(REF, "ref")            \
+    X(PHIMAX, "phi_max") X(NORM2, "norm2") X(NRECOMP, "recompressions") X(NSAMP, "samples")               \
+    X(BOUNDMAX, "bound_max") X(SATURATED, "saturated") X(CACHED, "cached") X(NP, "np") X(NQ, "nq")        \
+    X(NEXTEND, "extensions") X(TRUNCATED, "truncated") X(R1MAX, "r1_max") X(R2MAX, "r2_max")              \
+    X(RESP, "res_p") X(RESQ, "res_q") X(LASTREC, "last_recompression")
+#define CC_LR_SLOT(id, name) H_##id,
+enum { CC_LR_HEADER(CC_LR_SLOT) H_USED, H_SIZE = 40 }; /* H_SIZE: reserved; beta (s) follows */
+#undef CC_LR_SLOT
 
 typedef struct {
     double *h, *beta, *mu, *P, *Q, *p, *q, *rp, *rq, *out, *U, *V, *S;
@@ -130,6 +136,27 @@ static void kron(double *out, const double *mu, long k, long n)
     for (long i = 0; i < k; ++i, len *= n)
         for (long a = len - 1; a >= 0; --a)
             for (long j = n - 1; j >= 0; --j) out[a * n + j] = out[a] * mu[i * n + j];
+}
+
+/* The buffer's layout as JSON: {"header": {name: slot}, "header_size": H_SIZE,
+ * "max_out": CC_LR_MAX_OUT}; beta (s,) starts at header_size. The Python face reads its
+ * slots from here instead of restating them. */
+const char *cc_lr_describe(void)
+{
+    static char text[2048];
+    if (!text[0]) {
+        static const char *names[] = {
+#define CC_LR_NAME(id, name) name,
+            CC_LR_HEADER(CC_LR_NAME)
+#undef CC_LR_NAME
+        };
+        size_t len = 0;
+        len += (size_t)snprintf(text + len, sizeof text - len, "{\"header\": {");
+        for (int i = 0; i < H_USED; ++i)
+            len += (size_t)snprintf(text + len, sizeof text - len, "%s\"%s\": %d", i ? ", " : "", names[i], i);
+        snprintf(text + len, sizeof text - len, "}, \"header_size\": %d, \"max_out\": %d}", H_SIZE, CC_LR_MAX_OUT);
+    }
+    return text;
 }
 
 long cc_lr_size(long m, long n, long s, long cap)

@@ -166,7 +166,7 @@ def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
 
     A gripping arm puts its tip at its grip point ``p_l + R(th_l) (x, y)`` with its last
     link at ``th_l + alpha``: in closed form for three links (the elbow on the side that
-    ``capture.elbow_L`` / ``elbow_R`` ask, for the first and second arm; "outward" is away
+    ``capture.elbow`` asks for the arm, by name; "outward" is away
     from the base centre, the paper's convention), otherwise by Newton from the arm's
     ``rest`` angles, or from bent guesses toward the grip (the asked elbow side first),
     taking the solution nearest the first guess that converges. A free arm takes its
@@ -186,14 +186,13 @@ def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
     """
     from .robot import Robot
 
-    robot = robot if isinstance(robot, Robot) else Robot.from_params(robot)
+    robot = Robot.of(robot)
     x0, y0, th0 = spec.base_pose
     xl, yl, thl = spec.load_pose
     p0, pl = np.array([x0, y0]), np.array([xl, yl])
     R = np.array([[math.cos(thl), -math.sin(thl)], [math.sin(thl), math.cos(thl)]])
-    elbows = {0: spec.elbow_L, 1: spec.elbow_R}
     angles = []
-    for k, arm in enumerate(robot.arms):
+    for arm in robot.arms:
         shoulder = p0 + arm.d * np.array([math.cos(th0 + arm.psi), math.sin(th0 + arm.psi)])
         lengths = [link.length for link in arm.links]
         if arm.grip is None:
@@ -204,13 +203,13 @@ def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
         if len(lengths) == 3 and arm.rest is None:
             wrist = hand - lengths[2] * np.array([math.cos(phi_hand), math.sin(phi_hand)])
             sign = _outward_sign(shoulder, wrist, p0)
-            sign = sign if elbows.get(k, "outward") == "outward" else -sign
+            sign = sign if spec.elbow.get(arm.name, "outward") == "outward" else -sign
             angles.append(arm_ik(arm.name, shoulder, th0, hand, phi_hand, tuple(lengths), sign))
             continue
         if arm.rest is not None:
             angles.append(arm_ik_numeric(arm.name, shoulder, th0, hand, phi_hand, lengths, np.array(arm.rest)))
             continue
-        sign = _outward_sign(shoulder, hand, p0) * (1 if elbows.get(k, "outward") == "outward" else -1)
+        sign = _outward_sign(shoulder, hand, p0) * (1 if spec.elbow.get(arm.name, "outward") == "outward" else -1)
         error = None
         for guess in _guesses(hand - shoulder, th0, len(lengths), sign):  # the asked side first
             try:

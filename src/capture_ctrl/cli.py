@@ -252,7 +252,7 @@ def cmd_config(args) -> int:
         data = __import__("capture_ctrl.io", fromlist=["read_toml"]).read_toml(args.robot)
         robot = Robot.from_toml(args.robot)
         changes = {"capture": {k: v for k, v in data.get("capture", {}).items()}} if "capture" in data else {}
-        cfg = dataclasses.replace(cfg, params=None, robot=robot, name=Path(args.robot).stem).with_changes(changes)
+        cfg = dataclasses.replace(cfg, robot=robot, flat_keys=False, name=Path(args.robot).stem).with_changes(changes)
         capture_pose(cfg.robot, cfg.capture)  # the pose must be reachable before it is written
     cfg.to_toml(path)
     if not args.quiet:

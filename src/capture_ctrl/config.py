@@ -2,11 +2,19 @@
 
 Tables and keys follow model.md's spelling of the paper's symbols::
 
-    [robot]      m0 I0 m1..m6 I1..I6 l1..l6 d0 psi1 psi2        (Params)
-    [load]       m_l I_l d_L d_R                                 (Params)
-    [capture]    alpha_L alpha_R (Params) and the capture pose and load velocity
+    [robot]      a description (base, target, [[robot.arms]]: robot.py), or the paper's
+                 flat keys m0 I0 m1..m6 I1..I6 l1..l6 d0 psi1 psi2 (Params)
+    [load]       m_l I_l d_L d_R, with the flat keys only          (Params)
+    [capture]    alpha_L alpha_R (flat keys only), the capture pose, load velocity and
+                 the elbow side of each arm (``elbow = {left = "inward"}``)
     [controller] name, gains, H-infinity, RFNN, distribution, sampling
     [simulation] t_end, plant step, output sampling, guards
+
+Either form is read into one :class:`~capture_ctrl.robot.Robot` (``Config.robot``).
+Per-arm settings are tables keyed by arm name (``capture.elbow``,
+``scenario.model_grip_factor``); a name that is not an arm of the robot is an error that
+names the arms. The paper's spellings ``elbow_L`` / ``elbow_R``, ``model_d_L_factor`` /
+``model_d_R_factor`` are read as the entries of the arms named ``left`` / ``right``.
 
 The physical parameters (``[robot]``, ``[load]``, the grip angles) and the capture pose
 are required; every other key takes the default preset's value. Unknown keys are
@@ -29,8 +37,9 @@ from .errors import ConfigError, suggest
 from .io import read_toml, write_toml_tables
 from .kinds import controller_names
 from .names import ELBOWS, REFERENCES
-from .params import PARAM_FIELDS, Params, check_value
+from .params import PARAM_FIELDS, Params
 from .robot import Robot
+from .values import check_value
 
 __all__ = [
     "CaptureSpec",
@@ -50,6 +59,8 @@ def _f(default, unit: str, rule: str, doc: str, source: str, kind: str | None = 
     if isinstance(default, (list, tuple)):
         kind, default = kind or f"vec{len(default)}", tuple(default)
     meta = {"unit": unit, "rule": rule, "doc": doc, "source": source, "kind": kind or "float", "within": within}
+    if isinstance(default, dict):
+        return field(default_factory=dict, metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -83,6 +94,20 @@ def _validate(obj, table: str) -> None:
             v = tuple(check_value(f"{f.name}[{i}]", x, m["unit"], m["rule"], label) for i, x in enumerate(v))
             for i, x in enumerate(v):
                 _check_within(f"{f.name}[{i}]", x, m, label)
+        elif kind.startswith("per-arm:"):
+            if not isinstance(v, Mapping):
+                raise ConfigError(f"{label}{f.name} must be a table of arm name = value, got {v!r}")
+            rule = kind.split(":", 1)[1]
+            out = {}
+            for arm, x in v.items():
+                if rule.startswith("choice:"):
+                    if x not in rule[7:].split(","):
+                        raise ConfigError(f"{label}{f.name}.{arm} must be one of {rule[7:].replace(',', ', ')}, "
+                                          f"got {x!r}")  # fmt: skip
+                    out[str(arm)] = x
+                else:
+                    out[str(arm)] = check_value(f"{f.name}.{arm}", x, m["unit"], rule, label)
+            v = out
         elif kind.startswith("choice:") or kind == "controller":
             choices = list(controller_names()) if kind == "controller" else kind.split(":", 1)[1].split(",")
             if v not in choices:
@@ -110,10 +135,9 @@ class CaptureSpec:
     th_l_dot: float = _f(-0.3, "rad/s", "finite", "pre-impact load spin", "section IV")
     q_dot: tuple = _f([0.0] * 9, "m/s, rad/s", "finite", "pre-impact robot rates [x0 y0 th0 th1..th6]_dot (one per "
                       "coordinate; equal entries fit any robot)", "section IV (at rest)", kind="vec*")  # fmt: skip
-    elbow_L: str = _f("outward", "-", "choice", "left elbow: outward = left of its shoulder-wrist line",
-                      "model.md", kind="choice:" + ",".join(ELBOWS))  # fmt: skip
-    elbow_R: str = _f("outward", "-", "choice", "right elbow: outward = right of its shoulder-wrist line",
-                      "model.md", kind="choice:" + ",".join(ELBOWS))  # fmt: skip
+    elbow: dict = _f({}, "-", "per-arm", "elbow side of each three-link gripping arm, by arm name: outward "
+                     "(away from the base centre, the default) or inward", "model.md",
+                     kind="per-arm:choice:" + ",".join(ELBOWS))  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "capture")
@@ -237,10 +261,9 @@ class ScenarioSettings:
                                  "not in the paper: unknown-target scenario")  # fmt: skip
     model_I_l_factor: float = _f(1.0, "-", "positive", "controller's model: I_l = factor x true I_l",
                                  "not in the paper: unknown-target scenario")  # fmt: skip
-    model_d_L_factor: float = _f(1.0, "-", "positive", "controller's model: d_L = factor x true d_L",
-                                 "not in the paper: unknown-target scenario")  # fmt: skip
-    model_d_R_factor: float = _f(1.0, "-", "positive", "controller's model: d_R = factor x true d_R",
-                                 "not in the paper: unknown-target scenario")  # fmt: skip
+    model_grip_factor: dict = _f({}, "-", "per-arm", "controller's model: each gripping arm's grip point "
+                                 "(x, y) = factor x the true one, by arm name (default 1)",
+                                 "not in the paper: unknown-target scenario", kind="per-arm:positive")  # fmt: skip
     bias: tuple = _f([0.0] * 3, "N, N, N m", "finite", "constant base thruster bias (plant only)",
                      "not in the paper: disturbed scenario")  # fmt: skip
     viscous: tuple = _f([0.0] * 6, "N m s/rad", "nonnegative", "viscous friction of each joint (plant only)",
@@ -286,11 +309,6 @@ class ScenarioSettings:
         return np.concatenate([self.bias, fit("scenario.viscous", self.viscous, n_joints),
                                fit("scenario.coulomb", self.coulomb, n_joints), [self.coulomb_speed]])  # fmt: skip
 
-    @property
-    def model_factors(self) -> dict[str, float]:
-        return {"m_l": self.model_m_l_factor, "I_l": self.model_I_l_factor,
-                "d_L": self.model_d_L_factor, "d_R": self.model_d_R_factor}  # fmt: skip
-
 
 def fit(label: str, values, n: int) -> np.ndarray:
     """``values`` as n entries: a list of n, or of equal entries (any length) spread to n.
@@ -313,6 +331,31 @@ _TABLES = {"capture": CaptureSpec, "controller": ControllerSettings, "simulation
 _PARAM_TABLES = {"robot": [f for f in PARAM_FIELDS if f.table == "robot"],
                  "load": [f for f in PARAM_FIELDS if f.table == "load"]}  # fmt: skip
 _CAPTURE_PARAMS = [f.name for f in PARAM_FIELDS if f.table == "capture"]
+
+
+#: The paper's spellings of per-arm settings: ``(table, key) -> (per-arm key, arm name)``.
+ALIASES: dict[tuple[str, str], tuple[str, str]] = {
+    ("capture", "elbow_L"): ("elbow", "left"), ("capture", "elbow_R"): ("elbow", "right"),
+    ("scenario", "model_d_L_factor"): ("model_grip_factor", "left"),
+    ("scenario", "model_d_R_factor"): ("model_grip_factor", "right"),
+}  # fmt: skip
+
+
+def _resolve_aliases(table: str, body: Mapping[str, Any], current: Any = None) -> dict[str, Any]:
+    """``body`` with the paper's per-arm spellings moved into their per-arm tables, each
+    per-arm table merged over ``current``'s (the settings being changed)."""
+    out = dict(body)
+    for (t, key), (per_arm, arm) in ALIASES.items():
+        if t == table and key in out:
+            out.setdefault(per_arm, {})
+            if not isinstance(out[per_arm], Mapping):
+                break  # the type error is the per-arm key's own
+            out[per_arm] = {**out[per_arm], arm: out.pop(key)}
+    if current is not None:
+        for k, v in out.items():
+            if isinstance(v, Mapping) and isinstance(getattr(current, k, None), Mapping):
+                out[k] = {**getattr(current, k), **v}
+    return out
 
 
 def schema() -> dict[str, list[str]]:
@@ -342,7 +385,7 @@ def _check_keys(data: Mapping, where: str, required: dict[str, list[str]]) -> No
         if not isinstance(body, Mapping):
             raise ConfigError(f"{where}: [{table}] must be a table, got {type(body).__name__}")
         for key in body:
-            if key not in known[table]:
+            if key not in known[table] and (table, key) not in ALIASES:
                 raise ConfigError(f"{where}: unknown key {table}.{key}{suggest(key, known[table])}")
     for table, keys in required.items():
         if table not in data:
@@ -354,21 +397,22 @@ def _check_keys(data: Mapping, where: str, required: dict[str, list[str]]) -> No
 
 @dataclass(frozen=True)
 class Config:
-    """A whole scenario: physical parameters, capture, controller and simulation."""
+    """A whole scenario: the robot, capture, controller, simulation and scenario settings.
 
-    params: Params | None = field(default_factory=Params.paper)
+    ``robot`` is the one physical description; ``flat_keys`` says whether the config was
+    written in the paper's flat keys (``[robot]`` m0 ..., ``[load]``), the form
+    :meth:`to_toml` writes back for a robot of the paper's kind.
+    """
+
+    robot: Robot = field(default_factory=Robot.paper)
     capture: CaptureSpec = field(default_factory=CaptureSpec)
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     simulation: SimSettings = field(default_factory=SimSettings)
     scenario: ScenarioSettings = field(default_factory=ScenarioSettings)
     name: str = "custom"
-    robot: Robot | None = None  # the description; the paper's kind when built from params
+    flat_keys: bool = True
 
     def __post_init__(self) -> None:
-        if self.robot is None:
-            if self.params is None:
-                raise ConfigError("a config needs a robot: flat [robot] and [load] tables or a [robot] description")
-            object.__setattr__(self, "robot", Robot.from_params(self.params))
         nj = self.robot.n - 3
         fit("capture.q_dot", self.capture.q_dot, self.robot.n)
         fit("controller.E", self.controller.E, nj)
@@ -376,17 +420,23 @@ class Config:
         self._check_per_arm_settings()
 
     def _check_per_arm_settings(self) -> None:
-        """The settings of the second arm (``*_R``) need a robot with one: never ignored."""
+        """Every per-arm setting names an arm of this robot (never ignored)."""
         arms = [a.name for a in self.robot.arms]
         grips = [a.name for a in self.robot.arms if a.grip]
-        set_R = [f"capture.elbow_R = {self.capture.elbow_R!r}"] if self.capture.elbow_R != "outward" else []
-        if self.scenario.model_d_R_factor != 1.0:
-            set_R.append(f"scenario.model_d_R_factor = {self.scenario.model_d_R_factor:g}")
-        if set_R and len(arms) < 2:
-            raise ConfigError(f"{' and '.join(set_R)} sets the second arm, but this robot has one arm ({arms[0]!r})")
-        if self.scenario.model_d_R_factor != 1.0 and not self.robot.arms[1].grip:
-            raise ConfigError(f"scenario.model_d_R_factor = {self.scenario.model_d_R_factor:g} scales the second "
-                              f"arm's grip, but arm {arms[1]!r} is free (gripping: {', '.join(grips)})")  # fmt: skip
+        per_arm = (("capture.elbow", self.capture.elbow, arms),
+                   ("scenario.model_grip_factor", self.scenario.model_grip_factor, grips))  # fmt: skip
+        for label, table, needs in per_arm:
+            for arm in table:
+                if arm not in needs:
+                    what = "gripping arms" if needs is grips and arm in arms else "arms"
+                    raise ConfigError(f"{label}.{arm} names no {what[:-1]} of this robot ({what}: "
+                                      f"{', '.join(needs) or 'none'}){suggest(arm, needs)}")  # fmt: skip
+
+    @property
+    def params(self) -> Params | None:
+        """The robot in the paper's flat parameters if it is of the paper's kind, else None
+        (a view: the robot is :attr:`robot`)."""
+        return self.robot.to_params()
 
     @property
     def q_dot(self) -> np.ndarray:
@@ -426,20 +476,24 @@ class Config:
             robot = Robot.from_mapping(data["robot"], f"{where}: robot")
             data = {k: v for k, v in data.items() if k != "robot"}
             _check_keys(data, where, {"capture": POSE})
-            params = None
+            flat = False
         else:
             _check_keys(data, where, REQUIRED)
-            params = Params(**{n: data[t][n] for t, names in REQUIRED.items() for n in names if t != "capture"
-                               or n in _CAPTURE_PARAMS})  # fmt: skip
+            robot = Robot.from_params(Params(**{n: data[t][n] for t, names in REQUIRED.items() for n in names
+                                                if t != "capture" or n in _CAPTURE_PARAMS}))  # fmt: skip
+            flat = True
         defaults = cls.preset(DEFAULT_PRESET)
         parts = {}
         for table in _TABLES:
             body = {k: v for k, v in data.get(table, {}).items() if not (table == "capture" and k in _CAPTURE_PARAMS)}
             try:
-                parts[table] = dataclasses.replace(getattr(defaults, table), **body)
+                parts[table] = dataclasses.replace(getattr(defaults, table), **_resolve_aliases(table, body))
             except TypeError as exc:  # pragma: no cover - keys are checked above
                 raise ConfigError(f"{where}: [{table}] {exc}") from None
-        return cls(params=params, name=name, robot=robot, **parts)
+        try:
+            return cls(robot=robot, name=name, flat_keys=flat, **parts)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Config:
@@ -484,12 +538,12 @@ class Config:
     @property
     def controller_robot(self) -> Robot:
         """The robot of the controller's model: the scenario's target errors (mass,
-        inertia, the grip points of the first two arms) applied to the true one."""
-        f = self.scenario.model_factors
-        if all(v == 1.0 for v in f.values()):
-            return self.robot
-        r = self.robot
-        return r.with_target(r.target_mass * f["m_l"], r.target_inertia * f["I_l"], {0: f["d_L"], 1: f["d_R"]})
+        inertia, the grip point of each arm of ``model_grip_factor``) applied to the true one."""
+        sc, r = self.scenario, self.robot
+        if sc.model_m_l_factor == sc.model_I_l_factor == 1.0 and all(v == 1.0 for v in sc.model_grip_factor.values()):
+            return r
+        return r.with_target(r.target_mass * sc.model_m_l_factor, r.target_inertia * sc.model_I_l_factor,
+                             sc.model_grip_factor)  # fmt: skip
 
     def with_changes(self, changes: Mapping[str, Mapping[str, Any]], name: str | None = None) -> Config:
         """A copy with ``{table: {key: value}}`` changed (validated).
@@ -505,28 +559,32 @@ class Config:
         out = self
         for table, body in changes.items():
             for key in body:
-                if table not in known or key not in known[table]:
-                    raise ConfigError(f"unknown key {table}.{key}")
+                if table not in known or (key not in known[table] and (table, key) not in ALIASES):
+                    raise ConfigError(f"unknown key {table}.{key}{suggest(key, known.get(table, known))}")
             if table in _PARAM_TABLES or (table == "capture" and set(body) & set(_CAPTURE_PARAMS)):
-                if out.params is None:
+                flat = out.params if out.flat_keys else None
+                if flat is None:
                     raise ConfigError(f"{table}.{', '.join(body)}: this config describes its robot in [robot]; "
                                       "change the description instead")  # fmt: skip
                 pk = {k: v for k, v in body.items() if table != "capture" or k in _CAPTURE_PARAMS}
-                out = dataclasses.replace(out, params=out.params.replace(**pk), robot=None)
+                out = dataclasses.replace(out, robot=Robot.from_params(flat.replace(**pk)))
             if table in _TABLES:
                 sub = {k: v for k, v in body.items() if not (table == "capture" and k in _CAPTURE_PARAMS)}
                 if sub:
-                    out = dataclasses.replace(out, **{table: dataclasses.replace(getattr(out, table), **sub)})
+                    current = getattr(out, table)
+                    sub = _resolve_aliases(table, sub, current)
+                    out = dataclasses.replace(out, **{table: dataclasses.replace(current, **sub)})
         return dataclasses.replace(out, name=name or out.name)
 
     def as_tables(self) -> dict[str, dict[str, Any]]:
         """``{table: {key: value}}`` of every setting, in file order (tuples as lists)."""
         tables: dict[str, dict[str, Any]] = {}
-        if self.params is None:
+        flat = self.params if self.flat_keys else None
+        if flat is None:
             tables["robot"] = self.robot.as_dict()
         else:
             for f in PARAM_FIELDS:
-                tables.setdefault(f.table, {})[f.name] = getattr(self.params, f.name)
+                tables.setdefault(f.table, {})[f.name] = getattr(flat, f.name)
         for table in _TABLES:
             obj = getattr(self, table)
             for f in dataclasses.fields(obj):
@@ -561,7 +619,7 @@ class Config:
                 note += f"; {was}, this config ({self.name}) changes it"
             return note
 
-        if self.params is None:  # the robot description first, then the flat tables
+        if "load" not in tables:  # the robot description first, then the other tables
             head = self.robot.toml()
             tables = {k: v for k, v in tables.items() if k != "robot"}
         else:

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from capture_ctrl_core.layout import law_settings_layout
+from capture_ctrl_core.layout import N_TASK, law_settings_layout
 
 from .config import ControllerSettings, fit
 from .errors import ConfigError
@@ -44,11 +44,11 @@ PARTITION_SWITCH, PARTITION_RETURN = 1e3, 1e2
 
 @dataclass
 class ControlTerms:
-    """The terms of eq. 34 at one sample, for diagnostics."""
+    """The terms of eq. 34 at one sample, for diagnostics (each n_f; empty: not reported)."""
 
-    model: np.ndarray = field(default_factory=lambda: np.zeros(6))  # M_hat v + H_hat X_dot
-    rfnn: np.ndarray = field(default_factory=lambda: np.zeros(6))  # W^T Phi
-    mu: np.ndarray = field(default_factory=lambda: np.zeros(6))  # eq. 38
+    model: np.ndarray = field(default_factory=lambda: np.zeros(0))  # M_hat v + H_hat X_dot (n_f)
+    rfnn: np.ndarray = field(default_factory=lambda: np.zeros(0))  # W^T Phi (n_f)
+    mu: np.ndarray = field(default_factory=lambda: np.zeros(0))  # eq. 38 (n_f)
     w_norm: float = 0.0  # ||W||_F after the update
     rfnn_bound: np.ndarray | None = None  # certified |W^T Phi - exact| per output (low-rank network)
 
@@ -92,7 +92,7 @@ class Controller:
                  max_condition: float = 1e8):  # fmt: skip
         c = settings
         nf, nj = model.n_f, model.n - 3
-        if nf < 6:
+        if nf < N_TASK:
             raise ConfigError(
                 f"controller {c.name}: the closed chain has {nf} degrees of freedom, fewer than the 6 of the task "
                 f"X = [base pose; target pose]; this robot ({model.structure.slug}) cannot be controlled this way"
@@ -100,7 +100,7 @@ class Controller:
         self.name = c.name
         self.settings = settings
         self.identification: dict | None = None  # set when the model was identified at t_on
-        self.redundant = nf > 6
+        self.redundant = nf > N_TASK
         self.K_p, self.K_v = np.asarray(c.K_p), np.asarray(c.K_v)
         self.E = fit("controller.E", c.E, nj)
         self.reference = reference
@@ -127,14 +127,14 @@ class Controller:
                                                                           model.p)[2:-2])  # fmt: skip
                 self.pd_gain = [c.model_scale * M_X, np.zeros(nf), MXp / c.model_scale, c.model_scale * N_M]
             else:
-                self.pd_gain = [c.model_scale * model.M_bar_X(q_capture), np.zeros((6, 6))]
+                self.pd_gain = [c.model_scale * model.M_bar_X(q_capture), np.zeros((N_TASK, N_TASK))]
         self._law = model.fn("control_law")
         self._settings = law_settings(
             self.K_p, self.K_v, 1.0 if self.pd_gain is not None else self.scale, self.use_mu, self.E,
             self.hinf.gain if self.hinf else None, self.hinf.BtP if self.hinf else None,
             K_null=(c.null_K_p, c.null_K_v) if self.redundant else None,
         )  # fmt: skip
-        self._zeros6, self._zeros_nf = np.zeros(6), np.zeros(nf)
+        self._zeros_task, self._zeros_nf = np.zeros(N_TASK), np.zeros(nf)
         #: When a list, each step appends ``[t, q, qfd, X, X_dot, tau]`` (the replay of an export).
         self.trace: list | None = None
 
@@ -211,7 +211,7 @@ class Controller:
                 mats = [task @ self.pd_gain[0], self.pd_gain[1], self.pd_gain[2], self.settings.model_scale * mats[3]]
             else:
                 mats = self.pd_gain
-            X_d_ddot = self._zeros6
+            X_d_ddot = self._zeros_task
         flat = [a.ravel(order="F") for a in mats]
         O_flat = Omega.ravel(order="F")
         if self.redundant:
@@ -235,15 +235,15 @@ def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None
 
     Parameters
     ----------
-    K_p, K_v : (6,) arrays
-        Diagonals of the gains of eq. 34.
+    K_p, K_v : (n_x,) arrays
+        Diagonals of the gains of eq. 34 (one per task output).
     scale : float
         Nominal model factor (``M_X_hat = scale M_X``).
     use_mu : bool
         Whether the H-infinity term of eq. 38 is on.
     E : (n - 3,) array
         Diagonal of eq. 47's weight, one entry per joint.
-    mu_gain, BtP : (6, 12) arrays, optional
+    mu_gain, BtP : (n_x, 2 n_x) arrays, optional
         ``Gamma^-1 B^T P`` and ``B^T P`` of the H-infinity design (zeros if omitted).
     K_null : (2,) array, optional
         Null-space stiffness and damping of a redundant robot.
@@ -252,11 +252,12 @@ def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None
     -------
     ndarray
     """
-    layout, size = law_settings_layout(len(E), redundant=K_null is not None)
+    nx = len(K_p)
+    layout, size = law_settings_layout(len(E), redundant=K_null is not None, n_task=nx)
     out = np.zeros(size)
     values = {"K_p": K_p, "K_v": K_v, "scale": [scale], "use_mu": [1.0 if use_mu else 0.0], "E": E,
-              "mu_gain": np.zeros((6, 12)) if mu_gain is None else mu_gain,
-              "BtP": np.zeros((6, 12)) if BtP is None else BtP, "K_null": K_null}  # fmt: skip
+              "mu_gain": np.zeros((nx, 2 * nx)) if mu_gain is None else mu_gain,
+              "BtP": np.zeros((nx, 2 * nx)) if BtP is None else BtP, "K_null": K_null}  # fmt: skip
     for name, (off, n) in layout.items():
         out[off : off + n] = np.ravel(values[name], order="F")
     return out

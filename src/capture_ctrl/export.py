@@ -22,6 +22,7 @@ import numpy as np
 
 from capture_ctrl_core import KERNELS
 from capture_ctrl_core.fsutil import clean_stale_temporaries
+from capture_ctrl_core.layout import N_TASK, law_settings_fields, law_settings_layout
 
 from .config import Config
 from .errors import ConfigError
@@ -57,10 +58,10 @@ def _check_exportable(config: Config) -> None:
     if c.name not in EXPORTED_CONTROLLERS:
         raise ConfigError(f"export-controller: controller.name = {c.name!r} cannot be exported; one of "
                           f"{', '.join(EXPORTED_CONTROLLERS)} can")  # fmt: skip
-    if config.robot.structure.n_f != 6:
+    if config.robot.structure.n_f < N_TASK:
         raise ConfigError(f"export-controller: this robot ({config.robot.structure.slug}) has "
-                          f"{config.robot.structure.n_f} degrees of freedom; the export covers the square law "
-                          "(6, as the paper's robot)")  # fmt: skip
+                          f"{config.robot.structure.n_f} degrees of freedom, fewer than the {N_TASK} of the task X; "
+                          "its controller cannot be built, nor exported")  # fmt: skip
     if c.model == "identified":
         raise ConfigError("export-controller: controller.model = 'identified' builds its model during the run; "
                           "export a config with the identified values written in instead")  # fmt: skip
@@ -183,30 +184,40 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     shutil.copyfile(KERNELS / "rfnn_lowrank.c", out / "rfnn_lowrank.c")
     for name in ("capture_controller.c", "capture_controller.h", "replay.c", "Makefile"):
         shutil.copyfile(TEMPLATES / name, out / name)
-    n, nf = model.n, model.n_f
+    n, nf, nx = model.n, model.n_f, N_TASK
     arg, res, iw, w = _work_sizes(model.library, ("ctrl_model", "control_law"))
     cap = ctrl.rfnn.cap if ctrl.rfnn is not None else 1  # no network: a token buffer
     c = config.controller
-    ctrl_inputs = N_INPUTS
-    net_size = LowRankRFNN(ctrl_inputs, c.centres, c.widths, nf, 1.0, model.library, max_rank=cap).buffer.size
+    net_size = LowRankRFNN(N_INPUTS, c.centres, c.widths, nf, 1.0, model.library, max_rank=cap).buffer.size
+    fields = law_settings_fields(n - 3, redundant=ctrl.redundant, n_task=nx)
+    packed, _ = law_settings_layout(n - 3, redundant=ctrl.redundant, n_task=nx)
     defines = {"CC_N": (n, "robot coordinates q"), "CC_NF": (nf, "independent rates qfd"),
-               "CC_NJ": (n - 3, "joints"), "CC_NX": (N_INPUTS // 2, "task outputs X (eq. 28)"),
-               "CC_NY": (ctrl_inputs, "network inputs Y = [e; e_dot] (eq. 36)"),
+               "CC_NJ": (n - 3, "joints"), "CC_NX": (nx, "task outputs X (eq. 28)"),
+               "CC_NY": (N_INPUTS, "network inputs Y = [e; e_dot] (eq. 36)"),
                "CC_NMF": (len(c.centres), "membership functions per input (eq. 19)"),
                "CC_NP": (model.p.size, "model parameters"), "CC_NS": (ctrl._settings.size, "control_law settings"),
+               "CC_REDUNDANT": (int(ctrl.redundant), "1: more degrees of freedom than the task (null-space term)"),
                "CC_NG": (len(model.library.manifest["guard_names"]), "condition-number guards"),
                "CC_NET_CAP": (cap, "basis capacity of the network"),
                "CC_NET_SIZE": (net_size, "doubles of the network's state"),
                "CC_ARG_SIZE": (arg, "work sizes of the generated functions"), "CC_RES_SIZE": (res, ""),
                "CC_IW_SIZE": (iw, ""), "CC_W_SIZE": (w, "")}  # fmt: skip
     lines = [f"#define {k} {v}" + (f"  /* {doc} */" if doc else "") for k, (v, doc) in defines.items()]
-    header = ("/* capture_controller_config.h: sizes fixed at export (capture-ctrl export-controller). */\n"
-              "#ifndef CAPTURE_CONTROLLER_CONFIG_H\n#define CAPTURE_CONTROLLER_CONFIG_H\n" + "\n".join(lines)
-              + "\n#endif\n")  # fmt: skip
+    members = [f"    double {name}{f'[{size}]' if size > 1 else ''}; /* {doc} */" for name, size, doc in fields]
+    pack = [f"memcpy((out) + {packed[name][0]}, &(s)->{name}, sizeof(double) * {size});" for name, size, _ in fields]
+    header = ("/* capture_controller_config.h: sizes and the settings' layout fixed at export (capture-ctrl "
+              "export-controller, from capture_ctrl_core.layout). */\n"
+              "#ifndef CAPTURE_CONTROLLER_CONFIG_H\n#define CAPTURE_CONTROLLER_CONFIG_H\n#include <string.h>\n\n"
+              + "\n".join(lines) + "\n\n/* The gains of the control law (eq. 34, 38, 40, 47). */\ntypedef struct {\n"
+              + "\n".join(members) + "\n} cc_settings;\n\n/* cc_settings -> the generated control_law's vector. */\n"
+              "#define CC_PACK_SETTINGS(s, out) do { " + " ".join(pack) + " } while (0)\n#endif\n")  # fmt: skip
     ref = sc.reference
+    values = {name: ctrl._settings[off : off + size] for name, (off, size) in packed.items()}
+    settings = ", ".join(f".{k} = " + (_c_array(v) if v.size > 1 else f"{v[0]:.17g}") for k, v in values.items())
     fields = {
         "p": _c_array(model.p), "partition": _c_array(model.default_partition.ravel(order="F")),
-        "settings": _c_array(ctrl._settings), "centres": _c_array(c.centres),
+        "independent": "{" + ", ".join(str(i) for i in model.independent) + "}",
+        "q_capture": _c_array(ctrl.q_capture), "settings": "{" + settings + "}", "centres": _c_array(c.centres),
         "widths": _c_array(c.widths), "recurrence": f"{c.recurrence:.17g}", "Lambda": f"{c.Lambda:.17g}",
         "leakage": f"{c.leakage:.17g}", "max_norm": f"{c.max_weight_norm:.17g}",
         "tolerance": f"{c.rfnn_tolerance:.17g}", "use_rfnn": str(int(ctrl.rfnn is not None)),
@@ -222,7 +233,8 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     with open(out / "replay.bin", "wb") as f:
         np.array(rows.shape, dtype=np.int64).tofile(f)
         rows.tofile(f)
-    info = {"steps": int(rows.shape[0]), "columns": ["t", f"q[{n}]", f"qfd[{nf}]", "X[6]", "X_dot[6]", f"tau[{n}]"],
+    info = {"steps": int(rows.shape[0]),
+            "columns": ["t", f"q[{n}]", f"qfd[{nf}]", f"X[{nx}]", f"X_dot[{nx}]", f"tau[{n}]"],
             "scenario": config.name, "controller": c.name, "status": run.status, "rfnn": run.meta.get("rfnn"),
             "library_hash": model.hash, "structure": config.robot.structure.slug}  # fmt: skip
     (out / "replay.json").write_text(json.dumps(info, indent=1) + "\n")

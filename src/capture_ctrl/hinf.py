@@ -12,14 +12,16 @@ __all__ = ["HinfDesign", "design_hinf", "error_dynamics", "hamiltonian"]
 
 
 def error_dynamics(K_p, K_v) -> tuple[np.ndarray, np.ndarray]:
-    """A (12, 12) and B (12, 6) of eq. 37 for diagonal gains K_p, K_v (6 entries each).
+    """A (2 n_x, 2 n_x) and B (2 n_x, n_x) of eq. 37 for diagonal gains K_p, K_v (n_x
+    entries each: 6 for the planar task).
 
     Parameters
     ----------
-    K_p, K_v : (6,) arrays
+    K_p, K_v : (n_x,) arrays
         Diagonals of the gains of eq. 34.
     """
-    Z, eye = np.zeros((6, 6)), np.eye(6)
+    nx = len(K_p)
+    Z, eye = np.zeros((nx, nx)), np.eye(nx)
     A = np.block([[Z, eye], [-np.diag(K_p), -np.diag(K_v)]])
     B = np.vstack([Z, eye])
     return A, B

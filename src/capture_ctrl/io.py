@@ -58,8 +58,8 @@ def toml_value(v: Any) -> str:
 
     Parameters
     ----------
-    v : bool, int, float, str or list
-        The value.
+    v : bool, int, float, str, list or dict
+        The value (a dict with bare-word keys as an inline table).
 
     Raises
     ------
@@ -72,6 +72,8 @@ def toml_value(v: Any) -> str:
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + "}"
     if isinstance(v, (int, np.integer)):
         return str(int(v))
     if isinstance(v, (float, np.floating)):

@@ -47,7 +47,7 @@ class Model:
     """
 
     def __init__(self, library: Library, params: Robot | Params):
-        robot = params if isinstance(params, Robot) else Robot.from_params(params)
+        robot = Robot.of(params)
         st = robot.structure
         if library.manifest["structure"] != st.as_json():
             built = Structure.from_json(library.manifest["structure"]).slug
@@ -62,7 +62,6 @@ class Model:
         self.library = library
         self.robot = robot
         self.structure = st
-        self.params: Params | None = params if isinstance(params, Params) else robot.to_params()
         self.param_names: tuple[str, ...] = st.param_names()  # the runtime's own order, checked against the library's
         self.p = robot.vector(self.param_names)
         self.n, self.n_f = st.n, st.n_f
@@ -905,7 +904,7 @@ def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Pa
         The cached build is not usable and cannot be rebuilt (no C compiler, compiler
         error). A valid cached build is used without a compiler.
     """
-    robot = params if isinstance(params, Robot) else Robot.from_params(params or Params.paper())
+    robot = Robot.of(params)
     st = robot.structure
 
     def say(msg: str) -> None:  # a build takes 10-40 s: say so before it starts, not only after
@@ -917,6 +916,6 @@ def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Pa
         from capture_ctrl_core.manifest import build_key
 
         lib = load(cache_dir or default_cache_dir(st), build_key(structure=st).digest)
-        return Model(lib, params if isinstance(params, Params) else robot)
+        return Model(lib, robot)
     result = ensure_built(cache_dir, log=say, structure=st)
-    return Model(result.library, params if isinstance(params, Params) else robot)
+    return Model(result.library, robot)

@@ -1,4 +1,8 @@
-"""Physical parameters of the robot, the load and the grip (paper section IV, model.md)."""
+"""The paper's flat parameters (section IV, model.md): the 29 keys it prints for its robot.
+
+The runtime's one physical description is :class:`~capture_ctrl.robot.Robot`;
+``Params`` is how the paper writes that robot down, read by ``Robot.from_params``
+(and written back by ``Robot.to_params``), the only conversions."""
 
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import numpy as np
 
 from .errors import ConfigError, suggest
 from .io import read_toml, write_toml_tables
+from .values import check_value
 
 __all__ = ["Params", "PARAM_FIELDS", "ParamField"]
 
@@ -81,62 +86,6 @@ def _fields() -> tuple[ParamField, ...]:
 
 PARAM_FIELDS: tuple[ParamField, ...] = _fields()
 _BY_NAME = {f.name: f for f in PARAM_FIELDS}
-
-
-def wrap_angle(a: float) -> float:
-    """The representative of angle ``a`` in (-pi, pi] (exact for every finite double)."""
-    r = math.remainder(a, 2 * math.pi)
-    return math.pi if r <= -math.pi else r
-
-
-#: Largest accepted angle [rad]: a float's spacing there is 1/8 rad, so the direction is lost.
-MAX_ANGLE = 1e15
-
-
-def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") -> float:
-    """Validate one scalar: a real number, finite, and satisfying ``rule``.
-
-    Parameters
-    ----------
-    name, unit, where : str
-        For the message: ``where + name`` and the unit.
-    value : object
-        The value to check.
-    rule : str
-        ``"positive"``, ``"nonnegative"``, ``"fraction"`` (0 < v < 1), ``"finite"``, or ``"angle"`` (any finite
-        angle, returned wrapped to (-pi, pi], so that equivalent angles give one model).
-
-    Returns
-    -------
-    float
-
-    Raises
-    ------
-    ConfigError
-        Naming the field, the value, the unit and the rule broken.
-    """
-    label = f"{where}{name}"
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(f"{label} must be a number [{unit}], got {type(value).__name__} {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:
-        digits = len(str(value))
-        raise ConfigError(f"{label} must be a finite number [{unit}], got an integer of {digits} digits") from None
-    if not math.isfinite(v):
-        raise ConfigError(f"{label} must be finite [{unit}], got {v}")
-    if rule == "positive" and not v > 0:
-        raise ConfigError(f"{label} must be > 0 [{unit}], got {v}")
-    if rule == "fraction" and not 0 < v < 1:
-        raise ConfigError(f"{label} must be > 0 and < 1 [{unit}], got {v}")
-    if rule == "nonnegative" and not v >= 0:
-        raise ConfigError(f"{label} must be >= 0 [{unit}], got {v}")
-    if rule == "angle":
-        if abs(v) > MAX_ANGLE:
-            raise ConfigError(f"{label} = {v:g} [{unit}] is not a usable angle: above {MAX_ANGLE:g} rad a float keeps "
-                              "no digit of its direction (give it in (-pi, pi])")  # fmt: skip
-        return wrap_angle(v)
-    return v
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,8 @@ import ctypes
 
 import numpy as np
 
+from capture_ctrl_core.layout import N_TASK
+
 __all__ = [
     "DenseRFNN",
     "LowRankRFNN",
@@ -45,7 +47,7 @@ __all__ = [
 ]
 
 #: Inputs of the paper's network, ``Y = [e; e_dot]`` of the 6 task outputs (eq. 36).
-N_INPUTS = 12
+N_INPUTS = 2 * N_TASK
 
 _dbl_p = ctypes.POINTER(ctypes.c_double)
 
@@ -256,6 +258,27 @@ class RFNN(_Base):
         return float(self._scale * np.sqrt(max(np.sum(G * (C @ C.T)), 0.0)))
 
 
+_LAYOUTS: dict[str, dict] = {}
+
+
+def kernel_layout(library) -> dict:
+    """The low-rank kernel's buffer layout as it reports it (``cc_lr_describe``):
+    ``{"header": {slot name: index}, "header_size": ..., "max_out": ...}``.
+
+    Parameters
+    ----------
+    library : Library
+        A loaded model library.
+    """
+    key = str(library.path)
+    if key not in _LAYOUTS:
+        import json
+
+        fn = _typed(library, "cc_lr_describe", ctypes.c_char_p, [])
+        _LAYOUTS[key] = json.loads(fn().decode())
+    return _LAYOUTS[key]
+
+
 class LowRankRFNN(_Base):
     """The network as a truncated Tucker product, with a certified error bound (C kernel).
 
@@ -270,8 +293,9 @@ class LowRankRFNN(_Base):
         residuals above ``tolerance / 10`` of a rule vector extend the bases, and
         singular values below ``tolerance / 1000`` of the core are truncated, while the
         budget allows.
-    max_rank : int
-        Capacity of each basis (clamped to ``n^(m/2)``, where nothing is ever dropped).
+    max_rank : int, optional
+        Capacity of each basis (clamped to ``n^(m/2)``, where nothing is ever dropped;
+        the default).
         Memory is fixed by it; once a basis is full, dropped residuals may push the bound
         over the tolerance. Those samples, and samples whose residual is at the rounding
         level when the budget is spent, are counted in :attr:`stats` ``"saturated"``.
@@ -282,17 +306,17 @@ class LowRankRFNN(_Base):
     the exact network that received the same samples.
     """
 
-    #: Header slots of the kernel's buffer (enum in rfnn_lowrank.c).
-    _H = {"r1": 7, "r2": 8, "eps_F": 17, "ref": 18, "phi_max": 19, "norm2": 20, "recompressions": 21,
-          "samples": 22, "bound_max": 23, "saturated": 24, "extensions": 28, "truncated": 29, "r1_max": 30,
-          "r2_max": 31}  # fmt: skip
+    #: Header slots reported in :attr:`stats` (their positions come from the kernel's ``cc_lr_describe``).
+    STATS = ("r1", "r2", "eps_F", "ref", "phi_max", "norm2", "recompressions", "samples", "bound_max", "saturated",
+             "extensions", "truncated", "r1_max", "r2_max")  # fmt: skip
 
     def __init__(self, n_inputs, centres, widths, n_out, gain, library, recurrence=0.0, leakage=0.0, max_norm=0.0,
-                 tolerance=1e-9, max_rank=729):  # fmt: skip
+                 tolerance=1e-9, max_rank=None):  # fmt: skip
         super().__init__(n_inputs, centres, widths, n_out, gain, recurrence, leakage)
         self.max_norm, self.tolerance = float(max_norm), float(tolerance)
+        self.layout = kernel_layout(library)
         m1 = self.m // 2
-        self.cap = int(min(max_rank, self.n**m1, self.n ** (self.m - m1)))
+        self.cap = int(min(max_rank or self.n**m1, self.n**m1, self.n ** (self.m - m1)))
         L, D = ctypes.c_long, _dbl_p
         self._size_fn = _typed(library, "cc_lr_size", L, [L, L, L, L])
         self._init_fn = _typed(library, "cc_lr_init", ctypes.c_int, [D, L, L, L, L, L, D])
@@ -306,7 +330,8 @@ class LowRankRFNN(_Base):
         opts = np.array([self.tolerance, self.tolerance / 10, self.tolerance / 1000, self.gain, self.leakage,
                          self.max_norm])  # fmt: skip
         if self._init_fn(self._ptr(self.buffer), size, self.m, self.n, self.s, self.cap, self._ptr(opts)):
-            raise ValueError(f"low-rank network: cannot hold m = {self.m}, n = {self.n}, s = {self.s} (at most 64), "
+            raise ValueError(f"low-rank network: cannot hold m = {self.m}, n = {self.n}, s = {self.s} (at most "
+                             f"{self.layout['max_out']}), "
                              f"cap = {self.cap}")  # fmt: skip
         # the hot calls take addresses (c_void_p): arguments are copied into these buffers
         self._out, self.bound = np.zeros(self.s), np.zeros(self.s)
@@ -317,13 +342,11 @@ class LowRankRFNN(_Base):
                              self.bound.ctypes.data)  # fmt: skip
         self._update_args = (self.buffer.ctypes.data, self._mu_in.ctypes.data, self._g_in.ctypes.data)
 
-    #: Length of the header; the error bounds beta (s,) follow it.
-    _HEADER = 40
-
     @property
     def beta(self) -> np.ndarray:
         """Per-output bound on the 2-norm of the weight error from dropped residuals."""
-        return self.buffer[self._HEADER : self._HEADER + self.s].copy()
+        h = self.layout["header_size"]
+        return self.buffer[h : h + self.s].copy()
 
     @staticmethod
     def _ptr(a: np.ndarray):
@@ -332,12 +355,14 @@ class LowRankRFNN(_Base):
     @property
     def n_terms(self) -> int:
         """Basis vectors held (r1 + r2), the analogue of :attr:`RFNN.n_terms`."""
-        return int(self.buffer[7] + self.buffer[8])
+        slot = self.layout["header"]
+        return int(self.buffer[slot["r1"]] + self.buffer[slot["r2"]])
 
     @property
     def stats(self) -> dict:
         """Ranks, bound, budget reference and the counts of the kernel (for ``meta``)."""
-        out = {k: float(self.buffer[i]) for k, i in self._H.items()}
+        slot = self.layout["header"]
+        out = {k: float(self.buffer[slot[k]]) for k in self.STATS}
         for k in ("r1", "r2", "r1_max", "r2_max", "recompressions", "samples", "saturated", "extensions"):
             out[k] = int(out[k])
         out["bound_rel"] = out["bound_max"] / out["ref"] if out["ref"] > 0 else 0.0

@@ -37,7 +37,8 @@ from capture_ctrl_core.structure import PAPER, ArmStructure, Structure
 
 from .errors import ConfigError, suggest
 from .io import read_toml, toml_value
-from .params import Params, check_value
+from .params import Params
+from .values import check_value
 
 __all__ = ["Arm", "Grip", "Link", "Robot", "MAX_ARMS", "MAX_LINKS"]
 
@@ -226,8 +227,8 @@ class Robot:
     def to_params(self) -> Params | None:
         """The flat parameters of this robot if it is the paper's kind (two gripping
         three-link arms on one mount radius, mass centres at the midpoints, grips on the
-        target's x-axis, left of centre then right), else None."""
-        if self.structure != PAPER:
+        target's x-axis, left of centre then right, named left and right), else None."""
+        if self.structure != PAPER or [a.name for a in self.arms] != ["left", "right"]:
             return None
         L, R = self.arms
         if (L.d != R.d or L.grip.y != 0 or R.grip.y != 0 or L.grip.x > 0 or R.grip.x < 0
@@ -241,6 +242,19 @@ class Robot:
         if v["d_L"] + v["d_R"] <= 0:
             return None
         return Params(**v)
+
+    @classmethod
+    def of(cls, robot: Robot | Params | None) -> Robot:
+        """``robot`` as a Robot: itself, the robot of the paper's flat parameters, or the
+        paper's robot (None). Every entry point that takes either calls this.
+
+        Parameters
+        ----------
+        robot : Robot, Params or None
+        """
+        if robot is None:
+            return cls.paper()
+        return robot if isinstance(robot, Robot) else cls.from_params(robot)
 
     # --- TOML ----------------------------------------------------------------------------
     @classmethod
@@ -355,14 +369,21 @@ class Robot:
         ----------
         mass, inertia : float, optional
             The target's mass [kg] and inertia [kg m^2] (default: unchanged).
-        grip_scale : dict of int to float, optional
-            Arm index -> factor on its grip point ``(x, y)``.
+        grip_scale : dict of str to float, optional
+            Arm name -> factor on its grip point ``(x, y)``.
+
+        Raises
+        ------
+        ConfigError
+            A name that is not a gripping arm of this robot.
         """
+        grips = {a.name: k for k, a in enumerate(self.arms) if a.grip is not None}
         arms = list(self.arms)
-        for k, f in (grip_scale or {}).items():
-            a = arms[k] if k < len(arms) else None
-            if a is not None and a.grip is not None and f != 1.0:
-                arms[k] = Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x * f, a.grip.y * f, a.grip.alpha), a.rest)
+        for name, f in (grip_scale or {}).items():
+            if name not in grips:
+                raise ConfigError(f"grip scale of arm {name!r}: not a gripping arm (gripping: {', '.join(grips)})")
+            a = arms[grips[name]]
+            arms[grips[name]] = Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x * f, a.grip.y * f, a.grip.alpha), a.rest)
         return Robot(self.base_mass, self.base_inertia, self.target_mass if mass is None else mass,
                      self.target_inertia if inertia is None else inertia, tuple(arms))  # fmt: skip
 

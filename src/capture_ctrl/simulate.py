@@ -111,7 +111,7 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     ----------
     config : Config
     model : Model, optional
-        A compiled model (its library is used at ``config.params``); loaded if omitted.
+        A compiled model (its library is used at ``config.robot``); loaded if omitted.
     ctrl_model : Model, optional
         The controller's model; by default the plant's library at
         ``config.controller_robot`` (the true one for ``computed-torque-exact``).
@@ -129,8 +129,7 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
             f"controller {config.controller.name}: the closed chain of this robot ({config.robot.structure.slug}) has "
             f"{nf} degrees of freedom, fewer than the 6 of the task X = [base pose; target pose]; use controller none"
         )
-    true = config.params if config.params is not None else config.robot
-    model = model.with_params(true) if model is not None else load_model(true)
+    model = model.with_params(config.robot) if model is not None else load_model(config.robot)
     _check_budget(config, model.library)
     pose = capture_pose(config.robot, config.capture)
     impact = capture_impact(model, pose.q, config.q_dot, config.capture.load_velocity)
@@ -170,7 +169,9 @@ class _Recorder:
         a["invariants"][k] = inv
         a["qd"][k] = x[n:]
         if terms is not None:
-            a["u_model"][k], a["u_rfnn"][k], a["u_mu"][k] = terms.model, terms.rfnn, terms.mu
+            for name, v in (("u_model", terms.model), ("u_rfnn", terms.rfnn), ("u_mu", terms.mu)):
+                if v.size:  # a controller that does not report a term leaves it zero
+                    a[name][k] = v
             a["w_norm"][k] = terms.w_norm
             if terms.rfnn_bound is not None:
                 a["rfnn_err_bound"][k] = terms.rfnn_bound
@@ -276,7 +277,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     config : Config
     model : Model, optional
         The plant's compiled model (loaded if omitted; its parameters are replaced by
-        ``config.params``).
+        ``config.robot``).
     ctrl_model : Model, optional
         The controller's model, when it should differ from the default (see
         :func:`prepare`).
@@ -409,7 +410,7 @@ def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller
         "scenario": cfg.name,
         "controller": cfg.controller.name,
         "config": cfg.as_tables(),
-        "params": cfg.params.as_dict() if cfg.params is not None else None,
+        "params": cfg.params.as_dict() if cfg.params is not None else None,  # the paper's flat keys, if its kind
         "robot": cfg.robot.as_dict(),
         "structure": cfg.robot.structure.slug,
         "X_d": sc.X_d.tolist(),

@@ -13,7 +13,7 @@ A sweep file (TOML)::
     "load.m_l" = {dist = "uniform", low = 0.5, high = 2.0, mode = "factor"}
     "capture.th_l_dot" = {dist = "normal", mean = -0.3, std = 0.1}
     "controller.model_scale" = {dist = "uniform", low = 0.6, high = 1.0}
-    "capture.elbow_L" = {dist = "choice", values = ["outward", "inward"]}
+    "capture.elbow.left" = {dist = "choice", values = ["outward", "inward"]}
 
 ``mode = "factor"`` multiplies the base value, ``"value"`` (default) replaces it;
 vector keys (K_p, bias, ...) take a scalar for every entry. Sampling uses one seeded
@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from .campaign import library_files, probe_scheduler, run_campaign
-from .config import Config, load_config, schema
+from .config import ALIASES, Config, load_config, schema
 from .errors import CaptureCtrlError, ConfigError, suggest
 from .io import atomic_path, check_output_folder, read_toml
 from .kinds import controller_names, user_kinds
@@ -164,7 +164,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     keys = schema()
     dists = []
     for key, body in (data.get("distributions") or {}).items():
-        table, _, name = key.partition(".")
+        table, name, _ = _target(key)
         if table not in keys or name not in keys[table]:
             flat = [f"{t}.{k}" for t, ks in keys.items() for k in ks]
             raise ConfigError(f"{where}: unknown parameter {key!r} in [distributions]{suggest(key, flat)}")
@@ -184,6 +184,16 @@ def load_sweep(path: str | Path) -> SweepSpec:
 
         _check_budget(cfg)
     return spec
+
+
+def _target(key: str) -> tuple[str, str, str | None]:
+    """``(table, key, arm)`` of a distribution's key: ``table.key``, or a per-arm entry
+    ``table.key.arm`` (or its paper spelling, ``capture.elbow_L`` for arm ``left``)."""
+    table, _, rest = key.partition(".")
+    name, _, arm = rest.partition(".")
+    if (table, name) in ALIASES and not arm:
+        name, arm = ALIASES[table, name]
+    return table, name, arm or None
 
 
 def spec_digest(spec: SweepSpec) -> str:
@@ -221,15 +231,18 @@ def sample_configs(spec: SweepSpec) -> list[tuple[int, dict, Config]]:
         inputs: dict[str, Any] = {}
         changes: dict[str, dict[str, Any]] = {}
         for d in spec.distributions:
-            table, _, key = d.key.partition(".")
+            table, key, arm = _target(d.key)
             v = d.sample(rng)
-            current = tables[table][key]
+            current = tables[table][key] if arm is None else tables[table][key].get(arm, 1.0)
             if d.mode == "factor":
                 v = [x * v for x in current] if isinstance(current, list) else current * v
             elif isinstance(current, list) and not isinstance(v, list):
                 v = [v] * len(current)
             inputs[d.key] = v
-            changes.setdefault(table, {})[key] = v
+            if arm is None:
+                changes.setdefault(table, {})[key] = v
+            else:
+                changes.setdefault(table, {}).setdefault(key, {})[arm] = v
         try:
             cfg = base.with_changes(changes, name=f"sample-{i}")
         except ConfigError as exc:

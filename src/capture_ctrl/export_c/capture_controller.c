@@ -34,6 +34,9 @@ int cc_controller_init(cc_controller *c, const cc_controller_config *cfg)
 {
     memset(c, 0, sizeof *c);
     c->cfg = *cfg;
+    CC_PACK_SETTINGS(&cfg->settings, c->settings);
+    for (int i = 0; i < CC_NF; ++i)
+        if (cfg->independent[i] < 0 || cfg->independent[i] >= CC_N) return CC_BAD_CONFIG;
     if (!fits(cc_ctrl_model_work) || !fits(cc_control_law_work)) return CC_BAD_CONFIG;
     if (cc_lr_size(CC_NY, CC_NMF, CC_NF, CC_NET_CAP) > CC_NET_SIZE) return CC_BAD_CONFIG;
     if (!(cfg->period > 0) || !(cfg->Lambda > 0) || !(cfg->tolerance > 0 && cfg->tolerance < 1)) return CC_BAD_CONFIG;
@@ -52,7 +55,7 @@ static void reference(const cc_controller_config *k, double t, double *X_d, doub
         ds = 30 * u * u * (1 - u) * (1 - u) / k->move_T;
         dds = 60 * u * (1 - u) * (1 - 2 * u) / (k->move_T * k->move_T);
     }
-    for (int i = 0; i < 6; ++i) {
+    for (int i = 0; i < CC_NX; ++i) {
         X_d[i] = k->X0[i] + s * k->move[i];
         X_d_dot[i] = ds * k->move[i];
         X_d_ddot[i] = dds * k->move[i];
@@ -66,8 +69,12 @@ int cc_controller_step(cc_controller *c, double t, const double *q, const double
     double X_d[CC_NX], X_d_dot[CC_NX], mu[CC_NY * CC_NMF];
     /* the model of eq. 34 at the measured state: M_X, H_X (eq. 31), Omega (eq. 25), guards */
     c->arg[0] = q, c->arg[1] = qfd, c->arg[2] = k->partition, c->arg[3] = k->p;
-    c->res[0] = c->X, c->res[1] = c->X_dot, c->res[2] = c->M_X, c->res[3] = c->H_X, c->res[4] = c->Omega;
-    c->res[5] = c->guards;
+    c->res[0] = c->X, c->res[1] = c->X_dot, c->res[2] = c->M_X, c->res[3] = c->H_X;
+#if CC_REDUNDANT /* M_X (CC_NF x CC_NX), h_X, M_X_pinv, N_M: eq. 31 through the dynamically consistent inverse */
+    c->res[4] = c->M_X_pinv, c->res[5] = c->N_M, c->res[6] = c->Omega, c->res[7] = c->guards;
+#else
+    c->res[4] = c->Omega, c->res[5] = c->guards;
+#endif
     if (cc_ctrl_model(c->arg, c->res, c->iw, c->w, 0)) return CC_MODEL_ERROR;
     c->guard_max = 0.0;
     for (int i = 0; i < CC_NG; ++i) c->guard_max = c->guards[i] > c->guard_max ? c->guards[i] : c->guard_max;
@@ -94,8 +101,19 @@ int cc_controller_step(cc_controller *c, double t, const double *q, const double
         memset(c->w_phi, 0, sizeof c->w_phi);
     }
     /* eq. 34 with eq. 38, distributed by eq. 25 and 47 */
+#if CC_REDUNDANT /* the null-space term pulls the independent coordinates toward the capture posture */
+    for (int i = 0; i < CC_NF; ++i) {
+        int j = k->independent[i];
+        double e = q[j] - k->q_capture[j];
+        c->e_null[i] = j >= 3 ? atan2(sin(e), cos(e)) : e; /* joint angles modulo 2 pi */
+    }
+    c->arg[0] = c->M_X, c->arg[1] = c->H_X, c->arg[2] = c->M_X_pinv, c->arg[3] = c->N_M, c->arg[4] = c->Omega;
+    c->arg[5] = c->err, c->arg[6] = c->X_d_ddot, c->arg[7] = c->w_phi, c->arg[8] = c->e_null, c->arg[9] = qfd;
+    c->arg[10] = c->settings;
+#else
     c->arg[0] = c->M_X, c->arg[1] = c->H_X, c->arg[2] = c->Omega, c->arg[3] = X_dot, c->arg[4] = c->err;
-    c->arg[5] = c->X_d_ddot, c->arg[6] = c->w_phi, c->arg[7] = k->settings;
+    c->arg[5] = c->X_d_ddot, c->arg[6] = c->w_phi, c->arg[7] = c->settings;
+#endif
     c->res[0] = c->tau, c->res[1] = c->u_model, c->res[2] = c->u_mu, c->res[3] = c->g;
     if (cc_control_law(c->arg, c->res, c->iw, c->w, 0)) return CC_MODEL_ERROR;
     if (k->use_rfnn) cc_lr_update(c->net, mu, c->g, k->period); /* eq. 40 */

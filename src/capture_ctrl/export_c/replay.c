@@ -13,7 +13,7 @@
 
 #define CHECK_RTOL 1e-9
 #define WINDOW 1000 /* steps: 1 s at 1 kHz */
-#define WIDTH (1 + CC_N + CC_NF + 12 + CC_N) /* t, q, qfd, X, X_dot, tau */
+#define WIDTH (1 + CC_N + CC_NF + 2 * CC_NX + CC_N) /* t, q, qfd, X, X_dot, tau */
 
 static cc_controller ctrl; /* static: the network's buffers are large */
 
@@ -60,7 +60,7 @@ int main(int argc, char **argv)
     for (long k = 0; k < n; ++k) {
         const double *r = rows + k * WIDTH;
         double t0 = now();
-        int rc = cc_controller_step(&ctrl, r[0], r + 1, r + 1 + CC_N, r + 1 + CC_N + CC_NF, r + 7 + CC_N + CC_NF, tau);
+        int rc = cc_controller_step(&ctrl, r[0], r + 1, r + 1 + CC_N, r + 1 + CC_N + CC_NF, r + 1 + CC_N + CC_NF + CC_NX, tau);
         dt[k] = 1e6 * (now() - t0);
         if (rc != CC_OK) ++failed;
         for (int i = 0; i < CC_N; ++i) {
