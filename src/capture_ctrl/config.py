@@ -490,6 +490,8 @@ class Config:
                 parts[table] = dataclasses.replace(getattr(defaults, table), **_resolve_aliases(table, body))
             except TypeError as exc:  # pragma: no cover - keys are checked above
                 raise ConfigError(f"{where}: [{table}] {exc}") from None
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: {exc}") from None
         try:
             return cls(robot=robot, name=name, flat_keys=flat, **parts)
         except ConfigError as exc:
