@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 RESULTS ?= results
 
-.PHONY: all demo test test-all generate build bench bench-robots bench-identification bench-longrun bench-partition ablation sweep lint clean help
+.PHONY: all demo test test-all generate build bench bench-robots bench-identification bench-longrun bench-partition ablation sweep lint docs clean help
 
 all: demo
 
@@ -22,13 +22,16 @@ help:
 	@echo "make bench-partition       the paper's 20 s free motion, fixed partition vs the plant -> docs/img/free_motion_energy.png"
 	@echo "make ablation  scenario x controller table and tuning search -> results/ablation/"
 	@echo "make sweep     example Monte Carlo campaign on Dask -> results/sweep/"
+	@echo "make docs      the API documentation site from the numpydoc docstrings (Sphinx) -> build/docs/index.html"
 	@echo "make clean     remove the venv, generated/ build, results/"
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
+	@echo "installing capture_ctrl and its dependencies into $(VENV) (once; a few minutes on a fresh machine)"
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test,bench]"
+	$(PY) -m pip install --quiet -e ".[test,bench,docs]"
 	@touch $(STAMP)
+	@echo "installed; the next step builds the compiled dynamics of the paper's robot (about 10 s, cached)"
 
 generate build: $(STAMP)
 	$(VENV)/bin/capture-ctrl generate
@@ -68,10 +71,14 @@ ablation: generate
 sweep: generate
 	$(VENV)/bin/capture-ctrl sweep --config configs/sweep.toml --out $(RESULTS)/sweep
 
+docs: $(STAMP)
+	$(VENV)/bin/sphinx-build -q -W --keep-going -b html docs/api build/docs -d build/doctrees
+	@echo "wrote build/docs/index.html"
+
 lint: $(STAMP)
 	$(PY) -m pip install --quiet "ruff>=0.5"
 	$(VENV)/bin/ruff check src core codegen tests bench
 	$(VENV)/bin/ruff format --check src core codegen tests bench
 
 clean:
-	rm -rf $(VENV) $(RESULTS) generated/*/ generated/*.so generated/*.c generated/*.json generated/.build.lock
+	rm -rf $(VENV) $(RESULTS) generated/*/ generated/*.so generated/*.c generated/*.json generated/.build.lock build/docs build/doctrees

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -354,7 +355,8 @@ def ensure_built(directory: str | Path | None = None, force: bool = False, log: 
             log(f"up to date: {lib.path} (key {key[:12]}, checked in {timings['check']:.3f} s)")
             return BuildResult(lib, built=False, timings=timings)
         except CodegenError as exc:
-            log(f"building the compiled model: {exc}".replace("; run `capture-ctrl generate` to rebuild", ""))
+            reason = re.sub(r"; run `capture-ctrl generate[^`]*`( to rebuild)?", "", str(exc))  # it is running
+            log(f"building the compiled model: {reason}")
     check_build_cost(structure)  # before anything is created
     from filelock import FileLock
 

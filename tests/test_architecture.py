@@ -183,3 +183,36 @@ def test_every_name_the_docs_cite_exists(doc, path, name):
     for p in parts:
         assert hasattr(obj, p), f"{doc} cites {path + ': ' if path else ''}{name}, which does not exist"
         obj = getattr(obj, p)
+
+
+def test_a_users_script_type_checks_against_the_public_api(tmp_path):
+    """Issue 26: the package ships py.typed; mypy checks tests/typing/public_api.py (a user's
+    script) against its annotations. The packages are linked under their import names,
+    since the editable install's import hook is invisible to mypy."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("mypy")
+    for name, path in ROOTS.items():
+        (tmp_path / name).symlink_to(path, target_is_directory=True)
+    script = Path(__file__).parent / "typing" / "public_api.py"
+    r = subprocess.run([sys.executable, "-m", "mypy", "--follow-imports=silent", "--ignore-missing-imports",
+                        "--no-incremental", str(script)], capture_output=True, text=True, timeout=300,
+                       env={**__import__("os").environ, "MYPYPATH": str(tmp_path)}, cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (ROOTS["capture_ctrl"] / "py.typed").is_file()
+
+
+def test_the_api_documentation_site_builds_without_warnings(tmp_path):
+    """Issue 26: ``make docs`` (Sphinx autodoc + numpydoc, warnings are errors)."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("sphinx")
+    docs = Path(__file__).resolve().parents[1] / "docs" / "api"
+    r = subprocess.run([sys.executable, "-m", "sphinx", "-q", "-W", "--keep-going", "-b", "html", str(docs),
+                        str(tmp_path / "html"), "-d", str(tmp_path / "doctrees")], capture_output=True, text=True,
+                       timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    page = (tmp_path / "html" / "runtime.html").read_text()
+    assert "load_model" in page and "simulate" in page and "Parameters" in page

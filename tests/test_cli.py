@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import capture_ctrl as cc
 from capture_ctrl import cli
 from capture_ctrl.cli import main
+from capture_ctrl.config import load_config
 
 
 def run(capsys, *argv):
@@ -253,3 +256,52 @@ def test_version_names_the_cache_the_library_key_and_the_compiler(capsys, monkey
     out = capsys.readouterr().out
     assert exc.value.code == 0 and out.startswith("capture_ctrl ")
     assert f"cache: {tmp_path / 'c'}" in out and "library key of the paper's robot: " in out and "compiler: " in out
+
+
+def test_examples_ship_with_the_package_and_stand_for_files(tmp_path, capsys, monkeypatch):
+    """Issue 26: the example robots, configs and the sweep spec are package data; a name
+    works wherever a file is asked, from any folder."""
+    import tomllib
+
+    from capture_ctrl.examples import catalogue, resolve
+
+    monkeypatch.chdir(tmp_path)  # no checkout folders here
+    shipped = catalogue()
+    assert {"redundant", "asymmetric", "single-arm", "free-arm", "paper-robot", "sweep", "noisy"} <= set(shipped)
+    root = Path(__file__).resolve().parents[1]
+    data = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    globs = data["capture_ctrl.examples"]
+    pkg = root / "src" / "capture_ctrl" / "examples"
+    for ex in shipped.values():  # every example is covered by the package data
+        assert any(ex.path.relative_to(pkg).match(g) for g in globs), ex.path
+    assert main(["examples"]) == 0
+    out = capsys.readouterr().out
+    assert "redundant" in out and "7 degrees of freedom" in out and "sweep" in out
+    assert resolve("redundant") == shipped["redundant"].path and resolve("no-such") == "no-such"
+    assert load_config("redundant").robot.structure.slug == "4g-3g"
+    assert main(["config", "init", "s.toml", "--sweep"]) == 0
+    assert "[distributions]" in (tmp_path / "s.toml").read_text()
+    assert main(["config", "init", "a.toml", "--robot", "asymmetric"]) == 0
+    assert cc.Config.from_toml(tmp_path / "a.toml").robot == load_config("asymmetric").robot
+    assert main(["simulate", "--config", "redundnat", "--out", "x.npz"]) == 2
+    assert "did you mean 'redundant'" in capsys.readouterr().err and not (tmp_path / "x.npz").exists()
+
+
+def test_every_subcommand_help_ends_with_an_example_that_parses(capsys):
+    """Issue 26: ``--help`` shows an example per subcommand; each example is a valid command line."""
+    import shlex
+
+    from capture_ctrl.cli import HELP_EXAMPLES, build_parser
+
+    parser = build_parser()
+    commands = parser._subparsers._group_actions[0].choices  # the subcommands argparse knows
+    assert set(HELP_EXAMPLES) == set(commands)
+    for name, lines in HELP_EXAMPLES.items():
+        assert main([name, "--help"]) == 0
+        out = capsys.readouterr().out
+        assert "example:\n  capture-ctrl " in out and f"capture-ctrl {name}" in out.split("example:")[1]
+        for line in lines:
+            for part in line.split("#")[0].split("&&"):
+                argv = shlex.split(part)
+                if argv[0] == "capture-ctrl":
+                    build_parser().parse_args(argv[1:])

@@ -242,3 +242,31 @@ def test_a_cluster_without_workers_is_said_within_seconds(tmp_path):
     finally:
         sched.kill()
         sched.wait(timeout=30)
+
+
+def test_success_rates_have_wilson_intervals_and_tables_are_open(tmp_path):
+    """Issue 26: 5 of 6 restored is 83 % with the Wilson interval 44-97 % (a textbook value:
+    p = 5/6, z = 1.96); overlapping intervals are said; the table is also Parquet with list
+    inputs split into columns."""
+    import pandas as pd
+
+    from capture_ctrl.sweep import _write_table, overlapping, plot_sweep, success_rates
+
+    rows = [{"controller": "a", "restored": i < 5} for i in range(6)] + [{"controller": "b", "restored": True}] * 6
+    rates = success_rates(rows)
+    assert (rates["a"].successes, rates["a"].runs) == (5, 6)
+    assert rates["a"].low == pytest.approx(0.4365, abs=5e-4) and rates["a"].high == pytest.approx(0.9699, abs=5e-4)
+    assert rates["b"].high == 1.0 and overlapping(rates) == [("a", "b")]
+    assert str(rates["a"]) == "83 % (5/6; 95 % CI 44-97 %)"
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for i, r in enumerate(rows):
+        record = {"run": f"{i:05d}-{r['controller']}", "status": "complete", "final_x0": 1e-3 / (i + 1),
+                  "in:controller.K_p": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], **r}  # fmt: skip
+        (runs / f"{record['run']}.json").write_text(json.dumps(record))
+    _write_table(tmp_path)
+    df = pd.read_parquet(tmp_path / "table.parquet")
+    assert len(df) == 12 and "in:controller.K_p[5]" in df.columns and (df["in:controller.K_p[5]"] == 6.0).all()
+    plot_sweep(tmp_path)
+    worst = (tmp_path / "worst.md").read_text()
+    assert "a: 83 % (5/6; 95 % CI 44-97 %)" in worst and "The intervals of a and b overlap" in worst

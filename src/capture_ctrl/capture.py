@@ -12,7 +12,7 @@ from .errors import UnreachablePoseError
 
 __all__ = ["CapturePose", "arm_ik", "arm_ik_numeric", "capture_pose"]
 
-#: |cos(elbow)| above this is a stretched or folded arm: a kinematic singularity.
+#: ``|cos(elbow)|`` above this is a stretched or folded arm: a kinematic singularity.
 SINGULAR_COS = 1.0 - 1e-9
 
 

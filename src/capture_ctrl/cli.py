@@ -20,8 +20,10 @@ from pathlib import Path
 from ._version import __version__
 from .config import PRESETS, SCENARIOS, load_config
 from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, Interrupted, SimulationError
+from .examples import catalogue, example_path, resolve
 from .io import check_output_file
 from .kinds import controller_names
+from .model import BUILD_LOG
 from .names import COMPARED, CONTROLLERS
 
 log = logging.getLogger("capture_ctrl")
@@ -51,7 +53,7 @@ def cmd_generate(args) -> int:
     from .robot import Robot
 
     t = time.perf_counter()
-    st = Robot.from_toml(args.robot).structure if args.robot else None
+    st = Robot.from_toml(resolve(args.robot, ("robot", "config"))).structure if args.robot else None
     kw = {"structure": st} if st else {}
     ensure_built(args.out, force=args.force, log=(lambda m: None) if args.quiet else print, **kw)
     if not args.quiet:
@@ -216,7 +218,7 @@ def cmd_report(args) -> int:
 def cmd_sweep(args) -> int:
     from .sweep import load_sweep, plot_sweep, run_sweep
 
-    spec = load_sweep(args.config)
+    spec = load_sweep(resolve(args.config, ("sweep",)))
     out = Path(args.out)
     if not args.quiet:
         where = args.scheduler or f"a LocalCluster of {args.workers or 'all'} workers"
@@ -228,6 +230,26 @@ def cmd_sweep(args) -> int:
             f"{counts['computed']} computed, {counts['reused']} reused from {out / 'runs'}, "
             f"{counts['complete']}/{counts['total']} finished, {counts['restored']} restored the pose; "
             f"wrote {counts['table']} and {', '.join(map(str, figs))}"
+        )
+        for c, rate in counts["rates"].items():
+            print(f"  {c}: restored {rate}")
+    return 0
+
+
+def cmd_examples(args) -> int:
+    """The shipped examples: name, kind, what each shows, and its file."""
+    docs = {**{k: v["doc"] for k, v in SCENARIOS.items()}, **{k: v["doc"] for k, v in PRESETS.items()}}
+    rows = []
+    for name, ex in catalogue().items():
+        doc = docs.get(name, ex.doc)
+        rows.append((name, ex.kind, doc.split(". ")[0].rstrip(".") + ".", ex.path))
+    width = max(len(r[0]) for r in rows)
+    for name, kind, doc, path in rows:
+        print(f"{name:<{width}}  {kind:<6}  {doc}" + (f"\n{'':<{width}}          {path}" if args.paths else ""))
+    if not args.quiet:
+        print(
+            "\nuse a name wherever a file is asked: capture-ctrl simulate --config redundant; "
+            "capture-ctrl sweep --config sweep; capture-ctrl config init my.toml --robot asymmetric"
         )
     return 0
 
@@ -243,7 +265,16 @@ def cmd_config(args) -> int:
             sys.stdout.write(p.read_text())
         return 0
     path = check_output_file(args.path, args.force)
-    if args.robot:  # the full annotated config for a robot description, on the preset's settings
+    if args.sweep:  # the shipped spec, annotated
+        from capture_ctrl_core.fsutil import atomic_write
+
+        atomic_write(path, example_path("sweep").read_text())
+        if not args.quiet:
+            print(f"wrote {path} (the sweep spec; run it with capture-ctrl sweep --config {path})")
+        return 0
+    if args.robot:
+        # the full annotated config for a robot description, on the preset's settings
+        args.robot = resolve(args.robot, ("robot", "config"))
         import dataclasses
 
         from .capture import capture_pose
@@ -256,7 +287,7 @@ def cmd_config(args) -> int:
         capture_pose(cfg.robot, cfg.capture)  # the pose must be reachable before it is written
     cfg.to_toml(path)
     if not args.quiet:
-        print(f"wrote {path} (preset {args.preset}{', robot ' + args.robot if args.robot else ''})")
+        print(f"wrote {path} (preset {args.preset}{f', robot {args.robot}' if args.robot else ''})")
     return 0
 
 
@@ -310,6 +341,15 @@ class _Version(argparse.Action):
         parser.exit()
 
 
+class _Formatter(logging.Formatter):
+    """The build's stage lines as ``build: ...``, not as warnings."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        if record.name == BUILD_LOG:
+            return f"build: {record.getMessage()}"
+        return super().format(record)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="capture-ctrl",
@@ -326,12 +366,14 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    cfg_help = f"TOML file or preset ({', '.join(PRESETS)}); default: the 'corrected' preset"
+    cfg_help = (f"TOML file, preset ({', '.join(PRESETS)}) or example's name (capture-ctrl examples); default: the "
+                "'corrected' preset")  # fmt: skip
     scn_help = f"uncertainty scenario(s) on top of --config: {', '.join(SCENARIOS)}; combine with '+'"
 
     p = sub.add_parser("generate", parents=[common], help="derive, generate C and compile the dynamics (cached)")
     p.add_argument("--out", type=Path, default=None, help="build directory (default: generated/<structure>)")
-    p.add_argument("--robot", default=None, help="a robot description or config (TOML); default: the paper's robot")
+    p.add_argument("--robot", default=None, help="a robot description or config (TOML) or an example's name; "
+                   "default: the paper's robot")  # fmt: skip
     p.add_argument("--force", action="store_true", help="rebuild even if the cached build is valid")
     p.set_defaults(func=cmd_generate)
 
@@ -341,7 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default=None, help=f"override controller.name ({', '.join(CONTROLLERS)})")
     p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end [s]")
     p.add_argument("--no-control", action="store_true", help="free motion only (controller none)")
-    p.add_argument("--out", default="run.npz", help="result file (.npz) (default: %(default)s)")
+    p.add_argument("--out", default="run.npz", help="result file: .npz, .nc (netCDF, CF conventions) or .csv "
+                   "(default: %(default)s)")  # fmt: skip
     p.add_argument("--csv", action="store_true", help="also write the result as CSV beside --out")
     p.add_argument("--force", action="store_true", help="overwrite existing output")
     p.set_defaults(func=cmd_simulate)
@@ -356,7 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("sweep", parents=[common], help="Monte Carlo campaign on Dask (resumable)")
-    p.add_argument("--config", required=True, help="sweep TOML (see configs/sweep.toml)")
+    p.add_argument("--config", required=True, help="sweep TOML, or 'sweep' for the shipped spec (capture-ctrl "
+                   "config init my.toml --sweep writes it)")  # fmt: skip
     p.add_argument("--out", required=True, help="output folder (runs/, table.csv, summary.png); reruns resume")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
     p.add_argument("--workers", type=_positive_int, default=None, help="LocalCluster workers (default: one per core)")
@@ -402,6 +446,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="results", help="folder written by compare and plot (default: %(default)s)")
     p.set_defaults(func=cmd_report)
 
+    p = sub.add_parser("examples", parents=[common], help="list the example robots, configs and sweep spec "
+                       "that ship with the package")  # fmt: skip
+    p.add_argument("--paths", action="store_true", help="also print each example's file")
+    p.set_defaults(func=cmd_examples)
+
     p = sub.add_parser("config", parents=[common], help="show the effective configuration or write an annotated one")
     csub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     s = csub.add_parser("show", parents=[common], help="print the effective configuration as TOML")
@@ -411,10 +460,33 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path", help="file to write")
     s.add_argument("--preset", default="corrected", choices=list(PRESETS) + [n for n in SCENARIOS if n not in PRESETS],
                    help="preset or scenario (default: %(default)s)")  # fmt: skip
-    s.add_argument("--robot", default=None, help="a robot description (TOML with [robot] and the [capture] pose)")
+    s.add_argument("--robot", default=None, help="a robot description (TOML with [robot] and the [capture] pose) or "
+                   "an example's name (capture-ctrl examples)")  # fmt: skip
+    s.add_argument("--sweep", action="store_true", help="write the annotated sweep spec instead of a config")
     s.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=cmd_config)
+    for name, parser in sub.choices.items():
+        parser.epilog = "example:\n  " + "\n  ".join(HELP_EXAMPLES[name])
+        parser.formatter_class = argparse.RawDescriptionHelpFormatter
     return ap
+
+
+#: One or two command lines per subcommand, shown at the end of its --help.
+HELP_EXAMPLES = {
+    "generate": ["capture-ctrl generate --robot redundant"],
+    "simulate": ["capture-ctrl simulate --out run.npz", "capture-ctrl simulate --config redundant --scenario noisy "
+                 "--t-end 10 --out run.nc"],
+    "compare": ["capture-ctrl compare --out-dir results  # then: capture-ctrl plot --results results"],
+    "sweep": ["capture-ctrl sweep --config sweep --out results/sweep --workers 2"],
+    "plot": ["capture-ctrl plot run.npz", "capture-ctrl plot --results results --no-gif"],
+    "identify": ["capture-ctrl identify --scenario noisy --out estimate.json"],
+    "export-controller": ["capture-ctrl export-controller --out ctrl && make -C ctrl check"],
+    "show": ["capture-ctrl show run.npz"],
+    "report": ["capture-ctrl compare --out-dir results && capture-ctrl plot --results results && "
+               "capture-ctrl report --results results"],
+    "examples": ["capture-ctrl examples --paths"],
+    "config": ["capture-ctrl config show --config noisy", "capture-ctrl config init my.toml --robot asymmetric"],
+}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -425,6 +497,8 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for handler in logging.getLogger().handlers:
+        handler.setFormatter(_Formatter("%(levelname)s %(name)s: %(message)s"))
     try:  # SIGTERM unwinds like SIGINT: partial results are kept, temporaries removed
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError, suggest
+from .examples import catalogue, resolve
 from .io import read_toml, write_toml_tables
 from .kinds import controller_names
 from .names import ELBOWS, REFERENCES
@@ -684,16 +685,18 @@ SCENARIOS: dict[str, dict[str, Any]] = {
 
 
 def load_config(spec: str | Path | None) -> Config:
-    """A config from a TOML path, a preset name or a scenario name (on the default preset);
-    the default scenario when None.
+    """A config from a TOML path, a preset name, a scenario name (on the default preset) or
+    an example's name (:mod:`capture_ctrl.examples`); the default scenario when None.
 
     Parameters
     ----------
     spec : str, path or None
-        A TOML path, a preset, or scenarios on the default preset.
+        A TOML path, a preset, scenarios on the default preset, or an example.
     """
     if spec is None:
         return Config.preset(DEFAULT_PRESET)
+    if str(spec) not in PRESETS and not all(part in SCENARIOS for part in str(spec).split("+")):
+        spec = resolve(spec, ("robot", "config"))  # an example's name stands for its file
     path = Path(spec)
     if path.suffix == ".toml" or path.exists():
         return Config.from_toml(path)
@@ -701,9 +704,10 @@ def load_config(spec: str | Path | None) -> Config:
         return Config.preset(str(spec))
     if all(part in SCENARIOS for part in str(spec).split("+")):
         return Config.preset(DEFAULT_PRESET).with_scenario(str(spec))
+    known = [*PRESETS, *SCENARIOS, *catalogue()]
     raise ConfigError(
-        f"--config {spec!r} is neither a TOML file, a preset ({', '.join(PRESETS)}) "
-        f"nor a scenario ({', '.join(SCENARIOS)})"
+        f"--config {spec!r} is neither a TOML file, a preset ({', '.join(PRESETS)}), a scenario "
+        f"({', '.join(SCENARIOS)}) nor an example (capture-ctrl examples){suggest(str(spec), known)}"
     )
 
 

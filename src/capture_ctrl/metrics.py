@@ -31,7 +31,7 @@ def _settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
 
 
 def metrics(r) -> dict[str, float | str]:
-    """RMS and final error per output, settling time, peak |tau| per actuator, effort,
+    """RMS and final error per output, settling time, peak ``|tau|`` per actuator, effort,
     largest closure residual; over the control phase ``t >= controller.t_on``.
 
     Settling time: the latest time, counted from ``t_on``, at which an output's error is

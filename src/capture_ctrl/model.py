@@ -28,6 +28,8 @@ from .robot import Robot
 __all__ = ["Model", "load_model"]
 
 log = logging.getLogger(__name__)
+#: The logger of a build started by :func:`load_model` (its stages and times, at WARNING: shown by default).
+BUILD_LOG = "capture_ctrl.build"
 
 
 class Model:
@@ -907,8 +909,9 @@ def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Pa
     robot = Robot.of(params)
     st = robot.structure
 
-    def say(msg: str) -> None:  # a build takes 10-40 s: say so before it starts, not only after
-        (log.warning if msg.startswith("building") else log.info)(msg)
+    def say(msg: str) -> None:  # a build takes 10-100 s: its stages and times are shown as it goes
+        build_log = logging.getLogger(BUILD_LOG)
+        (build_log.info if msg.startswith(("up to date", "built meanwhile")) else build_log.warning)(msg)
 
     if not build:
         from capture_ctrl_core import default_cache_dir

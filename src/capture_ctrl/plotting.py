@@ -79,8 +79,8 @@ def _history(r: SimResult, idx, unit, scale, title):
         ax.plot(r.t, r.X[:, i] * scale, color=f"C{k}", label=f"{NAMES[i]} ({r.meta['controller']})")
         ax.plot(r.t, r.X_d[:, i] * scale, color=f"C{k}", ls="--", lw=1, label=f"{NAMES[i]} desired")
         if r.meta.get("params") and r.t[-1] >= 2.0:  # the paper's reported 2 s state (its robot only)
-            ax.plot([2.0], [PAPER_X_2S[i]], "x", color="k", ms=8, mew=2, label=f"{NAMES[i]} paper, t = 2 s" if k == 0
-                    else None)  # fmt: skip
+            ax.plot([2.0], [PAPER_X_2S[i]], "x", color=f"C{k}", ms=9, mew=2.5,
+                    label=f"{NAMES[i]} as the paper reports it at t = 2 s")  # fmt: skip
     ax.set_xlabel("time t [s]")
     ax.set_ylabel(f"[{unit}]")
     ax.set_title(f"{title} after impact, {r.meta['controller']}")
@@ -191,19 +191,25 @@ def _extent(model, r: SimResult, frames) -> tuple[tuple[float, float], tuple[flo
 
 
 def _snapshots(r: SimResult, model):
-    times = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, r.t[-1]]
-    fig, axes = plt.subplots(1, len(times), figsize=(2.1 * len(times), 3.2), sharey=True)
+    times = [t for t in (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0) if t < r.t[-1]] + [r.t[-1]]
+    cols = 4  # two rows of four: each panel large enough to read the arms
+    fig, axes = plt.subplots(2, cols, figsize=(3.4 * cols, 7.4), sharex=True, sharey=True)
     ks = [int(np.argmin(np.abs(r.t - t))) for t in times]
     xlim, ylim = _extent(model, r, ks)
-    for ax, k in zip(axes, ks):
+    for ax in axes.ravel()[len(ks) :]:
+        ax.set_visible(False)
+    for ax, k in zip(axes.ravel(), ks):
         _chain_artists(ax, model, r.q[k], r.X[k])
         ax.set_aspect("equal")
         ax.set_xlim(*xlim)
         ax.set_ylim(*ylim)
         ax.set_title(f"t = {r.t[k]:.1f} s", fontsize=9)
+    for ax in axes[-1]:
         ax.set_xlabel("x [m]")
-    axes[0].set_ylabel("y [m]")
-    fig.suptitle(f"Motion of the closed chain after impact ({r.meta['controller']}; Fig. 9)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("y [m]")
+    paper = "; Fig. 9 of the paper" if r.meta.get("params") else ""
+    fig.suptitle(f"Motion of the closed chain after impact ({r.meta['controller']}{paper})")
     fig.tight_layout()
     return fig
 

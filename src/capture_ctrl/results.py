@@ -1,4 +1,4 @@
-"""Simulation results: a :class:`SimResult` and its files (NPZ, CSV), written atomically.
+"""Simulation results: a :class:`SimResult` and its files (NPZ, netCDF, CSV), written atomically.
 
 Every array's columns are named, with units, in :data:`ARRAYS`; the same names and units
 are written into ``meta["columns"]`` of every file and into the CSV header.
@@ -205,13 +205,43 @@ class SimResult:
         """Every array by name (no copies)."""
         return {k: getattr(self, k) for k in ARRAYS}
 
+    def to_xarray(self):
+        """The run as an xarray Dataset (dimension ``t``, a variable per signal with
+        ``units`` and ``long_name``, the run's status and config as attributes;
+        :mod:`capture_ctrl.formats`).
+
+        Returns
+        -------
+        xarray.Dataset
+        """
+        from .formats import to_dataset
+
+        return to_dataset(self)
+
+    def to_pandas(self):
+        """The run as a pandas DataFrame indexed by ``t``, a column per signal
+        (``q.x0``, ``tau.tau1``, ...), units in ``df.attrs["units"]``.
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
+        from .formats import to_dataframe
+
+        return to_dataframe(self)
+
     def save(self, path: str | Path, force: bool = False) -> Path:
-        """Write ``.npz`` (arrays + ``meta`` as a JSON string) or ``.csv`` atomically.
+        """Write ``.npz`` (arrays + ``meta`` as a JSON string), ``.nc`` (netCDF-4, CF
+        conventions, :meth:`to_xarray`) or ``.csv`` atomically.
+
+        ``.npz`` stays the default: it needs only NumPy to read, keeps every array whole
+        (one ``q`` of shape (N, n), not n variables) and writes fastest; ``.nc`` is the
+        file for xarray, netCDF and HDF5 tools.
 
         Parameters
         ----------
         path : path
-            ``.csv`` for text, anything else for NPZ. Its folder must exist.
+            ``.csv`` for text, ``.nc`` for netCDF, anything else for NPZ. Its folder must exist.
         force : bool
             Overwrite an existing file.
 
@@ -232,6 +262,8 @@ class SimResult:
             with atomic_path(path) as tmp:
                 if path.suffix == ".csv":
                     self._write_csv(tmp)
+                elif path.suffix == ".nc":
+                    self.to_xarray().to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
                 else:
                     with open(tmp, "wb") as f:
                         np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
@@ -260,7 +292,7 @@ class SimResult:
         Parameters
         ----------
         path : path
-            A ``.npz`` or ``.csv`` file.
+            A ``.npz``, ``.nc`` or ``.csv`` file.
 
         Raises
         ------
@@ -269,6 +301,8 @@ class SimResult:
         """
         path = Path(path)
         try:
+            if path.suffix == ".nc":
+                return cls._load_nc(path)
             if path.suffix == ".csv":
                 with open(path) as f, warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # an empty table is our error, not numpy's warning
@@ -299,6 +333,19 @@ class SimResult:
         except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, EOFError, zipfile.BadZipFile) as exc:
             reason = f"{type(exc).__name__}: {exc}" if "pickle" not in str(exc) else "pickled data, not arrays"
             raise ConfigError(f"{path} is not a capture_ctrl result file ({reason})") from None
+
+    @classmethod
+    def _load_nc(cls, path: Path) -> SimResult:
+        import xarray as xr
+
+        from .formats import from_dataset
+
+        if not path.is_file():
+            raise FileNotFoundError(path)
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            out = from_dataset(ds.load())
+        _check_shapes(out.arrays(), out.meta)
+        return out
 
 
 def _check_shapes(arrays: dict[str, np.ndarray], meta) -> None:

@@ -298,7 +298,27 @@ def _write_table(out: Path) -> Path:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows([{k: json.dumps(v) if isinstance(v, list) else v for k, v in r.items()} for r in rows])
+    _write_parquet(out / "table.parquet", rows, keys)
     return path
+
+
+def _write_parquet(path: Path, rows: list[dict], keys: list[str]) -> None:
+    """The table as Parquet (pandas + pyarrow): one column per scalar, a list-valued input
+    split into ``name[0]``, ``name[1]``, ... ."""
+    import pandas as pd
+
+    flat = []
+    for r in rows:
+        row = {}
+        for k in keys:
+            v = r.get(k)
+            if isinstance(v, list):
+                row.update({f"{k}[{i}]": x for i, x in enumerate(v)})
+            else:
+                row[k] = v
+        flat.append(row)
+    with atomic_path(path) as tmp:
+        pd.DataFrame(flat).to_parquet(tmp, index=False)
 
 
 def _read_run(path: Path) -> dict:
@@ -423,7 +443,7 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
     ok = sum(r.get("status") == "complete" for r in rows)
     restored = sum(bool(r.get("restored")) for r in rows)
     return {"total": total, "computed": len(todo), "reused": total - len(todo), "complete": ok, "restored": restored,
-            "table": str(table)}  # fmt: skip
+            "rates": success_rates(rows) if rows else {}, "table": str(table)}  # fmt: skip
 
 
 _OUTPUTS = ("x0", "y0", "th0", "x_l", "y_l", "th_l")
@@ -432,6 +452,64 @@ _OUTPUTS = ("x0", "y0", "th0", "x_l", "y_l", "th_l")
 def _final_error(row: dict) -> float:
     """Largest final error of a run row (NaN when it has no metrics)."""
     return max(row.get(f"final_{n}", float("nan")) for n in _OUTPUTS)
+
+
+@dataclass(frozen=True)
+class Rate:
+    """A success rate with its 95 % Wilson score interval (scipy.stats.binomtest)."""
+
+    successes: int
+    runs: int
+    low: float
+    high: float
+
+    @property
+    def value(self) -> float:
+        """The observed share."""
+        return self.successes / self.runs if self.runs else float("nan")
+
+    def __str__(self) -> str:
+        ci = f"95 % CI {100 * self.low:.0f}-{100 * self.high:.0f} %"
+        return f"{100 * self.value:.0f} % ({self.successes}/{self.runs}; {ci})"
+
+
+def success_rates(rows: list[dict]) -> dict[str, Rate]:
+    """Per controller, the share of runs that restored the pose, with its 95 % interval.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Run records (``controller``, ``restored``).
+    """
+    from scipy.stats import binomtest
+
+    out = {}
+    for c in sorted({r["controller"] for r in rows}):
+        n = sum(r["controller"] == c for r in rows)
+        k = sum(r["controller"] == c and bool(r.get("restored")) for r in rows)
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        out[c] = Rate(k, n, float(ci.low), float(ci.high))
+    return out
+
+
+def overlapping(rates: dict[str, Rate]) -> list[tuple[str, str]]:
+    """Pairs of controllers whose 95 % intervals overlap: their difference is not resolved
+    by this many runs.
+
+    Parameters
+    ----------
+    rates : dict of str to Rate
+    """
+    names = list(rates)
+    return [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]
+            if rates[a].low <= rates[b].high and rates[b].low <= rates[a].high]  # fmt: skip
+
+
+def _fmt(v) -> str:
+    """A table cell: 4 significant digits for a number, lists element by element."""
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return f"{v:.4g}" if isinstance(v, float) else f"{v}"
 
 
 def plot_sweep(out: Path) -> list[Path]:
@@ -444,11 +522,18 @@ def plot_sweep(out: Path) -> list[Path]:
     rows = [_read_run(p) for p in sorted((out / "runs").glob("*.json"))]
     if not rows:
         raise ConfigError(f"no finished runs in {out / 'runs'}")
+    from matplotlib.ticker import MaxNLocator
+
     ctrls = sorted({r["controller"] for r in rows})
+    rates = success_rates(rows)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
-    rate = [np.mean([bool(r.get("restored")) for r in rows if r["controller"] == c]) for c in ctrls]
-    axes[0, 0].bar(ctrls, np.array(rate) * 100, color=[f"C{i}" for i in range(len(ctrls))])
-    axes[0, 0].set_ylabel("runs that restored the pose [%]")
+    value = np.array([rates[c].value for c in ctrls]) * 100
+    err = np.array([[rates[c].value - rates[c].low, rates[c].high - rates[c].value] for c in ctrls]).T * 100
+    axes[0, 0].bar(ctrls, value, yerr=err, capsize=4, color=[f"C{i}" for i in range(len(ctrls))])
+    for i, c in enumerate(ctrls):
+        axes[0, 0].annotate(f"{rates[c].successes}/{rates[c].runs}", (i, 2), ha="center", fontsize=8)
+    axes[0, 0].set_ylabel("runs that restored the pose [%] (95 % Wilson interval)")
+    axes[0, 0].set_ylim(0, 105)
     axes[0, 0].set_title(f"Success: final error <= {RESTORED_ERROR:g} and settled ({len(rows)} runs)", fontsize=10)
     axes[0, 0].tick_params(axis="x", rotation=20)
     for ax, key, label, logx in [
@@ -472,6 +557,7 @@ def plot_sweep(out: Path) -> list[Path]:
             log.warning("sweep %s: no run %s (%s)", out, what, label)
         ax.set_xlabel(("log10 " if logx else "") + label)
         ax.set_ylabel("runs")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     fig.suptitle("Monte Carlo capture campaign")
@@ -487,11 +573,19 @@ def plot_sweep(out: Path) -> list[Path]:
     failed = [r for r in rows if r.get("status") != "complete"]
     inputs = sorted({k for r in rows for k in r if k.startswith("in:")})
     head = ["run", "controller", "status", "restored", "largest final error", "settling [s]", *inputs, "note"]
-    lines = ["| " + " | ".join(h.removeprefix("in:") for h in head) + " |", "|" + "---|" * len(head)]
+    lines = ["## Success rates (restored the pose; 95 % Wilson intervals)", ""]
+    lines += [f"- {c}: {rates[c]}" for c in ctrls]
+    same = overlapping(rates)
+    if same:
+        note = ", ".join(f"{a} and {b}" for a, b in same)
+        lines += ["", f"The intervals of {note} overlap: {len(rows)} runs do not resolve their difference."]
+        log.warning("sweep %s: the success intervals of %s overlap (more runs would resolve them)", out, note)
+    lines += ["", "## Failed runs and the 10 largest final errors", ""]
+    lines += ["| " + " | ".join(h.removeprefix("in:") for h in head) + " |", "|" + "---|" * len(head)]
     for r in failed + worst:
-        sampled = [json.dumps(r[k]) if isinstance(r.get(k), list) else f"{r.get(k, '')}" for k in inputs]
+        sampled = [_fmt(r.get(k, "")) for k in inputs]
         lines.append(f"| {r['run']} | {r['controller']} | {r.get('status')} | {bool(r.get('restored'))} | "
-                     f"{_final_error(r):.3g} | {r.get('settling_time_s', float('nan')):.3g} | " + " | ".join(sampled)
+                     f"{_final_error(r):.4g} | {r.get('settling_time_s', float('nan')):.4g} | " + " | ".join(sampled)
                      + f" | {r.get('error', '')[:120]} |")  # fmt: skip
     p = out / "worst.md"
     with atomic_path(p) as tmp:

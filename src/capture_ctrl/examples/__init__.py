@@ -1,0 +1,80 @@
+"""The examples that ship with the package: robot descriptions, preset configs, the sweep spec.
+
+Every option that takes a file (``--config``, ``--robot``, ``sweep --config``) also takes an
+example's name (:func:`resolve`); ``capture-ctrl examples`` lists them (:func:`catalogue`).
+The files live in this package (``robots/*.toml``, ``configs/*.toml``), so an installed
+package has them; a source checkout links ``robots/`` and ``configs/`` here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["Example", "catalogue", "example_path", "resolve"]
+
+_KINDS = {"robots": "robot", "configs": "config"}
+
+
+@dataclass(frozen=True)
+class Example:
+    """One shipped example: its name, kind (robot, config or sweep), file and first comment line."""
+
+    name: str
+    kind: str
+    path: Path
+    doc: str
+
+
+def _doc(path: Path) -> str:
+    for line in path.read_text().splitlines():
+        if line.startswith("#"):
+            return line.lstrip("# ").strip()
+    return ""
+
+
+def catalogue() -> dict[str, Example]:
+    """Every shipped example by name: the robots, then the configs and the sweep spec.
+
+    A robot whose name is also a config's (``paper``) is listed as ``paper-robot``.
+    """
+    root = Path(str(resources.files(__name__)))
+    out: dict[str, Example] = {}
+    for folder in ("configs", "robots"):
+        for path in sorted((root / folder).glob("*.toml")):
+            kind = "sweep" if path.stem == "sweep" else _KINDS[folder]
+            name = path.stem if path.stem not in out else f"{path.stem}-robot"
+            out[name] = Example(name, kind, path, _doc(path))
+    return dict(sorted(out.items(), key=lambda kv: (["robot", "config", "sweep"].index(kv[1].kind), kv[0])))
+
+
+def example_path(name: str) -> Path | None:
+    """The file of the example ``name``, or None.
+
+    Parameters
+    ----------
+    name : str
+        An example's name (``capture-ctrl examples``).
+    """
+    ex = catalogue().get(name)
+    return ex.path if ex else None
+
+
+def resolve(spec: str | Path, kinds: tuple[str, ...] = ("robot", "config", "sweep")) -> str | Path:
+    """``spec`` itself if it is an existing file or looks like a path, else the file of the
+    example of that name and one of ``kinds`` if there is one, else ``spec`` unchanged (the
+    caller's own error then names it).
+
+    Parameters
+    ----------
+    spec : str or path
+        A file or an example's name.
+    kinds : tuple of str
+        Kinds of example that may stand for the file.
+    """
+    path = Path(spec)
+    if path.exists() or path.suffix == ".toml" or len(path.parts) > 1:
+        return spec
+    ex = catalogue().get(str(spec))
+    return ex.path if ex and ex.kind in kinds else spec

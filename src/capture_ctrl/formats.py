@@ -1,0 +1,143 @@
+"""Open formats of a result: an xarray Dataset (netCDF, CF conventions) and a pandas table.
+
+A :class:`~capture_ctrl.results.SimResult` becomes a Dataset with one dimension, ``t``
+(the sample time, in s), and one variable per column of each array, since the columns
+of an array carry different units (``q`` holds metres and radians). Every variable has
+``units`` and ``long_name``; ``array`` and ``column`` attributes say where it came from,
+so that :func:`from_dataset` rebuilds the same result. The run's status, message,
+scenario, controller, library hash and config are global attributes, and the whole
+``meta`` is one more (JSON), so nothing is lost. xarray writes the Dataset as netCDF-4
+(``.nc``) with the netCDF4 library.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:  # the heavy imports happen only when a format is asked for
+    import pandas
+    import xarray
+
+    from .results import SimResult
+
+__all__ = ["CONVENTIONS", "from_dataset", "to_dataframe", "to_dataset"]
+
+CONVENTIONS = "CF-1.10"
+#: Units of this package that are not UDUNITS spellings, in CF's spelling.
+_CF_UNITS = {"-": "1", "m, rad": "1"}
+#: The attributes that name the run (the rest of ``meta`` is in ``capture_ctrl_meta``).
+_RUN_ATTRS = ("status", "message", "scenario", "controller", "library_hash", "package_version", "structure")
+
+
+def _variable_name(array: str, column: str) -> str:
+    name = column if column.startswith(array + "_") else f"{array}_{column}"
+    return re.sub(r"[^A-Za-z0-9_]", "_", name)
+
+
+def _in_file_order(result: SimResult) -> list[tuple[str, dict]]:
+    from .results import ARRAYS
+
+    cols = result.meta["columns"]
+    return [(k, cols[k]) for k in ARRAYS if k in cols]
+
+
+def to_dataset(result: SimResult) -> xarray.Dataset:
+    """The result as an xarray Dataset: dimension ``t``, one variable per column.
+
+    Parameters
+    ----------
+    result : SimResult
+
+    Returns
+    -------
+    xarray.Dataset
+    """
+    import xarray as xr
+
+    data: dict[str, Any] = {}
+    for array, info in _in_file_order(result):
+        a = getattr(result, array, None)
+        if array == "t" or a is None:
+            continue
+        values = a.reshape(len(result.t), -1)
+        for i, (column, unit) in enumerate(zip(info["columns"], info["units"])):
+            name = array if a.ndim == 1 else _variable_name(array, column)
+            if name in data:
+                raise ValueError(f"two columns map to the netCDF variable {name!r}")
+            attrs = {"units": _CF_UNITS.get(unit, unit), "long_name": f"{info['doc']}: {column}" if a.ndim > 1
+                     else info["doc"], "array": array, "column": i}  # fmt: skip
+            if unit in _CF_UNITS and unit != "-":
+                attrs["comment"] = f"mixed units ({unit}): a norm over residuals of both"
+            data[name] = ("t", values[:, i], attrs)
+    meta = result.meta
+    attrs = {k: str(meta.get(k, "")) for k in _RUN_ATTRS}
+    attrs.update(
+        Conventions=CONVENTIONS,
+        title=f"capture_ctrl run: {meta.get('scenario')}, controller {meta.get('controller')}",
+        source=f"capture_ctrl {meta.get('package_version', '')} (Cheng & Chen, IEEE/CAA JAS 2020)",
+        config=json.dumps(meta.get("config"), sort_keys=True),
+        capture_ctrl_meta=json.dumps(meta, sort_keys=True),
+    )
+    t_attrs = {"units": "s", "long_name": "time since the capture (impact at t = 0)"}
+    return xr.Dataset(data, coords={"t": ("t", np.asarray(result.t), t_attrs)}, attrs=attrs)
+
+
+def from_dataset(ds: xarray.Dataset) -> SimResult:
+    """The result a Dataset of :func:`to_dataset` holds (the same arrays and ``meta``).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+
+    Raises
+    ------
+    ValueError
+        The Dataset was not written by :func:`to_dataset`.
+    """
+    from .results import ARRAYS, SimResult
+
+    if "capture_ctrl_meta" not in ds.attrs or "t" not in ds.coords:
+        raise ValueError("it has no capture_ctrl_meta attribute or no t coordinate")
+    meta = json.loads(ds.attrs["capture_ctrl_meta"])
+    arrays: dict[str, np.ndarray] = {"t": ds["t"].values}
+    parts: dict[str, dict[int, np.ndarray]] = {}
+    for v in ds.data_vars.values():
+        parts.setdefault(v.attrs["array"], {})[int(v.attrs["column"])] = v.values
+    for array, columns in parts.items():
+        if array not in ARRAYS:
+            continue
+        stacked = np.column_stack([columns[i] for i in sorted(columns)])
+        arrays[array] = stacked[:, 0] if ARRAYS[array] is None else stacked
+    return SimResult(**arrays, meta=meta)
+
+
+def to_dataframe(result: SimResult) -> pandas.DataFrame:
+    """The result as a pandas DataFrame: index ``t`` [s], a column per signal named
+    ``array.column`` (as the CSV header), its unit in ``df.attrs["units"]``.
+
+    Parameters
+    ----------
+    result : SimResult
+
+    Returns
+    -------
+    pandas.DataFrame
+    """
+    import pandas as pd
+
+    columns, units = {}, {}
+    for array, info in _in_file_order(result):
+        a = getattr(result, array, None)
+        if array == "t" or a is None:
+            continue
+        values = a.reshape(len(result.t), -1)
+        for i, (column, unit) in enumerate(zip(info["columns"], info["units"])):
+            name = array if a.ndim == 1 else f"{array}.{column}"
+            columns[name], units[name] = values[:, i], unit
+    df = pd.DataFrame(columns, index=pd.Index(result.t, name="t"))
+    df.attrs = {"units": units, **{k: result.meta.get(k) for k in _RUN_ATTRS}}
+    return df
