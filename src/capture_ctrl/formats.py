@@ -22,7 +22,8 @@ if TYPE_CHECKING:  # the heavy imports happen only when a format is asked for
     import pandas
     import xarray
 
-    from .results import SimResult
+#: A :class:`~capture_ctrl.results.SimResult` (which imports this module, not the reverse).
+SimResult = Any
 
 __all__ = ["CONVENTIONS", "from_dataset", "to_dataframe", "to_dataset"]
 
@@ -39,10 +40,8 @@ def _variable_name(array: str, column: str) -> str:
 
 
 def _in_file_order(result: SimResult) -> list[tuple[str, dict]]:
-    from .results import ARRAYS
-
     cols = result.meta["columns"]
-    return [(k, cols[k]) for k in ARRAYS if k in cols]
+    return [(k, cols[k]) for k in result.arrays() if k in cols]
 
 
 def to_dataset(result: SimResult) -> xarray.Dataset:
@@ -86,33 +85,37 @@ def to_dataset(result: SimResult) -> xarray.Dataset:
     return xr.Dataset(data, coords={"t": ("t", np.asarray(result.t), t_attrs)}, attrs=attrs)
 
 
-def from_dataset(ds: xarray.Dataset) -> SimResult:
-    """The result a Dataset of :func:`to_dataset` holds (the same arrays and ``meta``).
+def from_dataset(ds: xarray.Dataset) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays and ``meta`` of the result a Dataset of :func:`to_dataset` holds
+    (``SimResult(**arrays, meta=meta)`` is that result).
 
     Parameters
     ----------
     ds : xarray.Dataset
+
+    Returns
+    -------
+    tuple of (dict, dict)
 
     Raises
     ------
     ValueError
         The Dataset was not written by :func:`to_dataset`.
     """
-    from .results import ARRAYS, SimResult
-
     if "capture_ctrl_meta" not in ds.attrs or "t" not in ds.coords:
         raise ValueError("it has no capture_ctrl_meta attribute or no t coordinate")
     meta = json.loads(ds.attrs["capture_ctrl_meta"])
     arrays: dict[str, np.ndarray] = {"t": ds["t"].values}
     parts: dict[str, dict[int, np.ndarray]] = {}
-    for v in ds.data_vars.values():
+    flat = set()  # 1-D arrays are stored under their own name
+    for name, v in ds.data_vars.items():
         parts.setdefault(v.attrs["array"], {})[int(v.attrs["column"])] = v.values
+        if name == v.attrs["array"]:
+            flat.add(name)
     for array, columns in parts.items():
-        if array not in ARRAYS:
-            continue
         stacked = np.column_stack([columns[i] for i in sorted(columns)])
-        arrays[array] = stacked[:, 0] if ARRAYS[array] is None else stacked
-    return SimResult(**arrays, meta=meta)
+        arrays[array] = stacked[:, 0] if array in flat else stacked
+    return arrays, meta
 
 
 def to_dataframe(result: SimResult) -> pandas.DataFrame:

@@ -343,9 +343,10 @@ class SimResult:
         if not path.is_file():
             raise FileNotFoundError(path)
         with xr.open_dataset(path, engine="netcdf4") as ds:
-            out = from_dataset(ds.load())
-        _check_shapes(out.arrays(), out.meta)
-        return out
+            arrays, meta = from_dataset(ds.load())
+        arrays = {k: a for k, a in arrays.items() if k in ARRAYS}  # arrays of a later version are not read
+        _check_shapes(arrays, meta)
+        return cls(**arrays, meta=meta)
 
 
 def _check_shapes(arrays: dict[str, np.ndarray], meta) -> None:
