@@ -171,12 +171,21 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
     if estimate > 30:
         log(f"a cold build of {structure.slug}: about {estimate:.0f} s in all (derive, emit, compile)")
     t = time.perf_counter()
-    prims = derive.derive(structure)
-    t_derive = time.perf_counter() - t
-    log(f"derive   (SymPy)           {t_derive:6.2f} s")
+    if structure.spatial:  # kinematics over the tree in CasADi (codegen/spatial.py); no SymPy stage
+        from . import spatial
 
-    t = time.perf_counter()
-    funcs = emit.build_functions(prims, prefix=mf.SYMBOL_PREFIX)
+        t_derive = 0.0
+        funcs = spatial.build_functions(structure, prefix=mf.SYMBOL_PREFIX)
+        q_names, guards, chain_guards = spatial_q_names(structure), [], []
+        log(f"derive   (CasADi, tree)    {time.perf_counter() - t:6.2f} s")
+    else:
+        prims = derive.derive(structure)
+        t_derive = time.perf_counter() - t
+        log(f"derive   (SymPy)           {t_derive:6.2f} s")
+        t = time.perf_counter()
+        funcs = emit.build_functions(prims, prefix=mf.SYMBOL_PREFIX)
+        q_names, guards = list(derive.q_names(structure)), emit.guard_names(structure)
+        chain_guards = emit.chain_guard_names(structure)
     kernels = sorted(KERNELS.glob("*.c"))
     description = {
         "format": mf.FORMAT,
@@ -184,9 +193,9 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         "structure": structure.as_json(),
         "symbol_prefix": mf.SYMBOL_PREFIX,
         "param_names": list(structure.param_names()),
-        "q_names": list(derive.q_names(structure)),
-        "guard_names": emit.guard_names(structure),
-        "chain_guard_names": emit.chain_guard_names(structure),
+        "q_names": q_names,
+        "guard_names": guards,
+        "chain_guard_names": chain_guards,
         "functions": {s.name: s.as_dict() for s in (emit.spec_of(f, mf.SYMBOL_PREFIX) for f in funcs)},
         "kernels": [k.name for k in kernels],
     }
@@ -220,6 +229,15 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
     log(f"emit     (CasADi -> C)     {record['timings']['emit']:6.2f} s  ({len(funcs)} functions, "
         f"{sum(load_)} instructions)")  # fmt: skip
     return record
+
+
+def spatial_q_names(structure: Structure) -> list[str]:
+    """Names of q of a spatial structure: the base position and quaternion, then
+    ``arm<k>_<j>`` per joint."""
+    names = ["x0", "y0", "z0", "qx0", "qy0", "qz0", "qw0"]
+    for k, arm in enumerate(structure.arms):
+        names += [f"arm{k}_{j}" for j in range(arm.n_links)]
+    return names
 
 
 def read_sources(directory: Path, key: str | None = None) -> dict:

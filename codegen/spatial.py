@@ -89,7 +89,7 @@ class Body:
 
     m: object
     c: object
-    I: object
+    inertia: object
     J_v: object
     J_w: object
 
@@ -125,7 +125,6 @@ class Spatial:
     def _point_jacobian(self, x, ancestors):
         """Velocity of the point ``x`` fixed to a body whose ancestor joints are
         ``ancestors`` (world axis, world origin, index in v): (3, nv)."""
-        cols = [self.R0, -skew(x - self.p0) @ self.R0] + [ca.SX.zeros(3, 1)] * (self.nv - 6)
         cols = [self.R0, -skew(x - self.p0) @ self.R0]
         J = ca.horzcat(*cols, ca.SX.zeros(3, self.nv - 6))
         for a, o, i in ancestors:
@@ -144,10 +143,12 @@ class Spatial:
     def _kinematics(self, q):
         st = self.st
         self.p0, self.R0 = q[0:3], quat_matrix(q[3:7])
-        bodies = [Body(self.par("base.mass"), self.p0, self.R0 @ inertia_matrix(self.par("base.inertia", 6)) @ self.R0.T,
-                       self._point_jacobian(self.p0, []), self._angular_jacobian([]))]  # fmt: skip
+        I_0 = self.R0 @ inertia_matrix(self.par("base.inertia", 6)) @ self.R0.T
+        bodies = [
+            Body(self.par("base.mass"), self.p0, I_0, self._point_jacobian(self.p0, []), self._angular_jacobian([]))
+        ]
         hands: dict[int, Frame] = {}
-        for k, arm in enumerate(st.arms):
+        for k in range(len(st.arms)):
             x, R, ancestors = self.p0, self.R0, []
             for j, qi in enumerate(st.joints(k)):
                 pre = f"arm{k}.link{j}"
@@ -172,7 +173,7 @@ class Spatial:
         p_l = h.x - R_l @ x_g
         target = self._frame(p_l, R_l, h.ancestors)
         target.m = self.par("target.mass")
-        target.I = R_l @ inertia_matrix(self.par("target.inertia", 6)) @ R_l.T
+        target.inertia = R_l @ inertia_matrix(self.par("target.inertia", 6)) @ R_l.T
         return bodies, hands, target
 
     def q_dot(self, q, v):
@@ -183,10 +184,10 @@ class Spatial:
     def mass_matrix(self, with_target: bool = False):
         M = ca.SX.zeros(self.nv, self.nv)
         for b in self.bodies:
-            M += b.m * (b.J_v.T @ b.J_v) + b.J_w.T @ b.I @ b.J_w
+            M += b.m * (b.J_v.T @ b.J_v) + b.J_w.T @ b.inertia @ b.J_w
         if with_target:
             t = self.target
-            M += t.m * (t.J_v.T @ t.J_v) + t.J_w.T @ t.I @ t.J_w
+            M += t.m * (t.J_v.T @ t.J_v) + t.J_w.T @ t.inertia @ t.J_w
         return M
 
     def _drift(self, expr):
@@ -201,7 +202,7 @@ class Spatial:
         for b in bodies:
             vc, w = b.J_v @ v, b.J_w @ v
             a_c, alpha = self._drift(vc), self._drift(w)
-            h += b.J_v.T @ (b.m * a_c) + b.J_w.T @ (b.I @ alpha + ca.cross(w, b.I @ w))
+            h += b.J_v.T @ (b.m * a_c) + b.J_w.T @ (b.inertia @ alpha + ca.cross(w, b.inertia @ w))
         return h
 
     # --- the welds --------------------------------------------------------------------------
@@ -252,7 +253,7 @@ class Spatial:
         ``twist_minus`` and the twist after in the target frame ``[linear; angular]``."""
         t = self.target
         J_l = ca.vertcat(t.J_v, t.J_w)
-        M_l = ca.diagcat(t.m * ca.SX.eye(3), t.I)
+        M_l = ca.diagcat(t.m * ca.SX.eye(3), t.inertia)
         tw_w = ca.vertcat(t.R @ twist_minus[:3], t.R @ twist_minus[3:])
         momentum = self.mass_matrix(False) @ self.v + J_l.T @ (M_l @ tw_w)
         _, A = self.secondary()
@@ -267,7 +268,7 @@ class Spatial:
         for b in self.bodies + [self.target]:
             vc = b.m * (b.J_v @ self.v)
             P += vc
-            L += ca.cross(b.c if hasattr(b, "c") else b.x, vc) + b.I @ (b.J_w @ self.v)
+            L += ca.cross(b.c if hasattr(b, "c") else b.x, vc) + b.inertia @ (b.J_w @ self.v)
         return ca.vertcat(P, L)
 
 
@@ -311,8 +312,8 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     for k in range(len(st.arms)):
         hk = s.hands[k]
         add(f"hand{k}", [("q", q), ("p", p)], [("x", hk.x), ("R", hk.R), ("J", ca.vertcat(hk.J_v, hk.J_w))])
-    add("points", [("q", q), ("p", p)],
-        [("points", ca.horzcat(*[b.c for b in s.bodies], t.x, *[s.hands[k].x for k in range(len(st.arms))]))])  # fmt: skip
+    points = ca.horzcat(*[b.c for b in s.bodies], t.x, *[s.hands[k].x for k in range(len(st.arms))])
+    add("points", [("q", q), ("p", p)], [("points", points)])
 
     # the plant: RK4 on (q, v) calling one compiled right-hand side, then the welds closed
     rhs = ca.Function(prefix + "rhs", [q, v, tau, p], ca.cse([ca.vertcat(s.q_dot(q, v), qdd)]),

@@ -1,4 +1,5 @@
-"""The structure of a planar space robot: what the derivation depends on.
+"""The structure of a space robot (planar, or spatial with ``dimension = 3``): what the
+derivation depends on.
 
 A structure says how many arms there are, how many links each has, and which arms grip
 the target. Everything else (masses, lengths, mass-centre fractions, mounts, grip points
@@ -10,6 +11,12 @@ the target welded, the chain has ``n + 3 - 3 g`` degrees of freedom (``g`` gripp
 arms). The first gripping arm is the *primary* arm: the target pose follows from it
 (paper eq. 10). Each other gripping arm adds three weld equations, solved for
 *dependent* joint angles chosen by :meth:`Structure.dependent` (documented there).
+
+A spatial structure (``dimension = 3``) has ``q = [p_0 (3), quaternion (4), joint
+angles]`` (``nq``) and ``v = [base twist (6), joint rates]`` (``nv``); every gripping arm
+after the first adds six weld equations, so ``n_f = nv + 6 - 6 g``. Its numbers (joint
+origins and axes, masses, mass centres, inertia tensors, hands and grips) are runtime
+inputs as well.
 """
 
 from __future__ import annotations
@@ -34,11 +41,27 @@ class Structure:
     """The arms of a robot, in file order (see the module docstring)."""
 
     arms: tuple[ArmStructure, ...]
+    dimension: int = 2
+
+    @property
+    def spatial(self) -> bool:
+        """Whether the robot moves in 3D (``dimension = 3``)."""
+        return self.dimension == 3
 
     @property
     def n(self) -> int:
-        """Number of robot coordinates."""
-        return 3 + sum(a.n_links for a in self.arms)
+        """Number of robot coordinates (``nq``)."""
+        return (7 if self.spatial else 3) + sum(a.n_links for a in self.arms)
+
+    @property
+    def nq(self) -> int:
+        """Length of q (with a quaternion for a spatial base)."""
+        return self.n
+
+    @property
+    def nv(self) -> int:
+        """Length of the rates v (a spatial base's twist has 6)."""
+        return (6 if self.spatial else 3) + sum(a.n_links for a in self.arms)
 
     @property
     def gripping(self) -> tuple[int, ...]:
@@ -52,13 +75,13 @@ class Structure:
 
     @property
     def n_constraints(self) -> int:
-        """Weld equations beyond the primary arm's: 3 per other gripping arm."""
-        return 3 * (len(self.gripping) - 1)
+        """Weld equations beyond the primary arm's: 3 (6 in 3D) per other gripping arm."""
+        return (6 if self.spatial else 3) * (len(self.gripping) - 1)
 
     @property
     def n_f(self) -> int:
         """Degrees of freedom of the closed chain."""
-        return self.n - self.n_constraints
+        return self.nv - self.n_constraints
 
     def joints(self, arm: int) -> tuple[int, ...]:
         """Indices in q of the joint angles of arm ``arm``, proximal first.
@@ -68,7 +91,7 @@ class Structure:
         arm : int
             Arm index.
         """
-        start = 3 + sum(a.n_links for a in self.arms[:arm])
+        start = (7 if self.spatial else 3) + sum(a.n_links for a in self.arms[:arm])
         return tuple(range(start, start + self.arms[arm].n_links))
 
     @property
@@ -100,6 +123,8 @@ class Structure:
         """Seconds a cold build (derive, emit, compile) takes on a 2-core machine, roughly:
         ``11 s (n / 9)^1.5 (L / 3)^2.3`` for n coordinates and arms of up to L links, fitted
         to measured builds (the paper's 3g-3g 10 s, 4g-4g-4g 50 s, 6g-6g 89 s)."""
+        if self.spatial:  # measured: s6g-6g 50 s (CasADi tree 3 s, emit 4 s, compile 43 s)
+            return 50.0 * (self.nv / 18) ** 2
         longest = max(a.n_links for a in self.arms)
         return 11.0 * (self.n / 9) ** 1.5 * (longest / 3) ** 2.3
 
@@ -183,6 +208,8 @@ class Structure:
 
     def param_names(self) -> tuple[str, ...]:
         """Order of the parameter vector ``p`` of the generated code."""
+        if self.spatial:
+            return self._spatial_param_names()
         names = ["base.mass", "base.inertia", "target.mass", "target.inertia"]
         for k, arm in enumerate(self.arms):
             names += [f"arm{k}.mount.d", f"arm{k}.mount.psi"]
@@ -192,14 +219,33 @@ class Structure:
                 names += [f"arm{k}.link{j}.{f}" for f in ("length", "mass", "inertia", "com")]
         return tuple(names)
 
+    def _spatial_param_names(self) -> tuple[str, ...]:
+        def vec(name: str, n: int) -> list[str]:
+            return [f"{name}[{i}]" for i in range(n)]
+
+        names = ["base.mass", *vec("base.inertia", 6), "target.mass", *vec("target.inertia", 6)]
+        for k, arm in enumerate(self.arms):
+            if arm.grips:
+                names += vec(f"arm{k}.grip.xyz", 3) + vec(f"arm{k}.grip.rpy", 3)
+            names += vec(f"arm{k}.hand.xyz", 3) + vec(f"arm{k}.hand.rpy", 3)
+            for j in range(arm.n_links):
+                pre = f"arm{k}.link{j}"
+                names += vec(f"{pre}.origin.xyz", 3) + vec(f"{pre}.origin.rpy", 3) + vec(f"{pre}.axis", 3)
+                names += [f"{pre}.mass", *vec(f"{pre}.com", 3), *vec(f"{pre}.inertia", 6)]
+        return tuple(names)
+
     @property
     def slug(self) -> str:
-        """A short name, e.g. ``3g-3g`` for two gripping three-link arms (``f``: free arm)."""
-        return "-".join(f"{a.n_links}{'g' if a.grips else 'f'}" for a in self.arms)
+        """A short name, e.g. ``3g-3g`` for two gripping three-link arms (``f``: free arm);
+        a spatial structure starts with ``s`` (``s6g-6g``)."""
+        return ("s" if self.spatial else "") + "-".join(f"{a.n_links}{'g' if a.grips else 'f'}" for a in self.arms)
 
     def as_json(self) -> dict:
         """The structure as JSON data (for the manifest and the build key)."""
-        return {"arms": [{"n_links": a.n_links, "grips": a.grips} for a in self.arms]}
+        out: dict = {"arms": [{"n_links": a.n_links, "grips": a.grips} for a in self.arms]}
+        if self.spatial:
+            out["dimension"] = 3
+        return out
 
     @classmethod
     def from_slug(cls, slug: str) -> Structure:
@@ -217,8 +263,9 @@ class Structure:
         """
         from .errors import CodegenError
 
+        dimension = 3 if slug.startswith("s") else 2
         arms = []
-        for part in slug.split("-"):
+        for part in slug.removeprefix("s").split("-"):
             if len(part) < 2 or not part[:-1].isdigit() or part[-1] not in "gf":
                 raise CodegenError(
                     f"structure {slug!r}: each arm is <links>g (gripping) or <links>f (free), e.g. 3g-3g"
@@ -226,7 +273,7 @@ class Structure:
             arms.append(ArmStructure(int(part[:-1]), part[-1] == "g"))
         if not any(a.grips for a in arms):
             raise CodegenError(f"structure {slug!r}: no arm grips the target")
-        st = cls(tuple(arms))
+        st = cls(tuple(arms), dimension)
         if st.n_constraints > st.weld_joints:
             raise st.over_constrained_error()
         return st
@@ -240,7 +287,8 @@ class Structure:
         data : dict
             As written by :meth:`as_json`.
         """
-        return cls(tuple(ArmStructure(int(a["n_links"]), bool(a["grips"])) for a in data["arms"]))
+        arms = tuple(ArmStructure(int(a["n_links"]), bool(a["grips"])) for a in data["arms"])
+        return cls(arms, int(data.get("dimension", 2)))
 
     @property
     def digest(self) -> str:

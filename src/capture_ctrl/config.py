@@ -19,7 +19,7 @@ names the arms. The paper's spellings ``elbow_L`` / ``elbow_R``, ``model_d_L_fac
 The physical parameters (``[robot]``, ``[load]``, the grip angles) and the capture pose
 are required; every other key takes the default preset's value. Unknown keys are
 rejected with the closest known key suggested, and every value is checked (type,
-finiteness, range, with its unit in the message). Parsing is TOML only (``tomllib``):
+finiteness, range, with its unit in the message). Parsing is TOML only (``tomli``):
 no eval, no pickle.
 """
 
@@ -467,6 +467,10 @@ class Config:
             required key, or a value of the wrong type or out of range.
         """
         robot = None
+        if isinstance(data.get("robot"), Mapping) and data["robot"].get("dimension") == 3:
+            from .spatial import SpatialConfig
+
+            return SpatialConfig.from_mapping(data, where, name)  # type: ignore[return-value]
         if isinstance(data.get("robot"), Mapping) and {"arms", "base", "target"} & set(data["robot"]):  # a description
             if "load" in data:
                 raise ConfigError(f"{where}: with a [robot] description the target is robot.target; remove [load]")

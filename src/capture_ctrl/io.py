@@ -1,6 +1,8 @@
 """File input and output: TOML read and write, atomic writes, output-path checks.
 
-Parsing is TOML only (``tomllib``): no eval, no pickle. Every write goes through
+Parsing is TOML only (``tomli``, TOML 1.1: an inline table may span lines, as the link
+tables of a spatial robot do; the standard library's ``tomllib`` of Python 3.11 reads
+TOML 1.0 only): no eval, no pickle. Every write goes through
 :class:`atomic_path` (a temporary file renamed into place), so a reader never sees a
 half-written file and an interrupted writer leaves nothing but a temporary that the
 next run removes.
@@ -10,12 +12,12 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli
 
 from capture_ctrl_core.fsutil import atomic_path, atomic_write, clean_stale_temporaries
 
@@ -40,14 +42,14 @@ def read_toml(path: str | Path) -> dict:
     path = Path(path)
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
+            return tomli.load(f)
     except FileNotFoundError:
         raise ConfigError(f"config file {path} does not exist") from None
     except IsADirectoryError:
         raise ConfigError(f"config file {path} is a folder") from None
     except UnicodeDecodeError as exc:
         raise ConfigError(f"config file {path} is not UTF-8 text (byte {exc.start}); save it as UTF-8 TOML") from None
-    except tomllib.TOMLDecodeError as exc:
+    except tomli.TOMLDecodeError as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
     except (OSError, RecursionError) as exc:
         raise ConfigError(f"config file {path} cannot be read: {type(exc).__name__}") from None

@@ -919,6 +919,10 @@ def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Pa
         from capture_ctrl_core.manifest import build_key
 
         lib = load(cache_dir or default_cache_dir(st), build_key(structure=st).digest)
-        return Model(lib, robot)
-    result = ensure_built(cache_dir, log=say, structure=st)
-    return Model(result.library, robot)
+    else:
+        lib = ensure_built(cache_dir, log=say, structure=st).library
+    if st.spatial:
+        from .spatial import SpatialModel
+
+        return SpatialModel(lib, robot)  # type: ignore[return-value, arg-type]
+    return Model(lib, robot)

@@ -324,6 +324,10 @@ class SimResult:
                 _check_shapes(out, meta)
                 return cls(**out, meta=meta)
             with np.load(path, allow_pickle=False) as z:
+                if '"dimension": 3' in str(z["meta"]):  # a spatial run (capture_ctrl.spatial)
+                    from .spatial import SpatialResult
+
+                    return SpatialResult.from_npz(z)  # type: ignore[return-value]
                 arrays = {k: z[k] for k in ARRAYS if k in z.files or k != "rfnn_err_bound"}
                 meta = json.loads(str(z["meta"]))
             _check_shapes(arrays, meta)

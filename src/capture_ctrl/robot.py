@@ -254,12 +254,15 @@ class Robot:
         """
         if robot is None:
             return cls.paper()
-        return robot if isinstance(robot, Robot) else cls.from_params(robot)
+        if isinstance(robot, Robot) or getattr(robot, "dimension", 2) == 3:  # a SpatialRobot passes through
+            return robot
+        return cls.from_params(robot)
 
     # --- TOML ----------------------------------------------------------------------------
     @classmethod
     def from_mapping(cls, data: Any, where: str = "robot") -> Robot:
-        """A robot from the parsed ``[robot]`` table.
+        """A robot from the parsed ``[robot]`` table; with ``dimension = 3`` a spatial one
+        (:class:`~capture_ctrl.robot3d.SpatialRobot`, docs/robots.md).
 
         Parameters
         ----------
@@ -273,6 +276,15 @@ class Robot:
         ConfigError
             An unknown or missing key, a bad value, or a structure that is not supported.
         """
+        if isinstance(data, Mapping) and "dimension" in data:
+            dim = data["dimension"]
+            if dim not in (2, 3) or isinstance(dim, bool):
+                raise ConfigError(f"{where}.dimension must be 2 (planar) or 3 (spatial), got {dim!r}")
+            if dim == 3:
+                from .robot3d import SpatialRobot
+
+                return SpatialRobot.from_mapping(data, where)  # type: ignore[return-value]
+            data = {k: v for k, v in data.items() if k != "dimension"}
         if isinstance(data, dict) and not data.get("arms"):
             raise ConfigError(f"{where}: a robot description needs 1 to {MAX_ARMS} arms ([[robot.arms]] tables), "
                               "got none")  # fmt: skip

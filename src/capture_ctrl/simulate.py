@@ -307,6 +307,10 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     ConfigError, UnreachablePoseError, RiccatiError, CodegenError
         Bad input, found before the run starts.
     """
+    if getattr(config.robot, "dimension", 2) == 3:  # a spatial robot: its capture and free motion
+        from .spatial import simulate_spatial
+
+        return simulate_spatial(config, model, check=check, progress=progress)  # type: ignore[arg-type, return-value]
     t_wall = time.perf_counter()
     sc = prepare(config, model, ctrl_model)
     if trace is not None and sc.controller is not None:

@@ -1,0 +1,295 @@
+"""Spatial robot descriptions (``[robot] dimension = 3``): the TOML schema of docs/robots.md.
+
+::
+
+    [robot]
+    dimension = 3
+    base   = { mass = 500.0, inertia = [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] }   # about the mass centre, body axes
+    target = { mass = 100.0, inertia = [...] }
+
+    [[robot.arms]]
+    name = "left"
+    grip = { xyz = [...], rpy = [...] }   # the hand frame in the target frame when welded (omit: free arm)
+    hand = { xyz = [...], rpy = [...] }   # the hand frame in the last link's joint frame
+    links = [ { origin = { xyz = [...], rpy = [...] }, axis = [0, 0, 1], mass = 10.0,
+                com = [0.5, 0, 0], inertia = [...] }, ... ]
+
+Joint frame of link i = (frame of link i-1, the base frame for i = 1) * T(origin_i) *
+Rot(axis_i, q_i) (URDF's joint convention, rpy = Rz(yaw) Ry(pitch) Rx(roll)); a link's
+``com`` and ``inertia`` are in its joint frame. Units SI, angles rad.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from capture_ctrl_core.structure import ArmStructure, Structure
+
+from .errors import ConfigError, suggest
+from .values import check_value
+
+__all__ = ["Pose", "SpatialArm", "SpatialLink", "SpatialRobot"]
+
+
+def _vector(value: Any, n: int, label: str, unit: str, rule: str = "finite") -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise ConfigError(f"{label} must be a list of {n} numbers [{unit}], got {value!r}")
+    return tuple(check_value(f"[{i}]", x, unit, rule, label) for i, x in enumerate(value))
+
+
+def _inertia(value: Any, label: str) -> tuple[float, ...]:
+    """``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``: a symmetric tensor, positive semidefinite (a
+    point mass has zeros) and satisfying the triangle inequality of principal moments."""
+    v = _vector(value, 6, label, "kg m^2")
+    tensor = np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
+    ev = np.linalg.eigvalsh(tensor)
+    scale = max(abs(ev).max(), 1e-300)
+    if ev.min() < -1e-12 * scale or 2 * ev.max() > ev.sum() + 1e-9 * scale:
+        raise ConfigError(f"{label} = {list(v)} is not the inertia tensor of a body: its principal moments "
+                          f"{', '.join(f'{e:.4g}' for e in ev)} must be >= 0 and each at most the sum of the "
+                          "other two")  # fmt: skip
+    return v
+
+
+def _table(data: Any, where: str, keys: dict[str, bool]) -> dict:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where} must be a table ({{...}}), got {type(data).__name__} {data!r}")
+    for k in data:
+        if k not in keys:
+            raise ConfigError(f"{where}: unknown key {k!r}{suggest(k, keys)}")
+    for k, required in keys.items():
+        if required and k not in data:
+            raise ConfigError(f"{where}: missing key {k!r}")
+    return dict(data)
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A frame: position ``xyz`` [m] and URDF ``rpy`` [rad]."""
+
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str) -> Pose:
+        """A pose from ``{xyz = [...], rpy = [...]}`` (each optional, zeros by default).
+
+        Parameters
+        ----------
+        data : mapping
+        where : str
+            For messages.
+        """
+        t = _table(data, where, {"xyz": False, "rpy": False})
+        return cls(_vector(t.get("xyz", [0.0] * 3), 3, f"{where}.xyz", "m"),
+                   _vector(t.get("rpy", [0.0] * 3), 3, f"{where}.rpy", "rad"))  # fmt: skip
+
+    def as_dict(self) -> dict:
+        """``{"xyz": [...], "rpy": [...]}``."""
+        return {"xyz": list(self.xyz), "rpy": list(self.rpy)}
+
+    def matrix(self) -> np.ndarray:
+        """The homogeneous transform (4, 4)."""
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = rpy_matrix(self.rpy), self.xyz
+        return T
+
+
+def rpy_matrix(rpy) -> np.ndarray:
+    """URDF's ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = rpy
+    Rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
+    Ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+    Rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+@dataclass(frozen=True)
+class SpatialLink:
+    """A revolute joint (``origin`` in the parent's frame, ``axis`` in the joint frame) and
+    the rigid link after it (``mass``, ``com`` and ``inertia`` in the joint frame)."""
+
+    origin: Pose
+    axis: tuple[float, float, float]
+    mass: float
+    com: tuple[float, float, float]
+    inertia: tuple[float, ...]
+    name: str = ""
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str) -> SpatialLink:
+        """A link from its table.
+
+        Parameters
+        ----------
+        data : mapping
+        where : str
+            For messages.
+        """
+        t = _table(data, where, {"origin": False, "axis": True, "mass": True, "com": False, "inertia": True,
+                                 "name": False})  # fmt: skip
+        axis = _vector(t["axis"], 3, f"{where}.axis", "-")
+        if not np.linalg.norm(axis) > 1e-9:
+            raise ConfigError(f"{where}.axis = {list(axis)} must be a nonzero vector (it is normalised)")
+        name = t.get("name", "")
+        if not isinstance(name, str):
+            raise ConfigError(f"{where}.name must be a string, got {name!r}")
+        return cls(Pose.from_mapping(t.get("origin", {}), f"{where}.origin"), axis,
+                   check_value("mass", t["mass"], "kg", "positive", f"{where}."),
+                   _vector(t.get("com", [0.0] * 3), 3, f"{where}.com", "m"), _inertia(t["inertia"], f"{where}.inertia"),
+                   name)  # fmt: skip
+
+    def as_dict(self) -> dict:
+        """The link's table."""
+        out = {"origin": self.origin.as_dict(), "axis": list(self.axis), "mass": self.mass, "com": list(self.com),
+               "inertia": list(self.inertia)}  # fmt: skip
+        if self.name:
+            out["name"] = self.name
+        return out
+
+
+@dataclass(frozen=True)
+class SpatialArm:
+    """An arm: its links (proximal first), its hand frame and, if it grips, the grip."""
+
+    name: str
+    links: tuple[SpatialLink, ...]
+    hand: Pose = Pose()
+    grip: Pose | None = None
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[A-Za-z][\w-]*", self.name):
+            raise ConfigError(f"arm name must be a word (letters, digits, _ or -), got {self.name!r}")
+        if not 1 <= len(self.links) <= 8:
+            raise ConfigError(f"arm {self.name}: 1 to 8 links, got {len(self.links)}")
+
+
+@dataclass(frozen=True)
+class SpatialRobot:
+    """A spatial floating-base robot: base and target bodies, arms (module docstring)."""
+
+    base_mass: float
+    base_inertia: tuple[float, ...]
+    target_mass: float
+    target_inertia: tuple[float, ...]
+    arms: tuple[SpatialArm, ...]
+
+    def __post_init__(self) -> None:
+        names = [a.name for a in self.arms]
+        if not 1 <= len(self.arms) <= 4:
+            raise ConfigError(f"a robot has 1 to 4 arms, got {len(self.arms)}")
+        if len(set(names)) != len(names):
+            raise ConfigError(f"robot arm names must differ, got {names}")
+        if not any(a.grip for a in self.arms):
+            raise ConfigError("no arm grips the target: give at least one arm a grip = {xyz, rpy}")
+        st = self.structure
+        if st.n_constraints > st.weld_joints:
+            raise ConfigError(str(st.over_constrained_error()))
+
+    dimension = 3
+
+    @property
+    def structure(self) -> Structure:
+        """What selects the library: the arms' link counts and grips, in 3D."""
+        return Structure(tuple(ArmStructure(len(a.links), a.grip is not None) for a in self.arms), 3)
+
+    @property
+    def nq(self) -> int:
+        """Length of q: base position (3), quaternion (4), joint angles."""
+        return self.structure.nq
+
+    @property
+    def nv(self) -> int:
+        """Length of v: base twist (6), joint rates."""
+        return self.structure.nv
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names in q order: the link's ``name`` (a URDF joint's) or ``<arm>_<i>``."""
+        return [k.name or f"{a.name}_{i + 1}" for a in self.arms for i, k in enumerate(a.links)]
+
+    def values(self) -> dict[str, float]:
+        """Every number by its name in :meth:`Structure.param_names`."""
+        out: dict[str, float] = {"base.mass": self.base_mass, "target.mass": self.target_mass}
+
+        def put(name: str, values) -> None:
+            out.update({f"{name}[{i}]": float(x) for i, x in enumerate(values)})
+
+        put("base.inertia", self.base_inertia)
+        put("target.inertia", self.target_inertia)
+        for k, arm in enumerate(self.arms):
+            if arm.grip:
+                put(f"arm{k}.grip.xyz", arm.grip.xyz)
+                put(f"arm{k}.grip.rpy", arm.grip.rpy)
+            put(f"arm{k}.hand.xyz", arm.hand.xyz)
+            put(f"arm{k}.hand.rpy", arm.hand.rpy)
+            for j, link in enumerate(arm.links):
+                pre = f"arm{k}.link{j}"
+                put(f"{pre}.origin.xyz", link.origin.xyz)
+                put(f"{pre}.origin.rpy", link.origin.rpy)
+                put(f"{pre}.axis", link.axis)
+                out[f"{pre}.mass"] = link.mass
+                put(f"{pre}.com", link.com)
+                put(f"{pre}.inertia", link.inertia)
+        return out
+
+    def vector(self, names=None) -> np.ndarray:
+        """The parameter vector ``p`` in the order ``names`` (default: the structure's).
+
+        Parameters
+        ----------
+        names : sequence of str, optional
+        """
+        v = self.values()
+        return np.array([v[k] for k in (names or self.structure.param_names())], dtype=float)
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "robot") -> SpatialRobot:
+        """A spatial robot from its parsed ``[robot]`` table.
+
+        Parameters
+        ----------
+        data : mapping
+        where : str
+            For messages.
+
+        Raises
+        ------
+        ConfigError
+            An unknown or missing key, or a bad value, named with its path.
+        """
+        t = _table(data, where, {"dimension": True, "base": True, "target": True, "arms": True})
+        bodies = {}
+        for body in ("base", "target"):
+            b = _table(t[body], f"{where}.{body}", {"mass": True, "inertia": True})
+            bodies[body] = (check_value("mass", b["mass"], "kg", "positive", f"{where}.{body}."),
+                            _inertia(b["inertia"], f"{where}.{body}.inertia"))  # fmt: skip
+        if not isinstance(t["arms"], list) or not t["arms"]:
+            raise ConfigError(f"{where}.arms must be a non-empty list of [[robot.arms]] tables")
+        arms = []
+        for i, a in enumerate(t["arms"]):
+            at = f"{where}.arms[{i}]"
+            a = _table(a, at, {"name": True, "links": True, "hand": False, "grip": False})
+            if not isinstance(a["links"], list):
+                raise ConfigError(f"{at}.links must be a list of link tables")
+            links = tuple(SpatialLink.from_mapping(k, f"{at}.links[{j}]") for j, k in enumerate(a["links"]))
+            grip = Pose.from_mapping(a["grip"], f"{at}.grip") if "grip" in a else None
+            arms.append(SpatialArm(a["name"], links, Pose.from_mapping(a.get("hand", {}), f"{at}.hand"), grip))
+        return cls(*bodies["base"], *bodies["target"], tuple(arms))
+
+    def as_dict(self) -> dict:
+        """The description as nested JSON data (the schema of the module docstring)."""
+        arms = []
+        for a in self.arms:
+            d = {"name": a.name, "hand": a.hand.as_dict(), "links": [k.as_dict() for k in a.links]}
+            if a.grip:
+                d["grip"] = a.grip.as_dict()
+            arms.append(d)
+        return {"dimension": 3, "base": {"mass": self.base_mass, "inertia": list(self.base_inertia)},
+                "target": {"mass": self.target_mass, "inertia": list(self.target_inertia)}, "arms": arms}  # fmt: skip

@@ -1,0 +1,675 @@
+"""Spatial robots at run time: the compiled model, the capture (inverse kinematics and the
+plastic impact) and the free motion after it (issue 24; the controller in 3D is not here).
+
+Conventions (docs/model.md, "Spatial robots"): ``q = [p_0, quaternion (x, y, z, w), joint
+angles]``, ``v = [base linear and angular velocity in the base frame, joint rates]``;
+the target's state is ``(p_l, quat_l)`` and its twist ``[linear; angular]`` in the target
+frame. The step is RK4 on ``(q, v)`` with ``dq/dt`` from the quaternion's kinematics, the
+quaternion renormalised, then the welds closed again (Gauss-Newton with least-norm steps,
+the rates by the kinetic-metric projection that keeps both momenta).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from capture_ctrl_core.fsutil import atomic_path
+from capture_ctrl_core.loader import Library
+
+from ._ffi import CompiledFunction
+from ._version import __version__
+from .errors import ConfigError, Interrupted, UnreachablePoseError
+from .robot3d import Pose, SpatialRobot, rpy_matrix
+
+__all__ = ["SpatialCapture", "SpatialConfig", "SpatialModel", "SpatialResult", "quat_from_matrix",
+           "simulate_spatial"]  # fmt: skip
+
+
+# --- rotations --------------------------------------------------------------------------------
+def quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    """The unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd), ``w >= 0``.
+
+    Parameters
+    ----------
+    R : (3, 3) array
+    """
+    t = np.trace(R)
+    k = int(np.argmax([t, R[0, 0], R[1, 1], R[2, 2]]))
+    if k == 0:
+        w = 0.5 * math.sqrt(1 + t)
+        x, y, z = (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)
+    else:
+        i, j, m = [(0, 1, 2), (1, 2, 0), (2, 0, 1)][k - 1]
+        s = 2 * math.sqrt(1 + R[i, i] - R[j, j] - R[m, m])
+        v = np.zeros(3)
+        v[i] = s / 4
+        v[j] = (R[j, i] + R[i, j]) / s
+        v[m] = (R[m, i] + R[i, m]) / s
+        w = (R[m, j] - R[j, m]) / s
+        x, y, z = v
+    out = np.array([x, y, z, w])
+    return out if w >= 0 else -out
+
+
+def quat_matrix(qt) -> np.ndarray:
+    """The rotation of a unit quaternion ``(x, y, z, w)``.
+
+    Parameters
+    ----------
+    qt : (4,) array
+    """
+    x, y, z, w = qt
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])  # fmt: skip
+
+
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """``log(R)`` as a rotation vector (angle in [0, pi])."""
+    c = max(-1.0, min(1.0, (np.trace(R) - 1) / 2))
+    angle = math.acos(c)
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-7:
+        return 0.5 * axis
+    if math.pi - angle < 1e-6:  # near a half turn: the axis from the symmetric part
+        B = (R + np.eye(3)) / 2
+        a = B[:, int(np.argmax(np.diag(B)))]
+        return angle * a / np.linalg.norm(a)
+    return angle / (2 * math.sin(angle)) * axis
+
+
+# --- the model ------------------------------------------------------------------------------
+class SpatialModel:
+    """The compiled model of a spatial robot (``cc.load_model`` of a :class:`SpatialRobot`).
+
+    Parameters
+    ----------
+    library : Library
+        A loaded, verified library of the robot's (spatial) structure.
+    robot : SpatialRobot
+        Its numbers, passed to every generated function as ``p``.
+    """
+
+    def __init__(self, library: Library, robot: SpatialRobot):
+        st = robot.structure
+        if library.manifest["structure"] != st.as_json():
+            raise ConfigError(f"the library in {library.directory} is not of the structure {st.slug}")
+        if list(library.manifest["param_names"]) != list(st.param_names()):
+            raise ConfigError(f"the library in {library.directory} takes its parameters in another order; run "
+                              "`capture-ctrl generate --force`")  # fmt: skip
+        self.library, self.robot, self.structure = library, robot, st
+        self.nq, self.nv, self.n_f = st.nq, st.nv, st.n_f
+        self.p = robot.vector(st.param_names())
+        self._fns: dict[str, CompiledFunction] = {}
+
+    def __repr__(self) -> str:
+        arms = ", ".join(f"{a.name} {len(a.links)}{'g' if a.grip else 'f'}" for a in self.robot.arms)
+        return (f"SpatialModel({self.structure.slug}: nq = {self.nq}, nv = {self.nv}, n_f = {self.n_f}; arms {arms}; "
+                f"hash {self.hash[:12]})")  # fmt: skip
+
+    @property
+    def hash(self) -> str:
+        """Build key of the library."""
+        return self.library.hash
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names in q order (URDF names for an imported robot, ``<arm>_<i>`` else)."""
+        return self.robot.joint_names
+
+    def with_params(self, robot: SpatialRobot) -> SpatialModel:
+        """The same library at other numbers (same structure).
+
+        Parameters
+        ----------
+        robot : SpatialRobot
+        """
+        return SpatialModel(self.library, robot)
+
+    def fn(self, name: str) -> CompiledFunction:
+        """The generated function ``name``.
+
+        Parameters
+        ----------
+        name : str
+        """
+        if name not in self._fns:
+            self._fns[name] = CompiledFunction(self.library, name)
+        return self._fns[name]
+
+    def _call(self, name: str, *args):
+        out = self.fn(name)(*args, self.p)
+        return out
+
+    def _q(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise ValueError(f"q must have shape ({self.nq},), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError("q must be finite")
+        n = np.linalg.norm(q[3:7])
+        if not abs(n - 1) < 1e-6:
+            raise ValueError(f"q[3:7] must be a unit quaternion (x, y, z, w), its norm is {n:.6g}")
+        return q
+
+    def _v(self, v, name: str = "v") -> np.ndarray:
+        v = np.asarray(v, dtype=float)
+        if v.shape != (self.nv,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"{name} must be finite with shape ({self.nv},), got {v.shape}")
+        return v
+
+    def M(self, q) -> np.ndarray:
+        """The robot's mass matrix (nv, nv) in the free-flyer rates (the target not included).
+
+        Parameters
+        ----------
+        q : (nq,) array
+        """
+        return self._call("M", self._q(q))
+
+    def bias(self, q, v) -> np.ndarray:
+        """``h(q, v)`` (nv,): the Coriolis and centrifugal terms, ``M v_dot + h = tau`` (no
+        gravity; Pinocchio's ``nonLinearEffects``).
+
+        Parameters
+        ----------
+        q : (nq,) array
+        v : (nv,) array
+        """
+        return self._call("bias", self._q(q), self._v(v))
+
+    def accel(self, q, v, tau) -> np.ndarray:
+        """The robot's acceleration (nv,) with the target welded; ``tau`` (nv,): the base
+        wrench [force; torque] in the base frame, then the joint torques.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        v : (nv,) array
+        tau : (nv,) array
+        """
+        return self._call("accel", self._q(q), self._v(v), self._v(tau, "tau"))
+
+    def impact_full(self, q, v_minus, twist_minus) -> tuple[np.ndarray, np.ndarray]:
+        """The plastic capture (eq. 15 in 3D): ``(v_plus (nv,), target twist after (6,))``;
+        the twists ``[linear; angular]`` in the target frame.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        v_minus : (nv,) array
+            The robot's rates before the impact.
+        twist_minus : (6,) array
+            The target's twist before the impact.
+        """
+        tw = np.asarray(twist_minus, dtype=float)
+        if tw.shape != (6,) or not np.all(np.isfinite(tw)):
+            raise ValueError(f"twist_minus must be finite with shape (6,), got {tw.shape}")
+        return self._call("impact_full", self._q(q), self._v(v_minus, "v_minus"), tw)
+
+    def target_pose(self, q) -> np.ndarray:
+        """``[p_l (world), quat_l (x, y, z, w)]`` (7,) implied by the first gripping arm.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        """
+        p_l, R_l, _ = self._call("target", self._q(q), np.zeros(self.nv))
+        return np.r_[p_l, quat_from_matrix(R_l)]
+
+    def target_twist(self, q, v) -> np.ndarray:
+        """The welded target's twist ``[linear; angular]`` (6,) in the target frame.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        v : (nv,) array
+        """
+        return self._call("target", self._q(q), self._v(v))[2]
+
+    def momentum(self, q, v) -> np.ndarray:
+        """Linear momentum and angular momentum about the world origin (6,), world axes, of
+        robot + welded target.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        v : (nv,) array
+        """
+        return self._call("invariants", self._q(q), self._v(v))[1:]
+
+    def invariants(self, q, v) -> np.ndarray:
+        """``[T, P (3), L (3)]`` (7,): kinetic energy and the momenta of :meth:`momentum`.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        v : (nv,) array
+        """
+        return self._call("invariants", self._q(q), self._v(v))
+
+    def weld_residual(self, q) -> np.ndarray:
+        """The other gripping arms' weld residuals (6 each: position [m], rotation [rad]).
+
+        Parameters
+        ----------
+        q : (nq,) array
+        """
+        return self._call("weld", self._q(q))[0]
+
+    def hand(self, k: int, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Arm ``k``'s hand frame: origin (3,), axes (3, 3) and Jacobian (6, nv) ``[v; w]``, world.
+
+        Parameters
+        ----------
+        k : int
+            Arm index.
+        q : (nq,) array
+        """
+        return self._call(f"hand{k}", self._q(q))
+
+
+# --- the capture ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SpatialCapture:
+    """``[capture]`` of a spatial robot: the base's and the target's poses at contact, the
+    target's twist before it (target frame) and optional IK guesses per arm."""
+
+    base: Pose = Pose()
+    target: Pose = Pose((0.0, 3.5, 0.0))
+    target_twist: tuple[float, ...] = (0.0,) * 6
+    joints: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_mapping(cls, data: Any, robot: SpatialRobot, where: str = "capture") -> SpatialCapture:
+        """The capture from its table (``base``, ``target`` required).
+
+        Parameters
+        ----------
+        data : mapping
+        robot : SpatialRobot
+            For the arms' names and sizes.
+        where : str
+        """
+        from .robot3d import _table, _vector
+
+        t = _table(data, where, {"base": True, "target": True, "target_twist": False, "joints": False})
+        joints = _table(t.get("joints", {}), f"{where}.joints", {a.name: False for a in robot.arms})
+        sizes = {a.name: len(a.links) for a in robot.arms}
+        joints = {k: _vector(v, sizes[k], f"{where}.joints.{k}", "rad") for k, v in joints.items()}
+        twist = _vector(t.get("target_twist", [0.0] * 6), 6, f"{where}.target_twist", "m/s, rad/s")
+        base, target = Pose.from_mapping(t["base"], f"{where}.base"), Pose.from_mapping(t["target"], f"{where}.target")
+        return cls(base, target, twist, joints)
+
+    def as_dict(self) -> dict:
+        """The table."""
+        return {"base": self.base.as_dict(), "target": self.target.as_dict(), "target_twist": list(self.target_twist),
+                "joints": {k: list(v) for k, v in self.joints.items()}}  # fmt: skip
+
+
+def _arm_ik(model: SpatialModel, k: int, q: np.ndarray, x_d, R_d, tol: float = 1e-12) -> np.ndarray | None:
+    """Damped least squares on arm ``k``'s joints until its hand frame is ``(x_d, R_d)``."""
+    st = model.structure
+    cols = [i - 1 for i in st.joints(k)]
+    for _ in range(200):
+        x, R, J = model.hand(k, q)
+        e = np.r_[x_d - x, rotation_vector(R_d @ R.T)]
+        if np.linalg.norm(e) < tol:
+            return q
+        Jk = J[:, cols]
+        lam = 1e-10 + 1e-3 * min(np.linalg.norm(e), 1.0)
+        step = Jk.T @ np.linalg.solve(Jk @ Jk.T + lam * np.eye(6), e)
+        step *= min(1.0, 0.5 / max(np.abs(step).max(), 1e-300))  # at most 0.5 rad per joint per iteration
+        q = q.copy()
+        q[[c + 1 for c in cols]] += step
+    return None
+
+
+def capture_state(model: SpatialModel, spec: SpatialCapture, seed: int = 0) -> np.ndarray:
+    """The robot's pose ``q`` at capture: the base at ``spec.base``; each gripping arm's
+    hand at ``target * grip`` by damped least squares (minimum-norm for 7+ joints) from
+    ``spec.joints[arm]`` (the branch it selects) or from zero, then from seeded guesses;
+    a free arm at its ``joints`` (zero by default).
+
+    Parameters
+    ----------
+    model : SpatialModel
+    spec : SpatialCapture
+    seed : int
+        Of the further guesses.
+
+    Raises
+    ------
+    UnreachablePoseError
+        Naming the arm that cannot reach its grip.
+    """
+    robot, st = model.robot, model.structure
+    q = np.zeros(model.nq)
+    q[:3], q[3:7] = spec.base.xyz, quat_from_matrix(rpy_matrix(spec.base.rpy))
+    for k, arm in enumerate(robot.arms):
+        q[list(st.joints(k))] = spec.joints.get(arm.name, np.zeros(len(arm.links)))
+    R_t, x_t = rpy_matrix(spec.target.rpy), np.asarray(spec.target.xyz)
+    rng = np.random.default_rng(seed)
+    for k, arm in enumerate(robot.arms):
+        if arm.grip is None:
+            continue
+        R_d, x_d = R_t @ rpy_matrix(arm.grip.rpy), x_t + R_t @ np.asarray(arm.grip.xyz)
+        start = q[list(st.joints(k))].copy()
+        for attempt in range(30):
+            guess = q.copy()
+            if attempt:
+                guess[list(st.joints(k))] = start + rng.uniform(-1.5, 1.5, len(arm.links))
+            solved = _arm_ik(model, k, guess, x_d, R_d)
+            if solved is not None:
+                q = solved
+                break
+        else:
+            reach = np.linalg.norm(x_d - q[:3])
+            raise UnreachablePoseError(f"arm {arm.name!r} cannot put its hand on its grip (the grip frame is "
+                                       f"{reach:.3g} m from the base centre): check [capture] target and the "
+                                       f"arm's links, or give capture.joints.{arm.name} as a guess")  # fmt: skip
+    q[7:] = np.arctan2(np.sin(q[7:]), np.cos(q[7:]))  # the same posture, angles in (-pi, pi]
+    return q
+
+
+# --- the scenario ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SpatialConfig:
+    """A spatial scenario: the robot, the capture and the simulation settings (the free
+    motion after capture; ``controller`` is ``none``: the controller in 3D is issue 27)."""
+
+    robot: SpatialRobot
+    capture: SpatialCapture
+    simulation: Any  # SimSettings
+    name: str = "spatial"
+    controller_name: str = "none"
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "config", name: str = "spatial") -> SpatialConfig:
+        """A spatial config from parsed TOML: ``[robot]`` (``dimension = 3``), ``[capture]``,
+        optional ``[simulation]``.
+
+        Parameters
+        ----------
+        data : mapping
+        where : str
+        name : str
+        """
+        from .config import SimSettings
+
+        for table in data:
+            if table not in ("robot", "capture", "simulation", "controller"):
+                raise ConfigError(f"{where}: unknown table [{table}] for a spatial robot (robot, capture, simulation)")
+        robot = SpatialRobot.from_mapping(data["robot"], f"{where}: robot")
+        if "capture" not in data:
+            raise ConfigError(f"{where}: missing table [capture] (base and target poses at contact)")
+        capture = SpatialCapture.from_mapping(data["capture"], robot, f"{where}: capture")
+        sim = dataclasses.replace(SimSettings(), **data.get("simulation", {}))
+        ctrl = (data.get("controller") or {}).get("name", "none")
+        return cls(robot, capture, sim, name)._with_controller(ctrl)
+
+    def _with_controller(self, name: str) -> SpatialConfig:
+        if name != "none":
+            raise ConfigError(f"controller.name = {name!r}: a spatial robot runs its free motion after capture "
+                              "only (the controller in 3D is not built yet); use --no-control")  # fmt: skip
+        return self
+
+    def with_changes(self, changes: dict, name: str | None = None) -> SpatialConfig:
+        """A copy with ``{"simulation": {...}, "controller": {"name": "none"}}`` changed.
+
+        Parameters
+        ----------
+        changes : dict
+        name : str, optional
+        """
+        out = self
+        for table, body in changes.items():
+            if table == "simulation":
+                out = dataclasses.replace(out, simulation=dataclasses.replace(out.simulation, **body))
+            elif table == "controller" and set(body) <= {"name"}:
+                out = out._with_controller(body.get("name", "none"))
+            else:
+                raise ConfigError(f"{table}.{', '.join(body)}: not a setting of a spatial scenario")
+        return dataclasses.replace(out, name=name or out.name)
+
+    def with_scenario(self, spec: str) -> SpatialConfig:
+        """Scenarios are planar-only for now (the controller in 3D is issue 27).
+
+        Parameters
+        ----------
+        spec : str
+        """
+        raise ConfigError(f"--scenario {spec}: the scenarios act on the controller, which a spatial robot has not")
+
+    def as_tables(self) -> dict:
+        """``{table: {key: value}}``."""
+        sim = {f.name: getattr(self.simulation, f.name) for f in dataclasses.fields(self.simulation)}
+        return {"robot": self.robot.as_dict(), "capture": self.capture.as_dict(), "simulation": sim,
+                "controller": {"name": self.controller_name}}  # fmt: skip
+
+
+# --- results --------------------------------------------------------------------------------
+#: The arrays of a spatial run: name -> (columns, units) builder.
+SPATIAL_ARRAYS = ("t", "q", "v", "target_q", "target_twist", "invariants", "closure")
+
+
+def spatial_columns(robot: SpatialRobot) -> dict[str, dict]:
+    """Column names and units of every array of a spatial result.
+
+    Parameters
+    ----------
+    robot : SpatialRobot
+    """
+    joints = robot.joint_names
+    pose = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+    pose_u = ["m"] * 3 + ["1"] * 4
+    twist, twist_u = ["vx", "vy", "vz", "wx", "wy", "wz"], ["m/s"] * 3 + ["rad/s"] * 3
+    return {
+        "t": {"doc": "sample time", "columns": ["t"], "units": ["s"]},
+        "q": {"doc": "robot pose: base position (world), base quaternion (x, y, z, w), joint angles",
+              "columns": [f"base_{c}" for c in pose] + joints, "units": pose_u + ["rad"] * len(joints)},
+        "v": {"doc": "robot rates: base linear and angular velocity (base frame), joint rates",
+              "columns": [f"base_{c}" for c in twist] + [f"{j}_dot" for j in joints],
+              "units": twist_u + ["rad/s"] * len(joints)},
+        "target_q": {"doc": "target pose: position (world), quaternion (x, y, z, w)",
+                     "columns": [f"target_{c}" for c in pose], "units": pose_u},
+        "target_twist": {"doc": "target twist in the target frame [linear; angular]",
+                         "columns": [f"target_{c}" for c in twist], "units": twist_u},
+        "invariants": {"doc": "kinetic energy, linear momentum, angular momentum about the world origin (world)",
+                       "columns": ["T", "P_x", "P_y", "P_z", "L_x", "L_y", "L_z"],
+                       "units": ["J"] + ["kg m/s"] * 3 + ["kg m^2/s"] * 3},
+        "closure": {"doc": "norm of the other arms' weld residuals", "columns": ["closure"], "units": ["m, rad"]},
+    }  # fmt: skip
+
+
+@dataclass(eq=False, repr=False)
+class SpatialResult:
+    """The sampled free motion of a spatial run (the arrays of :data:`SPATIAL_ARRAYS`) with
+    ``meta`` (status, message, robot, capture, settings, ``columns`` with units)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    target_q: np.ndarray
+    target_twist: np.ndarray
+    invariants: np.ndarray
+    closure: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def status(self) -> str:
+        """``"complete"`` or ``"incomplete"``."""
+        return self.meta.get("status", "unknown")
+
+    @property
+    def message(self) -> str:
+        """Why the run stopped (empty when complete)."""
+        return self.meta.get("message", "")
+
+    @property
+    def success(self) -> bool:
+        """True when the run reached ``t_end``."""
+        return self.status == "complete"
+
+    def __repr__(self) -> str:
+        return (f"SpatialResult(status={self.status!r}, structure={self.meta.get('structure')!r}, "
+                f"samples={len(self.t)}, t_end={self.t[-1] if len(self.t) else 0:g} s)")  # fmt: skip
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SpatialResult):
+            return NotImplemented
+        return self.meta == other.meta and all(np.array_equal(getattr(self, k), getattr(other, k))
+                                               for k in SPATIAL_ARRAYS)  # fmt: skip
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array by name."""
+        return {k: getattr(self, k) for k in SPATIAL_ARRAYS}
+
+    def summary(self) -> str:
+        """Status, the drift of the invariants and the closure."""
+        inv = self.invariants
+        drift = np.abs(inv - inv[0]).max(axis=0) / np.maximum(np.abs(inv[0]), 1e-300)
+        return "\n".join([
+            f"status      {self.status}{': ' + self.message if self.message else ''}",
+            f"structure   {self.meta.get('structure')}, {len(self.t)} samples to t = {self.t[-1]:g} s (free motion)",
+            f"invariants  energy drift {drift[0]:.2g}, largest momentum drift {np.abs(inv - inv[0])[:, 1:].max():.2g}",
+            f"closure     max {self.closure.max():.3g}",
+        ])  # fmt: skip
+
+    def save(self, path: str | Path, force: bool = False) -> Path:
+        """Write ``.npz`` (arrays + ``meta`` as JSON) atomically.
+
+        Parameters
+        ----------
+        path : path
+        force : bool
+            Overwrite an existing file.
+        """
+        path = Path(path)
+        if path.exists() and not force:
+            raise ConfigError(f"output file {path} exists; pass --force to overwrite it")
+        if path.suffix not in (".npz", ""):
+            raise ConfigError(f"{path}: a spatial run is written as .npz")
+        try:
+            with atomic_path(path) as tmp, open(tmp, "wb") as f:
+                np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
+        except OSError as exc:
+            raise ConfigError(f"cannot write {path}: {exc.strerror or exc}; nothing was written") from None
+        return path
+
+    @classmethod
+    def from_npz(cls, z) -> SpatialResult:
+        """The result of an open ``.npz`` (``np.load``) written by :meth:`save`.
+
+        Parameters
+        ----------
+        z : NpzFile
+        """
+        return cls(**{k: z[k] for k in SPATIAL_ARRAYS}, meta=json.loads(str(z["meta"])))
+
+
+# --- the free motion ------------------------------------------------------------------------
+def load_spatial_model(robot: SpatialRobot, cache_dir=None, build: bool = True) -> SpatialModel:
+    """The compiled model of ``robot`` (built once per structure and cached).
+
+    Parameters
+    ----------
+    robot : SpatialRobot
+    cache_dir : path, optional
+    build : bool
+        Build when no valid cache exists (default).
+    """
+    from .model import load_model
+
+    return load_model(robot, cache_dir, build)  # type: ignore[return-value]
+
+
+def simulate_spatial(config: SpatialConfig, model: SpatialModel | None = None, check: bool = True,
+                     progress: bool = False) -> SpatialResult:  # fmt: skip
+    """The capture and the free motion of a spatial robot to ``simulation.t_end``.
+
+    Parameters
+    ----------
+    config : SpatialConfig
+    model : SpatialModel, optional
+        Loaded if omitted.
+    check : bool
+        Raise when the run stops early (default); with False return the partial result.
+    progress : bool
+        Unused (a spatial run has no progress bar yet).
+    """
+    from .errors import DivergenceError, SimulationError
+
+    wall = time.perf_counter()
+    model = model.with_params(config.robot) if model is not None else load_spatial_model(config.robot)
+    sim = config.simulation
+    q0 = capture_state(model, config.capture)
+    v0, tw0 = model.impact_full(q0, np.zeros(model.nv), config.capture.target_twist)
+    n_steps = int(round(sim.t_end / sim.dt))
+    every = max(1, int(round(1.0 / (sim.sample_rate * sim.dt))))
+    n_samples = n_steps // every + 1 + (n_steps % every != 0)
+    if n_steps > sim.max_steps:
+        raise ConfigError(f"simulation.t_end / dt = {n_steps} steps exceeds simulation.max_steps = {sim.max_steps:g}")
+    arr = {k: np.zeros((n_samples, w)) for k, w in (("q", model.nq), ("v", model.nv), ("target_q", 7),
+                                                   ("target_twist", 6), ("invariants", 7))}  # fmt: skip
+    t_arr, closure = np.zeros(n_samples), np.zeros(n_samples)
+    step, target, inv, weld = model.fn("step"), model.fn("target"), model.fn("invariants"), model.fn("weld")
+    tau0, p, h = np.zeros(model.nv), model.p, sim.dt
+    x = np.r_[q0, v0]
+    prev_quat = None
+    status, message, k_s = "complete", "", 0
+
+    def record(t: float, x: np.ndarray) -> None:
+        nonlocal k_s, prev_quat
+        q, v = x[: model.nq], x[model.nq :]
+        p_l, R_l, tw = target.into(q, v, p)
+        quat = quat_from_matrix(R_l)
+        if prev_quat is not None and quat @ prev_quat < 0:  # one continuous quaternion along the run
+            quat = -quat
+        prev_quat = quat
+        t_arr[k_s], arr["q"][k_s], arr["v"][k_s] = t, q, v
+        arr["target_q"][k_s], arr["target_twist"][k_s] = np.r_[p_l, quat], tw
+        arr["invariants"][k_s] = inv.into(q, v, p)[0]
+        closure[k_s] = np.linalg.norm(weld.into(q, p)[0]) if model.structure.n_constraints else 0.0
+        k_s += 1
+
+    record(0.0, x)
+    try:
+        for k in range(1, n_steps + 1):
+            x = step.into(x, tau0, p, h)[0].copy()
+            if not np.all(np.isfinite(x)) or np.abs(x[model.nq :]).max() > sim.max_rate:
+                raise DivergenceError(f"t = {k * h:.4f} s: the rates left simulation.max_rate = {sim.max_rate:g} "
+                                      "(or are not finite)")  # fmt: skip
+            if k % every == 0 or k == n_steps:
+                record(k * h, x)
+                if closure[k_s - 1] > sim.max_closure:
+                    raise DivergenceError(f"t = {k * h:.4f} s: the weld residual {closure[k_s - 1]:.3g} exceeds "
+                                          f"simulation.max_closure = {sim.max_closure:g}")  # fmt: skip
+    except KeyboardInterrupt as exc:
+        status, message = "incomplete", "interrupted"
+        signum = getattr(exc, "signum", 2)
+    except SimulationError as exc:
+        status, message = "incomplete", str(exc)
+    meta = {"status": status, "message": message, "dimension": 3, "package_version": __version__,
+            "library_hash": model.hash, "scenario": config.name, "controller": "none",
+            "structure": model.structure.slug, "robot": config.robot.as_dict(), "config": config.as_tables(),
+            "joint_names": model.joint_names, "columns": spatial_columns(config.robot),
+            "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
+            "wall_time_s": time.perf_counter() - wall}  # fmt: skip
+    res = SpatialResult(t_arr[:k_s], *(arr[k][:k_s] for k in ("q", "v", "target_q", "target_twist", "invariants")),
+                        closure[:k_s], meta)  # fmt: skip
+    if message == "interrupted":
+        raise Interrupted(signum, res)
+    if check and status != "complete":
+        raise SimulationError(message, res)
+    return res

@@ -1,0 +1,210 @@
+"""Issue 24: spatial robots against Pinocchio built from the same description.
+
+The compiled library of two 6-joint gripping arms (``s6g-6g``, the example robot's) is
+checked at random descriptions of that structure (numbers are runtime inputs); other
+structures (7 + 6 joints, one arm, two gripping arms and a free one) through the same
+CasADi expressions before compilation, so that the suite builds one spatial library.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hst
+from reference3d import build, target_inertia_matrix
+from scipy.integrate import solve_ivp
+
+import capture_ctrl as cc
+from capture_ctrl.robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot
+from capture_ctrl.spatial import SpatialConfig, capture_state, quat_from_matrix
+from capture_ctrl_core.structure import ArmStructure, Structure
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "src" / "capture_ctrl" / "examples" / "robots" / "spatial-dual.toml"
+TOL = 1e-9
+
+
+def random_inertia(rng, scale: float) -> list[float]:
+    """A tensor with non-zero products of inertia (an ellipsoid's, rotated)."""
+    R = pin.rpy.rpyToMatrix(*rng.uniform(-np.pi, np.pi, 3))
+    a, b, c = rng.uniform(0.2, 1.0, 3) * scale
+    T = R @ np.diag([b + c, a + c, a + b]) @ R.T
+    return [T[0, 0], T[1, 1], T[2, 2], T[0, 1], T[0, 2], T[1, 2]]
+
+
+def random_robot(rng, sizes, grips) -> SpatialRobot:
+    """Rotated joint origins, arbitrary axes, mass centres off the axes, full inertia tensors."""
+
+    def pose(s):
+        return Pose(tuple(rng.normal(size=3) * s), tuple(rng.uniform(-np.pi, np.pi, 3)))
+
+    arms = []
+    for k, (n, g) in enumerate(zip(sizes, grips)):
+        links = tuple(SpatialLink(pose(0.4), tuple(rng.normal(size=3)), float(rng.uniform(1, 10)),
+                                  tuple(rng.normal(size=3) * 0.3), tuple(random_inertia(rng, 0.5)))
+                      for _ in range(n))  # fmt: skip
+        arms.append(SpatialArm(f"arm{k}", links, pose(0.2), pose(0.5) if g else None))
+    return SpatialRobot(float(rng.uniform(100, 500)), tuple(random_inertia(rng, 50)), float(rng.uniform(20, 100)),
+                        tuple(random_inertia(rng, 10)), tuple(arms))  # fmt: skip
+
+
+def random_state(rng, nq, nv):
+    q = np.r_[rng.normal(size=3), pin.Quaternion(pin.SE3.Random().rotation).coeffs(), rng.uniform(-3, 3, nq - 7)]
+    return q, rng.normal(size=nv)
+
+
+def rel(a, b) -> float:
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max() / max(np.abs(b).max(), 1e-300))
+
+
+@pytest.fixture(scope="module")
+def example():
+    return cc.load_config(str(EXAMPLE))
+
+
+@pytest.fixture(scope="module")
+def model(example):
+    return cc.load_model(example.robot)
+
+
+def test_the_example_reads_as_a_spatial_robot(example, model):
+    assert isinstance(example, SpatialConfig) and isinstance(example.robot, SpatialRobot)
+    assert isinstance(cc.Robot.from_toml(EXAMPLE), SpatialRobot)
+    assert (model.nq, model.nv, model.n_f) == (19, 18, 12)  # 7 + 12, 6 + 12, nv + 6 - 6 g
+    assert model.joint_names[:2] == ["left_1", "left_2"] and len(model.joint_names) == 12
+    assert "nq = 19" in repr(model)
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=hst.integers(0, 2**32 - 1))
+def test_compiled_dynamics_equal_pinocchio(model, seed):
+    """M, bias, accel, impact_full of random s6g-6g descriptions at random states, 1e-9."""
+    rng = np.random.default_rng(seed)
+    robot = random_robot(rng, (6, 6), (True, True))
+    m, ref = model.with_params(robot), build(robot)
+    q, v = random_state(rng, m.nq, m.nv)
+    tau, tw = rng.normal(size=m.nv) * 10, rng.normal(size=6)
+    assert rel(m.M(q), ref.M(q)) < TOL
+    assert rel(m.bias(q, v), ref.bias(q, v)) < TOL
+    assert rel(m.accel(q, v, tau), ref.accel(q, v, tau)) < TOL
+    v_plus, tw_plus = m.impact_full(q, v, tw)
+    v_ref, tw_ref = ref.impact(q, v, tw, target_inertia_matrix(robot))
+    assert rel(v_plus, v_ref) < TOL and rel(tw_plus, tw_ref) < TOL
+    assert rel(m.momentum(q, v), ref.momentum(q, v)) < TOL
+    J_t, oMt = ref.target_jacobian(q)
+    pose = m.target_pose(q)
+    assert np.abs(pose[:3] - oMt.translation).max() < TOL
+    assert np.abs(quat_from_matrix(oMt.rotation) - pose[3:]).max() < TOL
+
+
+@pytest.mark.parametrize("sizes,grips", [((7, 6), (True, True)), ((6,), (True,)), ((6, 6, 3), (True, True, False)),
+                                         ((3, 6), (False, True))])  # fmt: skip
+def test_the_derivation_of_other_structures_equals_pinocchio(sizes, grips):
+    """The same expressions for a 7 + 6 pair, a single arm, a free third arm, a free first
+    arm (evaluated by CasADi before compilation: one library per structure is not built here)."""
+    from capture_ctrl_codegen import spatial
+
+    rng = np.random.default_rng(sum(sizes))
+    robot = random_robot(rng, sizes, grips)
+    st = robot.structure
+    f = {fn.name(): fn for fn in spatial.build_functions(st)}
+    p, ref = robot.vector(), build(robot)
+    for _ in range(2):
+        q, v = random_state(rng, st.nq, st.nv)
+        tau, tw = rng.normal(size=st.nv), rng.normal(size=6)
+        assert rel(f["M"](q, p).full(), ref.M(q)) < TOL
+        assert rel(f["bias"](q, v, p).full().ravel(), ref.bias(q, v)) < TOL
+        assert rel(f["accel"](q, v, tau, p).full().ravel(), ref.accel(q, v, tau)) < TOL
+        v_plus, _ = f["impact_full"](q, v, tw, p)
+        assert rel(v_plus.full().ravel(), ref.impact(q, v, tw, target_inertia_matrix(robot))[0]) < TOL
+    assert st.n_f == st.nv + 6 - 6 * sum(grips)
+
+
+def test_capture_closes_every_weld_and_the_impact_keeps_momentum(example, model):
+    q = capture_state(model, example.capture)
+    assert np.linalg.norm(model.weld_residual(q)) < 1e-10
+    pose = model.target_pose(q)
+    assert np.abs(pose[:3] - np.array(example.capture.target.xyz)).max() < 1e-10
+    v_plus, tw_plus = model.impact_full(q, np.zeros(model.nv), example.capture.target_twist)
+    ref = build(example.robot)
+    J_t, oMt = ref.target_jacobian(q)
+    before = np.zeros(6)  # the target's momentum before (the robot at rest), world, about the origin
+    tw = np.asarray(example.capture.target_twist)
+    R = oMt.rotation
+    P = example.robot.target_mass * (R @ tw[:3])
+    before = np.r_[P, np.cross(oMt.translation, P) + R @ (target_inertia_matrix(example.robot)[3:, 3:] @ tw[3:])]
+    assert rel(model.momentum(q, v_plus), before) < 1e-12
+    assert np.abs(model.target_twist(q, v_plus) - tw_plus).max() < 1e-12
+
+
+def _kkt_reference(robot, q0, v0, t_end):
+    """Pinocchio's KKT dynamics integrated by DOP853 (rtol 1e-11), q from the quaternion's
+    kinematics: independent of the compiled step and its projections."""
+    ref = build(robot)
+    nq = ref.robot.nq
+
+    def f(_, y):
+        q, v = y[:nq], y[nq:]
+        qt = q[3:7]
+        R = pin.Quaternion(qt[3], *qt[:3]).toRotationMatrix()
+        w = v[3:6]
+        x, yq, z, s = qt
+        dq = 0.5 * np.array([s * w[0] + yq * w[2] - z * w[1], s * w[1] + z * w[0] - x * w[2],
+                             s * w[2] + x * w[1] - yq * w[0], -(x * w[0] + yq * w[1] + z * w[2])])  # fmt: skip
+        return np.r_[R @ v[:3], dq, v[6:], ref.accel(q, v, np.zeros(ref.robot.nv))]
+
+    return solve_ivp(f, (0, t_end), np.r_[q0, v0], method="DOP853", rtol=1e-11, atol=1e-12, dense_output=True)
+
+
+def test_free_motion_after_capture_equals_an_independent_kkt_integration(example, tmp_path):
+    """5 s after the capture (`simulate --no-control`): q within 1e-6 of Pinocchio's KKT
+    dynamics integrated by SciPy; energy and both momenta kept to 1e-9 relative."""
+    from capture_ctrl.cli import main
+
+    assert main(["-q", "simulate", "--config", str(EXAMPLE), "--no-control", "--t-end", "5",
+                        "--out", str(tmp_path / "run.npz")]) == 0  # fmt: skip
+    r = cc.SimResult.load(tmp_path / "run.npz")
+    assert r.status == "complete" and r.q.shape == (501, 19) and r.v.shape == (501, 18)
+    assert r.target_q.shape == (501, 7) and r.target_twist.shape == (501, 6) and r.invariants.shape == (501, 7)
+    assert r.meta["columns"]["q"]["units"][:7] == ["m", "m", "m", "1", "1", "1", "1"]
+    sol = _kkt_reference(example.robot, r.q[0], r.v[0], 5.0)
+    y = sol.sol(r.t).T
+    assert np.abs(y[:, : r.q.shape[1]] - r.q).max() < 1e-6
+    inv = r.invariants
+    scale = np.r_[abs(inv[0, 0]), np.full(6, np.abs(inv[0, 1:]).max())]
+    assert (np.abs(inv - inv[0]) / scale).max() < 1e-9
+    assert r.closure.max() < 1e-9
+
+
+@pytest.mark.parametrize("edit,match", [
+    ("\ndimension = 3", r"robot.dimension must be 2 \(planar\) or 3 \(spatial\), got 4"),
+    ("axis = [0.0, 0.0, 1.0]", r"axis = \[0.0, 0.0, 0.0\] must be a nonzero vector"),
+    ("inertia = [83.0, 83.0, 83.0, 0.0, 0.0, 0.0]", r"base.inertia = .* is not the inertia tensor of a body"),
+    ("mass = 5.0", r"links\[0\].mass must be > 0"),
+])  # fmt: skip
+def test_bad_spatial_descriptions_are_one_line_errors(tmp_path, edit, match):
+    text = EXAMPLE.read_text()
+    bad = {"\ndimension = 3": "\ndimension = 4", "axis = [0.0, 0.0, 1.0]": "axis = [0.0, 0.0, 0.0]",
+           "inertia = [83.0, 83.0, 83.0, 0.0, 0.0, 0.0]": "inertia = [1.0, 1.0, 83.0, 0.0, 0.0, 0.0]",
+           "mass = 5.0": "mass = -5.0"}[edit]  # fmt: skip
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(edit, bad, 1))
+    with pytest.raises(cc.ConfigError, match=match):
+        cc.load_config(str(path))
+
+
+def test_an_unreachable_grip_and_a_controller_are_refused(tmp_path):
+    path = tmp_path / "far.toml"
+    path.write_text(EXAMPLE.read_text().replace("xyz = [0.0, 3.0, 0.0]", "xyz = [0.0, 30.0, 0.0]"))
+    with pytest.raises(cc.UnreachablePoseError, match="arm 'left' cannot put its hand on its grip"):
+        cc.simulate(cc.load_config(str(path)))
+    with pytest.raises(cc.ConfigError, match="spatial robot runs its free motion after capture only"):
+        cc.load_config(str(EXAMPLE)).with_changes({"controller": {"name": "rfnn-hinf"}})
+
+
+def test_structure_slug_and_json_round_trip():
+    st = Structure((ArmStructure(7, True), ArmStructure(6, True)), 3)
+    assert st.slug == "s7g-6g" and Structure.from_slug("s7g-6g") == st and Structure.from_json(st.as_json()) == st
+    assert (st.nq, st.nv, st.n_f, st.n_constraints) == (20, 19, 13, 6)
