@@ -148,8 +148,10 @@ class Spatial:
             Body(self.par("base.mass"), self.p0, I_0, self._point_jacobian(self.p0, []), self._angular_jacobian([]))
         ]
         hands: dict[int, Frame] = {}
+        self.joint_origins: dict[int, list] = {}
         for k in range(len(st.arms)):
             x, R, ancestors = self.p0, self.R0, []
+            self.joint_origins[k] = []
             for j, qi in enumerate(st.joints(k)):
                 pre = f"arm{k}.link{j}"
                 R_o = R @ rpy_matrix(self.par(f"{pre}.origin.rpy", 3))
@@ -158,6 +160,7 @@ class Spatial:
                 a = R_o @ (axis / ca.norm_2(axis))
                 R = R_o @ axis_angle(axis, q[qi])
                 x = o
+                self.joint_origins[k].append(o)
                 ancestors = ancestors + [(a, o, qi - 1)]  # v index = q index - 1 (the quaternion's 4 vs 3)
                 c = x + R @ self.par(f"{pre}.com", 3)
                 I_w = R @ inertia_matrix(self.par(f"{pre}.inertia", 6)) @ R.T
@@ -312,7 +315,9 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     for k in range(len(st.arms)):
         hk = s.hands[k]
         add(f"hand{k}", [("q", q), ("p", p)], [("x", hk.x), ("R", hk.R), ("J", ca.vertcat(hk.J_v, hk.J_w))])
-    points = ca.horzcat(*[b.c for b in s.bodies], t.x, *[s.hands[k].x for k in range(len(st.arms))])
+    # for drawing: the base, then per arm its joint origins and hand, then the target and its axes' tips
+    chain = [s.p0] + [x for k in range(len(st.arms)) for x in (*s.joint_origins[k], s.hands[k].x)]
+    points = ca.horzcat(*chain, t.x, *[t.x + 0.3 * t.R[:, i] for i in range(3)])
     add("points", [("q", q), ("p", p)], [("points", points)])
 
     # the plant: RK4 on (q, v) calling one compiled right-hand side, then the welds closed

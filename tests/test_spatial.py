@@ -17,8 +17,9 @@ from reference3d import build, target_inertia_matrix
 from scipy.integrate import solve_ivp
 
 import capture_ctrl as cc
+from capture_ctrl.config import SpatialConfig
 from capture_ctrl.robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot
-from capture_ctrl.spatial import SpatialConfig, capture_state, quat_from_matrix
+from capture_ctrl.spatial import capture_state, quat_from_matrix
 from capture_ctrl_core.structure import ArmStructure, Structure
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
@@ -208,3 +209,79 @@ def test_structure_slug_and_json_round_trip():
     st = Structure((ArmStructure(7, True), ArmStructure(6, True)), 3)
     assert st.slug == "s7g-6g" and Structure.from_slug("s7g-6g") == st and Structure.from_json(st.as_json()) == st
     assert (st.nq, st.nv, st.n_f, st.n_constraints) == (20, 19, 13, 6)
+
+
+URDF = ROOT / "src" / "capture_ctrl" / "examples" / "robots" / "urdf" / "satellite-dual.urdf"
+HANDS = {"left": "left_tool", "right": "right_tool"}
+GRIPS = {"left": {"xyz": [-0.5, -0.4, 0.0], "rpy": [0.0, 0.0, 1.5707963267948966]},
+         "right": {"xyz": [0.5, -0.4, 0.0], "rpy": [0.0, 0.0, 1.5707963267948966]}}  # fmt: skip
+
+
+def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model):
+    """The imported robot's M and bias at random states equal those of Pinocchio's
+    buildModelFromUrdf (free flyer at the base link), mapped by joint names and by the base
+    frame's move to the merged base's mass centre (fixed joints merged: the camera, flanges)."""
+    robot = cc.Robot.from_urdf(
+        URDF, "bus", HANDS, grips=GRIPS, target={"mass": 100.0, "inertia": [20, 25, 30, 0, 0, 0]}
+    )
+    m = model.with_params(robot)  # the same structure as the example: s6g-6g
+    pm = pin.buildModelFromUrdf(str(URDF), pin.JointModelFreeFlyer())
+    pm.gravity = pin.Motion.Zero()
+    d = pm.createData()
+    # the base's mass centre in the bus frame (Pinocchio's subtree of the root: everything fixed to it)
+    base_inertia = pm.inertias[1]
+    c = base_inertia.lever
+    idx = {pm.names[j]: pm.idx_vs[j] for j in range(2, pm.njoints)}
+    perm = [idx[n] for n in m.joint_names]
+    T = np.zeros((pm.nv, m.nv))
+    T[:3, :3], T[:3, 3:6], T[3:6, 3:6] = np.eye(3), pin.skew(c), np.eye(3)
+    for i, k in enumerate(perm):
+        T[k, 6 + i] = 1.0
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        q, v = random_state(rng, m.nq, m.nv)
+        R = pin.Quaternion(q[6], *q[3:6]).toRotationMatrix()
+        q_pin = np.zeros(pm.nq)
+        q_pin[:3], q_pin[3:7] = q[:3] - R @ c, q[3:7]
+        for i, n in enumerate(m.joint_names):  # a continuous joint is (cos, sin) in Pinocchio
+            j = pm.getJointId(n)
+            at = pm.idx_qs[j]
+            q_pin[at : at + pm.nqs[j]] = [np.cos(q[7 + i]), np.sin(q[7 + i])] if pm.nqs[j] == 2 else q[7 + i]
+        M_pin = pin.crba(pm, d, q_pin)
+        M_pin = np.triu(M_pin) + np.triu(M_pin, 1).T
+        h_pin = pin.rnea(pm, d, q_pin, T @ v, np.zeros(pm.nv))
+        assert rel(m.M(q), T.T @ M_pin @ T) < TOL
+        assert rel(m.bias(q, v), T.T @ h_pin) < TOL
+    assert robot.base_mass == pytest.approx(500.0) and len(m.joint_names) == 12
+
+
+def test_robot_import_writes_a_description_that_runs(tmp_path):
+    from capture_ctrl.cli import main
+
+    out = tmp_path / "robot.toml"
+    extra = URDF.with_name("satellite-dual.extra.toml")
+    assert main(["-q", "robot", "import", str(URDF), "--base", "bus", "--hand", "left=left_tool", "--hand",
+                 "right=right_tool", "--with", str(extra), "--out", str(out)]) == 0  # fmt: skip
+    cfg = cc.load_config(str(out))
+    assert isinstance(cfg.robot, SpatialRobot) and cfg.robot.joint_names[0] == "left_shoulder_yaw"
+    r = cc.simulate(cfg.with_changes({"simulation": {"t_end": 0.5}}))
+    assert r.success and r.closure.max() < 1e-9
+
+
+@pytest.mark.parametrize("edit,match", [
+    ('type="continuous"', r"joint 'left_wrist_roll' is prismatic; only revolute, continuous and fixed"),
+    ('<link name="camera">', r"joint 'extra' is on no arm's chain"),
+])  # fmt: skip
+def test_unsupported_urdf_joints_are_refused_by_name(tmp_path, edit, match):
+    text = URDF.read_text()
+    if "continuous" in edit:
+        text = text.replace('name="left_wrist_roll" type="continuous"', 'name="left_wrist_roll" type="prismatic"')
+    else:
+        text = text.replace("</robot>", '<link name="x"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" '
+                            'ixy="0" ixz="0" iyz="0"/></inertial></link><joint name="extra" type="revolute"><parent '
+                            'link="camera"/><child link="x"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" '
+                            'effort="1" velocity="1"/></joint></robot>')  # fmt: skip
+    path = tmp_path / "bad.urdf"
+    path.write_text(text)
+    with pytest.raises(cc.ConfigError, match=match):
+        cc.Robot.from_urdf(path, "bus", HANDS, grips=GRIPS)

@@ -238,6 +238,42 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_robot(args) -> int:
+    """``robot import``: a URDF file (and what it does not hold, from --with) as a description."""
+    from .io import read_toml, toml_value
+    from .robot import Robot
+
+    path = check_output_file(args.out, args.force)
+    hands = {}
+    for h in args.hand:
+        name, sep, link = h.partition("=")
+        if not sep or not name or not link:
+            raise CaptureCtrlError(f"--hand {h!r} must be NAME=LINK (the arm's name and its hand link)")
+        hands[name] = link
+    extra = read_toml(args.with_) if args.with_ else {}
+    unknown = set(extra) - {"target", "grips", "capture", "simulation"}
+    if unknown:
+        raise CaptureCtrlError(f"--with {args.with_}: unknown table [{sorted(unknown)[0]}] (target, grips, capture, "
+                               "simulation)")  # fmt: skip
+    robot = Robot.from_urdf(resolve(args.urdf, ("urdf",)), args.base, hands, extra.get("target"), extra.get("grips"))
+    text = f"# {Path(args.urdf).name} imported by capture-ctrl robot import (base {args.base})\n" + robot.toml()
+    for table in ("capture", "simulation"):
+        if table in extra:
+            text += f"\n[{table}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in extra[table].items())
+    from capture_ctrl_core.fsutil import atomic_write
+
+    atomic_write(path, text)
+    try:
+        load_config(str(path))  # it must read back before the file is kept
+    except CaptureCtrlError:
+        path.unlink()
+        raise
+    if not args.quiet:
+        print(f"wrote {path} ({robot.structure.slug}: {len(robot.joint_names)} joints, arms "
+              f"{', '.join(a.name for a in robot.arms)})")  # fmt: skip
+    return 0
+
+
 def cmd_examples(args) -> int:
     """The shipped examples: name, kind, what each shows, and its file."""
     docs = {**{k: v["doc"] for k, v in SCENARIOS.items()}, **{k: v["doc"] for k, v in PRESETS.items()}}
@@ -448,6 +484,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="results", help="folder written by compare and plot (default: %(default)s)")
     p.set_defaults(func=cmd_report)
 
+    p = sub.add_parser("robot", parents=[common], help="robot descriptions: import a URDF file")
+    rsub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    s = rsub.add_parser("import", parents=[common], help="a spatial robot description (TOML) from a URDF file")
+    s.add_argument("urdf", help="the URDF file")
+    s.add_argument("--base", required=True, help="the free-flying base's link")
+    s.add_argument("--hand", action="append", required=True, help="NAME=LINK: an arm and its hand link (repeat)")
+    s.add_argument("--with", dest="with_", default=None, help="TOML with [target] (mass, inertia), [grips] (arm = "
+                   "{xyz, rpy}), [capture], [simulation]: what a URDF does not hold")  # fmt: skip
+    s.add_argument("--out", required=True, help="the description to write (TOML)")
+    s.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=cmd_robot)
+
     p = sub.add_parser("examples", parents=[common], help="list the example robots, configs and sweep spec "
                        "that ship with the package")  # fmt: skip
     p.add_argument("--paths", action="store_true", help="also print each example's file")
@@ -487,6 +535,7 @@ HELP_EXAMPLES = {
     "report": ["capture-ctrl compare --out-dir results && capture-ctrl plot --results results && "
                "capture-ctrl report --results results"],
     "examples": ["capture-ctrl examples --paths"],
+    "robot": ["capture-ctrl robot import arm.urdf --base bus --hand left=left_tool --with extra.toml --out robot.toml"],
     "config": ["capture-ctrl config show --config noisy", "capture-ctrl config init my.toml --robot asymmetric"],
 }  # fmt: skip
 
@@ -522,6 +571,11 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `capture-ctrl examples | head`: the reader left; no traceback
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         kept = " (partial result saved)" if getattr(exc, "result", None) is not None else ""

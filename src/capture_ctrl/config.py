@@ -40,6 +40,7 @@ from .kinds import controller_names
 from .names import ELBOWS, REFERENCES
 from .params import PARAM_FIELDS, Params
 from .robot import Robot
+from .robot3d import SpatialRobot
 from .values import check_value
 
 __all__ = [
@@ -48,6 +49,7 @@ __all__ = [
     "ControllerSettings",
     "PRESETS",
     "SimSettings",
+    "SpatialConfig",
     "load_config",
 ]
 
@@ -468,8 +470,6 @@ class Config:
         """
         robot = None
         if isinstance(data.get("robot"), Mapping) and data["robot"].get("dimension") == 3:
-            from .spatial import SpatialConfig
-
             return SpatialConfig.from_mapping(data, where, name)  # type: ignore[return-value]
         if isinstance(data.get("robot"), Mapping) and {"arms", "base", "target"} & set(data["robot"]):  # a description
             if "load" in data:
@@ -633,6 +633,82 @@ class Config:
             head = ""
         write_toml_tables(path, tables, comment=comment if annotate else None,
                           title=f"capture_ctrl configuration: {self.name}", head=head)  # fmt: skip
+
+
+# --- spatial robots (issue 24): the capture and the free motion after it -------------------
+@dataclass(frozen=True)
+class SpatialConfig:
+    """A spatial scenario: the robot, the capture and the simulation settings (the free
+    motion after capture; ``controller`` is ``none``: the controller in 3D is issue 27)."""
+
+    robot: SpatialRobot
+    capture: Any  # capture_ctrl.spatial.SpatialCapture
+    simulation: SimSettings
+    name: str = "spatial"
+    controller_name: str = "none"
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "config", name: str = "spatial") -> SpatialConfig:
+        """A spatial config from parsed TOML: ``[robot]`` (``dimension = 3``), ``[capture]``,
+        optional ``[simulation]``.
+
+        Parameters
+        ----------
+        data : mapping
+        where : str
+        name : str
+        """
+        for table in data:
+            if table not in ("robot", "capture", "simulation", "controller"):
+                raise ConfigError(f"{where}: unknown table [{table}] for a spatial robot (robot, capture, simulation)")
+        robot = SpatialRobot.from_mapping(data["robot"], f"{where}: robot")
+        if "capture" not in data:
+            raise ConfigError(f"{where}: missing table [capture] (base and target poses at contact)")
+        from .spatial import SpatialCapture
+
+        capture = SpatialCapture.from_mapping(data["capture"], robot, f"{where}: capture")
+        sim = dataclasses.replace(SimSettings(), **data.get("simulation", {}))
+        ctrl = (data.get("controller") or {}).get("name", "none")
+        return cls(robot, capture, sim, name)._with_controller(ctrl)
+
+    def _with_controller(self, name: str) -> SpatialConfig:
+        if name != "none":
+            raise ConfigError(f"controller.name = {name!r}: a spatial robot runs its free motion after capture "
+                              "only (the controller in 3D is not built yet); use --no-control")  # fmt: skip
+        return self
+
+    def with_changes(self, changes: dict, name: str | None = None) -> SpatialConfig:
+        """A copy with ``{"simulation": {...}, "controller": {"name": "none"}}`` changed.
+
+        Parameters
+        ----------
+        changes : dict
+        name : str, optional
+        """
+        out = self
+        for table, body in changes.items():
+            if table == "simulation":
+                out = dataclasses.replace(out, simulation=dataclasses.replace(out.simulation, **body))
+            elif table == "controller" and set(body) <= {"name"}:
+                out = out._with_controller(body.get("name", "none"))
+            else:
+                raise ConfigError(f"{table}.{', '.join(body)}: not a setting of a spatial scenario")
+        return dataclasses.replace(out, name=name or out.name)
+
+    def with_scenario(self, spec: str) -> SpatialConfig:
+        """Scenarios are planar-only for now (the controller in 3D is issue 27).
+
+        Parameters
+        ----------
+        spec : str
+        """
+        raise ConfigError(f"--scenario {spec}: the scenarios act on the controller, which a spatial robot has not")
+
+    def as_tables(self) -> dict:
+        """``{table: {key: value}}``."""
+        sim = {f.name: getattr(self.simulation, f.name) for f in dataclasses.fields(self.simulation)}
+        return {"robot": self.robot.as_dict(), "capture": self.capture.as_dict(), "simulation": sim,
+                "controller": {"name": self.controller_name}}  # fmt: skip
 
 
 #: Named configurations. ``changes`` are applied to the defaults, which are the paper's

@@ -337,6 +337,11 @@ def plot_run(path: Path, out_dir: Path, gif: bool = True) -> list[Path]:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"cannot create the figure folder {out_dir}: {exc.strerror or exc}") from None
+    if r.meta.get("dimension") == 3:  # a spatial run: its own figures (capture_ctrl.plotting3d)
+        from .plotting3d import plot_spatial_run
+        from .robot import Robot
+
+        return plot_spatial_run(r, load_model(Robot.from_mapping(r.meta["robot"]), build=False), out_dir, gif)
     written: list[Path] = []
     name = r.meta.get("controller", "run")
     _save(_overlay({name: r}), out_dir, "outputs", written)

@@ -314,6 +314,32 @@ class Robot:
         return cls(base["mass"], base["inertia"], target["mass"], target["inertia"], tuple(arms))
 
     @classmethod
+    def from_urdf(cls, path: str | Path, base_link: str, hands: dict[str, str], target: dict | None = None,
+                  grips: dict[str, dict] | None = None):  # fmt: skip
+        """A spatial robot from a URDF file (:func:`capture_ctrl.urdf.from_urdf`).
+
+        Parameters
+        ----------
+        path : path
+            The URDF file.
+        base_link : str
+            The free-flying base's link.
+        hands : dict of str to str
+            Arm name -> hand link.
+        target : dict, optional
+            ``{"mass", "inertia"}`` of the target.
+        grips : dict of str to dict, optional
+            Arm name -> ``{"xyz", "rpy"}``: the hand frame in the target frame, welded.
+
+        Returns
+        -------
+        SpatialRobot
+        """
+        from .urdf import from_urdf
+
+        return from_urdf(path, base_link, hands, target, grips)
+
+    @classmethod
     def from_toml(cls, path: str | Path) -> Robot:
         """The robot of the ``[robot]`` table of a TOML file (a config or a description).
 

@@ -283,6 +283,24 @@ class SpatialRobot:
             arms.append(SpatialArm(a["name"], links, Pose.from_mapping(a.get("hand", {}), f"{at}.hand"), grip))
         return cls(*bodies["base"], *bodies["target"], tuple(arms))
 
+    def toml(self) -> str:
+        """The ``[robot]`` description as TOML text (a link per line)."""
+        from .io import toml_value
+
+        base = toml_value({"mass": self.base_mass, "inertia": list(self.base_inertia)})
+        target = toml_value({"mass": self.target_mass, "inertia": list(self.target_inertia)})
+        lines = ["[robot]", "dimension = 3",
+                 f"base = {base}  # inertia [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] kg m^2 about the mass centre, body axes",
+                 f"target = {target}", ""]  # fmt: skip
+        for a in self.arms:
+            lines += ["[[robot.arms]]", f"name = {toml_value(a.name)}"]
+            if a.grip:
+                lines.append(f"grip = {toml_value(a.grip.as_dict())}  # the hand frame in the target frame, welded")
+            lines += [f"hand = {toml_value(a.hand.as_dict())}  # the hand frame in the last joint's frame", "links = ["]
+            lines += [f"  {toml_value(k.as_dict())}," for k in a.links]
+            lines += ["]", ""]
+        return "\n".join(lines)
+
     def as_dict(self) -> dict:
         """The description as nested JSON data (the schema of the module docstring)."""
         arms = []

@@ -310,6 +310,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     if getattr(config.robot, "dimension", 2) == 3:  # a spatial robot: its capture and free motion
         from .spatial import simulate_spatial
 
+        model = model or load_model(config.robot)
         return simulate_spatial(config, model, check=check, progress=progress)  # type: ignore[arg-type, return-value]
     t_wall = time.perf_counter()
     sc = prepare(config, model, ctrl_model)

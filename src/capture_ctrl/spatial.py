@@ -11,7 +11,6 @@ the rates by the kinetic-metric projection that keeps both momenta).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -29,8 +28,7 @@ from ._version import __version__
 from .errors import ConfigError, Interrupted, UnreachablePoseError
 from .robot3d import Pose, SpatialRobot, rpy_matrix
 
-__all__ = ["SpatialCapture", "SpatialConfig", "SpatialModel", "SpatialResult", "quat_from_matrix",
-           "simulate_spatial"]  # fmt: skip
+__all__ = ["SpatialCapture", "SpatialModel", "SpatialResult", "quat_from_matrix", "simulate_spatial"]
 
 
 # --- rotations --------------------------------------------------------------------------------
@@ -380,82 +378,6 @@ def capture_state(model: SpatialModel, spec: SpatialCapture, seed: int = 0) -> n
     return q
 
 
-# --- the scenario ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class SpatialConfig:
-    """A spatial scenario: the robot, the capture and the simulation settings (the free
-    motion after capture; ``controller`` is ``none``: the controller in 3D is issue 27)."""
-
-    robot: SpatialRobot
-    capture: SpatialCapture
-    simulation: Any  # SimSettings
-    name: str = "spatial"
-    controller_name: str = "none"
-
-    @classmethod
-    def from_mapping(cls, data: Any, where: str = "config", name: str = "spatial") -> SpatialConfig:
-        """A spatial config from parsed TOML: ``[robot]`` (``dimension = 3``), ``[capture]``,
-        optional ``[simulation]``.
-
-        Parameters
-        ----------
-        data : mapping
-        where : str
-        name : str
-        """
-        from .config import SimSettings
-
-        for table in data:
-            if table not in ("robot", "capture", "simulation", "controller"):
-                raise ConfigError(f"{where}: unknown table [{table}] for a spatial robot (robot, capture, simulation)")
-        robot = SpatialRobot.from_mapping(data["robot"], f"{where}: robot")
-        if "capture" not in data:
-            raise ConfigError(f"{where}: missing table [capture] (base and target poses at contact)")
-        capture = SpatialCapture.from_mapping(data["capture"], robot, f"{where}: capture")
-        sim = dataclasses.replace(SimSettings(), **data.get("simulation", {}))
-        ctrl = (data.get("controller") or {}).get("name", "none")
-        return cls(robot, capture, sim, name)._with_controller(ctrl)
-
-    def _with_controller(self, name: str) -> SpatialConfig:
-        if name != "none":
-            raise ConfigError(f"controller.name = {name!r}: a spatial robot runs its free motion after capture "
-                              "only (the controller in 3D is not built yet); use --no-control")  # fmt: skip
-        return self
-
-    def with_changes(self, changes: dict, name: str | None = None) -> SpatialConfig:
-        """A copy with ``{"simulation": {...}, "controller": {"name": "none"}}`` changed.
-
-        Parameters
-        ----------
-        changes : dict
-        name : str, optional
-        """
-        out = self
-        for table, body in changes.items():
-            if table == "simulation":
-                out = dataclasses.replace(out, simulation=dataclasses.replace(out.simulation, **body))
-            elif table == "controller" and set(body) <= {"name"}:
-                out = out._with_controller(body.get("name", "none"))
-            else:
-                raise ConfigError(f"{table}.{', '.join(body)}: not a setting of a spatial scenario")
-        return dataclasses.replace(out, name=name or out.name)
-
-    def with_scenario(self, spec: str) -> SpatialConfig:
-        """Scenarios are planar-only for now (the controller in 3D is issue 27).
-
-        Parameters
-        ----------
-        spec : str
-        """
-        raise ConfigError(f"--scenario {spec}: the scenarios act on the controller, which a spatial robot has not")
-
-    def as_tables(self) -> dict:
-        """``{table: {key: value}}``."""
-        sim = {f.name: getattr(self.simulation, f.name) for f in dataclasses.fields(self.simulation)}
-        return {"robot": self.robot.as_dict(), "capture": self.capture.as_dict(), "simulation": sim,
-                "controller": {"name": self.controller_name}}  # fmt: skip
-
-
 # --- results --------------------------------------------------------------------------------
 #: The arrays of a spatial run: name -> (columns, units) builder.
 SPATIAL_ARRAYS = ("t", "q", "v", "target_q", "target_twist", "invariants", "closure")
@@ -579,30 +501,15 @@ class SpatialResult:
 
 
 # --- the free motion ------------------------------------------------------------------------
-def load_spatial_model(robot: SpatialRobot, cache_dir=None, build: bool = True) -> SpatialModel:
-    """The compiled model of ``robot`` (built once per structure and cached).
-
-    Parameters
-    ----------
-    robot : SpatialRobot
-    cache_dir : path, optional
-    build : bool
-        Build when no valid cache exists (default).
-    """
-    from .model import load_model
-
-    return load_model(robot, cache_dir, build)  # type: ignore[return-value]
-
-
-def simulate_spatial(config: SpatialConfig, model: SpatialModel | None = None, check: bool = True,
-                     progress: bool = False) -> SpatialResult:  # fmt: skip
+def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: bool = False) -> SpatialResult:
     """The capture and the free motion of a spatial robot to ``simulation.t_end``.
 
     Parameters
     ----------
     config : SpatialConfig
-    model : SpatialModel, optional
-        Loaded if omitted.
+        The scenario (``capture_ctrl.config.SpatialConfig``).
+    model : SpatialModel
+        The robot's compiled model (its numbers are replaced by ``config.robot``'s).
     check : bool
         Raise when the run stops early (default); with False return the partial result.
     progress : bool
@@ -611,7 +518,7 @@ def simulate_spatial(config: SpatialConfig, model: SpatialModel | None = None, c
     from .errors import DivergenceError, SimulationError
 
     wall = time.perf_counter()
-    model = model.with_params(config.robot) if model is not None else load_spatial_model(config.robot)
+    model = model.with_params(config.robot)
     sim = config.simulation
     q0 = capture_state(model, config.capture)
     v0, tw0 = model.impact_full(q0, np.zeros(model.nv), config.capture.target_twist)

@@ -34,6 +34,13 @@ def _doc(path: Path) -> str:
     return ""
 
 
+def _doc_xml(path: Path) -> str:
+    """The first line of a URDF file's leading comment."""
+    text = path.read_text()
+    start = text.find("<!--")
+    return text[start + 4 :].strip().splitlines()[0].strip() if start >= 0 else ""
+
+
 def catalogue() -> dict[str, Example]:
     """Every shipped example by name: the robots, then the configs and the sweep spec.
 
@@ -41,12 +48,15 @@ def catalogue() -> dict[str, Example]:
     """
     root = Path(str(resources.files(__name__)))
     out: dict[str, Example] = {}
+    for path in sorted((root / "robots" / "urdf").glob("*.urdf")):  # import with capture-ctrl robot import
+        out[f"{path.stem}-urdf"] = Example(f"{path.stem}-urdf", "urdf", path, _doc_xml(path))
     for folder in ("configs", "robots"):
         for path in sorted((root / folder).glob("*.toml")):
             kind = "sweep" if path.stem == "sweep" else _KINDS[folder]
             name = path.stem if path.stem not in out else f"{path.stem}-robot"
             out[name] = Example(name, kind, path, _doc(path))
-    return dict(sorted(out.items(), key=lambda kv: (["robot", "config", "sweep"].index(kv[1].kind), kv[0])))
+    order = ["robot", "urdf", "config", "sweep"]
+    return dict(sorted(out.items(), key=lambda kv: (order.index(kv[1].kind), kv[0])))
 
 
 def example_path(name: str) -> Path | None:

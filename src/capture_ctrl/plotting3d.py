@@ -1,0 +1,153 @@
+"""Figures of a spatial run (``capture-ctrl plot run.npz`` of a ``dimension = 3`` robot):
+the target's pose and twist, the robot's joints, the invariants' drift, snapshots of the
+chain in 3D and an animation of the capture and free motion (matplotlib, mplot3d)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_spatial_run"]
+
+
+def _segments(model, q) -> list[np.ndarray]:
+    """Polylines (3, k) of the chain at ``q``: each arm from the base centre through its
+    joints to its hand, then the target's three axes."""
+    P = model.fn("points")(q, model.p)
+    lines, at = [], 1
+    for arm in model.robot.arms:
+        n = len(arm.links) + 1  # the joints and the hand
+        lines.append(np.column_stack([P[:, 0], P[:, at : at + n]]))
+        at += n
+    centre = P[:, at]
+    lines += [np.column_stack([centre, P[:, at + 1 + i]]) for i in range(3)]
+    return lines
+
+
+def _chain(ax, model, q, artists=None):
+    segs = _segments(model, q)
+    n_arms = len(model.robot.arms)
+    styles = [dict(color=f"C{k}", marker="o", ms=3, lw=2) for k in range(n_arms)]
+    styles += [dict(color=c, lw=2.5) for c in ("r", "g", "b")]  # the target's x, y, z axes
+    if artists is None:
+        artists = [ax.plot(*s, **st)[0] for s, st in zip(segs, styles)]
+        artists.append(ax.plot(*segs[0][:, :1], "ks", ms=9)[0])  # the base centre
+        return artists
+    for line, s in zip(artists, segs):
+        line.set_data(s[0], s[1])
+        line.set_3d_properties(s[2])
+    artists[-1].set_data(segs[0][0, :1], segs[0][1, :1])
+    artists[-1].set_3d_properties(segs[0][2, :1])
+    return artists
+
+
+def _limits(model, r, frames):
+    pts = np.hstack([np.hstack(_segments(model, r.q[k])) for k in frames])
+    c, half = pts.mean(axis=1), 0.55 * max(np.ptp(pts, axis=1).max(), 1.0)
+    return [(c[i] - half, c[i] + half) for i in range(3)]
+
+
+def _axes3d(fig, pos, lims):
+    ax = fig.add_subplot(*pos, projection="3d")
+    for set_lim, lim in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), lims):
+        set_lim(*lim)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    return ax
+
+
+def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
+    """Write the figures of a spatial run into ``out_dir`` (PNG and SVG; GIF if ``gif``).
+
+    Parameters
+    ----------
+    r : SpatialResult
+    model : SpatialModel
+        The run's compiled model (for the chain's points).
+    out_dir : path
+    gif : bool
+
+    Returns
+    -------
+    list of Path
+    """
+    written: list[Path] = []
+
+    def save(fig, stem):
+        for ext in ("png", "svg"):
+            p = out_dir / f"{stem}.{ext}"
+            fig.savefig(p, dpi=120 if ext == "png" else None, bbox_inches="tight")
+            written.append(p)
+        plt.close(fig)
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for i, c in enumerate("xyz"):
+        axes[0, 0].plot(r.t, r.target_q[:, i], label=f"target {c}")
+        axes[0, 0].plot(r.t, r.q[:, i], ls="--", label=f"base {c}")
+    axes[0, 0].set_ylabel("position [m] (world)")
+    for i, c in enumerate(["qx", "qy", "qz", "qw"]):
+        axes[0, 1].plot(r.t, r.target_q[:, 3 + i], label=f"target {c}")
+    axes[0, 1].set_ylabel("target attitude (quaternion)")
+    for i, c in enumerate(["wx", "wy", "wz"]):
+        axes[1, 0].plot(r.t, r.target_twist[:, 3 + i], label=f"target {c}")
+    axes[1, 0].set_ylabel("target angular velocity [rad/s] (target frame)")
+    inv = r.invariants
+    scale = np.r_[abs(inv[0, 0]), np.full(6, max(np.abs(inv[0, 1:]).max(), 1e-300))]
+    for i, c in enumerate(r.meta["columns"]["invariants"]["columns"]):
+        axes[1, 1].semilogy(r.t[1:], np.abs(inv[1:, i] - inv[0, i]) / scale[i] + 1e-18, label=c)
+    axes[1, 1].set_ylabel("relative drift")
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    for ax in axes[1]:
+        ax.set_xlabel("time t [s] (after the capture)")
+    fig.suptitle(f"Free motion after the capture ({r.meta.get('structure')}): target, base, invariants")
+    fig.tight_layout()
+    save(fig, "free_motion")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, name in enumerate(r.meta["joint_names"]):
+        ax.plot(r.t, r.q[:, 7 + i], label=name)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("joint angle [rad]")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    save(fig, "joints")
+
+    times = [t for t in np.linspace(0, r.t[-1], 4)]
+    ks = [int(np.argmin(np.abs(r.t - t))) for t in times]
+    lims = _limits(model, r, ks)
+    fig = plt.figure(figsize=(14, 4))
+    for i, k in enumerate(ks):
+        ax = _axes3d(fig, (1, len(ks), i + 1), lims)
+        _chain(ax, model, r.q[k])
+        ax.set_title(f"t = {r.t[k]:.2f} s", fontsize=9)
+    fig.suptitle("The closed chain after the capture (arms; the target's axes x, y, z in red, green, blue)")
+    save(fig, "snapshots")
+
+    if gif:
+        from matplotlib.animation import FuncAnimation, PillowWriter
+
+        frames = np.unique(np.searchsorted(r.t, np.arange(0, r.t[-1] + 1e-9, 0.1)))
+        frames = frames[frames < len(r.t)]
+        fig = plt.figure(figsize=(5.5, 5.5))
+        ax = _axes3d(fig, (1, 1, 1), _limits(model, r, frames))
+        artists = _chain(ax, model, r.q[frames[0]])
+        title = ax.set_title("")
+
+        def draw(k):
+            _chain(ax, model, r.q[k], artists)
+            title.set_text(f"t = {r.t[k]:5.2f} s (free motion after the capture)")
+            return [*artists, title]
+
+        p = out_dir / "capture.gif"
+        FuncAnimation(fig, draw, frames=frames, blit=False).save(p, writer=PillowWriter(fps=10))
+        plt.close(fig)
+        written.append(p)
+    return written
