@@ -61,7 +61,7 @@ def main() -> None:
     import pinocchio as pin
 
     M, h, a = model.fn("M"), model.fn("bias"), model.fn("accel")
-    p = model.p
+    p = model.c
     d = ref.robot.createData()  # preallocated, as a Pinocchio user would
     zero = np.zeros(model.nv)
     rows = [

@@ -47,11 +47,10 @@ def rpy_matrix(rpy):
     )
 
 
-def axis_angle(axis, angle):
-    """Rotation by ``angle`` about ``axis`` (normalised here): Rodrigues' formula."""
-    u = axis / ca.norm_2(axis)
-    K = skew(u)
-    return ca.SX.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
+def unit_axis_angle(u, angle):
+    """Rotation by ``angle`` about the unit axis ``u``: ``cos I + sin [u]x + (1 - cos) u u^T``."""
+    c, s = ca.cos(angle), ca.sin(angle)
+    return c * ca.SX.eye(3) + s * skew(u) + (1 - c) * (u @ u.T)
 
 
 def quat_matrix(qt):
@@ -92,6 +91,25 @@ class Body:
     inertia: object
     J_v: object
     J_w: object
+    ancestors: list  # (world axis, world origin, index in v) of the joints that move it
+
+    def spatial_inertia(self):
+        """6 x 6 about the world origin, Plucker coordinates ``[angular; linear]``."""
+        cx = skew(self.c)
+        return ca.vertcat(ca.horzcat(self.inertia - self.m * (cx @ cx), self.m * cx),
+                          ca.horzcat(-self.m * cx, self.m * ca.SX.eye(3)))  # fmt: skip
+
+
+def cross_motion(V, U):
+    """``V x U`` of motion vectors ``[w; v]`` (Featherstone's ``crm``)."""
+    w, v = V[:3], V[3:]
+    return ca.vertcat(ca.cross(w, U[:3]), ca.cross(w, U[3:]) + ca.cross(v, U[:3]))
+
+
+def cross_force(V, F):
+    """``V x* F`` of a motion vector and a force ``[n; f]`` (Featherstone's ``crf``)."""
+    w, v = V[:3], V[3:]
+    return ca.vertcat(ca.cross(w, F[:3]) + ca.cross(v, F[3:]), ca.cross(w, F[3:]))
 
 
 @dataclass
@@ -107,19 +125,52 @@ class Frame:
 
 class Spatial:
     """The symbolic spatial robot of a structure: ``q`` (nq), ``v`` (nv), ``p`` (parameters,
-    :meth:`Structure.param_names`)."""
+    :meth:`Structure.param_names`).
+
+    The hot functions take ``c = prepare(p)`` instead of ``p``: what depends on the numbers
+    only (the rotations of the rpy angles, the unit joint axes) is computed once per model,
+    not at every call."""
 
     def __init__(self, st: Structure):
         self.st, self.o = st, casadi_ops()
         self.nq, self.nv = st.nq, st.nv
         self.q, self.v = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
-        self.p = ca.SX.sym("p", len(st.param_names()))
-        self._at = {n: i for i, n in enumerate(st.param_names())}
+        names = st.param_names()
+        self.p = ca.SX.sym("p", len(names))
+        raw = {n: self.p[i] for i, n in enumerate(names)}
+        derived: dict[str, object] = {}
+        for n in names:  # one entry per quantity, in the order of the parameters
+            base, _, _ = n.partition("[")
+            if base in derived:
+                continue
+            if base.endswith(".rpy"):
+                derived[base[:-4] + ".R"] = ca.reshape(rpy_matrix([raw[f"{base}[{i}]"] for i in range(3)]), 9, 1)
+            elif base.endswith(".axis"):
+                a = ca.vertcat(*[raw[f"{base}[{i}]"] for i in range(3)])
+                derived[base] = a / ca.norm_2(a)
+            elif "[" in n:
+                size = sum(1 for m in names if m.startswith(base + "["))
+                derived[base] = ca.vertcat(*[raw[f"{base}[{i}]"] for i in range(size)])
+            else:
+                derived[base] = raw[n]
+        self.c_expr = ca.vertcat(*derived.values())
+        self.c = ca.SX.sym("c", self.c_expr.numel())
+        self._at, at = {}, 0
+        for name, e in derived.items():
+            self._at[name] = (at, e.numel())
+            at += e.numel()
         self.bodies, self.hands, self.target = self._kinematics(self.q)
 
     def par(self, name: str, size: int = 1):
-        i = self._at[name if size == 1 else f"{name}[0]"]
-        return self.p[i] if size == 1 else self.p[i : i + size]
+        """A quantity of ``c``: a scalar, or a vector (``xyz``, ``com``, ``inertia``, the
+        unit ``axis``)."""
+        at, n = self._at[name]
+        return self.c[at] if n == 1 else self.c[at : at + n]
+
+    def rot(self, name: str):
+        """The rotation of the rpy angles of ``name`` (``arm0.link1.origin``, ``arm0.hand``, ...)."""
+        at, _ = self._at[name + ".R"]
+        return ca.reshape(self.c[at : at + 9], 3, 3)
 
     # --- kinematics over the tree ---------------------------------------------------------
     def _point_jacobian(self, x, ancestors):
@@ -144,9 +195,8 @@ class Spatial:
         st = self.st
         self.p0, self.R0 = q[0:3], quat_matrix(q[3:7])
         I_0 = self.R0 @ inertia_matrix(self.par("base.inertia", 6)) @ self.R0.T
-        bodies = [
-            Body(self.par("base.mass"), self.p0, I_0, self._point_jacobian(self.p0, []), self._angular_jacobian([]))
-        ]
+        J0_v, J0_w = self._point_jacobian(self.p0, []), self._angular_jacobian([])
+        bodies = [Body(self.par("base.mass"), self.p0, I_0, J0_v, J0_w, [])]
         hands: dict[int, Frame] = {}
         self.joint_origins: dict[int, list] = {}
         for k in range(len(st.arms)):
@@ -154,30 +204,58 @@ class Spatial:
             self.joint_origins[k] = []
             for j, qi in enumerate(st.joints(k)):
                 pre = f"arm{k}.link{j}"
-                R_o = R @ rpy_matrix(self.par(f"{pre}.origin.rpy", 3))
+                R_o = R @ self.rot(f"{pre}.origin")
                 o = x + R @ self.par(f"{pre}.origin.xyz", 3)
-                axis = self.par(f"{pre}.axis", 3)
-                a = R_o @ (axis / ca.norm_2(axis))
-                R = R_o @ axis_angle(axis, q[qi])
+                u = self.par(f"{pre}.axis", 3)  # unit
+                a = R_o @ u
+                R = R_o @ unit_axis_angle(u, q[qi])
                 x = o
                 self.joint_origins[k].append(o)
                 ancestors = ancestors + [(a, o, qi - 1)]  # v index = q index - 1 (the quaternion's 4 vs 3)
                 c = x + R @ self.par(f"{pre}.com", 3)
                 I_w = R @ inertia_matrix(self.par(f"{pre}.inertia", 6)) @ R.T
                 bodies.append(Body(self.par(f"{pre}.mass"), c, I_w, self._point_jacobian(c, ancestors),
-                                   self._angular_jacobian(ancestors)))  # fmt: skip
-            R_h = R @ rpy_matrix(self.par(f"arm{k}.hand.rpy", 3))
+                                   self._angular_jacobian(ancestors), ancestors))  # fmt: skip
+            R_h = R @ self.rot(f"arm{k}.hand")
             hands[k] = self._frame(x + R @ self.par(f"arm{k}.hand.xyz", 3), R_h, ancestors)
             hands[k].ancestors = ancestors
         pa = st.primary
         h = hands[pa]
-        R_g, x_g = rpy_matrix(self.par(f"arm{pa}.grip.rpy", 3)), self.par(f"arm{pa}.grip.xyz", 3)
+        R_g, x_g = self.rot(f"arm{pa}.grip"), self.par(f"arm{pa}.grip.xyz", 3)
         R_l = h.R @ R_g.T
         p_l = h.x - R_l @ x_g
         target = self._frame(p_l, R_l, h.ancestors)
         target.m = self.par("target.mass")
         target.inertia = R_l @ inertia_matrix(self.par("target.inertia", 6)) @ R_l.T
+        self.target_body = Body(target.m, p_l, target.inertia, target.J_v, target.J_w, h.ancestors)
+        # the base's motion subspace: v = [v_b; w_b] (base frame) -> [w; v_O] about the world origin
+        self.S_base = ca.vertcat(ca.horzcat(ca.SX.zeros(3, 3), self.R0), ca.horzcat(self.R0, skew(self.p0) @ self.R0))
         return bodies, hands, target
+
+    def _bodies(self, with_target: bool) -> list[Body]:
+        return self.bodies + ([self.target_body] if with_target else [])
+
+    def _joint_tree(self, with_target: bool):
+        """Per joint (v index): its motion subspace ``[a; o x a]``, its parent joint (None:
+        the base), its child joint in the arm, and the bodies attached right after it."""
+        S, parent, child, attached = {}, {}, {}, {}
+        for b in self._bodies(with_target):
+            chain = [i for _, _, i in b.ancestors]
+            for k, (a, o, i) in enumerate(b.ancestors):
+                S[i] = ca.vertcat(a, ca.cross(o, a))
+                parent[i] = chain[k - 1] if k else None
+                if k + 1 < len(chain):
+                    child[i] = chain[k + 1]
+            if chain:
+                attached.setdefault(chain[-1], []).append(b)
+        return S, parent, child, attached
+
+    def _backward(self, order, child, own):
+        """``sum`` over each joint's subtree of ``own[joint]`` (an arm is a chain)."""
+        out = {}
+        for i in reversed(order):
+            out[i] = own[i] + out[child[i]] if i in child else own[i]
+        return out
 
     def q_dot(self, q, v):
         """``dq/dt`` (nq): the base origin's world velocity, the quaternion's rate, the joints'."""
@@ -185,12 +263,28 @@ class Spatial:
 
     # --- dynamics ------------------------------------------------------------------------------
     def mass_matrix(self, with_target: bool = False):
+        """``M(q)`` (nv, nv) by the composite-rigid-body algorithm in world Plucker
+        coordinates: ``M_ij = S_j^T I^c_i S_i`` for ``j`` an ancestor of ``i`` (``I^c_i`` the
+        spatial inertia of what joint ``i`` moves), the base's block through ``S_base``."""
+        bodies = self._bodies(with_target)
+        S, parent, child, attached = self._joint_tree(with_target)
+        order = sorted(S)
+        own = {i: sum((b.spatial_inertia() for b in attached.get(i, [])), ca.SX.zeros(6, 6)) for i in order}
+        Ic = self._backward(order, child, own)  # composite inertias
+        total = sum((b.spatial_inertia() for b in bodies if not b.ancestors), ca.SX.zeros(6, 6))
+        total += sum((Ic[i] for i in order if parent[i] is None), ca.SX.zeros(6, 6))
         M = ca.SX.zeros(self.nv, self.nv)
-        for b in self.bodies:
-            M += b.m * (b.J_v.T @ b.J_v) + b.J_w.T @ b.inertia @ b.J_w
-        if with_target:
-            t = self.target
-            M += t.m * (t.J_v.T @ t.J_v) + t.J_w.T @ t.inertia @ t.J_w
+        M[:6, :6] = self.S_base.T @ total @ self.S_base
+        for i in order:
+            F = Ic[i] @ S[i]
+            M[i, i] = S[i].T @ F
+            j = parent[i]
+            while j is not None:
+                M[j, i] = S[j].T @ F
+                M[i, j] = M[j, i]
+                j = parent[j]
+            M[:6, i] = self.S_base.T @ F
+            M[i, :6] = M[:6, i].T
         return M
 
     def _drift(self, expr):
@@ -198,14 +292,30 @@ class Spatial:
         return ca.jtimes(expr, self.q, self.q_dot(self.q, self.v))
 
     def bias(self, with_target: bool = False):
-        """``h(q, v)`` (nv): Kane's velocity terms, ``M v_dot + h = tau``."""
+        """``h(q, v)`` (nv): the velocity terms, ``M v_dot + h = tau``, by recursive
+        Newton-Euler in world Plucker coordinates with ``v_dot = 0``: the base's spatial
+        acceleration is zero (a constant body twist is a constant spatial velocity), each
+        joint adds ``V_i x S_i qd_i``; body forces ``I A + V x* I V``, summed over what each
+        joint moves and projected on its ``S``."""
         v = self.v
-        bodies = self.bodies + ([self.target] if with_target else [])
+        bodies = self._bodies(with_target)
+        S, parent, child, attached = self._joint_tree(with_target)
+        order = sorted(S)  # parents before children (v order within an arm)
+        V0, zero = self.S_base @ v[:6], ca.SX.zeros(6, 1)
+        V, A, own = {}, {}, {}
+        for i in order:
+            Vp, Ap = (V[parent[i]], A[parent[i]]) if parent[i] is not None else (V0, zero)
+            V[i] = Vp + S[i] * v[i]
+            A[i] = Ap + cross_motion(V[i], S[i] * v[i])
+            I_i = sum((b.spatial_inertia() for b in attached.get(i, [])), ca.SX.zeros(6, 6))
+            own[i] = I_i @ A[i] + cross_force(V[i], I_i @ V[i])
+        Fc = self._backward(order, child, own)
+        I_0 = sum((b.spatial_inertia() for b in bodies if not b.ancestors), ca.SX.zeros(6, 6))
+        f_total = cross_force(V0, I_0 @ V0) + sum((Fc[i] for i in order if parent[i] is None), zero)
         h = ca.SX.zeros(self.nv, 1)
-        for b in bodies:
-            vc, w = b.J_v @ v, b.J_w @ v
-            a_c, alpha = self._drift(vc), self._drift(w)
-            h += b.J_v.T @ (b.m * a_c) + b.J_w.T @ (b.inertia @ alpha + ca.cross(w, b.inertia @ w))
+        h[:6] = self.S_base.T @ f_total
+        for i in order:
+            h[i] = S[i].T @ Fc[i]
         return h
 
     # --- the welds --------------------------------------------------------------------------
@@ -216,7 +326,7 @@ class Spatial:
         t, pa = self.target, self.st.primary
         for k in self.st.gripping[1:]:
             h = self.hands[k]
-            R_d = t.R @ rpy_matrix(self.par(f"arm{k}.grip.rpy", 3))
+            R_d = t.R @ self.rot(f"arm{k}.grip")
             x_d = t.x + t.R @ self.par(f"arm{k}.grip.xyz", 3)
             e += [h.x - x_d, vee(h.R @ R_d.T)]
             J_d = self._point_jacobian(x_d, self.hands[pa].ancestors)
@@ -286,7 +396,7 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     step, the projection, the impact, momentum and energy, poses and Jacobians for the
     capture's inverse kinematics."""
     s = Spatial(st)
-    q, v, p = s.q, s.v, s.p
+    q, v, p = s.q, s.v, s.c  # every function takes c = prepare(p) (see Spatial)
     tau = ca.SX.sym("tau", s.nv)
     funcs: list[ca.Function] = []
 
@@ -295,34 +405,35 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
         funcs.append(ca.Function(prefix + name, [x for _, x in ins], outs_cse, [n for n, _ in ins],
                                  [n for n, _ in outs]))  # fmt: skip
 
+    add("prepare", [("p", s.p)], [("c", s.c_expr)])
     M, h = s.mass_matrix(False), s.bias(False)
-    add("M", [("q", q), ("p", p)], [("M", M)])
-    add("bias", [("q", q), ("v", v), ("p", p)], [("bias", h)])
-    add("M_t", [("q", q), ("p", p)], [("M_t", s.mass_matrix(True))])
+    add("M", [("q", q), ("c", p)], [("M", M)])
+    add("bias", [("q", q), ("v", v), ("c", p)], [("bias", h)])
+    add("M_t", [("q", q), ("c", p)], [("M_t", s.mass_matrix(True))])
     qdd = s.accel(tau)
-    add("accel", [("q", q), ("v", v), ("tau", tau), ("p", p)], [("v_dot", qdd)])
+    add("accel", [("q", q), ("v", v), ("tau", tau), ("c", p)], [("v_dot", qdd)])
     tw = ca.SX.sym("twist", 6)
     v_plus, tw_plus = s.impact(tw)
-    add("impact_full", [("q", q), ("v", v), ("twist", tw), ("p", p)], [("v_plus", v_plus), ("twist_plus", tw_plus)])
+    add("impact_full", [("q", q), ("v", v), ("twist", tw), ("c", p)], [("v_plus", v_plus), ("twist_plus", tw_plus)])
     t = s.target
     twist_w = s.target_twist_world()
-    add("target", [("q", q), ("v", v), ("p", p)],
+    add("target", [("q", q), ("v", v), ("c", p)],
         [("p_l", t.x), ("R_l", t.R), ("twist", ca.vertcat(t.R.T @ twist_w[:3], t.R.T @ twist_w[3:]))])  # fmt: skip
     E = 0.5 * v.T @ s.mass_matrix(True) @ v
-    add("invariants", [("q", q), ("v", v), ("p", p)], [("invariants", ca.vertcat(E, s.momentum()))])
+    add("invariants", [("q", q), ("v", v), ("c", p)], [("invariants", ca.vertcat(E, s.momentum()))])
     e, A = s.secondary()
-    add("weld", [("q", q), ("p", p)], [("residual", e), ("A_w", A)])
+    add("weld", [("q", q), ("c", p)], [("residual", e), ("A_w", A)])
     for k in range(len(st.arms)):
         hk = s.hands[k]
-        add(f"hand{k}", [("q", q), ("p", p)], [("x", hk.x), ("R", hk.R), ("J", ca.vertcat(hk.J_v, hk.J_w))])
+        add(f"hand{k}", [("q", q), ("c", p)], [("x", hk.x), ("R", hk.R), ("J", ca.vertcat(hk.J_v, hk.J_w))])
     # for drawing: the base, then per arm its joint origins and hand, then the target and its axes' tips
     chain = [s.p0] + [x for k in range(len(st.arms)) for x in (*s.joint_origins[k], s.hands[k].x)]
     points = ca.horzcat(*chain, t.x, *[t.x + 0.3 * t.R[:, i] for i in range(3)])
-    add("points", [("q", q), ("p", p)], [("points", points)])
+    add("points", [("q", q), ("c", p)], [("points", points)])
 
     # the plant: RK4 on (q, v) calling one compiled right-hand side, then the welds closed
     rhs = ca.Function(prefix + "rhs", [q, v, tau, p], ca.cse([ca.vertcat(s.q_dot(q, v), qdd)]),
-                      ["q", "v", "tau", "p"], ["x_dot"])  # fmt: skip
+                      ["q", "v", "tau", "c"], ["x_dot"])  # fmt: skip
     qn = ca.vertcat(q[0:3], q[3:7] / ca.norm_2(q[3:7]), q[7:])
     q_c = qn
     for _ in range(NEWTON_ITERATIONS):  # Gauss-Newton, least-norm steps in v
@@ -333,10 +444,10 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     M_c, A_c = ca.substitute([s.mass_matrix(True), A], [q], [q_c])
     _, _, N = s.basis(A_c)
     v_c = N @ spd_solver(s.o, N.T @ M_c @ N)(N.T @ (M_c @ v))  # kinetic-metric projection: momenta kept
-    proj = ca.Function(prefix + "project_state", [q, v, p], ca.cse([ca.vertcat(q_c, v_c)]), ["q", "v", "p"], ["x"])
+    proj = ca.Function(prefix + "project_state", [q, v, p], ca.cse([ca.vertcat(q_c, v_c)]), ["q", "v", "c"], ["x"])
     funcs += [rhs, proj]
     nq, nv = s.nq, s.nv
-    X, T, P, H = ca.MX.sym("x", nq + nv), ca.MX.sym("tau", nv), ca.MX.sym("p", p.numel()), ca.MX.sym("h")
+    X, T, P, H = ca.MX.sym("x", nq + nv), ca.MX.sym("tau", nv), ca.MX.sym("c", p.numel()), ca.MX.sym("h")
 
     def f(y):
         return rhs(y[:nq], y[nq:], T, P)
@@ -346,6 +457,6 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     k3 = f(X + H / 2 * k2)
     k4 = f(X + H * k3)
     Y = X + H / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    funcs.append(ca.Function(prefix + "step", [X, T, P, H], [proj(Y[:nq], Y[nq:], P)], ["x", "tau", "p", "h"],
+    funcs.append(ca.Function(prefix + "step", [X, T, P, H], [proj(Y[:nq], Y[nq:], P)], ["x", "tau", "c", "h"],
                              ["x_next"]))  # fmt: skip
     return funcs

@@ -111,7 +111,7 @@ def test_the_derivation_of_other_structures_equals_pinocchio(sizes, grips):
     robot = random_robot(rng, sizes, grips)
     st = robot.structure
     f = {fn.name(): fn for fn in spatial.build_functions(st)}
-    p, ref = robot.vector(), build(robot)
+    p, ref = f["prepare"](robot.vector()).full().ravel(), build(robot)  # the functions take c = prepare(p)
     for _ in range(2):
         q, v = random_state(rng, st.nq, st.nv)
         tau, tw = rng.normal(size=st.nv), rng.normal(size=6)

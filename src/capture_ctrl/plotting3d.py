@@ -18,7 +18,7 @@ __all__ = ["plot_spatial_run"]
 def _segments(model, q) -> list[np.ndarray]:
     """Polylines (3, k) of the chain at ``q``: each arm from the base centre through its
     joints to its hand, then the target's three axes."""
-    P = model.fn("points")(q, model.p)
+    P = model.fn("points")(q, model.c)
     lines, at = [], 1
     for arm in model.robot.arms:
         n = len(arm.links) + 1  # the joints and the hand

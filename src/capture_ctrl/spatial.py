@@ -107,6 +107,8 @@ class SpatialModel:
         self.nq, self.nv, self.n_f = st.nq, st.nv, st.n_f
         self.p = robot.vector(st.param_names())
         self._fns: dict[str, CompiledFunction] = {}
+        #: What the hot functions take: ``prepare(p)`` (rotations of the rpy angles, unit axes), once per model.
+        self.c = np.array(self.fn("prepare")(self.p), dtype=float).ravel()
 
     def __repr__(self) -> str:
         arms = ", ".join(f"{a.name} {len(a.links)}{'g' if a.grip else 'f'}" for a in self.robot.arms)
@@ -144,8 +146,7 @@ class SpatialModel:
         return self._fns[name]
 
     def _call(self, name: str, *args):
-        out = self.fn(name)(*args, self.p)
-        return out
+        return self.fn(name)(*args, self.c)
 
     def _q(self, q) -> np.ndarray:
         q = np.asarray(q, dtype=float)
@@ -531,7 +532,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
                                                    ("target_twist", 6), ("invariants", 7))}  # fmt: skip
     t_arr, closure = np.zeros(n_samples), np.zeros(n_samples)
     step, target, inv, weld = model.fn("step"), model.fn("target"), model.fn("invariants"), model.fn("weld")
-    tau0, p, h = np.zeros(model.nv), model.p, sim.dt
+    tau0, p, h = np.zeros(model.nv), model.c, sim.dt
     x = np.r_[q0, v0]
     prev_quat = None
     status, message, k_s = "complete", "", 0
