@@ -130,7 +130,8 @@ def export_controller(config: Config, out: str | Path, max_rank: int | None = No
     full = len(config.controller.centres) ** (N_INPUTS // 2)  # a basis of this size is exact
     if max_rank is not None and (isinstance(max_rank, bool) or not isinstance(max_rank, int)
                                  or not 1 <= max_rank <= full):  # fmt: skip
-        raise ConfigError(f"--max-rank must be an integer in 1..{full} (the network's 3^6), got {max_rank!r}")
+        sets = f"{len(config.controller.centres)}^{N_INPUTS // 2}"
+        raise ConfigError(f"--max-rank must be an integer in 1..{full} (the network's {sets}), got {max_rank!r}")
     t_on, t_end = config.controller.t_on, config.simulation.t_end
     if t_end < t_on + config.controller.period:
         raise ConfigError(f"export-controller: the recorded run ends at t = {t_end:g} s, before its first control "

@@ -14,7 +14,7 @@ from .names import X_LABELS as _X
 X_LABELS = [n for n, _ in _X]
 TAU_LABELS = [n for n, _ in _TAU]
 
-__all__ = ["metrics", "write_table"]
+__all__ = ["format_cell", "metrics", "write_table"]
 
 SETTLING_BAND = 0.02  # fraction of the output's largest error during control
 RESTORED_ERROR = 1e-3  # [m, rad] the largest final error of a run that restored the capture pose
@@ -72,12 +72,20 @@ def metrics(r) -> dict[str, float | str]:
     return out
 
 
-def _fmt(v) -> str:
+def format_cell(v) -> str:
+    """A table cell: 4 significant digits (lists element by element).
+
+    Parameters
+    ----------
+    v : str, number or list
+    """
     if isinstance(v, str):
         return v
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(format_cell(x) for x in v) + "]"
     if not np.isfinite(v):
         return str(v)
-    return f"{v:.3g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+    return f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.3e}"
 
 
 def write_table(rows: list[dict], csv_path: Path, md_path: Path, columns: list[str] | None = None) -> None:
@@ -99,7 +107,7 @@ def write_table(rows: list[dict], csv_path: Path, md_path: Path, columns: list[s
         w.writerows(rows)
     cols = columns or keys
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(_fmt(row.get(c, "")) for c in cols) + " |" for row in rows]
+    lines += ["| " + " | ".join(format_cell(row.get(c, "")) for c in cols) + " |" for row in rows]
     with atomic_path(md_path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
 

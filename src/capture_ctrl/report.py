@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import atomic_path
-from .metrics import RESTORED_ERROR, metrics
+from .metrics import RESTORED_ERROR, format_cell, metrics
 from .names import PAPER_X_2S as _PAPER_X_2S
 from .results import SimResult, load_runs
 
@@ -129,9 +129,7 @@ def _robot_name(r: SimResult) -> str:
 
 
 def _fmt(v) -> str:
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    return v if isinstance(v, str) else (f"{v:.3g}" if (v == 0 or abs(v) >= 1e-3) else f"{v:.2e}")
+    return ("yes" if v else "no") if isinstance(v, bool) else format_cell(v)
 
 
 def _table(rows: list[dict], cols: list[tuple[str, str]]) -> list[str]:

@@ -45,7 +45,7 @@ from .config import ALIASES, Config, load_config, schema
 from .errors import CaptureCtrlError, ConfigError, suggest
 from .io import atomic_path, check_output_folder, read_toml
 from .kinds import controller_names, user_kinds
-from .metrics import RESTORED_ERROR
+from .metrics import RESTORED_ERROR, format_cell
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "sample_configs"]
 
@@ -505,13 +505,6 @@ def overlapping(rates: dict[str, Rate]) -> list[tuple[str, str]]:
             if rates[a].low <= rates[b].high and rates[b].low <= rates[a].high]  # fmt: skip
 
 
-def _fmt(v) -> str:
-    """A table cell: 4 significant digits for a number, lists element by element."""
-    if isinstance(v, list):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
-    return f"{v:.4g}" if isinstance(v, float) else f"{v}"
-
-
 def plot_sweep(out: Path) -> list[Path]:
     """Summary figures of a sweep: success rate, distributions, worst cases."""
     import matplotlib
@@ -583,7 +576,7 @@ def plot_sweep(out: Path) -> list[Path]:
     lines += ["", "## Failed runs and the 10 largest final errors", ""]
     lines += ["| " + " | ".join(h.removeprefix("in:") for h in head) + " |", "|" + "---|" * len(head)]
     for r in failed + worst:
-        sampled = [_fmt(r.get(k, "")) for k in inputs]
+        sampled = [format_cell(r.get(k, "")) for k in inputs]
         lines.append(f"| {r['run']} | {r['controller']} | {r.get('status')} | {bool(r.get('restored'))} | "
                      f"{_final_error(r):.4g} | {r.get('settling_time_s', float('nan')):.4g} | " + " | ".join(sampled)
                      + f" | {r.get('error', '')[:120]} |")  # fmt: skip
