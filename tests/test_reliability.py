@@ -189,9 +189,15 @@ def test_binary_or_utf16_config_is_refused(tmp_path, capsys, content):
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
     out = tmp_path / "r.npz"
-    p = subprocess.Popen([sys.executable, "-m", "capture_ctrl.cli", "simulate", "--t-end", "200", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    time.sleep(4.0)
+    p = subprocess.Popen([sys.executable, "-m", "capture_ctrl.cli", "-v", "simulate", "--t-end", "200", "--out",
+                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    import select
+
+    # the library's "up to date" line (-v) says the run is under way, however slow the machine's start-up
+    assert select.select([p.stderr], [], [], 120)[0], "no log line from the run within 120 s"
+    first = p.stderr.readline()
+    assert "up to date" in first, first
+    time.sleep(2.0)
     assert p.poll() is None, p.communicate()
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
