@@ -72,7 +72,8 @@ def main() -> None:
     print("| per call, s6g-6g (nv = 18) | capture_ctrl (compiled, ctypes) | Pinocchio (Python bindings) | ratio |")
     print("|---|---|---|---|")
     for name, ours, pin_t in rows:
-        print(f"| {name} | {1e6 * ours:.1f} us | {1e6 * pin_t:.1f} us | {pin_t / ours:.1f}x faster |")
+        ratio = f"{pin_t / ours:.1f}x faster" if pin_t >= ours else f"{ours / pin_t:.1f}x slower"
+        print(f"| {name} | {1e6 * ours:.1f} us | {1e6 * pin_t:.1f} us | {ratio} |")
     if not args.no_build:
         paper, spatial = cold_build("3g-3g"), cold_build("s6g-6g")
         print(f"\ncold build: paper robot 3g-3g {paper:.1f} s, two 6-joint spatial arms s6g-6g {spatial:.1f} s "

@@ -306,7 +306,8 @@ def build(directory: str | Path, log: Log = _quiet) -> dict:
     tmpdir = Path(tempfile.mkdtemp(dir=directory, prefix=f".build.{os.getpid()}.", suffix=".tmp"))
     try:
         objs = [tmpdir / (u.stem + ".o") for u in units + kernels]
-        flags = {src: mf.KERNEL_CFLAGS if src in kernels else mf.CFLAGS for src in units + kernels}
+        model_flags = mf.SPATIAL_CFLAGS if Structure.from_json(description["structure"]).spatial else mf.CFLAGS
+        flags = {src: mf.KERNEL_CFLAGS if src in kernels else model_flags for src in units + kernels}
         with ThreadPoolExecutor(max_workers=mf.N_UNITS) as pool:
             jobs = [pool.submit(_run, [cc, *flags[src], "-c", str(src), "-o", str(obj)])
                     for src, obj in zip(units + kernels, objs)]  # fmt: skip
@@ -318,7 +319,7 @@ def build(directory: str | Path, log: Log = _quiet) -> dict:
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
     t_compile = time.perf_counter() - t
-    log(f"compile  ({Path(cc).name} {' '.join(mf.CFLAGS)}) {t_compile:6.2f} s")
+    log(f"compile  ({Path(cc).name} {' '.join(model_flags)}) {t_compile:6.2f} s")
     manifest = {
         **description,
         "comment": mf.HEADER,

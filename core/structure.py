@@ -123,8 +123,8 @@ class Structure:
         """Seconds a cold build (derive, emit, compile) takes on a 2-core machine, roughly:
         ``11 s (n / 9)^1.5 (L / 3)^2.3`` for n coordinates and arms of up to L links, fitted
         to measured builds (the paper's 3g-3g 10 s, 4g-4g-4g 50 s, 6g-6g 89 s)."""
-        if self.spatial:  # measured: s6g-6g 50 s (CasADi tree 3 s, emit 4 s, compile 43 s)
-            return 50.0 * (self.nv / 18) ** 2
+        if self.spatial:  # measured: s6g-6g 29 s (CasADi tree 2 s, emit 2.5 s, compile 26 s at -O1)
+            return 30.0 * (self.nv / 18) ** 2
         longest = max(a.n_links for a in self.arms)
         return 11.0 * (self.n / 9) ** 1.5 * (longest / 3) ** 2.3
 

@@ -189,8 +189,11 @@ def test_binary_or_utf16_config_is_refused(tmp_path, capsys, content):
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
     out = tmp_path / "r.npz"
+    # a pytest-xdist worker ignores SIGINT, and a child started so keeps ignoring it (as Python does for a
+    # program run with SIGINT ignored): the run is started with the default disposition, as from a shell
     p = subprocess.Popen([sys.executable, "-m", "capture_ctrl.cli", "-v", "simulate", "--t-end", "200", "--out",
-                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     import select
 
     # the library's "up to date" line (-v) says the run is under way, however slow the machine's start-up
