@@ -270,10 +270,10 @@ def test_examples_ship_with_the_package_and_stand_for_files(tmp_path, capsys, mo
     assert {"redundant", "asymmetric", "single-arm", "free-arm", "paper-robot", "sweep", "noisy"} <= set(shipped)
     root = Path(__file__).resolve().parents[1]
     data = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
-    globs = data["capture_ctrl.examples"]
-    pkg = root / "src" / "capture_ctrl" / "examples"
-    for ex in shipped.values():  # every example is covered by the package data
-        assert any(ex.path.relative_to(pkg).match(g) for g in globs), ex.path
+    src = root / "src"
+    for ex in shipped.values():  # every example is covered by the package data of its folder
+        package = ".".join(ex.path.parent.relative_to(src).parts)
+        assert any(ex.path.match(g) for g in data.get(package, [])), ex.path
     assert main(["examples"]) == 0
     out = capsys.readouterr().out
     assert "redundant" in out and "7 degrees of freedom" in out and "sweep" in out

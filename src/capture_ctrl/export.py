@@ -215,7 +215,7 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     ref = sc.reference
     values = {name: ctrl._settings[off : off + size] for name, (off, size) in packed.items()}
     settings = ", ".join(f".{k} = " + (_c_array(v) if v.size > 1 else f"{v[0]:.17g}") for k, v in values.items())
-    fields = {
+    initialisers = {
         "p": _c_array(model.p), "partition": _c_array(model.default_partition.ravel(order="F")),
         "independent": "{" + ", ".join(str(i) for i in model.independent) + "}",
         "q_capture": _c_array(ctrl.q_capture), "settings": "{" + settings + "}", "centres": _c_array(c.centres),
@@ -225,7 +225,7 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
         "X0": _c_array(ref.X0), "move": _c_array(ref.move), "move_t0": f"{ref.t0:.17g}", "move_T": f"{ref.T:.17g}",
         "period": f"{c.period:.17g}", "max_condition": f"{config.simulation.max_condition:.17g}",
     }  # fmt: skip
-    body = ",\n".join(f"    .{k} = {v}" for k, v in fields.items())
+    body = ",\n".join(f"    .{k} = {v}" for k, v in initialisers.items())
     source = (f"/* capture_controller_config.c: the values of {config.name!r} ({c.name}), exported by "
               f"capture-ctrl export-controller. */\n#include \"capture_controller.h\"\n\n"
               f"const cc_controller_config CC_DEFAULT_CONFIG = {{\n{body}\n}};\n")  # fmt: skip
