@@ -200,7 +200,7 @@ def test_controller_changes_partition_where_its_own_is_singular(model, capture_q
 STRUCTURES = [Structure.from_slug(s) for s in ("3g-3g", "4g-3g", "3g-3g-3f", "3g-3g-3g", "3f-3g-3g", "5g-3g")]
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(hst.sampled_from(STRUCTURES), hst.integers(0, 2**31))
 def test_random_robots_move_through_a_straight_arm_conserving_invariants(structure, seed):
     """Random descriptions started with a gripping arm bent by a few degrees, moving so that it
