@@ -285,3 +285,24 @@ def test_unsupported_urdf_joints_are_refused_by_name(tmp_path, edit, match):
     path.write_text(text)
     with pytest.raises(cc.ConfigError, match=match):
         cc.Robot.from_urdf(path, "bus", HANDS, grips=GRIPS)
+
+
+def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_path, capsys):
+    """`--out run.nc` holds the same run as `.npz`; `config show` reads back; the commands of
+    the controller (compare, identify, export-controller) are one-line errors for now."""
+    from capture_ctrl.cli import main
+
+    for suffix in ("npz", "nc"):
+        assert main(["-q", "simulate", "--config", str(EXAMPLE), "--t-end", "0.3", "--out",
+                     str(tmp_path / f"r.{suffix}")]) == 0  # fmt: skip
+    a, b = cc.SimResult.load(tmp_path / "r.nc"), cc.SimResult.load(tmp_path / "r.npz")
+    assert all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("t", "q", "v", "target_q", "invariants"))
+    assert a.to_pandas()["q.base_qw"].iloc[0] == pytest.approx(1.0)
+    assert main(["config", "show", "--config", str(EXAMPLE)]) == 0
+    (tmp_path / "back.toml").write_text(capsys.readouterr().out)
+    assert cc.load_config(str(tmp_path / "back.toml")).robot == cc.load_config(str(EXAMPLE)).robot
+    for argv in (["compare", "--out-dir", str(tmp_path / "c")], ["identify", "--out", str(tmp_path / "i.json")],
+                 ["export-controller", "--out", str(tmp_path / "e")]):  # fmt: skip
+        assert main([argv[0], "--config", str(EXAMPLE), *argv[1:]]) == 2
+        err = capsys.readouterr().err
+        assert "is a spatial robot, whose controller is not built yet" in err and err.count("\n") == 1

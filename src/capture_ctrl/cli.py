@@ -95,8 +95,17 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_compare(args) -> int:
+def _controlled_config(args, command: str):
+    """The config of a command that needs the controller: planar robots only (issue 27)."""
     cfg = _config(args)
+    if getattr(cfg.robot, "dimension", 2) == 3:
+        raise CaptureCtrlError(f"{command}: {cfg.robot.structure.slug} is a spatial robot, whose controller is not "
+                               "built yet; run its capture and free motion with simulate --no-control")  # fmt: skip
+    return cfg
+
+
+def cmd_compare(args) -> int:
+    cfg = _controlled_config(args, "compare")
     names = args.controllers.split(",") if args.controllers else list(COMPARED)
     for n in names:
         if n not in controller_names():
@@ -173,7 +182,7 @@ def cmd_identify(args) -> int:
     from .io import atomic_write
     from .simulate import identify
 
-    cfg = _config(args)
+    cfg = _controlled_config(args, "identify")
     out = check_output_file(args.out, args.force)
     _, record = identify(cfg, args.window)
     atomic_write(out, json.dumps(record, indent=1) + "\n")
@@ -189,7 +198,8 @@ def cmd_export_controller(args) -> int:
     from .export import export_controller
 
     try:
-        info = export_controller(_config(args), args.out, args.max_rank, args.force, args.allow_saturated)
+        info = export_controller(_controlled_config(args, "export-controller"), args.out, args.max_rank, args.force,
+                                 args.allow_saturated)  # fmt: skip
     except Interrupted as exc:
         exc.result = None  # nothing of the export is kept
         raise

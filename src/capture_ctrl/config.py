@@ -704,6 +704,25 @@ class SpatialConfig:
         """
         raise ConfigError(f"--scenario {spec}: the scenarios act on the controller, which a spatial robot has not")
 
+    def to_toml(self, path: str | Path, annotate: bool = True) -> None:
+        """Write the scenario as TOML: the description, ``[capture]``, ``[simulation]``.
+
+        Parameters
+        ----------
+        path : path
+        annotate : bool
+            Unused (the description carries its own comments).
+        """
+        from capture_ctrl_core.fsutil import atomic_write
+
+        from .io import toml_value
+
+        tables = self.as_tables()
+        text = f"# capture_ctrl configuration: {self.name} (spatial)\n" + self.robot.toml()
+        for table in ("capture", "simulation"):
+            text += f"\n[{table}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in tables[table].items())
+        atomic_write(path, text)
+
     def as_tables(self) -> dict:
         """``{table: {key: value}}``."""
         sim = {f.name: getattr(self.simulation, f.name) for f in dataclasses.fields(self.simulation)}

@@ -348,6 +348,10 @@ class SimResult:
             raise FileNotFoundError(path)
         with xr.open_dataset(path, engine="netcdf4") as ds:
             arrays, meta = from_dataset(ds.load())
+        if meta.get("dimension") == 3:  # a spatial run
+            from .spatial import SPATIAL_ARRAYS, SpatialResult
+
+            return SpatialResult(**{k: arrays[k] for k in SPATIAL_ARRAYS}, meta=meta)  # type: ignore[return-value]
         arrays = {k: a for k, a in arrays.items() if k in ARRAYS}  # arrays of a later version are not read
         _check_shapes(arrays, meta)
         return cls(**arrays, meta=meta)

@@ -469,8 +469,20 @@ class SpatialResult:
             f"closure     max {self.closure.max():.3g}",
         ])  # fmt: skip
 
+    def to_xarray(self):
+        """The run as an xarray Dataset (as :meth:`SimResult.to_xarray`)."""
+        from .formats import to_dataset
+
+        return to_dataset(self)
+
+    def to_pandas(self):
+        """The run as a pandas DataFrame indexed by ``t`` (as :meth:`SimResult.to_pandas`)."""
+        from .formats import to_dataframe
+
+        return to_dataframe(self)
+
     def save(self, path: str | Path, force: bool = False) -> Path:
-        """Write ``.npz`` (arrays + ``meta`` as JSON) atomically.
+        """Write ``.npz`` (arrays + ``meta`` as JSON) or ``.nc`` (netCDF, CF conventions) atomically.
 
         Parameters
         ----------
@@ -481,11 +493,15 @@ class SpatialResult:
         path = Path(path)
         if path.exists() and not force:
             raise ConfigError(f"output file {path} exists; pass --force to overwrite it")
-        if path.suffix not in (".npz", ""):
-            raise ConfigError(f"{path}: a spatial run is written as .npz")
+        if path.suffix not in (".npz", ".nc", ""):
+            raise ConfigError(f"{path}: a spatial run is written as .npz or .nc")
         try:
-            with atomic_path(path) as tmp, open(tmp, "wb") as f:
-                np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
+            with atomic_path(path) as tmp:
+                if path.suffix == ".nc":
+                    self.to_xarray().to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+                else:
+                    with open(tmp, "wb") as f:
+                        np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
         except OSError as exc:
             raise ConfigError(f"cannot write {path}: {exc.strerror or exc}; nothing was written") from None
         return path

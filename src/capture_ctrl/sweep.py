@@ -210,6 +210,9 @@ def run_key(cfg: Config, controller: str, library_hash: str) -> str:
 
 def _base(spec: SweepSpec) -> Config:
     cfg = load_config(spec.base)
+    if getattr(cfg.robot, "dimension", 2) == 3:
+        raise ConfigError(f"sweep.base = {spec.base!r} is a spatial robot; sweeps vary the controller's scenario, "
+                          "which spatial robots have not yet")  # fmt: skip
     if spec.t_end is not None:
         cfg = cfg.with_changes({"simulation": {"t_end": spec.t_end}})
     return cfg
