@@ -39,9 +39,16 @@ def _variable_name(array: str, column: str) -> str:
     return re.sub(r"[^A-Za-z0-9_]", "_", name)
 
 
-def _in_file_order(result: SimResult) -> list[tuple[str, dict]]:
+def _signals(result: SimResult):
+    """``(array, column index, column name, unit, doc, values, flat)`` of every column of
+    every array but ``t``, in file order (``flat``: a 1-D array)."""
     cols = result.meta["columns"]
-    return [(k, cols[k]) for k in result.arrays() if k in cols]
+    for array, a in result.arrays().items():
+        if array == "t" or array not in cols or a is None:
+            continue
+        info, values = cols[array], a.reshape(len(result.t), -1)
+        for i, (column, unit) in enumerate(zip(info["columns"], info["units"])):
+            yield array, i, column, unit, info["doc"], values[:, i], a.ndim == 1
 
 
 def to_dataset(result: SimResult) -> xarray.Dataset:
@@ -58,20 +65,15 @@ def to_dataset(result: SimResult) -> xarray.Dataset:
     import xarray as xr
 
     data: dict[str, Any] = {}
-    for array, info in _in_file_order(result):
-        a = getattr(result, array, None)
-        if array == "t" or a is None:
-            continue
-        values = a.reshape(len(result.t), -1)
-        for i, (column, unit) in enumerate(zip(info["columns"], info["units"])):
-            name = array if a.ndim == 1 else _variable_name(array, column)
-            if name in data:
-                raise ValueError(f"two columns map to the netCDF variable {name!r}")
-            attrs = {"units": _CF_UNITS.get(unit, unit), "long_name": f"{info['doc']}: {column}" if a.ndim > 1
-                     else info["doc"], "array": array, "column": i}  # fmt: skip
-            if unit in _CF_UNITS and unit != "-":
-                attrs["comment"] = f"mixed units ({unit}): a norm over residuals of both"
-            data[name] = ("t", values[:, i], attrs)
+    for array, i, column, unit, doc, values, flat in _signals(result):
+        name = array if flat else _variable_name(array, column)
+        if name in data:
+            raise ValueError(f"two columns map to the netCDF variable {name!r}")
+        attrs = {"units": _CF_UNITS.get(unit, unit), "long_name": doc if flat else f"{doc}: {column}",
+                 "array": array, "column": i}  # fmt: skip
+        if unit in _CF_UNITS and unit != "-":
+            attrs["comment"] = f"mixed units ({unit}): a norm over residuals of both"
+        data[name] = ("t", values, attrs)
     meta = result.meta
     attrs = {k: str(meta.get(k, "")) for k in _RUN_ATTRS}
     attrs.update(
@@ -133,14 +135,9 @@ def to_dataframe(result: SimResult) -> pandas.DataFrame:
     import pandas as pd
 
     columns, units = {}, {}
-    for array, info in _in_file_order(result):
-        a = getattr(result, array, None)
-        if array == "t" or a is None:
-            continue
-        values = a.reshape(len(result.t), -1)
-        for i, (column, unit) in enumerate(zip(info["columns"], info["units"])):
-            name = array if a.ndim == 1 else f"{array}.{column}"
-            columns[name], units[name] = values[:, i], unit
+    for array, _, column, unit, _, values, flat in _signals(result):
+        name = array if flat else f"{array}.{column}"
+        columns[name], units[name] = values, unit
     df = pd.DataFrame(columns, index=pd.Index(result.t, name="t"))
     df.attrs = {"units": units, **{k: result.meta.get(k) for k in _RUN_ATTRS}}
     return df

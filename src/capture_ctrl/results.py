@@ -18,7 +18,8 @@ from capture_ctrl_core.fsutil import atomic_path
 
 from .errors import ConfigError
 
-__all__ = ["ARRAYS", "SimResult", "array_columns", "atomic_path", "columns"]
+__all__ = ["ARRAYS", "SPATIAL_ARRAYS", "SimResult", "SpatialResult", "array_columns", "atomic_path", "columns",
+           "spatial_columns"]  # fmt: skip
 
 from .names import INV_LABELS as INV_LABELS_U
 from .names import Q_LABELS
@@ -96,8 +97,31 @@ def columns(q_labels: list[tuple[str, str]] | None = None, n_f: int = 6) -> dict
     return out
 
 
+class _RunStatus:
+    """What every result says of its run, from its ``meta``."""
+
+    meta: dict
+
+    @property
+    def status(self) -> str:
+        """``"complete"``, or ``"incomplete"`` for a run that stopped early."""
+        return self.meta.get("status", "unknown")
+
+    @property
+    def message(self) -> str:
+        """Why the run stopped (empty when complete)."""
+        return self.meta.get("message", "")
+
+    @property
+    def success(self) -> bool:
+        """True when the run reached ``t_end``."""
+        return self.status == "complete"
+
+    complete = success
+
+
 @dataclass(eq=False, repr=False)
-class SimResult:
+class SimResult(_RunStatus):
     """Sampled trajectory of one run, with its status (as scipy's ``OdeResult``).
 
     Attributes
@@ -140,23 +164,6 @@ class SimResult:
             n, n_f = self.q.shape[1] if self.q.ndim == 2 else 9, self.u_model.shape[1] if self.u_model.ndim == 2 else 6
             q = Q_LABELS if n == 9 else Q_LABELS[:3] + [(f"th{i}", "rad") for i in range(1, n - 2)]
             self.meta["columns"] = columns(q, n_f)
-
-    @property
-    def status(self) -> str:
-        """``"complete"``, or ``"incomplete"`` for a run that stopped early."""
-        return self.meta.get("status", "unknown")
-
-    @property
-    def message(self) -> str:
-        """Why the run stopped (empty when complete)."""
-        return self.meta.get("message", "")
-
-    @property
-    def success(self) -> bool:
-        """True when the run reached ``t_end``."""
-        return self.status == "complete"
-
-    complete = success
 
     def __repr__(self) -> str:
         end = f"{self.t[-1]:g} s" if len(self.t) else "no samples"
@@ -324,9 +331,7 @@ class SimResult:
                 _check_shapes(out, meta)
                 return cls(**out, meta=meta)
             with np.load(path, allow_pickle=False) as z:
-                if '"dimension": 3' in str(z["meta"]):  # a spatial run (capture_ctrl.spatial)
-                    from .spatial import SpatialResult
-
+                if '"dimension": 3' in str(z["meta"]):  # a spatial run
                     return SpatialResult.from_npz(z)  # type: ignore[return-value]
                 arrays = {k: z[k] for k in ARRAYS if k in z.files or k != "rfnn_err_bound"}
                 meta = json.loads(str(z["meta"]))
@@ -349,12 +354,132 @@ class SimResult:
         with xr.open_dataset(path, engine="netcdf4") as ds:
             arrays, meta = from_dataset(ds.load())
         if meta.get("dimension") == 3:  # a spatial run
-            from .spatial import SPATIAL_ARRAYS, SpatialResult
-
             return SpatialResult(**{k: arrays[k] for k in SPATIAL_ARRAYS}, meta=meta)  # type: ignore[return-value]
         arrays = {k: a for k, a in arrays.items() if k in ARRAYS}  # arrays of a later version are not read
         _check_shapes(arrays, meta)
         return cls(**arrays, meta=meta)
+
+
+#: The arrays of a spatial run: name -> (columns, units) builder.
+SPATIAL_ARRAYS = ("t", "q", "v", "target_q", "target_twist", "invariants", "closure")
+
+
+def spatial_columns(robot) -> dict[str, dict]:
+    """Column names and units of every array of a spatial result.
+
+    Parameters
+    ----------
+    robot : SpatialRobot
+    """
+    joints = robot.joint_names
+    pose = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+    pose_u = ["m"] * 3 + ["1"] * 4
+    twist, twist_u = ["vx", "vy", "vz", "wx", "wy", "wz"], ["m/s"] * 3 + ["rad/s"] * 3
+    return {
+        "t": {"doc": "sample time", "columns": ["t"], "units": ["s"]},
+        "q": {"doc": "robot pose: base position (world), base quaternion (x, y, z, w), joint angles",
+              "columns": [f"base_{c}" for c in pose] + joints, "units": pose_u + ["rad"] * len(joints)},
+        "v": {"doc": "robot rates: base linear and angular velocity (base frame), joint rates",
+              "columns": [f"base_{c}" for c in twist] + [f"{j}_dot" for j in joints],
+              "units": twist_u + ["rad/s"] * len(joints)},
+        "target_q": {"doc": "target pose: position (world), quaternion (x, y, z, w)",
+                     "columns": [f"target_{c}" for c in pose], "units": pose_u},
+        "target_twist": {"doc": "target twist in the target frame [linear; angular]",
+                         "columns": [f"target_{c}" for c in twist], "units": twist_u},
+        "invariants": {"doc": "kinetic energy, linear momentum, angular momentum about the world origin (world)",
+                       "columns": ["T", "P_x", "P_y", "P_z", "L_x", "L_y", "L_z"],
+                       "units": ["J"] + ["kg m/s"] * 3 + ["kg m^2/s"] * 3},
+        "closure": {"doc": "norm of the other arms' weld residuals", "columns": ["closure"], "units": ["m, rad"]},
+    }  # fmt: skip
+
+
+@dataclass(eq=False, repr=False)
+class SpatialResult(_RunStatus):
+    """The sampled free motion of a spatial run (the arrays of :data:`SPATIAL_ARRAYS`) with
+    ``meta`` (status, message, robot, capture, settings, ``columns`` with units)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    target_q: np.ndarray
+    target_twist: np.ndarray
+    invariants: np.ndarray
+    closure: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return (f"SpatialResult(status={self.status!r}, structure={self.meta.get('structure')!r}, "
+                f"samples={len(self.t)}, t_end={self.t[-1] if len(self.t) else 0:g} s)")  # fmt: skip
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SpatialResult):
+            return NotImplemented
+        return self.meta == other.meta and all(np.array_equal(getattr(self, k), getattr(other, k))
+                                               for k in SPATIAL_ARRAYS)  # fmt: skip
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array by name."""
+        return {k: getattr(self, k) for k in SPATIAL_ARRAYS}
+
+    def summary(self) -> str:
+        """Status, the drift of the invariants and the closure."""
+        inv = self.invariants
+        drift = np.abs(inv - inv[0]).max(axis=0) / np.maximum(np.abs(inv[0]), 1e-300)
+        return "\n".join([
+            f"status      {self.status}{': ' + self.message if self.message else ''}",
+            f"structure   {self.meta.get('structure')}, {len(self.t)} samples to t = {self.t[-1]:g} s (free motion)",
+            f"invariants  energy drift {drift[0]:.2g}, largest momentum drift {np.abs(inv - inv[0])[:, 1:].max():.2g}",
+            f"closure     max {self.closure.max():.3g}",
+        ])  # fmt: skip
+
+    def to_xarray(self):
+        """The run as an xarray Dataset (as :meth:`SimResult.to_xarray`)."""
+        from .formats import to_dataset
+
+        return to_dataset(self)
+
+    def to_pandas(self):
+        """The run as a pandas DataFrame indexed by ``t`` (as :meth:`SimResult.to_pandas`)."""
+        from .formats import to_dataframe
+
+        return to_dataframe(self)
+
+    def save(self, path: str | Path, force: bool = False) -> Path:
+        """Write ``.npz`` (arrays + ``meta`` as JSON) or ``.nc`` (netCDF, CF conventions) atomically.
+
+        Parameters
+        ----------
+        path : path
+        force : bool
+            Overwrite an existing file.
+        """
+        path = Path(path)
+        if path.exists() and not force:
+            raise ConfigError(f"output file {path} exists; pass --force to overwrite it")
+        if path.suffix not in (".npz", ".nc", ""):
+            raise ConfigError(f"{path}: a spatial run is written as .npz or .nc")
+        try:
+            with atomic_path(path) as tmp:
+                if path.suffix == ".nc":
+                    self.to_xarray().to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+                else:
+                    with open(tmp, "wb") as f:
+                        np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
+        except OSError as exc:
+            raise ConfigError(f"cannot write {path}: {exc.strerror or exc}; nothing was written") from None
+        return path
+
+    @classmethod
+    def from_npz(cls, z) -> SpatialResult:
+        """The result of an open ``.npz`` (``np.load``) written by :meth:`save`.
+
+        Parameters
+        ----------
+        z : NpzFile
+        """
+        return cls(**{k: z[k] for k in SPATIAL_ARRAYS}, meta=json.loads(str(z["meta"])))
 
 
 def _check_shapes(arrays: dict[str, np.ndarray], meta) -> None:

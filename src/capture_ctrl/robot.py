@@ -35,27 +35,14 @@ import numpy as np
 
 from capture_ctrl_core.structure import PAPER, ArmStructure, Structure
 
-from .errors import ConfigError, suggest
+from .errors import ConfigError
 from .io import read_toml, toml_value
 from .params import Params
-from .values import check_value
+from .values import check_table, check_value
 
 __all__ = ["Arm", "Grip", "Link", "Robot", "MAX_ARMS", "MAX_LINKS"]
 
 MAX_ARMS, MAX_LINKS = 4, 8
-
-
-def _table(data: Any, where: str, keys: dict[str, bool]) -> dict:
-    """``data`` as a table whose keys are those of ``keys`` (value: required)."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where} must be a table ({{...}}), got {type(data).__name__} {data!r}")
-    for k in data:
-        if k not in keys:
-            raise ConfigError(f"unknown key {where}.{k}{suggest(k, keys)}; {where} takes {', '.join(keys)}")
-    for k, required in keys.items():
-        if required and k not in data:
-            raise ConfigError(f"missing key {where}.{k}")
-    return dict(data)
 
 
 @dataclass(frozen=True)
@@ -288,20 +275,20 @@ class Robot:
         if isinstance(data, dict) and not data.get("arms"):
             raise ConfigError(f"{where}: a robot description needs 1 to {MAX_ARMS} arms ([[robot.arms]] tables), "
                               "got none")  # fmt: skip
-        t = _table(data, where, {"base": True, "target": True, "arms": True})
-        base = _table(t["base"], f"{where}.base", {"mass": True, "inertia": True})
-        target = _table(t["target"], f"{where}.target", {"mass": True, "inertia": True})
+        t = check_table(data, where, {"base": True, "target": True, "arms": True})
+        base = check_table(t["base"], f"{where}.base", {"mass": True, "inertia": True})
+        target = check_table(t["target"], f"{where}.target", {"mass": True, "inertia": True})
         arms_data = t["arms"]
         if not isinstance(arms_data, list) or not arms_data:
             raise ConfigError(f"{where}.arms must be a list of [[robot.arms]] tables, got {arms_data!r}")
         arms = []
         for k, a in enumerate(arms_data):
             w = f"{where}.arms[{k}]"
-            a = _table(a, w, {"name": True, "mount": True, "grip": False, "links": True, "rest": False})
-            mount = _table(a["mount"], f"{w}.mount", {"d": True, "psi": True})
+            a = check_table(a, w, {"name": True, "mount": True, "grip": False, "links": True, "rest": False})
+            mount = check_table(a["mount"], f"{w}.mount", {"d": True, "psi": True})
             grip = None
             if "grip" in a:
-                g = _table(a["grip"], f"{w}.grip", {"x": True, "y": True, "alpha": True})
+                g = check_table(a["grip"], f"{w}.grip", {"x": True, "y": True, "alpha": True})
                 grip = Grip(g["x"], g["y"], g["alpha"])
             links = a["links"]
             if not isinstance(links, list):
@@ -428,7 +415,7 @@ class Robot:
 
 def _link(data, where: str) -> Link:
     """A link of a description; its errors name the arm and the link (``robot.arms[0].links[2].mass``)."""
-    t = _table(data, where, {"length": True, "mass": True, "inertia": True, "com": False})
+    t = check_table(data, where, {"length": True, "mass": True, "inertia": True, "com": False})
     try:
         return Link(**t)
     except ConfigError as exc:

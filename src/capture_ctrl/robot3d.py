@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,8 +30,8 @@ import numpy as np
 
 from capture_ctrl_core.structure import ArmStructure, Structure
 
-from .errors import ConfigError, suggest
-from .values import check_value
+from .errors import ConfigError
+from .values import check_table, check_value
 
 __all__ = ["Pose", "SpatialArm", "SpatialLink", "SpatialRobot"]
 
@@ -57,18 +56,6 @@ def _inertia(value: Any, label: str) -> tuple[float, ...]:
     return v
 
 
-def _table(data: Any, where: str, keys: dict[str, bool]) -> dict:
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where} must be a table ({{...}}), got {type(data).__name__} {data!r}")
-    for k in data:
-        if k not in keys:
-            raise ConfigError(f"{where}: unknown key {k!r}{suggest(k, keys)}")
-    for k, required in keys.items():
-        if required and k not in data:
-            raise ConfigError(f"{where}: missing key {k!r}")
-    return dict(data)
-
-
 @dataclass(frozen=True)
 class Pose:
     """A frame: position ``xyz`` [m] and URDF ``rpy`` [rad]."""
@@ -86,7 +73,7 @@ class Pose:
         where : str
             For messages.
         """
-        t = _table(data, where, {"xyz": False, "rpy": False})
+        t = check_table(data, where, {"xyz": False, "rpy": False})
         return cls(_vector(t.get("xyz", [0.0] * 3), 3, f"{where}.xyz", "m"),
                    _vector(t.get("rpy", [0.0] * 3), 3, f"{where}.rpy", "rad"))  # fmt: skip
 
@@ -132,7 +119,7 @@ class SpatialLink:
         where : str
             For messages.
         """
-        t = _table(data, where, {"origin": False, "axis": True, "mass": True, "com": False, "inertia": True,
+        t = check_table(data, where, {"origin": False, "axis": True, "mass": True, "com": False, "inertia": True,
                                  "name": False})  # fmt: skip
         axis = _vector(t["axis"], 3, f"{where}.axis", "-")
         if not np.linalg.norm(axis) > 1e-9:
@@ -264,10 +251,10 @@ class SpatialRobot:
         ConfigError
             An unknown or missing key, or a bad value, named with its path.
         """
-        t = _table(data, where, {"dimension": True, "base": True, "target": True, "arms": True})
+        t = check_table(data, where, {"dimension": True, "base": True, "target": True, "arms": True})
         bodies = {}
         for body in ("base", "target"):
-            b = _table(t[body], f"{where}.{body}", {"mass": True, "inertia": True})
+            b = check_table(t[body], f"{where}.{body}", {"mass": True, "inertia": True})
             bodies[body] = (check_value("mass", b["mass"], "kg", "positive", f"{where}.{body}."),
                             _inertia(b["inertia"], f"{where}.{body}.inertia"))  # fmt: skip
         if not isinstance(t["arms"], list) or not t["arms"]:
@@ -275,7 +262,7 @@ class SpatialRobot:
         arms = []
         for i, a in enumerate(t["arms"]):
             at = f"{where}.arms[{i}]"
-            a = _table(a, at, {"name": True, "links": True, "hand": False, "grip": False})
+            a = check_table(a, at, {"name": True, "links": True, "hand": False, "grip": False})
             if not isinstance(a["links"], list):
                 raise ConfigError(f"{at}.links must be a list of link tables")
             links = tuple(SpatialLink.from_mapping(k, f"{at}.links[{j}]") for j, k in enumerate(a["links"]))

@@ -11,24 +11,22 @@ the rates by the kinetic-metric projection that keeps both momenta).
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from capture_ctrl_core.fsutil import atomic_path
 from capture_ctrl_core.loader import Library
 
 from ._ffi import CompiledFunction
 from ._version import __version__
 from .errors import ConfigError, Interrupted, UnreachablePoseError
+from .results import SpatialResult, spatial_columns
 from .robot3d import Pose, SpatialRobot, rpy_matrix
 
-__all__ = ["SpatialCapture", "SpatialModel", "SpatialResult", "quat_from_matrix", "simulate_spatial"]
+__all__ = ["SpatialCapture", "SpatialModel", "quat_from_matrix", "simulate_spatial"]
 
 
 # --- rotations --------------------------------------------------------------------------------
@@ -298,10 +296,11 @@ class SpatialCapture:
             For the arms' names and sizes.
         where : str
         """
-        from .robot3d import _table, _vector
+        from .robot3d import _vector
+        from .values import check_table
 
-        t = _table(data, where, {"base": True, "target": True, "target_twist": False, "joints": False})
-        joints = _table(t.get("joints", {}), f"{where}.joints", {a.name: False for a in robot.arms})
+        t = check_table(data, where, {"base": True, "target": True, "target_twist": False, "joints": False})
+        joints = check_table(t.get("joints", {}), f"{where}.joints", {a.name: False for a in robot.arms})
         sizes = {a.name: len(a.links) for a in robot.arms}
         joints = {k: _vector(v, sizes[k], f"{where}.joints.{k}", "rad") for k, v in joints.items()}
         twist = _vector(t.get("target_twist", [0.0] * 6), 6, f"{where}.target_twist", "m/s, rad/s")
@@ -377,144 +376,6 @@ def capture_state(model: SpatialModel, spec: SpatialCapture, seed: int = 0) -> n
                                        f"arm's links, or give capture.joints.{arm.name} as a guess")  # fmt: skip
     q[7:] = np.arctan2(np.sin(q[7:]), np.cos(q[7:]))  # the same posture, angles in (-pi, pi]
     return q
-
-
-# --- results --------------------------------------------------------------------------------
-#: The arrays of a spatial run: name -> (columns, units) builder.
-SPATIAL_ARRAYS = ("t", "q", "v", "target_q", "target_twist", "invariants", "closure")
-
-
-def spatial_columns(robot: SpatialRobot) -> dict[str, dict]:
-    """Column names and units of every array of a spatial result.
-
-    Parameters
-    ----------
-    robot : SpatialRobot
-    """
-    joints = robot.joint_names
-    pose = ["x", "y", "z", "qx", "qy", "qz", "qw"]
-    pose_u = ["m"] * 3 + ["1"] * 4
-    twist, twist_u = ["vx", "vy", "vz", "wx", "wy", "wz"], ["m/s"] * 3 + ["rad/s"] * 3
-    return {
-        "t": {"doc": "sample time", "columns": ["t"], "units": ["s"]},
-        "q": {"doc": "robot pose: base position (world), base quaternion (x, y, z, w), joint angles",
-              "columns": [f"base_{c}" for c in pose] + joints, "units": pose_u + ["rad"] * len(joints)},
-        "v": {"doc": "robot rates: base linear and angular velocity (base frame), joint rates",
-              "columns": [f"base_{c}" for c in twist] + [f"{j}_dot" for j in joints],
-              "units": twist_u + ["rad/s"] * len(joints)},
-        "target_q": {"doc": "target pose: position (world), quaternion (x, y, z, w)",
-                     "columns": [f"target_{c}" for c in pose], "units": pose_u},
-        "target_twist": {"doc": "target twist in the target frame [linear; angular]",
-                         "columns": [f"target_{c}" for c in twist], "units": twist_u},
-        "invariants": {"doc": "kinetic energy, linear momentum, angular momentum about the world origin (world)",
-                       "columns": ["T", "P_x", "P_y", "P_z", "L_x", "L_y", "L_z"],
-                       "units": ["J"] + ["kg m/s"] * 3 + ["kg m^2/s"] * 3},
-        "closure": {"doc": "norm of the other arms' weld residuals", "columns": ["closure"], "units": ["m, rad"]},
-    }  # fmt: skip
-
-
-@dataclass(eq=False, repr=False)
-class SpatialResult:
-    """The sampled free motion of a spatial run (the arrays of :data:`SPATIAL_ARRAYS`) with
-    ``meta`` (status, message, robot, capture, settings, ``columns`` with units)."""
-
-    t: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    target_q: np.ndarray
-    target_twist: np.ndarray
-    invariants: np.ndarray
-    closure: np.ndarray
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def status(self) -> str:
-        """``"complete"`` or ``"incomplete"``."""
-        return self.meta.get("status", "unknown")
-
-    @property
-    def message(self) -> str:
-        """Why the run stopped (empty when complete)."""
-        return self.meta.get("message", "")
-
-    @property
-    def success(self) -> bool:
-        """True when the run reached ``t_end``."""
-        return self.status == "complete"
-
-    def __repr__(self) -> str:
-        return (f"SpatialResult(status={self.status!r}, structure={self.meta.get('structure')!r}, "
-                f"samples={len(self.t)}, t_end={self.t[-1] if len(self.t) else 0:g} s)")  # fmt: skip
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, SpatialResult):
-            return NotImplemented
-        return self.meta == other.meta and all(np.array_equal(getattr(self, k), getattr(other, k))
-                                               for k in SPATIAL_ARRAYS)  # fmt: skip
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """Every array by name."""
-        return {k: getattr(self, k) for k in SPATIAL_ARRAYS}
-
-    def summary(self) -> str:
-        """Status, the drift of the invariants and the closure."""
-        inv = self.invariants
-        drift = np.abs(inv - inv[0]).max(axis=0) / np.maximum(np.abs(inv[0]), 1e-300)
-        return "\n".join([
-            f"status      {self.status}{': ' + self.message if self.message else ''}",
-            f"structure   {self.meta.get('structure')}, {len(self.t)} samples to t = {self.t[-1]:g} s (free motion)",
-            f"invariants  energy drift {drift[0]:.2g}, largest momentum drift {np.abs(inv - inv[0])[:, 1:].max():.2g}",
-            f"closure     max {self.closure.max():.3g}",
-        ])  # fmt: skip
-
-    def to_xarray(self):
-        """The run as an xarray Dataset (as :meth:`SimResult.to_xarray`)."""
-        from .formats import to_dataset
-
-        return to_dataset(self)
-
-    def to_pandas(self):
-        """The run as a pandas DataFrame indexed by ``t`` (as :meth:`SimResult.to_pandas`)."""
-        from .formats import to_dataframe
-
-        return to_dataframe(self)
-
-    def save(self, path: str | Path, force: bool = False) -> Path:
-        """Write ``.npz`` (arrays + ``meta`` as JSON) or ``.nc`` (netCDF, CF conventions) atomically.
-
-        Parameters
-        ----------
-        path : path
-        force : bool
-            Overwrite an existing file.
-        """
-        path = Path(path)
-        if path.exists() and not force:
-            raise ConfigError(f"output file {path} exists; pass --force to overwrite it")
-        if path.suffix not in (".npz", ".nc", ""):
-            raise ConfigError(f"{path}: a spatial run is written as .npz or .nc")
-        try:
-            with atomic_path(path) as tmp:
-                if path.suffix == ".nc":
-                    self.to_xarray().to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-                else:
-                    with open(tmp, "wb") as f:
-                        np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
-        except OSError as exc:
-            raise ConfigError(f"cannot write {path}: {exc.strerror or exc}; nothing was written") from None
-        return path
-
-    @classmethod
-    def from_npz(cls, z) -> SpatialResult:
-        """The result of an open ``.npz`` (``np.load``) written by :meth:`save`.
-
-        Parameters
-        ----------
-        z : NpzFile
-        """
-        return cls(**{k: z[k] for k in SPATIAL_ARRAYS}, meta=json.loads(str(z["meta"])))
 
 
 # --- the free motion ------------------------------------------------------------------------

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, suggest
 
-__all__ = ["MAX_ANGLE", "check_value", "wrap_angle"]
+__all__ = ["MAX_ANGLE", "check_table", "check_value", "wrap_angle"]
 
 
 def wrap_angle(a: float) -> float:
@@ -72,3 +73,31 @@ def check_value(name: str, value: Any, unit: str, rule: str, where: str = "") ->
                               "no digit of its direction (give it in (-pi, pi])")  # fmt: skip
         return wrap_angle(v)
     return v
+
+
+def check_table(data: Any, where: str, keys: dict[str, bool]) -> dict:
+    """``data`` as a table whose keys are those of ``keys`` (value: required).
+
+    Parameters
+    ----------
+    data : object
+        Parsed TOML.
+    where : str
+        Its path, for messages (``robot.arms[0]``).
+    keys : dict of str to bool
+        The known keys, each with whether it is required.
+
+    Raises
+    ------
+    ConfigError
+        Not a table, an unknown key (the closest known one suggested) or a missing one.
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where} must be a table ({{...}}), got {type(data).__name__} {data!r}")
+    for k in data:
+        if k not in keys:
+            raise ConfigError(f"unknown key {where}.{k}{suggest(k, keys)}; {where} takes {', '.join(keys)}")
+    for k, required in keys.items():
+        if required and k not in data:
+            raise ConfigError(f"missing key {where}.{k}")
+    return dict(data)
