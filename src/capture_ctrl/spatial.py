@@ -55,19 +55,6 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return out if w >= 0 else -out
 
 
-def quat_matrix(qt) -> np.ndarray:
-    """The rotation of a unit quaternion ``(x, y, z, w)``.
-
-    Parameters
-    ----------
-    qt : (4,) array
-    """
-    x, y, z, w = qt
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])  # fmt: skip
-
-
 def rotation_vector(R: np.ndarray) -> np.ndarray:
     """``log(R)`` as a rotation vector (angle in [0, pi])."""
     c = max(-1.0, min(1.0, (np.trace(R) - 1) / 2))
