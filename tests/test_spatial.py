@@ -183,7 +183,7 @@ def test_free_motion_after_capture_equals_an_independent_kkt_integration(example
     ("\ndimension = 3", r"robot.dimension must be 2 \(planar\) or 3 \(spatial\), got 4"),
     ("axis = [0.0, 0.0, 1.0]", r"axis = \[0.0, 0.0, 0.0\] must be a nonzero vector"),
     ("inertia = [83.0, 83.0, 83.0, 0.0, 0.0, 0.0]", r"base.inertia = .* is not the inertia tensor of a body"),
-    ("mass = 5.0", r"links\[0\].mass must be > 0"),
+    ("mass = 5.0", r"links\[0\].mass must be >= 0"),
 ])  # fmt: skip
 def test_bad_spatial_descriptions_are_one_line_errors(tmp_path, edit, match):
     text = EXAMPLE.read_text()
@@ -217,15 +217,23 @@ GRIPS = {"left": {"xyz": [-0.5, -0.4, 0.0], "rpy": [0.0, 0.0, 1.5707963267948966
          "right": {"xyz": [0.5, -0.4, 0.0], "rpy": [0.0, 0.0, 1.5707963267948966]}}  # fmt: skip
 
 
-def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model):
+@pytest.mark.parametrize("massless", [False, True])
+def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model, tmp_path, massless):
     """The imported robot's M and bias at random states equal those of Pinocchio's
     buildModelFromUrdf (free flyer at the base link), mapped by joint names and by the base
-    frame's move to the merged base's mass centre (fixed joints merged: the camera, flanges)."""
-    robot = cc.Robot.from_urdf(
-        URDF, "bus", HANDS, grips=GRIPS, target={"mass": 100.0, "inertia": [20, 25, 30, 0, 0, 0]}
-    )
+    frame's move to the merged base's mass centre (fixed joints merged: the camera, flanges);
+    also with a link without <inertial> between two joints, as URDF allows."""
+    path = URDF
+    if massless:
+        text = URDF.read_text()
+        i = text.index('<link name="left_wrist_roll_link">')
+        j = text.index("</link>", i)
+        path = tmp_path / "massless.urdf"
+        path.write_text(text[:i] + '<link name="left_wrist_roll_link">\n' + text[j:])
+    target = {"mass": 100.0, "inertia": [20, 25, 30, 0, 0, 0]}
+    robot = cc.Robot.from_urdf(path, "bus", HANDS, grips=GRIPS, target=target)
     m = model.with_params(robot)  # the same structure as the example: s6g-6g
-    pm = pin.buildModelFromUrdf(str(URDF), pin.JointModelFreeFlyer())
+    pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
     pm.gravity = pin.Motion.Zero()
     d = pm.createData()
     # the base's mass centre in the bus frame (Pinocchio's subtree of the root: everything fixed to it)
@@ -253,6 +261,7 @@ def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model):
         assert rel(m.M(q), T.T @ M_pin @ T) < TOL
         assert rel(m.bias(q, v), T.T @ h_pin) < TOL
     assert robot.base_mass == pytest.approx(500.0) and len(m.joint_names) == 12
+    assert cc.Robot.from_urdf(path, "bus", HANDS).arms[0].grip is not None  # grips omitted: the first arm grips
 
 
 def test_robot_import_writes_a_description_that_runs(tmp_path):

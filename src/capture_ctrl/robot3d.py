@@ -128,7 +128,7 @@ class SpatialLink:
         if not isinstance(name, str):
             raise ConfigError(f"{where}.name must be a string, got {name!r}")
         return cls(Pose.from_mapping(t.get("origin", {}), f"{where}.origin"), axis,
-                   check_value("mass", t["mass"], "kg", "positive", f"{where}."),
+                   check_value("mass", t["mass"], "kg", "nonnegative", f"{where}."),
                    _vector(t.get("com", [0.0] * 3), 3, f"{where}.com", "m"), _inertia(t["inertia"], f"{where}.inertia"),
                    name)  # fmt: skip
 

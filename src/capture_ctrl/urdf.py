@@ -83,7 +83,8 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
         the URDF); default 1 kg, unit inertia.
     grips : dict of str to dict, optional
         Arm name -> ``{"xyz": ..., "rpy": ...}``, the hand frame in the target frame when
-        welded; an arm without one is free (at least one must grip).
+        welded; an arm without one is free. Default: the first arm grips the target at its
+        hand frame (identity grip), which is enough for the robot's own M and bias.
 
     Raises
     ------
@@ -165,7 +166,7 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
         raise ConfigError(f"{path}: the base {base_link!r} (with what is fixed to it) has no mass")
     to_com = np.eye(4)
     to_com[:3, 3] = -base.com  # the base frame at the merged base's mass centre, the base link's axes
-    grips = grips or {}
+    grips = grips if grips is not None else {next(iter(hands)): {}}
     arms = []
     for arm, chain in arms_joints.items():
         out = []
@@ -174,9 +175,7 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
             T = T_parent @ (j.origin if j.origin is not None else np.eye(4))
             if i == 0:
                 T = to_com @ T
-            b = bodies.get(j.child)
-            if b is None or not b.m > 0:
-                raise ConfigError(f"{path}: the link after joint {j.name!r} has no mass")
+            b = bodies.get(j.child) or _Body()  # a massless link is valid (URDF links without <inertial>)
             axis = tuple(float(x) for x in (j.axis if j.axis is not None else (1.0, 0.0, 0.0)))
             out.append(SpatialLink(_pose(T), axis, b.m, tuple(float(x) for x in b.com), _six(b.inertia()), j.name))
         _, T_hand = body_of(hands[arm])
