@@ -200,7 +200,7 @@ class SpatialModel:
         return self._call("impact_full", self._q(q), self._v(v_minus, "v_minus"), tw)
 
     def target_pose(self, q) -> np.ndarray:
-        """``[p_l (world), quat_l (x, y, z, w)]`` (7,) implied by the first gripping arm.
+        """``[p_l (world), quat_l (x, y, z, w), w >= 0]`` (7,) implied by the first gripping arm.
 
         Parameters
         ----------
@@ -300,6 +300,10 @@ class SpatialCapture:
                 "joints": {k: list(v) for k, v in self.joints.items()}}  # fmt: skip
 
 
+#: Starts of the inverse kinematics per arm: the guess, then seeded perturbations of it.
+IK_ATTEMPTS = 60
+
+
 def _arm_ik(model: SpatialModel, k: int, q: np.ndarray, x_d, R_d, tol: float = 1e-12) -> np.ndarray | None:
     """Damped least squares on arm ``k``'s joints until its hand frame is ``(x_d, R_d)``."""
     st = model.structure
@@ -348,10 +352,11 @@ def capture_state(model: SpatialModel, spec: SpatialCapture, seed: int = 0) -> n
             continue
         R_d, x_d = R_t @ rpy_matrix(arm.grip.rpy), x_t + R_t @ np.asarray(arm.grip.xyz)
         start = q[list(st.joints(k))].copy()
-        for attempt in range(30):
+        for attempt in range(IK_ATTEMPTS):
             guess = q.copy()
-            if attempt:
-                guess[list(st.joints(k))] = start + rng.uniform(-1.5, 1.5, len(arm.links))
+            if attempt:  # near the given guess first, then anywhere
+                spread = 1.5 if attempt < IK_ATTEMPTS // 2 else math.pi
+                guess[list(st.joints(k))] = start + rng.uniform(-spread, spread, len(arm.links))
             solved = _arm_ik(model, k, guess, x_d, R_d)
             if solved is not None:
                 q = solved
