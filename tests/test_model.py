@@ -148,3 +148,15 @@ def test_parameter_change_needs_no_rebuild_and_is_exact(model, capture_q):
     assert_close(m2.M(q) - model.with_params(P).M(q), expected, rtol=1e-12, atol=1e-10, what="dM/dm0")
     loaded = cc.load_model(P.replace(m0=123.0))
     assert loaded.library is model.library
+
+
+def test_planar_models_answer_the_spatial_api_names(model):
+    """`nq`, `nv`, `bias` and `joint_names` as on a spatial model: bias is Pinocchio's
+    nonlinear effects of the robot alone (no load, no gravity)."""
+    sys = ref.build(cc.Params.paper(), with_load=False)
+    rng = np.random.default_rng(3)
+    q, qd = rng.uniform(-2, 2, 9), rng.normal(size=9)
+    assert (model.nq, model.nv) == (9, 9) and model.joint_names == [
+        f"{a}_{i}" for a in ("left", "right") for i in (1, 2, 3)
+    ]
+    np.testing.assert_allclose(model.bias(q, qd), ref.nonlinear(sys, q, qd), rtol=1e-10, atol=1e-10)

@@ -163,6 +163,34 @@ class Model:
         """
         return self.call("H", q, qd)
 
+    def bias(self, q, qd) -> np.ndarray:
+        """The velocity terms ``H(q, qd) qd`` (n,) of eq. 1 (``M qdd + bias = tau``), as the
+        spatial models' ``bias``.
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates.
+        qd : (n,) array
+            Robot rates.
+        """
+        return self.H(q, qd) @ np.asarray(qd, dtype=float)
+
+    @property
+    def nq(self) -> int:
+        """Length of q (a planar robot's coordinates are its rates' integrals: ``nq = nv = n``)."""
+        return self.n
+
+    @property
+    def nv(self) -> int:
+        """Length of the rates (``n``)."""
+        return self.n
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names in q order after the base's ``x0, y0, th0``: ``<arm>_<i>``."""
+        return [f"{a.name}_{i + 1}" for a in self.robot.arms for i in range(len(a.links))]
+
     def J(self, q) -> np.ndarray:
         """Jacobian of ``[x, y, angle]`` of b_L and b_R (eq. 2; absolute angles).
 
