@@ -265,16 +265,17 @@ def cmd_robot(args) -> int:
     if unknown:
         raise CaptureCtrlError(f"--with {args.with_}: unknown table [{sorted(unknown)[0]}] (target, grips, capture, "
                                "simulation)")  # fmt: skip
-    robot = Robot.from_urdf(resolve(args.urdf, ("urdf",)), args.base, hands, extra.get("target"), extra.get("grips"))
-    text = f"# {Path(args.urdf).name} imported by capture-ctrl robot import (base {args.base})\n" + robot.toml()
+    urdf = resolve(args.urdf, ("urdf",))
+    robot = Robot.from_urdf(urdf, args.base, hands, extra.get("target"), extra.get("grips"))
+    text = f"# {Path(urdf).name} imported by capture-ctrl robot import (base {args.base})\n" + robot.toml()
     for table in ("capture", "simulation"):
         if table in extra:
             text += f"\n[{table}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in extra[table].items())
     from capture_ctrl_core.fsutil import atomic_write
 
     atomic_write(path, text)
-    try:
-        load_config(str(path))  # it must read back before the file is kept
+    try:  # it must read back before the file is kept: as a scenario with [capture], else as a description
+        load_config(str(path)) if "capture" in extra else Robot.from_toml(path)
     except CaptureCtrlError:
         path.unlink()
         raise
