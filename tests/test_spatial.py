@@ -275,8 +275,8 @@ def test_robot_import_writes_a_description_that_runs(tmp_path):
     assert isinstance(cfg.robot, SpatialRobot) and cfg.robot.joint_names[0] == "left_shoulder_yaw"
     bare = tmp_path / "bare.toml"  # without --with: a description alone (the first arm grips), by example name
     assert main(["-q", "robot", "import", "satellite-dual-urdf", "--base", "bus", "--hand", "left=left_tool",
-                 "--out", str(bare)]) == 0  # fmt: skip
-    assert cc.Robot.from_toml(bare).structure.slug == "s6g" and "satellite-dual.urdf" in bare.read_text()
+                 "--hand", "right=right_tool", "--out", str(bare)]) == 0  # fmt: skip
+    assert cc.Robot.from_toml(bare).structure.slug == "s6g-6f" and "satellite-dual.urdf" in bare.read_text()
     r = cc.simulate(cfg.with_changes({"simulation": {"t_end": 0.5}}))
     assert r.success and r.closure.max() < 1e-9
 
