@@ -4,9 +4,13 @@ M, bias and closed-chain accel against Pinocchio's Python bindings, all in the s
     python bench/spatial.py [--no-build]
 
 Cold builds run ``python -m capture_ctrl_codegen --structure S --out <empty folder>`` in a
-fresh process. Per-call times are the best of 5 repeats of 2000 calls at one state;
-Pinocchio's M and bias reuse one preallocated ``Data``; its accel is CRBA + RNEA of the welded system, the weld Jacobians and drifts
-(frame Jacobians, classical accelerations) and a dense KKT solve, as tests/reference3d.py.
+fresh process. Per-call times are the best of 5 repeats of 2000 calls at one state, for
+the runtime's own call (``fn.into``: inputs read in place, outputs in the function's
+buffers) and for the public API (``model.M(q)``: checks, a fresh array). Pinocchio's M and
+bias reuse one preallocated ``Data`` and return its arrays by reference (``crba`` fills
+the upper triangle only); its accel is CRBA + RNEA of the welded system, the weld
+Jacobians and drifts (frame Jacobians, classical accelerations) and a dense KKT solve, as
+tests/reference3d.py.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import time
 import numpy as np
 
 import capture_ctrl as cc
+from capture_ctrl._ffi import bridge
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -65,15 +70,23 @@ def main() -> None:
     d = ref.robot.createData()  # preallocated, as a Pinocchio user would
     zero = np.zeros(model.nv)
     rows = [
-        ("M (CRBA)", per_call(lambda: M.into(q, p)), per_call(lambda: pin.crba(ref.robot, d, q))),
-        ("bias (RNEA)", per_call(lambda: h.into(q, v, p)), per_call(lambda: pin.rnea(ref.robot, d, q, v, zero))),
-        ("closed-chain accel", per_call(lambda: a.into(q, v, tau, p)), per_call(lambda: ref.accel(q, v, tau))),
-    ]
-    print("| per call, s6g-6g (nv = 18) | capture_ctrl (compiled, ctypes) | Pinocchio (Python bindings) | ratio |")
-    print("|---|---|---|---|")
-    for name, ours, pin_t in rows:
-        ratio = f"{pin_t / ours:.1f}x faster" if pin_t >= ours else f"{ours / pin_t:.1f}x slower"
-        print(f"| {name} | {1e6 * ours:.1f} us | {1e6 * pin_t:.1f} us | {ratio} |")
+        ("M (CRBA)", lambda: M.into(q, p), lambda: model.M(q), lambda: pin.crba(ref.robot, d, q)),
+        ("bias (RNEA)", lambda: h.into(q, v, p), lambda: model.bias(q, v), lambda: pin.rnea(ref.robot, d, q, v, zero)),
+        ("closed-chain accel", lambda: a.into(q, v, tau, p), lambda: model.accel(q, v, tau),
+         lambda: ref.accel(q, v, tau)),
+    ]  # fmt: skip
+
+    def ratio(ours: float, theirs: float) -> str:
+        return f"{theirs / ours:.1f}x faster" if theirs >= ours else f"{ours / theirs:.1f}x slower"
+
+    print(f"calls through {bridge()}")
+    print("| per call, s6g-6g (nv = 18) | runtime `fn.into` | API `model.M(q)` ... | Pinocchio (Python bindings) "
+          "| runtime vs Pinocchio | API vs Pinocchio |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for name, *fns in rows:
+        ours, api, pin_t = (per_call(f) for f in fns)
+        print(f"| {name} | {1e6 * ours:.2f} us | {1e6 * api:.2f} us | {1e6 * pin_t:.2f} us | {ratio(ours, pin_t)} "
+              f"| {ratio(api, pin_t)} |")  # fmt: skip
     if not args.no_build:
         paper, spatial = cold_build("3g-3g"), cold_build("s6g-6g")
         print(f"\ncold build: paper robot 3g-3g {paper:.1f} s, two 6-joint spatial arms s6g-6g {spatial:.1f} s "

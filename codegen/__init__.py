@@ -3,10 +3,12 @@
 Stages: :func:`generate` (``derive``: SymPy primitives -> ``composites``: closed-chain
 formulas -> ``emit``: CasADi SX -> C sources), :func:`build` (C compiler -> library and
 ``manifest.json``), ``capture_ctrl_core.loader.load`` (check and open, no compiler). :func:`ensure_built`
-chains them, skipping what is valid. Run ``python -m capture_ctrl_codegen`` (or
+chains them, skipping what is valid. :func:`ensure_fastcall` builds the runtime's
+fast-call extension for the running Python. Run ``python -m capture_ctrl_codegen`` (or
 ``make generate``).
 """
 
+from .fastcall import ensure_fastcall
 from .pipeline import BuildResult, build, ensure_built, find_compiler, generate
 
-__all__ = ["BuildResult", "build", "ensure_built", "find_compiler", "generate"]
+__all__ = ["BuildResult", "build", "ensure_built", "ensure_fastcall", "find_compiler", "generate"]

@@ -1,5 +1,6 @@
-"""The spatial (3D) floating-base robot: kinematics over the tree, Kane's equations, the
-welds, the impact and the step, as CasADi SX expressions (docs/model.md, "Spatial robots").
+"""The spatial (3D) floating-base robot: kinematics over the tree, the composite-rigid-body
+and recursive Newton-Euler algorithms, the welds, the impact and the step, as CasADi SX
+expressions (docs/model.md, "Spatial robots").
 
 Conventions (Pinocchio's free flyer): ``q = [p_0 (world), quaternion (x, y, z, w), joint
 angles]``, ``v = [linear velocity of the base frame origin, angular velocity, both in the
@@ -9,12 +10,20 @@ its joint frame; the hand frame is ``T_last T(hand)``; a gripping arm's weld mak
 hand frame ``T_l T(grip)``, ``T_l`` the target frame (at its mass centre). The first
 gripping arm carries the target; each other one adds six weld equations.
 
-Why no SymPy Lagrangian here: the energy of two 6-joint arms on a free base does not
-expand in reasonable time. Each body's velocity is written once as a Jacobian product
-(``v_c = J_v v``, ``omega = J_w v``: the columns are ``a_j x (c - o_j)`` and ``a_j`` of its
-ancestor joints), and the equations of motion are Kane's,
-``sum_b J_v^T m (J_v v_dot + J_v_dot v) + J_w^T (I (J_w v_dot + J_w_dot v) + w x I w) =
-tau``, with the drift ``J_dot v`` by forward-mode differentiation along ``q_dot(q, v)``.
+How it is cheap to derive and to run:
+
+- No SymPy Lagrangian: the energy of two 6-joint arms on a free base does not expand in
+  reasonable time. The kinematics are written once per link and the dynamics by the
+  recursive algorithms over the tree, with CasADi's common subexpressions.
+- **Everything in the base frame.** With ``v`` in the base frame and no gravity, ``M`` and
+  ``h`` depend on the joint angles only; kinematics, inertias and the welds are computed
+  relative to the base (positions from its origin, its axes), and the base pose enters
+  only the world outputs (hands, target, momentum, drawing points).
+- **Joint axes along z.** Each joint frame is re-expressed in an axis frame ``P_i`` with
+  ``P_i e_z = axis_i``, so ``Rot(axis, q) = P Rz(q) P^T`` and a link's rotation costs one
+  3 x 3 product and a plane rotation; the constant factors are folded by ``prepare(p)``.
+- Spatial inertias as ``(m, h = m c, I_O)`` about the base origin (10 numbers), not 6 x 6.
+
 The checks are an independent engine (Pinocchio) built from the same description.
 """
 
@@ -47,10 +56,21 @@ def rpy_matrix(rpy):
     )
 
 
-def unit_axis_angle(u, angle):
-    """Rotation by ``angle`` about the unit axis ``u``: ``cos I + sin [u]x + (1 - cos) u u^T``."""
+def axis_frame(u):
+    """A rotation ``P`` with ``P e_z = u`` (``u`` unit): Rodrigues' rotation of ``e_z`` onto
+    ``+-u`` (the sign that keeps its denominator ``1 + |u_z|`` >= 1), then for ``-u`` a
+    half turn about the x axis."""
+    s = ca.if_else(u[2] >= 0, 1, -1)
+    w = s * u
+    K = skew(ca.vertcat(-w[1], w[0], 0))  # [e_z x w]_x
+    R = ca.SX.eye(3) + K + (K @ K) / (1 + w[2])
+    return ca.horzcat(R[:, 0], s * R[:, 1], s * R[:, 2])
+
+
+def rotate_z(G, angle):
+    """``G Rz(angle)``: a plane rotation of the first two columns."""
     c, s = ca.cos(angle), ca.sin(angle)
-    return c * ca.SX.eye(3) + s * skew(u) + (1 - c) * (u @ u.T)
+    return ca.horzcat(c * G[:, 0] + s * G[:, 1], c * G[:, 1] - s * G[:, 0], G[:, 2])
 
 
 def quat_matrix(qt):
@@ -70,10 +90,20 @@ def quat_rate(qt, w):
                             s * w[2] + x * w[1] - y * w[0], -(x * w[0] + y * w[1] + z * w[2]))  # fmt: skip
 
 
+#: The entries of a symmetric 3 x 3 in the order of ``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``.
+SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+
+
 def inertia_matrix(I6):
     """``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]`` as a symmetric 3 x 3 tensor."""
     return ca.vertcat(ca.horzcat(I6[0], I6[3], I6[4]), ca.horzcat(I6[3], I6[1], I6[5]),
                       ca.horzcat(I6[4], I6[5], I6[2]))  # fmt: skip
+
+
+def congruence(R, S):
+    """``R S R^T`` of a symmetric ``S``, each distinct entry computed once."""
+    T = R @ S
+    return inertia_matrix([ca.dot(T[i, :], R[j, :]) for i, j in SYM])
 
 
 def vee(S):
@@ -81,23 +111,55 @@ def vee(S):
     return 0.5 * ca.vertcat(S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1])
 
 
+def blockdiag_rotate(R, J):
+    """``diag(R, R, ...) J``: each three rows of ``J`` rotated by ``R``."""
+    return ca.vertcat(*[R @ J[r : r + 3, :] for r in range(0, J.shape[0], 3)])
+
+
+@dataclass
+class Inertia:
+    """A spatial inertia about the base origin, base axes: the mass ``m``, the first moment
+    ``h = m c`` and the rotational inertia ``I`` (3 x 3) about the origin; as a 6 x 6 in
+    Plucker coordinates ``[angular; linear]``, ``[[I, [h]x], [-[h]x, m 1]]``."""
+
+    m: object
+    h: object
+    I: object  # noqa: E741 (the paper's and Featherstone's symbol)
+
+    @classmethod
+    def zero(cls) -> Inertia:
+        return cls(0, ca.SX.zeros(3, 1), ca.SX.zeros(3, 3))
+
+    @classmethod
+    def of_body(cls, m, c, I_c) -> Inertia:
+        """Of a body of mass ``m`` centred at ``c`` with the inertia ``I_c`` about ``c``."""
+        cc = ca.dot(c, c)
+        return cls(m, m * c, inertia_matrix([I_c[i, j] + m * ((cc if i == j else 0) - c[i] * c[j]) for i, j in SYM]))
+
+    def __add__(self, other: Inertia) -> Inertia:
+        return Inertia(self.m + other.m, self.h + other.h, self.I + other.I)
+
+    def times(self, V):
+        """The momentum ``[n; f]`` of the motion ``V = [w; v]``."""
+        w, v = V[:3], V[3:]
+        return ca.vertcat(self.I @ w + ca.cross(self.h, v), self.m * v - ca.cross(self.h, w))
+
+
 @dataclass
 class Body:
-    """One rigid body at a state: mass, mass centre (world), inertia (world axes) and the
-    Jacobians of its mass centre's velocity and of its angular velocity (3, nv)."""
+    """One rigid body at a state, relative to the base: mass, mass centre, inertia about it
+    (base axes) and the Jacobians of its mass centre's velocity and of its angular velocity
+    (3, nv), both in the base frame."""
 
     m: object
     c: object
     inertia: object
     J_v: object
     J_w: object
-    ancestors: list  # (world axis, world origin, index in v) of the joints that move it
+    ancestors: list  # (axis, origin, index in v) of the joints that move it, base frame
 
-    def spatial_inertia(self):
-        """6 x 6 about the world origin, Plucker coordinates ``[angular; linear]``."""
-        cx = skew(self.c)
-        return ca.vertcat(ca.horzcat(self.inertia - self.m * (cx @ cx), self.m * cx),
-                          ca.horzcat(-self.m * cx, self.m * ca.SX.eye(3)))  # fmt: skip
+    def spatial(self) -> Inertia:
+        return Inertia.of_body(self.m, self.c, self.inertia)
 
 
 def cross_motion(V, U):
@@ -114,13 +176,14 @@ def cross_force(V, F):
 
 @dataclass
 class Frame:
-    """A frame at a state: origin, axes (world) and the Jacobians of the origin's velocity
-    and of the angular velocity (3, nv)."""
+    """A frame at a state relative to the base: origin, axes and the Jacobians of the
+    origin's velocity and of the angular velocity (3, nv), base frame."""
 
     x: object
     R: object
     J_v: object
     J_w: object
+    ancestors: list
 
 
 class Spatial:
@@ -128,8 +191,10 @@ class Spatial:
     :meth:`Structure.param_names`).
 
     The hot functions take ``c = prepare(p)`` instead of ``p``: what depends on the numbers
-    only (the rotations of the rpy angles, the unit joint axes) is computed once per model,
-    not at every call."""
+    only (the rotations of the rpy angles, the axis frames and what is expressed in them)
+    is computed once per model, not at every call. Kinematics are relative to the base
+    (see the module's docstring); :meth:`world_point`, :meth:`world_rotation` and
+    :meth:`world_jacobian` give world quantities."""
 
     def __init__(self, st: Structure):
         self.st, self.o = st, casadi_ops()
@@ -137,29 +202,51 @@ class Spatial:
         self.q, self.v = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
         names = st.param_names()
         self.p = ca.SX.sym("p", len(names))
-        raw = {n: self.p[i] for i, n in enumerate(names)}
-        derived: dict[str, object] = {}
-        for n in names:  # one entry per quantity, in the order of the parameters
-            base, _, _ = n.partition("[")
-            if base in derived:
-                continue
-            if base.endswith(".rpy"):
-                derived[base[:-4] + ".R"] = ca.reshape(rpy_matrix([raw[f"{base}[{i}]"] for i in range(3)]), 9, 1)
-            elif base.endswith(".axis"):
-                a = ca.vertcat(*[raw[f"{base}[{i}]"] for i in range(3)])
-                derived[base] = a / ca.norm_2(a)
-            elif "[" in n:
-                size = sum(1 for m in names if m.startswith(base + "["))
-                derived[base] = ca.vertcat(*[raw[f"{base}[{i}]"] for i in range(size)])
-            else:
-                derived[base] = raw[n]
+        derived = self._derived({n: self.p[i] for i, n in enumerate(names)}, names)
         self.c_expr = ca.vertcat(*derived.values())
         self.c = ca.SX.sym("c", self.c_expr.numel())
         self._at, at = {}, 0
         for name, e in derived.items():
             self._at[name] = (at, e.numel())
             at += e.numel()
-        self.bodies, self.hands, self.target = self._kinematics(self.q)
+        self.p0, self.R0 = self.q[0:3], quat_matrix(self.q[3:7])
+        self.bodies, self.hands, self.target, self.target_body = self._kinematics(self.q)
+
+    def _derived(self, raw: dict, names: list[str]) -> dict:
+        """The quantities of ``c``: every parameter (vectors whole, rpy as rotations), then
+        per link its axis frame ``P`` and, in the axis frames, the constant rotation ``C``
+        and offset ``r`` from the parent's axis frame, the mass centre and the inertia;
+        per arm the hand frame in the last axis frame."""
+        out: dict[str, object] = {}
+        for n in names:  # one entry per quantity, in the order of the parameters
+            base, _, _ = n.partition("[")
+            if base in out or (base.endswith(".rpy") and base[:-4] + ".R" in out):
+                continue
+            if base.endswith(".rpy"):
+                out[base[:-4] + ".R"] = rpy_matrix([raw[f"{base}[{i}]"] for i in range(3)])
+            elif base.endswith(".axis"):
+                a = ca.vertcat(*[raw[f"{base}[{i}]"] for i in range(3)])
+                out[base] = a / ca.norm_2(a)
+            elif "[" in n:
+                size = sum(1 for m in names if m.startswith(base + "["))
+                out[base] = ca.vertcat(*[raw[f"{base}[{i}]"] for i in range(size)])
+            else:
+                out[base] = raw[n]
+        for k in range(len(self.st.arms)):
+            P_prev = ca.SX.eye(3)
+            for j in range(self.st.arms[k].n_links):
+                pre = f"arm{k}.link{j}"
+                P = axis_frame(out[f"{pre}.axis"])
+                out[f"{pre}.P"] = P
+                out[f"{pre}.C"] = P_prev.T @ out[f"{pre}.origin.R"] @ P
+                out[f"{pre}.r"] = P_prev.T @ out[f"{pre}.origin.xyz"]
+                out[f"{pre}.com_z"] = P.T @ out[f"{pre}.com"]
+                I_z = congruence(P.T, inertia_matrix(out[f"{pre}.inertia"]))
+                out[f"{pre}.inertia_z"] = ca.vertcat(*[I_z[i, j] for i, j in SYM])
+                P_prev = P
+            out[f"arm{k}.hand_z.R"] = P_prev.T @ out[f"arm{k}.hand.R"]
+            out[f"arm{k}.hand_z.xyz"] = P_prev.T @ out[f"arm{k}.hand.xyz"]
+        return {name: ca.reshape(e, e.numel(), 1) for name, e in out.items()}
 
     def par(self, name: str, size: int = 1):
         """A quantity of ``c``: a scalar, or a vector (``xyz``, ``com``, ``inertia``, the
@@ -167,70 +254,71 @@ class Spatial:
         at, n = self._at[name]
         return self.c[at] if n == 1 else self.c[at : at + n]
 
-    def rot(self, name: str):
-        """The rotation of the rpy angles of ``name`` (``arm0.link1.origin``, ``arm0.hand``, ...)."""
-        at, _ = self._at[name + ".R"]
+    def mat(self, name: str):
+        """A 3 x 3 quantity of ``c``: ``arm0.link1.origin.R`` (of the rpy angles), ``...C``."""
+        at, _ = self._at[name]
         return ca.reshape(self.c[at : at + 9], 3, 3)
 
-    # --- kinematics over the tree ---------------------------------------------------------
+    # --- kinematics over the tree, relative to the base -----------------------------------
     def _point_jacobian(self, x, ancestors):
         """Velocity of the point ``x`` fixed to a body whose ancestor joints are
-        ``ancestors`` (world axis, world origin, index in v): (3, nv)."""
-        cols = [self.R0, -skew(x - self.p0) @ self.R0]
-        J = ca.horzcat(*cols, ca.SX.zeros(3, self.nv - 6))
+        ``ancestors`` (axis, origin, index in v): (3, nv)."""
+        J = ca.horzcat(ca.SX.eye(3), -skew(x), ca.SX.zeros(3, self.nv - 6))
         for a, o, i in ancestors:
             J[:, i] = ca.cross(a, x - o)
         return J
 
     def _angular_jacobian(self, ancestors):
-        J = ca.horzcat(ca.SX.zeros(3, 3), self.R0, ca.SX.zeros(3, self.nv - 6))
+        J = ca.horzcat(ca.SX.zeros(3, 3), ca.SX.eye(3), ca.SX.zeros(3, self.nv - 6))
         for a, _, i in ancestors:
             J[:, i] = a
         return J
 
     def _frame(self, x, R, ancestors) -> Frame:
-        return Frame(x, R, self._point_jacobian(x, ancestors), self._angular_jacobian(ancestors))
+        return Frame(x, R, self._point_jacobian(x, ancestors), self._angular_jacobian(ancestors), ancestors)
+
+    def _body(self, m, c, inertia, ancestors) -> Body:
+        return Body(m, c, inertia, self._point_jacobian(c, ancestors), self._angular_jacobian(ancestors), ancestors)
 
     def _kinematics(self, q):
+        """The bodies, the hand frames, the target's frame and body, from the axis
+        frames ``F_i = F_{i-1} C_i Rz(q_i)`` (``F_0`` the base's axes): a joint's axis is the
+        third column of its ``F``."""
         st = self.st
-        self.p0, self.R0 = q[0:3], quat_matrix(q[3:7])
-        I_0 = self.R0 @ inertia_matrix(self.par("base.inertia", 6)) @ self.R0.T
-        J0_v, J0_w = self._point_jacobian(self.p0, []), self._angular_jacobian([])
-        bodies = [Body(self.par("base.mass"), self.p0, I_0, J0_v, J0_w, [])]
+        zero = ca.SX.zeros(3, 1)
+        bodies = [self._body(self.par("base.mass"), zero, inertia_matrix(self.par("base.inertia", 6)), [])]
         hands: dict[int, Frame] = {}
         self.joint_origins: dict[int, list] = {}
         for k in range(len(st.arms)):
-            x, R, ancestors = self.p0, self.R0, []
+            F, x, ancestors = ca.SX.eye(3), zero, []
             self.joint_origins[k] = []
             for j, qi in enumerate(st.joints(k)):
                 pre = f"arm{k}.link{j}"
-                R_o = R @ self.rot(f"{pre}.origin")
-                o = x + R @ self.par(f"{pre}.origin.xyz", 3)
-                u = self.par(f"{pre}.axis", 3)  # unit
-                a = R_o @ u
-                R = R_o @ unit_axis_angle(u, q[qi])
-                x = o
-                self.joint_origins[k].append(o)
-                ancestors = ancestors + [(a, o, qi - 1)]  # v index = q index - 1 (the quaternion's 4 vs 3)
-                c = x + R @ self.par(f"{pre}.com", 3)
-                I_w = R @ inertia_matrix(self.par(f"{pre}.inertia", 6)) @ R.T
-                bodies.append(Body(self.par(f"{pre}.mass"), c, I_w, self._point_jacobian(c, ancestors),
-                                   self._angular_jacobian(ancestors), ancestors))  # fmt: skip
-            R_h = R @ self.rot(f"arm{k}.hand")
-            hands[k] = self._frame(x + R @ self.par(f"arm{k}.hand.xyz", 3), R_h, ancestors)
-            hands[k].ancestors = ancestors
+                x = x + F @ self.par(f"{pre}.r", 3)
+                F = rotate_z(F @ self.mat(f"{pre}.C"), q[qi])
+                self.joint_origins[k].append(x)
+                ancestors = ancestors + [(F[:, 2], x, qi - 1)]  # v index = q index - 1 (the quaternion's 4 vs 3)
+                I_w = congruence(F, inertia_matrix(self.par(f"{pre}.inertia_z", 6)))
+                bodies.append(self._body(self.par(f"{pre}.mass"), x + F @ self.par(f"{pre}.com_z", 3), I_w, ancestors))
+            hands[k] = self._frame(x + F @ self.par(f"arm{k}.hand_z.xyz", 3), F @ self.mat(f"arm{k}.hand_z.R"),
+                                    ancestors)  # fmt: skip
         pa = st.primary
         h = hands[pa]
-        R_g, x_g = self.rot(f"arm{pa}.grip"), self.par(f"arm{pa}.grip.xyz", 3)
-        R_l = h.R @ R_g.T
-        p_l = h.x - R_l @ x_g
-        target = self._frame(p_l, R_l, h.ancestors)
-        target.m = self.par("target.mass")
-        target.inertia = R_l @ inertia_matrix(self.par("target.inertia", 6)) @ R_l.T
-        self.target_body = Body(target.m, p_l, target.inertia, target.J_v, target.J_w, h.ancestors)
-        # the base's motion subspace: v = [v_b; w_b] (base frame) -> [w; v_O] about the world origin
-        self.S_base = ca.vertcat(ca.horzcat(ca.SX.zeros(3, 3), self.R0), ca.horzcat(self.R0, skew(self.p0) @ self.R0))
-        return bodies, hands, target
+        R_l = h.R @ self.mat(f"arm{pa}.grip.R").T
+        t = self._frame(h.x - R_l @ self.par(f"arm{pa}.grip.xyz", 3), R_l, h.ancestors)
+        I_l = congruence(R_l, inertia_matrix(self.par("target.inertia", 6)))
+        target = self._body(self.par("target.mass"), t.x, I_l, h.ancestors)
+        return bodies, hands, t, target
+
+    def world_point(self, x):
+        return self.p0 + self.R0 @ x
+
+    def world_rotation(self, R):
+        return self.R0 @ R
+
+    def world_jacobian(self, J):
+        """Rows ``[v; w]`` (or any stack of 3-vectors) from the base's axes to the world's."""
+        return blockdiag_rotate(self.R0, J)
 
     def _bodies(self, with_target: bool) -> list[Body]:
         return self.bodies + ([self.target_body] if with_target else [])
@@ -261,29 +349,28 @@ class Spatial:
         """``dq/dt`` (nq): the base origin's world velocity, the quaternion's rate, the joints'."""
         return ca.vertcat(quat_matrix(q[3:7]) @ v[0:3], quat_rate(q[3:7], v[3:6]), v[6:])
 
-    # --- dynamics ------------------------------------------------------------------------------
+    # --- dynamics, in the base frame ---------------------------------------------------------
     def mass_matrix(self, with_target: bool = False):
-        """``M(q)`` (nv, nv) by the composite-rigid-body algorithm in world Plucker
-        coordinates: ``M_ij = S_j^T I^c_i S_i`` for ``j`` an ancestor of ``i`` (``I^c_i`` the
-        spatial inertia of what joint ``i`` moves), the base's block through ``S_base``."""
+        """``M(q)`` (nv, nv) by the composite-rigid-body algorithm: ``M_ij = S_j^T I^c_i S_i``
+        for ``j`` an ancestor of ``i`` (``I^c_i`` the spatial inertia of what joint ``i``
+        moves); the base's rates ``[v_b; w_b]`` move along ``[0, 1; 1, 0]``."""
         bodies = self._bodies(with_target)
         S, parent, child, attached = self._joint_tree(with_target)
         order = sorted(S)
-        own = {i: sum((b.spatial_inertia() for b in attached.get(i, [])), ca.SX.zeros(6, 6)) for i in order}
+        own = {i: sum((b.spatial() for b in attached.get(i, [])), Inertia.zero()) for i in order}
         Ic = self._backward(order, child, own)  # composite inertias
-        total = sum((b.spatial_inertia() for b in bodies if not b.ancestors), ca.SX.zeros(6, 6))
-        total += sum((Ic[i] for i in order if parent[i] is None), ca.SX.zeros(6, 6))
+        total = sum((b.spatial() for b in bodies if not b.ancestors), Inertia.zero())
+        total = sum((Ic[i] for i in order if parent[i] is None), total)
         M = ca.SX.zeros(self.nv, self.nv)
-        M[:6, :6] = self.S_base.T @ total @ self.S_base
+        M[:6, :6] = ca.vertcat(ca.horzcat(total.m * ca.SX.eye(3), -skew(total.h)), ca.horzcat(skew(total.h), total.I))
         for i in order:
-            F = Ic[i] @ S[i]
-            M[i, i] = S[i].T @ F
+            F = Ic[i].times(S[i])
+            M[i, i] = ca.dot(S[i], F)
             j = parent[i]
             while j is not None:
-                M[j, i] = S[j].T @ F
-                M[i, j] = M[j, i]
+                M[j, i] = M[i, j] = ca.dot(S[j], F)
                 j = parent[j]
-            M[:6, i] = self.S_base.T @ F
+            M[:6, i] = ca.vertcat(F[3:], F[:3])
             M[i, :6] = M[:6, i].T
         return M
 
@@ -293,44 +380,43 @@ class Spatial:
 
     def bias(self, with_target: bool = False):
         """``h(q, v)`` (nv): the velocity terms, ``M v_dot + h = tau``, by recursive
-        Newton-Euler in world Plucker coordinates with ``v_dot = 0``: the base's spatial
-        acceleration is zero (a constant body twist is a constant spatial velocity), each
-        joint adds ``V_i x S_i qd_i``; body forces ``I A + V x* I V``, summed over what each
-        joint moves and projected on its ``S``."""
+        Newton-Euler with ``v_dot = 0`` in the inertial frame that coincides with the base
+        frame now: the base's spatial acceleration is zero (a constant body twist is a
+        constant spatial velocity), each joint adds ``V_parent x S_i qd_i``; body forces
+        ``I A + V x* I V``, summed over what each joint moves and projected on its ``S``."""
         v = self.v
         bodies = self._bodies(with_target)
         S, parent, child, attached = self._joint_tree(with_target)
         order = sorted(S)  # parents before children (v order within an arm)
-        V0, zero = self.S_base @ v[:6], ca.SX.zeros(6, 1)
+        V0, zero = ca.vertcat(v[3:6], v[0:3]), ca.SX.zeros(6, 1)
         V, A, own = {}, {}, {}
         for i in order:
             Vp, Ap = (V[parent[i]], A[parent[i]]) if parent[i] is not None else (V0, zero)
-            V[i] = Vp + S[i] * v[i]
-            A[i] = Ap + cross_motion(V[i], S[i] * v[i])
-            I_i = sum((b.spatial_inertia() for b in attached.get(i, [])), ca.SX.zeros(6, 6))
-            own[i] = I_i @ A[i] + cross_force(V[i], I_i @ V[i])
+            Sq = S[i] * v[i]
+            V[i], A[i] = Vp + Sq, Ap + cross_motion(Vp, Sq)
+            I_i = sum((b.spatial() for b in attached.get(i, [])), Inertia.zero())
+            own[i] = I_i.times(A[i]) + cross_force(V[i], I_i.times(V[i]))
         Fc = self._backward(order, child, own)
-        I_0 = sum((b.spatial_inertia() for b in bodies if not b.ancestors), ca.SX.zeros(6, 6))
-        f_total = cross_force(V0, I_0 @ V0) + sum((Fc[i] for i in order if parent[i] is None), zero)
+        I_0 = sum((b.spatial() for b in bodies if not b.ancestors), Inertia.zero())
+        f = sum((Fc[i] for i in order if parent[i] is None), cross_force(V0, I_0.times(V0)))
         h = ca.SX.zeros(self.nv, 1)
-        h[:6] = self.S_base.T @ f_total
+        h[:6] = ca.vertcat(f[3:], f[:3])
         for i in order:
-            h[i] = S[i].T @ Fc[i]
+            h[i] = ca.dot(S[i], Fc[i])
         return h
 
     # --- the welds --------------------------------------------------------------------------
     def secondary(self):
         """The other gripping arms' weld residuals (6 each: position, then the rotation
-        error ``vee(R_h R_d^T - R_d R_h^T)/2``, world) and their Jacobian ``A_w`` (c, nv)."""
+        error ``vee(R_h R_d^T - R_d R_h^T)/2``) and their Jacobian ``A_w`` (c, nv), base frame."""
         e, A = [], []
-        t, pa = self.target, self.st.primary
+        t = self.target
         for k in self.st.gripping[1:]:
             h = self.hands[k]
-            R_d = t.R @ self.rot(f"arm{k}.grip")
+            R_d = t.R @ self.mat(f"arm{k}.grip.R")
             x_d = t.x + t.R @ self.par(f"arm{k}.grip.xyz", 3)
             e += [h.x - x_d, vee(h.R @ R_d.T)]
-            J_d = self._point_jacobian(x_d, self.hands[pa].ancestors)
-            A += [h.J_v - J_d, h.J_w - t.J_w]
+            A += [h.J_v - self._point_jacobian(x_d, t.ancestors), h.J_w - t.J_w]
         if not e:
             return ca.SX.zeros(0, 1), ca.SX.zeros(0, self.nv)
         return ca.vertcat(*e), ca.vertcat(*A)
@@ -345,44 +431,45 @@ class Spatial:
 
     def accel(self, tau):
         """The robot's acceleration (nv) with the target welded: the null-space method on
-        ``A_w`` (QR), then ``N^T M_t N`` by Cholesky."""
+        ``A_w`` (QR), then ``N^T M_t N`` by Cholesky; the welds' rates held at zero in the world
+        (at states off the welds too, as a KKT solve in world coordinates does)."""
         o = self.o
         M_t, h_t = self.mass_matrix(True), self.bias(True)
         _, A = self.secondary()
         Q1, R1, N = self.basis(A)
         rhs = tau - h_t
         if Q1 is not None:
-            a_p = -Q1 @ o.solve_lower(R1.T, self._drift(A @ self.v))
+            Av = A @ self.v  # d/dt of the world's A_w v, in base axes: the base's rotation adds w_b x (A v)
+            a_p = -Q1 @ o.solve_lower(R1.T, self._drift(Av) + blockdiag_rotate(skew(self.v[3:6]), Av))
             rhs = rhs - M_t @ a_p
         else:
             a_p = ca.SX.zeros(self.nv, 1)
         return a_p + N @ spd_solver(o, N.T @ M_t @ N)(N.T @ rhs)
 
-    def target_twist_world(self):
+    def target_twist(self):
+        """The target's twist ``[linear; angular]`` (6,), base frame."""
         return ca.vertcat(self.target.J_v @ self.v, self.target.J_w @ self.v)
 
     def impact(self, twist_minus):
         """Eq. 15 in 3D: ``N^T M_t N z = N^T (M v(-) + J_l^T M_l twist(-))``, ``v(+) = N z``;
         ``twist_minus`` and the twist after in the target frame ``[linear; angular]``."""
-        t = self.target
+        t, tb = self.target, self.target_body
         J_l = ca.vertcat(t.J_v, t.J_w)
-        M_l = ca.diagcat(t.m * ca.SX.eye(3), t.inertia)
-        tw_w = ca.vertcat(t.R @ twist_minus[:3], t.R @ twist_minus[3:])
-        momentum = self.mass_matrix(False) @ self.v + J_l.T @ (M_l @ tw_w)
+        M_l = ca.diagcat(tb.m * ca.SX.eye(3), tb.inertia)
+        momentum = self.mass_matrix(False) @ self.v + J_l.T @ (M_l @ blockdiag_rotate(t.R, twist_minus))
         _, A = self.secondary()
         _, _, N = self.basis(A)
         v_plus = N @ spd_solver(self.o, N.T @ self.mass_matrix(True) @ N)(N.T @ momentum)
-        after = J_l @ v_plus
-        return v_plus, ca.vertcat(t.R.T @ after[:3], t.R.T @ after[3:])
+        return v_plus, blockdiag_rotate(t.R.T, J_l @ v_plus)
 
     def momentum(self):
         """Linear momentum and angular momentum about the world origin (world), robot + target."""
-        P, L = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1)
-        for b in self.bodies + [self.target]:
-            vc = b.m * (b.J_v @ self.v)
-            P += vc
-            L += ca.cross(b.c if hasattr(b, "c") else b.x, vc) + b.inertia @ (b.J_w @ self.v)
-        return ca.vertcat(P, L)
+        P, L = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1)  # L about the base origin, base axes
+        for b in self._bodies(True):
+            p = b.m * (b.J_v @ self.v)
+            P, L = P + p, L + ca.cross(b.c, p) + b.inertia @ (b.J_w @ self.v)
+        P_w = self.R0 @ P
+        return ca.vertcat(P_w, self.R0 @ L + ca.cross(self.p0, P_w))
 
 
 def integrate(q, dv):
@@ -406,9 +493,8 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
                                  [n for n, _ in outs]))  # fmt: skip
 
     add("prepare", [("p", s.p)], [("c", s.c_expr)])
-    M, h = s.mass_matrix(False), s.bias(False)
-    add("M", [("q", q), ("c", p)], [("M", M)])
-    add("bias", [("q", q), ("v", v), ("c", p)], [("bias", h)])
+    add("M", [("q", q), ("c", p)], [("M", s.mass_matrix(False))])
+    add("bias", [("q", q), ("v", v), ("c", p)], [("bias", s.bias(False))])
     add("M_t", [("q", q), ("c", p)], [("M_t", s.mass_matrix(True))])
     qdd = s.accel(tau)
     add("accel", [("q", q), ("v", v), ("tau", tau), ("c", p)], [("v_dot", qdd)])
@@ -416,21 +502,21 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     v_plus, tw_plus = s.impact(tw)
     add("impact_full", [("q", q), ("v", v), ("twist", tw), ("c", p)], [("v_plus", v_plus), ("twist_plus", tw_plus)])
     t = s.target
-    twist_w = s.target_twist_world()
     add("target", [("q", q), ("v", v), ("c", p)],
-        [("p_l", t.x), ("R_l", t.R), ("twist", ca.vertcat(t.R.T @ twist_w[:3], t.R.T @ twist_w[3:]))])  # fmt: skip
+        [("p_l", s.world_point(t.x)), ("R_l", s.world_rotation(t.R)),
+         ("twist", blockdiag_rotate(t.R.T, s.target_twist()))])  # fmt: skip
     E = 0.5 * v.T @ s.mass_matrix(True) @ v
     add("invariants", [("q", q), ("v", v), ("c", p)], [("invariants", ca.vertcat(E, s.momentum()))])
     e, A = s.secondary()
-    add("weld", [("q", q), ("c", p)], [("residual", e), ("A_w", A)])
+    add("weld", [("q", q), ("c", p)], [("residual", s.world_jacobian(e)), ("A_w", s.world_jacobian(A))])
     for k in range(len(st.arms)):
         hk = s.hands[k]
-        add(f"hand{k}", [("q", q), ("c", p)], [("x", hk.x), ("R", hk.R), ("J", ca.vertcat(hk.J_v, hk.J_w))])
+        add(f"hand{k}", [("q", q), ("c", p)], [("x", s.world_point(hk.x)), ("R", s.world_rotation(hk.R)),
+                                               ("J", s.world_jacobian(ca.vertcat(hk.J_v, hk.J_w)))])  # fmt: skip
     # for drawing: the base, then per arm its joint origins and hand, then the target and its axes' tips
-    chain = [s.p0] + [x for k in range(len(st.arms)) for x in (*s.joint_origins[k], s.hands[k].x)]
-    points = ca.horzcat(*chain, t.x, *[t.x + 0.3 * t.R[:, i] for i in range(3)])
-    add("points", [("q", q), ("c", p)], [("points", points)])
-
+    chain = [ca.SX.zeros(3, 1)] + [x for k in range(len(st.arms)) for x in (*s.joint_origins[k], s.hands[k].x)]
+    local = ca.horzcat(*chain, t.x, *[t.x + 0.3 * t.R[:, i] for i in range(3)])
+    add("points", [("q", q), ("c", p)], [("points", ca.repmat(s.p0, 1, local.shape[1]) + s.R0 @ local)])
     # the plant: RK4 on (q, v) calling one compiled right-hand side, then the welds closed
     rhs = ca.Function(prefix + "rhs", [q, v, tau, p], ca.cse([ca.vertcat(s.q_dot(q, v), qdd)]),
                       ["q", "v", "tau", "c"], ["x_dot"])  # fmt: skip

@@ -4,8 +4,9 @@ The robot's :mod:`~capture_ctrl_core.structure` (arms, links, grips: what select
 library), the packed-vector :mod:`~capture_ctrl_core.layout`, the error family
 (:mod:`~capture_ctrl_core.errors`), atomic file writes (:mod:`~capture_ctrl_core.fsutil`),
 the build :mod:`~capture_ctrl_core.manifest` and key, the :mod:`~capture_ctrl_core.loader`
-that checks and opens a built library, the cache location (:func:`default_cache_dir`) and
-the hand-written C kernels (:data:`KERNELS`). It imports neither SymPy nor CasADi: the
+that checks and opens a built library, the cache location (:func:`default_cache_dir`),
+the hand-written C kernels (:data:`KERNELS`) and the fast-call extension's source
+(:data:`FASTCALL_SOURCE`). It imports neither SymPy nor CasADi: the
 pipeline (``capture_ctrl_codegen``) writes what this package reads, and the runtime
 (``capture_ctrl``) reads it without the pipeline's internals.
 """
@@ -18,34 +19,38 @@ from pathlib import Path
 from .errors import CaptureCtrlError, CodegenError
 from .structure import PAPER, Structure
 
-__all__ = ["KERNELS", "CaptureCtrlError", "CodegenError", "default_cache_dir"]
+__all__ = ["FASTCALL_SOURCE", "KERNELS", "CaptureCtrlError", "CodegenError", "cache_root", "default_cache_dir"]
 
 HERE = Path(__file__).resolve().parent
 #: The hand-written C kernels: compiled into every model library, copied by the export.
 KERNELS = HERE / "kernels"
+#: The CPython extension that calls a generated function on arrays in place (capture_ctrl._ffi).
+FASTCALL_SOURCE = HERE / "fastcall.c"
+
+
+def cache_root() -> Path:
+    """The folder of every build: ``$CAPTURE_CTRL_CACHE`` if set; else ``generated/`` of a
+    source checkout; else the platform's user cache folder (platformdirs:
+    ``$XDG_CACHE_HOME/capture_ctrl``, by default ``~/.cache/capture_ctrl`` on Linux)."""
+    env = os.environ.get("CAPTURE_CTRL_CACHE")
+    checkout = HERE.parent / "generated"
+    if env:
+        return Path(env).expanduser().resolve()
+    if checkout.is_dir() and os.access(checkout, os.W_OK):
+        return checkout
+    from platformdirs import user_cache_dir
+
+    return Path(user_cache_dir("capture_ctrl", appauthor=False))
 
 
 def default_cache_dir(structure: Structure = PAPER) -> Path:
-    """Where the library of ``structure`` is built and looked for: ``<root>/<slug>``.
-
-    The root is ``$CAPTURE_CTRL_CACHE`` if set; else ``generated/`` of a source checkout;
-    else the platform's user cache folder (platformdirs: ``$XDG_CACHE_HOME/capture_ctrl``,
-    by default ``~/.cache/capture_ctrl`` on Linux). Each structure has a folder of its own (``3g-3g`` for
-    the paper's robot), so that libraries of several robots are cached side by side.
+    """Where the library of ``structure`` is built and looked for: ``<root>/<slug>``
+    (:func:`cache_root`). Each structure has a folder of its own (``3g-3g`` for the paper's
+    robot), so that libraries of several robots are cached side by side.
 
     Parameters
     ----------
     structure : Structure
         The robot's structure (default: the paper's).
     """
-    env = os.environ.get("CAPTURE_CTRL_CACHE")
-    checkout = HERE.parent / "generated"
-    if env:
-        root = Path(env).expanduser().resolve()
-    elif checkout.is_dir() and os.access(checkout, os.W_OK):
-        root = checkout
-    else:
-        from platformdirs import user_cache_dir
-
-        root = Path(user_cache_dir("capture_ctrl", appauthor=False))
-    return root / structure.slug
+    return cache_root() / structure.slug

@@ -74,7 +74,8 @@ def test_no_import_cycles():
 
 def test_data_flows_one_way():
     """The derivation never imports the runtime; the core imports neither; the runtime
-    uses the pipeline only through its package API (``ensure_built``, ``find_compiler``)."""
+    uses the pipeline only through its package API (``ensure_built``, ``ensure_fastcall``,
+    ``find_compiler``)."""
     graph = import_graph()
     for mod, deps in graph.items():
         top = {d.split(".")[0] for d in deps}

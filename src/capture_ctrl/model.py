@@ -66,6 +66,7 @@ class Model:
         self.structure = st
         self.param_names: tuple[str, ...] = st.param_names()  # the runtime's own order, checked against the library's
         self.p = robot.vector(self.param_names)
+        self.p.flags.writeable = False  # the compiled functions copy it once (capture_ctrl._ffi)
         self.n, self.n_f = st.n, st.n_f
         self.independent, self.dependent = st.independent, st.dependent
         #: The disturbance vector of a plant without bias or friction (Coulomb speed 1 keeps tanh(w / v) defined).

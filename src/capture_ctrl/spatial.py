@@ -94,6 +94,8 @@ class SpatialModel:
         self._fns: dict[str, CompiledFunction] = {}
         #: What the hot functions take: ``prepare(p)`` (rotations of the rpy angles, unit axes), once per model.
         self.c = np.array(self.fn("prepare")(self.p), dtype=float).ravel()
+        self.c.flags.writeable = False  # the compiled functions copy it once (capture_ctrl._ffi)
+        self._M, self._bias = self.fn("M"), self.fn("bias")  # the calls a user times against Pinocchio's
 
     def __repr__(self) -> str:
         arms = ", ".join(f"{a.name} {len(a.links)}{'g' if a.grip else 'f'}" for a in self.robot.arms)
@@ -131,44 +133,50 @@ class SpatialModel:
         return self._fns[name]
 
     def _call(self, name: str, *args):
-        return self.fn(name)(*args, self.c)
+        """``name`` at ``(*args, c)``, fresh outputs; every input entry checked finite."""
+        f = self._fns.get(name) or self.fn(name)
+        out = f.into_finite(*args, self.c)
+        return out[0].copy() if len(out) == 1 else tuple(o.copy() for o in out)
 
     def _q(self, q) -> np.ndarray:
+        """``q`` as an array of shape (nq,) with a unit quaternion (finiteness is checked by
+        the call)."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.nq,):
             raise ValueError(f"q must have shape ({self.nq},), got {q.shape}")
-        if not np.all(np.isfinite(q)):
-            raise ValueError("q must be finite")
-        n = np.linalg.norm(q[3:7])
-        if not abs(n - 1) < 1e-6:
-            raise ValueError(f"q[3:7] must be a unit quaternion (x, y, z, w), its norm is {n:.6g}")
+        qt = q[3:7]
+        n2 = float(qt @ qt)
+        if not abs(n2 - 1.0) < 2e-6 and math.isfinite(n2):
+            raise ValueError(f"q[3:7] must be a unit quaternion (x, y, z, w), its norm is {math.sqrt(n2):.6g}")
         return q
 
     def _v(self, v, name: str = "v") -> np.ndarray:
         v = np.asarray(v, dtype=float)
-        if v.shape != (self.nv,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"{name} must be finite with shape ({self.nv},), got {v.shape}")
+        if v.shape != (self.nv,):
+            raise ValueError(f"{name} must have shape ({self.nv},), got {v.shape}")
         return v
 
     def M(self, q) -> np.ndarray:
         """The robot's mass matrix (nv, nv) in the free-flyer rates (the target not included).
+        It depends on the joint angles only (``v`` in the base frame): the base pose in ``q``
+        is not read, nor checked.
 
         Parameters
         ----------
         q : (nq,) array
         """
-        return self._call("M", self._q(q))
+        return self._M.into_finite(q, self.c)[0].copy()  # the call checks the size and finiteness
 
     def bias(self, q, v) -> np.ndarray:
         """``h(q, v)`` (nv,): the Coriolis and centrifugal terms, ``M v_dot + h = tau`` (no
-        gravity; Pinocchio's ``nonLinearEffects``).
+        gravity; Pinocchio's ``nonLinearEffects``). Like :meth:`M`, it does not read the base pose.
 
         Parameters
         ----------
         q : (nq,) array
         v : (nv,) array
         """
-        return self._call("bias", self._q(q), self._v(v))
+        return self._bias.into_finite(q, v, self.c)[0].copy()
 
     def accel(self, q, v, tau) -> np.ndarray:
         """The robot's acceleration (nv,) with the target welded; ``tau`` (nv,): the base
@@ -195,8 +203,8 @@ class SpatialModel:
             The target's twist before the impact.
         """
         tw = np.asarray(twist_minus, dtype=float)
-        if tw.shape != (6,) or not np.all(np.isfinite(tw)):
-            raise ValueError(f"twist_minus must be finite with shape (6,), got {tw.shape}")
+        if tw.shape != (6,):
+            raise ValueError(f"twist_minus must have shape (6,), got {tw.shape}")
         return self._call("impact_full", self._q(q), self._v(v_minus, "v_minus"), tw)
 
     def target_pose(self, q) -> np.ndarray:
