@@ -123,6 +123,31 @@ def test_the_derivation_of_other_structures_equals_pinocchio(sizes, grips):
     assert st.n_f == st.nv + 6 - 6 * sum(grips)
 
 
+def test_M_equals_a_second_derivation_in_sympy():
+    """The CRBA in axis frames against SymPy's derivatives of the URDF-composed transforms
+    (tests/sympy3d.py), for a gripping 3-link arm and a free 2-link arm (the expressions
+    before compilation; the compiled library in the slow test below)."""
+    from capture_ctrl_codegen import spatial
+    from sympy3d import mass_matrix
+
+    rng = np.random.default_rng(7)
+    robot = random_robot(rng, (3, 2), (True, False))
+    f = {fn.name(): fn for fn in spatial.build_functions(robot.structure)}
+    c = f["prepare"](robot.vector()).full().ravel()
+    q, _ = random_state(rng, robot.structure.nq, robot.structure.nv)
+    assert rel(f["M"](q, c).full(), mass_matrix(robot, q)) < 1e-12
+
+
+@pytest.mark.slow
+def test_the_compiled_M_equals_the_sympy_derivation(model):
+    from sympy3d import mass_matrix
+
+    rng = np.random.default_rng(8)
+    robot = random_robot(rng, (6, 6), (True, True))
+    q, _ = random_state(rng, model.nq, model.nv)
+    assert rel(model.with_params(robot).M(q), mass_matrix(robot, q)) < 1e-12
+
+
 def test_capture_closes_every_weld_and_the_impact_keeps_momentum(example, model):
     q = capture_state(model, example.capture)
     assert np.linalg.norm(model.weld_residual(q)) < 1e-10
