@@ -127,8 +127,9 @@ def test_M_equals_a_second_derivation_in_sympy():
     """The CRBA in axis frames against SymPy's derivatives of the URDF-composed transforms
     (tests/sympy3d.py), for a gripping 3-link arm and a free 2-link arm (the expressions
     before compilation; the compiled library in the slow test below)."""
-    from capture_ctrl_codegen import spatial
     from sympy3d import mass_matrix
+
+    from capture_ctrl_codegen import spatial
 
     rng = np.random.default_rng(7)
     robot = random_robot(rng, (3, 2), (True, False))
