@@ -54,7 +54,7 @@ def figure(path: pathlib.Path) -> None:
 
 def cold_generation() -> list[dict]:
     rows = []
-    for slug in ("3g", "3g-3g", "4g-3g", "3g-3g-3f", "5g-4g", "6g-6g"):
+    for slug in ("3g", "3g-3g", "4g-3g", "3g-3g-3f", "5g-4g", "6g-6g", "8g-8g"):
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
             try:
@@ -67,7 +67,7 @@ def cold_generation() -> list[dict]:
             raise SystemExit(out.stderr)
         st = Structure.from_slug(slug)
         stages = (
-            {k: float(v) for k, v in re.findall(r"^(derive|emit|compile)\s+\S+\s+([\d.]+) s", out.stdout, re.M)}
+            {k: float(v) for k, v in re.findall(r"^(derive|emit|compile)\b.*?\s([\d.]+) s", out.stdout, re.M)}
             if out
             else {}
         )

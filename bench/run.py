@@ -168,6 +168,71 @@ def bench_codegen() -> dict:
             "target_cold_s": 60.0, "target_warm_s": 1.0, "note": "wall time of the whole command, Python start included"}  # fmt: skip
 
 
+def bench_build_scaling() -> dict:
+    """Cold builds of the paper robot and of two six-link arms (planar 6g-6g, spatial s6g-6g),
+    each a fresh `python -m capture_ctrl_codegen --structure S` into an empty folder, with the
+    stage times the build logs."""
+    out = {}
+    for slug in ("3g-3g", "6g-6g", "s6g-6g"):
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            log = subprocess.run([sys.executable, "-m", "capture_ctrl_codegen", "--structure", slug, "--out", d],
+                                 capture_output=True, text=True, check=True).stdout  # fmt: skip
+            wall = time.perf_counter() - t0
+        stages = {}
+        for line in log.splitlines():
+            words = line.split()
+            if words and words[0] in ("derive", "emit", "compile"):
+                stages[words[0]] = float(next(w for w in words[1:] if w.replace(".", "").isdigit() and "." in w))
+        out[slug] = {"wall_s": wall, **{f"{k}_s": v for k, v in stages.items()}}
+    for slug in ("6g-6g", "s6g-6g"):
+        out[slug]["over_paper"] = out[slug]["wall_s"] / out["3g-3g"]["wall_s"]
+    return out
+
+
+def _best_of(fn, n: int = 3) -> float:
+    best = float("inf")
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_peers(model, quick: bool) -> dict:
+    """Issue 25's side-by-side rows, in this process: 20 s of free motion after the capture
+    (controller none) against Pinocchio's KKT dynamics integrated by SciPy's DOP853 at rtol
+    1e-10 from the same post-impact state (tests/reference.py), the paper's whole scenario
+    against that, and the `noisy` scenario with the default (low-rank) network against the
+    exact dual form (one run each)."""
+    import reference as ref
+
+    cfg = cc.Config.preset("corrected")
+    free = cfg.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 20.0}})
+    t_free = _best_of(lambda: cc.simulate(free, model))
+    r = cc.simulate(free, model)
+    sys_ = ref.build(cc.Params.paper())
+    q_full = np.concatenate([r.q[0], ref.load_pose_from_primary(sys_, r.q[0])])
+    A, _ = ref.constraint_jacobian(sys_, q_full)
+    n = len(r.q[0])
+    v_full = np.concatenate([r.qd[0], -np.linalg.lstsq(A[:, n:], A[:, :n] @ r.qd[0], rcond=None)[0]])
+    t_peer = _best_of(lambda: ref.kkt_free_motion(sys_, q_full, v_full, 20.0, rtol=1e-10))
+    t_scenario = _best_of(lambda: cc.simulate(cfg, model))
+    out = {"free_motion_s": t_free, "peer_free_motion_s": t_peer, "scenario_s": t_scenario,
+           "peer_over_free": t_peer / t_free, "peer_over_scenario": t_peer / t_scenario}  # fmt: skip
+    if not quick:
+        noisy = cfg.with_scenario("noisy")
+        for form in ("low-rank", "dual"):
+            c = noisy.with_changes({"controller": {"rfnn_algorithm": form}})
+            t0 = time.perf_counter()
+            res = cc.simulate(c, model)
+            out[f"noisy_{form}_s"] = time.perf_counter() - t0
+            # the certified bound relative to the largest network output of the run (0 for the exact form)
+            out[f"noisy_{form}_bound_rel"] = float(np.max(res.rfnn_err_bound) / max(np.abs(res.u_rfnn).max(), 1e-300))
+        out["noisy_lowrank_over_dual"] = out["noisy_low-rank_s"] / out["noisy_dual_s"]
+    return out
+
+
 def bench_scaling(model, quick: bool) -> dict:
     """Per-step cost of the RFNN (output + update) vs rules 3^k and vs stored steps."""
     rng = np.random.default_rng(1)
@@ -242,7 +307,9 @@ def main() -> int:
     res["control_period"] = bench_control_period(cfg, model)
     n_rfnn = int((cfg.simulation.t_end - cfg.controller.t_on) * cfg.controller.rate)
     res["scenario"] = bench_scenario("corrected", n_rfnn)
+    res["peers"] = bench_peers(model, args.quick)
     res["codegen"] = bench_codegen()
+    res["build_scaling"] = bench_build_scaling()
     res["scaling"] = bench_scaling(model, args.quick)
     res["sweep"] = bench_sweep(args.quick)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -262,6 +329,28 @@ def main() -> int:
         f"| peak memory of that run | {sc['peak_rss_MB']:.0f} MB | | | <= 500 MB |",
         f"| code generation, cold / warm | {fmt_t(cg['cold_s'])} | warm {fmt_t(cg['warm_s'])} | {cg['cold_over_warm']:.0f}x | <= 60 s / <= 1 s |",
     ]
+    pe = res["peers"]
+    lines += [
+        f"| 20 s free motion of the paper robot | {fmt_t(pe['free_motion_s'])} | Pinocchio KKT + DOP853 (rtol 1e-10) "
+        f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_free']:.1f}x | >= 5x |",
+        f"| the paper's scenario (capture, 2 s free, rfnn-hinf to 20 s) | {fmt_t(pe['scenario_s'])} | that free motion "
+        f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_scenario']:.2f}x | >= 2x |",
+    ]
+    if "noisy_dual_s" in pe:
+        lines.append(f"| `noisy` 20 s, default (low-rank) network (bound {pe['noisy_low-rank_bound_rel']:.1e} relative) "
+                     f"| {fmt_t(pe['noisy_low-rank_s'])} | exact dual form {fmt_t(pe['noisy_dual_s'])} "
+                     f"| {1 / pe['noisy_lowrank_over_dual']:.2f}x | >= 1x, bound <= 1e-9 |")  # fmt: skip
+    bs = res["build_scaling"]
+
+    def stages(b: dict) -> str:
+        return ", ".join(f"{k} {b[f'{k}_s']:.1f} s" for k in ("derive", "emit", "compile") if f"{k}_s" in b)
+
+    for slug, what in (("6g-6g", "two planar six-link arms"), ("s6g-6g", "two spatial six-joint arms")):
+        lines.append(
+            f"| cold build, {what} ({slug}: {stages(bs[slug])}) | {fmt_t(bs[slug]['wall_s'])} | paper robot "
+            f"{fmt_t(bs['3g-3g']['wall_s'])} ({stages(bs['3g-3g'])}) | {bs[slug]['over_paper']:.1f}x slower | "
+            f"{'<= 4x' if slug == '6g-6g' else '<= 8x'} |"
+        )
     for row in res["scaling"]["rules"]:
         dense = (
             f"dense {fmt_t(row['dense_step_s'])}"

@@ -133,25 +133,23 @@ def derive(st: Structure = PAPER) -> Primitives:
         tips.append(pts[-1])
         tip_angle.append(phi)
 
-    # Mass matrix from the kinetic energy T = 1/2 qd^T M qd (eq. 1).
-    M = sp.zeros(n, n)
+    # Mass matrix from the kinetic energy T = 1/2 qd^T M qd (eq. 1), and the Christoffel
+    # Coriolis matrix H_kj = sum_i Gamma_kji qd_i (M_dot - 2H skew). With M = sum_b m Jv^T Jv +
+    # I Jw^T Jw, Gamma_kji = sum_b m dc/dq_k . d2c/dq_i dq_j (Jw is constant in the plane), so
+    # H = sum_b m Jv^T Jv_dot + I Jw^T Jw_dot: the same entries, from each body's small
+    # Jacobian instead of the derivatives of the expanded M. Both are kept as these sums of
+    # products, not expanded: for two 6-link arms expanding took 25 of the derivation's 30 s
+    # and made 80 % more C instructions (CasADi finds the shared factors).
+    M, H = sp.zeros(n, n), sp.zeros(n, n)
     momentum = sp.zeros(3, 1)
     for m, inertia, c, a in bodies:
         Jv = c.jacobian(q)
         Jw = sp.Matrix([a]).jacobian(q)
         M += m * Jv.T * Jv + inertia * Jw.T * Jw
+        H += m * Jv.T * _rate(Jv, q, qd) + inertia * Jw.T * _rate(Jw, q, qd)
         v = Jv * qd
         w = (Jw * qd)[0]
         momentum += sp.Matrix([m * v[0], m * v[1], m * (c[0] * v[1] - c[1] * v[0]) + inertia * w])
-    M = M.applyfunc(sp.expand)
-
-    # Christoffel symbols of the first kind: H_kj = sum_i Gamma_kji qd_i makes M_dot - 2H skew.
-    dM = [M.diff(qi) for qi in q]
-    H = sp.zeros(n, n)
-    for k in range(n):
-        for j in range(n):
-            H[k, j] = sum((dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qd[i] / 2 for i in range(n))
-    H = H.applyfunc(sp.expand)
 
     # Hands of the gripping arms, [x, y, absolute angle] each (eq. 2).
     s_b = sp.Matrix([v for a in G for v in (tips[a][0], tips[a][1], tip_angle[a])])
@@ -212,12 +210,13 @@ def derive(st: Structure = PAPER) -> Primitives:
         return a[0] * b_[1] - a[1] * b_[0]
 
     tip = tips[pa]
-    P_id = momentum[:2, 0] + theta[0] * v_b + w * Jc
-    L_id = momentum[2] + theta[0] * cross(tip, v_b) + w * cross(tip, Jc) + cross(cvec, v_b) + w * theta[3]
-    T_id = (qd.T * M * qd)[0] / 2 + theta[0] * (v_b.T * v_b)[0] / 2 + w * (v_b.T * Jc)[0] + w**2 * theta[3] / 2
-    h_id = sp.Matrix([P_id[0], P_id[1], L_id, T_id])
-    id_Y = h_id.jacobian(theta)
-    id_b = h_id.subs(dict(zip(theta, [0, 0, 0, 0])))
+    # the target's part of [P, L, T], linear in theta; the robot's part is b = [momentum, T]
+    P_id = theta[0] * v_b + w * Jc
+    L_id = theta[0] * cross(tip, v_b) + w * cross(tip, Jc) + cross(cvec, v_b) + w * theta[3]
+    T_id = theta[0] * (v_b.T * v_b)[0] / 2 + w * (v_b.T * Jc)[0] + w**2 * theta[3] / 2
+    id_Y = sp.Matrix([P_id[0], P_id[1], L_id, T_id]).jacobian(theta)
+    T_robot = (qd.T * M * qd) / 2
+    id_b = momentum.col_join(T_robot)
 
     expr = {
         "M": M,
@@ -237,7 +236,7 @@ def derive(st: Structure = PAPER) -> Primitives:
         "momentum": momentum,
         "id_Y": id_Y,
         "id_b": id_b,
-        "T": (qd.T * M * qd) / 2,
+        "T": T_robot,
     }
     for name in ("A_w", "J_ql", "J_X"):
         expr[name + "_dot"] = _rate(expr[name], q, qd)

@@ -199,16 +199,20 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         "functions": {s.name: s.as_dict() for s in (emit.spec_of(f, mf.SYMBOL_PREFIX) for f in funcs)},
         "kernels": [k.name for k in kernels],
     }
-    # Balance the translation units by instruction count, largest first.
-    groups: list[list] = [[] for _ in range(mf.N_UNITS)]
-    load_ = [0] * mf.N_UNITS
-    for f in sorted(funcs, key=lambda f: -f.n_instructions()):
-        i = load_.index(min(load_))
-        groups[i].append(f)
-        load_[i] += f.n_instructions()
-    files: dict[str, str] = {}
-    for i, g in enumerate(groups):
-        files[f"model_{i}.c"] = emit.c_source(g, mf.HEADER, unit=f"model_{i}")
+    # Large functions in units of their own (compiled at -O1, manifest.LARGE_CFLAGS), each kind
+    # balanced over N_UNITS units by emitted size, largest first.
+    size = {f.name(): emitted_size(f) for f in funcs}
+    units: dict[str, list] = {}
+    for kind, members in (("model_large", [f for f in funcs if size[f.name()] > mf.LARGE_FUNCTION]),
+                          ("model", [f for f in funcs if size[f.name()] <= mf.LARGE_FUNCTION])):  # fmt: skip
+        groups: list[list] = [[] for _ in range(mf.N_UNITS)]
+        load_ = [0] * mf.N_UNITS
+        for f in sorted(members, key=lambda f: -size[f.name()]):
+            i = load_.index(min(load_))
+            groups[i].append(f)
+            load_[i] += size[f.name()]
+        units.update({f"{kind}_{i}.c": g for i, g in enumerate(groups) if g})
+    files: dict[str, str] = {name: emit.c_source(g, mf.HEADER, unit=name[:-2]) for name, g in units.items()}
     files["describe.c"] = emit.describe_source(description, mf.HEADER)
     for k in kernels:
         files[k.name] = f"/* copied by `make generate` from core/kernels/{k.name}; do not edit */\n" + k.read_text()
@@ -218,7 +222,8 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
     record = {
         "comment": mf.HEADER,
         "description": description,
-        "units": [f"model_{i}.c" for i in range(mf.N_UNITS)] + ["describe.c"],
+        "units": [*units, "describe.c"],
+        "large_units": [u for u in units if u.startswith("model_large_")],
         "kernel_units": [k.name for k in kernels],
         "source_sha256": {name: mf.sha256_file(directory / name) for name in files},
         "key": {"sources": key.sources, "settings": key.settings, "tools": key.tools},
@@ -227,8 +232,23 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
     _replaceable(directory / SOURCES)
     atomic_write(directory / SOURCES, json.dumps(record, indent=1) + "\n")
     log(f"emit     (CasADi -> C)     {record['timings']['emit']:6.2f} s  ({len(funcs)} functions, "
-        f"{sum(load_)} instructions)")  # fmt: skip
+        f"{sum(f.n_instructions() for f in funcs)} instructions)")  # fmt: skip
     return record
+
+
+def emitted_size(f) -> int:
+    """Instructions of ``f`` as emitted: an MX function's C includes every function it calls
+    (the step calls the right-hand side four times and the projection once; each once)."""
+    import casadi as ca
+
+    if not f.is_a("MXFunction"):
+        return f.n_instructions()
+    called = {}
+    for k in range(f.n_instructions()):
+        if f.instruction_id(k) == ca.OP_CALL:
+            g = f.instruction_MX(k).which_function()
+            called[g.name()] = g
+    return f.n_instructions() + sum(emitted_size(g) for g in called.values())
 
 
 def spatial_q_names(structure: Structure) -> list[str]:
@@ -306,11 +326,12 @@ def build(directory: str | Path, log: Log = _quiet) -> dict:
     tmpdir = Path(tempfile.mkdtemp(dir=directory, prefix=f".build.{os.getpid()}.", suffix=".tmp"))
     try:
         objs = [tmpdir / (u.stem + ".o") for u in units + kernels]
-        model_flags = mf.SPATIAL_CFLAGS if Structure.from_json(description["structure"]).spatial else mf.CFLAGS
-        flags = {src: mf.KERNEL_CFLAGS if src in kernels else model_flags for src in units + kernels}
+        large = {directory / u for u in record.get("large_units", [])}
+        flags = {src: mf.KERNEL_CFLAGS if src in kernels else mf.LARGE_CFLAGS if src in large else mf.CFLAGS
+                 for src in units + kernels}  # fmt: skip
+        order = sorted(zip(units + kernels, objs), key=lambda so: -so[0].stat().st_size)  # longest first
         with ThreadPoolExecutor(max_workers=mf.N_UNITS) as pool:
-            jobs = [pool.submit(_run, [cc, *flags[src], "-c", str(src), "-o", str(obj)])
-                    for src, obj in zip(units + kernels, objs)]  # fmt: skip
+            jobs = [pool.submit(_run, [cc, *flags[src], "-c", str(src), "-o", str(obj)]) for src, obj in order]
             for j in jobs:
                 j.result()
         tmp_lib = tmpdir / lib.name
@@ -319,7 +340,8 @@ def build(directory: str | Path, log: Log = _quiet) -> dict:
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
     t_compile = time.perf_counter() - t
-    log(f"compile  ({Path(cc).name} {' '.join(model_flags)}) {t_compile:6.2f} s")
+    log(f"compile  ({Path(cc).name} {' '.join(mf.CFLAGS)}; {len(large)} large units at "
+        f"{mf.LARGE_CFLAGS[0]}) {t_compile:6.2f} s")  # fmt: skip
     manifest = {
         **description,
         "comment": mf.HEADER,

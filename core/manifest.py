@@ -59,10 +59,14 @@ DESCRIPTION_KEYS = ("format", "hash", "structure", "symbol_prefix", "param_names
 #: Compiler settings; part of the key.
 CFLAGS = ("-O2", "-fPIC", "-std=c99", "-pipe")  # -pipe: no temporary files between the stages
 KERNEL_CFLAGS = ("-O3", "-fPIC", "-std=c99", "-pipe")  # hand-written kernels: let the loops vectorise
-#: A spatial robot's units are large straight-line functions: -O1 compiles them 2.4x faster
-#: than -O2 (measured on s6g-6g: 18 s against 42 s for its largest unit).
-SPATIAL_CFLAGS = ("-O1", "-fPIC", "-std=c99", "-pipe")
-N_UNITS = 2  # translation units compiled in parallel (the machine has 2 cores)
+#: Functions of more than LARGE_FUNCTION instructions (the closed-chain dynamics of big robots,
+#: the step's projection) are long straight-line code on which -O2 spends most of a build:
+#: they go to units of their own compiled at -O1, 2.4x faster to compile for about 5 % slower
+#: calls (measured on s6g-6g: 18 s against 42 s for its largest unit). The paper robot's
+#: largest function has 4.4k instructions: all of it stays at -O2.
+LARGE_CFLAGS = ("-O1", "-fPIC", "-std=c99", "-pipe")
+LARGE_FUNCTION = 8000
+N_UNITS = 2  # translation units of each kind, compiled in parallel (the machine has 2 cores)
 
 
 def sha256_file(path: Path) -> str:
@@ -126,7 +130,7 @@ class BuildKey:
 def settings() -> dict:
     """The build settings that are part of the key."""
     return {"format": FORMAT, "cflags": list(CFLAGS), "kernel_cflags": list(KERNEL_CFLAGS),
-            "spatial_cflags": list(SPATIAL_CFLAGS), "prefix": SYMBOL_PREFIX,
+            "large_cflags": list(LARGE_CFLAGS), "large_function": LARGE_FUNCTION, "prefix": SYMBOL_PREFIX,
             "units": N_UNITS}  # fmt: skip
 
 

@@ -121,12 +121,13 @@ class Structure:
 
     def build_estimate(self) -> float:
         """Seconds a cold build (derive, emit, compile) takes on a 2-core machine, roughly:
-        ``11 s (n / 9)^1.5 (L / 3)^2.3`` for n coordinates and arms of up to L links, fitted
-        to measured builds (the paper's 3g-3g 10 s, 4g-4g-4g 50 s, 6g-6g 89 s)."""
-        if self.spatial:  # measured: s6g-6g 29 s (CasADi tree 2 s, emit 2.5 s, compile 26 s at -O1)
-            return 30.0 * (self.nv / 18) ** 2
+        ``7 s (n / 9)^1.84 (L / 3)^0.5`` for n coordinates and arms of up to L links, fitted
+        to measured builds (3g-3g 7.5 s, 4g-3g 9.0 s, 3g-3g-3g 12.8 s, 5g-5g 17.3 s, 4g-4g-4g
+        18.3 s, 6g-6g 24.3 s, 8g-8g 49.3 s)."""
+        if self.spatial:  # measured: s6g-6g 20 s (CasADi tree 1.3 s, emit 1.9 s, compile 18 s)
+            return 20.0 * (self.nv / 18) ** 2
         longest = max(a.n_links for a in self.arms)
-        return 11.0 * (self.n / 9) ** 1.5 * (longest / 3) ** 2.3
+        return 7.0 * (self.n / 9) ** 1.84 * (longest / 3) ** 0.5
 
     @property
     def weld_joints(self) -> int:

@@ -287,12 +287,14 @@ def test_sigkill_mid_compile_leaves_no_compiler_and_no_temporary(tmp_path):
 
 
 def test_a_build_beyond_the_cost_limit_is_refused_with_its_estimate(tmp_path, capsys, monkeypatch):
-    """Issue 23, B8: four arms of eight links stayed in SymPy past 300 s; now refused at once,
-    naming the estimate, and nothing is created. The estimate fits the measured builds."""
+    """Issue 23, B8: a build past the limit is refused at once, naming the estimate, and nothing
+    is created. The estimate fits the measured builds. Since the derivation keeps M and H
+    unexpanded (issue 25), the largest robot the schema allows (four arms of eight links,
+    about 2.5 min) builds within the default 300 s: the limit is lowered to 60 s here."""
     from capture_ctrl import cli
     from capture_ctrl_core.structure import Structure
 
-    for slug, measured in (("3g-3g", 9.6), ("4g-4g-4g", 50.2), ("6g-6g", 88.7)):  # cold builds here
+    for slug, measured in (("3g-3g", 7.5), ("4g-4g-4g", 18.3), ("6g-6g", 24.3), ("8g-8g", 49.3)):  # cold builds here
         assert 0.5 < Structure.from_slug(slug).build_estimate() / measured < 2
     link = "{ length = 0.5, mass = 1.0, inertia = 0.1, com = 0.5 }"
     grip = "grip = {{ x = {x}, y = 0.0, alpha = 0.0 }}"
@@ -302,10 +304,12 @@ def test_a_build_beyond_the_cost_limit_is_refused_with_its_estimate(tmp_path, ca
     p.write_text(f"[robot]\nbase = {{ mass = 200.0, inertia = 50.0 }}\ntarget = {{ mass = 50.0, inertia = 20.0 }}\n"
                  f"arms = [{arms}]\n")  # fmt: skip
     monkeypatch.setenv("CAPTURE_CTRL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CAPTURE_CTRL_BUILD_LIMIT", "60")
     t = time.perf_counter()
     assert cli.main(["generate", "--robot", str(p)]) == 2
     err = capsys.readouterr().err
     assert "structure 8g-8g-8g-8g (35 coordinates, arms of up to 8 links) would take about" in err, err
+    assert "more than the limit of 60 s" in err, err
     assert "CAPTURE_CTRL_BUILD_LIMIT" in err and err.count("\n") == 1
     assert time.perf_counter() - t < 5 and not (tmp_path / "cache").exists()
 
