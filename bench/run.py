@@ -337,7 +337,8 @@ def main() -> int:
         f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_scenario']:.2f}x | >= 2x |",
     ]
     if "noisy_dual_s" in pe:
-        lines.append(f"| `noisy` 20 s, default (low-rank) network (bound {pe['noisy_low-rank_bound_rel']:.1e} relative) "
+        lines.append(f"| `noisy` 20 s, low-rank network (bound {pe['noisy_low-rank_bound_rel']:.1e} relative; "
+                     "the default `auto` takes the dual form here) "
                      f"| {fmt_t(pe['noisy_low-rank_s'])} | exact dual form {fmt_t(pe['noisy_dual_s'])} "
                      f"| {1 / pe['noisy_lowrank_over_dual']:.2f}x | >= 1x, bound <= 1e-9 |")  # fmt: skip
     bs = res["build_scaling"]

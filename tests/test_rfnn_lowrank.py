@@ -127,6 +127,23 @@ def test_default_run_records_its_bound_and_matches_the_dual_form(paper_config):
     assert np.abs(lr.tau - dual.tau).max() <= 1e-6 * np.abs(dual.tau).max()
 
 
+def test_auto_takes_the_dual_form_under_noise_for_short_runs(paper_config):
+    """Issue 25, item 3: noise makes the low-rank form keep hundreds of directions, so
+    `auto` (the default) runs a noisy scenario of up to 40 s of control in the exact dual
+    form; without noise, or longer, the low-rank form."""
+    from capture_ctrl.config import AUTO_DUAL_SECONDS
+
+    noisy = paper_config.with_scenario("noisy")
+    assert paper_config.controller.rfnn_algorithm == "auto" and paper_config.network_form == "low-rank"
+    assert noisy.network_form == "dual"
+    t_long = noisy.controller.t_on + AUTO_DUAL_SECONDS + 1.0
+    assert noisy.with_changes({"simulation": {"t_end": t_long}}).network_form == "low-rank"
+    assert noisy.with_changes({"controller": {"rfnn_algorithm": "low-rank"}}).network_form == "low-rank"
+    short = noisy.with_changes({"simulation": {"t_end": 2.5}})
+    auto, dual = cc.simulate(short), cc.simulate(short.with_changes({"controller": {"rfnn_algorithm": "dual"}}))
+    assert auto.meta["rfnn"]["algorithm"] == "dual" and np.array_equal(auto.tau, dual.tau)
+
+
 def test_bad_tolerance_is_a_config_error(paper_config):
     for bad in (0.0, 1.0, -1e-9, float("nan")):
         with pytest.raises(cc.ConfigError, match="rfnn_tolerance"):

@@ -158,6 +158,12 @@ class CaptureSpec:
         return np.array([self.x_l_dot, self.y_l_dot, self.th_l_dot])
 
 
+#: ``rfnn_algorithm = "auto"``: under measurement noise, the dual form up to this much control
+#: time [s] (measured on `noisy`: 20 s took 10.3 s dual against 17.9 s low-rank; the dual
+#: form's cost grows with the square of the length, the low-rank one's linearly; docs/rfnn.md).
+AUTO_DUAL_SECONDS = 40.0
+
+
 @dataclass(frozen=True)
 class ControllerSettings:
     """Section III controller and its digital implementation."""
@@ -197,10 +203,11 @@ class ControllerSettings:
                         "not in the paper: 0 = the paper's law")  # fmt: skip
     max_weight_norm: float = _f(0.0, "-", "nonnegative", "projection: keep ||W||_F <= this (0 = off)",
                                 "not in the paper: robustness option for long runs")  # fmt: skip
-    rfnn_algorithm: str = _f("low-rank", "-", "choice", "how the network keeps W: low-rank (bounded cost per "
-                             "period, certified error bound, docs/rfnn.md) or dual (exact, one stored term per "
-                             "period: the cost grows with the run)", "not in the paper: issue 15",
-                             kind="choice:low-rank,dual")  # fmt: skip
+    rfnn_algorithm: str = _f("auto", "-", "choice", "how the network keeps W: low-rank (bounded cost per "
+                             "period, certified error bound, docs/rfnn.md), dual (exact, one stored term per "
+                             "period: the cost grows with the run) or auto (dual for measurement noise over at "
+                             "most 40 s of control, where it is faster; low-rank else)",
+                             "not in the paper: issues 15, 25", kind="choice:auto,low-rank,dual")  # fmt: skip
     rfnn_tolerance: float = _f(1.0e-9, "-", "fraction", "low-rank network: certified bound on |W^T Phi - exact| "
                                "relative to the largest |W^T Phi| of the run",
                                "not in the paper: issue 15")  # fmt: skip
@@ -526,6 +533,19 @@ class Config:
             raise ConfigError(f"unknown preset {name!r}, known: {', '.join(PRESETS)}{suggest(name, PRESETS)}")
         base = cls(name=name)
         return base.with_changes(PRESETS[name]["changes"], name=name)
+
+    @property
+    def network_form(self) -> str:
+        """The network form a run uses: ``controller.rfnn_algorithm``, with ``"auto"``
+        resolved. Measurement noise makes the low-rank form keep many directions (the ranks
+        grow with each decade of noise: docs/rfnn.md), so under noise the exact dual form is
+        faster up to about 40 s of control (:data:`AUTO_DUAL_SECONDS`); without noise, or
+        for longer runs, the low-rank one is."""
+        c, sc = self.controller, self.scenario
+        if c.rfnn_algorithm != "auto":
+            return c.rfnn_algorithm
+        noisy = any(x > 0 for x in (*sc.noise_X, *sc.noise_X_dot))
+        return "dual" if noisy and self.simulation.t_end - c.t_on <= AUTO_DUAL_SECONDS else "low-rank"
 
     def with_scenario(self, spec: str) -> Config:
         """This config with the scenarios of ``spec`` applied ("a+b": both, in order).

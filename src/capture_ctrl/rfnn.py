@@ -15,7 +15,8 @@ stays per input, so every rule vector remains a Kronecker product of m short vec
 Three ways to keep W. The weights start at zero and eq. 40 adds one rank-one term per
 sample, ``W += Phi_k c_k^T`` with ``c_k = T / Lambda * M_X_hat^-T B^T P y_k``:
 
-- :class:`LowRankRFNN` (the default, ``controller.rfnn_algorithm = "low-rank"``): with
+- :class:`LowRankRFNN` (``controller.rfnn_algorithm = "low-rank"``, what ``"auto"`` takes
+  without measurement noise): with
   ``Phi = P (x) Q`` split between the first and last m/2 inputs, each output's weights
   are a 729 x 729 matrix kept as ``U S_j V^T`` with orthonormal bases grown by
   Gram-Schmidt and truncated by column-pivoted QR. The cost and memory of a period are bounded (by

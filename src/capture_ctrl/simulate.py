@@ -90,7 +90,7 @@ def _check_budget(config: Config, library=None) -> tuple[int, int, int]:
     width = sum(len(v) if v else 1 for v in array_columns([("", "")] * n, n_f).values())
     mb = (n_steps // n_samp + 3) * width * 8 / 2**20
     network = controller_kind(c.name).network
-    if network and c.rfnn_algorithm == "dual":  # the stored memberships and coefficients of a sample
+    if network and config.network_form == "dual":  # the stored memberships and coefficients of a sample
         mb += max(sim.t_end - c.t_on, 0.0) * c.rate * (N_INPUTS * len(c.centres) + n_f + 1) * 8 * 2 / 2**20
     elif network and library is not None:  # fixed by the capacity, as the kernel lays it out
         half = len(c.centres) ** (N_INPUTS // 2)
@@ -121,6 +121,8 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     ConfigError, UnreachablePoseError, RiccatiError, CodegenError
         Bad input, found before the run starts.
     """
+    if config.controller.rfnn_algorithm == "auto":  # the form this run uses, recorded in meta["rfnn"]
+        config = config.with_changes({"controller": {"rfnn_algorithm": config.network_form}})
     n_steps, n_sub, n_samp = _check_budget(config)
     nf = config.robot.structure.n_f
     kind = controller_kind(config.controller.name)
