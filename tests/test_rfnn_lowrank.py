@@ -142,6 +142,7 @@ def test_auto_takes_the_dual_form_under_noise_for_short_runs(paper_config):
     short = noisy.with_changes({"simulation": {"t_end": 2.5}})
     auto, dual = cc.simulate(short), cc.simulate(short.with_changes({"controller": {"rfnn_algorithm": "dual"}}))
     assert auto.meta["rfnn"]["algorithm"] == "dual" and np.array_equal(auto.tau, dual.tau)
+    assert auto.meta["config"]["controller"]["rfnn_algorithm"] == "auto"  # as given
 
 
 def test_bad_tolerance_is_a_config_error(paper_config):

@@ -66,6 +66,7 @@ class Scenario:
     n_sub: int  # plant steps per control period
     n_samp: int  # plant steps per output sample
     identified: bool = False  # the controller is built at t_on from the identified target
+    given: Config | None = None  # the config as given (``config`` with rfnn_algorithm "auto" resolved)
 
     @property
     def model(self) -> Model:
@@ -121,7 +122,8 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     ConfigError, UnreachablePoseError, RiccatiError, CodegenError
         Bad input, found before the run starts.
     """
-    if config.controller.rfnn_algorithm == "auto":  # the form this run uses, recorded in meta["rfnn"]
+    given = config  # recorded in meta["config"]; the run itself uses the network form "auto" resolves to
+    if config.controller.rfnn_algorithm == "auto":
         config = config.with_changes({"controller": {"rfnn_algorithm": config.network_form}})
     n_steps, n_sub, n_samp = _check_budget(config)
     nf = config.robot.structure.n_f
@@ -149,7 +151,7 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
     plant = Plant(model, sc.disturbance(model.n - 3))
     return Scenario(config=config, plant=plant, sensor=Sensor.from_settings(sc),
                     controller=ctrl, reference=reference, q_capture=pose.q, X_d=X_d, impact=impact,
-                    n_steps=n_steps, n_sub=n_sub, n_samp=n_samp, identified=deferred)  # fmt: skip
+                    n_steps=n_steps, n_sub=n_sub, n_samp=n_samp, identified=deferred, given=given)  # fmt: skip
 
 
 class _Recorder:
@@ -416,7 +418,7 @@ def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller
         "library_hash": sc.model.hash,
         "scenario": cfg.name,
         "controller": cfg.controller.name,
-        "config": cfg.as_tables(),
+        "config": (sc.given or cfg).as_tables(),
         "params": cfg.params.as_dict() if cfg.params is not None else None,  # the paper's flat keys, if its kind
         "robot": cfg.robot.as_dict(),
         "structure": cfg.robot.structure.slug,
