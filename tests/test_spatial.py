@@ -345,3 +345,26 @@ def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_pat
         assert main([argv[0], "--config", str(EXAMPLE), *argv[1:]]) == 2
         err = capsys.readouterr().err
         assert "is a spatial robot, whose controller is not built yet" in err and err.count("\n") == 1
+
+
+def test_final_errors_name_each_pose_error_in_m_and_rad(example):
+    """Issue 27, item 5: the final errors of a spatial run, against SciPy's rotations; a
+    planar run's are the six outputs."""
+    from scipy.spatial.transform import Rotation
+
+    from capture_ctrl.results import quaternion_angle
+
+    r = cc.simulate(example.with_changes({"simulation": {"t_end": 0.3}}))
+    errors = r.final_errors()
+    assert list(errors) == ["base_position", "base_attitude", "target_position", "target_attitude"]
+    cap = example.capture
+    for body, pose, want in (("base", r.q[-1, :7], cap.base), ("target", r.target_q[-1], cap.target)):
+        assert errors[f"{body}_position"] == pytest.approx(np.linalg.norm(pose[:3] - np.array(want.xyz)), abs=1e-15)
+        angle = (Rotation.from_euler("xyz", want.rpy).inv() * Rotation.from_quat(pose[3:7])).magnitude()
+        assert errors[f"{body}_attitude"] == pytest.approx(angle, abs=1e-12)
+    assert errors["target_position"] > 0  # the target carried by the motion after the impact
+    q = Rotation.random(random_state=3).as_quat()
+    assert quaternion_angle(q, -q) == 0.0 and quaternion_angle(q, q) == 0.0
+    planar = cc.simulate(cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.2}}))
+    assert planar.final_errors() == {n: abs(planar.X_d[-1, i] - planar.X[-1, i])
+                                     for i, n in enumerate(["x0", "y0", "th0", "x_l", "y_l", "th_l"])}  # fmt: skip

@@ -6,6 +6,7 @@ are written into ``meta["columns"]`` of every file and into the CSV header.
 
 from __future__ import annotations
 
+import math
 import json
 import warnings
 import zipfile
@@ -178,6 +179,18 @@ class SimResult(_RunStatus):
 
     __hash__ = None  # mutable
 
+    def final_errors(self) -> dict[str, float]:
+        """The final error of each output of eq. 28, ``|X_d - X|`` at the last sample, by name
+        (``x0, y0, th0`` of the base, ``x_l, y_l, th_l`` of the target), in m or rad.
+
+        Returns
+        -------
+        dict
+        """
+        if not len(self.t):
+            return {}
+        return {n: float(abs(self.X_d[-1, i] - self.X[-1, i])) for i, n in enumerate(X_LABELS)}
+
     def summary(self) -> str:
         """A few lines: status, scenario, final errors, settling time and peak inputs.
 
@@ -192,7 +205,7 @@ class SimResult(_RunStatus):
                  f"{len(self.t)} samples to t = {self.t[-1]:g} s" if len(self.t) else "no samples"]  # fmt: skip
         if len(self.t) > 1 and "config" in self.meta and self.t[-1] >= float(self.meta["config"]["controller"]["t_on"]):
             m = metrics(self)
-            finals = ", ".join(f"{n} {m[f'final_{n}']:.3g}" for n in X_LABELS)
+            finals = ", ".join(f"{n} {e:.3g}" for n, e in self.final_errors().items())
             lines.append(f"final error {finals}  [m, rad]")
             settle = m["settling_time_s"]
             when = f"{settle:.3g} s after t_on" if np.isfinite(settle) else "never within the run"
@@ -393,6 +406,16 @@ def spatial_columns(robot) -> dict[str, dict]:
     }  # fmt: skip
 
 
+def quaternion_angle(a, b) -> float:
+    """The angle [rad] of the rotation between unit quaternions ``a`` and ``b`` (x, y, z, w):
+    ``2 atan2(|v|, |w|)`` of ``conj(a) b``, accurate at small angles (unlike an arccos of a
+    trace) and the same for ``b`` and ``-b``."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    w = a[3] * b[3] + a[:3] @ b[:3]
+    v = a[3] * b[:3] - b[3] * a[:3] - np.cross(a[:3], b[:3])
+    return float(2 * math.atan2(np.linalg.norm(v), abs(w)))
+
+
 @dataclass(eq=False, repr=False)
 class SpatialResult(_RunStatus):
     """The sampled free motion of a spatial run (the arrays of :data:`SPATIAL_ARRAYS`) with
@@ -423,15 +446,39 @@ class SpatialResult(_RunStatus):
         """Every array by name."""
         return {k: getattr(self, k) for k in SPATIAL_ARRAYS}
 
+    def final_errors(self) -> dict[str, float]:
+        """The final error of the base's and the target's poses from the capture pose
+        (``[capture]``), by name: ``base_position``, ``base_attitude``, ``target_position``,
+        ``target_attitude``, in m (distance) or rad (the angle of ``R_d^T R``).
+
+        Returns
+        -------
+        dict
+        """
+        from .robot3d import rpy_matrix
+        from .spatial import quat_from_matrix
+
+        capture = self.meta.get("config", {}).get("capture")
+        if not len(self.t) or not capture:
+            return {}
+        out = {}
+        for body, pose in (("base", self.q[-1, :7]), ("target", self.target_q[-1])):
+            d = capture[body]
+            out[f"{body}_position"] = float(np.linalg.norm(pose[:3] - np.asarray(d["xyz"], dtype=float)))
+            out[f"{body}_attitude"] = quaternion_angle(quat_from_matrix(rpy_matrix(d["rpy"])), pose[3:7])
+        return out
+
     def summary(self) -> str:
-        """Status, the drift of the invariants and the closure."""
+        """Status, the drift of the invariants, the closure and the final errors."""
         inv = self.invariants
         drift = np.abs(inv - inv[0]).max(axis=0) / np.maximum(np.abs(inv[0]), 1e-300)
+        finals = ", ".join(f"{n} {e:.3g}" for n, e in self.final_errors().items())
         return "\n".join([
             f"status      {self.status}{': ' + self.message if self.message else ''}",
             f"structure   {self.meta.get('structure')}, {len(self.t)} samples to t = {self.t[-1]:g} s (free motion)",
             f"invariants  energy drift {drift[0]:.2g}, largest momentum drift {np.abs(inv - inv[0])[:, 1:].max():.2g}",
             f"closure     max {self.closure.max():.3g}",
+            *([f"final error {finals}  [m, rad] (from the capture pose)"] if finals else []),
         ])  # fmt: skip
 
     def to_xarray(self):
