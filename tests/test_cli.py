@@ -305,3 +305,20 @@ def test_every_subcommand_help_ends_with_an_example_that_parses(capsys):
                 argv = shlex.split(part)
                 if argv[0] == "capture-ctrl":
                     build_parser().parse_args(argv[1:])
+
+
+@pytest.mark.parametrize("args", [["--version"], ["--help"], ["examples"]])
+def test_a_reader_that_left_is_no_traceback(args):
+    """`capture-ctrl --version | head -1`: stdout's reader gone before the write."""
+    import os
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        p = subprocess.run([sys.executable, "-m", "capture_ctrl.cli", *args], stdout=w, stderr=subprocess.PIPE,
+                           text=True, timeout=120)  # fmt: skip
+    finally:
+        os.close(w)
+    assert p.returncode == 0 and "Traceback" not in p.stderr and "Error" not in p.stderr, p.stderr

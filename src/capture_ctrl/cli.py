@@ -551,12 +551,22 @@ HELP_EXAMPLES = {
 }  # fmt: skip
 
 
+def _reader_left() -> int:
+    """The reader of stdout left (a pipe into ``head``): no traceback, nothing more written."""
+    import os
+
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a one-line usage error
         return int(exc.code or 0)
+    except BrokenPipeError:  # `capture-ctrl --version | head -1`
+        return _reader_left()
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     for handler in logging.getLogger().handlers:
@@ -582,11 +592,8 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-    except BrokenPipeError:  # `capture-ctrl examples | head`: the reader left; no traceback
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+    except BrokenPipeError:  # `capture-ctrl examples | head`
+        return _reader_left()
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         kept = " (partial result saved)" if getattr(exc, "result", None) is not None else ""

@@ -6,8 +6,8 @@ are written into ``meta["columns"]`` of every file and into the CSV header.
 
 from __future__ import annotations
 
-import math
 import json
+import math
 import warnings
 import zipfile
 from dataclasses import dataclass, field
