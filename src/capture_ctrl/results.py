@@ -455,8 +455,7 @@ class SpatialResult(_RunStatus):
         -------
         dict
         """
-        from .robot3d import rpy_matrix
-        from .spatial import quat_from_matrix
+        from .robot3d import quat_from_matrix, rpy_matrix
 
         capture = self.meta.get("config", {}).get("capture")
         if not len(self.t) or not capture:

@@ -24,37 +24,12 @@ from ._ffi import CompiledFunction
 from ._version import __version__
 from .errors import ConfigError, Interrupted, UnreachablePoseError
 from .results import SpatialResult, spatial_columns
-from .robot3d import Pose, SpatialRobot, rpy_matrix
+from .robot3d import Pose, SpatialRobot, quat_from_matrix, rpy_matrix
 
 __all__ = ["SpatialCapture", "SpatialModel", "quat_from_matrix", "simulate_spatial"]
 
 
 # --- rotations --------------------------------------------------------------------------------
-def quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """The unit quaternion ``(x, y, z, w)`` of a rotation matrix (Shepperd), ``w >= 0``.
-
-    Parameters
-    ----------
-    R : (3, 3) array
-    """
-    t = np.trace(R)
-    k = int(np.argmax([t, R[0, 0], R[1, 1], R[2, 2]]))
-    if k == 0:
-        w = 0.5 * math.sqrt(1 + t)
-        x, y, z = (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)
-    else:
-        i, j, m = [(0, 1, 2), (1, 2, 0), (2, 0, 1)][k - 1]
-        s = 2 * math.sqrt(1 + R[i, i] - R[j, j] - R[m, m])
-        v = np.zeros(3)
-        v[i] = s / 4
-        v[j] = (R[j, i] + R[i, j]) / s
-        v[m] = (R[m, i] + R[i, m]) / s
-        w = (R[m, j] - R[j, m]) / s
-        x, y, z = v
-    out = np.array([x, y, z, w])
-    return out if w >= 0 else -out
-
-
 def rotation_vector(R: np.ndarray) -> np.ndarray:
     """``log(R)`` as a rotation vector (angle in [0, pi])."""
     c = max(-1.0, min(1.0, (np.trace(R) - 1) / 2))
