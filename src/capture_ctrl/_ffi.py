@@ -139,7 +139,7 @@ class CompiledFunction:
                 buf[:] = a.ravel()
                 held[i] = x if isinstance(x, np.ndarray) and not x.flags.writeable else None
         if self._fn(*self._args) != 0:
-            raise ArithmeticError(f"generated function {self.name} reported an error")
+            raise ArithmeticError(f"generated function {self.function} reported an error")
         return self.outputs
 
     def _into_finite_ctypes(self, *inputs) -> list[np.ndarray]:
@@ -149,7 +149,7 @@ class CompiledFunction:
             a = np.asarray(x, dtype=float)
             if not np.all(np.isfinite(a)):
                 k = int(np.flatnonzero(~np.isfinite(a.ravel()))[0])
-                raise ValueError(f"{self.function}: input {name} must be finite (entry {k} is {a.ravel()[k]!r})")
+                raise ValueError(f"{self.function}: input {name} must be finite (entry {k} is {float(a.ravel()[k])!r})")
         return self._into_ctypes(*inputs)
 
     def __call__(self, *inputs):
