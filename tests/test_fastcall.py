@@ -61,15 +61,17 @@ def test_strided_integer_and_list_inputs_are_converted(model):
 
 
 def test_bad_inputs_are_one_line_errors(model):
+    """The same messages through both bridges."""
     f = model.fn("M")
-    with pytest.raises(ValueError, match=rf"^M: input q must have {model.n} entries, got 3$"):
-        f.into(np.zeros(3), model.p)
-    with pytest.raises(TypeError, match="takes 2 inputs, got 1"):
-        f.into(np.zeros(model.n))
     q = np.zeros(model.n)
     q[2] = np.inf
-    with pytest.raises(ValueError, match=r"^M: input q must be finite \(entry 2 is inf\)$"):
-        f.into_finite(q, model.p)
+    for into, into_finite in ((f.into, f.into_finite), (f._into_ctypes, f._into_finite_ctypes)):
+        with pytest.raises(ValueError, match=rf"^M: input q must have {model.n} entries, got 3$"):
+            into(np.zeros(3), model.p)
+        with pytest.raises(TypeError, match="takes 2 inputs, got 1"):
+            into(np.zeros(model.n))
+        with pytest.raises(ValueError, match=r"^M: input q must be finite \(entry 2 is inf\)$"):
+            into_finite(q, model.p)
     f.into(q, model.p)  # into does not check: the hot path
     with pytest.raises(ValueError, match="could not convert"):
         f.into(["a"] * model.n, model.p)
