@@ -1,7 +1,8 @@
-"""Spatial robots (issue 24): cold build against the planar paper robot, and the compiled
-M, bias and closed-chain accel against Pinocchio's Python bindings, all in the same run.
+"""Spatial robots (issues 24, 27): cold build against the planar paper robot, the compiled
+M, bias and closed-chain accel against Pinocchio's Python bindings, and the controller's
+time per period in 3D against the planar one's, all in the same run.
 
-    python bench/spatial.py [--no-build]
+    python bench/spatial.py [--no-build] [--no-controller]
 
 Cold builds run ``python -m capture_ctrl_codegen --structure S --out <empty folder>`` in a
 fresh process. Per-call times are the best of 5 repeats of 2000 calls at one state, for
@@ -51,9 +52,55 @@ def per_call(fn, n: int = 2000, repeats: int = 5) -> float:
     return best
 
 
+def controller_periods(cfg) -> tuple[np.ndarray, float]:
+    """The time of every control period (``Controller.step``, the network and eq. 47
+    included) along ``cfg``'s run, and the run's wall time."""
+    from capture_ctrl.controller import Controller
+    from capture_ctrl.controller3d import SpatialController
+
+    times: list[float] = []
+    originals = {k: k.step for k in (Controller, SpatialController)}
+
+    def timed(step):
+        def wrapper(self, t, y):
+            t0 = time.perf_counter()
+            out = step(self, t, y)
+            times.append(time.perf_counter() - t0)
+            return out
+
+        return wrapper
+
+    try:
+        for k, step in originals.items():
+            k.step = timed(step)
+        t0 = time.perf_counter()
+        cc.simulate(cfg)
+        wall = time.perf_counter() - t0
+    finally:
+        for k, step in originals.items():
+            k.step = step
+    return np.array(times), wall
+
+
+def controller_table() -> None:
+    """Per period, rfnn-hinf, 20 s: the spatial robots against the paper's robot in the same run."""
+    print("\n| controller period, rfnn-hinf, 20 s | periods | mean | p99 | max | whole run | vs the paper robot's mean |")
+    print("|---|---|---|---|---|---|---|")
+    base = None
+    for name in ("corrected", "spatial-dual", "spatial-7-6"):
+        cfg = cc.load_config(name).with_changes({"simulation": {"t_end": 20.0}})
+        cc.load_model(cfg.robot)  # built before the clock starts
+        dt, wall = controller_periods(cfg)
+        base = base or dt.mean()
+        print(f"| {name} ({cfg.robot.structure.slug}) | {dt.size} | {1e6 * dt.mean():.0f} us | "
+              f"{1e6 * np.percentile(dt, 99):.0f} us | {1e6 * dt.max():.0f} us | {wall:.1f} s | "
+              f"{dt.mean() / base:.1f}x |")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-build", action="store_true", help="skip the cold builds")
+    ap.add_argument("--no-controller", action="store_true", help="skip the controller's periods")
     args = ap.parse_args()
     cfg = cc.load_config("spatial-dual")
     model = cc.load_model(cfg.robot)
@@ -87,6 +134,8 @@ def main() -> None:
         ours, api, pin_t = (per_call(f) for f in fns)
         print(f"| {name} | {1e6 * ours:.2f} us | {1e6 * api:.2f} us | {1e6 * pin_t:.2f} us | {ratio(ours, pin_t)} "
               f"| {ratio(api, pin_t)} |")  # fmt: skip
+    if not args.no_controller:
+        controller_table()
     if not args.no_build:
         paper, spatial = cold_build("3g-3g"), cold_build("s6g-6g")
         print(f"\ncold build: paper robot 3g-3g {paper:.1f} s, two 6-joint spatial arms s6g-6g {spatial:.1f} s "

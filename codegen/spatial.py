@@ -429,22 +429,47 @@ class Spatial:
         Q, R = self.o.qr(A.T)
         return Q[:, :c], R[:c, :], Q[:, c:]
 
-    def accel(self, tau):
-        """The robot's acceleration (nv) with the target welded: the null-space method on
-        ``A_w`` (QR), then ``N^T M_t N`` by Cholesky; the welds' rates held at zero in the world
-        (at states off the welds too, as a KKT solve in world coordinates does)."""
-        o = self.o
+    def closed_chain(self):
+        """The welded system at ``(q, v)``: ``M_t``, ``h_t`` (robot + target), ``N`` (nv, n_f)
+        an orthonormal basis of the welds' rates ``A_w v = 0`` and ``a_p`` (nv), the
+        acceleration that holds the welds' rates at zero in the world, so that every
+        admissible acceleration is ``a_p + N z`` (at states off the welds too, as a KKT
+        solve in world coordinates has it)."""
         M_t, h_t = self.mass_matrix(True), self.bias(True)
         _, A = self.secondary()
         Q1, R1, N = self.basis(A)
-        rhs = tau - h_t
-        if Q1 is not None:
-            Av = A @ self.v  # d/dt of the world's A_w v, in base axes: the base's rotation adds w_b x (A v)
-            a_p = -Q1 @ o.solve_lower(R1.T, self._drift(Av) + blockdiag_rotate(skew(self.v[3:6]), Av))
-            rhs = rhs - M_t @ a_p
-        else:
-            a_p = ca.SX.zeros(self.nv, 1)
-        return a_p + N @ spd_solver(o, N.T @ M_t @ N)(N.T @ rhs)
+        if Q1 is None:
+            return M_t, h_t, N, ca.SX.zeros(self.nv, 1)
+        Av = A @ self.v  # d/dt of the world's A_w v, in base axes: the base's rotation adds w_b x (A v)
+        a_p = -Q1 @ self.o.solve_lower(R1.T, self._drift(Av) + blockdiag_rotate(skew(self.v[3:6]), Av))
+        return M_t, h_t, N, a_p
+
+    def accel(self, tau):
+        """The robot's acceleration (nv) with the target welded: the null-space method on
+        ``A_w`` (QR), then ``N^T M_t N`` by Cholesky (:meth:`closed_chain`)."""
+        M_t, h_t, N, a_p = self.closed_chain()
+        return a_p + N @ spd_solver(self.o, N.T @ M_t @ N)(N.T @ (tau - h_t - M_t @ a_p))
+
+    def task(self, ref):
+        """The task of section III in 3D (docs/controller.md, "In 3D"): ``X = [p_0; a_0; p_l;
+        a_l]`` (12), the base's and the target's world positions and attitude coordinates
+        ``a = 2 eps``, ``eps`` the vector part of the quaternion of ``R R_c^T`` (the turn from
+        the reference attitude ``R_c``, world axes; ``a`` is the rotation vector to second
+        order). ``ref`` (18): ``R_c`` of the base, then of the target, column-major.
+
+        Returns ``X``, ``X_dot = J_X v``, ``J_X`` (12, nv), the drift ``dX = dJ_X/dt v`` (so
+        that ``X_ddot = J_X v_dot + dX``) and ``cos(theta / 2)`` of both turns (the chart
+        holds while they are > 0)."""
+        R_0, R_l = self.R0, self.world_rotation(self.target.R)
+        X, cos_half = [], []
+        for p, R, R_c in ((self.p0, R_0, ref[:9]), (self.world_point(self.target.x), R_l, ref[9:])):
+            R_e = R @ ca.reshape(R_c, 3, 3).T
+            c = 0.5 * ca.sqrt(1 + R_e[0, 0] + R_e[1, 1] + R_e[2, 2])  # cos(theta / 2) >= 0
+            X += [p, vee(R_e) / c]  # vee(R_e) = sin(theta) u, so this is 2 sin(theta / 2) u
+            cos_half.append(c)
+        X = ca.vertcat(*X)
+        X_dot = self._drift(X)
+        return X, X_dot, ca.jacobian(X_dot, self.v), self._drift(X_dot), ca.vertcat(*cos_half)
 
     def target_twist(self):
         """The target's twist ``[linear; angular]`` (6,), base frame."""
@@ -470,6 +495,79 @@ class Spatial:
             P, L = P + p, L + ca.cross(b.c, p) + b.inertia @ (b.J_w @ self.v)
         P_w = self.R0 @ P
         return ca.vertcat(P_w, self.R0 @ L + ca.cross(self.p0, P_w))
+
+
+def control_law(st: Structure):
+    """Eq. 31, 34, 38, 40's factor and 47 in 3D as one function of the sampled quantities
+    (numbers in, numbers out; capture_ctrl.controller3d gives the equations).
+
+    From the outputs of ``task`` (``M_t``, ``h_t``, ``N``, ``a_p``, ``J_X``, ``dX``):
+    ``M_bar = N^T M_t N``, ``J_0 = J_X N``, ``Y = M_bar^-1 J_0^T``, ``M_X = (J_0 Y)^-1``,
+    ``h_X = M_X (Y^T N^T (h_t + M_t a_p) - J_X a_p - dX)``; the task force
+    ``F = scale (M_X (X_d_ddot + K_v e_dot + K_p e) + h_X) + W^T Phi + mu`` (pd: ``M_X_frozen
+    (K_p e + K_v e_dot)``), ``mu = use_mu scale M_X mu_gain y``; ``b = J_0^T F`` plus, when
+    ``n_f > 12``, ``(I - J_0^T M_X Y^T) N^T tau_0`` with ``tau_0 = -scale M_t (K_null_p
+    e_null + K_null_v v)``; ``tau = E N (N^T E N)^-1 b``; ``g = M_X^-1 B^T P y / scale``;
+    ``guard = |M_X^-1|_F |M_X|_F``, an upper bound on the condition number of ``M_X``."""
+    from capture_ctrl_core.layout import law_settings_layout
+
+    nv, nf, nx = st.nv, st.n_f, 12
+    redundant = nf > nx
+    layout, n_set = law_settings_layout(nv - 6, redundant=redundant, n_task=nx, spatial=True)
+    o, sym = casadi_ops(), ca.SX.sym
+    ins = [
+        ("M_t", sym("M_t", nv, nv)),
+        ("h_t", sym("h_t", nv)),
+        ("N", sym("N", nv, nf)),
+        ("a_p", sym("a_p", nv)),
+        ("J_X", sym("J_X", nx, nv)),
+        ("dX", sym("dX", nx)),
+        ("y", sym("y", 2 * nx)),
+        ("X_d_ddot", sym("X_d_ddot", nx)),
+        ("w_phi", sym("w_phi", nx)),
+        ("e_null", sym("e_null", nv)),
+        ("v", sym("v", nv)),
+        ("M_X_frozen", sym("M_X_frozen", nx, nx)),
+        ("settings", sym("settings", n_set)),
+    ]
+    a = dict(ins)
+    s_ = a["settings"]
+
+    def part(name):
+        off, size = layout[name]
+        return s_[off : off + size]
+
+    M_t, N, y = a["M_t"], a["N"], a["y"]
+    scale, use_mu, frozen = part("scale"), part("use_mu"), part("frozen")
+    J0 = a["J_X"] @ N
+    Y = spd_solver(o, N.T @ M_t @ N)(J0.T)
+    M_X_inv = J0 @ Y
+    M_X = spd_solver(o, M_X_inv)(ca.SX.eye(nx))
+    h_X = M_X @ (Y.T @ (N.T @ (a["h_t"] + M_t @ a["a_p"])) - a["J_X"] @ a["a_p"] - a["dX"])
+    e, e_dot = y[:nx], y[nx:]
+    u_model = (1 - frozen) * scale * (M_X @ (a["X_d_ddot"] + part("K_v") * e_dot + part("K_p") * e) + h_X) + frozen * (
+        a["M_X_frozen"] @ (part("K_p") * e + part("K_v") * e_dot)
+    )  # eq. 34, model part
+    u_mu = use_mu * scale * (M_X @ (ca.reshape(part("mu_gain"), nx, 2 * nx) @ y))  # eq. 38
+    b = J0.T @ (u_model + u_mu + a["w_phi"])
+    if redundant:
+        K = part("K_null")
+        tau_0 = N.T @ (-scale * (M_t @ (K[0] * a["e_null"] + K[1] * a["v"])))
+        b = b + tau_0 - J0.T @ (M_X @ (Y.T @ tau_0))
+    EN = ca.vertcat(N[:6, :], ca.diag(part("E")) @ N[6:, :])
+    tau = EN @ spd_solver(o, N.T @ EN)(b)  # eq. 47
+    g = M_X_inv @ (ca.reshape(part("BtP"), nx, 2 * nx) @ y) / scale  # eq. 40: M_X_hat^-T B^T P y
+    guard = ca.norm_fro(M_X_inv) * ca.norm_fro(M_X)
+    return ins, [("tau", tau), ("u_model", u_model), ("u_mu", u_mu), ("g", g), ("M_X", M_X), ("guard", guard)]
+
+
+def disturbance(v, d, nv: int):
+    """Plant-only generalized forces (nv): a constant base wrench ``d[:6]`` (force, torque in
+    the base frame) and smoothed viscous + Coulomb friction ``-b w - F_c tanh(w / v_s)`` at the
+    joint rates ``w`` (the planar plant's, capture_ctrl_codegen.emit)."""
+    nj = nv - 6
+    w = v[6:]
+    return ca.vertcat(d[:6], -d[6 : 6 + nj] * w - d[6 + nj : 6 + 2 * nj] * ca.tanh(w / d[6 + 2 * nj]))
 
 
 def integrate(q, dv):
@@ -501,6 +599,13 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     tw = ca.SX.sym("twist", 6)
     v_plus, tw_plus = s.impact(tw)
     add("impact_full", [("q", q), ("v", v), ("twist", tw), ("c", p)], [("v_plus", v_plus), ("twist_plus", tw_plus)])
+    ref = ca.SX.sym("ref", 18)
+    X, X_dot, J_X, dX, cos_half = s.task(ref)
+    M_t, h_t, N, a_p = s.closed_chain()
+    add("task", [("q", q), ("v", v), ("ref", ref), ("c", p)],
+        [("X", X), ("X_dot", X_dot), ("J_X", J_X), ("dX", dX), ("cos_half", cos_half), ("M_t", M_t), ("h_t", h_t),
+         ("N", N), ("a_p", a_p)])  # fmt: skip
+    add("control_law", *control_law(st))
     t = s.target
     add("target", [("q", q), ("v", v), ("c", p)],
         [("p_l", s.world_point(t.x)), ("R_l", s.world_rotation(t.R)),
@@ -534,15 +639,16 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     funcs += [rhs, proj]
     nq, nv = s.nq, s.nv
     X, T, P, H = ca.MX.sym("x", nq + nv), ca.MX.sym("tau", nv), ca.MX.sym("c", p.numel()), ca.MX.sym("h")
+    D = ca.MX.sym("d", st.n_dist)
 
     def f(y):
-        return rhs(y[:nq], y[nq:], T, P)
+        return rhs(y[:nq], y[nq:], T + disturbance(y[nq:], D, nv), P)
 
     k1 = f(X)
     k2 = f(X + H / 2 * k1)
     k3 = f(X + H / 2 * k2)
     k4 = f(X + H * k3)
     Y = X + H / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    funcs.append(ca.Function(prefix + "step", [X, T, P, H], [proj(Y[:nq], Y[nq:], P)], ["x", "tau", "c", "h"],
+    funcs.append(ca.Function(prefix + "step", [X, T, P, H, D], [proj(Y[:nq], Y[nq:], P)], ["x", "tau", "c", "h", "d"],
                              ["x_next"]))  # fmt: skip
     return funcs

@@ -13,7 +13,8 @@ __all__ = ["N_TASK", "law_settings_fields", "law_settings_layout"]
 N_TASK = 6
 
 
-def law_settings_fields(n_joints: int, redundant: bool = False, n_task: int = N_TASK) -> list[tuple[str, int, str]]:
+def law_settings_fields(n_joints: int, redundant: bool = False, n_task: int = N_TASK,
+                        spatial: bool = False) -> list[tuple[str, int, str]]:  # fmt: skip
     """The fields of the generated ``control_law``'s ``settings`` vector, in order:
     ``(name, size, meaning)``; matrices column-major.
 
@@ -26,6 +27,8 @@ def law_settings_fields(n_joints: int, redundant: bool = False, n_task: int = N_
         gains ``K_null = [K_null_p, K_null_v]``).
     n_task : int
         Outputs of the task X.
+    spatial : bool
+        The law of a spatial robot (adds ``frozen``: pd's gains frozen at the capture pose).
     """
     n_y = 2 * n_task  # Y = [e; e_dot] (eq. 36)
     out = [
@@ -39,11 +42,13 @@ def law_settings_fields(n_joints: int, redundant: bool = False, n_task: int = N_
     ]
     if redundant:
         out.append(("K_null", 2, "null-space stiffness [1/s^2] and damping [1/s]"))
+    if spatial:
+        out.append(("frozen", 1, "1: pd's law, M_X_frozen (K_p e + K_v e_dot) for the model term"))
     return out
 
 
 def law_settings_layout(
-    n_joints: int, redundant: bool = False, n_task: int = N_TASK
+    n_joints: int, redundant: bool = False, n_task: int = N_TASK, spatial: bool = False
 ) -> tuple[dict[str, tuple[int, int]], int]:
     """The ``settings`` vector of the generated ``control_law``: name -> (offset, size),
     and its length (the fields of :func:`law_settings_fields`, packed in order).
@@ -56,9 +61,11 @@ def law_settings_layout(
         Whether the chain has more degrees of freedom than the task.
     n_task : int
         Outputs of the task X.
+    spatial : bool
+        The law of a spatial robot.
     """
     layout, end = {}, 0
-    for name, size, _ in law_settings_fields(n_joints, redundant, n_task):
+    for name, size, _ in law_settings_fields(n_joints, redundant, n_task, spatial):
         layout[name] = (end, size)
         end += size
     return layout, end

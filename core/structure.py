@@ -203,8 +203,10 @@ class Structure:
 
     @property
     def n_dist(self) -> int:
-        """Length of the plant disturbance vector d: base bias (3), viscous and Coulomb
-        friction per joint, the Coulomb speed (1)."""
+        """Length of the plant disturbance vector d: base bias (3, spatial 6), viscous and
+        Coulomb friction per joint, the Coulomb speed (1)."""
+        if self.spatial:
+            return 6 + 2 * (self.nv - 6) + 1
         return 3 + 2 * (self.n - 3) + 1
 
     def param_names(self) -> tuple[str, ...]:

@@ -8,6 +8,8 @@ CasADi expressions before compilation, so that the suite builds one spatial libr
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -222,13 +224,16 @@ def test_bad_spatial_descriptions_are_one_line_errors(tmp_path, edit, match):
         cc.load_config(str(path))
 
 
-def test_an_unreachable_grip_and_a_controller_are_refused(tmp_path):
+def test_an_unreachable_grip_and_a_robot_without_12_degrees_of_freedom_are_refused(tmp_path):
     path = tmp_path / "far.toml"
     path.write_text(EXAMPLE.read_text().replace("xyz = [0.0, 3.0, 0.0]", "xyz = [0.0, 30.0, 0.0]"))
     with pytest.raises(cc.UnreachablePoseError, match="arm 'left' cannot put its hand on its grip"):
         cc.simulate(cc.load_config(str(path)))
-    with pytest.raises(cc.ConfigError, match="spatial robot runs its free motion after capture only"):
-        cc.load_config(str(EXAMPLE)).with_changes({"controller": {"name": "rfnn-hinf"}})
+    example = cc.load_config(str(EXAMPLE))
+    short = dataclasses.replace(example.robot, arms=tuple(dataclasses.replace(a, links=a.links[:3])
+                                                          for a in example.robot.arms))  # fmt: skip
+    with pytest.raises(cc.ConfigError, match=r"\(s3g-3g\) has 6 degrees of freedom, fewer than the 12 of the task"):
+        cc.simulate(dataclasses.replace(example, robot=short))  # refused before its library is built
 
 
 def test_structure_slug_and_json_round_trip():
@@ -327,8 +332,8 @@ def test_unsupported_urdf_joints_are_refused_by_name(tmp_path, edit, match):
 
 
 def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_path, capsys):
-    """`--out run.nc` holds the same run as `.npz`; `config show` reads back; the commands of
-    the controller (compare, identify, export-controller) are one-line errors for now."""
+    """`--out run.nc` holds the same run as `.npz`; `config show` reads back; the planar-only
+    commands (identify, export-controller) are one-line errors that write nothing."""
     from capture_ctrl.cli import main
 
     for suffix in ("npz", "nc"):
@@ -340,11 +345,12 @@ def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_pat
     assert main(["config", "show", "--config", str(EXAMPLE)]) == 0
     (tmp_path / "back.toml").write_text(capsys.readouterr().out)
     assert cc.load_config(str(tmp_path / "back.toml")).robot == cc.load_config(str(EXAMPLE)).robot
-    for argv in (["compare", "--out-dir", str(tmp_path / "c")], ["identify", "--out", str(tmp_path / "i.json")],
-                 ["export-controller", "--out", str(tmp_path / "e")]):  # fmt: skip
+    for argv, what in ((["identify", "--out", str(tmp_path / "i.json")], "identification"),
+                       (["export-controller", "--out", str(tmp_path / "e")], "exported C controller")):  # fmt: skip
         assert main([argv[0], "--config", str(EXAMPLE), *argv[1:]]) == 2
         err = capsys.readouterr().err
-        assert "is a spatial robot, whose controller is not built yet" in err and err.count("\n") == 1
+        assert f"is a spatial robot; the {what}" in err and "planar only" in err and err.count("\n") == 1
+        assert not (tmp_path / argv[-1]).exists()
 
 
 def test_final_errors_name_each_pose_error_in_m_and_rad(example):

@@ -95,17 +95,22 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _controlled_config(args, command: str):
-    """The config of a command that needs the controller: planar robots only (issue 27)."""
+#: What the commands that are planar-only say of a spatial robot.
+PLANAR_ONLY = {"identify": "the identification of the target from the free motion is planar only",
+               "export-controller": "the exported C controller is planar only for now (the controller in 3D runs "
+                                    "in simulate, compare and sweep)"}  # fmt: skip
+
+
+def _planar_config(args, command: str):
+    """The config of a command that is planar-only (:data:`PLANAR_ONLY`)."""
     cfg = _config(args)
     if getattr(cfg.robot, "dimension", 2) == 3:
-        raise CaptureCtrlError(f"{command}: {cfg.robot.structure.slug} is a spatial robot, whose controller is not "
-                               "built yet; run its capture and free motion with simulate --no-control")  # fmt: skip
+        raise CaptureCtrlError(f"{command}: {cfg.robot.structure.slug} is a spatial robot; {PLANAR_ONLY[command]}")
     return cfg
 
 
 def cmd_compare(args) -> int:
-    cfg = _controlled_config(args, "compare")
+    cfg = _config(args)
     names = args.controllers.split(",") if args.controllers else list(COMPARED)
     for n in names:
         if n not in controller_names():
@@ -141,15 +146,13 @@ def summary_table(rows: list[dict]) -> str:
            f"{'peak tau':>9s} {'restored':>8s}"  # fmt: skip
     lines = [head, "-" * len(head)]
     for r in rows:
-        if "rms_x0" not in r or not isinstance(r.get("rms_x0"), float) or r["rms_x0"] != r["rms_x0"]:
+        if not isinstance(r.get("rms_base"), float) or r["rms_base"] != r["rms_base"]:
             lines.append(f"{r['controller']:22s} {str(r['status'])[:76]}")
             continue
-        base = max(r[f"rms_{n}"] for n in ("x0", "y0", "th0"))
-        load = max(r[f"rms_{n}"] for n in ("x_l", "y_l", "th_l"))
-        final = max(r[f"final_{n}"] for n in ("x0", "y0", "th0", "x_l", "y_l", "th_l"))
         peak = max(v for k, v in r.items() if k.startswith("peak_"))
-        lines.append(f"{r['controller']:22s} {r['status']:10s} {base:9.3g} {load:9.3g} {r['settling_time_s']:7.3g} "
-                     f"{final:9.2e} {peak:9.3g} {str(r.get('restored', '')):>8s}")  # fmt: skip
+        lines.append(f"{r['controller']:22s} {r['status']:10s} {r['rms_base']:9.3g} {r['rms_load']:9.3g} "
+                     f"{r['settling_time_s']:7.3g} {r['final_max']:9.2e} {peak:9.3g} "
+                     f"{str(r.get('restored', '')):>8s}")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -182,7 +185,7 @@ def cmd_identify(args) -> int:
     from .io import atomic_write
     from .simulate import identify
 
-    cfg = _controlled_config(args, "identify")
+    cfg = _planar_config(args, "identify")
     out = check_output_file(args.out, args.force)
     _, record = identify(cfg, args.window)
     atomic_write(out, json.dumps(record, indent=1) + "\n")
@@ -198,7 +201,7 @@ def cmd_export_controller(args) -> int:
     from .export import export_controller
 
     try:
-        info = export_controller(_controlled_config(args, "export-controller"), args.out, args.max_rank, args.force,
+        info = export_controller(_planar_config(args, "export-controller"), args.out, args.max_rank, args.force,
                                  args.allow_saturated)  # fmt: skip
     except Interrupted as exc:
         exc.result = None  # nothing of the export is kept

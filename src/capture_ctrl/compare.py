@@ -6,10 +6,10 @@ import logging
 from pathlib import Path
 
 from .campaign import Job, Outcome, run_campaign, run_job
-from .config import Config
+from .config import Config, SpatialConfig
 from .errors import CaptureCtrlError
 from .io import check_output_folder
-from .metrics import SUMMARY, metrics, write_table
+from .metrics import metrics, summary_columns, write_table
 from .results import SimResult
 
 __all__ = ["compare"]
@@ -17,9 +17,8 @@ __all__ = ["compare"]
 log = logging.getLogger(__name__)
 
 
-def compare(
-    cfg: Config, controllers: list[str], out_dir: Path, progress: bool = False, force: bool = True, quiet: bool = False
-) -> tuple[dict[str, SimResult], list[dict]]:
+def compare(cfg: Config | SpatialConfig, controllers: list[str], out_dir: Path, progress: bool = False,
+            force: bool = True, quiet: bool = False) -> tuple[dict[str, SimResult], list[dict]]:  # fmt: skip
     """Run every controller on ``cfg``; write ``runs/<name>.npz`` and ``metrics.{csv,md}``.
 
     A controller that cannot start (e.g. the printed H-infinity values) gets a row with its
@@ -67,7 +66,7 @@ def compare(
         raise CaptureCtrlError(
             "no controller could run: " + "; ".join(f"{r['controller']}: {r['status']}" for r in rows)
         )
-    keys = list(next(r for r in rows if "rms_x0" in r))
+    keys = list(next(r for r in rows if "rms_base" in r))
     rows = [{k: row.get(k, float("nan")) for k in keys} for row in rows]
-    write_table(rows, out_dir / "metrics.csv", out_dir / "metrics.md", SUMMARY)
+    write_table(rows, out_dir / "metrics.csv", out_dir / "metrics.md", summary_columns(rows[0]))
     return results, rows

@@ -88,11 +88,12 @@ def _validate(obj, table: str) -> None:
                 raise ConfigError(f"{label}{f.name} must be an integer >= 1 [{m['unit']}], got {v!r}")
             v = int(v)
         elif kind.startswith("vec"):
-            n = None if kind == "vec*" else int(kind[3:])
+            sizes = None if kind == "vec*" else [int(k) for k in kind[3:].split("|")]  # vec6|12: planar | spatial
+            n = sizes[0] if sizes else None
             if isinstance(v, (int, float)) and not isinstance(v, bool) and f.name in _SCALAR_OK:
                 v = [v] * (n or 1)
-            if not isinstance(v, (list, tuple, np.ndarray)) or (len(v) != n if n else not len(v)):
-                what = f"a list of {n} numbers" if n else "a non-empty list of numbers"
+            if not isinstance(v, (list, tuple, np.ndarray)) or (len(v) not in sizes if sizes else not len(v)):
+                what = f"a list of {' or '.join(map(str, sizes))} numbers" if sizes else "a non-empty list of numbers"
                 raise ConfigError(f"{label}{f.name} must be {what} [{m['unit']}], got {v!r}")
             v = tuple(check_value(f"{f.name}[{i}]", x, m["unit"], m["rule"], label) for i, x in enumerate(v))
             for i, x in enumerate(v):
@@ -173,14 +174,18 @@ class ControllerSettings:
     t_on: float = _f(2.0, "s", "nonnegative", "control starts (free motion before)", "section IV")
     rate: float = _f(1000.0, "Hz", "positive", "sample-and-hold rate",
                      "not in the paper: chosen as a typical digital servo rate")  # fmt: skip
-    K_p: tuple = _f([1.0] * 6, "1/s^2", "positive", "diagonal of K_p", "section IV", kind="vec6")
-    K_v: tuple = _f([2.0] * 6, "1/s", "positive", "diagonal of K_v", "section IV", kind="vec6")
+    K_p: tuple = _f(
+        [1.0] * 6, "1/s^2", "positive", "diagonal of K_p (12 entries for a spatial robot)", "section IV", kind="vec6|12"
+    )
+    K_v: tuple = _f(
+        [2.0] * 6, "1/s", "positive", "diagonal of K_v (12 entries for a spatial robot)", "section IV", kind="vec6|12"
+    )
     model_scale: float = _f(0.8, "-", "positive", "nominal model M_X_hat = scale M_bar_X, H_X_hat = scale H_bar_X",
                             "section IV")  # fmt: skip
     omega: float = _f(0.05, "-", "positive", "H-infinity attenuation index omega (eq. 39)", "section IV")
     Gamma: tuple = _f([0.2] * 6, "-", "positive", "diagonal of the H-infinity gain Gamma (eq. 38)", "section IV",
-                      kind="vec6")  # fmt: skip
-    Q: tuple = _f([12.0] * 12, "-", "positive", "diagonal of Q in eq. 39", "section IV", kind="vec12")
+                      kind="vec6|12")  # fmt: skip
+    Q: tuple = _f([12.0] * 12, "-", "positive", "diagonal of Q in eq. 39", "section IV", kind="vec12|24")
     Lambda: float = _f(1.0e-5, "-", "positive", "adaptive-law gain Lambda (eq. 40); smaller learns faster",
                        "not in the paper: best of a search over 1e-5..10 (docs/controller.md); the "
                        "network's output then exceeds the model term")  # fmt: skip
@@ -274,8 +279,9 @@ class ScenarioSettings:
     model_grip_factor: dict = _f({}, "-", "per-arm", "controller's model: each gripping arm's grip point "
                                  "(x, y) = factor x the true one, by arm name (default 1)",
                                  "not in the paper: unknown-target scenario", kind="per-arm:positive")  # fmt: skip
-    bias: tuple = _f([0.0] * 3, "N, N, N m", "finite", "constant base thruster bias (plant only)",
-                     "not in the paper: disturbed scenario")  # fmt: skip
+    bias: tuple = _f([0.0] * 3, "N, N, N m", "finite", "constant base thruster bias (plant only; spatial: force "
+                     "and torque, 6 entries, base frame)", "not in the paper: disturbed scenario",
+                     kind="vec3|6")  # fmt: skip
     viscous: tuple = _f([0.0] * 6, "N m s/rad", "nonnegative", "viscous friction of each joint (plant only)",
                         "not in the paper: disturbed scenario", kind="vec*")  # fmt: skip
     coulomb: tuple = _f([0.0] * 6, "N m", "nonnegative", "Coulomb friction of each joint, smoothed (plant only)",
@@ -285,15 +291,16 @@ class ScenarioSettings:
     reference: str = _f("regulation", "-", "choice", "regulation to the capture pose, or a quintic move",
                         "section IV (regulation); tracking scenario",
                         kind="choice:" + ",".join(REFERENCES))  # fmt: skip
-    move: tuple = _f([0.0] * 6, "m, m, rad, m, m, rad", "finite", "quintic move of X_d from the capture pose",
-                     "not in the paper: tracking scenario")  # fmt: skip
+    move: tuple = _f([0.0] * 6, "m, m, rad, m, m, rad", "finite", "quintic move of X_d from the capture pose "
+                     "(spatial: 12 entries in the task's coordinates, docs/controller.md)",
+                     "not in the paper: tracking scenario", kind="vec6|12")  # fmt: skip
     move_start: float = _f(2.0, "s", "nonnegative", "start of the quintic move", "not in the paper: tracking")
     move_duration: float = _f(6.0, "s", "positive", "duration of the quintic move", "not in the paper: tracking")
     noise_X: tuple = _f([0.0] * 6, "m, m, rad, m, m, rad", "nonnegative", "std of measurement noise on X",
-                        "not in the paper: noisy scenario",
+                        "not in the paper: noisy scenario", kind="vec6|12",
                         within=(0.0, 1e3, "a noise this large swamps every signal of the model"))  # fmt: skip
     noise_X_dot: tuple = _f([0.0] * 6, "m/s, rad/s", "nonnegative", "std of measurement noise on X_dot",
-                            "not in the paper: noisy scenario",
+                            "not in the paper: noisy scenario", kind="vec6|12",
                         within=(0.0, 1e3, "a noise this large swamps every signal of the model"))  # fmt: skip
     noise_seed: int = _f(1, "-", "int", "seed of the measurement noise", "not in the paper: noisy scenario",
                          kind="int")  # fmt: skip
@@ -424,6 +431,19 @@ class Config:
 
     def __post_init__(self) -> None:
         nj = self.robot.n - 3
+        for table, key, n in (
+            ("controller", "K_p", 6),
+            ("controller", "K_v", 6),
+            ("controller", "Gamma", 6),
+            ("controller", "Q", 12),
+            ("scenario", "noise_X", 6),
+            ("scenario", "noise_X_dot", 6),
+            ("scenario", "bias", 3),
+            ("scenario", "move", 6),
+        ):
+            if len(getattr(getattr(self, table), key)) != n:
+                raise ConfigError(f"{table}.{key} must be a list of {n} numbers for a planar robot, got "
+                                  f"{len(getattr(getattr(self, table), key))}")  # fmt: skip
         fit("capture.q_dot", self.capture.q_dot, self.robot.n)
         fit("controller.E", self.controller.E, nj)
         self.scenario.disturbance(nj)
@@ -655,22 +675,83 @@ class Config:
                           title=f"capture_ctrl configuration: {self.name}", head=head)  # fmt: skip
 
 
-# --- spatial robots (issue 24): the capture and the free motion after it -------------------
+# --- spatial robots (issues 24, 27): the capture, the free motion and the controller in 3D ---
+#: The scenarios of a spatial robot: those of :data:`SCENARIOS`, with these changes where the
+#: planar ones have planar sizes (a base wrench of 6; a move of the 12 task outputs).
+SPATIAL_SCENARIO_CHANGES: dict[str, dict] = {
+    "disturbed": {"scenario": {"bias": [2.0, -1.0, 0.5, 0.3, -0.2, 1.5], "viscous": [2.0], "coulomb": [1.0]}},
+    "tracking": {"scenario": {"reference": "quintic", "move": [0.0] * 6 + [0.2, -0.2, 0.1, 0.0, 0.0, 0.15]}},
+}
+
+
 @dataclass(frozen=True)
 class SpatialConfig:
-    """A spatial scenario: the robot, the capture and the simulation settings (the free
-    motion after capture; ``controller`` is ``none``: the controller in 3D is issue 27)."""
+    """A spatial scenario: the robot, the capture, the controller (section III in 3D:
+    capture_ctrl.controller3d; the planar table, with gains of 6 equal entries spread to the
+    12 outputs), the simulation and the scenario settings."""
 
     robot: SpatialRobot
     capture: Any  # capture_ctrl.spatial.SpatialCapture
     simulation: SimSettings
     name: str = "spatial"
-    controller_name: str = "none"
+    controller: ControllerSettings = field(default_factory=lambda: Config.preset(DEFAULT_PRESET).controller)
+    scenario: ScenarioSettings = field(default_factory=ScenarioSettings)
+
+    def __post_init__(self) -> None:
+        c, nj = self.controller, self.robot.structure.nv - 6
+        for key, n in (("K_p", 12), ("K_v", 12), ("Gamma", 12), ("Q", 24), ("E", nj)):
+            fit(f"controller.{key}", getattr(c, key), n)
+        for key, n in (("noise_X", 12), ("noise_X_dot", 12), ("move", 12), ("bias", 6)):
+            fit(f"scenario.{key}", getattr(self.scenario, key), n)
+        self.disturbance()
+        grips = [a.name for a in self.robot.arms if a.grip]
+        for arm in self.scenario.model_grip_factor:
+            if arm not in grips:
+                raise ConfigError(f"scenario.model_grip_factor.{arm} names no gripping arm of this robot (gripping "
+                                  f"arms: {', '.join(grips)}){suggest(arm, grips)}")  # fmt: skip
+        if c.model == "identified":
+            raise ConfigError("controller.model = 'identified': the identification is planar only; use 'nominal'")
+
+    @property
+    def controller_name(self) -> str:
+        return self.controller.name
+
+    @property
+    def network_form(self) -> str:
+        """As :attr:`Config.network_form`."""
+        return Config.network_form.fget(self)  # type: ignore[attr-defined]
+
+    def disturbance(self) -> np.ndarray:
+        """The plant's disturbance ``d`` (``capture_ctrl_codegen.spatial.disturbance``): the
+        base wrench (6), the joints' viscous and Coulomb friction, the Coulomb speed."""
+        sc, nj = self.scenario, self.robot.structure.nv - 6
+        return np.concatenate([fit("scenario.bias", sc.bias, 6), fit("scenario.viscous", sc.viscous, nj),
+                               fit("scenario.coulomb", sc.coulomb, nj), [sc.coulomb_speed]])  # fmt: skip
+
+    @property
+    def controller_robot(self) -> SpatialRobot:
+        """The robot of the controller's model: the target's mass and inertia, and each
+        grip's position on the target, scaled by the ``unknown-target`` factors."""
+        sc = self.scenario
+        robot = self.robot
+        if sc.model_m_l_factor != 1.0 or sc.model_I_l_factor != 1.0:
+            robot = dataclasses.replace(
+                robot,
+                target_mass=robot.target_mass * sc.model_m_l_factor,
+                target_inertia=tuple(sc.model_I_l_factor * x for x in robot.target_inertia),
+            )
+        if any(f != 1.0 for f in sc.model_grip_factor.values()):
+            arms = tuple(dataclasses.replace(a, grip=dataclasses.replace(
+                a.grip, xyz=tuple(sc.model_grip_factor.get(a.name, 1.0) * x for x in a.grip.xyz)))
+                if a.grip else a for a in robot.arms)  # fmt: skip
+            robot = dataclasses.replace(robot, arms=arms)
+        return robot
 
     @classmethod
     def from_mapping(cls, data: Any, where: str = "config", name: str = "spatial") -> SpatialConfig:
         """A spatial config from parsed TOML: ``[robot]`` (``dimension = 3``), ``[capture]``,
-        optional ``[simulation]``.
+        optional ``[controller]``, ``[simulation]`` and ``[scenario]`` (defaults: the
+        ``corrected`` preset's).
 
         Parameters
         ----------
@@ -678,27 +759,36 @@ class SpatialConfig:
         where : str
         name : str
         """
+        tables = ("robot", "capture", "controller", "simulation", "scenario")
         for table in data:
-            if table not in ("robot", "capture", "simulation", "controller"):
-                raise ConfigError(f"{where}: unknown table [{table}] for a spatial robot (robot, capture, simulation)")
+            if table not in tables:
+                raise ConfigError(f"{where}: unknown table [{table}] for a spatial robot ({', '.join(tables)})"
+                                  f"{suggest(table, tables)}")  # fmt: skip
         robot = SpatialRobot.from_mapping(data["robot"], f"{where}: robot")
         if "capture" not in data:
             raise ConfigError(f"{where}: missing table [capture] (base and target poses at contact)")
         from .spatial import SpatialCapture
 
         capture = SpatialCapture.from_mapping(data["capture"], robot, f"{where}: capture")
-        sim = dataclasses.replace(SimSettings(), **data.get("simulation", {}))
-        ctrl = (data.get("controller") or {}).get("name", "none")
-        return cls(robot, capture, sim, name)._with_controller(ctrl)
-
-    def _with_controller(self, name: str) -> SpatialConfig:
-        if name != "none":
-            raise ConfigError(f"controller.name = {name!r}: a spatial robot runs its free motion after capture "
-                              "only (the controller in 3D is not built yet); use --no-control")  # fmt: skip
-        return self
+        defaults = Config.preset(DEFAULT_PRESET)
+        parts = {}
+        for table in ("controller", "simulation", "scenario"):
+            body = data.get(table, {})
+            known = {f.name for f in dataclasses.fields(getattr(defaults, table))}
+            for key in body:
+                if key not in known:
+                    raise ConfigError(f"{where}: unknown key {table}.{key}{suggest(key, known)}")
+            try:
+                parts[table] = dataclasses.replace(getattr(defaults, table), **body)
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: {exc}") from None
+        try:
+            return cls(robot, capture, name=name, **parts)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
 
     def with_changes(self, changes: dict, name: str | None = None) -> SpatialConfig:
-        """A copy with ``{"simulation": {...}, "controller": {"name": "none"}}`` changed.
+        """A copy with ``{table: {key: value}}`` changed (``controller``, ``simulation``, ``scenario``).
 
         Parameters
         ----------
@@ -707,25 +797,29 @@ class SpatialConfig:
         """
         out = self
         for table, body in changes.items():
-            if table == "simulation":
-                out = dataclasses.replace(out, simulation=dataclasses.replace(out.simulation, **body))
-            elif table == "controller" and set(body) <= {"name"}:
-                out = out._with_controller(body.get("name", "none"))
-            else:
+            if table not in ("controller", "simulation", "scenario"):
                 raise ConfigError(f"{table}.{', '.join(body)}: not a setting of a spatial scenario")
+            out = dataclasses.replace(out, **{table: dataclasses.replace(getattr(out, table), **body)})
         return dataclasses.replace(out, name=name or out.name)
 
     def with_scenario(self, spec: str) -> SpatialConfig:
-        """Scenarios are planar-only for now (the controller in 3D is issue 27).
+        """This config with the scenarios of ``spec`` applied (:data:`SCENARIOS`, in 3D with
+        :data:`SPATIAL_SCENARIO_CHANGES`).
 
         Parameters
         ----------
         spec : str
         """
-        raise ConfigError(f"--scenario {spec}: the scenarios act on the controller, which a spatial robot has not")
+        out = self
+        for name in spec.split("+"):
+            if name not in SCENARIOS:
+                raise ConfigError(f"unknown scenario {name!r}, known: {', '.join(SCENARIOS)}{suggest(name, SCENARIOS)}")
+            out = out.with_changes(SPATIAL_SCENARIO_CHANGES.get(name, SCENARIOS[name]["changes"]))
+        return dataclasses.replace(out, name=f"{self.name}+{spec}")
 
     def to_toml(self, path: str | Path, annotate: bool = True) -> None:
-        """Write the scenario as TOML: the description, ``[capture]``, ``[simulation]``.
+        """Write the scenario as TOML: the description, ``[capture]``, ``[controller]``,
+        ``[simulation]``, ``[scenario]``.
 
         Parameters
         ----------
@@ -739,15 +833,18 @@ class SpatialConfig:
 
         tables = self.as_tables()
         text = f"# capture_ctrl configuration: {self.name} (spatial)\n" + self.robot.toml()
-        for table in ("capture", "simulation"):
+        for table in ("capture", "controller", "simulation", "scenario"):
             text += f"\n[{table}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in tables[table].items())
         atomic_write(path, text)
 
     def as_tables(self) -> dict:
         """``{table: {key: value}}``."""
-        sim = {f.name: getattr(self.simulation, f.name) for f in dataclasses.fields(self.simulation)}
-        return {"robot": self.robot.as_dict(), "capture": self.capture.as_dict(), "simulation": sim,
-                "controller": {"name": self.controller_name}}  # fmt: skip
+
+        def table(obj) -> dict:
+            return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+
+        return {"robot": self.robot.as_dict(), "capture": self.capture.as_dict(), "controller": table(self.controller),
+                "simulation": table(self.simulation), "scenario": table(self.scenario)}  # fmt: skip
 
 
 #: Named configurations. ``changes`` are applied to the defaults, which are the paper's

@@ -230,7 +230,8 @@ class Controller:
         return ControlOutput(tau=tau.copy(), terms=terms)
 
 
-def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None, K_null=None) -> np.ndarray:
+def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None, K_null=None,
+                 frozen: bool | None = None) -> np.ndarray:  # fmt: skip
     """The ``settings`` vector of the generated ``control_law`` (``layout.law_settings_layout``).
 
     Parameters
@@ -247,17 +248,20 @@ def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None
         ``Gamma^-1 B^T P`` and ``B^T P`` of the H-infinity design (zeros if omitted).
     K_null : (2,) array, optional
         Null-space stiffness and damping of a redundant robot.
+    frozen : bool, optional
+        The law of a spatial robot (given: its ``frozen`` flag, pd's frozen gains).
 
     Returns
     -------
     ndarray
     """
     nx = len(K_p)
-    layout, size = law_settings_layout(len(E), redundant=K_null is not None, n_task=nx)
+    layout, size = law_settings_layout(len(E), redundant=K_null is not None, n_task=nx, spatial=frozen is not None)
     out = np.zeros(size)
     values = {"K_p": K_p, "K_v": K_v, "scale": [scale], "use_mu": [1.0 if use_mu else 0.0], "E": E,
               "mu_gain": np.zeros((nx, 2 * nx)) if mu_gain is None else mu_gain,
-              "BtP": np.zeros((nx, 2 * nx)) if BtP is None else BtP, "K_null": K_null}  # fmt: skip
+              "BtP": np.zeros((nx, 2 * nx)) if BtP is None else BtP, "K_null": K_null,
+              "frozen": [float(bool(frozen))]}  # fmt: skip
     for name, (off, n) in layout.items():
         out[off : off + n] = np.ravel(values[name], order="F")
     return out

@@ -14,7 +14,7 @@ from .names import X_LABELS as _X
 X_LABELS = [n for n, _ in _X]
 TAU_LABELS = [n for n, _ in _TAU]
 
-__all__ = ["format_cell", "metrics", "write_table"]
+__all__ = ["format_cell", "metrics", "summary_columns", "write_table"]
 
 SETTLING_BAND = 0.02  # fraction of the output's largest error during control
 RESTORED_ERROR = 1e-3  # [m, rad] the largest final error of a run that restored the capture pose
@@ -30,18 +30,25 @@ def _settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
     return float(t[k + 1] - t[0]) if k + 1 < len(t) else float("inf")
 
 
+def _x_labels(r) -> list[str]:
+    """The output's column names: the planar six, or a spatial robot's twelve (from ``meta``)."""
+    return list(r.meta.get("columns", {}).get("X", {}).get("columns", X_LABELS))
+
+
 def metrics(r) -> dict[str, float | str]:
     """RMS and final error per output, settling time, peak ``|tau|`` per actuator, effort,
     largest closure residual; over the control phase ``t >= controller.t_on``.
 
     Settling time: the latest time, counted from ``t_on``, at which an output's error is
-    still outside 2 % of its own largest error in the control phase. ``restored``: the run
-    finished, every final error is at most :data:`RESTORED_ERROR` and every output
-    settled within the run.
+    still outside 2 % of its own largest error in the control phase. ``rms_base`` and
+    ``rms_load``: the largest RMS of the base's and of the target's outputs; ``final_max``
+    the largest final error (of a spatial run: of :meth:`SpatialResult.final_errors`, in m
+    and rad, which are also columns). ``restored``: the run finished, ``final_max`` is at
+    most :data:`RESTORED_ERROR` and every output settled within the run.
 
     Parameters
     ----------
-    r : SimResult
+    r : SimResult or SpatialResult
         A run (complete or partial, past t_on).
     """
     t_on = float(r.meta["config"]["controller"]["t_on"])
@@ -50,26 +57,49 @@ def metrics(r) -> dict[str, float | str]:
         sel = np.arange(len(r.t)) == len(r.t) - 1
     t, X, tau = r.t[sel], r.X[sel], r.tau[sel]
     e = r.X_d[sel] - X
+    labels = _x_labels(r)
     out: dict[str, float | str] = {"scenario": r.meta["scenario"], "controller": r.meta["controller"],
                                    "status": r.meta["status"]}  # fmt: skip
-    for i, name in enumerate(X_LABELS):
-        out[f"rms_{name}"] = float(np.sqrt(np.mean(e[:, i] ** 2)))
-    for i, name in enumerate(X_LABELS):
-        out[f"final_{name}"] = float(abs(e[-1, i]))
-    settle = [_settling_time(t, e[:, i], SETTLING_BAND * np.abs(e[:, i]).max()) for i in range(6)]
-    out["settling_time_s"] = max(settle)
-    labels = r.meta.get("columns", {}).get("tau", {}).get("columns", TAU_LABELS)  # follows the robot
+    rms = np.sqrt(np.mean(e**2, axis=0))
+    half = len(labels) // 2  # [base pose; target pose]
+    out["rms_base"], out["rms_load"] = float(rms[:half].max()), float(rms[half:].max())
     for i, name in enumerate(labels):
+        out[f"rms_{name}"] = float(rms[i])
+    for i, name in enumerate(labels):
+        out[f"final_{name}"] = float(abs(e[-1, i]))
+    poses = r.final_errors() if r.meta.get("dimension") == 3 else {}
+    out.update({f"final_{k}": v for k, v in poses.items()})
+    out["final_max"] = max(poses.values()) if poses else max(out[f"final_{n}"] for n in labels)
+    settle = [_settling_time(t, e[:, i], SETTLING_BAND * np.abs(e[:, i]).max()) for i in range(len(labels))]
+    out["settling_time_s"] = max(settle)
+    tau_labels = r.meta.get("columns", {}).get("tau", {}).get("columns", TAU_LABELS)  # follows the robot
+    for i, name in enumerate(tau_labels):
         out[f"peak_{name}"] = float(np.abs(tau[:, i]).max())
+    base_torque = [3, 4, 5] if r.meta.get("dimension") == 3 else [2]  # the base's torque: spatial | planar
+    out["peak_base_torque"] = float(np.abs(tau[:, base_torque]).max())
     dts = np.diff(t, append=t[-1])
     out["effort"] = float(np.sum(np.sum(tau**2, axis=1) * dts))
     out["closure_max"] = float(r.closure.max())
-    final = max(out[f"final_{n}"] for n in X_LABELS)
     # Restored: the run finished, every output ends within RESTORED_ERROR, and every output
     # settled in its 2 % band before the end of the run.
-    out["restored"] = bool(r.meta.get("status") == "complete" and final <= RESTORED_ERROR
+    out["restored"] = bool(r.meta.get("status") == "complete" and out["final_max"] <= RESTORED_ERROR
                            and np.isfinite(out["settling_time_s"]))  # fmt: skip
     return out
+
+
+def summary_columns(row: dict) -> list[str]:
+    """The Markdown summary's columns for a row of :func:`metrics` (planar: :data:`SUMMARY`;
+    spatial: the pose errors instead of the twelve outputs).
+
+    Parameters
+    ----------
+    row : dict
+    """
+    if "final_base_position" not in row:
+        return SUMMARY
+    poses = [f"final_{b}_{k}" for b in ("base", "target") for k in ("position", "attitude")]
+    return ["scenario", "controller", "status", "rms_base", "rms_load", "settling_time_s", *poses,
+            "effort", "closure_max", "restored"]  # fmt: skip
 
 
 def format_cell(v) -> str:

@@ -1,6 +1,7 @@
 """Figures of a spatial run (``capture-ctrl plot run.npz`` of a ``dimension = 3`` robot):
-the target's pose and twist, the robot's joints, the invariants' drift, snapshots of the
-chain in 3D and an animation of the capture and free motion (matplotlib, mplot3d)."""
+the target's pose and twist, the robot's joints, the invariants' drift, the pose errors and
+the terms of eq. 34 of a controlled run, snapshots of the chain in 3D and an animation of
+the run (matplotlib, mplot3d)."""
 
 from __future__ import annotations
 
@@ -62,6 +63,34 @@ def _axes3d(fig, pos, lims):
     return ax
 
 
+def _pose_errors(r):
+    """The base's and the target's position and attitude errors from the capture pose, and
+    the terms of eq. 34 (task forces), over the run."""
+    t_on = float(r.meta["config"]["controller"]["t_on"])
+    e = r.X_d - r.X
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for b, body in enumerate(("base", "target")):
+        pos = np.linalg.norm(e[:, 6 * b : 6 * b + 3], axis=1)
+        # the attitude coordinate is a = 2 sin(theta / 2) u: the angle from the capture attitude
+        angle = 2 * np.arcsin(np.clip(np.linalg.norm(r.X[:, 6 * b + 3 : 6 * b + 6], axis=1) / 2, 0, 1))
+        axes[0].semilogy(r.t, pos + 1e-16, color=f"C{b}", label=f"{body} position [m]")
+        axes[0].semilogy(r.t, angle + 1e-16, color=f"C{b}", ls="--", label=f"{body} attitude [rad]")
+    axes[0].axvline(t_on, color="k", lw=0.8, ls=":")
+    axes[0].set_ylabel("error from the capture pose")
+    axes[0].set_title(f"Pose errors ({r.meta['controller']} from t_on = {t_on:g} s)", fontsize=10)
+    on = r.t >= t_on - 1e-12
+    for k, label in (("u_model", "model term"), ("u_rfnn", "network W^T Phi"), ("u_mu", "H-infinity mu")):
+        axes[1].semilogy(r.t[on], np.linalg.norm(getattr(r, k)[on], axis=1) + 1e-16, label=label)
+    axes[1].set_ylabel("|task force term| (eq. 34) [N, N m]")
+    axes[1].set_title("The terms of eq. 34", fontsize=10)
+    for ax in axes:
+        ax.set_xlabel("time t [s]")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
 def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
     """Write the figures of a spatial run into ``out_dir`` (PNG and SVG; GIF if ``gif``).
 
@@ -107,9 +136,14 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
         ax.legend(fontsize=7, ncol=2)
     for ax in axes[1]:
         ax.set_xlabel("time t [s] (after the capture)")
-    fig.suptitle(f"Free motion after the capture ({r.meta.get('structure')}): target, base, invariants")
+    controlled = r.meta.get("controller", "none") != "none"
+    what = f"capture, free motion, {r.meta['controller']} from t_on" if controlled else "Free motion after the capture"
+    fig.suptitle(f"{what} ({r.meta.get('structure')}): target, base, invariants")
     fig.tight_layout()
     save(fig, "free_motion")
+
+    if r.meta.get("controller", "none") != "none":
+        save(_pose_errors(r), "pose_errors")
 
     fig, ax = plt.subplots(figsize=(8, 4))
     for i, name in enumerate(r.meta["joint_names"]):
@@ -143,7 +177,7 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
 
         def draw(k):
             _chain(ax, model, r.q[k], artists)
-            title.set_text(f"t = {r.t[k]:5.2f} s (free motion after the capture)")
+            title.set_text(f"t = {r.t[k]:5.2f} s ({'control from t_on' if controlled else 'free motion'})")
             return [*artists, title]
 
         p = out_dir / "capture.gif"

@@ -367,14 +367,21 @@ class SimResult(_RunStatus):
         with xr.open_dataset(path, engine="netcdf4") as ds:
             arrays, meta = from_dataset(ds.load())
         if meta.get("dimension") == 3:  # a spatial run
-            return SpatialResult(**{k: arrays[k] for k in SPATIAL_ARRAYS}, meta=meta)  # type: ignore[return-value]
+            return SpatialResult(**{k: arrays[k] for k in SPATIAL_ARRAYS if k in arrays}, meta=meta)  # type: ignore
         arrays = {k: a for k, a in arrays.items() if k in ARRAYS}  # arrays of a later version are not read
         _check_shapes(arrays, meta)
         return cls(**arrays, meta=meta)
 
 
-#: The arrays of a spatial run: name -> (columns, units) builder.
-SPATIAL_ARRAYS = ("t", "q", "v", "target_q", "target_twist", "invariants", "closure")
+#: The arrays of a spatial run (columns and units: :func:`spatial_columns`).
+SPATIAL_ARRAYS = ("t", "q", "v", "target_q", "target_twist", "invariants", "closure", "X", "X_d", "X_dot", "tau",
+                  "u_model", "u_rfnn", "u_mu", "rfnn_err_bound", "w_norm")  # fmt: skip
+#: The arrays of the controller in 3D (zeros in a free motion; absent from files of 0.3).
+SPATIAL_CONTROL = SPATIAL_ARRAYS[7:]
+
+
+#: The task output of a spatial robot (capture_ctrl.controller3d).
+TASK_3D = [f"{b}_{c}" for b in ("base", "target") for c in ("x", "y", "z", "ax", "ay", "az")]
 
 
 def spatial_columns(robot) -> dict[str, dict]:
@@ -388,6 +395,7 @@ def spatial_columns(robot) -> dict[str, dict]:
     pose = ["x", "y", "z", "qx", "qy", "qz", "qw"]
     pose_u = ["m"] * 3 + ["1"] * 4
     twist, twist_u = ["vx", "vy", "vz", "wx", "wy", "wz"], ["m/s"] * 3 + ["rad/s"] * 3
+    pos, force = (["m"] * 3 + ["1"] * 3) * 2, (["N"] * 3 + ["N m"] * 3) * 2
     return {
         "t": {"doc": "sample time", "columns": ["t"], "units": ["s"]},
         "q": {"doc": "robot pose: base position (world), base quaternion (x, y, z, w), joint angles",
@@ -403,7 +411,27 @@ def spatial_columns(robot) -> dict[str, dict]:
                        "columns": ["T", "P_x", "P_y", "P_z", "L_x", "L_y", "L_z"],
                        "units": ["J"] + ["kg m/s"] * 3 + ["kg m^2/s"] * 3},
         "closure": {"doc": "norm of the other arms' weld residuals", "columns": ["closure"], "units": ["m, rad"]},
+        **{k: {"doc": doc, "columns": [f"{c}{suffix}" for c in TASK_3D], "units": units}
+           for k, doc, suffix, units in (
+               ("X", "task output: base and target positions (world), attitudes a = 2 eps (docs/controller.md)", "",
+                pos), ("X_d", "desired task output", "_d", pos),
+               ("X_dot", "task output rate", "_dot", [f"{u}/s" for u in pos]),
+               ("u_model", "model term of eq. 34 (task force)", "_model", force),
+               ("u_rfnn", "network term W^T Phi of eq. 34 (task force)", "_rfnn", force),
+               ("u_mu", "H-infinity term of eq. 38 (task force)", "_mu", force),
+               ("rfnn_err_bound", "certified bound of the low-rank networks per output", "_bound", force))},
+        "tau": {"doc": "input: base force and torque (base frame), joint torques",
+                "columns": [f"base_{c}" for c in ("fx", "fy", "fz", "nx", "ny", "nz")] + joints,
+                "units": ["N"] * 3 + ["N m"] * (3 + len(joints))},
+        "w_norm": {"doc": "Frobenius norm of both networks' weights", "columns": ["w_norm"], "units": ["1"]},
     }  # fmt: skip
+
+
+def chart_quaternion(a) -> np.ndarray:
+    """The unit quaternion ``(x, y, z, w)`` of the task's attitude coordinate ``a = 2 eps``
+    (capture_ctrl.controller3d): ``(a / 2, sqrt(1 - |a|^2 / 4))``."""
+    a = np.asarray(a, dtype=float)
+    return np.r_[a / 2, math.sqrt(max(0.0, 1.0 - float(a @ a) / 4))]
 
 
 def quaternion_angle(a, b) -> float:
@@ -429,6 +457,21 @@ class SpatialResult(_RunStatus):
     invariants: np.ndarray
     closure: np.ndarray
     meta: dict = field(default_factory=dict)
+    X: np.ndarray | None = None  # (N, 12) the task output [p_0, a_0, p_l, a_l] (capture_ctrl.controller3d)
+    X_d: np.ndarray | None = None  # (N, 12)
+    X_dot: np.ndarray | None = None  # (N, 12)
+    tau: np.ndarray | None = None  # (N, nv) base force, torque (base frame), joint torques
+    u_model: np.ndarray | None = None  # (N, 12) the model term of eq. 34
+    u_rfnn: np.ndarray | None = None  # (N, 12) W^T Phi
+    u_mu: np.ndarray | None = None  # (N, 12) eq. 38
+    rfnn_err_bound: np.ndarray | None = None  # (N, 12) certified bound of the low-rank networks
+    w_norm: np.ndarray | None = None  # (N,) ||W||_F of both networks
+
+    def __post_init__(self) -> None:
+        n, nv = len(self.t), self.v.shape[1] if self.v.ndim == 2 else 0
+        for k in SPATIAL_CONTROL:  # a free motion, or a file written before the controller in 3D
+            if getattr(self, k) is None:
+                setattr(self, k, np.zeros(n) if k == "w_norm" else np.zeros((n, nv if k == "tau" else 12)))
 
     def __repr__(self) -> str:
         return (f"SpatialResult(status={self.status!r}, structure={self.meta.get('structure')!r}, "
@@ -447,9 +490,10 @@ class SpatialResult(_RunStatus):
         return {k: getattr(self, k) for k in SPATIAL_ARRAYS}
 
     def final_errors(self) -> dict[str, float]:
-        """The final error of the base's and the target's poses from the capture pose
-        (``[capture]``), by name: ``base_position``, ``base_attitude``, ``target_position``,
-        ``target_attitude``, in m (distance) or rad (the angle of ``R_d^T R``).
+        """The final error of the base's and the target's poses from the desired ones (the
+        capture pose, ``[capture]``, or where a tracking reference ends), by name:
+        ``base_position``, ``base_attitude``, ``target_position``, ``target_attitude``, in m
+        (distance) or rad (the angle of ``R_d^T R``).
 
         Returns
         -------
@@ -461,24 +505,48 @@ class SpatialResult(_RunStatus):
         if not len(self.t) or not capture:
             return {}
         out = {}
-        for body, pose in (("base", self.q[-1, :7]), ("target", self.target_q[-1])):
+        if self.X.any():  # against X_d (a moving reference too), from the task's coordinates
+            for b, body in enumerate(("base", "target")):
+                e = self.X_d[-1, 6 * b : 6 * b + 6] - self.X[-1, 6 * b : 6 * b + 6]
+                out[f"{body}_position"] = float(np.linalg.norm(e[:3]))
+                out[f"{body}_attitude"] = quaternion_angle(*(chart_quaternion(X[-1, 6 * b + 3 : 6 * b + 6])
+                                                             for X in (self.X_d, self.X)))  # fmt: skip
+            return out
+        for body, pose in (("base", self.q[-1, :7]), ("target", self.target_q[-1])):  # a file of 0.3
             d = capture[body]
             out[f"{body}_position"] = float(np.linalg.norm(pose[:3] - np.asarray(d["xyz"], dtype=float)))
             out[f"{body}_attitude"] = quaternion_angle(quat_from_matrix(rpy_matrix(d["rpy"])), pose[3:7])
         return out
 
     def summary(self) -> str:
-        """Status, the drift of the invariants, the closure and the final errors."""
-        inv = self.invariants
+        """Status, the controller and its network's bound, the drift of the invariants over
+        the free motion, the closure and the final errors."""
+        controller = self.meta.get("controller", "none")
+        t_on = float(self.meta.get("config", {}).get("controller", {}).get("t_on", np.inf))
+        free = self.t <= (t_on if controller != "none" else np.inf) + 1e-12
+        inv = self.invariants[free] if free.any() else self.invariants[:1]
         drift = np.abs(inv - inv[0]).max(axis=0) / np.maximum(np.abs(inv[0]), 1e-300)
         finals = ", ".join(f"{n} {e:.3g}" for n, e in self.final_errors().items())
-        return "\n".join([
+        what = "free motion" if controller == "none" else f"{controller} from t_on = {t_on:g} s"
+        net = self.meta.get("rfnn") or {}
+        lines = [
             f"status      {self.status}{': ' + self.message if self.message else ''}",
-            f"structure   {self.meta.get('structure')}, {len(self.t)} samples to t = {self.t[-1]:g} s (free motion)",
-            f"invariants  energy drift {drift[0]:.2g}, largest momentum drift {np.abs(inv - inv[0])[:, 1:].max():.2g}",
-            f"closure     max {self.closure.max():.3g}",
-            *([f"final error {finals}  [m, rad] (from the capture pose)"] if finals else []),
-        ])  # fmt: skip
+            f"structure   {self.meta.get('structure')}, {len(self.t)} samples to t = {self.t[-1]:g} s ({what})",
+        ]
+        if "err_bound_rel" in net:
+            lines.append(
+                f"network     {net['algorithm']} per subsystem ({', '.join(net['subsystems'])}), certified "
+                f"bound {net['err_bound_rel']:.3g} of max |W^T Phi| (tolerance {net['tolerance']:g})"
+            )
+        elif net:
+            lines.append(f"network     {net['algorithm']} (exact) per subsystem ({', '.join(net['subsystems'])})")
+        momentum = np.abs(inv - inv[0])[:, 1:].max()
+        lines += [f"invariants  energy drift {drift[0]:.2g}, largest momentum drift {momentum:.2g} (free motion"
+                  f"{', to t_on' if controller != 'none' else ''})",
+                  f"closure     max {self.closure.max():.3g}"]  # fmt: skip
+        if finals:
+            lines.append(f"final error {finals}  [m, rad] (from the desired pose)")
+        return "\n".join(lines)
 
     def to_xarray(self):
         """The run as an xarray Dataset (as :meth:`SimResult.to_xarray`)."""
@@ -525,7 +593,7 @@ class SpatialResult(_RunStatus):
         ----------
         z : NpzFile
         """
-        return cls(**{k: z[k] for k in SPATIAL_ARRAYS}, meta=json.loads(str(z["meta"])))
+        return cls(**{k: z[k] for k in SPATIAL_ARRAYS if k in z}, meta=json.loads(str(z["meta"])))
 
 
 def _check_shapes(arrays: dict[str, np.ndarray], meta) -> None:

@@ -113,6 +113,19 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return out if w >= 0 else -out
 
 
+def quat_matrix(qt) -> np.ndarray:
+    """The rotation matrix of a unit quaternion ``(x, y, z, w)``.
+
+    Parameters
+    ----------
+    qt : (4,) array
+    """
+    x, y, z, w = qt
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])  # fmt: skip
+
+
 def rpy_matrix(rpy) -> np.ndarray:
     """URDF's ``Rz(yaw) Ry(pitch) Rx(roll)``."""
     r, p, y = rpy

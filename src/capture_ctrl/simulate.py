@@ -312,8 +312,9 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
         Bad input, found before the run starts.
     """
     if getattr(config.robot, "dimension", 2) == 3:  # a spatial robot: its capture and free motion
-        from .spatial import simulate_spatial
+        from .simulate3d import check_budget, simulate_spatial
 
+        check_budget(config)  # before a build
         model = model or load_model(config.robot)
         return simulate_spatial(config, model, check=check, progress=progress)  # type: ignore[arg-type, return-value]
     t_wall = time.perf_counter()

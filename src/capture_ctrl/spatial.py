@@ -1,5 +1,5 @@
 """Spatial robots at run time: the compiled model, the capture (inverse kinematics and the
-plastic impact) and the free motion after it (issue 24; the controller in 3D is not here).
+plastic impact) (issue 24); the run is in :mod:`capture_ctrl.simulate3d`.
 
 Conventions (docs/model.md, "Spatial robots"): ``q = [p_0, quaternion (x, y, z, w), joint
 angles]``, ``v = [base linear and angular velocity in the base frame, joint rates]``;
@@ -12,7 +12,6 @@ the rates by the kinetic-metric projection that keeps both momenta).
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,12 +20,10 @@ import numpy as np
 from capture_ctrl_core.loader import Library
 
 from ._ffi import CompiledFunction
-from ._version import __version__
-from .errors import ConfigError, Interrupted, UnreachablePoseError
-from .results import SpatialResult, spatial_columns
+from .errors import ConfigError, UnreachablePoseError
 from .robot3d import Pose, SpatialRobot, quat_from_matrix, rpy_matrix
 
-__all__ = ["SpatialCapture", "SpatialModel", "quat_from_matrix", "simulate_spatial"]
+__all__ = ["SpatialCapture", "SpatialModel", "capture_state", "quat_from_matrix"]
 
 
 # --- rotations --------------------------------------------------------------------------------
@@ -351,85 +348,3 @@ def capture_state(model: SpatialModel, spec: SpatialCapture, seed: int = 0) -> n
                                        f"arm's links, or give capture.joints.{arm.name} as a guess")  # fmt: skip
     q[7:] = np.arctan2(np.sin(q[7:]), np.cos(q[7:]))  # the same posture, angles in (-pi, pi]
     return q
-
-
-# --- the free motion ------------------------------------------------------------------------
-def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: bool = False) -> SpatialResult:
-    """The capture and the free motion of a spatial robot to ``simulation.t_end``.
-
-    Parameters
-    ----------
-    config : SpatialConfig
-        The scenario (``capture_ctrl.config.SpatialConfig``).
-    model : SpatialModel
-        The robot's compiled model (its numbers are replaced by ``config.robot``'s).
-    check : bool
-        Raise when the run stops early (default); with False return the partial result.
-    progress : bool
-        Unused (a spatial run has no progress bar yet).
-    """
-    from .errors import DivergenceError, SimulationError
-
-    wall = time.perf_counter()
-    model = model.with_params(config.robot)
-    sim = config.simulation
-    q0 = capture_state(model, config.capture)
-    v0, tw0 = model.impact_full(q0, np.zeros(model.nv), config.capture.target_twist)
-    n_steps = int(round(sim.t_end / sim.dt))
-    every = max(1, int(round(1.0 / (sim.sample_rate * sim.dt))))
-    n_samples = n_steps // every + 1 + (n_steps % every != 0)
-    if n_steps > sim.max_steps:
-        raise ConfigError(f"simulation.t_end / dt = {n_steps} steps exceeds simulation.max_steps = {sim.max_steps:g}")
-    arr = {k: np.zeros((n_samples, w)) for k, w in (("q", model.nq), ("v", model.nv), ("target_q", 7),
-                                                   ("target_twist", 6), ("invariants", 7))}  # fmt: skip
-    t_arr, closure = np.zeros(n_samples), np.zeros(n_samples)
-    step, target, inv, weld = model.fn("step"), model.fn("target"), model.fn("invariants"), model.fn("weld")
-    tau0, p, h = np.zeros(model.nv), model.c, sim.dt
-    x = np.r_[q0, v0]
-    prev_quat = None
-    status, message, k_s = "complete", "", 0
-
-    def record(t: float, x: np.ndarray) -> None:
-        nonlocal k_s, prev_quat
-        q, v = x[: model.nq], x[model.nq :]
-        p_l, R_l, tw = target.into(q, v, p)
-        quat = quat_from_matrix(R_l)
-        if prev_quat is not None and quat @ prev_quat < 0:  # one continuous quaternion along the run
-            quat = -quat
-        prev_quat = quat
-        t_arr[k_s], arr["q"][k_s], arr["v"][k_s] = t, q, v
-        arr["target_q"][k_s], arr["target_twist"][k_s] = np.r_[p_l, quat], tw
-        arr["invariants"][k_s] = inv.into(q, v, p)[0]
-        closure[k_s] = np.linalg.norm(weld.into(q, p)[0]) if model.structure.n_constraints else 0.0
-        k_s += 1
-
-    record(0.0, x)
-    try:
-        for k in range(1, n_steps + 1):
-            x = step.into(x, tau0, p, h)[0].copy()
-            if not np.all(np.isfinite(x)) or np.abs(x[model.nq :]).max() > sim.max_rate:
-                raise DivergenceError(f"t = {k * h:.4f} s: the rates left simulation.max_rate = {sim.max_rate:g} "
-                                      "(or are not finite)")  # fmt: skip
-            if k % every == 0 or k == n_steps:
-                record(k * h, x)
-                if closure[k_s - 1] > sim.max_closure:
-                    raise DivergenceError(f"t = {k * h:.4f} s: the weld residual {closure[k_s - 1]:.3g} exceeds "
-                                          f"simulation.max_closure = {sim.max_closure:g}")  # fmt: skip
-    except KeyboardInterrupt as exc:
-        status, message = "incomplete", "interrupted"
-        signum = getattr(exc, "signum", 2)
-    except SimulationError as exc:
-        status, message = "incomplete", str(exc)
-    meta = {"status": status, "message": message, "dimension": 3, "package_version": __version__,
-            "library_hash": model.hash, "scenario": config.name, "controller": "none",
-            "structure": model.structure.slug, "robot": config.robot.as_dict(), "config": config.as_tables(),
-            "joint_names": model.joint_names, "columns": spatial_columns(config.robot),
-            "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
-            "wall_time_s": time.perf_counter() - wall}  # fmt: skip
-    res = SpatialResult(t_arr[:k_s], *(arr[k][:k_s] for k in ("q", "v", "target_q", "target_twist", "invariants")),
-                        closure[:k_s], meta)  # fmt: skip
-    if message == "interrupted":
-        raise Interrupted(signum, res)
-    if check and status != "complete":
-        raise SimulationError(message, res)
-    return res

@@ -181,8 +181,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
     spec = SweepSpec(base, runs, seed, tuple(ctrls), tuple(dists), None if t_end is None else float(t_end))
     for _, _, cfg in sample_configs(spec):  # every sample must make a valid config: fail now, not on a worker
         from .simulate import _check_budget
+        from .simulate3d import check_budget
 
-        _check_budget(cfg)
+        check_budget(cfg) if getattr(cfg.robot, "dimension", 2) == 3 else _check_budget(cfg)
     return spec
 
 
@@ -210,9 +211,6 @@ def run_key(cfg: Config, controller: str, library_hash: str) -> str:
 
 def _base(spec: SweepSpec) -> Config:
     cfg = load_config(spec.base)
-    if getattr(cfg.robot, "dimension", 2) == 3:
-        raise ConfigError(f"sweep.base = {spec.base!r} is a spatial robot; sweeps vary the controller's scenario, "
-                          "which spatial robots have not yet")  # fmt: skip
     if spec.t_end is not None:
         cfg = cfg.with_changes({"simulation": {"t_end": spec.t_end}})
     return cfg
@@ -235,6 +233,9 @@ def sample_configs(spec: SweepSpec) -> list[tuple[int, dict, Config]]:
         changes: dict[str, dict[str, Any]] = {}
         for d in spec.distributions:
             table, key, arm = _target(d.key)
+            if key not in tables.get(table, {}):
+                raise ConfigError(f"distribution {d.key!r} is not a setting of sweep.base = {spec.base!r} (its tables: "
+                                  f"{', '.join(t for t in tables if t != 'robot')})")  # fmt: skip
             v = d.sample(rng)
             current = tables[table][key] if arm is None else tables[table][key].get(arm, 1.0)
             if d.mode == "factor":
@@ -453,7 +454,10 @@ _OUTPUTS = ("x0", "y0", "th0", "x_l", "y_l", "th_l")
 
 
 def _final_error(row: dict) -> float:
-    """Largest final error of a run row (NaN when it has no metrics)."""
+    """Largest final error of a run row (NaN when it has no metrics; rows of 0.3 have no
+    ``final_max``: the planar outputs')."""
+    if "final_max" in row:
+        return row["final_max"]
     return max(row.get(f"final_{n}", float("nan")) for n in _OUTPUTS)
 
 
@@ -535,10 +539,11 @@ def plot_sweep(out: Path) -> list[Path]:
     for ax, key, label, logx in [
         (axes[0, 1], "final_err", "largest final error [m or rad]", True),
         (axes[1, 0], "settling_time_s", "settling time [s]", False),
-        (axes[1, 1], "peak_T_B", "peak base torque [N m]", False),
+        (axes[1, 1], "peak_base_torque", "peak base torque [N m]", False),
     ]:
         per = {c: [v for r in rows if r["controller"] == c and r.get("status") == "complete"
-                   for v in [_final_error(r) if key == "final_err" else r.get(key, float("nan"))] if np.isfinite(v)]
+                   for v in [_final_error(r) if key == "final_err" else r.get(key, r.get("peak_T_B", float("nan")))]
+                   if np.isfinite(v)]
                for c in ctrls}  # fmt: skip
         allv = np.concatenate([np.log10(np.maximum(v, 1e-16)) if logx else v for v in per.values() if v] or [[]])
         if allv.size:

@@ -1,0 +1,232 @@
+"""A spatial robot's run: the capture, the free motion, then the sampled closed loop of
+section III in 3D (:mod:`capture_ctrl.controller3d`), as :func:`capture_ctrl.simulate`
+runs a planar one: the plant steps by the generated RK4 + weld projection with the input
+held over each control period, the sensor adds its seeded noise, the guards stop a run
+that diverges or comes apart and the partial result is kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from ._version import __version__
+from .config import fit
+from .controller3d import N_TASK_3D, SpatialController, reference_rotations
+from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
+from .kinds import controller_kind
+from .results import SPATIAL_ARRAYS, SpatialResult, spatial_columns
+from .rfnn import LowRankRFNN
+from .robot3d import quat_from_matrix
+from .sensor import Sensor
+from .spatial import SpatialModel, capture_state
+from .trajectory import Reference
+
+__all__ = ["simulate_spatial"]
+
+
+def _steps(big: float, small: float, what: str) -> int:
+    n = round(big / small) if big / small < 1e18 else 0
+    if n < 1 or abs(n * small - big) > 1e-9 * big:
+        raise ConfigError(f"{what}: {big:g} s must be a whole multiple of simulation.dt = {small:g} s")
+    return n
+
+
+def check_budget(config) -> tuple[int, int, int]:
+    """The plant steps, the steps per output sample and per control period of a spatial
+    run; refused, with the numbers, when over ``simulation.max_steps`` or ``max_memory``, or
+    when the controller needs more degrees of freedom than the chain has.
+
+    Parameters
+    ----------
+    config : SpatialConfig
+    """
+    sim, c, st = config.simulation, config.controller, config.robot.structure
+    if controller_kind(c.name).acts and st.n_f < N_TASK_3D:
+        raise ConfigError(
+            f"controller {c.name}: the closed chain of this robot ({st.slug}) has {st.n_f} degrees of freedom, "
+            "fewer than the 12 of the task X = [base pose; target pose]; use controller none (--no-control)"
+        )
+    n_steps = _steps(sim.t_end, sim.dt, "simulation.t_end")
+    if n_steps > sim.max_steps:
+        raise ConfigError(f"simulation.t_end / simulation.dt = {n_steps} plant steps exceeds simulation.max_steps = "
+                          f"{sim.max_steps:.3g} (raise it to run this)")  # fmt: skip
+    every = _steps(1.0 / sim.sample_rate, sim.dt, "output period 1/simulation.sample_rate")
+    n_sub = _steps(c.period, sim.dt, "controller period 1/controller.rate")
+    width = 2 * st.nq + 3 * st.nv + 7 * 12 + 23  # the recorded columns (SPATIAL_ARRAYS)
+    mb = (n_steps // every + 2) * width * 8 / 2**20
+    if mb > sim.max_memory:
+        raise ConfigError(f"the run would need about {mb:.4g} MB of recorded samples, more than simulation.max_memory "
+                          f"= {sim.max_memory:g} MB (lower simulation.t_end or sample_rate, or raise it)")  # fmt: skip
+    return n_steps, every, n_sub
+
+
+def _controller(config, model: SpatialModel, q0: np.ndarray) -> SpatialController | None:
+    c = config.controller
+    if not controller_kind(c.name).acts:
+        return None
+    if c.rfnn_algorithm == "auto":
+        c = dataclasses.replace(c, rfnn_algorithm=config.network_form)
+    own = model if config.controller_robot == config.robot else model.with_params(config.controller_robot)
+    if controller_kind(c.name).exact_model:
+        own = model
+    return SpatialController(c, own, reference(config, model, q0), q0, config.simulation.max_condition)
+
+
+def reference(config, model: SpatialModel, q0: np.ndarray) -> Reference:
+    """``X_d(t)``: the capture pose, or the quintic move of ``scenario.move`` (12, in the
+    task's coordinates) from it.
+
+    Parameters
+    ----------
+    config : SpatialConfig
+    model : SpatialModel
+    q0 : (nq,) array
+        The capture pose.
+    """
+    sc = config.scenario
+    X_0 = model.fn("task")(q0, np.zeros(model.nv), reference_rotations(model, q0), model.c)[0]
+    move = fit("scenario.move", sc.move, N_TASK_3D) if sc.reference == "quintic" else np.zeros(N_TASK_3D)
+    return Reference(X_0, move, sc.move_start, sc.move_duration)
+
+
+def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: bool = False) -> SpatialResult:
+    """The capture, the free motion to ``controller.t_on`` and the controller to
+    ``simulation.t_end`` of a spatial robot (``controller.name = "none"``: free motion only).
+
+    Parameters
+    ----------
+    config : SpatialConfig
+        The scenario (``capture_ctrl.config.SpatialConfig``).
+    model : SpatialModel
+        The robot's compiled model (its numbers are replaced by ``config.robot``'s).
+    check : bool
+        Raise when the run stops early (default); with False return the partial result.
+    progress : bool
+        Show a progress bar.
+
+    Raises
+    ------
+    SimulationError
+        (``check=True``) the run stopped; ``exc.result`` holds it up to there.
+    Interrupted
+        SIGINT or SIGTERM; ``exc.result`` holds the run up to there.
+    ConfigError, UnreachablePoseError, RiccatiError
+        Bad input, before the run starts.
+    """
+    wall = time.perf_counter()
+    model = model.with_params(config.robot)
+    sim, c = config.simulation, config.controller
+    n_steps, every, n_sub = check_budget(config)
+    q0 = capture_state(model, config.capture)
+    v0, tw0 = model.impact_full(q0, np.zeros(model.nv), config.capture.target_twist)
+    ctrl = _controller(config, model, q0)
+    sc = config.scenario
+    sensor = Sensor(fit("scenario.noise_X", sc.noise_X, 12), fit("scenario.noise_X_dot", sc.noise_X_dot, 12),
+                    sc.noise_seed)  # fmt: skip
+    n_samples = n_steps // every + 1 + (n_steps % every != 0)
+    widths = {"q": model.nq, "v": model.nv, "target_q": 7, "target_twist": 6, "invariants": 7, "tau": model.nv}
+    rec = {k: np.zeros(n_samples) if k in ("t", "closure", "w_norm") else np.zeros((n_samples, widths.get(k, 12)))
+           for k in SPATIAL_ARRAYS}  # fmt: skip
+    step, target, inv, weld, task = (model.fn(n) for n in ("step", "target", "invariants", "weld", "task"))
+    ref = reference_rotations(model, q0)
+    X_ref = ctrl.reference if ctrl is not None else reference(config, model, q0)
+    d = config.disturbance()
+    p, h = model.c, sim.dt
+    tau, terms = np.zeros(model.nv), None
+    x = np.r_[q0, v0]
+    prev_quat = None
+    status, message, k_s, signum, t = "complete", "", 0, None, 0.0
+
+    def record(t: float, x: np.ndarray) -> None:
+        nonlocal k_s, prev_quat
+        q, v = x[: model.nq], x[model.nq :]
+        p_l, R_l, tw = target.into(q, v, p)
+        quat = quat_from_matrix(R_l)
+        if prev_quat is not None and quat @ prev_quat < 0:  # one continuous quaternion along the run
+            quat = -quat
+        prev_quat = quat
+        X, X_dot = task.into(q, v, ref, p)[:2]
+        row = {"t": t, "q": q, "v": v, "target_q": np.r_[p_l, quat], "target_twist": tw, "X": X, "X_dot": X_dot,
+               "X_d": X_ref(t)[0], "invariants": inv.into(q, v, p)[0], "tau": tau,
+               "closure": np.linalg.norm(weld.into(q, p)[0]) if model.structure.n_constraints else 0.0}  # fmt: skip
+        if terms is not None:
+            row.update(u_model=terms.model, u_rfnn=terms.rfnn, u_mu=terms.mu, w_norm=terms.w_norm)
+            if terms.rfnn_bound is not None:
+                row["rfnn_err_bound"] = terms.rfnn_bound
+        for k, val in row.items():
+            rec[k][k_s] = val
+        k_s += 1
+        if not rec["closure"][k_s - 1] <= sim.max_closure:
+            raise DivergenceError(f"t = {t:.4f} s: the weld residual {rec['closure'][k_s - 1]:.3g} exceeds "
+                                  f"simulation.max_closure = {sim.max_closure:g}")  # fmt: skip
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_steps, unit="step", desc=f"simulate {c.name} ({model.structure.slug})", mininterval=0.5)
+    try:
+        record(0.0, x)
+        for k in range(n_steps):
+            t = k * h
+            if ctrl is not None and k % n_sub == 0 and t >= c.t_on - 1e-12:
+                q, v = x[: model.nq], x[model.nq :]
+                X, X_dot = task.into(q, v, ref, p)[:2]
+                out = ctrl.step(t, sensor.measure(q, v, X, X_dot))
+                tau, terms = out.tau, out.terms
+            x = step.into(x, tau, p, h, d)[0].copy()
+            t = (k + 1) * h
+            if not np.all(np.isfinite(x)) or np.abs(x[model.nq :]).max() > sim.max_rate:
+                raise DivergenceError(f"t = {t:.4f} s: the rates left simulation.max_rate = {sim.max_rate:g} "
+                                      "(or are not finite)")  # fmt: skip
+            if (k + 1) % every == 0 or k + 1 == n_steps:
+                record(t, x)
+            if bar is not None and k % 500 == 0:
+                bar.update(min(500, n_steps - bar.n))
+    except KeyboardInterrupt as exc:
+        status, message = "incomplete", f"t = {t:.4f} s: interrupted"
+        signum = getattr(exc, "signum", 2)
+    except (SimulationError, np.linalg.LinAlgError) as exc:
+        status, message = "incomplete", str(exc) if isinstance(exc, SimulationError) else f"t = {t:.4f} s: {exc}"
+    finally:
+        if bar is not None:
+            bar.close()
+    meta = {"status": status, "message": message, "dimension": 3, "package_version": __version__,
+            "library_hash": model.hash, "scenario": config.name, "controller": c.name,
+            "structure": model.structure.slug, "robot": config.robot.as_dict(), "config": config.as_tables(),
+            "joint_names": model.joint_names, "columns": spatial_columns(config.robot),
+            "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
+            "X_d": X_ref.X0.tolist(), **_controller_meta(ctrl, config),
+            "wall_time_s": time.perf_counter() - wall}  # fmt: skip
+    res = SpatialResult(**{k: a[:k_s] for k, a in rec.items()}, meta=meta)
+    if signum is not None:
+        raise Interrupted(signum, res)
+    if check and status != "complete":
+        raise SimulationError(message, res)
+    return res
+
+
+def _controller_meta(ctrl: SpatialController | None, config) -> dict:
+    """The H-infinity design and the networks' bounds and ranks (per subsystem) of a run."""
+    if ctrl is None:
+        return {}
+    out: dict = {}
+    if ctrl.hinf is not None:
+        P_min = float(np.linalg.eigvalsh(ctrl.hinf.P).min())
+        out["hinf"] = {"riccati_residual": ctrl.hinf.residual, "P_eig_min": P_min}
+    if ctrl.networks:
+        form = config.network_form
+        net: dict = {"algorithm": form, "subsystems": ["base", "target"], "rules": ctrl.networks[0].n_rules,
+                     "terms": sum(n.n_terms for n in ctrl.networks)}  # fmt: skip
+        if all(isinstance(n, LowRankRFNN) for n in ctrl.networks):
+            st = [n.stats for n in ctrl.networks]
+            net.update({"err_bound_max": max(s["bound_max"] for s in st),
+                        "err_bound_rel": max(s["bound_rel"] for s in st), "tolerance": ctrl.networks[0].tolerance,
+                        "max_abs_output": [s["ref"] for s in st],
+                        "peak_ranks": [[s["r1_max"], s["r2_max"]] for s in st],
+                        "capacity": ctrl.networks[0].cap, "saturated": sum(s["saturated"] for s in st)})  # fmt: skip
+        out["rfnn"] = net
+    return out
