@@ -84,7 +84,9 @@ def controller_periods(cfg) -> tuple[np.ndarray, float]:
 
 def controller_table() -> None:
     """Per period, rfnn-hinf, 20 s: the spatial robots against the paper's robot in the same run."""
-    print("\n| controller period, rfnn-hinf, 20 s | periods | mean | p99 | max | whole run | vs the paper robot's mean |")
+    print(
+        "\n| controller period, rfnn-hinf, 20 s | periods | mean | p99 | max | whole run | vs the paper robot's mean |"
+    )
     print("|---|---|---|---|---|---|---|")
     base = None
     for name in ("corrected", "spatial-dual", "spatial-7-6"):
