@@ -11,7 +11,8 @@ RESULTS ?= results
 all: demo
 
 help:
-	@echo "make demo      venv + install + generate + every controller on the paper scenario + figures + report"
+	@echo "make demo      venv + install + generate + every controller on the paper scenario + figures + report,"
+	@echo "               then the spatial example (two 6-joint arms) under rfnn-hinf + its figures"
 	@echo "make test      venv + install + generate + pytest on 2 workers, without the tests marked slow (< 6 min)"
 	@echo "make test-all  the same with the slow tests (200 s runs, Dask clusters, every controller on every robot)"
 	@echo "make generate  derive (SymPy) -> C (CasADi) -> shared library, cached in generated/"
@@ -40,7 +41,11 @@ demo: generate
 	$(VENV)/bin/capture-ctrl compare --out-dir $(RESULTS) --force
 	$(VENV)/bin/capture-ctrl plot --results $(RESULTS)
 	$(VENV)/bin/capture-ctrl report --results $(RESULTS)
-	@echo "report: $(RESULTS)/report.md (and .html); figures: $(RESULTS)/figures/"
+	@mkdir -p $(RESULTS)/spatial
+	$(VENV)/bin/capture-ctrl simulate --config spatial-dual --out $(RESULTS)/spatial/run.npz --force
+	$(VENV)/bin/capture-ctrl plot $(RESULTS)/spatial/run.npz --out $(RESULTS)/spatial/figures
+	$(VENV)/bin/capture-ctrl show $(RESULTS)/spatial/run.npz
+	@echo "report: $(RESULTS)/report.md (and .html); figures: $(RESULTS)/figures/; spatial: $(RESULTS)/spatial/"
 
 PYTEST := $(PY) -m pytest -n 2 --dist loadfile
 

@@ -199,12 +199,16 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         "functions": {s.name: s.as_dict() for s in (emit.spec_of(f, mf.SYMBOL_PREFIX) for f in funcs)},
         "kernels": [k.name for k in kernels],
     }
-    # Large functions in units of their own (compiled at -O1, manifest.LARGE_CFLAGS), each kind
-    # balanced over N_UNITS units by emitted size, largest first.
+    # The controller's functions in units of their own (what an export copies); the other large
+    # functions too (compiled at -O1, manifest.LARGE_CFLAGS); each kind balanced over N_UNITS
+    # units by emitted size, largest first.
     size = {f.name(): emitted_size(f) for f in funcs}
+    controller = {mf.SYMBOL_PREFIX + n for n in mf.CONTROLLER_FUNCTIONS}
     units: dict[str, list] = {}
-    for kind, members in (("model_large", [f for f in funcs if size[f.name()] > mf.LARGE_FUNCTION]),
-                          ("model", [f for f in funcs if size[f.name()] <= mf.LARGE_FUNCTION])):  # fmt: skip
+    rest = [f for f in funcs if f.name() not in controller]
+    for kind, members in (("model_ctrl", [f for f in funcs if f.name() in controller]),
+                          ("model_large", [f for f in rest if size[f.name()] > mf.LARGE_FUNCTION]),
+                          ("model", [f for f in rest if size[f.name()] <= mf.LARGE_FUNCTION])):  # fmt: skip
         groups: list[list] = [[] for _ in range(mf.N_UNITS)]
         load_ = [0] * mf.N_UNITS
         for f in sorted(members, key=lambda f: -size[f.name()]):
@@ -223,7 +227,8 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         "comment": mf.HEADER,
         "description": description,
         "units": [*units, "describe.c"],
-        "large_units": [u for u in units if u.startswith("model_large_")],
+        "large_units": [u for u, g in units.items() if any(size[f.name()] > mf.LARGE_FUNCTION for f in g)],
+        "controller_units": [u for u in units if u.startswith("model_ctrl_")],
         "kernel_units": [k.name for k in kernels],
         "source_sha256": {name: mf.sha256_file(directory / name) for name in files},
         "key": {"sources": key.sources, "settings": key.settings, "tools": key.tools},

@@ -67,6 +67,9 @@ KERNEL_CFLAGS = ("-O3", "-fPIC", "-std=c99", "-pipe")  # hand-written kernels: l
 LARGE_CFLAGS = ("-O1", "-fPIC", "-std=c99", "-pipe")
 LARGE_FUNCTION = 8000
 N_UNITS = 2  # translation units of each kind, compiled in parallel (the machine has 2 cores)
+#: The functions an exported controller calls (planar: ctrl_model, control_law; spatial: task,
+#: control_law): in units of their own (``model_ctrl_*.c``), so that an export compiles only them.
+CONTROLLER_FUNCTIONS = ("ctrl_model", "control_law", "task")
 
 
 def sha256_file(path: Path) -> str:
@@ -131,7 +134,7 @@ def settings() -> dict:
     """The build settings that are part of the key."""
     return {"format": FORMAT, "cflags": list(CFLAGS), "kernel_cflags": list(KERNEL_CFLAGS),
             "large_cflags": list(LARGE_CFLAGS), "large_function": LARGE_FUNCTION, "prefix": SYMBOL_PREFIX,
-            "units": N_UNITS}  # fmt: skip
+            "units": N_UNITS, "controller_functions": list(CONTROLLER_FUNCTIONS)}  # fmt: skip
 
 
 def build_key(roots: dict[str, Path] | None = None, structure: Structure = PAPER) -> BuildKey:

@@ -242,3 +242,24 @@ def test_compare_and_plot_take_a_spatial_robot(tmp_path):
     assert "final_base_position" in (out / "metrics.md").read_text()
     assert main(["-q", "plot", str(out / "runs" / "pd.npz"), "--out", str(tmp_path / "f"), "--no-gif"]) == 0
     assert (tmp_path / "f" / "pose_errors.png").is_file()
+
+
+@pytest.mark.slow
+def test_the_spatial_export_replays_the_python_loop(tmp_path):
+    """The issue's check: `export-controller` of a spatial robot; `make check` replays the
+    Python loop's torques to 1e-9 (the C controller: two networks, the generated task and law)."""
+    import shutil
+    import subprocess
+
+    from capture_ctrl.cli import main
+
+    if shutil.which("make") is None or shutil.which("cc") is None:
+        pytest.skip("needs make and a C compiler")
+    out = tmp_path / "exp"
+    assert main(["-q", "export-controller", "--config", str(EXAMPLE), "--t-end", "3.5", "--out", str(out)]) == 0
+    done = subprocess.run(["make", "-s", "-j2", "-C", str(out), "check"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    err = float(done.stdout.split("largest torque error ")[1].split()[0])
+    assert err <= 1e-9 and done.stdout.count("network: ranks") == 2
+    replay = __import__("json").loads((out / "replay.json").read_text())
+    assert replay["columns"][2] == "v[18]" and replay["rfnn"]["subsystems"] == ["base", "target"]

@@ -333,7 +333,7 @@ def test_unsupported_urdf_joints_are_refused_by_name(tmp_path, edit, match):
 
 def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_path, capsys):
     """`--out run.nc` holds the same run as `.npz`; `config show` reads back; the planar-only
-    commands (identify, export-controller) are one-line errors that write nothing."""
+    identification is a one-line error that writes nothing."""
     from capture_ctrl.cli import main
 
     for suffix in ("npz", "nc"):
@@ -345,12 +345,10 @@ def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_pat
     assert main(["config", "show", "--config", str(EXAMPLE)]) == 0
     (tmp_path / "back.toml").write_text(capsys.readouterr().out)
     assert cc.load_config(str(tmp_path / "back.toml")).robot == cc.load_config(str(EXAMPLE)).robot
-    for argv, what in ((["identify", "--out", str(tmp_path / "i.json")], "identification"),
-                       (["export-controller", "--out", str(tmp_path / "e")], "exported C controller")):  # fmt: skip
-        assert main([argv[0], "--config", str(EXAMPLE), *argv[1:]]) == 2
-        err = capsys.readouterr().err
-        assert f"is a spatial robot; the {what}" in err and "planar only" in err and err.count("\n") == 1
-        assert not (tmp_path / argv[-1]).exists()
+    assert main(["identify", "--config", str(EXAMPLE), "--out", str(tmp_path / "i.json")]) == 2
+    err = capsys.readouterr().err
+    assert "is a spatial robot; the identification" in err and "planar only" in err and err.count("\n") == 1
+    assert not (tmp_path / "i.json").exists()
 
 
 def test_final_errors_name_each_pose_error_in_m_and_rad(example):

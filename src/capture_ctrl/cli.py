@@ -96,9 +96,7 @@ def cmd_simulate(args) -> int:
 
 
 #: What the commands that are planar-only say of a spatial robot.
-PLANAR_ONLY = {"identify": "the identification of the target from the free motion is planar only",
-               "export-controller": "the exported C controller is planar only for now (the controller in 3D runs "
-                                    "in simulate, compare and sweep)"}  # fmt: skip
+PLANAR_ONLY = {"identify": "the identification of the target from the free motion is planar only"}
 
 
 def _planar_config(args, command: str):
@@ -201,7 +199,7 @@ def cmd_export_controller(args) -> int:
     from .export import export_controller
 
     try:
-        info = export_controller(_planar_config(args, "export-controller"), args.out, args.max_rank, args.force,
+        info = export_controller(_config(args), args.out, args.max_rank, args.force,
                                  args.allow_saturated)  # fmt: skip
     except Interrupted as exc:
         exc.result = None  # nothing of the export is kept

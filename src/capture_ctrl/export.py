@@ -53,14 +53,20 @@ def _c_array(values) -> str:
     return "{" + ", ".join(f"{float(v):.17g}" for v in np.ravel(values)) + "}"
 
 
+def _spatial(config) -> bool:
+    return getattr(config.robot, "dimension", 2) == 3
+
+
 def _check_exportable(config: Config) -> None:
     c = config.controller
-    if c.name not in EXPORTED_CONTROLLERS:
+    exported = EXPORTED_CONTROLLERS + (("pd",) if _spatial(config) else ())  # in 3D pd's law is the generated one
+    if c.name not in exported:
         raise ConfigError(f"export-controller: controller.name = {c.name!r} cannot be exported; one of "
-                          f"{', '.join(EXPORTED_CONTROLLERS)} can")  # fmt: skip
-    if config.robot.structure.n_f < N_TASK:
+                          f"{', '.join(exported)} can")  # fmt: skip
+    n_task = 12 if _spatial(config) else N_TASK
+    if config.robot.structure.n_f < n_task:
         raise ConfigError(f"export-controller: this robot ({config.robot.structure.slug}) has "
-                          f"{config.robot.structure.n_f} degrees of freedom, fewer than the {N_TASK} of the task X; "
+                          f"{config.robot.structure.n_f} degrees of freedom, fewer than the {n_task} of the task X; "
                           "its controller cannot be built, nor exported")  # fmt: skip
     if c.model == "identified":
         raise ConfigError("export-controller: controller.model = 'identified' builds its model during the run; "
@@ -147,7 +153,7 @@ def export_controller(config: Config, out: str | Path, max_rank: int | None = No
     config = config.with_changes({"controller": {"rfnn_algorithm": "low-rank"}})
     if max_rank is None:  # measured: the peak ranks of the same run at full capacity, with a margin
         probe = simulate(config.with_changes({"controller": {"rfnn_max_rank": full}}), check=False)
-        peak = max((probe.meta.get("rfnn") or {}).get("peak_ranks") or [1])
+        peak = max(np.ravel((probe.meta.get("rfnn") or {}).get("peak_ranks") or [1]))  # spatial: per subsystem
         max_rank = min(full, int(math.ceil(CAPACITY_MARGIN * peak)) + CAPACITY_EXTRA)
     # the recorded run uses the arithmetic that ships: the low-rank network at this capacity
     config = config.with_changes({"controller": {"rfnn_max_rank": max_rank}})
@@ -166,11 +172,13 @@ def export_controller(config: Config, out: str | Path, max_rank: int | None = No
         raise ConfigError(f"export-controller: at t = {changes[0]['t']:.4f} s the run's controller took the dependent "
                           f"joints {changes[0]['dependent']} (its own were ill-conditioned); the exported controller "
                           "keeps the robot's own partition, so this run cannot be replayed")  # fmt: skip
-    sc = prepare(config)
     tmp = out.parent / f".{out.name}.{os.getpid()}.{os.urandom(3).hex()}.tmp"  # appears whole, or not at all
     tmp.mkdir(parents=True)
     try:
-        _write_folder(tmp, config, sc, run, np.array(trace))
+        if _spatial(config):
+            _write_folder_spatial(tmp, config, run, np.array(trace))
+        else:
+            _write_folder(tmp, config, prepare(config), run, np.array(trace))
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
@@ -203,15 +211,7 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
                "CC_NET_SIZE": (net_size, "doubles of the network's state"),
                "CC_ARG_SIZE": (arg, "work sizes of the generated functions"), "CC_RES_SIZE": (res, ""),
                "CC_IW_SIZE": (iw, ""), "CC_W_SIZE": (w, "")}  # fmt: skip
-    lines = [f"#define {k} {v}" + (f"  /* {doc} */" if doc else "") for k, (v, doc) in defines.items()]
-    members = [f"    double {name}{f'[{size}]' if size > 1 else ''}; /* {doc} */" for name, size, doc in fields]
-    pack = [f"memcpy((out) + {packed[name][0]}, &(s)->{name}, sizeof(double) * {size});" for name, size, _ in fields]
-    header = ("/* capture_controller_config.h: sizes and the settings' layout fixed at export (capture-ctrl "
-              "export-controller, from capture_ctrl_core.layout). */\n"
-              "#ifndef CAPTURE_CONTROLLER_CONFIG_H\n#define CAPTURE_CONTROLLER_CONFIG_H\n#include <string.h>\n\n"
-              + "\n".join(lines) + "\n\n/* The gains of the control law (eq. 34, 38, 40, 47). */\ntypedef struct {\n"
-              + "\n".join(members) + "\n} cc_settings;\n\n/* cc_settings -> the generated control_law's vector. */\n"
-              "#define CC_PACK_SETTINGS(s, out) do { " + " ".join(pack) + " } while (0)\n#endif\n")  # fmt: skip
+    header = _config_header(defines, fields, packed)
     ref = sc.reference
     values = {name: ctrl._settings[off : off + size] for name, (off, size) in packed.items()}
     settings = ", ".join(f".{k} = " + (_c_array(v) if v.size > 1 else f"{v[0]:.17g}") for k, v in values.items())
@@ -241,10 +241,93 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     (out / "replay.json").write_text(json.dumps(info, indent=1) + "\n")
 
 
+def _config_header(defines: dict, fields: list, packed: dict, extra: str = "") -> str:
+    """``capture_controller_config.h``: the sizes, the settings' struct and its packing."""
+    lines = [f"#define {k} {v}" + (f"  /* {doc} */" if doc else "") for k, (v, doc) in defines.items()]
+    members = [f"    double {name}{f'[{size}]' if size > 1 else ''}; /* {doc} */" for name, size, doc in fields]
+    pack = [f"memcpy((out) + {packed[name][0]}, &(s)->{name}, sizeof(double) * {size});" for name, size, _ in fields]
+    return ("/* capture_controller_config.h: sizes and the settings' layout fixed at export (capture-ctrl "
+            "export-controller, from capture_ctrl_core.layout). */\n"
+            "#ifndef CAPTURE_CONTROLLER_CONFIG_H\n#define CAPTURE_CONTROLLER_CONFIG_H\n#include <string.h>\n\n"
+            + "\n".join(lines) + extra
+            + "\n\n/* The gains of the control law (eq. 34, 38, 40, 47). */\ntypedef struct {\n"
+            + "\n".join(members) + "\n} cc_settings;\n\n/* cc_settings -> the generated control_law's vector. */\n"
+            "#define CC_PACK_SETTINGS(s, out) do { " + " ".join(pack) + " } while (0)\n#endif\n")  # fmt: skip
+
+
+def _write_folder_spatial(out: Path, config, run, rows: np.ndarray) -> None:
+    """The export of a spatial robot's controller (export_c/spatial/; docs/export.md)."""
+    from .controller3d import CHART_LIMIT, SUBSYSTEMS
+    from .model import load_model
+    from .simulate3d import _controller
+    from .spatial import capture_state
+
+    model = load_model(config.robot)
+    q0 = capture_state(model, config.capture)
+    ctrl = _controller(config, model, q0)  # the run's controller as it started
+    own = ctrl.model
+    _copy_sources(Path(own.library.directory), out)
+    shutil.copyfile(KERNELS / "rfnn_lowrank.c", out / "rfnn_lowrank.c")
+    for name in ("capture_controller.c", "capture_controller.h"):
+        shutil.copyfile(TEMPLATES / "spatial" / name, out / name)
+    for name in ("replay.c", "Makefile"):
+        shutil.copyfile(TEMPLATES / name, out / name)
+    nq, nv, nf, nx = own.nq, own.nv, own.n_f, 12
+    arg, res, iw, w = _work_sizes(own.library, ("task", "control_law"))
+    c = config.controller
+    cap = ctrl.networks[0].cap if ctrl.networks else 1
+    net_size = LowRankRFNN(N_INPUTS, c.centres, c.widths, 6, 1.0, own.library, max_rank=cap).buffer.size
+    fields = law_settings_fields(nv - 6, redundant=ctrl.redundant, n_task=nx, spatial=True)
+    packed, _ = law_settings_layout(nv - 6, redundant=ctrl.redundant, n_task=nx, spatial=True)
+    defines = {"CC_NQ": (nq, "robot coordinates q (base position, quaternion, joints)"),
+               "CC_NV": (nv, "robot rates v (base twist in the base frame, joint rates)"),
+               "CC_NF": (nf, "degrees of freedom of the closed chain"), "CC_NX": (nx, "task outputs X"),
+               "CC_NSUB": (len(SUBSYSTEMS), "networks: the base's, the target's"),
+               "CC_NY": (N_INPUTS, "inputs of one network: [e; e_dot] of its subsystem's outputs"),
+               "CC_NMF": (len(c.centres), "membership functions per input (eq. 19)"),
+               "CC_NC": (own.c.size, "prepare(p) of the model"), "CC_NS": (ctrl._settings.size, "control_law settings"),
+               "CC_REDUNDANT": (int(ctrl.redundant), "1: more degrees of freedom than the task (null-space term)"),
+               "CC_NET_CAP": (cap, "basis capacity of each network"),
+               "CC_NET_SIZE": (net_size, "doubles of one network's state"),
+               "CC_ARG_SIZE": (arg, "work sizes of the generated functions"), "CC_RES_SIZE": (res, ""),
+               "CC_IW_SIZE": (iw, ""), "CC_W_SIZE": (w, "")}  # fmt: skip
+    replay = ("\n\n/* replay.c: q, v and tau of a spatial robot; two networks */\n#define CC_REPLAY_Q CC_NQ\n"
+              "#define CC_REPLAY_QD CC_NV\n#define CC_REPLAY_TAU CC_NV\n#define CC_REPLAY_NETS CC_NSUB\n"
+              "#define CC_REPLAY_NET(s) (ctrl.net[s])")  # fmt: skip
+    (out / "capture_controller_config.h").write_text(_config_header(defines, fields, packed, replay))
+    ref = ctrl.reference
+    values = {name: ctrl._settings[off : off + size] for name, (off, size) in packed.items()}
+    settings = ", ".join(f".{k} = " + (_c_array(v) if v.size > 1 else f"{v[0]:.17g}") for k, v in values.items())
+    initialisers = {
+        "c": _c_array(own.c), "ref": _c_array(ctrl.ref), "q_capture": _c_array(ctrl.q_capture),
+        "settings": "{" + settings + "}", "M_X_frozen": _c_array(ctrl._frozen), "centres": _c_array(c.centres),
+        "widths": _c_array(c.widths), "recurrence": f"{c.recurrence:.17g}", "Lambda": f"{c.Lambda:.17g}",
+        "leakage": f"{c.leakage:.17g}", "max_norm": f"{c.max_weight_norm:.17g}",
+        "tolerance": f"{c.rfnn_tolerance:.17g}", "use_rfnn": str(int(bool(ctrl.networks))),
+        "X0": _c_array(ref.X0), "move": _c_array(ref.move), "move_t0": f"{ref.t0:.17g}", "move_T": f"{ref.T:.17g}",
+        "period": f"{c.period:.17g}", "max_condition": f"{config.simulation.max_condition:.17g}",
+        "chart_limit": f"{CHART_LIMIT:.17g}",
+    }  # fmt: skip
+    body = ",\n".join(f"    .{k} = {v}" for k, v in initialisers.items())
+    (out / "capture_controller_config.c").write_text(
+        f"/* capture_controller_config.c: the values of {config.name!r} ({c.name}), exported by capture-ctrl "
+        f"export-controller. */\n#include \"capture_controller.h\"\n\n"
+        f"const cc_controller_config CC_DEFAULT_CONFIG = {{\n{body}\n}};\n")  # fmt: skip
+    with open(out / "replay.bin", "wb") as f:
+        np.array(rows.shape, dtype=np.int64).tofile(f)
+        rows.tofile(f)
+    info = {"steps": int(rows.shape[0]),
+            "columns": ["t", f"q[{nq}]", f"v[{nv}]", f"X[{nx}]", f"X_dot[{nx}]", f"tau[{nv}]"],
+            "scenario": config.name, "controller": c.name, "status": run.status, "rfnn": run.meta.get("rfnn"),
+            "library_hash": own.hash, "structure": config.robot.structure.slug}  # fmt: skip
+    (out / "replay.json").write_text(json.dumps(info, indent=1) + "\n")
+
+
 def _copy_sources(build: Path, out: Path) -> None:
-    """The generated translation units of the model (``model_*.c``)."""
-    units = sorted(build.glob("model_*.c"))
+    """The generated translation units of the controller's functions (``model_ctrl_*.c``)."""
+    record = build / "sources.json"
+    units = json.loads(record.read_text()).get("controller_units", []) if record.is_file() else []
     if not units:
         raise ConfigError(f"export-controller: no generated sources in {build} (run `capture-ctrl generate`)")
     for u in units:
-        shutil.copyfile(u, out / u.name)
+        shutil.copyfile(build / u, out / u)

@@ -290,6 +290,11 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True, p
     out = out_dir or results_dir / "figures"
     out.mkdir(parents=True, exist_ok=True)
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
+    if main.meta.get("dimension") == 3:  # a spatial robot: its run's figures, and the controllers' pose errors
+        from .plotting3d import plot_pose_errors_all, plot_spatial_run
+
+        written = plot_spatial_run(main, load_model(robot_of(main), build=False), out, gif)
+        return written + plot_pose_errors_all(runs, out)
     jobs: list[tuple] = []
     try:  # the chain's drawing points come from the compiled model; never build it just to draw
         load_model(robot_of(main), build=False)

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_spatial_run"]
+__all__ = ["plot_pose_errors_all", "plot_spatial_run"]
 
 
 def _segments(model, q) -> list[np.ndarray]:
@@ -89,6 +89,45 @@ def _pose_errors(r):
         ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def plot_pose_errors_all(runs: dict, out_dir: Path) -> list[Path]:
+    """The base's and the target's position and attitude errors of every controller
+    (``pose_errors_all_controllers.png`` and ``.svg``).
+
+    Parameters
+    ----------
+    runs : dict
+        Controller name -> SpatialResult.
+    out_dir : path
+    """
+    from .plotting import _color as controller_color
+
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
+    for name, r in runs.items():
+        e = r.X_d - r.X
+        for b, body in enumerate(("base", "target")):
+            pos = np.linalg.norm(e[:, 6 * b : 6 * b + 3], axis=1)
+            angle = 2 * np.arcsin(np.clip(np.linalg.norm(r.X[:, 6 * b + 3 : 6 * b + 6], axis=1) / 2, 0, 1))
+            axes[b, 0].semilogy(r.t, pos + 1e-16, color=controller_color(name), label=name)
+            axes[b, 1].semilogy(r.t, angle + 1e-16, color=controller_color(name), label=name)
+    for b, body in enumerate(("base", "target")):
+        axes[b, 0].set_ylabel(f"{body} position error [m]")
+        axes[b, 1].set_ylabel(f"{body} attitude error [rad]")
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3, which="both")
+    for ax in axes[1]:
+        ax.set_xlabel("time t [s]")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Pose errors from the capture pose, every controller")
+    fig.tight_layout()
+    written = []
+    for ext in ("png", "svg"):
+        p = out_dir / f"pose_errors_all_controllers.{ext}"
+        fig.savefig(p, dpi=120 if ext == "png" else None, bbox_inches="tight")
+        written.append(p)
+    plt.close(fig)
+    return written
 
 
 def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:

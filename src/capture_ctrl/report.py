@@ -291,6 +291,8 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     main = runs.get("rfnn-hinf") or next(iter(runs.values()))
     rows = [metrics(r) for r in runs.values() if len(r.t) > 1]
     figs = results_dir / "figures"
+    if main.meta.get("dimension") == 3:
+        return _write(results_dir, _spatial_report(runs, main, rows, figs))
     paper = is_paper_robot(main)
     cite = ("Cheng & Chen, *The fuzzy neural network control scheme with H-infinity tracking characteristic of space "
             "robot system with dual-arm after capturing a spin spacecraft*, IEEE/CAA JAS 7(5), 2020.")  # fmt: skip
@@ -392,6 +394,59 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     abl = results_dir / "ablation" / "ablation.md"
     if abl.exists():
         parts += ["", "## Scenarios and ablation", "", abl.read_text()]
+    return _write(results_dir, parts)
+
+
+def _spatial_report(runs: dict, main, rows: list[dict], figs: Path) -> list[str]:
+    """The report of a spatial robot's runs (docs/controller.md, "In 3D"): findings, the pose
+    errors of each controller, the figures and the robot."""
+    from .metrics import summary_columns
+    from .robot3d import SpatialRobot
+
+    cols = [c for c in summary_columns(rows[0]) if c not in ("scenario",)]
+    restored = [r["controller"] for r in rows if r.get("restored")]
+    best = min((r for r in rows if r.get("restored")), key=lambda r: r["settling_time_s"], default=None)
+    net = main.meta.get("rfnn") or {}
+    findings_ = [
+        f"- Restored the capture pose (final errors <= 1e-3 m and rad, settled): "
+        f"{', '.join(restored) or 'none'} of {len(rows)} controllers.",
+        *([f"- Fastest to settle: {best['controller']} ({best['settling_time_s']:.3g} s after t_on)."] if best else []),
+        f"- {main.meta['controller']}: final errors " + ", ".join(f"{k} {v:.2g}" for k, v in main.final_errors().items())
+        + " [m, rad]; the welds stay closed to " + f"{max(r['closure_max'] for r in rows):.2g}.",
+        *([f"- Its networks (per subsystem: {', '.join(net['subsystems'])}): certified bound "
+           f"{net['err_bound_rel']:.2g} of the largest output (tolerance {net['tolerance']:g}), peak ranks "
+           f"{net['peak_ranks']}."] if "err_bound_rel" in net else []),
+    ]  # fmt: skip
+    parts = [
+        f"# capture_ctrl report: spatial robot {main.meta['structure']}",
+        "",
+        'The controller of Cheng & Chen (IEEE/CAA JAS 7(5), 2020) on SE(3) x SE(3): docs/controller.md, "In 3D".',
+        "",
+        f"Scenario **{main.meta['scenario']}**, library `{main.meta['library_hash'][:12]}`, capture_ctrl "
+        f"{main.meta['package_version']}.",
+        "",
+        "## Findings",
+        "",
+        *findings_,
+        "",
+        "## Metrics (control phase)",
+        "",
+        "rms: the largest of the base's and of the target's outputs (m and attitude coordinates); final errors "
+        "from the desired pose in m and rad (the angle of R_d^T R). Every column: `metrics.csv`.",
+        "",
+        *_table(rows, [(c, c.replace("final_", "final ").replace("_", " ")) for c in cols]),
+        "",
+        "## Figures",
+        "",
+    ]
+    if figs.is_dir():
+        for p in sorted(figs.glob("*.png")) + sorted(figs.glob("*.gif")):
+            parts += [f"### {_figure_title(p.stem)}", "", f"![{p.stem}](figures/{p.name})", ""]
+    robot = SpatialRobot.from_mapping(main.meta["robot"])
+    return parts + ["## The robot", "", "```toml", robot.toml().rstrip(), "```"]
+
+
+def _write(results_dir: Path, parts: list[str]) -> tuple[Path, Path]:
     text = "\n".join(parts) + "\n"
     md_path, html_path = results_dir / "report.md", results_dir / "report.html"
     with atomic_path(md_path) as tmp:

@@ -316,7 +316,13 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
 
         check_budget(config)  # before a build
         model = model or load_model(config.robot)
-        return simulate_spatial(config, model, check=check, progress=progress)  # type: ignore[arg-type, return-value]
+        return simulate_spatial(
+            config,
+            model,
+            check=check,
+            progress=progress,  # type: ignore[arg-type, return-value]
+            trace=trace,
+        )
     t_wall = time.perf_counter()
     sc = prepare(config, model, ctrl_model)
     if trace is not None and sc.controller is not None:

@@ -92,7 +92,8 @@ def reference(config, model: SpatialModel, q0: np.ndarray) -> Reference:
     return Reference(X_0, move, sc.move_start, sc.move_duration)
 
 
-def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: bool = False) -> SpatialResult:
+def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: bool = False,
+                     trace: list | None = None) -> SpatialResult:  # fmt: skip
     """The capture, the free motion to ``controller.t_on`` and the controller to
     ``simulation.t_end`` of a spatial robot (``controller.name = "none"``: free motion only).
 
@@ -106,6 +107,9 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         Raise when the run stops early (default); with False return the partial result.
     progress : bool
         Show a progress bar.
+    trace : list, optional
+        Receives one row ``[t, q, v, X, X_dot, tau]`` per control period (the controller's
+        inputs and output; :mod:`capture_ctrl.export` replays them).
 
     Raises
     ------
@@ -123,6 +127,8 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     q0 = capture_state(model, config.capture)
     v0, tw0 = model.impact_full(q0, np.zeros(model.nv), config.capture.target_twist)
     ctrl = _controller(config, model, q0)
+    if ctrl is not None and trace is not None:
+        ctrl.trace = trace
     sc = config.scenario
     sensor = Sensor(fit("scenario.noise_X", sc.noise_X, 12), fit("scenario.noise_X_dot", sc.noise_X_dot, 12),
                     sc.noise_seed)  # fmt: skip

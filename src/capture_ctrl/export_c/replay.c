@@ -13,7 +13,14 @@
 
 #define CHECK_RTOL 1e-9
 #define WINDOW 1000 /* steps: 1 s at 1 kHz */
-#define WIDTH (1 + CC_N + CC_NF + 2 * CC_NX + CC_N) /* t, q, qfd, X, X_dot, tau */
+#ifndef CC_REPLAY_Q /* a planar robot: q (CC_N), the independent rates qfd (CC_NF), tau (CC_N); one network */
+#define CC_REPLAY_Q CC_N
+#define CC_REPLAY_QD CC_NF
+#define CC_REPLAY_TAU CC_N
+#define CC_REPLAY_NETS 1
+#define CC_REPLAY_NET(s) (ctrl.net)
+#endif
+#define WIDTH (1 + CC_REPLAY_Q + CC_REPLAY_QD + 2 * CC_NX + CC_REPLAY_TAU) /* t, q, qfd (v), X, X_dot, tau */
 
 static cc_controller ctrl; /* static: the network's buffers are large */
 
@@ -40,32 +47,33 @@ int main(int argc, char **argv)
         return 2;
     }
     long n = (long)head[0];
-    double *rows = malloc(sizeof(double) * WIDTH * n), *dt = malloc(sizeof(double) * n), scale[CC_N] = {0};
+    double *rows = malloc(sizeof(double) * WIDTH * n), *dt = malloc(sizeof(double) * n), scale[CC_REPLAY_TAU] = {0};
     if (!rows || !dt || fread(rows, sizeof(double) * WIDTH, n, f) != (size_t)n) {
         fprintf(stderr, "replay: %s is truncated\n", path);
         return 2;
     }
     fclose(f);
     for (long k = 0; k < n; ++k)
-        for (int i = 0; i < CC_N; ++i) {
-            double v = fabs(rows[k * WIDTH + WIDTH - CC_N + i]);
+        for (int i = 0; i < CC_REPLAY_TAU; ++i) {
+            double v = fabs(rows[k * WIDTH + WIDTH - CC_REPLAY_TAU + i]);
             scale[i] = v > scale[i] ? v : scale[i];
         }
     if (cc_controller_init(&ctrl, &CC_DEFAULT_CONFIG) != CC_OK) {
         fprintf(stderr, "replay: cc_controller_init refused the exported configuration\n");
         return 2;
     }
-    double worst = 0.0, tau[CC_N];
+    double worst = 0.0, tau[CC_REPLAY_TAU];
     long worst_step = 0, failed = 0, nonfinite = 0;
     for (long k = 0; k < n; ++k) {
         const double *r = rows + k * WIDTH;
         double t0 = now();
-        int rc = cc_controller_step(&ctrl, r[0], r + 1, r + 1 + CC_N, r + 1 + CC_N + CC_NF, r + 1 + CC_N + CC_NF + CC_NX, tau);
+        const double *q = r + 1, *qd = q + CC_REPLAY_Q, *X = qd + CC_REPLAY_QD, *X_dot = X + CC_NX;
+        int rc = cc_controller_step(&ctrl, r[0], q, qd, X, X_dot, tau);
         dt[k] = 1e6 * (now() - t0);
         if (rc != CC_OK) ++failed;
-        for (int i = 0; i < CC_N; ++i) {
-            double e = fabs(tau[i] - r[WIDTH - CC_N + i]) / (scale[i] > 0 ? scale[i] : 1.0);
-            if (!isfinite(e) || !isfinite(tau[i]) || !isfinite(r[WIDTH - CC_N + i])) {
+        for (int i = 0; i < CC_REPLAY_TAU; ++i) {
+            double e = fabs(tau[i] - r[WIDTH - CC_REPLAY_TAU + i]) / (scale[i] > 0 ? scale[i] : 1.0);
+            if (!isfinite(e) || !isfinite(tau[i]) || !isfinite(r[WIDTH - CC_REPLAY_TAU + i])) {
                 if (!nonfinite++) worst_step = k; /* a NaN or inf is never overwritten by a finite error */
             } else if (e > worst && !nonfinite) {
                 worst = e, worst_step = k;
@@ -85,8 +93,11 @@ int main(int argc, char **argv)
            worst_step, CHECK_RTOL);
     printf("step time [us]: mean %.1f  p99 %.1f  max %.1f  worst p99 of %d-step windows %.1f\n", mean,
            dt[(long)(0.99 * (n - 1))], dt[n - 1], WINDOW, worst_window);
-    printf("network: ranks %.0f + %.0f of %d, certified bound %.3g of max |W^T Phi|\n", ctrl.net[7], ctrl.net[8],
-           CC_NET_CAP, ctrl.net[18] > 0 ? ctrl.net[23] / ctrl.net[18] : 0.0);
+    for (int s = 0; s < CC_REPLAY_NETS; ++s) {
+        const double *net = CC_REPLAY_NET(s);
+        printf("network: ranks %.0f + %.0f of %d, certified bound %.3g of max |W^T Phi|\n", net[7], net[8],
+               CC_NET_CAP, net[18] > 0 ? net[23] / net[18] : 0.0);
+    }
     free(rows), free(dt);
     if (failed) printf("FAIL: %ld steps did not return CC_OK\n", failed);
     if (nonfinite) printf("FAIL: %ld torques or recorded torques are not finite (first at step %ld)\n", nonfinite,
