@@ -13,6 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .results import pose_errors  # noqa: E402
+
 __all__ = ["plot_pose_errors_all", "plot_spatial_run"]
 
 
@@ -67,16 +69,13 @@ def _pose_errors(r):
     """The base's and the target's position and attitude errors from the capture pose, and
     the terms of eq. 34 (task forces), over the run."""
     t_on = float(r.meta["config"]["controller"]["t_on"])
-    e = r.X_d - r.X
+    err = pose_errors(r.X_d, r.X)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     for b, body in enumerate(("base", "target")):
-        pos = np.linalg.norm(e[:, 6 * b : 6 * b + 3], axis=1)
-        # the attitude coordinate is a = 2 sin(theta / 2) u: the angle from the capture attitude
-        angle = 2 * np.arcsin(np.clip(np.linalg.norm(r.X[:, 6 * b + 3 : 6 * b + 6], axis=1) / 2, 0, 1))
-        axes[0].semilogy(r.t, pos + 1e-16, color=f"C{b}", label=f"{body} position [m]")
-        axes[0].semilogy(r.t, angle + 1e-16, color=f"C{b}", ls="--", label=f"{body} attitude [rad]")
+        axes[0].semilogy(r.t, err[f"{body}_position"] + 1e-16, color=f"C{b}", label=f"{body} position [m]")
+        axes[0].semilogy(r.t, err[f"{body}_attitude"] + 1e-16, color=f"C{b}", ls="--", label=f"{body} attitude [rad]")
     axes[0].axvline(t_on, color="k", lw=0.8, ls=":")
-    axes[0].set_ylabel("error from the capture pose")
+    axes[0].set_ylabel("error from the desired pose")
     axes[0].set_title(f"Pose errors ({r.meta['controller']} from t_on = {t_on:g} s)", fontsize=10)
     on = r.t >= t_on - 1e-12
     for k, label in (("u_model", "model term"), ("u_rfnn", "network W^T Phi"), ("u_mu", "H-infinity mu")):
@@ -105,12 +104,10 @@ def plot_pose_errors_all(runs: dict, out_dir: Path) -> list[Path]:
 
     fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
     for name, r in runs.items():
-        e = r.X_d - r.X
+        err = pose_errors(r.X_d, r.X)
         for b, body in enumerate(("base", "target")):
-            pos = np.linalg.norm(e[:, 6 * b : 6 * b + 3], axis=1)
-            angle = 2 * np.arcsin(np.clip(np.linalg.norm(r.X[:, 6 * b + 3 : 6 * b + 6], axis=1) / 2, 0, 1))
-            axes[b, 0].semilogy(r.t, pos + 1e-16, color=controller_color(name), label=name)
-            axes[b, 1].semilogy(r.t, angle + 1e-16, color=controller_color(name), label=name)
+            for c, kind in enumerate(("position", "attitude")):
+                axes[b, c].semilogy(r.t, err[f"{body}_{kind}"] + 1e-16, color=controller_color(name), label=name)
     for b, body in enumerate(("base", "target")):
         axes[b, 0].set_ylabel(f"{body} position error [m]")
         axes[b, 1].set_ylabel(f"{body} attitude error [rad]")
@@ -119,7 +116,7 @@ def plot_pose_errors_all(runs: dict, out_dir: Path) -> list[Path]:
     for ax in axes[1]:
         ax.set_xlabel("time t [s]")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Pose errors from the capture pose, every controller")
+    fig.suptitle("Pose errors from the desired pose, every controller")
     fig.tight_layout()
     written = []
     for ext in ("png", "svg"):

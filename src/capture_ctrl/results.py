@@ -427,11 +427,24 @@ def spatial_columns(robot) -> dict[str, dict]:
     }  # fmt: skip
 
 
-def chart_quaternion(a) -> np.ndarray:
-    """The unit quaternion ``(x, y, z, w)`` of the task's attitude coordinate ``a = 2 eps``
-    (capture_ctrl.controller3d): ``(a / 2, sqrt(1 - |a|^2 / 4))``."""
-    a = np.asarray(a, dtype=float)
-    return np.r_[a / 2, math.sqrt(max(0.0, 1.0 - float(a @ a) / 4))]
+def pose_errors(X_d: np.ndarray, X: np.ndarray) -> dict[str, np.ndarray]:
+    """The position errors [m] and attitude errors [rad] (the angle of ``R_d^T R``) of the base
+    and the target, from rows of the spatial task's output ``X`` and its desired ``X_d`` (N, 12).
+
+    Parameters
+    ----------
+    X_d, X : (N, 12) arrays
+    """
+    out = {}
+    for b, body in enumerate(("base", "target")):
+        e = X_d[:, 6 * b : 6 * b + 3] - X[:, 6 * b : 6 * b + 3]
+        out[f"{body}_position"] = np.linalg.norm(e, axis=1)
+        qd, q = (np.c_[A[:, 6 * b + 3 : 6 * b + 6] / 2, np.sqrt(np.maximum(0.0, 1 - np.sum(
+            A[:, 6 * b + 3 : 6 * b + 6] ** 2, axis=1) / 4))] for A in (X_d, X))  # fmt: skip
+        w = np.sum(qd * q, axis=1)  # the quaternion of R_d^T R: (w, v) as in quaternion_angle
+        v = qd[:, 3:4] * q[:, :3] - q[:, 3:4] * qd[:, :3] - np.cross(qd[:, :3], q[:, :3])
+        out[f"{body}_attitude"] = 2 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
+    return out
 
 
 def quaternion_angle(a, b) -> float:
@@ -506,12 +519,7 @@ class SpatialResult(_RunStatus):
             return {}
         out = {}
         if self.X.any():  # against X_d (a moving reference too), from the task's coordinates
-            for b, body in enumerate(("base", "target")):
-                e = self.X_d[-1, 6 * b : 6 * b + 6] - self.X[-1, 6 * b : 6 * b + 6]
-                out[f"{body}_position"] = float(np.linalg.norm(e[:3]))
-                out[f"{body}_attitude"] = quaternion_angle(*(chart_quaternion(X[-1, 6 * b + 3 : 6 * b + 6])
-                                                             for X in (self.X_d, self.X)))  # fmt: skip
-            return out
+            return {k: float(v[0]) for k, v in pose_errors(self.X_d[-1:], self.X[-1:]).items()}
         for body, pose in (("base", self.q[-1, :7]), ("target", self.target_q[-1])):  # a file of 0.3
             d = capture[body]
             out[f"{body}_position"] = float(np.linalg.norm(pose[:3] - np.asarray(d["xyz"], dtype=float)))
