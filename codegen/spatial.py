@@ -636,7 +636,7 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     _, _, N = s.basis(A_c)
     v_c = N @ spd_solver(s.o, N.T @ M_c @ N)(N.T @ (M_c @ v))  # kinetic-metric projection: momenta kept
     proj = ca.Function(prefix + "project_state", [q, v, p], ca.cse([ca.vertcat(q_c, v_c)]), ["q", "v", "c"], ["x"])
-    funcs += [rhs, proj]
+    # rhs and project_state are not exported on their own: step's unit holds them, once
     nq, nv = s.nq, s.nv
     X, T, P, H = ca.MX.sym("x", nq + nv), ca.MX.sym("tau", nv), ca.MX.sym("c", p.numel()), ca.MX.sym("h")
     D = ca.MX.sym("d", st.n_dist)

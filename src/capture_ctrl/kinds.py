@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 from .errors import ConfigError, suggest
 
-__all__ = ["BUILTIN", "ControllerKind", "ControllerProtocol", "controller_kind", "controller_names",
+__all__ = ["BUILTIN", "ControllerKind", "ControllerProtocol", "controller_color", "controller_kind", "controller_names",
            "register_controller", "unregister_controller", "user_kinds"]  # fmt: skip
 
 
@@ -87,6 +87,16 @@ _REGISTRY: dict[str, ControllerKind] = {k.name: k for k in BUILTIN}
 def controller_names() -> tuple[str, ...]:
     """Every valid ``controller.name``: the built-in ones, then those registered."""
     return tuple(_REGISTRY)
+
+
+def controller_color(name: str) -> str:
+    """The matplotlib colour of a controller's curves (its kind's; "C9" for an unknown name).
+
+    Parameters
+    ----------
+    name : str
+    """
+    return _REGISTRY[name].color if name in _REGISTRY else "C9"
 
 
 def controller_kind(name: str) -> ControllerKind:

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .kinds import controller_kind  # noqa: E402
+from .kinds import controller_color  # noqa: E402
 from .names import PAPER_X_2S  # noqa: E402
 from .names import TAU_LABELS as _TAU  # noqa: E402
 from .results import SimResult, load_runs  # noqa: E402
@@ -33,13 +33,6 @@ HISTORIES = [
     (8, 14, "load_attitude", "Load attitude", [5], "deg", 180 / np.pi),
 ]
 NAMES = ["$x_0$", "$y_0$", r"$\theta_0$", "$x_l$", "$y_l$", r"$\theta_l$"]
-
-
-def _color(name: str) -> str:
-    """The colour of a controller's curves (its kind's, capture_ctrl.kinds)."""
-    from .kinds import controller_names
-
-    return controller_kind(name).color if name in controller_names() else "C9"
 
 
 def robot_of(r: SimResult):
@@ -96,7 +89,7 @@ def _overlay(runs: dict[str, SimResult]):
         scale, unit = (180 / np.pi, "deg") if i in (2, 5) else (1.0, "m")
         _shade_free(ax, first)
         for name, r in runs.items():
-            ax.plot(r.t, r.X[:, i] * scale, color=_color(name), label=name, lw=1.2)
+            ax.plot(r.t, r.X[:, i] * scale, color=controller_color(name), label=name, lw=1.2)
         ax.plot(first.t, first.X_d[:, i] * scale, color="k", ls="--", lw=0.8, label="desired")
         ax.set_ylabel(f"{NAMES[i]} [{unit}]")
         ax.grid(alpha=0.3)
@@ -136,7 +129,7 @@ def _errors(runs: dict[str, SimResult]):
     _shade_free(ax, first)
     for name, r in runs.items():
         e = r.X_d - r.X
-        ax.semilogy(r.t, np.maximum(np.linalg.norm(e, axis=1), 1e-16), color=_color(name), label=name)
+        ax.semilogy(r.t, np.maximum(np.linalg.norm(e, axis=1), 1e-16), color=controller_color(name), label=name)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel(r"$\|X_d - X\|$ [m, rad mixed]")
     ax.set_title("Tracking error")

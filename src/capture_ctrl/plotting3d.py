@@ -100,7 +100,7 @@ def plot_pose_errors_all(runs: dict, out_dir: Path) -> list[Path]:
         Controller name -> SpatialResult.
     out_dir : path
     """
-    from .plotting import _color as controller_color
+    from .kinds import controller_color
 
     fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
     for name, r in runs.items():
