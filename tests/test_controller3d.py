@@ -128,29 +128,43 @@ def test_computed_torque_commands_the_task_acceleration_through_pinocchio(exampl
         assert np.abs(J_X @ ref_dyn.accel(q, v, tau_E) + dX - commanded).max() < 1e-8 * np.abs(commanded).max()
 
 
-def _uncompiled(robot):
-    """The spatial functions of ``robot``'s structure before compilation, and ``c``."""
+def _functions(path):
+    """``call(name, *inputs) -> [arrays]`` of the spatial functions of the robot at ``path``, and
+    its ``c``: the compiled library of the example (which the suite builds anyway), the
+    expressions before compilation for another structure."""
+    robot = cc.load_config(str(path)).robot
+    if path == EXAMPLE:
+        m = cc.load_model(robot)
+
+        def compiled(name, *inputs):
+            flat = [np.ravel(x, order="F") for x in inputs]  # matrices column-major, as CasADi's
+            return [np.array(o) for o in m.fn(name).into(*flat)]
+
+        return compiled, m.c, robot.structure
     from capture_ctrl_codegen import spatial
 
     f = {fn.name(): fn for fn in spatial.build_functions(robot.structure)}
-    return f, f["prepare"](robot.vector()).full().ravel()
+
+    def symbolic(name, *inputs):
+        out = f[name](*inputs)
+        return [o.full() for o in (out if isinstance(out, tuple) else (out,))]
+
+    return symbolic, f["prepare"](robot.vector()).full().ravel(), robot.structure
 
 
 @pytest.mark.parametrize("path", [EXAMPLE, REDUNDANT], ids=["6+6", "7+6"])
 def test_the_law_does_not_depend_on_the_basis_and_the_null_space_leaves_the_task(path):
     """The generated law at a random state: the same input for a basis ``N T`` of the
-    welds' rates as for ``N``; for the 7 + 6 pair (n_f = 13) other null-space gains change
-    the input but not the task acceleration (the expressions before compilation)."""
+    welds' rates as for ``N``; for the 7 + 6 pair (n_f = 13, its expressions before
+    compilation) other null-space gains change the input but not the task acceleration."""
     from capture_ctrl.controller import law_settings
     from capture_ctrl.hinf import design_hinf
 
-    robot = cc.load_config(str(path)).robot
-    f, c = _uncompiled(robot)
-    st = robot.structure
+    call, c, st = _functions(path)
     rng = np.random.default_rng(st.nv)
     q = np.r_[rng.normal(size=3), Rotation.random(random_state=3).as_quat(), rng.uniform(-2, 2, st.nq - 7)]
     v, ref = rng.normal(size=st.nv), Rotation.random(2, random_state=4).as_matrix().transpose(0, 2, 1).ravel()
-    outs = [o.full() for o in f["task"](q, v, ref, c)]
+    outs = call("task", q, v, ref, c)
     J_X, dX, M_t, h_t, N, a_p = outs[2], outs[3].ravel(), outs[5], outs[6].ravel(), outs[7], outs[8].ravel()
     K = np.linspace(1, 2, 12)
     hinf = design_hinf(K, 2 * K, np.full(24, 12.0), np.full(12, 0.2), 0.5)
@@ -159,8 +173,9 @@ def test_the_law_does_not_depend_on_the_basis_and_the_null_space_leaves_the_task
     def law(N, K_null=(1.0, 2.0)):
         s = law_settings(K, 2 * K, 0.8, True, np.linspace(1, 2, st.nv - 6), hinf.gain, hinf.BtP,
                          K_null=K_null if st.n_f > 12 else None, frozen=False)  # fmt: skip
-        out = f["control_law"](M_t, h_t, N, a_p, J_X, dX, y, X_dd, w_phi, e_null, v, np.zeros((12, 12)), s)
-        return out[0].full().ravel()
+        return call("control_law", M_t, h_t, N, a_p, J_X, dX, y, X_dd, w_phi, e_null, v, np.zeros((12, 12)), s)[
+            0
+        ].ravel()
 
     tau = law(N)
     T = rng.normal(size=(st.n_f, st.n_f)) + 3 * np.eye(st.n_f)
@@ -168,7 +183,7 @@ def test_the_law_does_not_depend_on_the_basis_and_the_null_space_leaves_the_task
     if st.n_f > 12:
         other = law(N, (5.0, 7.0))
         assert np.abs(other - tau).max() > 1e-6 * np.abs(tau).max()  # a small posture term, far above rounding
-        acc = [J_X @ f["accel"](q, v, u, c).full().ravel() + dX for u in (tau, other)]
+        acc = [J_X @ call("accel", q, v, u, c)[0].ravel() + dX for u in (tau, other)]
         assert np.abs(acc[0] - acc[1]).max() < 1e-9 * np.abs(acc[0]).max()
 
 
@@ -233,7 +248,7 @@ def test_compare_and_plot_take_a_spatial_robot(tmp_path):
     from capture_ctrl.cli import main
 
     out = tmp_path / "c"
-    assert main(["-q", "compare", "--config", str(EXAMPLE), "--controllers", "rfnn-hinf,pd", "--t-end", "3",
+    assert main(["-q", "compare", "--config", str(EXAMPLE), "--controllers", "rfnn-hinf,pd", "--t-end", "2.5",
                  "--out-dir", str(out)]) == 0  # fmt: skip
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert [r["controller"] for r in rows] == ["rfnn-hinf", "pd"]

@@ -200,11 +200,26 @@ def test_controller_changes_partition_where_its_own_is_singular(model, capture_q
 STRUCTURES = [Structure.from_slug(s) for s in ("3g-3g", "4g-3g", "3g-3g-3f", "3g-3g-3g", "3f-3g-3g", "5g-3g")]
 
 
-@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+_SLOW_HEALTH = [HealthCheck.too_slow, HealthCheck.filter_too_much]
+
+
+@settings(max_examples=2, deadline=None, suppress_health_check=_SLOW_HEALTH)
 @given(hst.sampled_from(STRUCTURES), hst.integers(0, 2**31))
 def test_random_robots_move_through_a_straight_arm_conserving_invariants(structure, seed):
     """Random descriptions started with a gripping arm bent by a few degrees, moving so that it
-    passes through straight: 20 s of free motion conserve energy and momenta."""
+    passes through straight: 20 s of free motion conserve energy and momenta (2 examples here,
+    5 in the slow test below)."""
+    _move_through_a_straight_arm(structure, seed)
+
+
+@pytest.mark.slow
+@settings(max_examples=5, deadline=None, suppress_health_check=_SLOW_HEALTH)
+@given(hst.sampled_from(STRUCTURES), hst.integers(0, 2**31))
+def test_more_random_robots_move_through_a_straight_arm_conserving_invariants(structure, seed):
+    _move_through_a_straight_arm(structure, seed)
+
+
+def _move_through_a_straight_arm(structure, seed) -> None:
     rng = np.random.default_rng(seed)
     arm = structure.gripping[1]
     robot, q = random_robot(rng, structure, straighten=arm)

@@ -87,7 +87,7 @@ def cmd_simulate(args) -> int:
     _save(result, outputs, args)
     if not result.success:
         raise SimulationError(result.message, result)
-    if not args.quiet and hasattr(result, "X"):
+    if not args.quiet and result.meta.get("dimension") != 3:
         X = result.X[-1]
         print(f"X(t = {result.t[-1]:g} s) = [{', '.join(f'{v:.6g}' for v in X)}]  (m, m, rad, m, m, rad)")
     elif not args.quiet:

@@ -225,19 +225,26 @@ def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
         "X0": _c_array(ref.X0), "move": _c_array(ref.move), "move_t0": f"{ref.t0:.17g}", "move_T": f"{ref.T:.17g}",
         "period": f"{c.period:.17g}", "max_condition": f"{config.simulation.max_condition:.17g}",
     }  # fmt: skip
-    body = ",\n".join(f"    .{k} = {v}" for k, v in initialisers.items())
-    source = (f"/* capture_controller_config.c: the values of {config.name!r} ({c.name}), exported by "
-              f"capture-ctrl export-controller. */\n#include \"capture_controller.h\"\n\n"
-              f"const cc_controller_config CC_DEFAULT_CONFIG = {{\n{body}\n}};\n")  # fmt: skip
     (out / "capture_controller_config.h").write_text(header)
-    (out / "capture_controller_config.c").write_text(source)
+    _write_values_and_replay(out, config, initialisers, run, rows, model.hash,
+                             ["t", f"q[{n}]", f"qfd[{nf}]", f"X[{nx}]", f"X_dot[{nx}]", f"tau[{n}]"])  # fmt: skip
+
+
+def _write_values_and_replay(out: Path, config, initialisers: dict, run, rows: np.ndarray, library_hash: str,
+                             columns: list[str]) -> None:  # fmt: skip
+    """``capture_controller_config.c`` (``CC_DEFAULT_CONFIG``), ``replay.bin`` and ``replay.json``."""
+    c = config.controller
+    body = ",\n".join(f"    .{k} = {v}" for k, v in initialisers.items())
+    (out / "capture_controller_config.c").write_text(
+        f"/* capture_controller_config.c: the values of {config.name!r} ({c.name}), exported by capture-ctrl "
+        f"export-controller. */\n#include \"capture_controller.h\"\n\n"
+        f"const cc_controller_config CC_DEFAULT_CONFIG = {{\n{body}\n}};\n")  # fmt: skip
     with open(out / "replay.bin", "wb") as f:
         np.array(rows.shape, dtype=np.int64).tofile(f)
         rows.tofile(f)
-    info = {"steps": int(rows.shape[0]),
-            "columns": ["t", f"q[{n}]", f"qfd[{nf}]", f"X[{nx}]", f"X_dot[{nx}]", f"tau[{n}]"],
-            "scenario": config.name, "controller": c.name, "status": run.status, "rfnn": run.meta.get("rfnn"),
-            "library_hash": model.hash, "structure": config.robot.structure.slug}  # fmt: skip
+    info = {"steps": int(rows.shape[0]), "columns": columns, "scenario": config.name, "controller": c.name,
+            "status": run.status, "rfnn": run.meta.get("rfnn"), "library_hash": library_hash,
+            "structure": config.robot.structure.slug}  # fmt: skip
     (out / "replay.json").write_text(json.dumps(info, indent=1) + "\n")
 
 
@@ -308,19 +315,8 @@ def _write_folder_spatial(out: Path, config, run, rows: np.ndarray) -> None:
         "period": f"{c.period:.17g}", "max_condition": f"{config.simulation.max_condition:.17g}",
         "chart_limit": f"{CHART_LIMIT:.17g}",
     }  # fmt: skip
-    body = ",\n".join(f"    .{k} = {v}" for k, v in initialisers.items())
-    (out / "capture_controller_config.c").write_text(
-        f"/* capture_controller_config.c: the values of {config.name!r} ({c.name}), exported by capture-ctrl "
-        f"export-controller. */\n#include \"capture_controller.h\"\n\n"
-        f"const cc_controller_config CC_DEFAULT_CONFIG = {{\n{body}\n}};\n")  # fmt: skip
-    with open(out / "replay.bin", "wb") as f:
-        np.array(rows.shape, dtype=np.int64).tofile(f)
-        rows.tofile(f)
-    info = {"steps": int(rows.shape[0]),
-            "columns": ["t", f"q[{nq}]", f"v[{nv}]", f"X[{nx}]", f"X_dot[{nx}]", f"tau[{nv}]"],
-            "scenario": config.name, "controller": c.name, "status": run.status, "rfnn": run.meta.get("rfnn"),
-            "library_hash": own.hash, "structure": config.robot.structure.slug}  # fmt: skip
-    (out / "replay.json").write_text(json.dumps(info, indent=1) + "\n")
+    _write_values_and_replay(out, config, initialisers, run, rows, own.hash,
+                             ["t", f"q[{nq}]", f"v[{nv}]", f"X[{nx}]", f"X_dot[{nx}]", f"tau[{nv}]"])  # fmt: skip
 
 
 def _copy_sources(build: Path, out: Path) -> None:
