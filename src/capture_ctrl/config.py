@@ -713,10 +713,6 @@ class SpatialConfig:
             raise ConfigError("controller.model = 'identified': the identification is planar only; use 'nominal'")
 
     @property
-    def controller_name(self) -> str:
-        return self.controller.name
-
-    @property
     def network_form(self) -> str:
         """As :attr:`Config.network_form`."""
         return Config.network_form.fget(self)  # type: ignore[attr-defined]

@@ -165,13 +165,7 @@ class SpatialController:
             frozen=self.pd_gain is not None,
         )  # fmt: skip
         self._e_null = np.zeros(model.nv)
-        self.partition_changes: list = []  # no partition: the law is invariant under the basis of the welds' rates
         self.trace: list | None = None
-
-    @property
-    def rfnn(self):
-        """The first network (for code that reads one; :attr:`networks` holds both)."""
-        return self.networks[0] if self.networks else None
 
     def task_space(self, q, v) -> TaskSpace:
         """Eq. 31 in 3D at ``(q, v)`` (the controller's model, unscaled).
