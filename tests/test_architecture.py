@@ -204,6 +204,7 @@ def test_a_users_script_type_checks_against_the_public_api(tmp_path):
     assert (ROOTS["capture_ctrl"] / "py.typed").is_file()
 
 
+@pytest.mark.slow  # a whole Sphinx build (the names the docs cite are checked above, quickly)
 def test_the_api_documentation_site_builds_without_warnings(tmp_path):
     """Issue 26: ``make docs`` (Sphinx autodoc + numpydoc, warnings are errors)."""
     import subprocess

@@ -154,6 +154,7 @@ def test_edited_manifest_is_refused_not_trusted(built_dir, tmp_path, edit, match
         load(d, mf.build_key().digest)
 
 
+@pytest.mark.slow  # a cold build of the paper robot; the refusal alone is test_edited_manifest_is_refused_not_trusted
 def test_edited_manifest_is_rebuilt_by_generate_not_reported_up_to_date(built_dir, tmp_path, capsys):
     d = _copy(built_dir, tmp_path)
     _edit_manifest(d, lambda m: m["param_names"].reverse())
@@ -167,13 +168,22 @@ def test_edited_manifest_is_rebuilt_by_generate_not_reported_up_to_date(built_di
         assert r.library.manifest["param_names"] == json.loads((built_dir / mf.MANIFEST).read_text())["param_names"]
 
 
-def test_manifest_replaced_by_a_folder_is_refused_then_rebuilt(built_dir, tmp_path):
+def _manifest_replaced_by_a_folder(built_dir: Path, tmp_path: Path) -> Path:
     d = _copy(built_dir, tmp_path)
     (d / mf.MANIFEST).unlink()
     (d / mf.MANIFEST).mkdir()
     (d / mf.MANIFEST / "x").write_text("x")
+    return d
+
+
+def test_manifest_replaced_by_a_folder_is_refused(built_dir, tmp_path):
     with pytest.raises(CodegenError, match="not a file"):
-        load(d)
+        load(_manifest_replaced_by_a_folder(built_dir, tmp_path))
+
+
+@pytest.mark.slow  # a cold build of the paper robot
+def test_manifest_replaced_by_a_folder_is_rebuilt(built_dir, tmp_path):
+    d = _manifest_replaced_by_a_folder(built_dir, tmp_path)
     r = pipeline.ensure_built(d)
     assert r.built and (d / mf.MANIFEST).is_file()
 
@@ -217,6 +227,7 @@ def test_tampered_library_is_detected_and_rebuilt_once_under_concurrency(built_d
     assert not list(d.glob(".*.tmp"))
 
 
+@pytest.mark.slow  # a cold generate and build of the paper robot
 def test_stages_run_alone(tmp_path, model):
     """generate needs no compiler, build no SymPy state, load neither; each is timed."""
     d = tmp_path / "stages"
