@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import platform
 import subprocess
@@ -199,17 +200,32 @@ def _best_of(fn, n: int = 3) -> float:
     return best
 
 
+def _process_s(code: str, n: int = 3) -> float:
+    """Best of ``n`` wall times of a fresh Python process running ``code`` (start-up and imports
+    included, as issue 25 measured)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")])}
+
+    def once():
+        subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
+
+    return _best_of(once, n)
+
+
 def bench_peers(model, quick: bool) -> dict:
-    """Issue 25's side-by-side rows, in this process: 20 s of free motion after the capture
-    (controller none) against Pinocchio's KKT dynamics integrated by SciPy's DOP853 at rtol
-    1e-10 from the same post-impact state (tests/reference.py), the paper's whole scenario
-    against that, and the `noisy` scenario with the default (low-rank) network against the
-    exact dual form (one run each)."""
+    """Issue 25's side-by-side rows: 20 s of free motion after the capture (controller none)
+    against Pinocchio's KKT dynamics integrated by SciPy's DOP853 at rtol 1e-10 from the same
+    post-impact state (tests/reference.py), the paper's whole scenario against that, each in
+    this process and as whole processes (start-up and imports included), with the Python loop
+    of the same run as the baseline of the compiled one; and the `noisy` scenario with the
+    low-rank network against the exact dual form (one run each)."""
     import reference as ref
 
     cfg = cc.Config.preset("corrected")
     free = cfg.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 20.0}})
-    t_free = _best_of(lambda: cc.simulate(free, model))
+    out = {}
+    for loop in ("compiled", "python"):
+        out[f"free_motion_{loop}_s"] = _best_of(lambda: cc.simulate(free, model, loop=loop))
+        out[f"scenario_{loop}_s"] = _best_of(lambda: cc.simulate(cfg, model, loop=loop))
     r = cc.simulate(free, model)
     sys_ = ref.build(cc.Params.paper())
     q_full = np.concatenate([r.q[0], ref.load_pose_from_primary(sys_, r.q[0])])
@@ -217,9 +233,26 @@ def bench_peers(model, quick: bool) -> dict:
     n = len(r.q[0])
     v_full = np.concatenate([r.qd[0], -np.linalg.lstsq(A[:, n:], A[:, :n] @ r.qd[0], rcond=None)[0]])
     t_peer = _best_of(lambda: ref.kkt_free_motion(sys_, q_full, v_full, 20.0, rtol=1e-10))
-    t_scenario = _best_of(lambda: cc.simulate(cfg, model))
-    out = {"free_motion_s": t_free, "peer_free_motion_s": t_peer, "scenario_s": t_scenario,
-           "peer_over_free": t_peer / t_free, "peer_over_scenario": t_peer / t_scenario}  # fmt: skip
+    out.update(free_motion_s=out["free_motion_compiled_s"], scenario_s=out["scenario_compiled_s"],
+               peer_free_motion_s=t_peer, peer_over_free=t_peer / out["free_motion_compiled_s"],
+               peer_over_scenario=t_peer / out["scenario_compiled_s"],
+               python_over_compiled_free=out["free_motion_python_s"] / out["free_motion_compiled_s"],
+               python_over_compiled_scenario=out["scenario_python_s"] / out["scenario_compiled_s"])  # fmt: skip
+    with tempfile.TemporaryDirectory() as d:  # whole processes
+        start = pathlib.Path(d) / "start.npy"
+        np.save(start, np.concatenate([q_full, v_full]))
+        peer = ("import numpy as np, capture_ctrl as cc, reference as ref\n"
+                f"x = np.load({str(start)!r}); s = ref.build(cc.Params.paper()); nq = s.model.nq\n"
+                "ref.kkt_free_motion(s, x[:nq], x[nq:], 20.0, rtol=1e-10)\n")  # fmt: skip
+        ours = ("import capture_ctrl as cc\nc = cc.Config.preset('corrected')\n"
+                "c = c.with_changes({'controller': {'name': 'none'}, 'simulation': {'t_end': 20.0}}) if FREE else c\n"
+                "cc.simulate(c)\n")  # fmt: skip
+        out["process_peer_free_motion_s"] = _process_s(peer)
+        out["process_free_motion_s"] = _process_s(ours.replace("FREE", "True"))
+        out["process_scenario_s"] = _process_s(ours.replace("FREE", "False"))
+        out["process_import_numpy_s"] = _process_s("import numpy")
+    out["process_peer_over_free"] = out["process_peer_free_motion_s"] / out["process_free_motion_s"]
+    out["process_peer_over_scenario"] = out["process_peer_free_motion_s"] / out["process_scenario_s"]
     if not quick:
         noisy = cfg.with_scenario("noisy")
         for form in ("low-rank", "dual"):
@@ -268,7 +301,9 @@ def bench_scaling(model, quick: bool) -> dict:
 
 
 def bench_sweep(quick: bool) -> dict:
-    """Throughput of a Dask sweep (runs per minute) on a LocalCluster of 1 and 2 workers."""
+    """Throughput of a Dask sweep (runs per minute) on a LocalCluster of 1 and 2 workers, and
+    on 2 workers with the Python loop (``CAPTURE_CTRL_LOOP=python``, inherited by the workers):
+    the baseline of the compiled loop."""
     from capture_ctrl.sweep import load_sweep, run_sweep
 
     n = 4 if quick else 8
@@ -279,13 +314,19 @@ def bench_sweep(quick: bool) -> dict:
         path = pathlib.Path(d) / "s.toml"
         path.write_text(text)
         spec = load_sweep(path)
-        for workers in (1, 2):
-            t0 = time.perf_counter()
-            counts = run_sweep(spec, pathlib.Path(d) / f"w{workers}", n_workers=workers)
-            wall = time.perf_counter() - t0
+        for workers, loop in ((1, "compiled"), (2, "compiled"), (2, "python")):
+            os.environ["CAPTURE_CTRL_LOOP"] = loop
+            try:
+                t0 = time.perf_counter()
+                counts = run_sweep(spec, pathlib.Path(d) / f"w{workers}{loop}", n_workers=workers)
+                wall = time.perf_counter() - t0
+            finally:
+                del os.environ["CAPTURE_CTRL_LOOP"]
             assert counts["computed"] == n
-            out[f"workers_{workers}"] = {"wall_s": wall, "runs_per_min": 60 * n / wall}
+            key = f"workers_{workers}" + ("" if loop == "compiled" else "_python_loop")
+            out[key] = {"wall_s": wall, "runs_per_min": 60 * n / wall}
     out["speedup_2_over_1"] = out["workers_2"]["runs_per_min"] / out["workers_1"]["runs_per_min"]
+    out["compiled_over_python_loop"] = out["workers_2"]["runs_per_min"] / out["workers_2_python_loop"]["runs_per_min"]
     return out
 
 
@@ -331,10 +372,18 @@ def main() -> int:
     ]
     pe = res["peers"]
     lines += [
+        f"| 20 s free motion of the paper robot, compiled loop | {fmt_t(pe['free_motion_s'])} | Python loop "
+        f"{fmt_t(pe['free_motion_python_s'])} | {pe['python_over_compiled_free']:.1f}x | |",
+        f"| the paper's scenario (capture, 2 s free, rfnn-hinf to 20 s), compiled loop | {fmt_t(pe['scenario_s'])} | "
+        f"Python loop {fmt_t(pe['scenario_python_s'])} | {pe['python_over_compiled_scenario']:.1f}x | |",
         f"| 20 s free motion of the paper robot | {fmt_t(pe['free_motion_s'])} | Pinocchio KKT + DOP853 (rtol 1e-10) "
         f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_free']:.1f}x | >= 5x |",
         f"| the paper's scenario (capture, 2 s free, rfnn-hinf to 20 s) | {fmt_t(pe['scenario_s'])} | that free motion "
         f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_scenario']:.2f}x | >= 2x |",
+        f"| same two, whole processes (`import numpy` alone: {fmt_t(pe['process_import_numpy_s'])}) | free motion "
+        f"{fmt_t(pe['process_free_motion_s'])}, scenario {fmt_t(pe['process_scenario_s'])} | Pinocchio script "
+        f"{fmt_t(pe['process_peer_free_motion_s'])} | {pe['process_peer_over_free']:.1f}x, "
+        f"{pe['process_peer_over_scenario']:.2f}x | >= 5x, >= 2x |",
     ]
     if "noisy_dual_s" in pe:
         lines.append(f"| `noisy` 20 s, low-rank network (bound {pe['noisy_low-rank_bound_rel']:.1e} relative; "
@@ -370,6 +419,10 @@ def main() -> int:
     lines.append(
         f"| Dask sweep, rfnn-hinf 8 s runs, 2 workers | {sw['workers_2']['runs_per_min']:.1f} runs/min | "
         f"1 worker {sw['workers_1']['runs_per_min']:.1f} runs/min | {sw['speedup_2_over_1']:.2f}x | |"
+    )
+    lines.append(
+        f"| same, 2 workers, compiled loop | {sw['workers_2']['runs_per_min']:.1f} runs/min | Python loop "
+        f"{sw['workers_2_python_loop']['runs_per_min']:.1f} runs/min | {sw['compiled_over_python_loop']:.2f}x | >= 3x |"
     )
     table = "\n".join(lines)
     print(table)

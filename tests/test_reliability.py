@@ -212,6 +212,7 @@ def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
 
 
 def test_interrupted_api_run_carries_its_partial_result(model, monkeypatch):
+    """The Python loop (test_compiled_loop.py interrupts the compiled one)."""
     from capture_ctrl.plant import Plant
 
     calls = {"n": 0}
@@ -225,7 +226,7 @@ def test_interrupted_api_run_carries_its_partial_result(model, monkeypatch):
 
     monkeypatch.setattr(Plant, "step", step)
     with pytest.raises(cc.Interrupted) as info:
-        cc.simulate(cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.0}}), model)
+        cc.simulate(cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.0}}), model, loop="python")
     r = info.value.result
     assert r.status == "incomplete" and "interrupted by SIGINT" in r.message and r.t[-1] == pytest.approx(0.699)
 

@@ -97,6 +97,8 @@ class CompiledFunction:
         if work(*[ctypes.byref(s) for s in sz]) != 0:
             raise CodegenError(f"{symbol}_work failed")
         n_arg, n_res, n_iw, n_w = (int(s.value) for s in sz)
+        self._n_arg, self._n_res = max(n_arg, 1), max(n_res, 1)
+        self._native: tuple | None = None
         self._in = [np.zeros(int(np.prod(s))) for s in self.in_shapes]
         self._out = [np.zeros(int(np.prod(s))) for s in self.out_shapes]
         # Column vectors come back 1-D; matrices column-major, as CasADi stores them.
@@ -151,6 +153,18 @@ class CompiledFunction:
                 k = int(np.flatnonzero(~np.isfinite(a.ravel()))[0])
                 raise ValueError(f"{self.function}: input {name} must be finite (entry {k} is {float(a.ravel()[k])!r})")
         return self._into_ctypes(*inputs)
+
+    def native(self) -> tuple[int, int, int, int, int]:
+        """For a caller in C (core/kernels/loop.c): the function's address, an array of
+        its ``arg`` pointers (set by the caller), its ``res`` pointers (to this wrapper's
+        output buffers) and its work buffers, as addresses. Made once; kept alive here."""
+        if self._native is None:
+            arg = (_ptr * self._n_arg)()
+            res = (_ptr * self._n_res)(*[b.ctypes.data for b in self._out])
+            address = ctypes.cast(self._fn, _ptr).value or 0
+            self._native = (address, arg, res)
+        address, arg, res = self._native
+        return address, ctypes.addressof(arg), ctypes.addressof(res), self._iw.ctypes.data, self._w.ctypes.data
 
     def __call__(self, *inputs):
         out = [o.copy() for o in self.into(*inputs)]

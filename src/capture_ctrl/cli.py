@@ -24,7 +24,7 @@ from .examples import catalogue, example_path, resolve
 from .io import check_output_file
 from .kinds import controller_names
 from .model import BUILD_LOG
-from .names import COMPARED, CONTROLLERS
+from .names import COMPARED, CONTROLLERS, LOOPS
 
 log = logging.getLogger("capture_ctrl")
 
@@ -79,7 +79,7 @@ def cmd_simulate(args) -> int:
     for p in outputs:
         check_output_file(p, args.force)
     try:
-        result = simulate(cfg, progress=_progress(args), check=False)
+        result = simulate(cfg, progress=_progress(args), check=False, loop=args.loop)
     except Interrupted as exc:
         if exc.result is not None:
             _save(exc.result, outputs, args)
@@ -433,6 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default=None, help=f"override controller.name ({', '.join(CONTROLLERS)})")
     p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end [s]")
     p.add_argument("--no-control", action="store_true", help="free motion only (controller none)")
+    p.add_argument("--loop", choices=LOOPS, default=None, help="compiled: plant, sensor, built-in controller and "
+                   "recorder in compiled code where they apply; python: the reference loop, the same trajectory "
+                   "(default: $CAPTURE_CTRL_LOOP, else compiled)")  # fmt: skip
     p.add_argument("--out", default="run.npz", help="result file: .npz, .nc (netCDF, CF conventions) or .csv "
                    "(default: %(default)s)")  # fmt: skip
     p.add_argument("--csv", action="store_true", help="also write the result as CSV beside --out")

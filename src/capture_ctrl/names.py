@@ -10,6 +10,7 @@ __all__ = [
     "PAPER_X_2S",
     "ELBOWS",
     "INV_LABELS",
+    "LOOPS",
     "Q_LABELS",
     "REFERENCES",
     "TAU_LABELS",
@@ -25,6 +26,10 @@ COMPARED: tuple[str, ...] = ("rfnn-hinf", "no-compensation", "mu-only", "rfnn-on
 
 #: Elbow branches of the capture inverse kinematics.
 ELBOWS: tuple[str, ...] = ("outward", "inward")
+
+#: The sample-and-hold loops of ``simulate(loop=...)``: compiled code where it applies
+#: (:mod:`capture_ctrl.compiled_loop`), or Python throughout (the reference).
+LOOPS: tuple[str, ...] = ("compiled", "python")
 
 #: Desired-trajectory kinds (``scenario.reference``).
 REFERENCES: tuple[str, ...] = ("regulation", "quintic")

@@ -36,11 +36,40 @@ class Sensor:
         Seed of the noise generator.
     """
 
+    #: Samples of noise drawn at a time (the stream is the same as one draw per sample).
+    BLOCK = 1024
+
     def __init__(self, noise_X, noise_X_dot, seed: int = 1):
         self.noise_X = np.asarray(noise_X, dtype=float)
         self.noise_X_dot = np.asarray(noise_X_dot, dtype=float)
         self.noisy = bool(np.any(self.noise_X) or np.any(self.noise_X_dot))
         self._rng = np.random.default_rng(seed)
+        self._scale = np.concatenate([self.noise_X, self.noise_X_dot])
+        self._rows, self._next = np.zeros((0, self._scale.size)), 0
+
+    def noise(self, k: int) -> np.ndarray:
+        """The noise ``[on X; on X_dot]`` of the next ``k`` samples (k, 2 n_x), not yet
+        consumed (:meth:`consume`); a C-contiguous view, drawn as needed.
+
+        Parameters
+        ----------
+        k : int
+            Samples.
+        """
+        if self._rows.shape[0] - self._next < k:  # scale * z is what Generator.normal(0, scale) returns
+            fresh = self._rng.standard_normal((max(k, self.BLOCK), self._scale.size)) * self._scale
+            self._rows, self._next = np.concatenate([self._rows[self._next :], fresh]), 0
+        return self._rows[self._next : self._next + k]
+
+    def consume(self, k: int) -> None:
+        """Mark the next ``k`` samples of :meth:`noise` as used.
+
+        Parameters
+        ----------
+        k : int
+            Samples.
+        """
+        self._next += k
 
     @classmethod
     def from_settings(cls, scenario: ScenarioSettings) -> Sensor:
@@ -69,6 +98,7 @@ class Sensor:
         """
         X, X_dot = np.array(X, dtype=float), np.array(X_dot, dtype=float)
         if self.noisy:
-            X = X + self._rng.normal(0.0, self.noise_X)
-            X_dot = X_dot + self._rng.normal(0.0, self.noise_X_dot)
+            row = self.noise(1)[0]
+            self.consume(1)
+            X, X_dot = X + row[: X.size], X_dot + row[X.size :]
         return Measurement(q=np.array(q, dtype=float), qd=np.array(qd, dtype=float), X=X, X_dot=X_dot)

@@ -4,8 +4,10 @@ The simulator composes three parts that do not know each other: the :class:`Plan
 (eq. 17 with its disturbance, integrated by the generated RK4 step that also projects
 the right arm back onto its weld), the :class:`Sensor` (the measured output, with
 noise) and the :class:`Controller` (``step(t, y)``). It owns the sample-and-hold loop:
-:func:`prepare` (everything fixed before the run, with its checks), :func:`_loop` (the
-loop and its guards) and the :class:`_Recorder` (the sampled arrays), composed by
+:func:`prepare` (everything fixed before the run, with its checks), :func:`_step` (one
+plant step and its guards, the reference), :func:`_loop` (the run, in chunks of the
+compiled loop of :mod:`capture_ctrl.compiled_loop` where it applies, with the steps it
+declines in :func:`_step`) and the :class:`_Recorder` (the sampled arrays), composed by
 :func:`simulate`.
 """
 
@@ -22,12 +24,14 @@ import numpy as np
 
 from ._version import __version__
 from .capture import capture_pose
+from .compiled_loop import DONE, ERROR, STATE, CompiledLoop, default_loop
 from .config import Config
 from .controller import Controller, ControlTerms, make_controller
 from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
 from .model import Model, load_model
+from .names import LOOPS
 from .plant import Plant
 from .results import SimResult, array_columns, columns
 from .rfnn import N_INPUTS, LowRankRFNN, network_bytes
@@ -225,6 +229,7 @@ class _LoopState:
     terms: ControlTerms | None = None
     ctrl: Controller | None = None
     identification: dict | None = None
+    steps: dict = dataclasses.field(default_factory=lambda: {"compiled": 0, "python": 0})  # by each loop
 
 
 def _identified_controller(sc: Scenario, rec: _Recorder) -> Controller:
@@ -241,39 +246,73 @@ def _identified_controller(sc: Scenario, rec: _Recorder) -> Controller:
     return ctrl
 
 
-def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None) -> None:
-    """Sample and hold: control at every ``n_sub``-th plant step, record every ``n_samp``-th."""
+#: Plant steps per call of the compiled loop: a signal is handled within one chunk.
+CHUNK = 1000
+
+
+def _step(sc: Scenario, rec: _Recorder, st: _LoopState, i: int) -> None:
+    """Plant step ``i`` of the sample-and-hold loop in Python (the reference): the guards and
+    the controller at every ``n_sub``-th step, the recorder at every ``n_samp``-th."""
     sim, c, dt = sc.config.simulation, sc.config.controller, sc.config.simulation.dt
-    plant, sensor, ctrl = sc.plant, sc.sensor, sc.controller
-    last = sim.t_end - sc.n_steps * dt  # a final partial step lands exactly on t_end
-    for i in range(sc.n_steps + (1 if last > 1e-12 else 0)):
-        st.t = t = i * dt
-        if i % sc.n_sub == 0:
-            plant.guard(t, st.x, sim.max_condition)
-            if ctrl is None and sc.identified and t >= c.t_on - 1e-12:
-                ctrl = st.ctrl = _identified_controller(sc, rec)
-            if ctrl is not None and t >= c.t_on - 1e-12:
-                X, X_dot = plant.outputs(st.x)[:2]
-                n = plant.model.n
-                out = ctrl.step(t, sensor.measure(st.x[:n], st.x[n:], X, X_dot))  # checks its own model
-                st.tau, st.terms = np.asarray(out.tau, dtype=float), out.terms
-                if st.tau.shape != (n,):
-                    raise ConfigError(f"controller {c.name}: step() returned tau of shape {st.tau.shape}, not "
-                                      f"({n},) (the base's 3 then one per joint)")  # fmt: skip
-        if i % sc.n_samp == 0:
-            rec.add(t, st.x, st.tau, st.terms)
-        h = last if i == sc.n_steps else dt
-        st.x = plant.step(st.x, st.tau, h)
-        st.t = t + h
-        _check_state(st.t, st.x, sim)
+    plant, sensor = sc.plant, sc.sensor
+    st.t = t = i * dt
+    if i % sc.n_sub == 0:
+        plant.guard(t, st.x, sim.max_condition)
+        if st.ctrl is None and sc.identified and t >= c.t_on - 1e-12:
+            st.ctrl = _identified_controller(sc, rec)
+        ctrl = st.ctrl
+        if ctrl is not None and t >= c.t_on - 1e-12:
+            X, X_dot = plant.outputs(st.x)[:2]
+            n = plant.model.n
+            out = ctrl.step(t, sensor.measure(st.x[:n], st.x[n:], X, X_dot))  # checks its own model
+            st.tau, st.terms = np.asarray(out.tau, dtype=float), out.terms
+            if st.tau.shape != (n,):
+                raise ConfigError(f"controller {c.name}: step() returned tau of shape {st.tau.shape}, not "
+                                  f"({n},) (the base's 3 then one per joint)")  # fmt: skip
+    if i % sc.n_samp == 0:
+        rec.add(t, st.x, st.tau, st.terms)
+    h = sim.t_end - sc.n_steps * dt if i == sc.n_steps else dt  # a final partial step lands exactly on t_end
+    st.x = plant.step(st.x, st.tau, h)
+    st.t = t + h
+    _check_state(st.t, st.x, sim)
+
+
+def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None, loop: str = "compiled") -> None:
+    """Sample and hold over the whole run: chunks of steps in the compiled loop where it
+    applies (:mod:`capture_ctrl.compiled_loop`), the other steps in :func:`_step`."""
+    sim = sc.config.simulation
+    total = sc.n_steps + (1 if sim.t_end - sc.n_steps * sim.dt > 1e-12 else 0)
+    kernel = CompiledLoop(sc, rec) if loop == "compiled" else None
+    done = st.steps
+    i = 0
+    while i < total:
+        if kernel is not None and kernel.usable(st):
+            j = min(total, i + CHUNK)
+            result = kernel.run(st, i, j)
+            stop = j if result == DONE else kernel.spec.stop
+            done["compiled"] += stop - i + (result == STATE)
+            if bar is not None:
+                bar.update(min(stop - i, bar.total - bar.n))
+            i = stop
+            if result == STATE:
+                _check_state(st.t, st.x, sim)  # raises its error
+                i += 1
+                continue
+            if result == ERROR:
+                raise SimulationError(f"t = {st.t:.4f} s: a generated function reported an error in the compiled loop")
+            if result == DONE:
+                continue
+        _step(sc, rec, st, i)  # what the kernel declined, or every step of the Python loop
+        done["python"] += 1
+        i += 1
         if bar is not None and i % 500 == 0:
-            bar.update(min(500, sc.n_steps - bar.n))
+            bar.update(min(500, bar.total - bar.n))
     st.t = sim.t_end
     rec.add(st.t, st.x, st.tau, st.terms)
 
 
 def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | None = None, progress: bool = False,
-             check: bool = True, trace: list | None = None) -> SimResult:  # fmt: skip
+             check: bool = True, trace: list | None = None, loop: str | None = None) -> SimResult:  # fmt: skip
     """Run the scenario of ``config`` and return its sampled trajectory.
 
     Parameters
@@ -294,7 +333,14 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
         every caller to run and keep what was computed.
     trace : list, optional
         Receives one row ``[t, q, qfd, X, X_dot, tau]`` per control period (the
-        controller's inputs and output; :mod:`capture_ctrl.export` replays them).
+        controller's inputs and output; :mod:`capture_ctrl.export` replays them). A traced
+        run takes the Python loop.
+    loop : {"compiled", "python"}, optional
+        ``"compiled"`` (the default, unless ``$CAPTURE_CTRL_LOOP`` says otherwise) runs
+        the plant steps, the sensor, a built-in controller and the recorder in compiled
+        code (:mod:`capture_ctrl.compiled_loop`), in chunks, handing to the Python loop
+        the steps it cannot take; ``"python"`` runs every step in Python, the reference
+        (the same trajectory). A spatial robot's run takes its Python loop either way.
 
     Returns
     -------
@@ -311,6 +357,9 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     ConfigError, UnreachablePoseError, RiccatiError, CodegenError
         Bad input, found before the run starts.
     """
+    loop = default_loop() if loop is None else loop
+    if loop not in LOOPS:
+        raise ConfigError(f"loop = {loop!r} (or $CAPTURE_CTRL_LOOP): it must be one of {', '.join(LOOPS)}")
     if getattr(config.robot, "dimension", 2) == 3:  # a spatial robot: its capture and free motion
         from .simulate3d import check_budget, simulate_spatial
 
@@ -328,7 +377,8 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     if trace is not None and sc.controller is not None:
         sc.controller.trace = trace
     rec = _Recorder(sc)
-    st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qd_post]), tau=np.zeros(sc.model.n))
+    st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qd_post]), tau=np.zeros(sc.model.n),
+                    ctrl=sc.controller)  # fmt: skip
     bar = None
     if progress:
         from tqdm import tqdm
@@ -336,7 +386,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
         bar = tqdm(total=sc.n_steps, unit="step", desc=f"simulate {config.controller.name}", mininterval=0.5)
     status, message, interrupt, error = "complete", "", None, None
     try:
-        _loop(sc, rec, st, bar)
+        _loop(sc, rec, st, bar, "python" if trace is not None else loop)
     except SimulationError as exc:
         status, message, error = "incomplete", str(exc), exc
     except np.linalg.LinAlgError as exc:
@@ -356,6 +406,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
             pass
     meta = _meta(sc, status, message, time.perf_counter() - t_wall, st.ctrl)
     meta["columns"] = columns(sc.model.robot_labels(), sc.model.n_f)
+    meta["loop"] = st.steps  # plant steps run by each loop
     if getattr(st.ctrl, "identification", None):
         meta["identification"] = st.ctrl.identification
     result = SimResult(**rec.arrays(), meta=meta)

@@ -1,0 +1,266 @@
+/* part of capture_ctrl_core (core/kernels/loop.c), compiled into the model library by
+ * `make generate`.
+ *
+ * The sample-and-hold loop of a planar robot's closed-loop run, for a chunk of plant
+ * steps: the plant's generated RK4 step, the sensor's noise (drawn by the Python sensor
+ * beforehand, so the stream is the one the Python loop reads), the task-space controller
+ * (the generated ctrl_model and control_law, the network kernel rfnn_lowrank.c) and the
+ * recorder, which writes the samples into the Python recorder's arrays.
+ *
+ * capture_ctrl/simulate.py (_CompiledLoop) owns every buffer, and the state of the
+ * controller lives in buffers that the Python controller reads too (the network, its
+ * memberships' memory, the held input), so the two loops can hand over at any plant
+ * step. The C loop never raises: it stops *before* a step whose handling needs Python
+ * (a condition bound over its limit, where Python computes the exact value; a sample
+ * whose closure or position guard fails; a partition change; a controller it cannot
+ * run), and Python runs that step with the reference code, which raises the run's error
+ * with its message. A state that fails its check after a step stops the chunk too.
+ *
+ * The arithmetic is the Python loop's, operation by operation (the reference's powers,
+ * the memberships' Gaussians), so the two loops give the same trajectory.
+ */
+#include <math.h>
+#include <string.h>
+
+typedef long long cc_int;
+typedef int (*cc_generated)(const double **arg, double **res, cc_int *iw, double *w, int mem);
+
+/* One generated function: its address, pointer arrays of its work sizes, its work buffers.
+ * res[k] points at the Python wrapper's k-th output buffer. */
+typedef struct {
+    cc_generated f;
+    const double **arg;
+    double **res;
+    cc_int *iw;
+    double *w;
+} cc_fun;
+
+/* Mirrored field by field by capture_ctrl.simulate._LoopSpec (ctypes); cc_loop_size()
+ * lets Python check the two agree. */
+typedef struct {
+    /* sizes */
+    long n, nf, nx, nmf, n_weld, n_inv, n_chain_guards, n_ctrl_guards, n_ctrl_out;
+    /* plant (eq. 17, the generated step) */
+    cc_fun step, outputs, chain_guards;
+    const double *p, *d;
+    double dt, h_last;
+    long n_steps, n_sub, n_samp;
+    double max_condition, max_closure, max_position, max_rate;
+    double *x, *tau, *h; /* the state [q; qd], the held input, the step's h input (1) */
+    /* sensor: rows of [noise on X (nx); noise on X_dot (nx)], or NULL for an exact one */
+    const double *noise;
+    long noise_rows, noise_used;
+    /* controller: 0 none, 1 this kernel runs it, 2 Python runs every control period */
+    long ctrl, check_partition, redundant, use_rfnn, identify_at_t_on;
+    double t_on, switch_bound, period;
+    cc_fun ctrl_model, control_law;
+    const double *p_ctrl, *partition, *settings, *q_capture, *pd_M, *pd_H; /* pd_M: NULL unless pd */
+    const long *independent;
+    const double *X0, *move;
+    double move_t0, move_T;
+    const double *centres, *widths; /* (nx * 2) x nmf, row-major */
+    double recurrence;
+    double *mu_prev;
+    long have_prev;
+    double *net;
+    /* the terms of the last control period */
+    double *u_model, *u_rfnn, *u_mu, *bound;
+    double w_norm;
+    long has_terms, has_bound;
+    /* recorder: row-major arrays of rows_cap rows */
+    double *r_t, *r_q, *r_qd, *r_X, *r_X_dot, *r_X_d, *r_tau, *r_closure, *r_inv, *r_u_model, *r_u_rfnn, *r_u_mu,
+        *r_w_norm, *r_bound;
+    long rows_cap, rows;
+    double last_t;
+    /* where a call stopped */
+    long stop;
+    double t;
+} cc_loop;
+
+enum { CC_LOOP_DONE = 0, CC_LOOP_DECLINE = 1, CC_LOOP_STATE = 2, CC_LOOP_ERROR = 3 };
+
+void cc_lr_output(double *buf, const double *mu, double *out, double *bound);
+void cc_lr_update(double *buf, const double *mu, const double *g, double dt);
+
+long cc_loop_size(void) { return (long)sizeof(cc_loop); }
+
+static int call(const cc_fun *F) { return F->f(F->arg, F->res, F->iw, F->w, 0); }
+
+/* every entry <= bound (NaN fails, as numpy's max does) */
+static int within(const double *g, long n, double bound)
+{
+    for (long i = 0; i < n; ++i)
+        if (!(g[i] <= bound)) return 0;
+    return 1;
+}
+
+/* trajectory.Reference.__call__, with its powers */
+static void reference(const cc_loop *L, double t, double *X_d, double *X_d_dot, double *X_d_ddot)
+{
+    double u = (t - L->move_t0) / L->move_T, s, ds = 0.0, dds = 0.0;
+    u = fmin(fmax(u, 0.0), 1.0);
+    s = pow(u, 3) * (10 - 15 * u + 6 * pow(u, 2));
+    if (0.0 < u && u < 1.0) {
+        ds = 30 * pow(u, 2) * pow(1 - u, 2) / L->move_T;
+        dds = 60 * u * (1 - u) * (1 - 2 * u) / pow(L->move_T, 2);
+    }
+    for (long i = 0; i < L->nx; ++i) {
+        X_d[i] = L->X0[i] + s * L->move[i];
+        if (X_d_dot) X_d_dot[i] = ds * L->move[i], X_d_ddot[i] = dds * L->move[i];
+    }
+}
+
+/* One period of controller.Controller.step in the robot's own partition. X, X_dot: the
+ * plant's output at x. Returns 0; 1 (nothing changed) when Python must run it; 2 when a
+ * generated function failed. */
+static int control(cc_loop *L, double t, const double *x, const double *X, const double *X_dot)
+{
+    const long n = L->n, nf = L->nf, nx = L->nx, ny = 2 * L->nx, nmf = L->nmf;
+    double qfd[nf], X_d[nx], X_d_dot[nx], X_d_ddot[nx], Xm[nx], Xm_dot[nx], err[ny], mu[ny * nmf], w_phi[nf],
+        e_null[nf];
+    const cc_fun *M = &L->ctrl_model, *U = &L->control_law;
+    for (long i = 0; i < nf; ++i) qfd[i] = x[n + L->independent[i]];
+    M->arg[0] = x, M->arg[1] = qfd, M->arg[2] = L->partition, M->arg[3] = L->p_ctrl;
+    if (call(M)) return 2;
+    const double *Omega = M->res[L->n_ctrl_out - 2], *guards = M->res[L->n_ctrl_out - 1];
+    if (L->check_partition && !(guards[0] <= L->switch_bound)) return 1; /* Python picks other dependent joints */
+    if (!within(guards, L->n_ctrl_guards, L->max_condition)) return 1;   /* Python computes the exact value */
+    if (L->noise && L->noise_used >= L->noise_rows) return 1;
+    const double *noise = L->noise ? L->noise + ny * L->noise_used : NULL; /* Sensor.measure's row */
+    reference(L, t, X_d, X_d_dot, X_d_ddot);
+    for (long i = 0; i < nx; ++i) {
+        Xm[i] = X[i], Xm_dot[i] = X_dot[i];
+        if (noise) Xm[i] += noise[i], Xm_dot[i] += noise[nx + i];
+        err[i] = X_d[i] - Xm[i]; /* Y = [e; e_dot] (eq. 36) */
+        err[nx + i] = X_d_dot[i] - Xm_dot[i];
+    }
+    if (L->use_rfnn) { /* memberships (eq. 19, recurrent reading), W^T Phi (eq. 22) */
+        for (long i = 0; i < ny; ++i)
+            for (long j = 0; j < nmf; ++j) {
+                long k = nmf * i + j;
+                double u = L->have_prev && L->recurrence != 0.0 ? err[i] + L->recurrence * L->mu_prev[k] : err[i];
+                double d = u - L->centres[k], w = L->widths[k];
+                mu[k] = exp(-(d * d) / (w * w));
+            }
+        cc_lr_output(L->net, mu, w_phi, L->bound);
+    } else {
+        memset(w_phi, 0, sizeof w_phi);
+    }
+    const double *mats[4] = {M->res[2], M->res[3], M->res[4], M->res[5]}; /* M_X, H_X (or h_X, M_X^#, N_M) */
+    if (L->pd_M) { /* pd: the matrices frozen at the capture pose, no feed-forward */
+        mats[0] = L->pd_M, mats[1] = L->pd_H;
+        memset(X_d_ddot, 0, sizeof X_d_ddot);
+    }
+    int a = 0;
+    for (int k = 0; k < (L->redundant ? 4 : 2); ++k) U->arg[a++] = mats[k];
+    U->arg[a++] = Omega;
+    if (L->redundant) {
+        for (long i = 0; i < nf; ++i) {
+            long j = L->independent[i];
+            double e = x[j] - L->q_capture[j];
+            e_null[i] = i >= 3 ? atan2(sin(e), cos(e)) : e; /* joint angles modulo 2 pi */
+        }
+        U->arg[a++] = err, U->arg[a++] = X_d_ddot, U->arg[a++] = w_phi, U->arg[a++] = e_null, U->arg[a++] = qfd;
+    } else {
+        U->arg[a++] = Xm_dot, U->arg[a++] = err, U->arg[a++] = X_d_ddot, U->arg[a++] = w_phi;
+    }
+    U->arg[a++] = L->settings;
+    if (call(U)) return 2;
+    if (noise) L->noise_used++;
+    if (L->use_rfnn) {
+        cc_lr_update(L->net, mu, U->res[3], L->period); /* eq. 40 */
+        memcpy(L->mu_prev, mu, sizeof mu);
+        L->have_prev = 1;
+    }
+    memcpy(L->tau, U->res[0], sizeof(double) * n);
+    memcpy(L->u_model, U->res[1], sizeof(double) * nf);
+    memcpy(L->u_mu, U->res[2], sizeof(double) * nf);
+    memcpy(L->u_rfnn, w_phi, sizeof w_phi);
+    L->w_norm = L->use_rfnn ? sqrt(L->net[20]) : 0.0; /* the kernel's H_NORM2 */
+    L->has_terms = 1, L->has_bound = L->use_rfnn;
+    return 0;
+}
+
+/* The sample at t (simulate._Recorder.add, after its guards passed). */
+static void record(cc_loop *L, double t, const double *x, const double *X, const double *X_dot, double closure,
+                   const double *inv)
+{
+    const long n = L->n, nf = L->nf, nx = L->nx, k = L->rows;
+    L->r_t[k] = t;
+    memcpy(L->r_q + n * k, x, sizeof(double) * n);
+    memcpy(L->r_qd + n * k, x + n, sizeof(double) * n);
+    memcpy(L->r_X + nx * k, X, sizeof(double) * nx);
+    memcpy(L->r_X_dot + nx * k, X_dot, sizeof(double) * nx);
+    memcpy(L->r_tau + n * k, L->tau, sizeof(double) * n);
+    reference(L, t, L->r_X_d + nx * k, NULL, NULL);
+    L->r_closure[k] = closure;
+    memcpy(L->r_inv + L->n_inv * k, inv, sizeof(double) * L->n_inv);
+    if (L->has_terms) {
+        memcpy(L->r_u_model + nf * k, L->u_model, sizeof(double) * nf);
+        memcpy(L->r_u_rfnn + nf * k, L->u_rfnn, sizeof(double) * nf);
+        memcpy(L->r_u_mu + nf * k, L->u_mu, sizeof(double) * nf);
+        L->r_w_norm[k] = L->w_norm;
+        if (L->has_bound) memcpy(L->r_bound + nf * k, L->bound, sizeof(double) * nf);
+    }
+    L->rows = k + 1, L->last_t = t;
+}
+
+/* simulate._check_state: 1 when the state is not finite or leaves its bounds */
+static int bad_state(const cc_loop *L, const double *x)
+{
+    const long n = L->n;
+    for (long i = 0; i < 2 * n; ++i)
+        if (!isfinite(x[i])) return 1;
+    if (fmax(fabs(x[0]), fabs(x[1])) > L->max_position) return 1;
+    for (long i = 0; i < n; ++i)
+        if (fabs(x[n + i]) > L->max_rate) return 1;
+    return 0;
+}
+
+/* Plant steps i0 .. i1 - 1 (simulate._loop's iterations). Returns CC_LOOP_DONE, or stops
+ * with L->stop = the step: CC_LOOP_DECLINE before it (Python runs it), CC_LOOP_STATE after
+ * it (its state failed the check), CC_LOOP_ERROR in it (a generated function failed).
+ * L->t is the time of the state in L->x. */
+int cc_loop_run(cc_loop *L, long i0, long i1)
+{
+    const long n = L->n;
+    const cc_fun *S = &L->step, *O = &L->outputs, *G = &L->chain_guards;
+    for (long i = i0; i < i1; ++i) {
+        const double t = i * L->dt;
+        const int period = i % L->n_sub == 0, sample = i % L->n_samp == 0;
+        const int active = period && (L->ctrl || L->identify_at_t_on) && t >= L->t_on - 1e-12;
+        L->stop = i;
+        if (period) {
+            G->arg[0] = L->x, G->arg[1] = L->p;
+            if (call(G) || !within(G->res[0], L->n_chain_guards, L->max_condition)) return CC_LOOP_DECLINE;
+            if (active && (L->ctrl == 2 || L->identify_at_t_on)) return CC_LOOP_DECLINE;
+        }
+        if (sample && L->rows >= L->rows_cap) return CC_LOOP_DECLINE;
+        double X[L->nx], X_dot[L->nx], closure = 0.0;
+        const double *inv = NULL;
+        if (active || sample) {
+            O->arg[0] = L->x, O->arg[1] = L->x + n, O->arg[2] = L->p;
+            if (call(O)) return CC_LOOP_ERROR;
+            memcpy(X, O->res[0], sizeof X), memcpy(X_dot, O->res[1], sizeof X_dot);
+            inv = O->res[3];
+        }
+        if (sample) { /* _Recorder.add's guards, read before anything of this step is done */
+            const double *weld = O->res[2];
+            for (long k = 0; k < L->n_weld; ++k) closure += weld[k] * weld[k];
+            closure = sqrt(closure);
+            if (!(closure <= L->max_closure) || !(fmax(fabs(X[3]), fabs(X[4])) <= L->max_position))
+                return CC_LOOP_DECLINE;
+        }
+        const int c = active ? control(L, t, L->x, X, X_dot) : 0;
+        if (c) return c == 1 ? CC_LOOP_DECLINE : CC_LOOP_ERROR;
+        if (sample) record(L, t, L->x, X, X_dot, closure, inv);
+        const double h = i == L->n_steps ? L->h_last : L->dt;
+        L->h[0] = h;
+        S->arg[0] = L->x, S->arg[1] = L->tau, S->arg[2] = L->p, S->arg[3] = L->h, S->arg[4] = L->d;
+        if (call(S)) return CC_LOOP_ERROR;
+        memcpy(L->x, S->res[0], sizeof(double) * 2 * n);
+        L->t = t + h;
+        if (bad_state(L, L->x)) return CC_LOOP_STATE;
+    }
+    return CC_LOOP_DONE;
+}

@@ -1,0 +1,262 @@
+"""The sample-and-hold loop in compiled code (core/kernels/loop.c), for chunks of plant steps.
+
+:class:`CompiledLoop` lays out, once per run, what the kernel ``cc_loop_run`` reads: the
+plant's generated functions and numbers, the sensor's pre-drawn noise, the built-in
+controller's generated functions, gains and network buffer, and the recorder's arrays.
+Everything that changes lives in buffers shared with the Python objects (the network's
+state, the held input, the recorder's rows), and :meth:`CompiledLoop.run` copies the
+rest in and out around each chunk, so :func:`capture_ctrl.simulate._loop` can hand any
+plant step to the Python loop (the reference) and back. The kernel stops before a step
+that needs Python (a condition bound over its limit, a failing guard, a partition change,
+the identified model at ``t_on``) and after one whose state fails its check.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+
+import numpy as np
+
+from . import controller as _controller
+from .controller import Controller, ControlTerms
+from .rfnn import LowRankRFNN
+
+__all__ = ["DECLINE", "DONE", "ERROR", "STATE", "CompiledLoop", "default_loop", "runs_compiled"]
+
+#: cc_loop_run's results: the chunk ran; it stopped before step ``stop`` (Python runs it);
+#: after it (its state failed the check); in it (a generated function failed).
+DONE, DECLINE, STATE, ERROR = 0, 1, 2, 3
+
+_L, _D, _P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
+
+
+class _Fun(ctypes.Structure):
+    _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P)]
+
+
+def _fields(kind, *names) -> list:
+    return [(n, kind) for n in names]
+
+
+class _LoopSpec(ctypes.Structure):
+    """core/kernels/loop.c's ``cc_loop``, field by field."""
+
+    _fields_ = (
+        _fields(_L, "n", "nf", "nx", "nmf", "n_weld", "n_inv", "n_chain_guards", "n_ctrl_guards", "n_ctrl_out")
+        + _fields(_Fun, "step", "outputs", "chain_guards")
+        + _fields(_P, "p", "d")
+        + _fields(_D, "dt", "h_last")
+        + _fields(_L, "n_steps", "n_sub", "n_samp")
+        + _fields(_D, "max_condition", "max_closure", "max_position", "max_rate")
+        + _fields(_P, "x", "tau", "h", "noise")
+        + _fields(
+            _L, "noise_rows", "noise_used", "ctrl", "check_partition", "redundant", "use_rfnn", "identify_at_t_on"
+        )  # fmt: skip
+        + _fields(_D, "t_on", "switch_bound", "period")
+        + _fields(_Fun, "ctrl_model", "control_law")
+        + _fields(_P, "p_ctrl", "partition", "settings", "q_capture", "pd_M", "pd_H", "independent", "X0", "move")
+        + _fields(_D, "move_t0", "move_T")
+        + _fields(_P, "centres", "widths")
+        + [("recurrence", _D), ("mu_prev", _P), ("have_prev", _L), ("net", _P)]
+        + _fields(_P, "u_model", "u_rfnn", "u_mu", "bound")
+        + [("w_norm", _D), ("has_terms", _L), ("has_bound", _L)]
+        + _fields(
+            _P,
+            "r_t",
+            "r_q",
+            "r_qd",
+            "r_X",
+            "r_X_dot",
+            "r_X_d",
+            "r_tau",
+            "r_closure",
+            "r_inv",
+            "r_u_model",
+            "r_u_rfnn",
+            "r_u_mu",
+            "r_w_norm",
+            "r_bound",
+        )  # fmt: skip
+        + [("rows_cap", _L), ("rows", _L), ("last_t", _D), ("stop", _L), ("t", _D)]
+    )
+
+
+def _fun(fn) -> _Fun:
+    return _Fun(*fn.native())
+
+
+def runs_compiled(ctrl) -> bool:
+    """Whether the kernel can run the control periods of ``ctrl``: the built-in controller
+    with the low-rank network or none, ``pd`` on a square task, no trace.
+
+    Parameters
+    ----------
+    ctrl : Controller or None
+        The run's controller (None: free motion).
+    """
+    if ctrl is None:
+        return True
+    if type(ctrl) is not Controller or ctrl.trace is not None:
+        return False
+    if ctrl.rfnn is not None and not isinstance(ctrl.rfnn, LowRankRFNN):
+        return False
+    return not (ctrl.pd_gain is not None and ctrl.redundant)
+
+
+class CompiledLoop:
+    """The kernel's view of a :class:`~capture_ctrl.simulate.Scenario` and its recorder.
+
+    Parameters
+    ----------
+    sc : capture_ctrl.simulate.Scenario
+    rec : capture_ctrl.simulate._Recorder
+        The recorder whose arrays the kernel writes.
+    """
+
+    def __init__(self, sc, rec):
+        model, sim, c = sc.model, sc.config.simulation, sc.config.controller
+        self._run = model.library.symbol("cc_loop_run")
+        self._run.argtypes, self._run.restype = [_P, _L, _L], ctypes.c_int
+        size = model.library.symbol("cc_loop_size")
+        size.restype = _L
+        if size() != ctypes.sizeof(_LoopSpec):
+            raise RuntimeError(f"core/kernels/loop.c's cc_loop has {size()} bytes, _LoopSpec "
+                               f"{ctypes.sizeof(_LoopSpec)}: the two must list the same fields")  # fmt: skip
+        n, L = model.n, _LoopSpec()
+        self.sc, self.rec, self.spec = sc, rec, L
+        self.x, self.tau, self.h = np.zeros(2 * n), np.zeros(n), np.zeros(1)
+        outputs = model.fn("outputs")
+        L.n, L.nf, L.nx, L.nmf = n, model.n_f, 6, len(c.centres)
+        L.n_weld, L.n_inv = (int(np.prod(s)) for s in outputs.out_shapes[2:4])
+        L.n_chain_guards = int(np.prod(model.fn("chain_guards").out_shapes[0]))
+        L.step, L.outputs, L.chain_guards = (_fun(model.fn(k)) for k in ("step", "outputs", "chain_guards"))
+        self._keep = [sc.plant.model.p, sc.plant.d]
+        L.p, L.d = (a.ctypes.data for a in self._keep)
+        last = sim.t_end - sc.n_steps * sim.dt
+        L.dt, L.h_last, L.n_steps, L.n_sub, L.n_samp = sim.dt, last, sc.n_steps, sc.n_sub, sc.n_samp
+        L.max_condition, L.max_closure, L.max_position, L.max_rate = (sim.max_condition, sim.max_closure,
+                                                                        sim.max_position, sim.max_rate)  # fmt: skip
+        L.x, L.tau, L.h = self.x.ctypes.data, self.tau.ctypes.data, self.h.ctypes.data
+        L.t_on, L.switch_bound, L.period = c.t_on, _controller.PARTITION_SWITCH, c.period
+        L.check_partition = int(model.structure.n_constraints > 0)
+        ref = sc.reference
+        self._ref = [np.ascontiguousarray(ref.X0, dtype=float), np.ascontiguousarray(ref.move, dtype=float)]
+        L.X0, L.move = (a.ctypes.data for a in self._ref)
+        L.move_t0, L.move_T = ref.t0, ref.T
+        nf = model.n_f
+        self.terms = {k: np.zeros(nf) for k in ("model", "rfnn", "mu", "bound")}
+        L.u_model, L.u_rfnn, L.u_mu, L.bound = (self.terms[k].ctypes.data for k in ("model", "rfnn", "mu", "bound"))
+        a = rec.a
+        for name in ("t", "q", "qd", "X", "X_dot", "X_d", "tau", "closure", "u_model", "u_rfnn", "u_mu", "w_norm"):
+            setattr(L, "r_" + name, a[name].ctypes.data)
+        L.r_inv, L.r_bound = a["invariants"].ctypes.data, a["rfnn_err_bound"].ctypes.data
+        L.rows_cap = a["t"].shape[0]
+        self._ctrl: object = False  # the controller the spec holds (False: none bound yet)
+
+    def _bind(self, ctrl: Controller | None, identify: bool) -> None:
+        """The controller's part of the spec, when it changed."""
+        L = self.spec
+        L.identify_at_t_on = int(identify)
+        if ctrl is self._ctrl:
+            return
+        self._ctrl = ctrl
+        if ctrl is None:
+            L.ctrl = 0
+            return
+        if not runs_compiled(ctrl):  # the kernel runs the free motion, Python the control periods
+            L.ctrl = 2
+            return
+        m = ctrl.model
+        L.ctrl, L.redundant, L.use_rfnn = 1, int(ctrl.redundant), int(ctrl.rfnn is not None)
+        law, cm = m.fn("control_law"), m.fn("ctrl_model")
+        L.ctrl_model, L.control_law = _fun(cm), _fun(law)
+        L.n_ctrl_out, L.n_ctrl_guards = len(cm.out_shapes), int(np.prod(cm.out_shapes[-1]))
+        keep = {"p_ctrl": m.p, "partition": ctrl._default, "settings": ctrl._settings, "q_capture": ctrl.q_capture,
+                "independent": np.asarray(m.independent, dtype=np.int64)}  # fmt: skip
+        if ctrl.pd_gain is not None:
+            keep["pd_M"], keep["pd_H"] = (np.ravel(g, order="F") for g in ctrl.pd_gain)
+        else:
+            L.pd_M = L.pd_H = None
+        net = ctrl.rfnn
+        if net is not None:
+            self.mu_prev = np.zeros(net.centres.size)
+            keep.update(centres=net.centres, widths=net.widths, net=net.buffer, mu_prev=self.mu_prev)
+            L.recurrence = net.recurrence
+        keep = {k: np.ascontiguousarray(v, dtype=np.int64 if k == "independent" else float) for k, v in keep.items()}
+        for k, v in keep.items():
+            setattr(L, k, v.ctypes.data)
+        self._keep_ctrl = keep
+        if net is not None and keep["net"] is not net.buffer:
+            raise RuntimeError("the network's buffer must be C-contiguous float64 (the kernel updates it in place)")
+
+    def usable(self, st) -> bool:
+        """Whether the kernel can run the next steps: not while the controller holds
+        another partition than the robot's own (Python returns it when it can), nor
+        after ``t_on`` for a controller the kernel does not run.
+
+        Parameters
+        ----------
+        st : capture_ctrl.simulate._LoopState
+            The loop's state (time, controller).
+        """
+        ctrl = st.ctrl
+        if ctrl is None or not runs_compiled(ctrl):
+            return ctrl is None or st.t < self.sc.config.controller.t_on - 1e-12
+        return np.array_equal(ctrl._part, ctrl._default)
+
+    def run(self, st, i0: int, i1: int) -> int:
+        """Steps ``i0 .. i1 - 1`` in the kernel, from and back into ``st`` and the recorder.
+
+        Parameters
+        ----------
+        st : capture_ctrl.simulate._LoopState
+            The loop's state, updated in place (also when a signal's exception arrives).
+        i0, i1 : int
+            The plant steps.
+
+        Returns
+        -------
+        int
+            :data:`DONE`, :data:`DECLINE`, :data:`STATE` or :data:`ERROR`; ``spec.stop``
+            is the step where it stopped.
+        """
+        L, sc, rec, ctrl = self.spec, self.sc, self.rec, st.ctrl
+        self._bind(ctrl, sc.identified and ctrl is None)
+        self.x[:], self.tau[:], L.t, L.rows, L.last_t = st.x, st.tau, st.t, rec.n, rec.last_t
+        terms = st.terms
+        L.has_terms, L.has_bound = int(terms is not None), int(terms is not None and terms.rfnn_bound is not None)
+        if terms is not None:
+            for k, v in (("model", terms.model), ("rfnn", terms.rfnn), ("mu", terms.mu)):
+                self.terms[k][:] = v if v.size else 0.0
+            if terms.rfnn_bound is not None:
+                self.terms["bound"][:] = terms.rfnn_bound
+            L.w_norm = terms.w_norm
+        net = ctrl.rfnn if L.ctrl == 1 else None
+        if net is not None:
+            L.have_prev = int(net._prev is not None)
+            if net._prev is not None:
+                self.mu_prev[:] = net._prev.ravel()
+        noise = None
+        if sc.sensor.noisy and L.ctrl == 1:
+            noise = sc.sensor.noise((i1 - i0) // sc.n_sub + 2)
+        L.noise, L.noise_rows, L.noise_used = (noise.ctypes.data if noise is not None else None,
+                                               0 if noise is None else noise.shape[0], 0)  # fmt: skip
+        try:
+            return self._run(ctypes.addressof(L), i0, i1)
+        finally:  # also when a signal's exception arrives as the call returns: keep what the kernel did
+            rec.n, rec.last_t = L.rows, L.last_t
+            st.x, st.tau, st.t = self.x.copy(), self.tau.copy(), L.t
+            sc.sensor.consume(L.noise_used)
+            if L.has_terms:
+                bound = self.terms["bound"].copy() if L.has_bound else None
+                st.terms = ControlTerms(model=self.terms["model"].copy(), rfnn=self.terms["rfnn"].copy(),
+                                        mu=self.terms["mu"].copy(), w_norm=L.w_norm, rfnn_bound=bound)  # fmt: skip
+            if net is not None and L.have_prev:
+                net._prev = self.mu_prev.reshape(net.centres.shape).copy()
+
+
+def default_loop() -> str:
+    """``simulate``'s loop when none is given: ``$CAPTURE_CTRL_LOOP`` if set (a sweep's
+    workers inherit it), else ``"compiled"``."""
+    return os.environ.get("CAPTURE_CTRL_LOOP", "compiled")

@@ -1,0 +1,146 @@
+"""The compiled sample-and-hold loop (core/kernels/loop.c) against the Python loop, the
+reference: the same trajectory on every scenario and controller, the same hand-over where
+the compiled loop declines a step (guards, partition changes, the identified model), the
+same errors, partial results and interrupts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import capture_ctrl as cc
+from capture_ctrl import compiled_loop
+from capture_ctrl import controller as controller_module
+from capture_ctrl.config import SCENARIOS, load_config
+from capture_ctrl.errors import ConfigError, DivergenceError
+from capture_ctrl.names import CONTROLLERS
+
+ARRAYS = ("t", "q", "qd", "X", "X_dot", "X_d", "tau", "closure", "invariants", "u_model", "u_rfnn", "u_mu", "w_norm",
+          "rfnn_err_bound")  # fmt: skip
+
+
+def both(config, model=None):
+    """The run of ``config`` in each loop."""
+    return (cc.simulate(config, model, check=False, loop="python"),
+            cc.simulate(config, model, check=False, loop="compiled"))  # fmt: skip
+
+
+def assert_same_run(a, b, compiled_share: float = 0.0):
+    """Every array to 1e-12 of its largest entry, the same status, message and meta; and
+    the compiled loop ran at least ``compiled_share`` of the plant steps."""
+    assert a.t.shape == b.t.shape, (a.message, b.message)
+    for k in ARRAYS:
+        x, y = getattr(a, k), getattr(b, k)
+        scale = max(float(np.abs(x).max(initial=0.0)), 1e-300)
+        assert float(np.abs(x - y).max(initial=0.0)) <= 1e-12 * scale, k
+    assert (a.status, a.message) == (b.status, b.message)
+    skip = ("wall_time_s", "loop")
+    assert {k: v for k, v in a.meta.items() if k not in skip} == {k: v for k, v in b.meta.items() if k not in skip}
+    assert a.meta["loop"]["compiled"] == 0
+    steps = b.meta["loop"]
+    assert steps["compiled"] >= compiled_share * (steps["compiled"] + steps["python"]), steps
+
+
+@pytest.fixture(scope="module")
+def short(paper_config):
+    """2 s of free motion, then 1.5 s of control."""
+    return paper_config.with_changes({"simulation": {"t_end": 3.5}})
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_every_controller_gives_the_same_trajectory(short, model, controller):
+    a, b = both(short.with_changes({"controller": {"name": controller}}), model)
+    assert a.success
+    assert_same_run(a, b, compiled_share=1.0)
+
+
+@pytest.mark.parametrize("scenario", [s for s in SCENARIOS if s != "paper"])
+@pytest.mark.parametrize("controller", ["rfnn-hinf", "pd"])
+def test_every_scenario_gives_the_same_trajectory(short, model, scenario, controller):
+    config = short.with_scenario(scenario).with_changes({"controller": {"name": controller}})
+    a, b = both(config, model)
+    assert a.success
+    # under noise the default network is the exact dual form, whose periods stay in Python
+    dual = a.meta.get("rfnn", {}).get("algorithm") == "dual"
+    assert_same_run(a, b, compiled_share=0.5 if dual else 1.0)
+
+
+def test_noisy_low_rank_network_in_the_compiled_loop(short, model):
+    """The sensor's noise is the same stream in both loops (drawn by the Python sensor)."""
+    config = short.with_scenario("noisy").with_changes({"controller": {"rfnn_algorithm": "low-rank"}})
+    a, b = both(config, model)
+    assert np.abs(a.u_rfnn).max() > 0
+    assert_same_run(a, b, compiled_share=1.0)
+
+
+def test_a_redundant_robot_and_its_pd(short):
+    robot = load_config("redundant")
+    for name in ("rfnn-hinf", "pd"):  # pd of a redundant robot projects its frozen gains in Python
+        a, b = both(robot.with_changes({"simulation": {"t_end": 3.0}, "controller": {"name": name}}))
+        assert a.success
+        assert_same_run(a, b, compiled_share=1.0 if name == "rfnn-hinf" else 0.5)
+
+
+def test_the_identified_model_is_built_at_t_on_and_the_compiled_loop_goes_on(short, model):
+    a, b = both(short.with_changes({"controller": {"model": "identified"}}), model)
+    assert "identification" in b.meta
+    assert_same_run(a, b, compiled_share=0.99)
+    assert b.meta["loop"]["python"] == 1  # the step at t_on
+
+
+def test_partition_changes_hand_over_and_back(paper_config, model, monkeypatch):
+    """Bounds between the values the robot's own partition takes: the controller switches
+    away (in Python) and back (Python), and the compiled loop runs whenever it holds its own."""
+    config = paper_config.with_changes({"simulation": {"t_end": 20.0}, "controller": {"name": "no-compensation"}})
+    free = cc.simulate(config, model)
+    f, part = model.fn("ctrl_model"), model.default_partition.ravel(order="F")
+    own = np.array([f(q, qd[list(model.independent)], part, model.p)[-1][0] for q, qd in zip(free.q, free.qd)])
+    lo, hi = np.percentile(own[free.t > 2.0], [40, 60])
+    monkeypatch.setattr(controller_module, "PARTITION_SWITCH", float(hi))
+    monkeypatch.setattr(controller_module, "PARTITION_RETURN", float(lo))
+    a, b = both(config, model)
+    changes = b.meta["partition"]["changes"]
+    assert len(changes) >= 2
+    assert_same_run(a, b, compiled_share=0.2)
+
+
+@pytest.mark.parametrize(
+    "changes,match",
+    [({"max_closure": 1e-18}, "exceeds simulation.max_closure"),
+     ({"max_position": 3.0}, "load position"),
+     ({"max_rate": 0.05}, "exceeds simulation.max_rate")],
+)  # fmt: skip
+def test_guards_stop_both_loops_with_the_same_error_and_partial_result(short, model, changes, match):
+    a, b = both(short.with_changes({"simulation": changes}), model)
+    assert a.status == "incomplete" and match in a.message
+    assert_same_run(a, b)
+    with pytest.raises(DivergenceError, match=match):
+        cc.simulate(short.with_changes({"simulation": changes}), model, loop="compiled")
+
+
+def test_an_interrupt_between_chunks_keeps_what_the_kernel_did(short, model, monkeypatch):
+    real, calls = compiled_loop.CompiledLoop.run, {"n": 0}
+
+    def run(self, st, i0, i1):
+        out = real(self, st, i0, i1)
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt  # as a signal's handler raises it when the call returns
+        return out
+
+    monkeypatch.setattr(compiled_loop.CompiledLoop, "run", run)
+    with pytest.raises(cc.Interrupted) as info:
+        cc.simulate(short, model, loop="compiled")
+    r = info.value.result
+    assert r.status == "incomplete" and "interrupted by SIGINT" in r.message
+    full = cc.simulate(short, model, loop="python")
+    k = len(r.t) - 1  # the last row is the state where it stopped: 3 chunks of plant steps
+    assert r.t[-1] == pytest.approx(3 * 1000 * short.simulation.dt)
+    np.testing.assert_array_equal(r.q[:k], full.q[:k])
+
+
+def test_a_bad_loop_name_is_refused(short, model, monkeypatch):
+    with pytest.raises(ConfigError, match="loop = 'fast'"):
+        cc.simulate(short, model, loop="fast")
+    monkeypatch.setenv("CAPTURE_CTRL_LOOP", "python")
+    assert cc.simulate(short.with_changes({"simulation": {"t_end": 0.1}}), model).meta["loop"]["compiled"] == 0
