@@ -338,7 +338,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer sizes (a smoke run)")
     ap.add_argument("--out", type=pathlib.Path, default=ROOT / "bench" / "results.json")
+    ap.add_argument("--table", action="store_true", help="only print the table of the results in --out again")
     args = ap.parse_args()
+    if args.table:
+        return table(json.loads(args.out.read_text()), args.out)
     cfg = cc.Config.preset("corrected")
     model = cc.load_model(cfg.params)
     q_cap = capture_pose(cfg.params, cfg.capture).q
@@ -355,7 +358,11 @@ def main() -> int:
     res["sweep"] = bench_sweep(args.quick)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=1) + "\n")
+    return table(res, args.out)
 
+
+def table(res: dict, out: pathlib.Path) -> int:
+    """Print the results' table and write it beside ``out`` (results.md)."""
     d, cp, sc, cg = res["dynamics"], res["control_period"], res["scenario"], res["codegen"]
     lines = [
         "| measurement | ours | baseline | ratio (baseline / ours) | target |",
@@ -365,7 +372,7 @@ def main() -> int:
         f"| same, public API (argument checks, copies) | {fmt_t(d['fdyn']['compiled_public_api_s'])} | lambdify | {d['fdyn']['lambdify_s'] / d['fdyn']['compiled_public_api_s']:.0f}x | |",
         f"| M(q) | {fmt_t(d['M']['compiled_s'])} | lambdify {fmt_t(d['M']['lambdify_s'])}, CRBA {fmt_t(d['M']['pinocchio_crba_s'])} | {d['M']['lambdify_over_compiled']:.0f}x, {d['M']['pinocchio_over_compiled']:.1f}x | |",
         f"| H(q, qd) | {fmt_t(d['H']['compiled_s'])} | lambdify {fmt_t(d['H']['lambdify_s'])}, RNEA {fmt_t(d['H']['pinocchio_rnea_s'])} | {d['H']['lambdify_over_compiled']:.0f}x, {d['H']['pinocchio_over_compiled']:.1f}x | |",
-        f"| one control period (RFNN 3^12 + H-inf + eq. 47 + 1 ms plant), mean | {fmt_t(cp['mean_s'])} | p99 {fmt_t(cp['p99_s'])} | | mean <= 500 us |",
+        f"| one control period in the Python loop (RFNN 3^12 + H-inf + eq. 47 + 1 ms plant), mean | {fmt_t(cp['mean_s'])} | p99 {fmt_t(cp['p99_s'])} | | mean <= 500 us |",
         f"| paper scenario end to end (20 s, 1 kHz) | {fmt_t(sc['wall_s'])} | dense 3^12 RFNN alone, est. {fmt_t(sc['rfnn_dense_total_estimate_s'])} | {sc['dense_over_dual']:.0f}x (RFNN part) | <= 10 s |",
         f"| peak memory of that run | {sc['peak_rss_MB']:.0f} MB | | | <= 500 MB |",
         f"| code generation, cold / warm | {fmt_t(cg['cold_s'])} | warm {fmt_t(cg['warm_s'])} | {cg['cold_over_warm']:.0f}x | <= 60 s / <= 1 s |",
@@ -424,10 +431,10 @@ def main() -> int:
         f"| same, 2 workers, compiled loop | {sw['workers_2']['runs_per_min']:.1f} runs/min | Python loop "
         f"{sw['workers_2_python_loop']['runs_per_min']:.1f} runs/min | {sw['compiled_over_python_loop']:.2f}x | >= 3x |"
     )
-    table = "\n".join(lines)
-    print(table)
-    (args.out.parent / "results.md").write_text(table + "\n")
-    print(f"\nwrote {args.out}")
+    text = "\n".join(lines)
+    print(text)
+    (out.parent / "results.md").write_text(text + "\n")
+    print(f"\nwrote {out}")
     return 0
 
 

@@ -54,7 +54,7 @@ def per_call(fn, n: int = 2000, repeats: int = 5) -> float:
 
 def controller_periods(cfg) -> tuple[np.ndarray, float]:
     """The time of every control period (``Controller.step``, the network and eq. 47
-    included) along ``cfg``'s run, and the run's wall time."""
+    included) along ``cfg``'s run in the Python loop, and the run's wall time."""
     from capture_ctrl.controller import Controller
     from capture_ctrl.controller3d import SpatialController
 
@@ -74,7 +74,7 @@ def controller_periods(cfg) -> tuple[np.ndarray, float]:
         for k, step in originals.items():
             k.step = timed(step)
         t0 = time.perf_counter()
-        cc.simulate(cfg)
+        cc.simulate(cfg, loop="python")
         wall = time.perf_counter() - t0
     finally:
         for k, step in originals.items():
@@ -82,21 +82,35 @@ def controller_periods(cfg) -> tuple[np.ndarray, float]:
     return np.array(times), wall
 
 
+def compiled_period(cfg, periods: int) -> tuple[float, float]:
+    """The compiled loop's run of ``cfg`` and its mean cost of a control period: the run's
+    time less that of its free motion (controller none), over the periods."""
+    t0 = time.perf_counter()
+    cc.simulate(cfg, loop="compiled")
+    wall = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cc.simulate(cfg.with_changes({"controller": {"name": "none"}}), loop="compiled")
+    return wall, (wall - (time.perf_counter() - t0)) / periods
+
+
 def controller_table() -> None:
-    """Per period, rfnn-hinf, 20 s: the spatial robots against the paper's robot in the same run."""
+    """Per period, rfnn-hinf, 20 s: the spatial robots against the paper's robot in the same
+    run, in the Python loop (each period timed) and in the compiled loop (the mean)."""
     print(
-        "\n| controller period, rfnn-hinf, 20 s | periods | mean | p99 | max | whole run | vs the paper robot's mean |"
+        "\n| controller period, rfnn-hinf, 20 s | periods | Python loop: mean | p99 | max | whole run | vs the paper "
+        "robot's mean | compiled loop: mean | whole run |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     base = None
     for name in ("corrected", "spatial-dual", "spatial-7-6"):
         cfg = cc.load_config(name).with_changes({"simulation": {"t_end": 20.0}})
         cc.load_model(cfg.robot)  # built before the clock starts
         dt, wall = controller_periods(cfg)
+        wall_c, period_c = compiled_period(cfg, dt.size)
         base = base or dt.mean()
         print(f"| {name} ({cfg.robot.structure.slug}) | {dt.size} | {1e6 * dt.mean():.0f} us | "
               f"{1e6 * np.percentile(dt, 99):.0f} us | {1e6 * dt.max():.0f} us | {wall:.1f} s | "
-              f"{dt.mean() / base:.1f}x |")  # fmt: skip
+              f"{dt.mean() / base:.1f}x | {1e6 * period_c:.0f} us | {wall_c:.1f} s |")  # fmt: skip
 
 
 def main() -> None:

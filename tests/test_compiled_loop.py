@@ -144,3 +144,67 @@ def test_a_bad_loop_name_is_refused(short, model, monkeypatch):
         cc.simulate(short, model, loop="fast")
     monkeypatch.setenv("CAPTURE_CTRL_LOOP", "python")
     assert cc.simulate(short.with_changes({"simulation": {"t_end": 0.1}}), model).meta["loop"]["compiled"] == 0
+
+
+# --- spatial robots: the kernel runs the steps between two samples, Python records ---------
+
+SPATIAL_ARRAYS = ("t", "q", "v", "X", "X_dot", "X_d", "tau", "u_model", "u_rfnn", "u_mu", "w_norm", "rfnn_err_bound",
+                  "invariants", "closure", "target_q", "target_twist")  # fmt: skip
+
+
+def assert_same_spatial_run(a, b, compiled_share: float = 1.0):
+    assert a.t.shape == b.t.shape, (a.message, b.message)
+    for k in SPATIAL_ARRAYS:
+        x, y = getattr(a, k), getattr(b, k)
+        assert float(np.abs(x - y).max(initial=0.0)) <= 1e-12 * max(float(np.abs(x).max(initial=0.0)), 1e-300), k
+    assert (a.status, a.message) == (b.status, b.message)
+    skip = ("wall_time_s", "loop")
+    assert {k: v for k, v in a.meta.items() if k not in skip} == {k: v for k, v in b.meta.items() if k not in skip}
+    steps = b.meta["loop"]
+    assert a.meta["loop"]["compiled"] == 0
+    assert steps["compiled"] >= compiled_share * (steps["compiled"] + steps["python"]), steps
+
+
+@pytest.fixture(scope="module")
+def spatial_short():
+    return load_config("spatial-dual").with_changes({"simulation": {"t_end": 2.5}})
+
+
+@pytest.mark.parametrize("controller", ["rfnn-hinf", "pd", "mu-only", "none"])
+def test_spatial_controllers_give_the_same_trajectory(spatial_short, controller):
+    a, b = both(spatial_short.with_changes({"controller": {"name": controller}}))
+    assert a.success
+    assert_same_spatial_run(a, b)
+
+
+@pytest.mark.parametrize("scenario", ["tracking", "noisy"])
+def test_spatial_scenarios_give_the_same_trajectory(spatial_short, scenario):
+    config = spatial_short.with_scenario(scenario).with_changes({"controller": {"rfnn_algorithm": "low-rank"}})
+    a, b = both(config)
+    assert_same_spatial_run(a, b)
+
+
+def test_a_redundant_spatial_robot():
+    a, b = both(load_config("spatial-7-6").with_changes({"simulation": {"t_end": 2.3}}))
+    assert a.success and a.meta["rfnn"]["peak_ranks"]
+    assert_same_spatial_run(a, b)
+
+
+def test_spatial_guards_and_interrupts(spatial_short, monkeypatch):
+    a, b = both(spatial_short.with_changes({"simulation": {"max_rate": 0.3}}))
+    assert a.status == "incomplete" and "max_rate" in a.message
+    assert_same_spatial_run(a, b, compiled_share=0.0)
+    real, calls = compiled_loop.SpatialLoop.run, {"n": 0}
+
+    def run(self, st, k0, k1):
+        out = real(self, st, k0, k1)
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise KeyboardInterrupt
+        return out
+
+    monkeypatch.setattr(compiled_loop.SpatialLoop, "run", run)
+    with pytest.raises(cc.Interrupted) as info:
+        cc.simulate(spatial_short, loop="compiled")
+    r = info.value.result
+    assert r.status == "incomplete" and "interrupted" in r.message and r.t[-1] == pytest.approx(0.04)

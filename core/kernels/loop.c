@@ -94,20 +94,46 @@ static int within(const double *g, long n, double bound)
     return 1;
 }
 
+/* Python's x ** y: libm's pow, which the compiler must not fold (pow(x, 2) into x * x) */
+static double py_pow(double x, double y)
+{
+    volatile double e = y;
+    return pow(x, e);
+}
+
 /* trajectory.Reference.__call__, with its powers */
+static void quintic(long nx, const double *X0, const double *move, double t0, double T, double t, double *X_d,
+                    double *X_d_dot, double *X_d_ddot)
+{
+    double u = (t - t0) / T, s, ds = 0.0, dds = 0.0;
+    u = fmin(fmax(u, 0.0), 1.0);
+    s = py_pow(u, 3) * (10 - 15 * u + 6 * py_pow(u, 2));
+    if (0.0 < u && u < 1.0) {
+        ds = 30 * py_pow(u, 2) * py_pow(1 - u, 2) / T;
+        dds = 60 * u * (1 - u) * (1 - 2 * u) / py_pow(T, 2);
+    }
+    for (long i = 0; i < nx; ++i) {
+        X_d[i] = X0[i] + s * move[i];
+        if (X_d_dot) X_d_dot[i] = ds * move[i], X_d_ddot[i] = dds * move[i];
+    }
+}
+
 static void reference(const cc_loop *L, double t, double *X_d, double *X_d_dot, double *X_d_ddot)
 {
-    double u = (t - L->move_t0) / L->move_T, s, ds = 0.0, dds = 0.0;
-    u = fmin(fmax(u, 0.0), 1.0);
-    s = pow(u, 3) * (10 - 15 * u + 6 * pow(u, 2));
-    if (0.0 < u && u < 1.0) {
-        ds = 30 * pow(u, 2) * pow(1 - u, 2) / L->move_T;
-        dds = 60 * u * (1 - u) * (1 - 2 * u) / pow(L->move_T, 2);
-    }
-    for (long i = 0; i < L->nx; ++i) {
-        X_d[i] = L->X0[i] + s * L->move[i];
-        if (X_d_dot) X_d_dot[i] = ds * L->move[i], X_d_ddot[i] = dds * L->move[i];
-    }
+    quintic(L->nx, L->X0, L->move, L->move_t0, L->move_T, t, X_d, X_d_dot, X_d_ddot);
+}
+
+/* rfnn.memberships (eq. 19, recurrent reading) of the inputs x (ny) into mu (ny x nmf) */
+static void memberships(const double *x, long ny, long nmf, const double *centres, const double *widths,
+                        double recurrence, const double *prev, long have_prev, double *mu)
+{
+    for (long i = 0; i < ny; ++i)
+        for (long j = 0; j < nmf; ++j) {
+            long k = nmf * i + j;
+            double u = have_prev && recurrence != 0.0 ? x[i] + recurrence * prev[k] : x[i];
+            double d = u - centres[k], w = widths[k];
+            mu[k] = exp(-(d * d) / (w * w));
+        }
 }
 
 /* One period of controller.Controller.step in the robot's own partition. X, X_dot: the
@@ -134,14 +160,8 @@ static int control(cc_loop *L, double t, const double *x, const double *X, const
         err[i] = X_d[i] - Xm[i]; /* Y = [e; e_dot] (eq. 36) */
         err[nx + i] = X_d_dot[i] - Xm_dot[i];
     }
-    if (L->use_rfnn) { /* memberships (eq. 19, recurrent reading), W^T Phi (eq. 22) */
-        for (long i = 0; i < ny; ++i)
-            for (long j = 0; j < nmf; ++j) {
-                long k = nmf * i + j;
-                double u = L->have_prev && L->recurrence != 0.0 ? err[i] + L->recurrence * L->mu_prev[k] : err[i];
-                double d = u - L->centres[k], w = L->widths[k];
-                mu[k] = exp(-(d * d) / (w * w));
-            }
+    if (L->use_rfnn) { /* memberships, W^T Phi (eq. 22) */
+        memberships(err, ny, nmf, L->centres, L->widths, L->recurrence, L->mu_prev, L->have_prev, mu);
         cc_lr_output(L->net, mu, w_phi, L->bound);
     } else {
         memset(w_phi, 0, sizeof w_phi);
@@ -261,6 +281,116 @@ int cc_loop_run(cc_loop *L, long i0, long i1)
         memcpy(L->x, S->res[0], sizeof(double) * 2 * n);
         L->t = t + h;
         if (bad_state(L, L->x)) return CC_LOOP_STATE;
+    }
+    return CC_LOOP_DONE;
+}
+
+/* ---- a spatial robot (simulate3d.simulate_spatial, controller3d.SpatialController) ---- */
+
+/* Mirrored by capture_ctrl.compiled_loop._SpatialSpec. The recorder stays in Python (at
+ * the output rate: a chunk ends at a sample). */
+typedef struct {
+    long nq, nv, nx, nmf, nsub; /* nx = 12, nsub = 2 networks of 2 * nx / nsub inputs */
+    cc_fun step, task_plant, task, control_law;
+    const double *c, *d, *ref, *ref_ctrl;
+    double dt, max_rate, max_condition, chart_limit, period, t_on;
+    long n_sub, ctrl; /* ctrl: 0 none, 1 this kernel */
+    double *x, *tau, *h;
+    const double *noise;
+    long noise_rows, noise_used;
+    const double *c_ctrl, *settings, *q_capture, *frozen, *X0, *move;
+    double move_t0, move_T;
+    long use_rfnn;
+    const double *centres, *widths; /* per network: (2 nx / nsub) x nmf */
+    double recurrence;
+    double *net[2], *mu_prev[2];
+    long have_prev[2];
+    double *u_model, *u_rfnn, *u_mu, *bound;
+    double w_norm;
+    long has_terms, has_bound;
+    long stop;
+    double t;
+} cc_loop3d;
+
+long cc_loop3d_size(void) { return (long)sizeof(cc_loop3d); }
+
+/* One period of SpatialController.step; 0, 1 (Python runs it), 2 (a generated function failed). */
+static int control3d(cc_loop3d *L, double t)
+{
+    const long nq = L->nq, nv = L->nv, nx = L->nx, nmf = L->nmf, half = nx / L->nsub, nin = 2 * half;
+    double X_d[nx], X_d_dot[nx], X_d_ddot[nx], err[2 * nx], w_phi[nx], e_null[nv], xin[nin], mu[2][nin * nmf];
+    const cc_fun *P = &L->task_plant, *T = &L->task, *U = &L->control_law;
+    if (L->noise && L->noise_used >= L->noise_rows) return 1;
+    P->arg[0] = L->x, P->arg[1] = L->x + nq, P->arg[2] = L->ref, P->arg[3] = L->c; /* the measured output */
+    if (call(P)) return 2;
+    double Xm[nx], Xm_dot[nx];
+    const double *noise = L->noise ? L->noise + 2 * nx * L->noise_used : NULL;
+    for (long i = 0; i < nx; ++i) {
+        Xm[i] = P->res[0][i], Xm_dot[i] = P->res[1][i];
+        if (noise) Xm[i] += noise[i], Xm_dot[i] += noise[nx + i];
+    }
+    T->arg[0] = L->x, T->arg[1] = L->x + nq, T->arg[2] = L->ref_ctrl, T->arg[3] = L->c_ctrl; /* the controller's model */
+    if (call(T)) return 2;
+    const double *cos_half = T->res[4];
+    if (!(fmin(cos_half[0], cos_half[1]) > L->chart_limit)) return 1; /* Python names the body and angle */
+    quintic(nx, L->X0, L->move, L->move_t0, L->move_T, t, X_d, X_d_dot, X_d_ddot);
+    for (long i = 0; i < nx; ++i) err[i] = X_d[i] - Xm[i], err[nx + i] = X_d_dot[i] - Xm_dot[i];
+    if (L->use_rfnn)
+        for (long s = 0; s < L->nsub; ++s) { /* [e; e_dot] of the subsystem's outputs */
+            for (long i = 0; i < half; ++i) xin[i] = err[s * half + i], xin[half + i] = err[nx + s * half + i];
+            memberships(xin, nin, nmf, L->centres, L->widths, L->recurrence, L->mu_prev[s], L->have_prev[s], mu[s]);
+            cc_lr_output(L->net[s], mu[s], w_phi + s * half, L->bound + s * half);
+        }
+    else
+        memset(w_phi, 0, sizeof w_phi);
+    memset(e_null, 0, sizeof e_null);
+    for (long i = 6; i < nv; ++i) {
+        double e = L->x[i + 1] - L->q_capture[i + 1]; /* joint angles follow the base's 7 coordinates */
+        e_null[i] = atan2(sin(e), cos(e));
+    }
+    const double *in[13] = {T->res[5], T->res[6], T->res[7], T->res[8], T->res[2], T->res[3], err, X_d_ddot, w_phi,
+                            e_null, L->x + nq, L->frozen, L->settings};
+    for (int a = 0; a < 13; ++a) U->arg[a] = in[a];
+    if (call(U)) return 2;
+    if (!(U->res[5][0] <= L->max_condition)) return 1; /* an upper bound: Python computes the exact value */
+    if (noise) L->noise_used++;
+    double w2 = 0.0;
+    for (long s = 0; L->use_rfnn && s < L->nsub; ++s) {
+        cc_lr_update(L->net[s], mu[s], U->res[3] + s * half, L->period); /* eq. 40 */
+        memcpy(L->mu_prev[s], mu[s], sizeof mu[s]);
+        L->have_prev[s] = 1;
+        w2 += py_pow(sqrt(L->net[s][20]), 2); /* sum(net.weight_norm() ** 2) */
+    }
+    memcpy(L->tau, U->res[0], sizeof(double) * nv);
+    memcpy(L->u_model, U->res[1], sizeof(double) * nx);
+    memcpy(L->u_mu, U->res[2], sizeof(double) * nx);
+    memcpy(L->u_rfnn, w_phi, sizeof w_phi);
+    L->w_norm = L->use_rfnn ? sqrt(w2) : 0.0;
+    L->has_terms = 1, L->has_bound = L->use_rfnn;
+    return 0;
+}
+
+/* Plant steps k0 .. k1 - 1 of simulate_spatial's loop; results as cc_loop_run's. */
+int cc_loop3d_run(cc_loop3d *L, long k0, long k1)
+{
+    const long nq = L->nq, nv = L->nv;
+    const cc_fun *S = &L->step;
+    for (long k = k0; k < k1; ++k) {
+        const double t = k * L->dt;
+        L->stop = k;
+        if (L->ctrl && k % L->n_sub == 0 && t >= L->t_on - 1e-12) {
+            int c = control3d(L, t);
+            if (c) return c == 1 ? CC_LOOP_DECLINE : CC_LOOP_ERROR;
+        }
+        L->h[0] = L->dt;
+        S->arg[0] = L->x, S->arg[1] = L->tau, S->arg[2] = L->c, S->arg[3] = L->h, S->arg[4] = L->d;
+        if (call(S)) return CC_LOOP_ERROR;
+        memcpy(L->x, S->res[0], sizeof(double) * (nq + nv));
+        L->t = (k + 1) * L->dt;
+        for (long i = 0; i < nq + nv; ++i)
+            if (!isfinite(L->x[i])) return CC_LOOP_STATE;
+        for (long i = 0; i < nv; ++i)
+            if (fabs(L->x[nq + i]) > L->max_rate) return CC_LOOP_STATE;
     }
     return CC_LOOP_DONE;
 }

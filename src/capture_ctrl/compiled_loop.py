@@ -22,7 +22,17 @@ from . import controller as _controller
 from .controller import Controller, ControlTerms
 from .rfnn import LowRankRFNN
 
-__all__ = ["DECLINE", "DONE", "ERROR", "STATE", "CompiledLoop", "default_loop", "runs_compiled"]
+__all__ = [
+    "DECLINE",
+    "DONE",
+    "ERROR",
+    "STATE",
+    "CompiledLoop",
+    "SpatialLoop",
+    "default_loop",
+    "runs_compiled",
+    "runs_compiled3d",
+]
 
 #: cc_loop_run's results: the chunk ran; it stopped before step ``stop`` (Python runs it);
 #: after it (its state failed the check); in it (a generated function failed).
@@ -116,13 +126,9 @@ class CompiledLoop:
 
     def __init__(self, sc, rec):
         model, sim, c = sc.model, sc.config.simulation, sc.config.controller
+        _checked_size(model.library, "cc_loop_size", _LoopSpec)
         self._run = model.library.symbol("cc_loop_run")
         self._run.argtypes, self._run.restype = [_P, _L, _L], ctypes.c_int
-        size = model.library.symbol("cc_loop_size")
-        size.restype = _L
-        if size() != ctypes.sizeof(_LoopSpec):
-            raise RuntimeError(f"core/kernels/loop.c's cc_loop has {size()} bytes, _LoopSpec "
-                               f"{ctypes.sizeof(_LoopSpec)}: the two must list the same fields")  # fmt: skip
         n, L = model.n, _LoopSpec()
         self.sc, self.rec, self.spec = sc, rec, L
         self.x, self.tau, self.h = np.zeros(2 * n), np.zeros(n), np.zeros(1)
@@ -260,3 +266,156 @@ def default_loop() -> str:
     """``simulate``'s loop when none is given: ``$CAPTURE_CTRL_LOOP`` if set (a sweep's
     workers inherit it), else ``"compiled"``."""
     return os.environ.get("CAPTURE_CTRL_LOOP", "compiled")
+
+
+class _SpatialSpec(ctypes.Structure):
+    """core/kernels/loop.c's ``cc_loop3d``, field by field."""
+
+    _fields_ = (
+        _fields(_L, "nq", "nv", "nx", "nmf", "nsub")
+        + _fields(_Fun, "step", "task_plant", "task", "control_law")
+        + _fields(_P, "c", "d", "ref", "ref_ctrl")
+        + _fields(_D, "dt", "max_rate", "max_condition", "chart_limit", "period", "t_on")
+        + _fields(_L, "n_sub", "ctrl")
+        + _fields(_P, "x", "tau", "h", "noise")
+        + _fields(_L, "noise_rows", "noise_used")
+        + _fields(_P, "c_ctrl", "settings", "q_capture", "frozen", "X0", "move")
+        + _fields(_D, "move_t0", "move_T")
+        + [
+            ("use_rfnn", _L),
+            ("centres", _P),
+            ("widths", _P),
+            ("recurrence", _D),
+            ("net", _P * 2),
+            ("mu_prev", _P * 2),
+            ("have_prev", _L * 2),
+        ]  # fmt: skip
+        + _fields(_P, "u_model", "u_rfnn", "u_mu", "bound")
+        + [("w_norm", _D), ("has_terms", _L), ("has_bound", _L), ("stop", _L), ("t", _D)]
+    )
+
+
+def runs_compiled3d(ctrl) -> bool:
+    """Whether the kernel can run the control periods of a spatial controller: the low-rank
+    networks or none, no trace.
+
+    Parameters
+    ----------
+    ctrl : SpatialController or None
+        The run's controller (None: free motion).
+    """
+    if ctrl is None:
+        return True
+    return ctrl.trace is None and all(isinstance(n, LowRankRFNN) for n in ctrl.networks)
+
+
+def _checked_size(library, symbol: str, spec) -> None:
+    size = library.symbol(symbol)
+    size.restype = _L
+    if size() != ctypes.sizeof(spec):
+        raise RuntimeError(f"core/kernels/loop.c's {symbol}() is {size()} bytes, {spec.__name__} "
+                           f"{ctypes.sizeof(spec)}: the two must list the same fields")  # fmt: skip
+
+
+class SpatialLoop:
+    """The kernel ``cc_loop3d_run``'s view of a spatial run (simulate3d.simulate_spatial):
+    plant steps and control periods between two output samples; Python records.
+
+    Parameters
+    ----------
+    model : SpatialModel
+        The plant's model.
+    ctrl : SpatialController or None
+        A controller :func:`runs_compiled3d` accepts.
+    sensor : Sensor
+    config : SpatialConfig
+    ref : (18,) array
+        The plant's task reference attitudes.
+    d : (n_dist,) array
+        The plant-only disturbance.
+    n_sub : int
+        Plant steps per control period.
+    """
+
+    def __init__(self, model, ctrl, sensor, config, ref, d, n_sub: int):
+        from .controller3d import CHART_LIMIT, SUBSYSTEMS
+
+        sim, c = config.simulation, config.controller
+        lib = model.library
+        _checked_size(lib, "cc_loop3d_size", _SpatialSpec)
+        self._run = lib.symbol("cc_loop3d_run")
+        self._run.argtypes, self._run.restype = [_P, _L, _L], ctypes.c_int
+        L = self.spec = _SpatialSpec()
+        self.ctrl, self.sensor, self.n_sub = ctrl, sensor, n_sub
+        nx = 12
+        self.x, self.tau, self.h = np.zeros(model.nq + model.nv), np.zeros(model.nv), np.zeros(1)
+        L.nq, L.nv, L.nx, L.nmf, L.nsub = model.nq, model.nv, nx, len(c.centres), len(SUBSYSTEMS)
+        L.step, L.task_plant = _fun(model.fn("step")), _fun(model.fn("task"))
+        keep = {"c": model.c, "d": d, "ref": ref}
+        L.dt, L.max_rate, L.max_condition, L.chart_limit = sim.dt, sim.max_rate, sim.max_condition, CHART_LIMIT
+        L.period, L.t_on, L.ctrl, L.n_sub = c.period, c.t_on, int(ctrl is not None), n_sub
+        L.x, L.tau, L.h = self.x.ctypes.data, self.tau.ctypes.data, self.h.ctypes.data
+        self.terms = {k: np.zeros(nx) for k in ("model", "rfnn", "mu", "bound")}
+        L.u_model, L.u_rfnn, L.u_mu, L.bound = (self.terms[k].ctypes.data for k in ("model", "rfnn", "mu", "bound"))
+        if ctrl is not None:
+            own = ctrl.model
+            L.task, L.control_law = _fun(own.fn("task")), _fun(own.fn("control_law"))
+            ref_c = ctrl.reference
+            keep.update(ref_ctrl=ctrl.ref, c_ctrl=own.c, settings=ctrl._settings, q_capture=ctrl.q_capture,
+                        frozen=ctrl._frozen, X0=ref_c.X0, move=ref_c.move)  # fmt: skip
+            L.move_t0, L.move_T, L.use_rfnn = ref_c.t0, ref_c.T, int(bool(ctrl.networks))
+            self.mu_prev = [np.zeros(12 * len(c.centres)) for _ in SUBSYSTEMS]
+            if ctrl.networks:
+                net = ctrl.networks[0]
+                keep.update(centres=net.centres, widths=net.widths)
+                L.recurrence = net.recurrence
+                for s, n in enumerate(ctrl.networks):
+                    L.net[s], L.mu_prev[s] = n.buffer.ctypes.data, self.mu_prev[s].ctypes.data
+        self._keep = {k: np.ascontiguousarray(v, dtype=float) for k, v in keep.items()}
+        for k, v in self._keep.items():
+            setattr(L, k, v.ctypes.data)
+
+    def run(self, st: dict, k0: int, k1: int) -> int:
+        """Steps ``k0 .. k1 - 1`` from and back into ``st`` (``x``, ``tau``, ``terms``, ``t``).
+
+        Parameters
+        ----------
+        st : dict
+            The loop's state, updated in place (also when a signal's exception arrives).
+        k0, k1 : int
+            The plant steps.
+
+        Returns
+        -------
+        int
+            As :meth:`CompiledLoop.run`.
+        """
+        L, ctrl, terms = self.spec, self.ctrl, st["terms"]
+        self.x[:], self.tau[:], L.t = st["x"], st["tau"], st["t"]
+        L.has_terms, L.has_bound = int(terms is not None), int(terms is not None and terms.rfnn_bound is not None)
+        if terms is not None:
+            for k, v in (("model", terms.model), ("rfnn", terms.rfnn), ("mu", terms.mu)):
+                self.terms[k][:] = v if v.size else 0.0
+            if terms.rfnn_bound is not None:
+                self.terms["bound"][:] = terms.rfnn_bound
+            L.w_norm = terms.w_norm
+        nets = ctrl.networks if ctrl is not None else []
+        for s, net in enumerate(nets):
+            L.have_prev[s] = int(net._prev is not None)
+            if net._prev is not None:
+                self.mu_prev[s][:] = net._prev.ravel()
+        noise = self.sensor.noise((k1 - k0) // self.n_sub + 2) if self.sensor.noisy and ctrl is not None else None
+        L.noise, L.noise_rows, L.noise_used = (noise.ctypes.data if noise is not None else None,
+                                               0 if noise is None else noise.shape[0], 0)  # fmt: skip
+        try:
+            return self._run(ctypes.addressof(L), k0, k1)
+        finally:
+            st["x"], st["tau"], st["t"] = self.x.copy(), self.tau.copy(), L.t
+            self.sensor.consume(L.noise_used)
+            if L.has_terms:
+                bound = self.terms["bound"].copy() if L.has_bound else None
+                st["terms"] = ControlTerms(model=self.terms["model"].copy(), rfnn=self.terms["rfnn"].copy(),
+                                           mu=self.terms["mu"].copy(), w_norm=L.w_norm, rfnn_bound=bound)  # fmt: skip
+            for s, net in enumerate(nets):
+                if L.have_prev[s]:
+                    net._prev = self.mu_prev[s].reshape(net.centres.shape).copy()

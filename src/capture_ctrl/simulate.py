@@ -340,7 +340,8 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
         the plant steps, the sensor, a built-in controller and the recorder in compiled
         code (:mod:`capture_ctrl.compiled_loop`), in chunks, handing to the Python loop
         the steps it cannot take; ``"python"`` runs every step in Python, the reference
-        (the same trajectory). A spatial robot's run takes its Python loop either way.
+        (the same trajectory). A spatial robot's run records its samples in Python
+        (:class:`capture_ctrl.compiled_loop.SpatialLoop`).
 
     Returns
     -------
@@ -371,6 +372,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
             check=check,
             progress=progress,  # type: ignore[arg-type, return-value]
             trace=trace,
+            loop=loop,
         )
     t_wall = time.perf_counter()
     sc = prepare(config, model, ctrl_model)

@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from ._version import __version__
+from .compiled_loop import DONE, ERROR, STATE, SpatialLoop, runs_compiled3d
 from .config import fit
 from .controller3d import N_TASK_3D, SpatialController, reference_rotations
 from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
@@ -93,7 +94,7 @@ def reference(config, model: SpatialModel, q0: np.ndarray) -> Reference:
 
 
 def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: bool = False,
-                     trace: list | None = None) -> SpatialResult:  # fmt: skip
+                     trace: list | None = None, loop: str = "compiled") -> SpatialResult:  # fmt: skip
     """The capture, the free motion to ``controller.t_on`` and the controller to
     ``simulation.t_end`` of a spatial robot (``controller.name = "none"``: free motion only).
 
@@ -109,7 +110,12 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         Show a progress bar.
     trace : list, optional
         Receives one row ``[t, q, v, X, X_dot, tau]`` per control period (the controller's
-        inputs and output; :mod:`capture_ctrl.export` replays them).
+        inputs and output; :mod:`capture_ctrl.export` replays them). A traced run takes the
+        Python loop.
+    loop : {"compiled", "python"}
+        The plant steps and control periods between two samples in compiled code
+        (:class:`capture_ctrl.compiled_loop.SpatialLoop`; the samples are recorded here),
+        or every step in Python (the reference, the same trajectory).
 
     Raises
     ------
@@ -128,7 +134,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     v0, tw0 = model.impact_full(q0, np.zeros(model.nv), config.capture.target_twist)
     ctrl = _controller(config, model, q0)
     if ctrl is not None and trace is not None:
-        ctrl.trace = trace
+        ctrl.trace = trace  # runs_compiled3d: the Python loop
     sc = config.scenario
     sensor = Sensor(fit("scenario.noise_X", sc.noise_X, 12), fit("scenario.noise_X_dot", sc.noise_X_dot, 12),
                     sc.noise_seed)  # fmt: skip
@@ -144,7 +150,8 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     tau, terms = np.zeros(model.nv), None
     x = np.r_[q0, v0]
     prev_quat = None
-    status, message, k_s, signum, t = "complete", "", 0, None, 0.0
+    status, message, k_s, signum = "complete", "", 0, None
+    steps = {"compiled": 0, "python": 0}  # plant steps run by each loop
 
     def record(t: float, x: np.ndarray) -> None:
         nonlocal k_s, prev_quat
@@ -174,29 +181,57 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, unit="step", desc=f"simulate {c.name} ({model.structure.slug})", mininterval=0.5)
+    st = {"x": x, "tau": tau, "terms": terms, "t": 0.0}
+    kernel = SpatialLoop(model, ctrl, sensor, config, ref, d, n_sub) if loop == "compiled" and runs_compiled3d(ctrl) \
+        else None  # fmt: skip
+
+    def python_step(k: int) -> None:  # the reference: one plant step, its control period, its guard
+        nonlocal tau, terms
+        x, t = st["x"], k * h
+        if ctrl is not None and k % n_sub == 0 and t >= c.t_on - 1e-12:
+            q, v = x[: model.nq], x[model.nq :]
+            X, X_dot = task.into(q, v, ref, p)[:2]
+            out = ctrl.step(t, sensor.measure(q, v, X, X_dot))
+            st["tau"], st["terms"] = out.tau, out.terms
+        st["x"], st["t"] = step.into(x, st["tau"], p, h, d)[0].copy(), (k + 1) * h
+        check_rates(st["x"], st["t"])
+
+    def check_rates(x: np.ndarray, t: float) -> None:
+        if not np.all(np.isfinite(x)) or np.abs(x[model.nq :]).max() > sim.max_rate:
+            raise DivergenceError(f"t = {t:.4f} s: the rates left simulation.max_rate = {sim.max_rate:g} "
+                                  "(or are not finite)")  # fmt: skip
+
     try:
         record(0.0, x)
-        for k in range(n_steps):
-            t = k * h
-            if ctrl is not None and k % n_sub == 0 and t >= c.t_on - 1e-12:
-                q, v = x[: model.nq], x[model.nq :]
-                X, X_dot = task.into(q, v, ref, p)[:2]
-                out = ctrl.step(t, sensor.measure(q, v, X, X_dot))
-                tau, terms = out.tau, out.terms
-            x = step.into(x, tau, p, h, d)[0].copy()
-            t = (k + 1) * h
-            if not np.all(np.isfinite(x)) or np.abs(x[model.nq :]).max() > sim.max_rate:
-                raise DivergenceError(f"t = {t:.4f} s: the rates left simulation.max_rate = {sim.max_rate:g} "
-                                      "(or are not finite)")  # fmt: skip
-            if (k + 1) % every == 0 or k + 1 == n_steps:
-                record(t, x)
-            if bar is not None and k % 500 == 0:
-                bar.update(min(500, n_steps - bar.n))
+        k = 0
+        while k < n_steps:
+            k1 = min(n_steps, (k // every + 1) * every)  # to the next sample
+            if kernel is not None:
+                result = kernel.run(st, k, k1)
+                stop = k1 if result == DONE else kernel.spec.stop
+                steps["compiled"] += stop - k + (result == STATE)
+                k = stop
+                if result == STATE:
+                    check_rates(st["x"], st["t"])  # raises its error
+                    k += 1
+                elif result == ERROR:
+                    raise SimulationError(f"t = {st['t']:.4f} s: a generated function reported an error in the "
+                                          "compiled loop")  # fmt: skip
+            while k < k1 and (kernel is None or k == kernel.spec.stop):  # what the kernel declined, or all
+                python_step(k)
+                steps["python"] += 1
+                k += 1
+            if k == k1:
+                tau, terms, x, t = st["tau"], st["terms"], st["x"], st["t"]
+                if k % every == 0 or k == n_steps:
+                    record(t, x)
+                if bar is not None:
+                    bar.update(min(k1 - bar.n, n_steps - bar.n))
     except KeyboardInterrupt as exc:
-        status, message = "incomplete", f"t = {t:.4f} s: interrupted"
+        status, message = "incomplete", f"t = {st['t']:.4f} s: interrupted"
         signum = getattr(exc, "signum", 2)
     except (SimulationError, np.linalg.LinAlgError) as exc:
-        status, message = "incomplete", str(exc) if isinstance(exc, SimulationError) else f"t = {t:.4f} s: {exc}"
+        status, message = "incomplete", str(exc) if isinstance(exc, SimulationError) else f"t = {st['t']:.4f} s: {exc}"
     finally:
         if bar is not None:
             bar.close()
@@ -205,7 +240,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "structure": model.structure.slug, "robot": config.robot.as_dict(), "config": config.as_tables(),
             "joint_names": model.joint_names, "columns": spatial_columns(config.robot),
             "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
-            "X_d": X_ref.X0.tolist(), **_controller_meta(ctrl, config),
+            "X_d": X_ref.X0.tolist(), **_controller_meta(ctrl, config), "loop": steps,
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
     res = SpatialResult(**{k: a[:k_s] for k, a in rec.items()}, meta=meta)
     if signum is not None:
