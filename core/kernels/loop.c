@@ -16,8 +16,9 @@
  * run), and Python runs that step with the reference code, which raises the run's error
  * with its message. A state that fails its check after a step stops the chunk too.
  *
- * The arithmetic is the Python loop's, operation by operation (the reference's powers,
- * the memberships' Gaussians), so the two loops give the same trajectory.
+ * The arithmetic is the Python loop's, operation by operation (the reference and the
+ * memberships are controller_parts.c's, which the exported controller calls too), so the
+ * two loops give the same trajectory.
  */
 #include <math.h>
 #include <string.h>
@@ -81,6 +82,11 @@ enum { CC_LOOP_DONE = 0, CC_LOOP_DECLINE = 1, CC_LOOP_STATE = 2, CC_LOOP_ERROR =
 
 void cc_lr_output(double *buf, const double *mu, double *out, double *bound);
 void cc_lr_update(double *buf, const double *mu, const double *g, double dt);
+double cc_py_pow(double x, double y); /* controller_parts.c */
+void cc_quintic(long nx, const double *X0, const double *move, double t0, double T, double t, double *X_d,
+                double *X_d_dot, double *X_d_ddot);
+void cc_memberships(const double *x, long ny, long nmf, const double *centres, const double *widths, long stride,
+                    double recurrence, const double *prev, int have_prev, double *mu);
 
 long cc_loop_size(void) { return (long)sizeof(cc_loop); }
 
@@ -94,46 +100,9 @@ static int within(const double *g, long n, double bound)
     return 1;
 }
 
-/* Python's x ** y: libm's pow, which the compiler must not fold (pow(x, 2) into x * x) */
-static double py_pow(double x, double y)
-{
-    volatile double e = y;
-    return pow(x, e);
-}
-
-/* trajectory.Reference.__call__, with its powers */
-static void quintic(long nx, const double *X0, const double *move, double t0, double T, double t, double *X_d,
-                    double *X_d_dot, double *X_d_ddot)
-{
-    double u = (t - t0) / T, s, ds = 0.0, dds = 0.0;
-    u = fmin(fmax(u, 0.0), 1.0);
-    s = py_pow(u, 3) * (10 - 15 * u + 6 * py_pow(u, 2));
-    if (0.0 < u && u < 1.0) {
-        ds = 30 * py_pow(u, 2) * py_pow(1 - u, 2) / T;
-        dds = 60 * u * (1 - u) * (1 - 2 * u) / py_pow(T, 2);
-    }
-    for (long i = 0; i < nx; ++i) {
-        X_d[i] = X0[i] + s * move[i];
-        if (X_d_dot) X_d_dot[i] = ds * move[i], X_d_ddot[i] = dds * move[i];
-    }
-}
-
 static void reference(const cc_loop *L, double t, double *X_d, double *X_d_dot, double *X_d_ddot)
 {
-    quintic(L->nx, L->X0, L->move, L->move_t0, L->move_T, t, X_d, X_d_dot, X_d_ddot);
-}
-
-/* rfnn.memberships (eq. 19, recurrent reading) of the inputs x (ny) into mu (ny x nmf) */
-static void memberships(const double *x, long ny, long nmf, const double *centres, const double *widths,
-                        double recurrence, const double *prev, long have_prev, double *mu)
-{
-    for (long i = 0; i < ny; ++i)
-        for (long j = 0; j < nmf; ++j) {
-            long k = nmf * i + j;
-            double u = have_prev && recurrence != 0.0 ? x[i] + recurrence * prev[k] : x[i];
-            double d = u - centres[k], w = widths[k];
-            mu[k] = exp(-(d * d) / (w * w));
-        }
+    cc_quintic(L->nx, L->X0, L->move, L->move_t0, L->move_T, t, X_d, X_d_dot, X_d_ddot);
 }
 
 /* One period of controller.Controller.step in the robot's own partition. X, X_dot: the
@@ -161,7 +130,7 @@ static int control(cc_loop *L, double t, const double *x, const double *X, const
         err[nx + i] = X_d_dot[i] - Xm_dot[i];
     }
     if (L->use_rfnn) { /* memberships, W^T Phi (eq. 22) */
-        memberships(err, ny, nmf, L->centres, L->widths, L->recurrence, L->mu_prev, L->have_prev, mu);
+        cc_memberships(err, ny, nmf, L->centres, L->widths, nmf, L->recurrence, L->mu_prev, (int)L->have_prev, mu);
         cc_lr_output(L->net, mu, w_phi, L->bound);
     } else {
         memset(w_phi, 0, sizeof w_phi);
@@ -333,12 +302,13 @@ static int control3d(cc_loop3d *L, double t)
     if (call(T)) return 2;
     const double *cos_half = T->res[4];
     if (!(fmin(cos_half[0], cos_half[1]) > L->chart_limit)) return 1; /* Python names the body and angle */
-    quintic(nx, L->X0, L->move, L->move_t0, L->move_T, t, X_d, X_d_dot, X_d_ddot);
+    cc_quintic(nx, L->X0, L->move, L->move_t0, L->move_T, t, X_d, X_d_dot, X_d_ddot);
     for (long i = 0; i < nx; ++i) err[i] = X_d[i] - Xm[i], err[nx + i] = X_d_dot[i] - Xm_dot[i];
     if (L->use_rfnn)
         for (long s = 0; s < L->nsub; ++s) { /* [e; e_dot] of the subsystem's outputs */
             for (long i = 0; i < half; ++i) xin[i] = err[s * half + i], xin[half + i] = err[nx + s * half + i];
-            memberships(xin, nin, nmf, L->centres, L->widths, L->recurrence, L->mu_prev[s], L->have_prev[s], mu[s]);
+            cc_memberships(xin, nin, nmf, L->centres, L->widths, nmf, L->recurrence, L->mu_prev[s], (int)L->have_prev[s],
+                           mu[s]);
             cc_lr_output(L->net[s], mu[s], w_phi + s * half, L->bound + s * half);
         }
     else
@@ -359,7 +329,7 @@ static int control3d(cc_loop3d *L, double t)
         cc_lr_update(L->net[s], mu[s], U->res[3] + s * half, L->period); /* eq. 40 */
         memcpy(L->mu_prev[s], mu[s], sizeof mu[s]);
         L->have_prev[s] = 1;
-        w2 += py_pow(sqrt(L->net[s][20]), 2); /* sum(net.weight_norm() ** 2) */
+        w2 += cc_py_pow(sqrt(L->net[s][20]), 2); /* sum(net.weight_norm() ** 2) */
     }
     memcpy(L->tau, U->res[0], sizeof(double) * nv);
     memcpy(L->u_model, U->res[1], sizeof(double) * nx);

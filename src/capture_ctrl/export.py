@@ -3,7 +3,9 @@
 :func:`export_controller` writes, into one folder, the generated C of the controller's
 model and control law (``model_*.c``: eq. 31, 25, 34, 38, 47, as CasADi emitted them for
 the robot), the network kernel (``rfnn_lowrank.c``: eq. 19-22 and 40 at bounded cost),
-the loop around them (``capture_controller.c/.h``, from ``export_c/``), the exported
+the reference and the memberships (``controller_parts.c``, which the compiled simulation
+loop calls too), the period around them (``capture_controller.c/.h``, from
+``export_c/``), the exported
 values (``capture_controller_config.c/.h``), a replay of a closed-loop run of the same
 configuration (``replay.bin``, ``replay.json``) and a ``Makefile`` whose ``check`` target
 compiles it all and replays the run. See docs/export.md.
@@ -75,7 +77,8 @@ def _check_exportable(config: Config) -> None:
 
 #: What an export folder holds: the files written, and what its Makefile builds.
 EXPORT_FILES = ("Makefile", "replay.c", "replay.bin", "replay.json", "capture_controller.c", "capture_controller.h",
-                "capture_controller_config.c", "capture_controller_config.h", "rfnn_lowrank.c", "model_*.c", "*.o",
+                "capture_controller_config.c", "capture_controller_config.h", "rfnn_lowrank.c", "controller_parts.c",
+                "model_*.c", "*.o",
                 "libcapture_controller.a", "replay")  # fmt: skip
 
 
@@ -190,7 +193,6 @@ def export_controller(config: Config, out: str | Path, max_rank: int | None = No
 def _write_folder(out: Path, config: Config, sc, run, rows: np.ndarray) -> None:
     ctrl, model = sc.controller, sc.controller.model
     _copy_sources(Path(model.library.directory), out)
-    shutil.copyfile(KERNELS / "rfnn_lowrank.c", out / "rfnn_lowrank.c")
     for name in ("capture_controller.c", "capture_controller.h", "replay.c", "Makefile"):
         shutil.copyfile(TEMPLATES / name, out / name)
     n, nf, nx = model.n, model.n_f, N_TASK
@@ -274,7 +276,6 @@ def _write_folder_spatial(out: Path, config, run, rows: np.ndarray) -> None:
     ctrl = _controller(config, model, q0)  # the run's controller as it started
     own = ctrl.model
     _copy_sources(Path(own.library.directory), out)
-    shutil.copyfile(KERNELS / "rfnn_lowrank.c", out / "rfnn_lowrank.c")
     for name in ("capture_controller.c", "capture_controller.h"):
         shutil.copyfile(TEMPLATES / "spatial" / name, out / name)
     for name in ("replay.c", "Makefile"):
@@ -319,8 +320,15 @@ def _write_folder_spatial(out: Path, config, run, rows: np.ndarray) -> None:
                              ["t", f"q[{nq}]", f"v[{nv}]", f"X[{nx}]", f"X_dot[{nx}]", f"tau[{nv}]"])  # fmt: skip
 
 
+#: The hand-written kernels an export compiles (core/kernels/): the network, the reference and memberships.
+EXPORTED_KERNELS = ("rfnn_lowrank.c", "controller_parts.c")
+
+
 def _copy_sources(build: Path, out: Path) -> None:
-    """The generated translation units of the controller's functions (``model_ctrl_*.c``)."""
+    """The generated translation units of the controller's functions (``model_ctrl_*.c``)
+    and the kernels of :data:`EXPORTED_KERNELS`."""
+    for name in EXPORTED_KERNELS:
+        shutil.copyfile(KERNELS / name, out / name)
     record = build / "sources.json"
     units = json.loads(record.read_text()).get("controller_units", []) if record.is_file() else []
     if not units:

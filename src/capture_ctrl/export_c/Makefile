@@ -4,7 +4,7 @@
 CC ?= cc
 CFLAGS ?= -O2 -std=c99
 KERNEL_CFLAGS ?= -O3 -std=c99
-OBJS = capture_controller.o capture_controller_config.o rfnn_lowrank.o $(patsubst %.c,%.o,$(sort $(wildcard model_*.c)))
+OBJS = capture_controller.o capture_controller_config.o controller_parts.o rfnn_lowrank.o $(patsubst %.c,%.o,$(sort $(wildcard model_*.c)))
 
 all: libcapture_controller.a
 

@@ -15,6 +15,10 @@ long cc_lr_size(long m, long n, long s, long cap);
 int cc_lr_init(double *buf, long size, long m, long n, long s, long cap, const double *opts);
 void cc_lr_output(double *buf, const double *mu, double *out, double *bound);
 void cc_lr_update(double *buf, const double *mu, const double *g, double dt);
+void cc_quintic(long nx, const double *X0, const double *move, double t0, double T, double t, double *X_d,
+                double *X_d_dot, double *X_d_ddot); /* controller_parts.c */
+void cc_memberships(const double *x, long ny, long nmf, const double *centres, const double *widths, long stride,
+                    double recurrence, const double *prev, int have_prev, double *mu);
 
 static int fits(int (*work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *))
 {
@@ -45,23 +49,6 @@ int cc_controller_init(cc_controller *c, const cc_controller_config *cfg)
     return cc_controller_reset(c);
 }
 
-/* X_d(t) = X0 + s move, s = 10 u^3 - 15 u^4 + 6 u^5 (trajectory.py). */
-static void reference(const cc_controller_config *k, double t, double *X_d, double *X_d_dot, double *X_d_ddot)
-{
-    double u = k->move_T > 0 ? (t - k->move_t0) / k->move_T : 1.0, s, ds = 0.0, dds = 0.0;
-    u = u < 0 ? 0 : u > 1 ? 1 : u;
-    s = u * u * u * (10 - 15 * u + 6 * u * u);
-    if (u > 0.0 && u < 1.0) {
-        ds = 30 * u * u * (1 - u) * (1 - u) / k->move_T;
-        dds = 60 * u * (1 - u) * (1 - 2 * u) / (k->move_T * k->move_T);
-    }
-    for (int i = 0; i < CC_NX; ++i) {
-        X_d[i] = k->X0[i] + s * k->move[i];
-        X_d_dot[i] = ds * k->move[i];
-        X_d_ddot[i] = dds * k->move[i];
-    }
-}
-
 int cc_controller_step(cc_controller *c, double t, const double *q, const double *qfd, const double *X,
                        const double *X_dot, double *tau)
 {
@@ -82,18 +69,13 @@ int cc_controller_step(cc_controller *c, double t, const double *q, const double
         for (int i = 0; i < CC_N; ++i) tau[i] = 0.0;
         return CC_ILL_CONDITIONED;
     }
-    reference(k, t, X_d, X_d_dot, c->X_d_ddot);
+    cc_quintic(CC_NX, k->X0, k->move, k->move_t0, k->move_T, t, X_d, X_d_dot, c->X_d_ddot); /* X_d(t) */
     for (int i = 0; i < CC_NX; ++i) { /* Y = [e; e_dot] (eq. 36) */
         c->err[i] = X_d[i] - X[i];
         c->err[CC_NX + i] = X_d_dot[i] - X_dot[i];
     }
     if (k->use_rfnn) { /* memberships (eq. 19, recurrent reading) and W^T Phi (eq. 22) */
-        for (int i = 0; i < CC_NY; ++i)
-            for (int j = 0; j < CC_NMF; ++j) {
-                double prev = c->have_prev && k->recurrence != 0.0 ? k->recurrence * c->mu_prev[CC_NMF * i + j] : 0.0;
-                double d = c->err[i] + prev - k->centres[j];
-                mu[CC_NMF * i + j] = exp(-(d * d) / (k->widths[j] * k->widths[j]));
-            }
+        cc_memberships(c->err, CC_NY, CC_NMF, k->centres, k->widths, 0, k->recurrence, c->mu_prev, c->have_prev, mu);
         memcpy(c->mu_prev, mu, sizeof mu);
         c->have_prev = 1;
         cc_lr_output(c->net, mu, c->w_phi, c->bound);
