@@ -60,9 +60,19 @@ def test_every_scenario_gives_the_same_trajectory(short, model, scenario, contro
     config = short.with_scenario(scenario).with_changes({"controller": {"name": controller}})
     a, b = both(config, model)
     assert a.success
-    # under noise the default network is the exact dual form, whose periods stay in Python
-    dual = a.meta.get("rfnn", {}).get("algorithm") == "dual"
-    assert_same_run(a, b, compiled_share=0.5 if dual else 1.0)
+    assert_same_run(a, b, compiled_share=1.0)  # under noise the default network is the exact dual form
+
+
+def test_the_dual_form_with_leakage_projection_and_recurrence(short, model):
+    """The dual form's stored terms, decay, pruning and norm projection; Python makes room
+    when its arrays are full (capacity 4096 terms: the 5th second of control)."""
+    config = short.with_changes({"simulation": {"t_end": 7.0}, "controller": {
+        "rfnn_algorithm": "dual", "leakage": 10.0, "max_weight_norm": 20.0, "recurrence": 0.2}})  # fmt: skip
+    a, b = both(config, model)
+    assert a.success and 0 < a.meta["rfnn"]["terms"] < 5000  # pruned by the leakage
+    assert np.isclose(a.w_norm.max(), 20.0)  # the projection acted
+    assert_same_run(a, b, compiled_share=0.99)
+    assert b.meta["loop"]["python"] >= 1  # RFNN._make_room
 
 
 def test_noisy_low_rank_network_in_the_compiled_loop(short, model):
@@ -177,9 +187,10 @@ def test_spatial_controllers_give_the_same_trajectory(spatial_short, controller)
     assert_same_spatial_run(a, b)
 
 
-@pytest.mark.parametrize("scenario", ["tracking", "noisy"])
-def test_spatial_scenarios_give_the_same_trajectory(spatial_short, scenario):
-    config = spatial_short.with_scenario(scenario).with_changes({"controller": {"rfnn_algorithm": "low-rank"}})
+@pytest.mark.parametrize("scenario,form", [("tracking", "auto"), ("noisy", "auto"), ("noisy", "low-rank")])
+def test_spatial_scenarios_give_the_same_trajectory(spatial_short, scenario, form):
+    """Under noise ``auto`` is the dual form (its two networks' stored terms)."""
+    config = spatial_short.with_scenario(scenario).with_changes({"controller": {"rfnn_algorithm": form}})
     a, b = both(config)
     assert_same_spatial_run(a, b)
 

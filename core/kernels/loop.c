@@ -36,7 +36,15 @@ typedef struct {
     double *w;
 } cc_fun;
 
-/* Mirrored field by field by capture_ctrl.simulate._LoopSpec (ctypes); cc_loop_size()
+/* The dual form of a network (rfnn.RFNN): its stored terms (arrays of d_cap columns, live
+ * in [start, len)) and numbers, copied from and back into the Python object per chunk. */
+typedef struct {
+    double *mu, *c, *born;
+    long cap, start, len, s; /* s outputs */
+    double scale, log_decay, norm2, gain, leakage, max_norm, log_prune;
+} cc_dual;
+
+/* Mirrored field by field by capture_ctrl.compiled_loop._LoopSpec (ctypes); cc_loop_size()
  * lets Python check the two agree. */
 typedef struct {
     /* sizes */
@@ -64,6 +72,8 @@ typedef struct {
     double *mu_prev;
     long have_prev;
     double *net;
+    long dual; /* the dual form instead */
+    cc_dual dnet;
     /* the terms of the last control period */
     double *u_model, *u_rfnn, *u_mu, *bound;
     double w_norm;
@@ -82,6 +92,8 @@ enum { CC_LOOP_DONE = 0, CC_LOOP_DECLINE = 1, CC_LOOP_STATE = 2, CC_LOOP_ERROR =
 
 void cc_lr_output(double *buf, const double *mu, double *out, double *bound);
 void cc_lr_update(double *buf, const double *mu, const double *g, double dt);
+void cc_rfnn_eval(const double *mu_hist, const double *coef, long n_hist, long stride, long m, long n, long s,
+                  const double *mu_t, double *out); /* rfnn.c */
 double cc_py_pow(double x, double y); /* controller_parts.c */
 void cc_quintic(long nx, const double *X0, const double *move, double t0, double T, double t, double *X_d,
                 double *X_d_dot, double *X_d_ddot);
@@ -105,6 +117,50 @@ static void reference(const cc_loop *L, double t, double *X_d, double *X_d_dot, 
     cc_quintic(L->nx, L->X0, L->move, L->move_t0, L->move_T, t, X_d, X_d_dot, X_d_ddot);
 }
 
+/* W^T Phi of the dual form for the memberships mu (ny x nmf): rfnn.RFNN.output. */
+static void dual_output(const cc_dual *D, const double *mu, long ny, long nmf, double *out)
+{
+    cc_rfnn_eval(D->mu + D->start, D->c + D->start, D->len - D->start, D->cap, ny, nmf, D->s, mu, out);
+    for (long j = 0; j < D->s; ++j) out[j] *= D->scale;
+}
+
+/* rfnn.RFNN.update: eq. 40 on the dual form, one stored term (c = dt / Lambda g); w_phi is
+ * this sample's output. The caller has checked that there is room (len < cap). */
+static void dual_update(cc_dual *D, const double *mu, long ny, long nmf, const double *g, const double *w_phi,
+                        double dt)
+{
+    const long s = D->s, cap = D->cap;
+    double c[s], cw = 0.0, cc = 0.0, phi2 = 1.0;
+    for (long j = 0; j < s; ++j) c[j] = dt / D->gain * g[j];
+    for (long j = 0; j < s; ++j) cw += c[j] * w_phi[j], cc += c[j] * c[j];
+    for (long i = 0; i < ny; ++i) { /* |Phi|^2 of a Kronecker product */
+        double r = 0.0;
+        for (long j = 0; j < nmf; ++j) r += mu[nmf * i + j] * mu[nmf * i + j];
+        phi2 *= r;
+    }
+    double f = D->leakage != 0.0 ? 1.0 - dt * D->leakage : 1.0;
+    double n2 = f * f * D->norm2 + 2 * f * cw + phi2 * cc;
+    D->norm2 = n2 < 0.0 ? 0.0 : n2; /* max(n2, 0.0) */
+    if (D->leakage != 0.0) {
+        D->scale *= f;
+        D->log_decay += log(f);
+        while (D->start < D->len && D->log_decay - D->born[D->start] < D->log_prune) D->start++;
+    }
+    if (D->scale < 1e-150) { /* fold the common factor in before it underflows */
+        for (long j = 0; j < s; ++j)
+            for (long k = D->start; k < D->len; ++k) D->c[j * cap + k] *= D->scale;
+        D->scale = 1.0;
+    }
+    for (long r = 0; r < ny * nmf; ++r) D->mu[r * cap + D->len] = mu[r];
+    for (long j = 0; j < s; ++j) D->c[j * cap + D->len] = c[j] / D->scale;
+    D->born[D->len] = D->log_decay;
+    D->len++;
+    if (D->max_norm != 0.0 && D->norm2 > cc_py_pow(D->max_norm, 2)) {
+        D->scale *= D->max_norm / sqrt(D->norm2);
+        D->norm2 = cc_py_pow(D->max_norm, 2);
+    }
+}
+
 /* One period of controller.Controller.step in the robot's own partition. X, X_dot: the
  * plant's output at x. Returns 0; 1 (nothing changed) when Python must run it; 2 when a
  * generated function failed. */
@@ -121,6 +177,7 @@ static int control(cc_loop *L, double t, const double *x, const double *X, const
     if (L->check_partition && !(guards[0] <= L->switch_bound)) return 1; /* Python picks other dependent joints */
     if (!within(guards, L->n_ctrl_guards, L->max_condition)) return 1;   /* Python computes the exact value */
     if (L->noise && L->noise_used >= L->noise_rows) return 1;
+    if (L->use_rfnn && L->dual && L->dnet.len == L->dnet.cap) return 1; /* Python makes room */
     const double *noise = L->noise ? L->noise + ny * L->noise_used : NULL; /* Sensor.measure's row */
     reference(L, t, X_d, X_d_dot, X_d_ddot);
     for (long i = 0; i < nx; ++i) {
@@ -131,7 +188,10 @@ static int control(cc_loop *L, double t, const double *x, const double *X, const
     }
     if (L->use_rfnn) { /* memberships, W^T Phi (eq. 22) */
         cc_memberships(err, ny, nmf, L->centres, L->widths, nmf, L->recurrence, L->mu_prev, (int)L->have_prev, mu);
-        cc_lr_output(L->net, mu, w_phi, L->bound);
+        if (L->dual)
+            dual_output(&L->dnet, mu, ny, nmf, w_phi);
+        else
+            cc_lr_output(L->net, mu, w_phi, L->bound);
     } else {
         memset(w_phi, 0, sizeof w_phi);
     }
@@ -156,8 +216,11 @@ static int control(cc_loop *L, double t, const double *x, const double *X, const
     U->arg[a++] = L->settings;
     if (call(U)) return 2;
     if (noise) L->noise_used++;
-    if (L->use_rfnn) {
-        cc_lr_update(L->net, mu, U->res[3], L->period); /* eq. 40 */
+    if (L->use_rfnn) { /* eq. 40 */
+        if (L->dual)
+            dual_update(&L->dnet, mu, ny, nmf, U->res[3], w_phi, L->period);
+        else
+            cc_lr_update(L->net, mu, U->res[3], L->period);
         memcpy(L->mu_prev, mu, sizeof mu);
         L->have_prev = 1;
     }
@@ -165,8 +228,8 @@ static int control(cc_loop *L, double t, const double *x, const double *X, const
     memcpy(L->u_model, U->res[1], sizeof(double) * nf);
     memcpy(L->u_mu, U->res[2], sizeof(double) * nf);
     memcpy(L->u_rfnn, w_phi, sizeof w_phi);
-    L->w_norm = L->use_rfnn ? sqrt(L->net[20]) : 0.0; /* the kernel's H_NORM2 */
-    L->has_terms = 1, L->has_bound = L->use_rfnn;
+    L->w_norm = !L->use_rfnn ? 0.0 : L->dual ? sqrt(L->dnet.norm2) : sqrt(L->net[20]); /* the kernel's H_NORM2 */
+    L->has_terms = 1, L->has_bound = L->use_rfnn && !L->dual;
     return 0;
 }
 
@@ -273,7 +336,8 @@ typedef struct {
     const double *centres, *widths; /* per network: (2 nx / nsub) x nmf */
     double recurrence;
     double *net[2], *mu_prev[2];
-    long have_prev[2];
+    long have_prev[2], dual;
+    cc_dual dnet[2];
     double *u_model, *u_rfnn, *u_mu, *bound;
     double w_norm;
     long has_terms, has_bound;
@@ -290,6 +354,8 @@ static int control3d(cc_loop3d *L, double t)
     double X_d[nx], X_d_dot[nx], X_d_ddot[nx], err[2 * nx], w_phi[nx], e_null[nv], xin[nin], mu[2][nin * nmf];
     const cc_fun *P = &L->task_plant, *T = &L->task, *U = &L->control_law;
     if (L->noise && L->noise_used >= L->noise_rows) return 1;
+    for (long s = 0; L->use_rfnn && L->dual && s < L->nsub; ++s)
+        if (L->dnet[s].len == L->dnet[s].cap) return 1; /* Python makes room */
     P->arg[0] = L->x, P->arg[1] = L->x + nq, P->arg[2] = L->ref, P->arg[3] = L->c; /* the measured output */
     if (call(P)) return 2;
     double Xm[nx], Xm_dot[nx];
@@ -309,7 +375,10 @@ static int control3d(cc_loop3d *L, double t)
             for (long i = 0; i < half; ++i) xin[i] = err[s * half + i], xin[half + i] = err[nx + s * half + i];
             cc_memberships(xin, nin, nmf, L->centres, L->widths, nmf, L->recurrence, L->mu_prev[s], (int)L->have_prev[s],
                            mu[s]);
-            cc_lr_output(L->net[s], mu[s], w_phi + s * half, L->bound + s * half);
+            if (L->dual)
+                dual_output(&L->dnet[s], mu[s], nin, nmf, w_phi + s * half);
+            else
+                cc_lr_output(L->net[s], mu[s], w_phi + s * half, L->bound + s * half);
         }
     else
         memset(w_phi, 0, sizeof w_phi);
@@ -326,17 +395,20 @@ static int control3d(cc_loop3d *L, double t)
     if (noise) L->noise_used++;
     double w2 = 0.0;
     for (long s = 0; L->use_rfnn && s < L->nsub; ++s) {
-        cc_lr_update(L->net[s], mu[s], U->res[3] + s * half, L->period); /* eq. 40 */
+        if (L->dual) /* eq. 40 */
+            dual_update(&L->dnet[s], mu[s], nin, nmf, U->res[3] + s * half, w_phi + s * half, L->period);
+        else
+            cc_lr_update(L->net[s], mu[s], U->res[3] + s * half, L->period);
         memcpy(L->mu_prev[s], mu[s], sizeof mu[s]);
         L->have_prev[s] = 1;
-        w2 += cc_py_pow(sqrt(L->net[s][20]), 2); /* sum(net.weight_norm() ** 2) */
+        w2 += cc_py_pow(sqrt(L->dual ? L->dnet[s].norm2 : L->net[s][20]), 2); /* sum(net.weight_norm() ** 2) */
     }
     memcpy(L->tau, U->res[0], sizeof(double) * nv);
     memcpy(L->u_model, U->res[1], sizeof(double) * nx);
     memcpy(L->u_mu, U->res[2], sizeof(double) * nx);
     memcpy(L->u_rfnn, w_phi, sizeof w_phi);
     L->w_norm = L->use_rfnn ? sqrt(w2) : 0.0;
-    L->has_terms = 1, L->has_bound = L->use_rfnn;
+    L->has_terms = 1, L->has_bound = L->use_rfnn && !L->dual;
     return 0;
 }
 

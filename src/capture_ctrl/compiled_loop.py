@@ -20,7 +20,7 @@ import numpy as np
 
 from . import controller as _controller
 from .controller import Controller, ControlTerms
-from .rfnn import LowRankRFNN
+from .rfnn import RFNN, LowRankRFNN
 
 __all__ = [
     "DECLINE",
@@ -43,6 +43,27 @@ _L, _D, _P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 
 class _Fun(ctypes.Structure):
     _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P)]
+
+
+class _Dual(ctypes.Structure):
+    """loop.c's ``cc_dual``: an :class:`~capture_ctrl.rfnn.RFNN`'s stored terms and numbers."""
+
+    _fields_ = [("mu", _P), ("c", _P), ("born", _P), ("cap", _L), ("start", _L), ("len", _L), ("s", _L),
+                ("scale", _D), ("log_decay", _D), ("norm2", _D), ("gain", _D), ("leakage", _D), ("max_norm", _D),
+                ("log_prune", _D)]  # fmt: skip
+
+    def load(self, net: RFNN) -> None:
+        """Point at ``net``'s arrays (they grow or compact in Python) and copy its numbers in."""
+        self.mu, self.c, self.born = net._mu.ctypes.data, net._c.ctypes.data, net._log_born.ctypes.data
+        self.cap, self.start, self.len, self.s = net._mu.shape[1], net._start, net._len, net.s
+        self.scale, self.log_decay, self.norm2 = net._scale, net._log_decay, net._norm2
+        self.gain, self.leakage, self.max_norm, self.log_prune = (net.gain, net.leakage, net.max_norm,
+                                                                  float(np.log(RFNN.PRUNE)))  # fmt: skip
+
+    def store(self, net: RFNN) -> None:
+        """Copy the numbers the kernel changed back into ``net``."""
+        net._start, net._len = self.start, self.len
+        net._scale, net._log_decay, net._norm2 = self.scale, self.log_decay, self.norm2
 
 
 def _fields(kind, *names) -> list:
@@ -69,6 +90,7 @@ class _LoopSpec(ctypes.Structure):
         + _fields(_D, "move_t0", "move_T")
         + _fields(_P, "centres", "widths")
         + [("recurrence", _D), ("mu_prev", _P), ("have_prev", _L), ("net", _P)]
+        + [("dual", _L), ("dnet", _Dual)]
         + _fields(_P, "u_model", "u_rfnn", "u_mu", "bound")
         + [("w_norm", _D), ("has_terms", _L), ("has_bound", _L)]
         + _fields(
@@ -98,7 +120,7 @@ def _fun(fn) -> _Fun:
 
 def runs_compiled(ctrl) -> bool:
     """Whether the kernel can run the control periods of ``ctrl``: the built-in controller
-    with the low-rank network or none, ``pd`` on a square task, no trace.
+    with either network or none, ``pd`` on a square task, no trace.
 
     Parameters
     ----------
@@ -109,7 +131,7 @@ def runs_compiled(ctrl) -> bool:
         return True
     if type(ctrl) is not Controller or ctrl.trace is not None:
         return False
-    if ctrl.rfnn is not None and not isinstance(ctrl.rfnn, LowRankRFNN):
+    if ctrl.rfnn is not None and type(ctrl.rfnn) not in (LowRankRFNN, RFNN):
         return False
     return not (ctrl.pd_gain is not None and ctrl.redundant)
 
@@ -185,15 +207,18 @@ class CompiledLoop:
         else:
             L.pd_M = L.pd_H = None
         net = ctrl.rfnn
+        L.dual = int(isinstance(net, RFNN))
         if net is not None:
             self.mu_prev = np.zeros(net.centres.size)
-            keep.update(centres=net.centres, widths=net.widths, net=net.buffer, mu_prev=self.mu_prev)
+            keep.update(centres=net.centres, widths=net.widths, mu_prev=self.mu_prev)
+            if not L.dual:
+                keep["net"] = net.buffer
             L.recurrence = net.recurrence
         keep = {k: np.ascontiguousarray(v, dtype=np.int64 if k == "independent" else float) for k, v in keep.items()}
         for k, v in keep.items():
             setattr(L, k, v.ctypes.data)
         self._keep_ctrl = keep
-        if net is not None and keep["net"] is not net.buffer:
+        if net is not None and not L.dual and keep["net"] is not net.buffer:
             raise RuntimeError("the network's buffer must be C-contiguous float64 (the kernel updates it in place)")
 
     def usable(self, st) -> bool:
@@ -243,6 +268,9 @@ class CompiledLoop:
             L.have_prev = int(net._prev is not None)
             if net._prev is not None:
                 self.mu_prev[:] = net._prev.ravel()
+        dual = net if L.dual and net is not None else None
+        if dual is not None:
+            L.dnet.load(dual)
         noise = None
         if sc.sensor.noisy and L.ctrl == 1:
             noise = sc.sensor.noise((i1 - i0) // sc.n_sub + 2)
@@ -260,6 +288,8 @@ class CompiledLoop:
                                         mu=self.terms["mu"].copy(), w_norm=L.w_norm, rfnn_bound=bound)  # fmt: skip
             if net is not None and L.have_prev:
                 net._prev = self.mu_prev.reshape(net.centres.shape).copy()
+            if dual is not None:
+                L.dnet.store(dual)
 
 
 def default_loop() -> str:
@@ -289,6 +319,8 @@ class _SpatialSpec(ctypes.Structure):
             ("net", _P * 2),
             ("mu_prev", _P * 2),
             ("have_prev", _L * 2),
+            ("dual", _L),
+            ("dnet", _Dual * 2),
         ]  # fmt: skip
         + _fields(_P, "u_model", "u_rfnn", "u_mu", "bound")
         + [("w_norm", _D), ("has_terms", _L), ("has_bound", _L), ("stop", _L), ("t", _D)]
@@ -296,8 +328,7 @@ class _SpatialSpec(ctypes.Structure):
 
 
 def runs_compiled3d(ctrl) -> bool:
-    """Whether the kernel can run the control periods of a spatial controller: the low-rank
-    networks or none, no trace.
+    """Whether the kernel can run the control periods of a spatial controller: no trace.
 
     Parameters
     ----------
@@ -306,7 +337,7 @@ def runs_compiled3d(ctrl) -> bool:
     """
     if ctrl is None:
         return True
-    return ctrl.trace is None and all(isinstance(n, LowRankRFNN) for n in ctrl.networks)
+    return ctrl.trace is None and all(type(n) in (LowRankRFNN, RFNN) for n in ctrl.networks)
 
 
 def _checked_size(library, symbol: str, spec) -> None:
@@ -369,8 +400,11 @@ class SpatialLoop:
                 net = ctrl.networks[0]
                 keep.update(centres=net.centres, widths=net.widths)
                 L.recurrence = net.recurrence
+                L.dual = int(isinstance(net, RFNN))
                 for s, n in enumerate(ctrl.networks):
-                    L.net[s], L.mu_prev[s] = n.buffer.ctypes.data, self.mu_prev[s].ctypes.data
+                    L.mu_prev[s] = self.mu_prev[s].ctypes.data
+                    if not L.dual:
+                        L.net[s] = n.buffer.ctypes.data
         self._keep = {k: np.ascontiguousarray(v, dtype=float) for k, v in keep.items()}
         for k, v in self._keep.items():
             setattr(L, k, v.ctypes.data)
@@ -404,6 +438,8 @@ class SpatialLoop:
             L.have_prev[s] = int(net._prev is not None)
             if net._prev is not None:
                 self.mu_prev[s][:] = net._prev.ravel()
+            if L.dual:
+                L.dnet[s].load(net)
         noise = self.sensor.noise((k1 - k0) // self.n_sub + 2) if self.sensor.noisy and ctrl is not None else None
         L.noise, L.noise_rows, L.noise_used = (noise.ctypes.data if noise is not None else None,
                                                0 if noise is None else noise.shape[0], 0)  # fmt: skip
@@ -419,3 +455,5 @@ class SpatialLoop:
             for s, net in enumerate(nets):
                 if L.have_prev[s]:
                     net._prev = self.mu_prev[s].reshape(net.centres.shape).copy()
+                if L.dual:
+                    L.dnet[s].store(net)
