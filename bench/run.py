@@ -226,6 +226,10 @@ def bench_peers(model, quick: bool) -> dict:
     for loop in ("compiled", "python"):
         out[f"free_motion_{loop}_s"] = _best_of(lambda: cc.simulate(free, model, loop=loop))
         out[f"scenario_{loop}_s"] = _best_of(lambda: cc.simulate(cfg, model, loop=loop))
+    coarse = free.with_changes({"simulation": {"dt": 5e-3}, "controller": {"rate": 200.0}})  # free motion: no hold
+    out["free_motion_dt5ms_s"] = _best_of(lambda: cc.simulate(coarse, model))
+    E = cc.simulate(coarse, model).invariants[:, 0]
+    out["free_motion_dt5ms_energy_drift"] = float(np.abs(E - E[0]).max() / abs(E[0]))
     r = cc.simulate(free, model)
     sys_ = ref.build(cc.Params.paper())
     q_full = np.concatenate([r.q[0], ref.load_pose_from_primary(sys_, r.q[0])])
@@ -236,6 +240,7 @@ def bench_peers(model, quick: bool) -> dict:
     out.update(free_motion_s=out["free_motion_compiled_s"], scenario_s=out["scenario_compiled_s"],
                peer_free_motion_s=t_peer, peer_over_free=t_peer / out["free_motion_compiled_s"],
                peer_over_scenario=t_peer / out["scenario_compiled_s"],
+               peer_over_free_dt5ms=t_peer / out["free_motion_dt5ms_s"],
                python_over_compiled_free=out["free_motion_python_s"] / out["free_motion_compiled_s"],
                python_over_compiled_scenario=out["scenario_python_s"] / out["scenario_compiled_s"])  # fmt: skip
     with tempfile.TemporaryDirectory() as d:  # whole processes
@@ -385,6 +390,8 @@ def table(res: dict, out: pathlib.Path) -> int:
         f"Python loop {fmt_t(pe['scenario_python_s'])} | {pe['python_over_compiled_scenario']:.1f}x | |",
         f"| 20 s free motion of the paper robot | {fmt_t(pe['free_motion_s'])} | Pinocchio KKT + DOP853 (rtol 1e-10) "
         f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_free']:.1f}x | >= 5x |",
+        f"| same, `simulation.dt = 5 ms` (energy drift {pe['free_motion_dt5ms_energy_drift']:.1e} relative) | "
+        f"{fmt_t(pe['free_motion_dt5ms_s'])} | the same script | {pe['peer_over_free_dt5ms']:.1f}x | |",
         f"| the paper's scenario (capture, 2 s free, rfnn-hinf to 20 s) | {fmt_t(pe['scenario_s'])} | that free motion "
         f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_scenario']:.2f}x | >= 2x |",
         f"| same two, whole processes (`import numpy` alone: {fmt_t(pe['process_import_numpy_s'])}) | free motion "

@@ -2,13 +2,15 @@
 
 :class:`CompiledLoop` lays out, once per run, what the kernel ``cc_loop_run`` reads: the
 plant's generated functions and numbers, the sensor's pre-drawn noise, the built-in
-controller's generated functions, gains and network buffer, and the recorder's arrays.
-Everything that changes lives in buffers shared with the Python objects (the network's
-state, the held input, the recorder's rows), and :meth:`CompiledLoop.run` copies the
-rest in and out around each chunk, so :func:`capture_ctrl.simulate._loop` can hand any
+controller's generated functions, gains and network (either form), and the recorder's
+arrays. Everything that changes lives in buffers shared with the Python objects (the
+network's state, the held input, the recorder's rows), and :meth:`CompiledLoop.run` copies
+the rest in and out around each chunk, so :func:`capture_ctrl.simulate._loop` can hand any
 plant step to the Python loop (the reference) and back. The kernel stops before a step
 that needs Python (a condition bound over its limit, a failing guard, a partition change,
-the identified model at ``t_on``) and after one whose state fails its check.
+the identified model at ``t_on``, a full store of the dual form) and after one whose state
+fails its check. :class:`SpatialLoop` does the same for a spatial robot (``cc_loop3d_run``)
+between two output samples, which Python records.
 """
 
 from __future__ import annotations
@@ -70,52 +72,85 @@ def _fields(kind, *names) -> list:
     return [(n, kind) for n in names]
 
 
+#: The recorder's arrays the kernel writes, in cc_loop's order (loop.c's names -> SimResult's).
+_RECORDED = {"t": "t", "q": "q", "qd": "qd", "X": "X", "X_dot": "X_dot", "X_d": "X_d", "tau": "tau",
+             "closure": "closure", "inv": "invariants", "u_model": "u_model", "u_rfnn": "u_rfnn", "u_mu": "u_mu",
+             "w_norm": "w_norm", "bound": "rfnn_err_bound"}  # fmt: skip
+
+
 class _LoopSpec(ctypes.Structure):
     """core/kernels/loop.c's ``cc_loop``, field by field."""
 
     _fields_ = (
-        _fields(_L, "n", "nf", "nx", "nmf", "n_weld", "n_inv", "n_chain_guards", "n_ctrl_guards", "n_ctrl_out")
+        _fields(_L, *"n nf nx nmf n_weld n_inv n_chain_guards n_ctrl_guards n_ctrl_out".split())
         + _fields(_Fun, "step", "outputs", "chain_guards")
         + _fields(_P, "p", "d")
         + _fields(_D, "dt", "h_last")
         + _fields(_L, "n_steps", "n_sub", "n_samp")
         + _fields(_D, "max_condition", "max_closure", "max_position", "max_rate")
         + _fields(_P, "x", "tau", "h", "noise")
-        + _fields(
-            _L, "noise_rows", "noise_used", "ctrl", "check_partition", "redundant", "use_rfnn", "identify_at_t_on"
-        )  # fmt: skip
+        + _fields(_L, *"noise_rows noise_used ctrl check_partition redundant use_rfnn identify_at_t_on".split())
         + _fields(_D, "t_on", "switch_bound", "period")
         + _fields(_Fun, "ctrl_model", "control_law")
-        + _fields(_P, "p_ctrl", "partition", "settings", "q_capture", "pd_M", "pd_H", "independent", "X0", "move")
+        + _fields(_P, *"p_ctrl partition settings q_capture pd_M pd_H independent X0 move".split())
         + _fields(_D, "move_t0", "move_T")
         + _fields(_P, "centres", "widths")
-        + [("recurrence", _D), ("mu_prev", _P), ("have_prev", _L), ("net", _P)]
-        + [("dual", _L), ("dnet", _Dual)]
+        + [("recurrence", _D), ("mu_prev", _P), ("have_prev", _L), ("net", _P), ("dual", _L), ("dnet", _Dual)]
         + _fields(_P, "u_model", "u_rfnn", "u_mu", "bound")
         + [("w_norm", _D), ("has_terms", _L), ("has_bound", _L)]
-        + _fields(
-            _P,
-            "r_t",
-            "r_q",
-            "r_qd",
-            "r_X",
-            "r_X_dot",
-            "r_X_d",
-            "r_tau",
-            "r_closure",
-            "r_inv",
-            "r_u_model",
-            "r_u_rfnn",
-            "r_u_mu",
-            "r_w_norm",
-            "r_bound",
-        )  # fmt: skip
+        + _fields(_P, *("r_" + k for k in _RECORDED))
         + [("rows_cap", _L), ("rows", _L), ("last_t", _D), ("stop", _L), ("t", _D)]
     )
 
 
 def _fun(fn) -> _Fun:
     return _Fun(*fn.native())
+
+
+class _Terms:
+    """The held terms of eq. 34 (:class:`~capture_ctrl.controller.ControlTerms`) as the
+    buffers ``u_model``, ``u_rfnn``, ``u_mu``, ``bound`` of a spec (n outputs)."""
+
+    def __init__(self, spec, n: int):
+        self.a = {k: np.zeros(n) for k in ("u_model", "u_rfnn", "u_mu", "bound")}
+        for k, v in self.a.items():
+            setattr(spec, k, v.ctypes.data)
+
+    def load(self, spec, terms: ControlTerms | None) -> None:
+        spec.has_terms, spec.has_bound = int(terms is not None), int(terms is not None and terms.rfnn_bound is not None)
+        if terms is not None:
+            for k, v in (("u_model", terms.model), ("u_rfnn", terms.rfnn), ("u_mu", terms.mu)):
+                self.a[k][:] = v if v.size else 0.0
+            if terms.rfnn_bound is not None:
+                self.a["bound"][:] = terms.rfnn_bound
+            spec.w_norm = terms.w_norm
+
+    def store(self, spec, terms: ControlTerms | None) -> ControlTerms | None:
+        if not spec.has_terms:
+            return terms
+        a = self.a
+        return ControlTerms(model=a["u_model"].copy(), rfnn=a["u_rfnn"].copy(), mu=a["u_mu"].copy(),
+                            w_norm=spec.w_norm, rfnn_bound=a["bound"].copy() if spec.has_bound else None)  # fmt: skip
+
+
+def _noise_in(spec, sensor, periods: int, noisy: bool) -> None:
+    """The next ``periods`` rows of the sensor's noise (not consumed until the kernel has)."""
+    noise = sensor.noise(periods) if noisy else None
+    spec.noise = noise.ctypes.data if noise is not None else None
+    spec.noise_rows, spec.noise_used = (0 if noise is None else noise.shape[0]), 0
+
+
+def _memory_in(net, buf: np.ndarray) -> int:
+    """The network's memberships of the last sample (recurrence) into ``buf``; whether it has them."""
+    if net._prev is None:
+        return 0
+    buf[:] = net._prev.ravel()
+    return 1
+
+
+def _memory_out(net, buf: np.ndarray, have: int) -> None:
+    if have:
+        net._prev = buf.reshape(net.centres.shape).copy()
 
 
 def runs_compiled(ctrl) -> bool:
@@ -172,14 +207,10 @@ class CompiledLoop:
         self._ref = [np.ascontiguousarray(ref.X0, dtype=float), np.ascontiguousarray(ref.move, dtype=float)]
         L.X0, L.move = (a.ctypes.data for a in self._ref)
         L.move_t0, L.move_T = ref.t0, ref.T
-        nf = model.n_f
-        self.terms = {k: np.zeros(nf) for k in ("model", "rfnn", "mu", "bound")}
-        L.u_model, L.u_rfnn, L.u_mu, L.bound = (self.terms[k].ctypes.data for k in ("model", "rfnn", "mu", "bound"))
-        a = rec.a
-        for name in ("t", "q", "qd", "X", "X_dot", "X_d", "tau", "closure", "u_model", "u_rfnn", "u_mu", "w_norm"):
-            setattr(L, "r_" + name, a[name].ctypes.data)
-        L.r_inv, L.r_bound = a["invariants"].ctypes.data, a["rfnn_err_bound"].ctypes.data
-        L.rows_cap = a["t"].shape[0]
+        self.terms = _Terms(L, model.n_f)
+        for name, array in _RECORDED.items():
+            setattr(L, "r_" + name, rec.a[array].ctypes.data)
+        L.rows_cap = rec.a["t"].shape[0]
         self._ctrl: object = False  # the controller the spec holds (False: none bound yet)
 
     def _bind(self, ctrl: Controller | None, identify: bool) -> None:
@@ -255,39 +286,23 @@ class CompiledLoop:
         L, sc, rec, ctrl = self.spec, self.sc, self.rec, st.ctrl
         self._bind(ctrl, sc.identified and ctrl is None)
         self.x[:], self.tau[:], L.t, L.rows, L.last_t = st.x, st.tau, st.t, rec.n, rec.last_t
-        terms = st.terms
-        L.has_terms, L.has_bound = int(terms is not None), int(terms is not None and terms.rfnn_bound is not None)
-        if terms is not None:
-            for k, v in (("model", terms.model), ("rfnn", terms.rfnn), ("mu", terms.mu)):
-                self.terms[k][:] = v if v.size else 0.0
-            if terms.rfnn_bound is not None:
-                self.terms["bound"][:] = terms.rfnn_bound
-            L.w_norm = terms.w_norm
+        self.terms.load(L, st.terms)
         net = ctrl.rfnn if L.ctrl == 1 else None
-        if net is not None:
-            L.have_prev = int(net._prev is not None)
-            if net._prev is not None:
-                self.mu_prev[:] = net._prev.ravel()
         dual = net if L.dual and net is not None else None
+        if net is not None:
+            L.have_prev = _memory_in(net, self.mu_prev)
         if dual is not None:
             L.dnet.load(dual)
-        noise = None
-        if sc.sensor.noisy and L.ctrl == 1:
-            noise = sc.sensor.noise((i1 - i0) // sc.n_sub + 2)
-        L.noise, L.noise_rows, L.noise_used = (noise.ctypes.data if noise is not None else None,
-                                               0 if noise is None else noise.shape[0], 0)  # fmt: skip
+        _noise_in(L, sc.sensor, (i1 - i0) // sc.n_sub + 2, sc.sensor.noisy and L.ctrl == 1)
         try:
             return self._run(ctypes.addressof(L), i0, i1)
         finally:  # also when a signal's exception arrives as the call returns: keep what the kernel did
             rec.n, rec.last_t = L.rows, L.last_t
             st.x, st.tau, st.t = self.x.copy(), self.tau.copy(), L.t
             sc.sensor.consume(L.noise_used)
-            if L.has_terms:
-                bound = self.terms["bound"].copy() if L.has_bound else None
-                st.terms = ControlTerms(model=self.terms["model"].copy(), rfnn=self.terms["rfnn"].copy(),
-                                        mu=self.terms["mu"].copy(), w_norm=L.w_norm, rfnn_bound=bound)  # fmt: skip
-            if net is not None and L.have_prev:
-                net._prev = self.mu_prev.reshape(net.centres.shape).copy()
+            st.terms = self.terms.store(L, st.terms)
+            if net is not None:
+                _memory_out(net, self.mu_prev, L.have_prev)
             if dual is not None:
                 L.dnet.store(dual)
 
@@ -386,8 +401,7 @@ class SpatialLoop:
         L.dt, L.max_rate, L.max_condition, L.chart_limit = sim.dt, sim.max_rate, sim.max_condition, CHART_LIMIT
         L.period, L.t_on, L.ctrl, L.n_sub = c.period, c.t_on, int(ctrl is not None), n_sub
         L.x, L.tau, L.h = self.x.ctypes.data, self.tau.ctypes.data, self.h.ctypes.data
-        self.terms = {k: np.zeros(nx) for k in ("model", "rfnn", "mu", "bound")}
-        L.u_model, L.u_rfnn, L.u_mu, L.bound = (self.terms[k].ctypes.data for k in ("model", "rfnn", "mu", "bound"))
+        self.terms = _Terms(L, nx)
         if ctrl is not None:
             own = ctrl.model
             L.task, L.control_law = _fun(own.fn("task")), _fun(own.fn("control_law"))
@@ -424,36 +438,22 @@ class SpatialLoop:
         int
             As :meth:`CompiledLoop.run`.
         """
-        L, ctrl, terms = self.spec, self.ctrl, st["terms"]
+        L, ctrl = self.spec, self.ctrl
         self.x[:], self.tau[:], L.t = st["x"], st["tau"], st["t"]
-        L.has_terms, L.has_bound = int(terms is not None), int(terms is not None and terms.rfnn_bound is not None)
-        if terms is not None:
-            for k, v in (("model", terms.model), ("rfnn", terms.rfnn), ("mu", terms.mu)):
-                self.terms[k][:] = v if v.size else 0.0
-            if terms.rfnn_bound is not None:
-                self.terms["bound"][:] = terms.rfnn_bound
-            L.w_norm = terms.w_norm
+        self.terms.load(L, st["terms"])
         nets = ctrl.networks if ctrl is not None else []
         for s, net in enumerate(nets):
-            L.have_prev[s] = int(net._prev is not None)
-            if net._prev is not None:
-                self.mu_prev[s][:] = net._prev.ravel()
+            L.have_prev[s] = _memory_in(net, self.mu_prev[s])
             if L.dual:
                 L.dnet[s].load(net)
-        noise = self.sensor.noise((k1 - k0) // self.n_sub + 2) if self.sensor.noisy and ctrl is not None else None
-        L.noise, L.noise_rows, L.noise_used = (noise.ctypes.data if noise is not None else None,
-                                               0 if noise is None else noise.shape[0], 0)  # fmt: skip
+        _noise_in(L, self.sensor, (k1 - k0) // self.n_sub + 2, self.sensor.noisy and ctrl is not None)
         try:
             return self._run(ctypes.addressof(L), k0, k1)
         finally:
             st["x"], st["tau"], st["t"] = self.x.copy(), self.tau.copy(), L.t
             self.sensor.consume(L.noise_used)
-            if L.has_terms:
-                bound = self.terms["bound"].copy() if L.has_bound else None
-                st["terms"] = ControlTerms(model=self.terms["model"].copy(), rfnn=self.terms["rfnn"].copy(),
-                                           mu=self.terms["mu"].copy(), w_norm=L.w_norm, rfnn_bound=bound)  # fmt: skip
+            st["terms"] = self.terms.store(L, st["terms"])
             for s, net in enumerate(nets):
-                if L.have_prev[s]:
-                    net._prev = self.mu_prev[s].reshape(net.centres.shape).copy()
+                _memory_out(net, self.mu_prev[s], L.have_prev[s])
                 if L.dual:
                     L.dnet[s].store(net)
