@@ -26,12 +26,14 @@ def both(config, model=None):
 
 
 def assert_same_run(a, b, compiled_share: float = 0.0):
-    """Every array to 1e-12 of its largest entry, the same status, message and meta; and
-    the compiled loop ran at least ``compiled_share`` of the plant steps."""
+    """Every array to 1e-12 of its largest entry (the closure, a rounding-level residual, to
+    1e-12 m and rad), the same status, message and meta; and the compiled loop ran at least
+    ``compiled_share`` of the plant steps."""
     assert a.t.shape == b.t.shape, (a.message, b.message)
     for k in ARRAYS:
         x, y = getattr(a, k), getattr(b, k)
-        scale = max(float(np.abs(x).max(initial=0.0)), 1e-300)
+        floor = 1.0 if k == "closure" else 1e-300  # the weld residual is rounding itself: 1e-12 m and rad
+        scale = max(float(np.abs(x).max(initial=0.0)), floor)
         assert float(np.abs(x - y).max(initial=0.0)) <= 1e-12 * scale, k
     assert (a.status, a.message) == (b.status, b.message)
     skip = ("wall_time_s", "loop")
@@ -85,10 +87,10 @@ def test_noisy_low_rank_network_in_the_compiled_loop(short, model):
 
 def test_a_redundant_robot_and_its_pd(short):
     robot = load_config("redundant")
-    for name in ("rfnn-hinf", "pd"):  # pd of a redundant robot projects its frozen gains in Python
+    for name in ("rfnn-hinf", "pd"):  # pd projects its frozen gains on each state's task space (NumPy's matmul)
         a, b = both(robot.with_changes({"simulation": {"t_end": 3.0}, "controller": {"name": name}}))
         assert a.success
-        assert_same_run(a, b, compiled_share=1.0 if name == "rfnn-hinf" else 0.5)
+        assert_same_run(a, b, compiled_share=1.0)
 
 
 def test_the_identified_model_is_built_at_t_on_and_the_compiled_loop_goes_on(short, model):

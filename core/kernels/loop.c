@@ -63,7 +63,8 @@ typedef struct {
     long ctrl, check_partition, redundant, use_rfnn, identify_at_t_on;
     double t_on, switch_bound, period;
     cc_fun ctrl_model, control_law;
-    const double *p_ctrl, *partition, *settings, *q_capture, *pd_M, *pd_H; /* pd_M: NULL unless pd */
+    const double *p_ctrl, *partition, *settings, *q_capture, *pd_M, *pd_H, *pd_P; /* pd_M: NULL unless pd */
+    double pd_scale; /* pd of a redundant robot: model_scale of its current N_M */
     const long *independent;
     const double *X0, *move;
     double move_t0, move_T;
@@ -115,6 +116,17 @@ static int within(const double *g, long n, double bound)
 static void reference(const cc_loop *L, double t, double *X_d, double *X_d_dot, double *X_d_ddot)
 {
     cc_quintic(L->nx, L->X0, L->move, L->move_t0, L->move_T, t, X_d, X_d_dot, X_d_ddot);
+}
+
+/* C = A B, column-major: A (m x k), B (k x n) */
+static void matmul(long m, long k, long n, const double *A, const double *B, double *C)
+{
+    for (long j = 0; j < n; ++j)
+        for (long i = 0; i < m; ++i) {
+            double acc = 0.0;
+            for (long l = 0; l < k; ++l) acc += A[i + m * l] * B[l + k * j];
+            C[i + m * j] = acc;
+        }
 }
 
 /* W^T Phi of the dual form for the memberships mu (ny x nmf): rfnn.RFNN.output. */
@@ -196,7 +208,14 @@ static int control(cc_loop *L, double t, const double *x, const double *X, const
         memset(w_phi, 0, sizeof w_phi);
     }
     const double *mats[4] = {M->res[2], M->res[3], M->res[4], M->res[5]}; /* M_X, H_X (or h_X, M_X^#, N_M) */
-    if (L->pd_M) { /* pd: the matrices frozen at the capture pose, no feed-forward */
+    double task[nf * nf], pd_M[nf * nx], N_M[nf * nf];
+    if (L->pd_M && L->redundant) { /* the frozen gains projected on this state's task and null spaces */
+        matmul(nf, nx, nf, M->res[2], M->res[4], task); /* M_X M_X^# */
+        matmul(nf, nf, nx, task, L->pd_M, pd_M);
+        for (long i = 0; i < nf * nf; ++i) N_M[i] = L->pd_scale * M->res[5][i];
+        mats[0] = pd_M, mats[1] = L->pd_H, mats[2] = L->pd_P, mats[3] = N_M;
+        memset(X_d_ddot, 0, sizeof X_d_ddot);
+    } else if (L->pd_M) { /* pd: the matrices frozen at the capture pose, no feed-forward */
         mats[0] = L->pd_M, mats[1] = L->pd_H;
         memset(X_d_ddot, 0, sizeof X_d_ddot);
     }

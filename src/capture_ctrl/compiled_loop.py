@@ -92,7 +92,9 @@ class _LoopSpec(ctypes.Structure):
         + _fields(_L, *"noise_rows noise_used ctrl check_partition redundant use_rfnn identify_at_t_on".split())
         + _fields(_D, "t_on", "switch_bound", "period")
         + _fields(_Fun, "ctrl_model", "control_law")
-        + _fields(_P, *"p_ctrl partition settings q_capture pd_M pd_H independent X0 move".split())
+        + _fields(_P, *"p_ctrl partition settings q_capture pd_M pd_H pd_P".split())
+        + [("pd_scale", _D)]
+        + _fields(_P, "independent", "X0", "move")
         + _fields(_D, "move_t0", "move_T")
         + _fields(_P, "centres", "widths")
         + [("recurrence", _D), ("mu_prev", _P), ("have_prev", _L), ("net", _P), ("dual", _L), ("dnet", _Dual)]
@@ -155,7 +157,7 @@ def _memory_out(net, buf: np.ndarray, have: int) -> None:
 
 def runs_compiled(ctrl) -> bool:
     """Whether the kernel can run the control periods of ``ctrl``: the built-in controller
-    with either network or none, ``pd`` on a square task, no trace.
+    with either network or none, no trace.
 
     Parameters
     ----------
@@ -166,9 +168,7 @@ def runs_compiled(ctrl) -> bool:
         return True
     if type(ctrl) is not Controller or ctrl.trace is not None:
         return False
-    if ctrl.rfnn is not None and type(ctrl.rfnn) not in (LowRankRFNN, RFNN):
-        return False
-    return not (ctrl.pd_gain is not None and ctrl.redundant)
+    return ctrl.rfnn is None or type(ctrl.rfnn) in (LowRankRFNN, RFNN)
 
 
 class CompiledLoop:
@@ -233,10 +233,11 @@ class CompiledLoop:
         L.n_ctrl_out, L.n_ctrl_guards = len(cm.out_shapes), int(np.prod(cm.out_shapes[-1]))
         keep = {"p_ctrl": m.p, "partition": ctrl._default, "settings": ctrl._settings, "q_capture": ctrl.q_capture,
                 "independent": np.asarray(m.independent, dtype=np.int64)}  # fmt: skip
-        if ctrl.pd_gain is not None:
-            keep["pd_M"], keep["pd_H"] = (np.ravel(g, order="F") for g in ctrl.pd_gain)
-        else:
-            L.pd_M = L.pd_H = None
+        L.pd_M = L.pd_H = L.pd_P = None
+        if ctrl.pd_gain is not None:  # square: [M_X, H_X]; redundant: [M_X, h_X, M_X^#, N_M] at the capture pose
+            keep["pd_M"], keep["pd_H"] = (np.ravel(g, order="F") for g in ctrl.pd_gain[:2])
+            if ctrl.redundant:
+                keep["pd_P"], L.pd_scale = np.ravel(ctrl.pd_gain[2], order="F"), ctrl.settings.model_scale
         net = ctrl.rfnn
         L.dual = int(isinstance(net, RFNN))
         if net is not None:
