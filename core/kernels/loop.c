@@ -1,20 +1,23 @@
 /* part of capture_ctrl_core (core/kernels/loop.c), compiled into the model library by
  * `make generate`.
  *
- * The sample-and-hold loop of a planar robot's closed-loop run, for a chunk of plant
- * steps: the plant's generated RK4 step, the sensor's noise (drawn by the Python sensor
- * beforehand, so the stream is the one the Python loop reads), the task-space controller
- * (the generated ctrl_model and control_law, the network kernel rfnn_lowrank.c) and the
- * recorder, which writes the samples into the Python recorder's arrays.
+ * The sample-and-hold loop of a closed-loop run, for a chunk of plant steps. cc_loop_run
+ * (a planar robot): the plant's chain guards and generated RK4 step, the sensor's noise
+ * (drawn by the Python sensor beforehand, so the stream is the one the Python loop reads),
+ * the task-space controller (the generated ctrl_model and control_law, the network kernel
+ * rfnn_lowrank.c or the dual form's rfnn.c) and the recorder, which writes the samples into
+ * the Python recorder's arrays. cc_loop3d_run (a spatial robot): the same between two
+ * output samples, which Python records.
  *
- * capture_ctrl/simulate.py (_CompiledLoop) owns every buffer, and the state of the
- * controller lives in buffers that the Python controller reads too (the network, its
- * memberships' memory, the held input), so the two loops can hand over at any plant
- * step. The C loop never raises: it stops *before* a step whose handling needs Python
- * (a condition bound over its limit, where Python computes the exact value; a sample
- * whose closure or position guard fails; a partition change; a controller it cannot
- * run), and Python runs that step with the reference code, which raises the run's error
- * with its message. A state that fails its check after a step stops the chunk too.
+ * capture_ctrl/compiled_loop.py (CompiledLoop, SpatialLoop) owns every buffer, and the
+ * state of the controller lives in buffers that the Python controller reads too (the
+ * network, its memberships' memory, the held input), so the two loops can hand over at
+ * any plant step. The C loop never raises: it stops *before* a step whose handling needs
+ * Python (a condition bound over its limit, where Python computes the exact value; a
+ * sample whose closure or position guard fails; a partition change; a full store of the
+ * dual form; a controller it cannot run), and Python runs that step with the reference
+ * code, which raises the run's error with its message. A state that fails its check after
+ * a step stops the chunk too.
  *
  * The arithmetic is the Python loop's, operation by operation (the reference and the
  * memberships are controller_parts.c's, which the exported controller calls too), so the
@@ -36,7 +39,7 @@ typedef struct {
     double *w;
 } cc_fun;
 
-/* The dual form of a network (rfnn.RFNN): its stored terms (arrays of d_cap columns, live
+/* The dual form of a network (rfnn.RFNN): its stored terms (arrays of cap columns, live
  * in [start, len)) and numbers, copied from and back into the Python object per chunk. */
 typedef struct {
     double *mu, *c, *born;
