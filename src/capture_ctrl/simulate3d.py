@@ -186,7 +186,6 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         else None  # fmt: skip
 
     def python_step(k: int) -> None:  # the reference: one plant step, its control period, its guard
-        nonlocal tau, terms
         x, t = st["x"], k * h
         if ctrl is not None and k % n_sub == 0 and t >= c.t_on - 1e-12:
             q, v = x[: model.nq], x[model.nq :]
