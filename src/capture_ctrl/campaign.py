@@ -221,9 +221,10 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
             lost: list[tuple[int, str]] = []
             try:
                 if ship:
-                    from ._dask import ShipLibrary
+                    from ._dask import RemoveShippedLibrary, ShipLibrary, shipped_folder
 
                     client.register_plugin(ShipLibrary(ship))
+                    client.register_plugin(RemoveShippedLibrary(shipped_folder(ship)))
                 _run_dask(client, tasks, fn, finish, lost)
             finally:
                 _close_quietly(client, cluster)
