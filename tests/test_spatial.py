@@ -248,19 +248,41 @@ GRIPS = {"left": {"xyz": [-0.5, -0.4, 0.0], "rpy": [0.0, 0.0, 1.5707963267948966
          "right": {"xyz": [0.5, -0.4, 0.0], "rpy": [0.0, 0.0, 1.5707963267948966]}}  # fmt: skip
 
 
-@pytest.mark.parametrize("massless", [False, True])
-def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model, tmp_path, massless):
+def _edited_urdf(edit: str) -> str:
+    """The example URDF with one of the edits of the Pinocchio comparison."""
+    text = URDF.read_text()
+    i = text.index('<link name="left_wrist_roll_link">')
+    j = text.index("</link>", i)
+    if edit == "massless":  # a link without <inertial> between two joints, as URDF allows
+        return text[:i] + '<link name="left_wrist_roll_link">\n' + text[j:]
+    if edit == "zero mass, with a tensor":  # Pinocchio keeps the rotational inertia of a zero mass
+        return text[:i] + ('<link name="left_wrist_roll_link"><inertial><origin xyz="0.05 0 0" rpy="0.3 0 0"/>'
+                           '<mass value="0"/><inertia ixx="0.05" iyy="0.06" izz="0.03" ixy="0.001" ixz="0" iyz="0"/>'
+                           '</inertial>\n') + text[j:]  # fmt: skip
+    assert edit == "rotated fixed chains"  # two fixed joints in a row, each rotated and moved, with masses
+    body = ('<inertial><origin xyz="0.02 0.01 -0.03" rpy="0.4 -0.1 0.7"/><mass value="{m}"/><inertia ixx="0.3" '
+            'iyy="0.2" izz="0.25" ixy="0.02" ixz="-0.01" iyz="0.03"/></inertial>')  # fmt: skip
+    text = text.replace('<origin xyz="0 0.9 0.8" rpy="0 0 0"/>', '<origin xyz="0 0.9 0.8" rpy="0.2 0.4 -0.3"/>')
+    text = text.replace('<origin xyz="0.05 0 0" rpy="0 0 0"/></joint>', '<origin xyz="0.05 0.02 0" rpy="0.5 0.1 0.2"/>'
+                        '</joint>', 1)  # the left flange  # fmt: skip
+    return text.replace("</robot>", f'<link name="lens">{body.format(m=7.0)}</link><joint name="lens_mount" '
+                        'type="fixed"><parent link="camera"/><child link="lens"/><origin xyz="0.1 0.2 0.3" '
+                        f'rpy="0.3 -0.2 0.5"/></joint><link name="probe">{body.format(m=0.8)}</link><joint '
+                        'name="probe_mount" type="fixed"><parent link="left_flange"/><child link="probe"/><origin '
+                        'xyz="0.03 -0.04 0.05" rpy="-0.6 0.3 1.1"/></joint></robot>')  # fmt: skip
+
+
+@pytest.mark.parametrize("edit", ["as shipped", "massless", "zero mass, with a tensor", "rotated fixed chains"])
+def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model, tmp_path, edit):
     """The imported robot's M and bias at random states equal those of Pinocchio's
     buildModelFromUrdf (free flyer at the base link), mapped by joint names and by the base
     frame's move to the merged base's mass centre (fixed joints merged: the camera, flanges);
-    also with a link without <inertial> between two joints, as URDF allows."""
+    also with a link without <inertial>, one of zero mass with a tensor, and chains of two
+    rotated fixed joints with masses on the base and on an arm."""
     path = URDF
-    if massless:
-        text = URDF.read_text()
-        i = text.index('<link name="left_wrist_roll_link">')
-        j = text.index("</link>", i)
-        path = tmp_path / "massless.urdf"
-        path.write_text(text[:i] + '<link name="left_wrist_roll_link">\n' + text[j:])
+    if edit != "as shipped":
+        path = tmp_path / "edited.urdf"
+        path.write_text(_edited_urdf(edit))
     target = {"mass": 100.0, "inertia": [20, 25, 30, 0, 0, 0]}
     robot = cc.Robot.from_urdf(path, "bus", HANDS, grips=GRIPS, target=target)
     m = model.with_params(robot)  # the same structure as the example: s6g-6g
@@ -291,7 +313,8 @@ def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model, tmp_path, 
         h_pin = pin.rnea(pm, d, q_pin, T @ v, np.zeros(pm.nv))
         assert rel(m.M(q), T.T @ M_pin @ T) < TOL
         assert rel(m.bias(q, v), T.T @ h_pin) < TOL
-    assert robot.base_mass == pytest.approx(500.0) and len(m.joint_names) == 12
+    assert robot.base_mass == pytest.approx(507.0 if edit == "rotated fixed chains" else 500.0)
+    assert len(m.joint_names) == 12
     assert cc.Robot.from_urdf(path, "bus", HANDS).arms[0].grip is not None  # grips omitted: the first arm grips
 
 

@@ -10,11 +10,12 @@ from pathlib import Path
 
 from distributed.diagnostics.plugin import NannyPlugin, WorkerPlugin
 
-__all__ = ["RemoveShippedLibrary", "ShipLibrary", "shipped_folder"]
+__all__ = ["RemoveShippedLibrary", "ShipLibrary", "remove_stale_copies", "shipped_folder", "worker_copy"]
 
 
 def shipped_folder(files: dict[str, bytes]) -> str:
-    """The name of the folder in ``$TMPDIR`` that :class:`ShipLibrary` writes ``files`` to.
+    """The name of the library ``files`` in ``$TMPDIR``; each worker writes its own copy
+    (:func:`worker_copy`).
 
     Parameters
     ----------
@@ -43,8 +44,11 @@ class ShipLibrary(WorkerPlugin):
         self.files = files
 
     def setup(self, worker=None) -> None:
-        """Write the files into the cache root ``$TMPDIR/capture_ctrl-<sha>/`` and point
-        ``CAPTURE_CTRL_CACHE`` there.
+        """Write the files into this worker's own cache root
+        ``$TMPDIR/capture_ctrl-<sha>-<pid>/`` and point ``CAPTURE_CTRL_CACHE`` there.
+
+        Workers on one host never share the folder: one that retires removes its own copy,
+        not the library under the others. Copies left by workers that died are removed.
 
         Parameters
         ----------
@@ -53,7 +57,9 @@ class ShipLibrary(WorkerPlugin):
         """
         from capture_ctrl_core.fsutil import atomic_write
 
-        d = Path(tempfile.gettempdir()) / shipped_folder(self.files)
+        folder = shipped_folder(self.files)
+        remove_stale_copies(folder)
+        d = worker_copy(folder, os.getpid())
         d.mkdir(parents=True, exist_ok=True)
         for name, data in self.files.items():
             if not (d / name).is_file() or (d / name).read_bytes() != data:
@@ -62,7 +68,7 @@ class ShipLibrary(WorkerPlugin):
         self._dir = d
 
     def teardown(self, worker=None) -> None:
-        """Remove the received library when the worker closes.
+        """Remove this worker's copy of the library when the worker closes.
 
         Parameters
         ----------
@@ -74,12 +80,28 @@ class ShipLibrary(WorkerPlugin):
             shutil.rmtree(d, ignore_errors=True)
 
 
+def worker_copy(folder: str, pid: int) -> Path:
+    """The folder in ``$TMPDIR`` of the copy of ``folder`` (:func:`shipped_folder`) that the
+    worker process ``pid`` uses."""
+    return Path(tempfile.gettempdir()) / f"{folder}-{pid}"
+
+
+def remove_stale_copies(folder: str) -> None:
+    """Remove the copies of ``folder`` whose worker process is gone."""
+    from capture_ctrl_core.fsutil import pid_alive
+
+    for d in Path(tempfile.gettempdir()).glob(f"{folder}-*"):
+        pid = d.name.rsplit("-", 1)[1]
+        if pid.isdigit() and not pid_alive(int(pid)):
+            shutil.rmtree(d, ignore_errors=True)
+
+
 class RemoveShippedLibrary(NannyPlugin):
     """Dask nanny plugin: removes what :class:`ShipLibrary` wrote when the nanny closes.
 
     A nanny tears its plugins down before it stops its worker, and kills a worker that is
-    slow to close (8 s) before the worker's own teardown has run, so the nanny removes the
-    folder too.
+    slow to close (8 s) before the worker's own teardown has run, so the nanny removes its
+    worker's copy too (:func:`worker_copy`).
 
     Parameters
     ----------
@@ -93,11 +115,14 @@ class RemoveShippedLibrary(NannyPlugin):
         self.folder = folder
 
     def teardown(self, nanny=None) -> None:
-        """Remove the folder.
+        """Remove its worker's copy, and the copies of workers that died.
 
         Parameters
         ----------
         nanny : distributed.Nanny, optional
-            The nanny closing (unused).
+            The nanny closing.
         """
-        shutil.rmtree(Path(tempfile.gettempdir()) / self.folder, ignore_errors=True)
+        pid = getattr(nanny, "pid", None)
+        if pid:
+            shutil.rmtree(worker_copy(self.folder, pid), ignore_errors=True)
+        remove_stale_copies(self.folder)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from .config import Config
-from .errors import CampaignIncomplete, CaptureCtrlError, ConfigError
+from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, ConfigError
 from .results import SimResult
 
 __all__ = [
@@ -79,6 +79,8 @@ def run_job(job: Job) -> Outcome:
     try:
         model = load_model(job.config.robot)  # opened once per process, parameters are inputs
         result, error = simulate(job.config, model, check=False), None
+    except CodegenError:  # the worker's library or compiler, not the run: raised, so never stored
+        raise
     except CaptureCtrlError as exc:
         result, error = None, f"{type(exc).__name__}: {exc}"
     return Outcome(job=job, result=result, error=error, wall_s=time.perf_counter() - t0, pid=os.getpid())
@@ -207,6 +209,7 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
         if bar is not None:
             bar.update(1)
 
+    lost: list[tuple[int, str]] = []
     try:
         if backend == "serial":
             for i, task in enumerate(tasks):
@@ -215,10 +218,9 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
             with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
                 futures = {pool.submit(fn, task): i for i, task in enumerate(tasks)}
                 for fut in as_completed(futures):
-                    _collect(fut, futures[fut], finish)
+                    _collect(fut, futures[fut], finish, lost)
         elif tasks:
             client, cluster = _dask_client(scheduler, workers)
-            lost: list[tuple[int, str]] = []
             try:
                 if ship:
                     from ._dask import RemoveShippedLibrary, ShipLibrary, shipped_folder
@@ -228,13 +230,14 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
                 _run_dask(client, tasks, fn, finish, lost)
             finally:
                 _close_quietly(client, cluster)
-            if lost:
-                reasons = sorted({why for _, why in lost})
-                raise CampaignIncomplete(
-                    f"{len(lost)} of {len(tasks)} runs were lost to the Dask cluster ({'; '.join(reasons)}); nothing "
-                    f"was stored for them ({len(done)} finished runs are kept): rerun the same command to compute "
-                    "the rest"
-                )
+        if lost:
+            reasons = sorted({why for _, why in lost})
+            where = "the Dask cluster" if backend == "dask" else "the worker processes"
+            raise CampaignIncomplete(
+                f"{len(lost)} of {len(tasks)} runs were lost to {where} ({'; '.join(reasons)}); nothing "
+                f"was stored for them ({len(done)} finished runs are kept): rerun the same command to compute "
+                "the rest"
+            )
     finally:
         if bar is not None:
             bar.close()
@@ -248,6 +251,12 @@ NO_WORKER_GRACE = 10.0
 #: Exceptions of a Dask future that come from the cluster, not from the task.
 _INFRASTRUCTURE = ("CancelledError", "FutureCancelledError", "KilledWorker", "CommClosedError", "TimeoutError",
                    "StreamClosedError", "FutureLostError")  # fmt: skip
+
+
+def outside_the_run(exc: BaseException) -> bool:
+    """Whether a task's exception came from outside the run (the cluster, the worker's files
+    or library, memory): such a run is lost and computed again, never stored as a result."""
+    return type(exc).__name__ in _INFRASTRUCTURE or isinstance(exc, (OSError, MemoryError, CodegenError))
 
 
 def _run_dask(client, tasks: Sequence, fn: Callable, finish: Callable, lost: list) -> None:
@@ -267,7 +276,7 @@ def _run_dask(client, tasks: Sequence, fn: Callable, finish: Callable, lost: lis
             try:
                 value = fut.result()
             except Exception as exc:
-                if type(exc).__name__ in _INFRASTRUCTURE or fut.status == "cancelled":
+                if outside_the_run(exc) or fut.status == "cancelled":
                     lost.append((futures[fut], f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"))
                 else:  # the task raised: its result, recorded
                     finish(futures[fut], None, f"{type(exc).__name__}: {exc}")
@@ -308,10 +317,13 @@ def _close_quietly(client, cluster) -> None:
             pass
 
 
-def _collect(fut, i: int, finish) -> None:
+def _collect(fut, i: int, finish, lost: list) -> None:
     try:
         value = fut.result()
-    except Exception as exc:  # a bug in one run or a lost worker: recorded, the others go on
-        finish(i, None, f"{type(exc).__name__}: {exc}")
+    except Exception as exc:  # a bug in one run: recorded, the others go on; a lost worker: not a result
+        if outside_the_run(exc) or type(exc).__name__ == "BrokenProcessPool":
+            lost.append((i, f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"))
+        else:
+            finish(i, None, f"{type(exc).__name__}: {exc}")
     else:
         finish(i, value, None)

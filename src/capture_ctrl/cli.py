@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ._version import __version__
 from .config import PRESETS, SCENARIOS, load_config
-from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, Interrupted, SimulationError
+from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, ConfigError, Interrupted, SimulationError
 from .examples import catalogue, example_path, resolve
 from .io import check_output_file
 from .kinds import controller_names
@@ -114,13 +114,14 @@ def cmd_compare(args) -> int:
         if n not in controller_names():
             raise CaptureCtrlError(f"--controllers: unknown controller {n!r}, known: {', '.join(controller_names())}")
     out = Path(args.out_dir)
-    if (out / "metrics.csv").exists() and not args.force:
-        raise CaptureCtrlError(f"{out / 'metrics.csv'} exists; pass --force to overwrite it")
+    from .compare import compare, outputs
+
+    for p in outputs(out, names):  # every file it would replace, before any run
+        if p.exists() and not args.force:
+            raise CaptureCtrlError(f"output file {p} exists; pass --force to overwrite it")
     if not args.quiet:
         print(f"scenario {cfg.name}: {len(names)} controllers, t_end = {cfg.simulation.t_end:g} s")
-    from .compare import compare
-
-    _, rows = compare(cfg, names, out, _progress(args), quiet=args.quiet)
+    _, rows = compare(cfg, names, out, _progress(args), force=args.force, quiet=args.quiet)
     if not args.quiet:
         print(summary_table(rows))
         print(f"wrote {out / 'metrics.csv'}, {out / 'metrics.md'} (every column) and {out / 'runs'}/")
@@ -260,6 +261,8 @@ def cmd_robot(args) -> int:
         name, sep, link = h.partition("=")
         if not sep or not name or not link:
             raise CaptureCtrlError(f"--hand {h!r} must be NAME=LINK (the arm's name and its hand link)")
+        if name in hands:
+            raise CaptureCtrlError(f"--hand: arm {name!r} is named twice ({name}={hands[name]}, {h}); each arm once")
         hands[name] = link
     extra = read_toml(args.with_) if args.with_ else {}
     unknown = set(extra) - {"target", "grips", "capture", "simulation"}
@@ -268,22 +271,33 @@ def cmd_robot(args) -> int:
                                "simulation)")  # fmt: skip
     urdf = resolve(args.urdf, ("urdf",))
     robot = Robot.from_urdf(urdf, args.base, hands, extra.get("target"), extra.get("grips"))
-    text = f"# {Path(urdf).name} imported by capture-ctrl robot import (base {args.base})\n" + robot.toml()
+    head = f"{Path(urdf).name} imported by capture-ctrl robot import (base {args.base!r})"
+    text = "# " + "".join(c if c.isprintable() else "?" for c in head) + "\n" + robot.toml()
     for table in ("capture", "simulation"):
         if table in extra:
             text += f"\n[{table}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in extra[table].items())
+    _check_reads_back(text, path, lambda p: load_config(str(p)) if "capture" in extra else Robot.from_toml(p))
     from capture_ctrl_core.fsutil import atomic_write
 
-    atomic_write(path, text)
-    try:  # it must read back before the file is kept: as a scenario with [capture], else as a description
-        load_config(str(path)) if "capture" in extra else Robot.from_toml(path)
-    except CaptureCtrlError:
-        path.unlink()
-        raise
+    atomic_write(path, text)  # an existing file is replaced only by one that reads back
     if not args.quiet:
         print(f"wrote {path} ({robot.structure.slug}: {len(robot.joint_names)} joints, arms "
               f"{', '.join(a.name for a in robot.arms)})")  # fmt: skip
     return 0
+
+
+def _check_reads_back(text: str, path: Path, read) -> None:
+    """Refuse ``text`` unless ``read`` accepts it as the file ``path`` (tried in a scratch
+    folder under the same name, so an existing ``path`` is never touched by a bad import)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        scratch = Path(d) / path.name
+        scratch.write_text(text)
+        try:
+            read(scratch)
+        except CaptureCtrlError as exc:
+            raise ConfigError(str(exc).replace(str(scratch), str(path))) from None
 
 
 def cmd_examples(args) -> int:

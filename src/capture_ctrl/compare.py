@@ -8,17 +8,17 @@ from pathlib import Path
 from .campaign import Job, Outcome, run_campaign, run_job
 from .config import Config, SpatialConfig
 from .errors import CaptureCtrlError
-from .io import check_output_folder
+from .io import check_output_file, check_output_folder
 from .metrics import metrics, summary_columns, write_table
 from .results import SimResult
 
-__all__ = ["compare"]
+__all__ = ["compare", "outputs"]
 
 log = logging.getLogger(__name__)
 
 
 def compare(cfg: Config | SpatialConfig, controllers: list[str], out_dir: Path, progress: bool = False,
-            force: bool = True, quiet: bool = False) -> tuple[dict[str, SimResult], list[dict]]:  # fmt: skip
+            force: bool = False, quiet: bool = False) -> tuple[dict[str, SimResult], list[dict]]:  # fmt: skip
     """Run every controller on ``cfg``; write ``runs/<name>.npz`` and ``metrics.{csv,md}``.
 
     A controller that cannot start (e.g. the printed H-infinity values) gets a row with its
@@ -35,16 +35,22 @@ def compare(cfg: Config | SpatialConfig, controllers: list[str], out_dir: Path, 
     progress : bool
         Show a progress bar.
     force : bool
-        Overwrite earlier runs in ``out_dir``.
+        Overwrite earlier runs and tables in ``out_dir``; without it every file the
+        comparison would replace is refused before any run.
     quiet : bool
         Print nothing.
 
     Raises
     ------
+    ConfigError
+        A file it would replace exists and ``force`` is False (naming it), before any run.
     CaptureCtrlError
         If no controller produced a run.
     """
-    check_output_folder(Path(out_dir) / "runs")
+    out_dir = Path(out_dir)
+    check_output_folder(out_dir / "runs")
+    for p in outputs(out_dir, controllers):
+        check_output_file(p, force, flag="force=True")
     rows, results = [], {}
 
     def done(job: Job, out: Outcome, _error) -> None:
@@ -54,7 +60,7 @@ def compare(cfg: Config | SpatialConfig, controllers: list[str], out_dir: Path, 
             return
         if not out.result.success:
             log.warning("%s stopped: %s", job.id, out.result.message)
-        out.result.save(Path(out_dir) / "runs" / f"{job.id}.npz", force=force)
+        out.result.save(out_dir / "runs" / f"{job.id}.npz", force=True)  # checked before the runs
         results[job.id] = out.result
         rows.append(metrics(out.result))
         if not quiet:
@@ -70,3 +76,8 @@ def compare(cfg: Config | SpatialConfig, controllers: list[str], out_dir: Path, 
     rows = [{k: row.get(k, float("nan")) for k in keys} for row in rows]
     write_table(rows, out_dir / "metrics.csv", out_dir / "metrics.md", summary_columns(rows[0]))
     return results, rows
+
+
+def outputs(out_dir: Path, controllers: list[str]) -> list[Path]:
+    """Every file :func:`compare` writes into ``out_dir`` for ``controllers``."""
+    return [out_dir / "metrics.csv", out_dir / "metrics.md", *(out_dir / "runs" / f"{n}.npz" for n in controllers)]

@@ -55,6 +55,13 @@ def read_toml(path: str | Path) -> dict:
         raise ConfigError(f"config file {path} cannot be read: {type(exc).__name__}") from None
 
 
+_ESCAPES = {"\\": "\\\\", '"': '\\"', "\n": "\\n", "\r": "\\r", "\t": "\\t", "\b": "\\b", "\f": "\\f"}
+
+
+def _is_control(c: str) -> bool:  # what a TOML basic string must escape (U+0000-001F, U+007F)
+    return ord(c) < 0x20 or ord(c) == 0x7F
+
+
 def toml_value(v: Any) -> str:
     """One value as TOML text.
 
@@ -71,7 +78,7 @@ def toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+        return '"' + "".join(_ESCAPES.get(c) or (f"\\u{ord(c):04x}" if _is_control(c) else c) for c in v) + '"'
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, Mapping):
@@ -117,7 +124,7 @@ def write_toml_tables(path: str | Path, tables: Mapping[str, Mapping[str, Any]],
     atomic_write(path, "\n".join(lines))
 
 
-def check_output_file(path: str | Path, force: bool = False) -> Path:
+def check_output_file(path: str | Path, force: bool = False, flag: str = "--force") -> Path:
     """Refuse an output file that could not be written, before any work is done.
 
     The folder must exist and be writable, the path must not be a folder, and an existing
@@ -130,6 +137,9 @@ def check_output_file(path: str | Path, force: bool = False) -> Path:
         The file to be written.
     force : bool
         Allow overwriting an existing file.
+    flag : str
+        How the caller allows it, for the message (``--force`` on the command line,
+        ``force=True`` in Python).
 
     Raises
     ------
@@ -145,7 +155,7 @@ def check_output_file(path: str | Path, force: bool = False) -> Path:
     if path.is_dir():
         raise ConfigError(f"cannot write {path}: it is a folder")
     if path.exists() and not force:
-        raise ConfigError(f"output file {path} exists; pass --force to overwrite it")
+        raise ConfigError(f"output file {path} exists; pass {flag} to overwrite it")
     try:
         with atomic_path(path) as tmp:
             tmp.write_bytes(b"")

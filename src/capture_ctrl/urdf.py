@@ -1,8 +1,12 @@
 """URDF import of a spatial robot (``cc.Robot.from_urdf``, ``capture-ctrl robot import``).
 
-The file is read with yourdfpy (no meshes). The arms are the chains of movable joints from
-``base_link`` to each hand link; every fixed joint is merged into its parent: masses, mass
-centres and inertias combined exactly, the frames of later joints composed through it.
+The file must be well-formed XML (refused with its line and column otherwise) and is then
+read with yourdfpy (no meshes). It must be one tree (one root, no cycle, unique joint
+names), and every ``<inertial>`` a mass >= 0 with a positive semi-definite tensor, checked
+per link before any merging; a zero mass keeps its tensor, as in Pinocchio. The arms are
+the chains of movable joints from ``base_link`` to each hand link; every fixed joint is
+merged into its parent: masses, mass centres and inertias combined exactly, the frames of
+later joints composed through it (each link visited once).
 The base frame is then the merged base's mass centre with the base link's axes (the
 convention of the schema); a link's ``<inertial>`` rotation is turned into its joint
 frame. Revolute and continuous joints only (a continuous joint is one unbounded angle);
@@ -12,13 +16,15 @@ joint shared by two arms are refused, naming the joint.
 
 from __future__ import annotations
 
+import math
+import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .errors import ConfigError
-from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot
+from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot, rpy_matrix
 
 __all__ = ["from_urdf"]
 
@@ -26,11 +32,17 @@ _MOVABLE = ("revolute", "continuous")
 
 
 def _rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """URDF rpy of a rotation (``R = Rz(y) Ry(p) Rx(r)``)."""
-    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
-    if abs(R[2, 0]) < 1 - 1e-12:
-        return float(np.arctan2(R[2, 1], R[2, 2])), pitch, float(np.arctan2(R[1, 0], R[0, 0]))
-    return 0.0, pitch, float(np.arctan2(-R[0, 1], R[1, 1]))  # gimbal lock: the roll folded into the yaw
+    """URDF rpy of a rotation (``R = Rz(y) Ry(p) Rx(r)``), with no gimbal-lock cut-off.
+
+    The pitch and roll are read from the last row; the yaw from what is left of ``R`` once
+    they are taken off, a rotation about z to rounding, so that ``rpy_matrix`` of the angles
+    gives back ``R`` to rounding at any pitch, at and near +-pi/2 too (where the roll and
+    yaw alone are ill-conditioned but their effect on ``R`` is not).
+    """
+    pitch = math.atan2(-R[2, 0], math.hypot(R[2, 1], R[2, 2]))
+    roll = math.atan2(R[2, 1], R[2, 2])  # any roll at exact lock: the yaw below makes up for it
+    Z = R @ (rpy_matrix((roll, pitch, 0.0)).T)  # Rz(yaw)
+    return roll, pitch, math.atan2(Z[1, 0] - Z[0, 1], Z[0, 0] + Z[1, 1])
 
 
 def _pose(T: np.ndarray) -> Pose:
@@ -92,50 +104,26 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
         The file cannot be read, a link or joint named does not exist, or a joint is not
         supported (naming it).
     """
-    import yourdfpy
-
-    try:
-        urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
-                                  load_collision_meshes=False)  # fmt: skip
-    except Exception as exc:  # the library raises several types for a bad file
-        raise ConfigError(f"{path} is not a readable URDF file: {exc}") from None
-    robot = urdf.robot
+    robot = _read(path)
     links = {link.name: link for link in robot.links}
-    parent_joint: dict[str, Any] = {}
-    for j in robot.joints:
-        if j.child in parent_joint:
-            raise ConfigError(f"{path}: link {j.child!r} has two parent joints ({parent_joint[j.child].name}, "
-                              f"{j.name}): a closed loop, which URDF import does not support")  # fmt: skip
-        parent_joint[j.child] = j
-        if j.mimic is not None:
-            raise ConfigError(f"{path}: joint {j.name!r} is a mimic joint, which is not supported")
-        if j.type not in (*_MOVABLE, "fixed"):
-            raise ConfigError(f"{path}: joint {j.name!r} is {j.type}; only revolute, continuous and fixed joints are "
-                              "supported")  # fmt: skip
+    parent_joint = _tree(path, robot, links)
     for name in [base_link, *hands.values()]:
         if name not in links:
             raise ConfigError(f"{path}: no link {name!r} (links: {', '.join(list(links)[:8])}...)")
     if base_link in parent_joint:
         raise ConfigError(f"{path}: base link {base_link!r} has a parent joint ({parent_joint[base_link].name}); the "
                           "base must be the root of the tree")  # fmt: skip
-
-    # each link's body (the nearest ancestor through fixed joints) and its frame in that body's
-    def body_of(link: str) -> tuple[str, np.ndarray]:
-        T = np.eye(4)
-        while link in parent_joint and parent_joint[link].type == "fixed":
-            j = parent_joint[link]
-            T = (j.origin if j.origin is not None else np.eye(4)) @ T
-            link = j.parent
-        return link, T
-
+    for name, link in links.items():
+        _check_inertial(path, name, link.inertial)
+    frames = _fixed_frames(links, parent_joint)  # link -> the body it is merged into, its frame there
     bodies: dict[str, _Body] = {}
     for name, link in links.items():
-        body, T = body_of(name)
+        body, T = frames[name]
         b = bodies.setdefault(body, _Body())
-        if link.inertial is not None and link.inertial.mass:
-            T_in = T @ (link.inertial.origin if link.inertial.origin is not None else np.eye(4))
+        if link.inertial is not None:  # a zero mass keeps its rotational inertia (as Pinocchio)
+            T_in = T @ _origin(link.inertial)
             R = T_in[:3, :3]
-            b.add(float(link.inertial.mass), T_in[:3, 3], R @ np.asarray(link.inertial.inertia) @ R.T)
+            b.add(float(link.inertial.mass or 0.0), T_in[:3, 3], R @ _tensor(link.inertial) @ R.T)
 
     # the arms: movable joints from the base to each hand
     arms_joints: dict[str, list] = {}
@@ -171,20 +159,129 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
     for arm, chain in arms_joints.items():
         out = []
         for i, j in enumerate(chain):
-            parent_body, T_parent = body_of(j.parent)
-            T = T_parent @ (j.origin if j.origin is not None else np.eye(4))
+            parent_body, T_parent = frames[j.parent]
+            T = T_parent @ _origin(j)
             if i == 0:
                 T = to_com @ T
             b = bodies.get(j.child) or _Body()  # a massless link is valid (URDF links without <inertial>)
             axis = tuple(float(x) for x in (j.axis if j.axis is not None else (1.0, 0.0, 0.0)))
             out.append(SpatialLink(_pose(T), axis, b.m, tuple(float(x) for x in b.com), _six(b.inertia()), j.name))
-        _, T_hand = body_of(hands[arm])
+        _, T_hand = frames[hands[arm]]
         grip = grips.get(arm)
         arms.append(SpatialArm(arm, tuple(out), _pose(T_hand), Pose.from_mapping(grip, f"grips.{arm}")
                                if grip is not None else None))  # fmt: skip
     t = target or {"mass": 1.0, "inertia": [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]}
     return SpatialRobot.from_mapping({"dimension": 3, "base": {"mass": base.m, "inertia": list(_six(base.inertia()))},
                                       "target": t, "arms": [_arm_table(a) for a in arms]}, f"{path}")  # fmt: skip
+
+
+def _origin(element) -> np.ndarray:
+    """The ``<origin>`` of a joint or an inertial (identity when absent)."""
+    return element.origin if element.origin is not None else np.eye(4)
+
+
+def _tensor(inertial) -> np.ndarray:
+    return np.asarray(inertial.inertia if inertial.inertia is not None else np.zeros((3, 3)), dtype=float)
+
+
+def _read(path: str | Path):
+    """The robot of a URDF file: well-formed XML first (with its line and column when not),
+    then yourdfpy, whose own fallback to a recovering parser would silently drop what follows
+    a broken tag."""
+    import logging
+
+    import yourdfpy
+    from lxml import etree
+
+    try:
+        etree.parse(str(path), etree.XMLParser(resolve_entities=False, no_network=True))
+    except etree.XMLSyntaxError as exc:
+        line, col = exc.position
+        why = re.sub(r", line \d+, column \d+$", "", str(exc.msg))
+        raise ConfigError(f"{path}: not well-formed XML at line {line}, column {col}: {why}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path} is not a readable URDF file: {exc}") from None
+    quiet = logging.getLogger("yourdfpy")
+    level, quiet.level = quiet.level, logging.CRITICAL  # its ERROR lines would stand beside our one-line error
+    try:
+        return yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
+                                  load_collision_meshes=False).robot  # fmt: skip
+    except Exception as exc:  # the library raises several types for a bad file
+        raise ConfigError(f"{path} is not a readable URDF file: {exc}") from None
+    finally:
+        quiet.level = level
+
+
+def _tree(path, robot, links: dict) -> dict:
+    """``{child link: its joint}`` of a URDF that is one tree of the supported joints:
+    unique joint names, one parent per link, no cycle, one root; refused otherwise."""
+    parent_joint: dict[str, Any] = {}
+    names: set[str] = set()
+    for j in robot.joints:
+        if j.name in names:
+            raise ConfigError(f"{path}: two joints are named {j.name!r}; joint names must be unique")
+        names.add(j.name)
+        if j.parent == j.child:
+            raise ConfigError(f"{path}: joint {j.name!r} connects link {j.child!r} to itself (a cycle)")
+        if j.child in parent_joint:
+            raise ConfigError(f"{path}: link {j.child!r} has two parent joints ({parent_joint[j.child].name}, "
+                              f"{j.name}): a closed loop, which URDF import does not support")  # fmt: skip
+        parent_joint[j.child] = j
+        if j.mimic is not None:
+            raise ConfigError(f"{path}: joint {j.name!r} is a mimic joint, which is not supported")
+        if j.type not in (*_MOVABLE, "fixed"):
+            raise ConfigError(f"{path}: joint {j.name!r} is {j.type}; only revolute, continuous and fixed joints are "
+                              "supported")  # fmt: skip
+    rooted: set[str] = set()  # links known to lead to a root
+    for name in links:
+        walk, link = [], name
+        while link in parent_joint and link not in rooted:
+            walk.append(link)
+            link = parent_joint[link].parent
+            if link in walk:
+                cycle = walk[walk.index(link):] + [link]
+                raise ConfigError(f"{path}: the joints {' -> '.join(parent_joint[k].name for k in cycle[:-1])} "
+                                  f"form a cycle (links {' -> '.join(cycle)}); a URDF robot is a tree")  # fmt: skip
+        rooted.update(walk)
+    roots = [name for name in links if name not in parent_joint]
+    if len(roots) > 1:
+        raise ConfigError(f"{path}: {len(roots)} links have no parent joint ({', '.join(map(repr, roots[:6]))}): the "
+                          "file holds more than one tree; a robot is one tree (connect or remove the others)")  # fmt: skip
+    return parent_joint
+
+
+def _fixed_frames(links: dict, parent_joint: dict) -> dict[str, tuple[str, np.ndarray]]:
+    """Each link's body (its nearest ancestor through fixed joints) and its frame in that
+    body, each link visited once."""
+    frames: dict[str, tuple[str, np.ndarray]] = {}
+    for name in links:
+        walk, link = [], name
+        while link not in frames and link in parent_joint and parent_joint[link].type == "fixed":
+            walk.append(link)
+            link = parent_joint[link].parent
+        body, T = frames.setdefault(link, (link, np.eye(4)))
+        for child in reversed(walk):
+            T = T @ _origin(parent_joint[child])
+            frames[child] = (body, T)
+    return frames
+
+
+def _check_inertial(path, name: str, inertial) -> None:
+    """A link's ``<inertial>``: a finite mass >= 0 and a finite, symmetric positive
+    semi-definite tensor, refused naming the link before any body is merged."""
+    if inertial is None:
+        return
+    m = float(inertial.mass or 0.0)
+    if not (math.isfinite(m) and m >= 0.0):
+        raise ConfigError(f"{path}: link {name!r}: <inertial> mass = {m:g} kg; it must be finite and >= 0")
+    I = _tensor(inertial)
+    if not np.all(np.isfinite(I)):
+        raise ConfigError(f"{path}: link {name!r}: <inertia> has a value that is not finite")
+    eig = np.linalg.eigvalsh((I + I.T) / 2)
+    if eig.min() < -1e-12 * max(1.0, float(np.abs(I).max())):
+        raise ConfigError(f"{path}: link {name!r}: <inertia> (ixx, iyy, izz = {I[0, 0]:g}, {I[1, 1]:g}, {I[2, 2]:g} "
+                          f"kg m^2) has a principal moment {eig.min():.4g} < 0; an inertia tensor is positive "
+                          "semi-definite")  # fmt: skip
 
 
 def _arm_table(a: SpatialArm) -> dict:

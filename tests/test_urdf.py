@@ -1,0 +1,139 @@
+"""URDF import: what a file that is not one well-formed tree of valid bodies gets (issue 35,
+items 1, 4-6, 8, 15, 16, 20). Each edit is a small change of the shipped example; each
+refusal is one ConfigError naming the element and the rule, and ``robot import`` leaves an
+existing output untouched."""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import capture_ctrl as cc
+from capture_ctrl.cli import main
+from capture_ctrl.io import toml_value
+from capture_ctrl.robot3d import rpy_matrix
+from capture_ctrl.urdf import _rpy
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+URDF = ROOT / "src" / "capture_ctrl" / "examples" / "robots" / "urdf" / "satellite-dual.urdf"
+HANDS = {"left": "left_tool", "right": "right_tool"}
+INERTIA = '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/>'
+
+
+def link(name: str, mass: float = 1.0, inertia: str = INERTIA) -> str:
+    return f'<link name="{name}"><inertial><mass value="{mass}"/>{inertia}</inertial></link>'
+
+
+def fixed(name: str, parent: str, child: str) -> str:
+    return f'<joint name="{name}" type="fixed"><parent link="{parent}"/><child link="{child}"/></joint>'
+
+
+def edited(tmp_path, extra: str = "", replace: tuple[str, str] | None = None):
+    text = URDF.read_text()
+    if replace:
+        assert replace[0] in text
+        text = text.replace(*replace, 1)
+    path = tmp_path / "edited.urdf"
+    path.write_text(text.replace("</robot>", extra + "</robot>"))
+    return path
+
+
+@pytest.mark.parametrize("extra,replace,match", [
+    ("", ('<mass value="20.0"/>', '<mass value="-10"/>'),
+     r"link 'camera': <inertial> mass = -10 kg; it must be finite and >= 0"),
+    ("", ('<mass value="20.0"/><inertia ixx="0.1" iyy="0.1" izz="0.1"', '<mass value="20.0"/><inertia ixx="-50" '
+          'iyy="-50" izz="-50"'), r"link 'camera': <inertia> .* principal moment -50 < 0"),
+    ("", ('<mass value="0.2"/><inertia ixx="0.0005"', '<mass value="0.2"/><inertia ixx="nan"'),
+     r"link 'left_flange': <inertia> has a value that is not finite"),
+    (link("payload", 1000.0), None, r"2 links have no parent joint \('bus', 'payload'\).*more than one tree"),
+    (link("a") + link("b") + fixed("ab", "a", "b") + fixed("ba", "b", "a"), None,
+     r"the joints (ab -> ba|ba -> ab) form a cycle"),
+    (link("a") + fixed("aa", "a", "a"), None, r"joint 'aa' connects link 'a' to itself"),
+    (link("a") + fixed("camera_mount", "bus", "a"), None, r"two joints are named 'camera_mount'"),
+])  # fmt: skip
+def test_a_urdf_that_is_not_one_tree_of_valid_bodies_is_refused_naming_what(tmp_path, extra, replace, match):
+    with pytest.raises(cc.ConfigError, match=match):
+        cc.Robot.from_urdf(edited(tmp_path, extra, replace), "bus", HANDS)
+
+
+def test_xml_that_is_not_well_formed_is_refused_with_its_line_and_column(tmp_path):
+    """yourdfpy would fall back to a recovering parser that drops what follows the broken tag
+    (a 300 kg payload here) and import a lighter base."""
+    text = URDF.read_text().replace("</robot>", link("payload", 300.0) + fixed("p", "bus", "payload") + "</robot>")
+    lines = text.splitlines()
+    row = next(i for i, s in enumerate(lines) if '<link name="camera">' in s)
+    lines[row] = lines[row].replace('<link name="camera">', '<link name="camera"')  # a broken tag
+    path = tmp_path / "broken.urdf"
+    path.write_text("\n".join(lines))
+    with pytest.raises(cc.ConfigError, match=rf"not well-formed XML at line ({row + 1}|{row + 2}), column \d+: \w"):
+        cc.Robot.from_urdf(path, "bus", HANDS)
+    assert cc.Robot.from_urdf(edited(tmp_path, link("payload", 300.0) + fixed("p", "bus", "payload")), "bus",
+                              HANDS).base_mass == pytest.approx(800.0)  # fmt: skip
+
+
+def test_a_long_chain_of_fixed_links_imports_once_each(tmp_path):
+    """4000 fixed links in a row on the bus: each merged once (the walk is linear), masses summed."""
+    n = 4000
+    chain = "".join(link(f"f{i}", 0.01) + fixed(f"j{i}", "bus" if i == 0 else f"f{i - 1}", f"f{i}") for i in range(n))
+    robot = cc.Robot.from_urdf(edited(tmp_path, chain), "bus", HANDS)
+    assert robot.base_mass == pytest.approx(500.0 + 0.01 * n)
+
+
+def test_robot_import_replaces_an_existing_file_only_by_a_valid_one(tmp_path, capsys):
+    keep = tmp_path / "keep.toml"
+    keep.write_text("# mine\n")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[capture]\nno_such_key = 1.0\n')
+    args = ["-q", "robot", "import", str(URDF), "--base", "bus", "--hand", "left=left_tool", "--hand",
+            "right=right_tool", "--out", str(keep), "--force"]  # fmt: skip
+    assert main([*args, "--with", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no_such_key" in err and str(keep) in err
+    assert keep.read_text() == "# mine\n" and [p.name for p in tmp_path.iterdir()] == sorted(["bad.toml", "keep.toml"])
+    assert main(args) == 0 and cc.Robot.from_toml(keep).structure.slug == "s6g-6f"
+
+
+def test_robot_import_refuses_an_arm_named_twice(tmp_path, capsys):
+    out = tmp_path / "r.toml"
+    assert main(["robot", "import", str(URDF), "--base", "bus", "--hand", "left=left_tool", "--hand",
+                 "left=right_tool", "--out", str(out)]) == 2  # fmt: skip
+    assert "--hand: arm 'left' is named twice" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize("text", ["a\rb", "tab\there", "\x01\x1f\x7f", "quote \" back \\ slash", "line\nbreak",
+                                  "unicode ä € 😀"])  # fmt: skip
+def test_toml_strings_read_back_as_written(text):
+    assert tomllib.loads(f"v = {toml_value(text)}")["v"] == text
+
+
+def test_rpy_gives_back_the_rotation_at_and_near_gimbal_lock():
+    """``rpy_matrix(_rpy(R)) == R`` to rounding: at random rotations, at pitch +-pi/2 and within
+    1e-16..1e-2 of it, and UR's 1.570796325 (the old cut-off lost up to 1.6e-6 rad)."""
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for i in range(300):
+        r, y = rng.uniform(-math.pi, math.pi, 2)
+        near = math.pi / 2 - 10 ** rng.uniform(-16, -2)
+        for p in (rng.uniform(-1.5, 1.5), math.pi / 2, -math.pi / 2, near, -near, 1.570796325):
+            R = rpy_matrix((r, p, y))
+            worst = max(worst, np.abs(rpy_matrix(_rpy(R)) - R).max())
+        R = Rotation.random(random_state=i).as_matrix()
+        worst = max(worst, np.abs(rpy_matrix(_rpy(R)) - R).max())
+    assert worst < 2e-15, worst
+    assert _rpy(rpy_matrix((0.1, -0.2, 0.3))) == pytest.approx((0.1, -0.2, 0.3), abs=1e-15)
+
+
+def test_a_joint_name_with_control_characters_imports_and_reads_back(tmp_path):
+    text = URDF.read_text().replace('name="left_elbow"', 'name="left&#13;elbow"')
+    path = tmp_path / "cr.urdf"
+    path.write_text(text)
+    out = tmp_path / "cr.toml"
+    assert main(["-q", "robot", "import", str(path), "--base", "bus", "--hand", "left=left_tool", "--hand",
+                 "right=right_tool", "--out", str(out)]) == 0  # fmt: skip
+    assert "left\relbow" in cc.Robot.from_toml(out).joint_names
+    assert not re.search(r"[\x00-\x08\x0b-\x1f]", out.read_text().split("\n", 1)[0])
