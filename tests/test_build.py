@@ -51,11 +51,11 @@ def _edit_manifest(d: Path, edit) -> None:
     (d / mf.MANIFEST).write_text(json.dumps(m))
 
 
-def test_warm_check_is_fast_and_builds_nothing(built_dir):
-    t = time.perf_counter()
+def test_warm_check_builds_and_rewrites_nothing(built_dir):
+    before = {p: p.stat().st_mtime_ns for p in built_dir.rglob("*") if p.is_file()}
     r = pipeline.ensure_built(built_dir)
     assert not r.built
-    assert time.perf_counter() - t < 1.0
+    assert {p: p.stat().st_mtime_ns for p in built_dir.rglob("*") if p.is_file()} == before
 
 
 def test_codegen_error_is_a_capture_ctrl_error():
@@ -316,13 +316,12 @@ def test_a_build_beyond_the_cost_limit_is_refused_with_its_estimate(tmp_path, ca
                  f"arms = [{arms}]\n")  # fmt: skip
     monkeypatch.setenv("CAPTURE_CTRL_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("CAPTURE_CTRL_BUILD_LIMIT", "60")
-    t = time.perf_counter()
     assert cli.main(["generate", "--robot", str(p)]) == 2
     err = capsys.readouterr().err
     assert "structure 8g-8g-8g-8g (35 coordinates, arms of up to 8 links) would take about" in err, err
     assert "more than the limit of 60 s" in err, err
     assert "CAPTURE_CTRL_BUILD_LIMIT" in err and err.count("\n") == 1
-    assert time.perf_counter() - t < 5 and not (tmp_path / "cache").exists()
+    assert not (tmp_path / "cache").exists()  # refused before any stage
 
 
 def test_the_cache_outside_a_checkout_follows_xdg(tmp_path, monkeypatch):

@@ -153,7 +153,7 @@ def test_result_round_trip_is_bit_identical(free_run, tmp_path):
         for k, a in free_run.arrays().items():
             assert np.array_equal(getattr(back, k), a), (name, k)
         assert back.meta == free_run.meta
-    with pytest.raises(cc.ConfigError, match="exists; pass --force"):
+    with pytest.raises(cc.ConfigError, match="exists; pass force=True"):
         free_run.save(tmp_path / "r.npz")
 
 

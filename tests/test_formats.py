@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -60,3 +62,87 @@ def test_the_cli_writes_netcdf_and_refuses_a_damaged_file(tmp_path, capsys):
     xr.Dataset({"a": ("x", np.zeros(3))}).to_netcdf(other)
     with pytest.raises(cc.ConfigError, match=r"other.nc is not a capture_ctrl result file .*capture_ctrl_meta"):
         cc.SimResult.load(other)
+
+
+def _nc_with(run, path, edit) -> None:
+    ds = run.to_xarray()
+    edit(ds)
+    ds.to_netcdf(path)
+
+
+@pytest.mark.parametrize("what,edit,match", [
+    ("duplicate column", lambda ds: ds.__setitem__("q_again", ds["q_th1"]),
+     r"variables 'q_th1' and 'q_again' both claim column 3 of array 'q'"),
+    ("meta a list", lambda ds: ds.attrs.__setitem__("capture_ctrl_meta", "[1, 2]"),
+     r"capture_ctrl_meta is a JSON list, not an object"),
+    ("a column missing", lambda ds: ds.__delitem__("q_th1"), r"array 'q' has columns \[0, 1, 2, 4"),
+])  # fmt: skip
+def test_a_netcdf_file_that_does_not_hold_one_run_is_refused(run, tmp_path, what, edit, match):
+    """Issue 35, A7 and B12: two variables claiming one column (q would get 10 columns)."""
+    _nc_with(run, tmp_path / "bad.nc", edit)
+    with pytest.raises(cc.ConfigError, match=match):
+        cc.SimResult.load(tmp_path / "bad.nc")
+
+
+def _npz_with(run, path, **changes) -> None:
+    arrays = {**run.arrays(), **{k: v for k, v in changes.items() if k != "meta"}}
+    np.savez(path, **arrays, meta=np.array(json.dumps(changes.get("meta", run.meta))))
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv", ".nc"])
+@pytest.mark.parametrize("what,changes,match", [
+    ("config null", {"meta": "config"}, r"meta.config is NoneType, not a table"),
+    ("2-D t", {"t": "2d"}, r"its t has shape \(\d+, 1\)"),
+    ("NaN", {"q": "nan"}, r"array 'q' holds values that are not finite \(first at sample 0\)"),
+    ("integer status", {"meta": "status"}, r"meta is not a JSON object with a status"),
+    ("complete too early", {"meta": "t_end"}, r"says complete but ends at t = 2.5 s, not at simulation.t_end = 9 s"),
+])  # fmt: skip
+def test_damaged_result_files_are_refused_by_the_one_reader(run, tmp_path, suffix, what, changes, match):
+    """Issue 35, B12: every format, through one set of checks (show, plot and report read so)."""
+    meta = json.loads(json.dumps(run.meta))
+    arrays = dict(run.arrays())
+    if changes.get("meta") == "config":
+        meta["config"] = None
+    elif changes.get("meta") == "status":
+        meta["status"] = 1
+    elif changes.get("meta") == "t_end":
+        meta["config"]["simulation"]["t_end"] = 9.0
+    if changes.get("t") == "2d":
+        arrays["t"] = arrays["t"][:, None]
+    if changes.get("q") == "nan":
+        arrays["q"] = np.full_like(arrays["q"], np.nan)
+    bad = cc.SimResult.__new__(cc.SimResult)  # the damaged content, written by the package's own writers
+    bad.__dict__.update(arrays, meta=meta)
+    path = tmp_path / f"bad{suffix}"
+    if suffix != ".npz" and what == "2-D t":
+        pytest.skip("a netCDF coordinate and a CSV column are one-dimensional by construction")
+    from capture_ctrl.results import FORMATS
+
+    FORMATS[suffix][0](bad, path)
+    with pytest.raises(cc.ConfigError, match=match):
+        cc.SimResult.load(path)
+    assert main(["show", str(path)]) == 2
+
+
+@pytest.mark.parametrize("name", ["r.txt", "r.NC", "r", "r.npz.bak"])
+def test_an_output_without_a_format_is_refused_before_the_run(tmp_path, capsys, name):
+    """Issue 35, B11 (and issue 37: `--out r.txt` silently wrote npz)."""
+    assert main(["simulate", "--t-end", "0.1", "--out", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a result file ends in .npz, .csv, .nc" in err, err
+    assert ("did you mean .nc?" in err) == (name == "r.NC") and not list(tmp_path.iterdir())
+
+
+def test_a_full_disk_while_writing_netcdf_is_one_line_and_leaves_nothing(tmp_path):
+    """Issue 35, B10: the netCDF library's RuntimeError ('NetCDF: HDF error') under a file-size limit."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    cli_path = Path(sys.executable).parent / "capture-ctrl"
+    r = subprocess.run(["bash", "-c", f"ulimit -f 100; {cli_path} simulate --t-end 3 --out full.nc"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("error: cannot write full.nc:") and "nothing was written" in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import json
 import math
+import importlib
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -124,16 +124,25 @@ def test_max_position_covers_the_load(model):
 # --- output paths checked before the work -----------------------------------------------
 
 
+@pytest.fixture
+def no_loop(monkeypatch):
+    """Fails the test if a run's loop starts (what 'before any work' means; no timing)."""
+    sim = importlib.import_module("capture_ctrl.simulate")  # the module (cc.simulate is the function)
+
+    def started(*args, **kwargs):
+        raise AssertionError("the run's loop started")
+
+    monkeypatch.setattr(sim, "_loop", started)
+
+
 @pytest.mark.parametrize("target,match", [("/proc/x.npz", "cannot write /proc/x.npz"),
                                           ("afile/x.npz", "afile is not a folder"),
                                           ("no/dir/x.npz", "folder no/dir does not exist")])  # fmt: skip
-def test_bad_output_path_fails_before_the_run(tmp_path, capsys, monkeypatch, target, match):
+def test_bad_output_path_fails_before_the_run(tmp_path, capsys, monkeypatch, no_loop, target, match):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "afile").write_text("")
-    t = time.perf_counter()
     code, _, err = run(capsys, "simulate", "--out", target)
     one_line_error(code, err, match)
-    assert time.perf_counter() - t < 5  # the 20 s default run never started
 
 
 def test_config_init_into_a_missing_folder(tmp_path, capsys):
@@ -166,13 +175,12 @@ def test_stale_temporaries_of_an_output_are_removed(tmp_path, capsys):
         (None, ["--t-end", "nan"], "--t-end: must be a finite number > 0"),
     ],
 )
-def test_bad_values_are_one_line_errors_before_any_work(tmp_path, capsys, base_toml, line, extra, match):
+def test_bad_values_are_one_line_errors_before_any_work(tmp_path, capsys, base_toml, no_loop, line, extra, match):
     cfg = _edit(base_toml, line[0], line[1], tmp_path / "c.toml") if line else base_toml
     out = tmp_path / "x.npz"
-    t = time.perf_counter()
     code, _, err = run(capsys, "simulate", "--config", cfg, *extra, "--out", out)
     one_line_error(code, err, match)
-    assert not out.exists() and time.perf_counter() - t < 10
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("content", [os.urandom(300), "[robot]\nm0 = 200.0\n".encode("utf-16")])
@@ -196,11 +204,12 @@ def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     import select
 
-    # the library's "up to date" line (-v) says the run is under way, however slow the machine's start-up
-    assert select.select([p.stderr], [], [], 120)[0], "no log line from the run within 120 s"
-    first = p.stderr.readline()
-    assert "up to date" in first, first
-    time.sleep(2.0)
+    # the run's "run started" line (-v) says its loop is under way, however slow the machine: no timing
+    lines = []
+    while not any("run started" in line for line in lines):
+        assert select.select([p.stderr], [], [], 300)[0], f"no log line within 300 s after {lines}"
+        lines.append(p.stderr.readline())
+        assert lines[-1], f"the run ended before its loop: {lines}"
     assert p.poll() is None, p.communicate()
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
@@ -208,7 +217,7 @@ def test_signal_mid_run_keeps_the_partial_result(tmp_path, sig, code):
     assert f"interrupted by {signal.Signals(sig).name} (partial result saved)" in err
     r = cc.SimResult.load(out)
     assert r.status == "incomplete" and f"interrupted by {signal.Signals(sig).name}" in r.message
-    assert 0 < r.t[-1] < 200 and not list(tmp_path.glob(".*.tmp"))
+    assert 0 <= r.t[-1] < 200 and not list(tmp_path.glob(".*.tmp"))  # wherever the signal arrived
 
 
 def test_interrupted_api_run_carries_its_partial_result(model, monkeypatch):
@@ -284,10 +293,8 @@ def test_bad_sweep_options(tmp_path, capsys, args, match):
 def test_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
     p = tmp_path / "s.toml"
     p.write_text(SWEEP)
-    t = time.perf_counter()
     code, _, err = run(capsys, "sweep", "--config", p, "--out", tmp_path / "out", "--scheduler", "tcp://127.0.0.1:1")
     one_line_error(code, err, "cannot reach a Dask scheduler")
-    assert time.perf_counter() - t < 40
     assert not (tmp_path / "out").exists()  # issue 23, C16: a corrected spec into the same folder is not refused
 
 

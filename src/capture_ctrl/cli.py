@@ -22,6 +22,7 @@ from .config import PRESETS, SCENARIOS, load_config
 from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, ConfigError, Interrupted, SimulationError
 from .examples import catalogue, example_path, resolve
 from .io import check_output_file
+from .results import FORMATS, result_format
 from .kinds import controller_names
 from .model import BUILD_LOG
 from .names import COMPARED, CONTROLLERS, LOOPS
@@ -77,6 +78,7 @@ def cmd_simulate(args) -> int:
     out = Path(args.out)
     outputs = [out] + ([out.with_suffix(".csv")] if args.csv else [])
     for p in outputs:
+        result_format(p)  # a format that exists, before any work
         check_output_file(p, args.force)
     try:
         result = simulate(cfg, progress=_progress(args), check=False, loop=args.loop)
@@ -474,7 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("plot", parents=[common], help="figures (PNG, SVG, GIF) of one run, or of a compare folder")
-    p.add_argument("run", nargs="?", default=None, help="a result file of simulate (.npz or .csv)")
+    p.add_argument("run", nargs="?", default=None, help=f"a result file of simulate ({', '.join(FORMATS)})")
     p.add_argument("--out", default=None, help="figure folder for RUN (default: RUN_figures/ beside it)")
     p.add_argument("--results", default="results", help="folder written by compare (default: %(default)s)")
     p.add_argument("--out-dir", default=None, help="figure folder (default: RESULTS/figures)")
@@ -506,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export_controller)
 
     p = sub.add_parser("show", parents=[common], help="a short summary of one run")
-    p.add_argument("run", help="a result file of simulate (.npz or .csv)")
+    p.add_argument("run", help=f"a result file of simulate ({', '.join(FORMATS)})")
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("report", parents=[common], help="results/report.md and report.html")

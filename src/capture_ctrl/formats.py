@@ -25,7 +25,7 @@ if TYPE_CHECKING:  # the heavy imports happen only when a format is asked for
 #: A :class:`~capture_ctrl.results.SimResult` (which imports this module, not the reverse).
 SimResult = Any
 
-__all__ = ["CONVENTIONS", "from_dataset", "to_dataframe", "to_dataset"]
+__all__ = ["CONVENTIONS", "from_dataset", "netcdf_safe", "to_dataframe", "to_dataset"]
 
 CONVENTIONS = "CF-1.10"
 #: Units of this package that are not UDUNITS spellings, in CF's spelling.
@@ -34,9 +34,14 @@ _CF_UNITS = {"-": "1", "m, rad": "1"}
 _RUN_ATTRS = ("status", "message", "scenario", "controller", "library_hash", "package_version", "structure")
 
 
-def _variable_name(array: str, column: str) -> str:
-    name = column if column.startswith(array + "_") else f"{array}_{column}"
+def netcdf_safe(name: str) -> str:
+    """``name`` as a netCDF variable name: each character other than A-Z, a-z, 0-9 and _
+    becomes _ (a robot's joint names must stay distinct after it: checked when read)."""
     return re.sub(r"[^A-Za-z0-9_]", "_", name)
+
+
+def _variable_name(array: str, column: str) -> str:
+    return netcdf_safe(column if column.startswith(array + "_") else f"{array}_{column}")
 
 
 def _signals(result: SimResult):
@@ -107,14 +112,23 @@ def from_dataset(ds: xarray.Dataset) -> tuple[dict[str, np.ndarray], dict]:
     if "capture_ctrl_meta" not in ds.attrs or "t" not in ds.coords:
         raise ValueError("it has no capture_ctrl_meta attribute or no t coordinate")
     meta = json.loads(ds.attrs["capture_ctrl_meta"])
+    if not isinstance(meta, dict):
+        raise ValueError(f"its capture_ctrl_meta is a JSON {type(meta).__name__}, not an object")
     arrays: dict[str, np.ndarray] = {"t": ds["t"].values}
     parts: dict[str, dict[int, np.ndarray]] = {}
+    owner: dict[tuple[str, int], str] = {}
     flat = set()  # 1-D arrays are stored under their own name
     for name, v in ds.data_vars.items():
-        parts.setdefault(v.attrs["array"], {})[int(v.attrs["column"])] = v.values
+        key = (str(v.attrs["array"]), int(v.attrs["column"]))
+        if key in owner:
+            raise ValueError(f"variables {owner[key]!r} and {name!r} both claim column {key[1]} of array {key[0]!r}")
+        owner[key] = str(name)
+        parts.setdefault(key[0], {})[key[1]] = v.values
         if name == v.attrs["array"]:
             flat.add(name)
     for array, columns in parts.items():
+        if sorted(columns) != list(range(len(columns))):
+            raise ValueError(f"array {array!r} has columns {sorted(columns)}, not 0 to {len(columns) - 1}")
         stacked = np.column_stack([columns[i] for i in sorted(columns)])
         arrays[array] = stacked[:, 0] if array in flat else stacked
     return arrays, meta

@@ -19,8 +19,8 @@ from capture_ctrl_core.fsutil import atomic_path
 
 from .errors import ConfigError
 
-__all__ = ["ARRAYS", "SPATIAL_ARRAYS", "SimResult", "SpatialResult", "array_columns", "atomic_path", "columns",
-           "spatial_columns"]  # fmt: skip
+__all__ = ["ARRAYS", "FORMATS", "SPATIAL_ARRAYS", "SimResult", "SpatialResult", "array_columns", "atomic_path",
+           "columns", "load_result", "result_format", "save_result", "spatial_columns"]  # fmt: skip
 
 from .names import INV_LABELS as INV_LABELS_U
 from .names import Q_LABELS
@@ -119,6 +119,47 @@ class _RunStatus:
         return self.status == "complete"
 
     complete = success
+
+    def save(self, path: str | Path, force: bool = False) -> Path:
+        """Write the run to ``path`` atomically, in the format of its suffix: ``.npz`` (arrays +
+        ``meta`` as JSON; needs only NumPy, each array whole, the fastest), ``.nc`` (netCDF-4,
+        CF conventions, :meth:`to_xarray`; for xarray, netCDF and HDF5 tools) or ``.csv``
+        (text, a column per signal, ``meta`` on the first line).
+
+        Parameters
+        ----------
+        path : path
+            Its folder must exist.
+        force : bool
+            Overwrite an existing file.
+
+        Returns
+        -------
+        Path
+
+        Raises
+        ------
+        ConfigError
+            Another suffix, ``path`` exists and ``force`` is False, or it cannot be written
+            (a full disk): nothing is left behind.
+        """
+        return save_result(self, path, force)  # type: ignore[arg-type]
+
+    @classmethod
+    def load(cls, path: str | Path) -> SimResult:
+        """Read a file written by :meth:`save` (no pickle): a planar or a spatial run.
+
+        Parameters
+        ----------
+        path : path
+            A ``.npz``, ``.nc`` or ``.csv`` file.
+
+        Raises
+        ------
+        ConfigError
+            The file is missing or is not a result file (saying why).
+        """
+        return load_result(path)  # type: ignore[return-value]
 
 
 @dataclass(eq=False, repr=False)
@@ -249,128 +290,6 @@ class SimResult(_RunStatus):
         from .formats import to_dataframe
 
         return to_dataframe(self)
-
-    def save(self, path: str | Path, force: bool = False) -> Path:
-        """Write ``.npz`` (arrays + ``meta`` as a JSON string), ``.nc`` (netCDF-4, CF
-        conventions, :meth:`to_xarray`) or ``.csv`` atomically.
-
-        ``.npz`` stays the default: it needs only NumPy to read, keeps every array whole
-        (one ``q`` of shape (N, n), not n variables) and writes fastest; ``.nc`` is the
-        file for xarray, netCDF and HDF5 tools.
-
-        Parameters
-        ----------
-        path : path
-            ``.csv`` for text, ``.nc`` for netCDF, anything else for NPZ. Its folder must exist.
-        force : bool
-            Overwrite an existing file.
-
-        Returns
-        -------
-        Path
-
-        Raises
-        ------
-        ConfigError
-            If ``path`` exists and ``force`` is False, or it cannot be written (a full
-            disk): nothing is left behind.
-        """
-        path = Path(path)
-        if path.exists() and not force:
-            raise ConfigError(f"output file {path} exists; pass --force to overwrite it")
-        try:
-            with atomic_path(path) as tmp:
-                if path.suffix == ".csv":
-                    self._write_csv(tmp)
-                elif path.suffix == ".nc":
-                    self.to_xarray().to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-                else:
-                    with open(tmp, "wb") as f:
-                        np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
-        except OSError as exc:  # a full disk, a file-size limit: the temporary is gone, the target untouched
-            raise ConfigError(f"cannot write {path}: {exc.strerror or exc}; nothing was written") from None
-        return path
-
-    def _write_csv(self, path: Path) -> None:
-        cols, names = [], []
-        for k in ARRAYS:  # file order; widths from meta (they follow the robot)
-            info = self.meta["columns"][k]
-            a = getattr(self, k)
-            cols.append(a.reshape(len(self.t), -1))
-            names += [k if info["columns"] == [k] else f"{k}.{c}" for c in info["columns"]]
-            names[-len(info["columns"]) :] = [
-                f"{n} [{u}]" for n, u in zip(names[-len(info["columns"]) :], info["units"])
-            ]
-        with open(path, "w") as f:
-            f.write("# meta: " + json.dumps(self.meta, sort_keys=True) + "\n")
-            np.savetxt(f, np.hstack(cols), delimiter=",", header=",".join(names), comments="", fmt="%.17g")
-
-    @classmethod
-    def load(cls, path: str | Path) -> SimResult:
-        """Read a file written by :meth:`save` (no pickle).
-
-        Parameters
-        ----------
-        path : path
-            A ``.npz``, ``.nc`` or ``.csv`` file.
-
-        Raises
-        ------
-        ConfigError
-            The file is missing or is not a result file.
-        """
-        path = Path(path)
-        try:
-            if path.suffix == ".nc":
-                return cls._load_nc(path)
-            if path.suffix == ".csv":
-                with open(path) as f, warnings.catch_warnings():
-                    warnings.simplefilter("ignore")  # an empty table is our error, not numpy's warning
-                    meta = json.loads(f.readline().removeprefix("# meta: "))
-                    header = f.readline().strip().split(",")
-                    data = np.loadtxt(f, delimiter=",", ndmin=2)
-                if not isinstance(meta, dict) or not isinstance(meta.get("columns"), dict):
-                    raise ValueError("its meta line is not a JSON object with columns")
-                widths = {k: len(meta["columns"][k]["columns"]) for k in ARRAYS if k in meta["columns"]}
-                if data.shape[0] == 0 or data.shape[1] != sum(widths.values()):
-                    raise ValueError(f"its table has {data.shape[1]} columns and {data.shape[0]} rows for the "
-                                     f"{sum(widths.values())} columns its meta names")  # fmt: skip
-                out, j = {}, 0
-                for k, w in widths.items():  # arrays added since the file was written are missing
-                    out[k] = data[:, j : j + w] if ARRAYS[k] else data[:, j]
-                    j += w
-                if not header[0].startswith("t"):
-                    raise ValueError("first column is not t")
-                _check_shapes(out, meta)
-                return cls(**out, meta=meta)
-            with np.load(path, allow_pickle=False) as z:
-                if '"dimension": 3' in str(z["meta"]):  # a spatial run
-                    return SpatialResult.from_npz(z)  # type: ignore[return-value]
-                arrays = {k: z[k] for k in ARRAYS if k in z.files or k != "rfnn_err_bound"}
-                meta = json.loads(str(z["meta"]))
-            _check_shapes(arrays, meta)
-            return cls(**arrays, meta=meta)
-        except FileNotFoundError:
-            raise ConfigError(f"result file {path} does not exist") from None
-        except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, EOFError, zipfile.BadZipFile) as exc:
-            reason = f"{type(exc).__name__}: {exc}" if "pickle" not in str(exc) else "pickled data, not arrays"
-            raise ConfigError(f"{path} is not a capture_ctrl result file ({reason})") from None
-
-    @classmethod
-    def _load_nc(cls, path: Path) -> SimResult:
-        import xarray as xr
-
-        from .formats import from_dataset
-
-        if not path.is_file():
-            raise FileNotFoundError(path)
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            arrays, meta = from_dataset(ds.load())
-        if meta.get("dimension") == 3:  # a spatial run
-            return SpatialResult(**{k: arrays[k] for k in SPATIAL_ARRAYS if k in arrays}, meta=meta)  # type: ignore
-        arrays = {k: a for k, a in arrays.items() if k in ARRAYS}  # arrays of a later version are not read
-        _check_shapes(arrays, meta)
-        return cls(**arrays, meta=meta)
 
 
 #: The arrays of a spatial run (columns and units: :func:`spatial_columns`).
@@ -568,61 +487,191 @@ class SpatialResult(_RunStatus):
 
         return to_dataframe(self)
 
-    def save(self, path: str | Path, force: bool = False) -> Path:
-        """Write ``.npz`` (arrays + ``meta`` as JSON) or ``.nc`` (netCDF, CF conventions) atomically.
 
-        Parameters
-        ----------
-        path : path
-        force : bool
-            Overwrite an existing file.
-        """
-        path = Path(path)
-        if path.exists() and not force:
-            raise ConfigError(f"output file {path} exists; pass --force to overwrite it")
-        if path.suffix not in (".npz", ".nc", ""):
-            raise ConfigError(f"{path}: a spatial run is written as .npz or .nc")
-        try:
-            with atomic_path(path) as tmp:
-                if path.suffix == ".nc":
-                    self.to_xarray().to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-                else:
-                    with open(tmp, "wb") as f:
-                        np.savez(f, **self.arrays(), meta=np.array(json.dumps(self.meta, sort_keys=True)))
-        except OSError as exc:
-            raise ConfigError(f"cannot write {path}: {exc.strerror or exc}; nothing was written") from None
-        return path
-
-    @classmethod
-    def from_npz(cls, z) -> SpatialResult:
-        """The result of an open ``.npz`` (``np.load``) written by :meth:`save`.
-
-        Parameters
-        ----------
-        z : NpzFile
-        """
-        return cls(**{k: z[k] for k in SPATIAL_ARRAYS if k in z}, meta=json.loads(str(z["meta"])))
+# --- files: one writer and one reader per suffix, one set of checks -------------------------
 
 
-def _check_shapes(arrays: dict[str, np.ndarray], meta) -> None:
-    """A result file's arrays are one row per sample and its meta a JSON object with a status."""
-    if not isinstance(meta, dict) or not isinstance(meta.get("status"), str):
-        raise ValueError("its meta is not a JSON object with a status")
-    n = len(arrays["t"])
-    if n == 0:
-        raise ValueError("it holds no sample")
-    for k, a in arrays.items():
-        if a.ndim == 0 or a.shape[0] != n:
-            raise ValueError(f"array {k!r} has {a.shape[0] if a.ndim else 0} rows for {n} samples of t")
+def _write_npz(result: SimResult | SpatialResult, tmp: Path) -> None:
+    with open(tmp, "wb") as f:
+        np.savez(f, **result.arrays(), meta=np.array(json.dumps(result.meta, sort_keys=True)))
+
+
+def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    with np.load(path, allow_pickle=False) as z:
+        if "meta" not in z.files:
+            raise ValueError("it has no meta")
+        return {k: z[k] for k in z.files if k != "meta"}, json.loads(str(z["meta"]))
+
+
+def _write_csv(result: SimResult | SpatialResult, tmp: Path) -> None:
+    cols, names = [], []
+    for k, a in result.arrays().items():  # file order; widths and units from meta (they follow the robot)
+        info = result.meta["columns"][k]
+        cols.append(a.reshape(len(result.t), -1))
+        names += [f"{k if info['columns'] == [k] else f'{k}.{c}'} [{u}]" for c, u in zip(info["columns"], info["units"])]
+    with open(tmp, "w") as f:
+        f.write("# meta: " + json.dumps(result.meta, sort_keys=True) + "\n")
+        np.savetxt(f, np.hstack(cols), delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+
+
+def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    with open(path) as f, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an empty table is our error, not numpy's warning
+        meta = json.loads(f.readline().removeprefix("# meta: "))
+        header = f.readline().strip().split(",")
+        data = np.loadtxt(f, delimiter=",", ndmin=2)
+    if not isinstance(meta, dict) or not isinstance(meta.get("columns"), dict):
+        raise ValueError("its meta line is not a JSON object with columns")
+    cols = meta["columns"]
+    widths = {k: len(cols[k]["columns"]) for k in _array_names(meta) if isinstance(cols.get(k), dict)}
+    if data.shape[0] == 0 or data.shape[1] != sum(widths.values()):
+        raise ValueError(f"its table has {data.shape[1]} columns and {data.shape[0]} rows for the "
+                         f"{sum(widths.values())} columns its meta names")  # fmt: skip
+    if not header[0].startswith("t"):
+        raise ValueError("first column is not t")
+    out, j = {}, 0
+    for k, w in widths.items():  # arrays added since the file was written are missing
+        out[k] = data[:, j] if k in _FLAT else data[:, j : j + w]
+        j += w
+    return out, meta
+
+
+def _write_nc(result: SimResult | SpatialResult, tmp: Path) -> None:
+    try:
+        result.to_xarray().to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+    except RuntimeError as exc:  # the netCDF library's own error (a full disk, a size limit)
+        raise OSError(str(exc)) from None
+
+
+def _read_nc(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    import xarray as xr
+
+    from .formats import from_dataset
+
+    if not path.is_file():
+        raise FileNotFoundError(path)
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        return from_dataset(ds.load())
+
+
+#: The result files by suffix: ``(write, read)``. A new format is one entry.
+FORMATS = {".npz": (_write_npz, _read_npz), ".csv": (_write_csv, _read_csv), ".nc": (_write_nc, _read_nc)}
+#: The arrays of one column in every result (the rest are one column per name in meta).
+_FLAT = ("t", "closure", "w_norm")
+
+
+def _array_names(meta: dict) -> tuple[str, ...]:
+    return SPATIAL_ARRAYS if meta.get("dimension") == 3 else tuple(ARRAYS)
+
+
+def result_format(path: str | Path, flag: str = "--out") -> str:
+    """The suffix of a result file ``path``, refused before any work when no format has it.
+
+    Parameters
+    ----------
+    path : path
+    flag : str
+        What gave the path, for the message (``--out`` or ``path``).
+
+    Raises
+    ------
+    ConfigError
+        The suffix is not one of :data:`FORMATS` (case counts).
+    """
+    suffix = Path(path).suffix
+    if suffix not in FORMATS:
+        near = [k for k in FORMATS if k == suffix.lower()]
+        hint = f" (did you mean {near[0]}?)" if near else ""
+        raise ConfigError(f"{flag} {path}: a result file ends in {', '.join(FORMATS)}, not {suffix or 'nothing'!r}"
+                          f"{hint}")  # fmt: skip
+    return suffix
+
+
+def save_result(result: SimResult | SpatialResult, path: str | Path, force: bool = False) -> Path:
+    """Write ``result`` to ``path`` in the format of its suffix (:data:`FORMATS`), atomically:
+    on any failure (a full disk, a size limit) nothing is left behind and an existing file
+    stays as it was.
+
+    Raises
+    ------
+    ConfigError
+        An unknown suffix, ``path`` exists and ``force`` is False, or it cannot be written.
+    """
+    path = Path(path)
+    write = FORMATS[result_format(path, "path")][0]
+    if path.exists() and not force:
+        raise ConfigError(f"output file {path} exists; pass force=True to overwrite it")
+    try:
+        with atomic_path(path) as tmp:
+            write(result, tmp)
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path}: {exc.strerror or exc}; nothing was written") from None
+    return path
+
+
+def load_result(path: str | Path) -> SimResult | SpatialResult:
+    """The result in a file written by :func:`save_result` (no pickle), planar or spatial
+    as its ``meta`` says, after one set of checks (:func:`_check_arrays`).
+
+    Raises
+    ------
+    ConfigError
+        The file is missing, or is not a result file (saying why).
+    """
+    path = Path(path)
+    try:
+        read = FORMATS[result_format(path, "result file")][1]
+        arrays, meta = read(path)
+        names = _check_arrays(arrays, meta)
+        cls: type = SpatialResult if meta.get("dimension") == 3 else SimResult
+        return cls(**{k: arrays[k] for k in names if k in arrays}, meta=meta)
+    except FileNotFoundError:
+        raise ConfigError(f"result file {path} does not exist") from None
+    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, EOFError, zipfile.BadZipFile) as exc:
+        reason = f"{type(exc).__name__}: {exc}" if "pickle" not in str(exc) else "pickled data, not arrays"
+        raise ConfigError(f"{path} is not a capture_ctrl result file ({reason})") from None
+
+
+def _check_arrays(arrays: dict[str, np.ndarray], meta) -> tuple[str, ...]:
+    """A result file's arrays and meta, as this package writes them, for both dimensions:
+    a JSON object with a status and tables, a finite increasing 1-D ``t``, one row per
+    sample and the columns its meta names in every array, no value that is not finite,
+    and a "complete" run that reaches its ``t_end``. Returns the array names of its kind."""
+    if not isinstance(meta, dict) or meta.get("status") not in ("complete", "incomplete"):
+        raise ValueError("its meta is not a JSON object with a status (complete or incomplete)")
+    for key in ("config", "columns", "robot"):
+        if key in meta and not isinstance(meta[key], dict):
+            raise ValueError(f"its meta.{key} is {type(meta[key]).__name__}, not a table")
+    names = _array_names(meta)
+    required = ("t", "q", "invariants", "closure") + (("v", "target_q", "target_twist") if names is SPATIAL_ARRAYS
+                                                       else ("qd", "X", "X_dot", "X_d", "tau"))  # fmt: skip
+    for k in required:
+        if k not in arrays:
+            raise ValueError(f"it has no array {k!r}")
+    t = np.asarray(arrays["t"])
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError(f"its t has shape {t.shape}; it must be one sample time per row")
+    cols = meta.get("columns") or {}
+    for k in names:
+        if k not in arrays:
+            continue
+        a = np.asarray(arrays[k])
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"array {k!r} holds {a.dtype}, not numbers")
+        if a.ndim != (1 if k in _FLAT else 2) or a.shape[0] != t.size:
+            raise ValueError(f"array {k!r} has shape {a.shape} for {t.size} samples of t")
+        width = len((cols.get(k) or {}).get("columns") or []) if k not in _FLAT else 1
+        if a.ndim == 2 and width and a.shape[1] != width:
+            raise ValueError(f"array {k!r} has {a.shape[1]} columns; its meta names {width}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"array {k!r} holds values that are not finite (first at sample "
+                             f"{int(np.flatnonzero(~np.isfinite(a.reshape(t.size, -1)).any(axis=1))[0])})")  # fmt: skip
+    if np.any(np.diff(t) < 0):
+        raise ValueError("its t is not increasing")
     t_end = ((meta.get("config") or {}).get("simulation") or {}).get("t_end")
-    if (
-        meta["status"] == "complete"
-        and isinstance(t_end, (int, float))
-        and abs(arrays["t"][-1] - t_end) > 1e-9 * max(1.0, t_end)
-    ):
-        raise ValueError(
-            f"it says complete but ends at t = {arrays['t'][-1]:g} s, not at simulation.t_end = {t_end:g} s"
-        )
+    if meta["status"] == "complete" and isinstance(t_end, (int, float)) and abs(t[-1] - t_end) > 1e-9 * max(1.0, t_end):
+        raise ValueError(f"it says complete but ends at t = {t[-1]:g} s, not at simulation.t_end = {t_end:g} s")
+    return names
 
 
 def load_runs(results_dir: str | Path) -> dict[str, SimResult]:

@@ -31,6 +31,7 @@ import numpy as np
 from capture_ctrl_core.structure import ArmStructure, Structure
 
 from .errors import ConfigError
+from .formats import netcdf_safe
 from .values import check_table, check_value
 
 __all__ = ["Pose", "SpatialArm", "SpatialLink", "SpatialRobot"]
@@ -195,6 +196,19 @@ class SpatialArm:
             raise ConfigError(f"arm {self.name}: 1 to 8 links, got {len(self.links)}")
 
 
+def _check_joint_names(names: list[str]) -> None:
+    """Joint names name the columns of every result file: distinct, also as netCDF names."""
+    seen = {f"base_{c}": f"base_{c}" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")}  # the base's columns of q
+    for n in names:
+        if n in seen.values():
+            raise ConfigError(f"two joints are named {n!r}; joint names must differ")
+        safe = netcdf_safe(n)
+        if safe in seen:
+            raise ConfigError(f"joint names {seen[safe]!r} and {n!r} are both {safe!r} as netCDF names (each character "
+                              "other than A-Z, a-z, 0-9 and _ becomes _); rename one")  # fmt: skip
+        seen[safe] = n
+
+
 @dataclass(frozen=True)
 class SpatialRobot:
     """A spatial floating-base robot: base and target bodies, arms (module docstring)."""
@@ -213,6 +227,7 @@ class SpatialRobot:
             raise ConfigError(f"robot arm names must differ, got {names}")
         if not any(a.grip for a in self.arms):
             raise ConfigError("no arm grips the target: give at least one arm a grip = {xyz, rpy}")
+        _check_joint_names(self.joint_names)
         st = self.structure
         if st.n_constraints > st.weld_joints:
             raise ConfigError(str(st.over_constrained_error()))

@@ -388,6 +388,8 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
         bar = tqdm(total=sc.n_steps, unit="step", desc=f"simulate {config.controller.name}", mininterval=0.5)
     status, message, interrupt, error = "complete", "", None, None
     try:
+        log.info("run started: %d plant steps to t = %g s (a signal from here on keeps the partial result)",
+                 sc.n_steps, config.simulation.t_end)  # fmt: skip
         _loop(sc, rec, st, bar, "python" if trace is not None else loop)
     except SimulationError as exc:
         status, message, error = "incomplete", str(exc), exc
