@@ -220,4 +220,7 @@ def test_spatial_guards_and_interrupts(spatial_short, monkeypatch):
     with pytest.raises(cc.Interrupted) as info:
         cc.simulate(spatial_short, loop="compiled")
     r = info.value.result
-    assert r.status == "incomplete" and "interrupted" in r.message and r.t[-1] == pytest.approx(0.04)
+    # two calls a sample (the step that decides the input held from the sample, then the rest): the fifth
+    # call is the first step after t = 0.02 s; the state where it stopped is the last sample, as in planar runs
+    assert r.status == "incomplete" and r.message == "t = 0.0210 s: interrupted by SIGINT"
+    assert r.t[-2:] == pytest.approx([0.02, 0.021])

@@ -278,3 +278,49 @@ def test_the_spatial_export_replays_the_python_loop(tmp_path):
     assert err <= 1e-9 and done.stdout.count("network: ranks") == 2
     replay = __import__("json").loads((out / "replay.json").read_text())
     assert replay["columns"][2] == "v[18]" and replay["rfnn"]["subsystems"] == ["base", "target"]
+
+
+def _pinocchio_period(ref, q0, v0, tau, h):
+    """Pinocchio's KKT dynamics from (q0, v0) under the constant input ``tau`` for ``h`` s
+    (DOP853, rtol 1e-12): a plant that shares nothing with the compiled step."""
+    import pinocchio as pin
+    from scipy.integrate import solve_ivp
+
+    nq = ref.robot.nq
+
+    def f(_, y):
+        q, v = y[:nq], y[nq:]
+        x, yq, z, s = q[3:7]
+        w = v[3:6]
+        dq = 0.5 * np.array([s * w[0] + yq * w[2] - z * w[1], s * w[1] + z * w[0] - x * w[2],
+                             s * w[2] + x * w[1] - yq * w[0], -(x * w[0] + yq * w[1] + z * w[2])])  # fmt: skip
+        R = pin.Quaternion(s, x, yq, z).toRotationMatrix()
+        return np.r_[R @ v[:3], dq, v[6:], ref.accel(q, v, tau)]
+
+    return solve_ivp(f, (0, h), np.r_[q0, v0], method="DOP853", rtol=1e-12, atol=1e-13).y[:, -1]
+
+
+def test_saved_spatial_torques_replay_on_pinocchio_by_the_documented_convention(example, tmp_path):
+    """Issue 34, item 5: ``tau[k]`` is the input held from ``t[k]`` on (docs/results.md), in 3D
+    as in planar runs. Each saved period's input, applied by Pinocchio's closed-chain
+    dynamics from the saved state at ``t[k]``, gives the saved state at ``t[k+1]`` (1e-9);
+    the input of the next sample (the convention one period late) does not."""
+    from capture_ctrl.cli import main
+
+    cfg = tmp_path / "c.toml"  # a control period of 10 plant steps, sampled once each, from t = 0.02 s
+    cfg.write_text(EXAMPLE.read_text().replace("t_end = 20.0", "t_end = 0.15\nsample_rate = 100.0")
+                   + "\n[controller]\nrate = 100.0\nt_on = 0.02\n")  # fmt: skip
+    out = tmp_path / "run.npz"
+    assert main(["-q", "simulate", "--config", str(cfg), "--out", str(out)]) == 0
+    r = cc.SimResult.load(out)
+    assert r.success and np.ptp(r.tau[2:], axis=0).max() > 1.0  # the input changes from period to period
+    ref = build(example.robot)
+    worst = late = 0.0
+    for k in range(1, len(r.t) - 1):
+        h = r.t[k + 1] - r.t[k]
+        y = _pinocchio_period(ref, r.q[k], r.v[k], r.tau[k], h)
+        y_late = _pinocchio_period(ref, r.q[k], r.v[k], r.tau[k + 1], h)
+        want = np.r_[r.q[k + 1], r.v[k + 1]]
+        worst, late = max(worst, np.abs(y - want).max()), max(late, np.abs(y_late - want).max())
+    assert worst < 1e-9, worst
+    assert late > 1e-6, late

@@ -395,3 +395,16 @@ def test_final_errors_name_each_pose_error_in_m_and_rad(example):
     planar = cc.simulate(cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.2}}))
     assert planar.final_errors() == {n: abs(planar.X_d[-1, i] - planar.X[-1, i])
                                      for i, n in enumerate(["x0", "y0", "th0", "x_l", "y_l", "th_l"])}  # fmt: skip
+
+
+def test_a_spatial_run_in_csv_and_its_typed_errors(example, tmp_path):
+    """Issue 34, items 5 and 6: a spatial run saved as CSV reads back bit for bit; its
+    failures are the planar ones' types (DivergenceError) with the same kind of message."""
+    r = cc.simulate(example.with_changes({"simulation": {"t_end": 0.2}}))
+    back = cc.SimResult.load(r.save(tmp_path / "r.csv"))
+    assert type(back) is type(r) and back.meta == __import__("json").loads(__import__("json").dumps(r.meta))
+    assert all(np.array_equal(a, getattr(back, k)) for k, a in r.arrays().items())
+    header = (tmp_path / "r.csv").read_text().splitlines()[1].split(",")
+    assert header[0] == "t [s]" and "q.base_qw [1]" in header and "tau.left_1 [N m]" in header
+    with pytest.raises(cc.DivergenceError, match=r"t = 0.0010 s: \|v\[\d+\]\| = [\d.]+ exceeds simulation.max_rate"):
+        cc.simulate(example.with_changes({"simulation": {"t_end": 0.2, "max_rate": 1e-6}}))

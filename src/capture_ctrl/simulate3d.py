@@ -8,6 +8,7 @@ that diverges or comes apart and the partial result is kept.
 from __future__ import annotations
 
 import dataclasses
+import signal
 import time
 
 import numpy as np
@@ -17,6 +18,7 @@ from .compiled_loop import DONE, ERROR, STATE, SpatialLoop, runs_compiled3d
 from .config import fit
 from .controller3d import N_TASK_3D, SpatialController, reference_rotations
 from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
+from .simulate import ClosureError
 from .kinds import controller_kind
 from .results import SPATIAL_ARRAYS, SpatialResult, spatial_columns
 from .rfnn import LowRankRFNN
@@ -138,7 +140,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     sc = config.scenario
     sensor = Sensor(fit("scenario.noise_X", sc.noise_X, 12), fit("scenario.noise_X_dot", sc.noise_X_dot, 12),
                     sc.noise_seed)  # fmt: skip
-    n_samples = n_steps // every + 1 + (n_steps % every != 0)
+    n_samples = n_steps // every + 2 + (n_steps % every != 0)  # and the state where a run stopped
     widths = {"q": model.nq, "v": model.nv, "target_q": 7, "target_twist": 6, "invariants": 7, "tau": model.nv}
     rec = {k: np.zeros(n_samples) if k in ("t", "closure", "w_norm") else np.zeros((n_samples, widths.get(k, 12)))
            for k in SPATIAL_ARRAYS}  # fmt: skip
@@ -151,9 +153,10 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     x = np.r_[q0, v0]
     prev_quat = None
     status, message, k_s, signum = "complete", "", 0, None
+    error: SimulationError | None = None
     steps = {"compiled": 0, "python": 0}  # plant steps run by each loop
 
-    def record(t: float, x: np.ndarray) -> None:
+    def record(t: float, x: np.ndarray, tau: np.ndarray, terms) -> None:
         nonlocal k_s, prev_quat
         q, v = x[: model.nq], x[model.nq :]
         p_l, R_l, tw = target.into(q, v, p)
@@ -163,18 +166,24 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         prev_quat = quat
         X, X_dot = task.into(q, v, ref, p)[:2]
         row = {"t": t, "q": q, "v": v, "target_q": np.r_[p_l, quat], "target_twist": tw, "X": X, "X_dot": X_dot,
-               "X_d": X_ref(t)[0], "invariants": inv.into(q, v, p)[0], "tau": tau,
+               "X_d": X_ref(t)[0], "invariants": inv.into(q, v, p)[0],
                "closure": np.linalg.norm(weld.into(q, p)[0]) if model.structure.n_constraints else 0.0}  # fmt: skip
-        if terms is not None:
-            row.update(u_model=terms.model, u_rfnn=terms.rfnn, u_mu=terms.mu, w_norm=terms.w_norm)
-            if terms.rfnn_bound is not None:
-                row["rfnn_err_bound"] = terms.rfnn_bound
         for k, val in row.items():
             rec[k][k_s] = val
+        hold(k_s, tau, terms)
         k_s += 1
         if not rec["closure"][k_s - 1] <= sim.max_closure:
-            raise DivergenceError(f"t = {t:.4f} s: the weld residual {rec['closure'][k_s - 1]:.3g} exceeds "
-                                  f"simulation.max_closure = {sim.max_closure:g}")  # fmt: skip
+            raise ClosureError(f"t = {t:.4f} s: the weld residual {rec['closure'][k_s - 1]:.3g} exceeds "
+                               f"simulation.max_closure = {sim.max_closure:g} (m and rad): the closed chain came "
+                               "apart")  # fmt: skip
+
+    def hold(row: int, tau: np.ndarray, terms) -> None:  # the input held from the row's sample on, and its terms
+        rec["tau"][row] = tau
+        if terms is not None:
+            rec["u_model"][row], rec["u_rfnn"][row], rec["u_mu"][row] = terms.model, terms.rfnn, terms.mu
+            rec["w_norm"][row] = terms.w_norm
+            if terms.rfnn_bound is not None:
+                rec["rfnn_err_bound"][row] = terms.rfnn_bound
 
     bar = None
     if progress:
@@ -193,25 +202,27 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             out = ctrl.step(t, sensor.measure(q, v, X, X_dot))
             st["tau"], st["terms"] = out.tau, out.terms
         st["x"], st["t"] = step.into(x, st["tau"], p, h, d)[0].copy(), (k + 1) * h
-        check_rates(st["x"], st["t"])
+        check_state(st["x"], st["t"])
 
-    def check_rates(x: np.ndarray, t: float) -> None:
-        if not np.all(np.isfinite(x)) or np.abs(x[model.nq :]).max() > sim.max_rate:
-            raise DivergenceError(f"t = {t:.4f} s: the rates left simulation.max_rate = {sim.max_rate:g} "
-                                  "(or are not finite)")  # fmt: skip
+    def check_state(x: np.ndarray, t: float) -> None:
+        if not np.all(np.isfinite(x)):
+            i = int(np.flatnonzero(~np.isfinite(x))[0])
+            raise DivergenceError(f"t = {t:.4f} s: the state is not finite ({'q' if i < model.nq else 'v'}"
+                                  f"[{i % model.nq if i < model.nq else i - model.nq}] = {x[i]})")  # fmt: skip
+        i = int(np.argmax(np.abs(x[model.nq :])))
+        if abs(x[model.nq + i]) > sim.max_rate:
+            raise DivergenceError(f"t = {t:.4f} s: |v[{i}]| = {abs(x[model.nq + i]):.4g} exceeds simulation.max_rate "
+                                  f"= {sim.max_rate:g}")  # fmt: skip
 
-    try:
-        record(0.0, x)
-        k = 0
-        while k < n_steps:
-            k1 = min(n_steps, (k // every + 1) * every)  # to the next sample
+    def advance(k: int, k1: int) -> None:  # plant steps k to k1: in the kernel, and what it declines in Python
+        while k < k1:
             if kernel is not None:
                 result = kernel.run(st, k, k1)
                 stop = k1 if result == DONE else kernel.spec.stop
                 steps["compiled"] += stop - k + (result == STATE)
                 k = stop
                 if result == STATE:
-                    check_rates(st["x"], st["t"])  # raises its error
+                    check_state(st["x"], st["t"])  # raises its error
                     k += 1
                 elif result == ERROR:
                     raise SimulationError(f"t = {st['t']:.4f} s: a generated function reported an error in the "
@@ -220,20 +231,36 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
                 python_step(k)
                 steps["python"] += 1
                 k += 1
-            if k == k1:
-                tau, terms, x, t = st["tau"], st["terms"], st["x"], st["t"]
-                if k % every == 0 or k == n_steps:
-                    record(t, x)
-                if bar is not None:
-                    bar.update(min(k1 - bar.n, n_steps - bar.n))
+
+    try:
+        record(0.0, x, tau, terms)
+        k = 0
+        while k < n_steps:
+            k1 = min(n_steps, (k // every + 1) * every)  # to the next sample
+            advance(k, k + 1)  # the step from the last sample on decides the input held from it (docs/results.md)
+            hold(k_s - 1, st["tau"], st["terms"])
+            advance(k + 1, k1)
+            k = k1
+            if k % every == 0 or k == n_steps:
+                record(st["t"], st["x"], st["tau"], st["terms"])
+            if bar is not None:
+                bar.update(min(k1 - bar.n, n_steps - bar.n))
     except KeyboardInterrupt as exc:
-        status, message = "incomplete", f"t = {st['t']:.4f} s: interrupted"
-        signum = getattr(exc, "signum", 2)
-    except (SimulationError, np.linalg.LinAlgError) as exc:
-        status, message = "incomplete", str(exc) if isinstance(exc, SimulationError) else f"t = {st['t']:.4f} s: {exc}"
+        signum = getattr(exc, "signum", signal.SIGINT)
+        status, message = "incomplete", f"t = {st['t']:.4f} s: interrupted by {signal.Signals(signum).name}"
+    except SimulationError as exc:
+        status, message, error = "incomplete", str(exc), exc
+    except np.linalg.LinAlgError as exc:
+        status, message = "incomplete", f"t = {st['t']:.4f} s: linear solve failed in the controller ({exc})"
+        error = SimulationError(message)
     finally:
         if bar is not None:
             bar.close()
+    if status != "complete" and np.all(np.isfinite(st["x"])) and st["t"] > rec["t"][k_s - 1]:
+        try:
+            record(st["t"], st["x"], st["tau"], st["terms"])  # the state where it stopped, as in a planar run
+        except SimulationError:
+            pass
     meta = {"status": status, "message": message, "dimension": 3, "package_version": __version__,
             "library_hash": model.hash, "scenario": config.name, "controller": c.name,
             "structure": model.structure.slug, "robot": config.robot.as_dict(), "config": config.as_tables(),
@@ -243,9 +270,10 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
     res = SpatialResult(**{k: a[:k_s] for k, a in rec.items()}, meta=meta)
     if signum is not None:
-        raise Interrupted(signum, res)
-    if check and status != "complete":
-        raise SimulationError(message, res)
+        raise Interrupted(signum, res) from None
+    if check and error is not None:
+        error.result = res
+        raise error
     return res
 
 
