@@ -3,6 +3,7 @@ replay of a Python closed loop reproduces the torques; bad requests are one-line
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -142,13 +143,23 @@ def test_force_replaces_only_an_earlier_export(exported, tmp_path, capsys, monke
         assert match in err and err.count("\n") == 1, err
     monkeypatch.chdir(tmp_path)
     assert main(["-q", "export-controller", "--out", str(user), "--force", "--t-end", "2.5"]) == 2
-    assert "holds files that are not an export's (notes.txt)" in capsys.readouterr().err
+    assert "its replay.json does not list the files of the export" in capsys.readouterr().err
     assert (user / "notes.txt").read_text() == "keep me" and exported.is_dir()
     again = tmp_path / "again"
     shutil.copytree(exported, again)
     (again / "replay").write_bytes(b"")  # what make check leaves is part of an export
-    assert main(["-q", "export-controller", "--out", str(again), "--force", "--t-end", "2.5"]) == 0
-    assert (again / "replay.json").is_file()
+    (again / "capture_controller.o").write_bytes(b"")
+    for mine in ("model_mydriver.c", "main.o"):  # issue 35, B14: a user's files that look like an export's
+        (again / mine).write_text("mine")
+        assert main(["-q", "export-controller", "--out", str(again), "--force", "--t-end", "2.5"]) == 2
+        assert f"holds files that are not an export's ({mine})" in capsys.readouterr().err
+        assert (again / mine).read_text() == "mine"
+        (again / mine).unlink()
+    link = tmp_path / "link"  # issue 35, B13: a link to an earlier export: its folder is replaced, the link kept
+    link.symlink_to(again)
+    assert main(["-q", "export-controller", "--out", str(link), "--force", "--t-end", "2.5"]) == 0
+    assert link.is_symlink() and (again / "replay.json").is_file() and not (again / "replay").exists()
+    assert "replay.json" in json.loads((again / "replay.json").read_text())["files"]
 
 
 THIRD_ARM = """[[robot.arms]]

@@ -75,16 +75,33 @@ def _check_exportable(config: Config) -> None:
                           "export a config with the identified values written in instead")  # fmt: skip
 
 
-#: What an export folder holds: the files written, and what its Makefile builds.
-EXPORT_FILES = ("Makefile", "replay.c", "replay.bin", "replay.json", "capture_controller.c", "capture_controller.h",
-                "capture_controller_config.c", "capture_controller_config.h", "rfnn_lowrank.c", "controller_parts.c",
-                "model_*.c", "*.o",
-                "libcapture_controller.a", "replay")  # fmt: skip
+#: What an export's Makefile builds beside the files it wrote (its objects, from each ``.c``).
+BUILD_PRODUCTS = ("libcapture_controller.a", "replay")
+
+
+def export_files(out: Path) -> set[str]:
+    """The names an earlier export in ``out`` may hold: the files it recorded in
+    ``replay.json`` (``files``), their objects and :data:`BUILD_PRODUCTS`.
+
+    Raises
+    ------
+    ConfigError
+        ``replay.json`` is unreadable or records no files (an export of before 0.6).
+    """
+    try:
+        files = json.loads((out / "replay.json").read_text())["files"]
+        if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+            raise TypeError
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ConfigError(f"--out {out}: its replay.json does not list the files of the export (an export of an "
+                          "earlier version, or not one): remove the folder yourself or give another --out") from None
+    return {*files, *(f[:-2] + ".o" for f in files if f.endswith(".c")), *BUILD_PRODUCTS}
 
 
 def _check_replaceable(out: Path) -> None:
     """``--force`` replaces an earlier export only: never the working folder or one of its
-    ancestors, never a folder without ``replay.json``, never one holding other files."""
+    ancestors, never a folder without ``replay.json``, never one holding a file the export
+    did not write (or its Makefile build)."""
     here, target = Path.cwd().resolve(), out.resolve()
     if target == here or target in here.parents:
         raise ConfigError(f"--out {out} is the working folder or one of its ancestors; --force replaces only an "
@@ -92,7 +109,8 @@ def _check_replaceable(out: Path) -> None:
     if not (out / "replay.json").is_file():
         raise ConfigError(f"--out {out} is not an earlier export (it has no replay.json); --force replaces only "
                           "an earlier export folder")  # fmt: skip
-    other = sorted(p.name for p in out.iterdir() if not any(p.match(pat) for pat in EXPORT_FILES) or p.is_dir())
+    ours = export_files(out)
+    other = sorted(p.name for p in out.iterdir() if p.name not in ours or p.is_dir() or p.is_symlink())
     if other:
         raise ConfigError(
             f"--out {out} holds files that are not an export's ({', '.join(other[:3])}"
@@ -146,6 +164,8 @@ def export_controller(config: Config, out: str | Path, max_rank: int | None = No
         raise ConfigError(f"export-controller: the recorded run ends at t = {t_end:g} s, before its first control "
                           f"period (controller.t_on = {t_on:g} s): give --t-end > {t_on:g}")  # fmt: skip
     out = Path(out)
+    if out.is_symlink():  # a link to an earlier export: the folder it names is replaced, the link kept
+        out = out.resolve()
     clean_stale_temporaries(out.parent, out.name)  # of exports killed before they finished
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder")
@@ -182,6 +202,9 @@ def export_controller(config: Config, out: str | Path, max_rank: int | None = No
             _write_folder_spatial(tmp, config, run, np.array(trace))
         else:
             _write_folder(tmp, config, prepare(config), run, np.array(trace))
+        info = json.loads((tmp / "replay.json").read_text())
+        info["files"] = sorted(p.name for p in tmp.iterdir())  # what a later --force may replace, exactly
+        (tmp / "replay.json").write_text(json.dumps(info, indent=1) + "\n")
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
