@@ -21,6 +21,7 @@ the compiler and all its stages are killed with the process that started it
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shutil
@@ -134,11 +135,14 @@ def check_build_cost(structure: Structure) -> float:
     try:
         limit = float(raw) if raw else BUILD_LIMIT
     except ValueError:
-        raise CodegenError(f"CAPTURE_CTRL_BUILD_LIMIT = {raw!r} is not a number of seconds") from None
+        limit = math.nan
+    if not (math.isfinite(limit) and limit > 0):
+        raise CodegenError(f"CAPTURE_CTRL_BUILD_LIMIT = {raw!r} must be a finite number of seconds > 0") from None
     if estimate > limit:
+        took = f"{estimate / 60:.0f} min" if estimate >= 90 else f"{estimate:.0f} s"
         raise CodegenError(
             f"structure {structure.slug} ({structure.n} coordinates, arms of up to "
-            f"{max(a.n_links for a in structure.arms)} links) would take about {estimate / 60:.0f} min to derive and "
+            f"{max(a.n_links for a in structure.arms)} links) would take about {took} to derive and "
             f"compile, more than the limit of {limit:g} s: use fewer or shorter arms, or set "
             "CAPTURE_CTRL_BUILD_LIMIT (seconds) to build it anyway"
         )

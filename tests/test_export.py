@@ -211,11 +211,26 @@ def test_a_replay_without_control_or_saturated_is_refused_and_killed_exports_are
     (stale / "Makefile").write_text("")
     assert main(["-q", "export-controller", "--out", str(out), "--t-end", "2.3", "--max-rank", "1"]) == 2
     err = capsys.readouterr().err
-    assert "network saturated" in err and "--allow-saturated" in err and not out.exists()
+    assert "network exceeded its tolerance" in err and "(a basis filled its capacity of 1;" in err
+    assert "--allow-saturated" in err and not out.exists()
     assert not stale.exists()
     assert main(["-q", "export-controller", "--out", str(out), "--t-end", "2.3", "--max-rank", "1",
                  "--allow-saturated"]) == 0  # fmt: skip
     assert (out / "replay.json").is_file()
+
+
+def test_the_export_verdict_is_the_certified_bound_and_names_its_cause():
+    """Issue 35, F23: 1208 saturated periods with a bound of 5.06e-10 < 1e-9 (residuals at the
+    rounding level) are within the tolerance; over it, the cause is the full basis or not."""
+    from capture_ctrl.export import over_tolerance
+
+    net = {"err_bound_rel": 5.06e-10, "tolerance": 1e-9, "saturated": 1208, "capacity": 87,
+           "peak_ranks": [[61, 80], [60, 79]]}  # fmt: skip
+    assert over_tolerance(net) is None
+    assert "residuals at the rounding level were dropped, no basis being full; 1208" in over_tolerance(
+        {**net, "err_bound_rel": 2e-9})  # fmt: skip
+    assert "a basis filled its capacity of 87" in over_tolerance(
+        {**net, "err_bound_rel": 2e-9, "peak_ranks": [[61, 87], [60, 79]]})  # fmt: skip
 
 
 def test_the_capacity_is_measured_so_a_noisy_replay_keeps_its_bound(tmp_path):

@@ -289,6 +289,32 @@ def test_bad_sweep_options(tmp_path, capsys, args, match):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("reply", [b"HTTP/1.1 400 Bad Request\r\n\r\n", b"", b"\x00" * 8])
+def test_a_server_that_is_not_a_dask_scheduler_is_a_one_line_error(tmp_path, capsys, reply):
+    """Issue 35, F22: Dask's client trusted the first 8 bytes as a frame length (an HTTP reply:
+    3 EiB) and died allocating it. A loopback server answers as a web server would, closes
+    at once, or claims an empty handshake."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+
+    def answer():
+        with server:
+            conn, _ = server.accept()
+            with conn:
+                conn.sendall(reply)
+
+    threading.Thread(target=answer, daemon=True).start()
+    p = tmp_path / "s.toml"
+    p.write_text(SWEEP)
+    code, _, err = run(capsys, "sweep", "--config", p, "--out", tmp_path / "out", "--scheduler",
+                       f"tcp://127.0.0.1:{port}")  # fmt: skip
+    one_line_error(code, err, f"tcp://127.0.0.1:{port}: the server there does not answer as a Dask scheduler")
+    assert "MemoryError" not in err and not (tmp_path / "out").exists()
+
+
 @pytest.mark.slow
 def test_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
     p = tmp_path / "s.toml"

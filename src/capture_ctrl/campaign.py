@@ -148,6 +148,8 @@ def _dask_client(scheduler: str | None, workers: int | None):
         logging.getLogger("distributed").setLevel(logging.CRITICAL)
     if scheduler is not None:
         check_scheduler(scheduler)
+        if scheduler.startswith("tcp://"):
+            _handshake(scheduler)
         try:
             return Client(scheduler, timeout="10s"), None
         except (OSError, TimeoutError, ValueError) as exc:
@@ -156,6 +158,37 @@ def _dask_client(scheduler: str | None, workers: int | None):
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
     return Client(cluster), cluster
+
+
+#: The largest first message a Dask scheduler's handshake may claim [bytes] (a few kB in practice).
+HANDSHAKE_LIMIT = 16 * 2**20
+
+
+def _handshake(address: str, timeout: float = 10.0) -> None:
+    """Read the first 8 bytes a Dask scheduler sends on connection (the length of its
+    handshake, a little-endian uint64) with a timeout, and refuse a server that sends none,
+    or claims more than :data:`HANDSHAKE_LIMIT`: Dask's own client would trust that length
+    and try to allocate it."""
+    import socket
+    import struct
+
+    host, _, port = address.removeprefix("tcp://").rstrip("/").rpartition(":")
+    try:
+        with socket.create_connection((host or "localhost", int(port or 8786)), timeout=timeout) as sock:
+            head = b""
+            while len(head) < 8:
+                part = sock.recv(8 - len(head))
+                if not part:
+                    break
+                head += part
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {address}: cannot reach a Dask scheduler there within {timeout:g} s "
+                          f"({type(exc).__name__})") from None  # fmt: skip
+    n = struct.unpack("<Q", head)[0] if len(head) == 8 else None
+    if n is None or not 0 < n <= HANDSHAKE_LIMIT:
+        said = "closed the connection" if n is None else f"sent a first message of {n} bytes"
+        raise ConfigError(f"--scheduler {address}: the server there does not answer as a Dask scheduler (it {said}; "
+                          f"a scheduler's handshake is at most {HANDSHAKE_LIMIT // 2**20} MiB)")  # fmt: skip
 
 
 def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "serial", workers: int | None = None,

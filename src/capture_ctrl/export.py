@@ -118,6 +118,27 @@ def _check_replaceable(out: Path) -> None:
         )
 
 
+def over_tolerance(net: dict) -> str | None:
+    """Why the recorded run's low-rank network (``meta["rfnn"]``) breaks its tolerance, or
+    None when its certified bound is within it: the verdict is the bound's, whatever the
+    count of saturated periods (a period counts when a basis is full, or when a residual
+    at the rounding level is dropped; the second alone keeps the bound).
+
+    Parameters
+    ----------
+    net : dict
+        ``err_bound_rel``, ``tolerance``, ``peak_ranks``, ``capacity``, ``saturated``.
+    """
+    if not net.get("err_bound_rel", 0.0) > net.get("tolerance", math.inf):
+        return None
+    full = max(np.ravel(net.get("peak_ranks") or [0])) >= net.get("capacity", math.inf)
+    cause = (f"a basis filled its capacity of {net['capacity']}" if full else
+             "residuals at the rounding level were dropped, no basis being full")  # fmt: skip
+    return (f"the recorded run's network exceeded its tolerance: certified bound {net['err_bound_rel']:.3g} of max "
+            f"|W^T Phi| > controller.rfnn_tolerance {net['tolerance']:g} ({cause}; {net.get('saturated', 0)} "
+            "saturated periods)")
+
+
 def export_controller(config: Config, out: str | Path, max_rank: int | None = None, force: bool = False,
                       allow_saturated: bool = False) -> dict:  # fmt: skip
     """Write the C library of ``config``'s controller and a replay of its closed loop.
@@ -184,11 +205,9 @@ def export_controller(config: Config, out: str | Path, max_rank: int | None = No
     run = simulate(config, check=False, trace=trace)
     if not run.success:
         raise ConfigError(f"export-controller: the run to replay stopped ({run.message})")
-    net = run.meta.get("rfnn") or {}
-    if net.get("saturated") and not allow_saturated:
-        raise ConfigError(f"export-controller: the recorded run's network saturated {net['saturated']} times "
-                          f"(certified bound {net['err_bound_rel']:.3g} of max |W^T Phi| > tolerance "
-                          f"{net['tolerance']:g}): raise --max-rank, or pass --allow-saturated to export it "
+    over = over_tolerance(run.meta.get("rfnn") or {})
+    if over and not allow_saturated:
+        raise ConfigError(f"export-controller: {over}: raise --max-rank, or pass --allow-saturated to export it "
                           "anyway")  # fmt: skip
     changes = run.meta.get("partition", {}).get("changes")
     if changes:

@@ -699,7 +699,8 @@ class Model:
             _refuse_ill(t, "the welds are not independent: the weld Jacobian A_w", self.A_w(q), max_condition,
                         f"; {self._arm_postures(q)}")  # fmt: skip
         _refuse_ill(t, "the closed chain's mass matrix N^T M_t N", self.null_basis(q)[1], max_condition,
-                    " (a body of almost no inertia moves freely)")  # fmt: skip
+                    " (the bodies' masses and inertias span too many orders of magnitude: one of them is "
+                    "almost weightless, or almost immovable, against the others)")  # fmt: skip
 
     def arm_singular_values(self, q) -> dict[str, float]:
         """Smallest singular value of each gripping arm's hand Jacobian in its own joints

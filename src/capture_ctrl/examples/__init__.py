@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from ..errors import ConfigError
+
 __all__ = ["Example", "catalogue", "example_path", "resolve"]
 
 _KINDS = {"robots": "robot", "configs": "config"}
@@ -87,4 +89,16 @@ def resolve(spec: str | Path, kinds: tuple[str, ...] = ("robot", "config", "swee
     if path.exists() or path.suffix == ".toml" or len(path.parts) > 1:
         return spec
     ex = catalogue().get(str(spec))
-    return ex.path if ex and ex.kind in kinds else spec
+    if ex is not None and ex.kind not in kinds:
+        raise ConfigError(wrong_kind(ex, kinds))
+    return ex.path if ex else spec
+
+
+def wrong_kind(ex: Example, kinds: tuple[str, ...]) -> str:
+    """What to say of the example ``ex`` given where one of ``kinds`` is asked for."""
+    asked = " or ".join(kinds)
+    if ex.kind == "urdf":
+        return (f"{ex.name!r} is the URDF example {ex.path.name}, not a {asked} file: make a description of it "
+                f"first with `capture-ctrl robot import {ex.name} --base LINK --hand ARM=LINK ... --out robot.toml` "
+                "(docs/robots.md, 'URDF')")
+    return f"{ex.name!r} is the {ex.kind} example {ex.path.name}, not a {asked} file"
