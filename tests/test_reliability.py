@@ -280,7 +280,15 @@ def test_bad_sweep_distributions_are_one_line_errors(tmp_path, capsys, dist, mat
 @pytest.mark.parametrize("args,match", [(["--workers", "-1"], "must be an integer >= 1"),
                                         (["--workers", "0"], "must be an integer >= 1"),
                                         (["--workers", "100000"], "is more than 4 per core of this machine"),
-                                        (["--scheduler", "not a url"], "is not a Dask scheduler address")])  # fmt: skip
+                                        (["--scheduler", "not a url"], "is not a Dask scheduler address"),
+                                        (["--scheduler", "tcp://10.255.255.1:8786"],
+                                         "a plain tcp:// scheduler on another host lets anyone"),
+                                        (["--tls-cert", "c.pem"], "go with --scheduler"),
+                                        (["--scheduler", "tls://127.0.0.1:1", "--tls-cert", "c.pem"],
+                                         "--tls-cert without --tls-ca-file, --tls-key"),
+                                        (["--scheduler", "tls://127.0.0.1:1", "--tls-cert", "c", "--tls-key", "k",
+                                          "--tls-ca-file", "nope.pem"], "--tls-ca-file nope.pem: not a readable file"),
+                                        ])  # fmt: skip
 def test_bad_sweep_options(tmp_path, capsys, args, match):
     p = tmp_path / "s.toml"
     p.write_text(SWEEP)

@@ -270,3 +270,57 @@ def test_success_rates_have_wilson_intervals_and_tables_are_open(tmp_path):
     plot_sweep(tmp_path)
     worst = (tmp_path / "worst.md").read_text()
     assert "a: 83 % (5/6; 95 % CI 44-97 %)" in worst and "The intervals of a and b overlap" in worst
+
+
+@pytest.mark.slow
+def test_a_sweep_over_tls_with_generated_certificates(tmp_path, capsys):
+    """Issue 35, E21: scheduler and worker as processes of their own that speak TLS only
+    (certificates generated here); the sweep reaches them with --tls-*; without them, or
+    over plain tcp://, it is refused in one line."""
+    import subprocess
+    import sys
+    import time
+
+    from distributed.security import Security
+
+    sec = Security.temporary()  # a self-signed authority and certificate (the cryptography package)
+    pem = {"ca": sec.tls_ca_file, "cert": sec.tls_client_cert, "key": sec.tls_client_key}
+    for name, text in pem.items():
+        (tmp_path / f"{name}.pem").write_text(text)
+    tls = ["--tls-ca-file", str(tmp_path / "ca.pem"), "--tls-cert", str(tmp_path / "cert.pem"), "--tls-key",
+           str(tmp_path / "key.pem")]  # fmt: skip
+    sched_file = tmp_path / "scheduler.json"
+    log = open(tmp_path / "dask.log", "w")
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--protocol", "tls", "--host",
+                               "127.0.0.1", "--port", "0", "--scheduler-file", str(sched_file), "--no-dashboard",
+                               *tls], stdout=log, stderr=log)]  # fmt: skip
+    try:
+        for _ in range(300):
+            if sched_file.exists() and sched_file.stat().st_size > 0:
+                break
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tls://127.0.0.1:")
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                                       "--no-dashboard", *tls], stdout=log, stderr=log))  # fmt: skip
+        spec = tmp_path / "s.toml"
+        spec.write_text(SWEEP.replace("runs = 3", "runs = 1").replace('"capture.y_l" = { dist = "choice", values = '
+                                                                      '[4.1281, 9.0] }', ""))  # fmt: skip
+        assert cli.main(["-q", "sweep", "--config", str(spec), "--out", str(tmp_path / "bare"), "--scheduler",
+                         address]) == 2  # fmt: skip
+        assert "tls:// needs --tls-ca-file, --tls-cert and --tls-key" in capsys.readouterr().err
+        plain = address.replace("tls://", "tcp://")
+        assert cli.main(["-q", "sweep", "--config", str(spec), "--out", str(tmp_path / "plain"), "--scheduler",
+                         plain]) == 2  # fmt: skip
+        err = capsys.readouterr().err
+        assert "accepted the connection but sent no Dask handshake" in err, err
+        assert cli.main(["-q", "sweep", "--config", str(spec), "--out", str(tmp_path / "out"), "--scheduler",
+                         address, *tls]) == 0  # fmt: skip
+        rows = [json.loads(p.read_text()) for p in (tmp_path / "out" / "runs").glob("*.json")]
+        assert len(rows) == 2 and all(r["status"] == "complete" for r in rows), rows
+        assert not (tmp_path / "bare").exists() and not (tmp_path / "plain").exists()
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)

@@ -30,6 +30,7 @@ __all__ = [
     "BACKENDS",
     "Job",
     "Outcome",
+    "Scheduler",
     "check_scheduler",
     "library_files",
     "probe_scheduler",
@@ -39,7 +40,7 @@ __all__ = [
 
 T = TypeVar("T")
 BACKENDS = ("serial", "processes", "dask")
-_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/:]+(:\d{1,5})?/?$")
+_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://([^\s/:]+)(:\d{1,5})?/?$")
 
 
 @dataclass(frozen=True)
@@ -86,29 +87,108 @@ def run_job(job: Job) -> Outcome:
     return Outcome(job=job, result=result, error=error, wall_s=time.perf_counter() - t0, pid=os.getpid())
 
 
-def check_scheduler(address: str) -> str:
-    """Refuse a string that is not a Dask scheduler address (``tcp://host:port``).
+@dataclass(frozen=True)
+class Scheduler:
+    """An existing Dask scheduler and how to reach it safely.
+
+    A Dask worker runs the code (and the shared library) its clients send, so whoever can
+    reach the scheduler can run code on the workers. A plain ``tcp://`` scheduler is
+    therefore used only on this machine unless ``insecure`` says so; on a network, use
+    ``tls://`` with a certificate authority and a client certificate and key
+    (``distributed.security.Security``; scheduler and workers started with the same
+    ``--tls-*`` options), or Dask's own ``distributed.comm.tls`` configuration.
+
+    Attributes
+    ----------
+    address : str
+        ``tcp://host:port`` or ``tls://host:port``.
+    security : distributed.security.Security, optional
+        For ``tls://``: the certificates (default: Dask's configuration).
+    insecure : bool
+        Allow a plain ``tcp://`` scheduler on another host.
+    """
+
+    address: str
+    security: Any = None
+    insecure: bool = False
+
+    @classmethod
+    def of(cls, spec: str | Scheduler) -> Scheduler:
+        """``spec`` as a :class:`Scheduler` (an address alone: no TLS files, not insecure)."""
+        return spec if isinstance(spec, Scheduler) else cls(spec)
+
+    @classmethod
+    def from_files(cls, address: str, ca_file: str | None = None, cert: str | None = None, key: str | None = None,
+                   insecure: bool = False) -> Scheduler:  # fmt: skip
+        """The scheduler at ``address``, reached with the TLS files given (``--tls-ca-file``,
+        ``--tls-cert``, ``--tls-key``: all three, or none).
+
+        Raises
+        ------
+        ConfigError
+            Some TLS files but not all, or one that is not a readable file.
+        """
+        files = {"--tls-ca-file": ca_file, "--tls-cert": cert, "--tls-key": key}
+        given = [k for k, v in files.items() if v]
+        if not given:
+            return cls(address, None, insecure)
+        if len(given) != 3:
+            missing = ", ".join(k for k in files if k not in given)
+            raise ConfigError(f"{', '.join(given)} without {missing}: TLS needs the certificate authority, the client "
+                              "certificate and its key")  # fmt: skip
+        for flag, path in files.items():
+            if not os.path.isfile(str(path)) or not os.access(str(path), os.R_OK):
+                raise ConfigError(f"{flag} {path}: not a readable file")
+        from distributed.security import Security
+
+        return cls(address, Security(tls_ca_file=ca_file, tls_client_cert=cert, tls_client_key=key,
+                                     require_encryption=True), insecure)  # fmt: skip
+
+
+#: Hosts of this machine: a plain tcp:// scheduler there is reachable from this machine only.
+_LOCAL_HOSTS = ("localhost", "0.0.0.0")
+
+
+def check_scheduler(scheduler: str | Scheduler) -> str:
+    """Refuse a string that is not a Dask scheduler address (``tcp://host:port``), a plain
+    ``tcp://`` scheduler on another host unless it is marked insecure, and ``tls://``
+    without certificates.
 
     Parameters
     ----------
-    address : str
-        What ``--scheduler`` was given.
+    scheduler : str or Scheduler
+        What ``--scheduler`` (and the ``--tls-*``, ``--insecure`` options) gave.
 
     Raises
     ------
     ConfigError
     """
-    if not _ADDRESS.match(address):
+    sched = Scheduler.of(scheduler)
+    address = sched.address
+    m = _ADDRESS.match(address)
+    if not m:
         raise ConfigError(f"--scheduler {address!r} is not a Dask scheduler address such as tcp://host:8786")
+    local = m[2] in _LOCAL_HOSTS or m[2].startswith("127.")
+    if m[1] == "tcp" and not local and not sched.insecure:
+        raise ConfigError(f"--scheduler {address}: a plain tcp:// scheduler on another host lets anyone who reaches it "
+                          "run code on its workers; use tls:// with --tls-ca-file, --tls-cert and --tls-key, or pass "
+                          "--insecure on a network you trust (docs/reliability.md, 'Clusters')")  # fmt: skip
+    if m[1] == "tls" and sched.security is None:
+        from distributed.security import Security
+
+        if Security().tls_ca_file is None:
+            raise ConfigError(f"--scheduler {address}: tls:// needs --tls-ca-file, --tls-cert and --tls-key (or Dask's "
+                              "distributed.comm.tls configuration)")  # fmt: skip
     return address
 
 
-def probe_scheduler(address: str) -> None:
-    """Refuse a scheduler address that is malformed or does not answer within 10 s.
+def probe_scheduler(address: str | Scheduler) -> None:
+    """Refuse a scheduler address that is malformed, unsafe (:func:`check_scheduler`), or
+    does not answer as a Dask scheduler within 10 s.
 
     Parameters
     ----------
-    address : str
+    address : str or Scheduler
         What ``--scheduler`` was given.
 
     Raises
@@ -141,20 +221,21 @@ def library_files(robots=None) -> dict[str, bytes]:
     return files
 
 
-def _dask_client(scheduler: str | None, workers: int | None):
+def _dask_client(scheduler: str | Scheduler | None, workers: int | None):
     from dask.distributed import Client, LocalCluster
 
     if logging.getLogger().getEffectiveLevel() >= logging.WARNING:  # a lost scheduler is our one-line error
         logging.getLogger("distributed").setLevel(logging.CRITICAL)
     if scheduler is not None:
-        check_scheduler(scheduler)
-        if scheduler.startswith("tcp://"):
-            _handshake(scheduler)
+        sched = Scheduler.of(scheduler)
+        check_scheduler(sched)
+        if sched.address.startswith("tcp://"):
+            _handshake(sched.address)
         try:
-            return Client(scheduler, timeout="10s"), None
+            return Client(sched.address, timeout="10s", security=sched.security), None
         except (OSError, TimeoutError, ValueError) as exc:
-            raise ConfigError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there within 10 s "
-                              f"({type(exc).__name__})") from None  # fmt: skip
+            raise ConfigError(f"--scheduler {sched.address}: cannot reach a Dask scheduler there within 10 s "
+                              f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from None  # fmt: skip
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
     return Client(cluster), cluster
@@ -174,16 +255,22 @@ def _handshake(address: str, timeout: float = 10.0) -> None:
 
     host, _, port = address.removeprefix("tcp://").rstrip("/").rpartition(":")
     try:
-        with socket.create_connection((host or "localhost", int(port or 8786)), timeout=timeout) as sock:
-            head = b""
+        sock = socket.create_connection((host or "localhost", int(port or 8786)), timeout=timeout)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {address}: cannot reach a Dask scheduler there within {timeout:g} s "
+                          f"({type(exc).__name__})") from None  # fmt: skip
+    head = b""
+    with sock:
+        try:
             while len(head) < 8:
                 part = sock.recv(8 - len(head))
                 if not part:
                     break
                 head += part
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"--scheduler {address}: cannot reach a Dask scheduler there within {timeout:g} s "
-                          f"({type(exc).__name__})") from None  # fmt: skip
+        except OSError:  # a server that waits for the client to speak first: TLS, HTTP
+            raise ConfigError(f"--scheduler {address}: the server there accepted the connection but sent no Dask "
+                              f"handshake within {timeout:g} s (a tls:// scheduler? give tls:// and the --tls-* "
+                              "files)") from None  # fmt: skip
     n = struct.unpack("<Q", head)[0] if len(head) == 8 else None
     if n is None or not 0 < n <= HANDSHAKE_LIMIT:
         said = "closed the connection" if n is None else f"sent a first message of {n} bytes"
@@ -192,7 +279,7 @@ def _handshake(address: str, timeout: float = 10.0) -> None:
 
 
 def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "serial", workers: int | None = None,
-                 scheduler: str | None = None, progress: bool = False,
+                 scheduler: str | Scheduler | None = None, progress: bool = False,
                  on_done: Callable[[T, Any, str | None], None] | None = None,
                  ship: dict[str, bytes] | None = None) -> list[tuple[T, Any, str | None]]:  # fmt: skip
     """Apply ``fn`` to every task on a backend; return ``(task, value, error)`` in task order.
@@ -208,8 +295,8 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
     workers : int, optional
         Worker processes (default: one per core); not used by ``"serial"`` or with a
         scheduler.
-    scheduler : str, optional
-        Address of an existing Dask scheduler (``"dask"`` only).
+    scheduler : str or Scheduler, optional
+        An existing Dask scheduler (``"dask"`` only; :class:`Scheduler` for TLS).
     progress : bool
         Show a progress bar.
     on_done : callable, optional

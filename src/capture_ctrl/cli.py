@@ -234,12 +234,19 @@ def cmd_report(args) -> int:
 def cmd_sweep(args) -> int:
     from .sweep import load_sweep, plot_sweep, run_sweep
 
+    from .campaign import Scheduler
+
     spec = load_sweep(resolve(args.config, ("sweep",)))
     out = Path(args.out)
+    scheduler = None
+    if args.scheduler:
+        scheduler = Scheduler.from_files(args.scheduler, args.tls_ca_file, args.tls_cert, args.tls_key, args.insecure)
+    elif args.tls_ca_file or args.tls_cert or args.tls_key or args.insecure:
+        raise CaptureCtrlError("--tls-ca-file, --tls-cert, --tls-key and --insecure go with --scheduler")
     if not args.quiet:
         where = args.scheduler or f"a LocalCluster of {args.workers or 'all'} workers"
         print(f"sweep {args.config}: {spec.runs} samples x {len(spec.controllers)} controllers on {where}")
-    counts = run_sweep(spec, out, scheduler=args.scheduler, n_workers=args.workers, progress=_progress(args))
+    counts = run_sweep(spec, out, scheduler=scheduler, n_workers=args.workers, progress=_progress(args))
     figs = plot_sweep(out)
     if not args.quiet:
         print(
@@ -471,7 +478,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", required=True, help="sweep TOML, or 'sweep' for the shipped spec (capture-ctrl "
                    "config init my.toml --sweep writes it)")  # fmt: skip
     p.add_argument("--out", required=True, help="output folder (runs/, table.csv, summary.png); reruns resume")
-    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
+    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster): "
+                   "tcp:// on this machine, tls:// with the --tls-* files elsewhere")  # fmt: skip
+    p.add_argument("--tls-ca-file", default=None, help="certificate authority of a tls:// scheduler (PEM)")
+    p.add_argument("--tls-cert", default=None, help="this client's certificate for a tls:// scheduler (PEM)")
+    p.add_argument("--tls-key", default=None, help="the key of --tls-cert (PEM)")
+    p.add_argument("--insecure", action="store_true", help="allow a plain tcp:// scheduler on another host (anyone "
+                   "who reaches it can run code on its workers)")  # fmt: skip
     p.add_argument("--workers", type=_positive_int, default=None, help="LocalCluster workers (default: one per core)")
     p.set_defaults(func=cmd_sweep)
 

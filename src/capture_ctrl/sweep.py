@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .campaign import library_files, probe_scheduler, run_campaign
+from .campaign import Scheduler, library_files, probe_scheduler, run_campaign
 from .config import ALIASES, Config, load_config, schema
 from .errors import CaptureCtrlError, ConfigError, suggest
 from .io import atomic_path, check_output_folder, read_toml
@@ -359,7 +359,7 @@ def _run_task(task: _Task) -> dict:
     return _run_one(task.config)
 
 
-def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_workers: int | None = None,
+def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = None, n_workers: int | None = None,
               progress: bool = False) -> dict:  # fmt: skip
     """Run every missing (sample, controller) of ``spec`` on Dask; return counts.
 
@@ -372,8 +372,9 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None, n_worker
     spec : SweepSpec
     out : path
         The campaign folder.
-    scheduler : str, optional
-        Address of an existing Dask scheduler (``tcp://host:port``); by default a
+    scheduler : str or Scheduler, optional
+        An existing Dask scheduler: its address (``tcp://`` on this machine), or a
+        :class:`capture_ctrl.campaign.Scheduler` with TLS certificates; by default a
         ``LocalCluster`` with one single-threaded worker process per core (``n_workers``).
     n_workers : int, optional
         Workers of the LocalCluster (>= 1).
