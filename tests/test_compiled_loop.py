@@ -224,3 +224,65 @@ def test_spatial_guards_and_interrupts(spatial_short, monkeypatch):
     # call is the first step after t = 0.02 s; the state where it stopped is the last sample, as in planar runs
     assert r.status == "incomplete" and r.message == "t = 0.0210 s: interrupted by SIGINT"
     assert r.t[-2:] == pytest.approx([0.02, 0.021])
+
+
+def _calls(monkeypatch, loop_class) -> dict:
+    """Counts the calls of ``loop_class.run`` (one per chunk unless the kernel hands a step back)."""
+    real, calls = loop_class.run, {"n": 0}
+
+    def run(self, *args):
+        calls["n"] += 1
+        return real(self, *args)
+
+    monkeypatch.setattr(loop_class, "run", run)
+    return calls
+
+
+def test_the_kernels_rate_guard_reads_the_rates_and_a_nan_guard_declines(paper_config, model, monkeypatch):
+    """Issue 35, D20: the compiled loop's own guards, not hidden by the Python fallback. A
+    bound on |qd| that the rates keep but the angles (up to 2 rad) exceed: the kernel runs the
+    whole free motion in one call a chunk (a guard reading q would hand back every step). A
+    state whose chain guards are NaN: the kernel declines its first step (NaN fails the
+    bound), it does not step it."""
+    from capture_ctrl.simulate import CHUNK, _LoopState, _Recorder, prepare
+
+    free = paper_config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 2.0}})
+    ref = cc.simulate(free, model, loop="python")
+    top = np.abs(ref.qd).max()
+    assert np.abs(ref.q[:, 2:]).max() > 2 * top  # the bound below lies between the rates and the angles
+    calls = _calls(monkeypatch, compiled_loop.CompiledLoop)
+    r = cc.simulate(free.with_changes({"simulation": {"max_rate": 1.5 * top}}), model, loop="compiled")
+    assert r.success and r.meta["loop"] == {"compiled": 2000, "python": 0}
+    assert calls["n"] == 2000 // CHUNK
+    sc = prepare(free, model)
+    x = np.concatenate([sc.q_capture, sc.impact.qd_post])
+    x[3] = np.nan
+    assert sc.n_sub == 1 and sc.n_samp == 10  # step 1: a control period's guards, no sample's closure check
+    st = _LoopState(t=sc.config.simulation.dt, x=x, tau=np.zeros(sc.model.n), ctrl=sc.controller)
+    kernel = compiled_loop.CompiledLoop(sc, _Recorder(sc))
+    assert kernel.run(st, 1, 10) == compiled_loop.DECLINE and kernel.spec.stop == 1
+
+
+def test_the_spatial_kernels_rate_guard_reads_the_rates(spatial_short, monkeypatch):
+    """As above in 3D: two calls a sample (the step that decides the held input, then the rest)."""
+    free = spatial_short.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 0.5}})
+    ref = cc.simulate(free, loop="python")
+    top = np.abs(ref.v).max()
+    assert np.abs(ref.q[:, 7:]).max() > 2 * top
+    calls = _calls(monkeypatch, compiled_loop.SpatialLoop)
+    r = cc.simulate(free.with_changes({"simulation": {"max_rate": 1.5 * top}}), loop="compiled")
+    assert r.success and r.meta["loop"] == {"compiled": 500, "python": 0} and calls["n"] == 2 * 50
+
+
+def test_a_spatial_pose_must_hold_a_unit_quaternion(spatial_short):
+    """Issue 35, D20: the tolerance on |quaternion|^2 - 1 (2e-6), pinned from both sides."""
+    model = cc.load_model(spatial_short.robot)
+    q, v = np.zeros(model.nq), np.zeros(model.nv)
+    q[6] = 1.0
+    model.accel(q, v, v)
+    q[6] = np.sqrt(1 + 1e-6)
+    model.accel(q, v, v)
+    for w in (np.sqrt(1 + 3e-6), 1.01, 0.5, 2.0):
+        q[6] = w
+        with pytest.raises(ValueError, match=r"q\[3:7\] must be a unit quaternion \(x, y, z, w\), its norm is"):
+            model.accel(q, v, v)

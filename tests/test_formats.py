@@ -36,6 +36,10 @@ def test_the_netcdf_file_follows_cf_conventions(run, tmp_path):
             assert v.attrs["units"] and v.attrs["long_name"], name
         assert ds["q_th1"].attrs["units"] == "rad" and ds["q_x0"].attrs["units"] == "m"
         assert ds["tau_tau1"].attrs["units"] == "N m" and ds["w_norm"].attrs["units"] == "1"
+        # issue 35, D20: literal units, not the writer's own tables read back
+        assert ds["closure"].attrs["units"] == "1" and "mixed units (m, rad)" in ds["closure"].attrs["comment"]
+        assert ds["qd_th1_dot"].attrs["units"] == "rad/s" and ds["qd_x0_dot"].attrs["units"] == "m/s"
+        assert ds["X_dot_th_l_dot"].attrs["units"] == "rad/s" and ds["invariants_L_z"].attrs["units"] == "kg m^2/s"
         for key in ("status", "scenario", "controller", "library_hash", "config"):
             assert ds.attrs[key], key
         assert ds.attrs["library_hash"] == run.meta["library_hash"]
