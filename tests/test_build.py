@@ -332,3 +332,17 @@ def test_the_cache_outside_a_checkout_follows_xdg(tmp_path, monkeypatch):
     assert capture_ctrl_core.default_cache_dir(PAPER) == tmp_path / "xdg" / "capture_ctrl" / "3g-3g"
     monkeypatch.setenv("CAPTURE_CTRL_CACHE", str(tmp_path / "mine"))
     assert capture_ctrl_core.default_cache_dir(PAPER) == (tmp_path / "mine" / "3g-3g").resolve()
+
+
+@pytest.mark.parametrize("raw", ["0", "nan", "-5", "inf", "ten"])
+def test_a_build_limit_that_is_not_a_positive_number_of_seconds_is_refused(raw, monkeypatch):
+    """Issue 35, C18: 0 read "about 0 min ... more than the limit of 0 s", nan disabled the limit."""
+    from capture_ctrl_core.errors import CodegenError
+    from capture_ctrl_core.structure import Structure
+
+    monkeypatch.setenv("CAPTURE_CTRL_BUILD_LIMIT", raw)
+    with pytest.raises(CodegenError, match=rf"CAPTURE_CTRL_BUILD_LIMIT = '{raw}' must be a finite number of seconds"):
+        pipeline.check_build_cost(Structure.from_slug("3g-3g"))
+    monkeypatch.setenv("CAPTURE_CTRL_BUILD_LIMIT", "2")
+    with pytest.raises(CodegenError, match=r"would take about \d+ s to derive and compile, more than the limit of 2 s"):
+        pipeline.check_build_cost(Structure.from_slug("3g-3g"))

@@ -150,3 +150,21 @@ def test_a_full_disk_while_writing_netcdf_is_one_line_and_leaves_nothing(tmp_pat
     assert r.stderr.startswith("error: cannot write full.nc:") and "nothing was written" in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_one_result_type_for_both_dimensions(run, tmp_path):
+    """Issue 34, item 5: planar and spatial runs are one SimResult; the arrays that mean the
+    same have the same names (a planar run's v is its qd, the state's second half)."""
+    from capture_ctrl.results import SpatialResult
+
+    spatial = cc.simulate(cc.load_config("spatial-dual").with_changes({"simulation": {"t_end": 0.05}}))
+    assert type(run) is type(spatial) is cc.SimResult and SpatialResult is cc.SimResult
+    assert (run.dimension, spatial.dimension) == (2, 3)
+    assert run.v is run.qd and run.v.shape == (len(run.t), 9) and spatial.v.shape == (len(spatial.t), 18)
+    for r in (run, spatial):
+        assert {"t", "q", "tau", "closure", "invariants", "X", "X_d", "u_model"} <= set(r.arrays())
+        assert r.tau.shape[1] == r.v.shape[1] and r.status == "complete"
+    with pytest.raises(AttributeError, match="a 3-D run has no array 'qd'"):
+        spatial.qd
+    with pytest.raises(TypeError, match=r"arrays \['target_q'\] that a 2-D run does not have"):
+        cc.SimResult(meta={}, **run.arrays(), target_q=np.zeros((len(run.t), 7)))

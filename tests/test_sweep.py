@@ -324,3 +324,50 @@ def test_a_sweep_over_tls_with_generated_certificates(tmp_path, capsys):
             p.terminate()
         for p in procs:
             p.wait(timeout=30)
+
+
+@pytest.mark.slow
+def test_retiring_a_worker_leaves_the_others_their_library_and_stores_no_fault(tmp_path, monkeypatch):
+    """Issue 35, A3: two workers on one host each use their own copy of the shipped library;
+    retiring one mid-sweep (its teardown removes its copy) leaves the other's, so no run
+    fails with FileNotFoundError and none is stored as an error; after the cluster closes no
+    copy is left."""
+    import threading
+    import time
+
+    from dask.distributed import Client, LocalCluster
+
+    from capture_ctrl.sweep import load_sweep, run_sweep
+
+    worker_tmp = tmp_path / "tmp"
+    worker_tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(worker_tmp))
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(SWEEP.replace("runs = 3", "runs = 6").replace('"capture.y_l" = { dist = "choice", values = '
+                                                                       '[4.1281, 9.0] }', ""))  # fmt: skip
+    out = tmp_path / "out"
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(cluster)
+    retired = {}
+
+    def retire_one():
+        for _ in range(1200):
+            if (out / "runs").is_dir() and any((out / "runs").glob("*.json")):
+                break
+            time.sleep(0.05)
+        retired["copies"] = sorted(p.name for p in worker_tmp.glob("capture_ctrl-*"))
+        retired["result"] = client.retire_workers([next(iter(client.scheduler_info()["workers"]))])
+
+    try:
+        helper = threading.Thread(target=retire_one)
+        helper.start()
+        counts = run_sweep(load_sweep(spec_file), out, scheduler=cluster.scheduler_address)
+        helper.join(timeout=120)
+        rows = [json.loads(p.read_text()) for p in (out / "runs").glob("*.json")]
+        assert counts["computed"] == 12 and len(rows) == 12 and retired["result"]
+        assert all(r["status"] == "complete" for r in rows), [r.get("error") for r in rows]
+        assert len(retired["copies"]) == 2  # one copy per worker process
+    finally:
+        client.close()
+        cluster.close()
+    assert not list(worker_tmp.glob("capture_ctrl-*"))

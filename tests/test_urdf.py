@@ -137,3 +137,27 @@ def test_a_joint_name_with_control_characters_imports_and_reads_back(tmp_path):
                  "right=right_tool", "--out", str(out)]) == 0  # fmt: skip
     assert "left\relbow" in cc.Robot.from_toml(out).joint_names
     assert not re.search(r"[\x00-\x08\x0b-\x1f]", out.read_text().split("\n", 1)[0])
+
+
+@pytest.mark.parametrize("names,match", [(("j-1", "j_1"), r"joint names 'j-1' and 'j_1' are both 'j_1' as netCDF"),
+                                         (("base_x", "b"), r"joint name 'base_x' is the name of a column of the base's pose"),
+                                         (("same", "same"), r"two joints are named 'same'")])  # fmt: skip
+def test_joint_names_that_would_collide_in_a_result_file_are_refused_when_read(tmp_path, names, match):
+    """Issue 35, B9: refused with the description, not after the whole run at save time."""
+    text = URDF.read_text().replace('name="left_elbow"', f'name="{names[0]}"').replace(
+        'name="left_wrist_pitch"', f'name="{names[1]}"')  # fmt: skip
+    path = tmp_path / "names.urdf"
+    path.write_text(text)
+    with pytest.raises(cc.ConfigError, match=match):
+        cc.Robot.from_urdf(path, "bus", HANDS)
+
+
+def test_a_urdf_example_where_a_config_is_asked_says_how_to_import_it(tmp_path, capsys):
+    """Issue 35, C17: not 'did you mean' the same name, nor 'does not exist'."""
+    for argv in (["simulate", "--config", "satellite-dual-urdf", "--out", str(tmp_path / "r.npz")],
+                 ["config", "init", str(tmp_path / "c.toml"), "--robot", "satellite-dual-urdf"]):  # fmt: skip
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "'satellite-dual-urdf' is the URDF example satellite-dual.urdf" in err and "robot import" in err, err
+        assert "did you mean" not in err and "does not exist" not in err and err.count("\n") == 1
+    assert not list(tmp_path.iterdir())

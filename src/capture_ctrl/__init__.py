@@ -15,6 +15,7 @@ from .config import PRESETS, Config, load_config
 from .errors import (
     CampaignIncomplete,
     CaptureCtrlError,
+    ClosureError,
     CodegenError,
     ConfigError,
     DivergenceError,
@@ -34,6 +35,7 @@ __all__ = [
     "kinds",
     "CampaignIncomplete",
     "CaptureCtrlError",
+    "ClosureError",
     "CodegenError",
     "Config",
     "ConfigError",

@@ -114,7 +114,12 @@ class Scheduler:
 
     @classmethod
     def of(cls, spec: str | Scheduler) -> Scheduler:
-        """``spec`` as a :class:`Scheduler` (an address alone: no TLS files, not insecure)."""
+        """``spec`` as a :class:`Scheduler` (an address alone: no TLS files, not insecure).
+
+        Parameters
+        ----------
+        spec : str or Scheduler
+        """
         return spec if isinstance(spec, Scheduler) else cls(spec)
 
     @classmethod
@@ -122,6 +127,15 @@ class Scheduler:
                    insecure: bool = False) -> Scheduler:  # fmt: skip
         """The scheduler at ``address``, reached with the TLS files given (``--tls-ca-file``,
         ``--tls-cert``, ``--tls-key``: all three, or none).
+
+        Parameters
+        ----------
+        address : str
+            ``tls://host:port`` (or ``tcp://``).
+        ca_file, cert, key : str, optional
+            PEM files: the certificate authority, this client's certificate and its key.
+        insecure : bool
+            Allow a plain ``tcp://`` scheduler on another host.
 
         Raises
         ------

@@ -79,5 +79,11 @@ def compare(cfg: Config | SpatialConfig, controllers: list[str], out_dir: Path, 
 
 
 def outputs(out_dir: Path, controllers: list[str]) -> list[Path]:
-    """Every file :func:`compare` writes into ``out_dir`` for ``controllers``."""
+    """Every file :func:`compare` writes into ``out_dir`` for ``controllers``.
+
+    Parameters
+    ----------
+    out_dir : path
+    controllers : list of str
+    """
     return [out_dir / "metrics.csv", out_dir / "metrics.md", *(out_dir / "runs" / f"{n}.npz" for n in controllers)]

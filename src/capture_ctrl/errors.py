@@ -9,6 +9,7 @@ from capture_ctrl_core.errors import CaptureCtrlError, CodegenError
 __all__ = [
     "CampaignIncomplete",
     "CaptureCtrlError",
+    "ClosureError",
     "CodegenError",
     "ConfigError",
     "DivergenceError",
@@ -108,3 +109,7 @@ class SingularConfigurationError(SimulationError, ArithmeticError):
 
 class DivergenceError(SimulationError):
     """The state became non-finite or left its configured bounds."""
+
+
+class ClosureError(DivergenceError):
+    """The weld residual exceeded ``simulation.max_closure``: the chain came apart."""

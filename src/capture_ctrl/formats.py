@@ -36,7 +36,12 @@ _RUN_ATTRS = ("status", "message", "scenario", "controller", "library_hash", "pa
 
 def netcdf_safe(name: str) -> str:
     """``name`` as a netCDF variable name: each character other than A-Z, a-z, 0-9 and _
-    becomes _ (a robot's joint names must stay distinct after it: checked when read)."""
+    becomes _ (a robot's joint names must stay distinct after it: checked when read).
+
+    Parameters
+    ----------
+    name : str
+    """
     return re.sub(r"[^A-Za-z0-9_]", "_", name)
 
 

@@ -42,13 +42,13 @@ def metrics(r) -> dict[str, float | str]:
     Settling time: the latest time, counted from ``t_on``, at which an output's error is
     still outside 2 % of its own largest error in the control phase. ``rms_base`` and
     ``rms_load``: the largest RMS of the base's and of the target's outputs; ``final_max``
-    the largest final error (of a spatial run: of :meth:`SpatialResult.final_errors`, in m
+    the largest final error (of a spatial run: of :meth:`SimResult.final_errors`, in m
     and rad, which are also columns). ``restored``: the run finished, ``final_max`` is at
     most :data:`RESTORED_ERROR` and every output settled within the run.
 
     Parameters
     ----------
-    r : SimResult or SpatialResult
+    r : SimResult
         A run (complete or partial, past t_on).
     """
     t_on = float(r.meta["config"]["controller"]["t_on"])

@@ -97,7 +97,7 @@ def plot_pose_errors_all(runs: dict, out_dir: Path) -> list[Path]:
     Parameters
     ----------
     runs : dict
-        Controller name -> SpatialResult.
+        Controller name -> SimResult (spatial runs).
     out_dir : path
     """
     from .kinds import controller_color
@@ -132,7 +132,7 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
 
     Parameters
     ----------
-    r : SpatialResult
+    r : SimResult
     model : SpatialModel
         The run's compiled model (for the chain's points).
     out_dir : path

@@ -10,7 +10,6 @@ import json
 import math
 import warnings
 import zipfile
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -98,10 +97,107 @@ def columns(q_labels: list[tuple[str, str]] | None = None, n_f: int = 6) -> dict
     return out
 
 
-class _RunStatus:
-    """What every result says of its run, from its ``meta``."""
+class SimResult:
+    """The sampled trajectory of one run, planar or spatial, with its status (as scipy's
+    ``OdeResult``). The arrays are attributes; ``meta["dimension"]`` (3 for a spatial run)
+    says which there are (docs/results.md).
 
+    Attributes
+    ----------
+    t : (N,) [s]
+        Sample times.
+    q : (N, nq)
+        Robot coordinates (planar: ``x0, y0, th0`` and the joints; spatial: base position,
+        base quaternion (x, y, z, w), joint angles).
+    v : (N, nv)
+        Robot rates (planar: the same array as ``qd``; spatial: base twist in the base frame,
+        joint rates).
+    qd : (N, n)
+        Planar runs: the rates of eq. 14.
+    tau : (N, nv)
+        The input held from each sample on (in both dimensions).
+    X, X_dot, X_d : (N, 6) planar, (N, 12) spatial
+        The task output (eq. 28 in the plane), its rate and its desired value.
+    closure : (N,)
+        Norm of the weld residuals [m, rad].
+    invariants : (N, 4) planar ``[T, P_x, P_y, L_z]``, (N, 7) spatial ``[T, P, L]``
+    u_model, u_rfnn, u_mu, rfnn_err_bound : (N, n_f) planar, (N, 12) spatial
+        The terms of eq. 34 and the low-rank network's certified bound (zeros otherwise).
+    w_norm : (N,)
+        Frobenius norm of the network weights.
+    target_q, target_twist : (N, 7), (N, 6)
+        Spatial runs: the target's pose and twist.
+    meta : dict
+        Status, message, parameters, settings, version, library hash and ``columns``
+        (every array's column names and units).
+
+    Parameters
+    ----------
+    meta : dict, optional
+        As the attribute; ``meta["dimension"] = 3`` for a spatial run.
+    **arrays : ndarray
+        The arrays by name (missing control arrays of a spatial free motion are zeros).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    v: np.ndarray
+    X: np.ndarray
+    X_dot: np.ndarray
+    X_d: np.ndarray
+    tau: np.ndarray
+    closure: np.ndarray
+    invariants: np.ndarray
+    u_model: np.ndarray
+    u_rfnn: np.ndarray
+    u_mu: np.ndarray
+    w_norm: np.ndarray
+    rfnn_err_bound: np.ndarray
+    target_q: np.ndarray
+    target_twist: np.ndarray
     meta: dict
+
+    def __init__(self, meta: dict | None = None, **arrays: np.ndarray) -> None:
+        self.meta = {} if meta is None else meta
+        names = _array_names(self.meta)
+        unknown = sorted(set(arrays) - set(names))
+        if unknown:
+            raise TypeError(f"SimResult() got arrays {unknown} that a {self.dimension}-D run does not have")
+        for k in names:
+            if k in arrays and arrays[k] is not None:
+                setattr(self, k, arrays[k])
+        missing = [k for k in _REQUIRED[self.dimension] if k not in self.__dict__]
+        if missing:
+            raise TypeError(f"SimResult() is missing the arrays {missing}")
+        n = len(self.t)
+        if self.dimension == 3:
+            nv = self.v.shape[1] if self.v.ndim == 2 else 0
+            for k in SPATIAL_CONTROL:  # a free motion, or a file written before the controller in 3D
+                if k not in self.__dict__:
+                    setattr(self, k, np.zeros(n) if k == "w_norm" else np.zeros((n, nv if k == "tau" else 12)))
+            return
+        if "rfnn_err_bound" not in self.__dict__:  # files written before issue 15
+            self.rfnn_err_bound = np.zeros_like(self.u_rfnn)
+            cols = self.meta.get("columns")
+            if cols and "u_rfnn" in cols and "rfnn_err_bound" not in cols:
+                units = cols["u_rfnn"]["units"]
+                cols["rfnn_err_bound"] = {"doc": _DOCS["rfnn_err_bound"], "units": units,
+                                          "columns": [f"rfnn_err_bound_{i}" for i in range(len(units))]}  # fmt: skip
+        if "columns" not in self.meta:
+            n, n_f = self.q.shape[1] if self.q.ndim == 2 else 9, self.u_model.shape[1] if self.u_model.ndim == 2 else 6
+            q = Q_LABELS if n == 9 else Q_LABELS[:3] + [(f"th{i}", "rad") for i in range(1, n - 2)]
+            self.meta["columns"] = columns(q, n_f)
+
+    def __getattr__(self, name: str):
+        if name == "v" and "qd" in self.__dict__:  # planar: the rates are the state's second half, as in 3D
+            return self.__dict__["qd"]
+        raise AttributeError(f"a {self.dimension}-D run has no array {name!r}" if name in _ALL_ARRAYS else name)
+
+    @property
+    def dimension(self) -> int:
+        """2 (planar) or 3 (spatial)."""
+        return 3 if self.meta.get("dimension") == 3 else 2
 
     @property
     def status(self) -> str:
@@ -120,151 +216,47 @@ class _RunStatus:
 
     complete = success
 
-    def save(self, path: str | Path, force: bool = False) -> Path:
-        """Write the run to ``path`` atomically, in the format of its suffix: ``.npz`` (arrays +
-        ``meta`` as JSON; needs only NumPy, each array whole, the fastest), ``.nc`` (netCDF-4,
-        CF conventions, :meth:`to_xarray`; for xarray, netCDF and HDF5 tools) or ``.csv``
-        (text, a column per signal, ``meta`` on the first line).
-
-        Parameters
-        ----------
-        path : path
-            Its folder must exist.
-        force : bool
-            Overwrite an existing file.
-
-        Returns
-        -------
-        Path
-
-        Raises
-        ------
-        ConfigError
-            Another suffix, ``path`` exists and ``force`` is False, or it cannot be written
-            (a full disk): nothing is left behind.
-        """
-        return save_result(self, path, force)  # type: ignore[arg-type]
-
-    @classmethod
-    def load(cls, path: str | Path) -> SimResult:
-        """Read a file written by :meth:`save` (no pickle): a planar or a spatial run.
-
-        Parameters
-        ----------
-        path : path
-            A ``.npz``, ``.nc`` or ``.csv`` file.
-
-        Raises
-        ------
-        ConfigError
-            The file is missing or is not a result file (saying why).
-        """
-        return load_result(path)  # type: ignore[return-value]
-
-
-@dataclass(eq=False, repr=False)
-class SimResult(_RunStatus):
-    """Sampled trajectory of one run, with its status (as scipy's ``OdeResult``).
-
-    Attributes
-    ----------
-    t : (N,) [s]; q, qd : (N, 9); X, X_dot : (N, 6) eq. 28 (angles in rad); X_d : (N, 6);
-    tau : (N, 9) input held from each sample on; closure : (N,) weld residual norm;
-    invariants : (N, 4) ``[T, P_x, P_y, L_z]``; u_model, u_rfnn, u_mu : (N, 6) the
-    terms of eq. 34; w_norm : (N,) Frobenius norm of the RFNN weights;
-    rfnn_err_bound : (N, 6) certified bound on the distance of u_rfnn from the exact
-    network's output (low-rank network, docs/rfnn.md; zeros otherwise);
-    meta : dict (status, message, parameters, settings, version, library hash, and
-    ``columns``: every array's column names and units).
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    X: np.ndarray
-    X_dot: np.ndarray
-    X_d: np.ndarray
-    tau: np.ndarray
-    closure: np.ndarray
-    invariants: np.ndarray
-    u_model: np.ndarray
-    u_rfnn: np.ndarray
-    u_mu: np.ndarray
-    w_norm: np.ndarray
-    rfnn_err_bound: np.ndarray | None = None
-    meta: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.rfnn_err_bound is None:  # files written before issue 15
-            self.rfnn_err_bound = np.zeros_like(self.u_rfnn)
-            cols = self.meta.get("columns")
-            if cols and "u_rfnn" in cols and "rfnn_err_bound" not in cols:
-                units = cols["u_rfnn"]["units"]
-                cols["rfnn_err_bound"] = {"doc": _DOCS["rfnn_err_bound"], "units": units,
-                                          "columns": [f"rfnn_err_bound_{i}" for i in range(len(units))]}  # fmt: skip
-        if "columns" not in self.meta:
-            n, n_f = self.q.shape[1] if self.q.ndim == 2 else 9, self.u_model.shape[1] if self.u_model.ndim == 2 else 6
-            q = Q_LABELS if n == 9 else Q_LABELS[:3] + [(f"th{i}", "rad") for i in range(1, n - 2)]
-            self.meta["columns"] = columns(q, n_f)
-
     def __repr__(self) -> str:
         end = f"{self.t[-1]:g} s" if len(self.t) else "no samples"
         msg = f", message={self.message!r}" if self.message else ""
-        return (f"SimResult(status={self.status!r}, scenario={self.meta.get('scenario')!r}, "
-                f"controller={self.meta.get('controller')!r}, samples={len(self.t)}, t_end={end}{msg})")  # fmt: skip
+        what = (f"structure={self.meta.get('structure')!r}" if self.dimension == 3 else
+                f"scenario={self.meta.get('scenario')!r}")  # fmt: skip
+        return (f"SimResult(status={self.status!r}, {what}, controller={self.meta.get('controller')!r}, "
+                f"samples={len(self.t)}, t_end={end}{msg})")  # fmt: skip
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SimResult):
             return NotImplemented
-        return self.meta == other.meta and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ARRAYS)
+        return self.meta == other.meta and self.arrays().keys() == other.arrays().keys() and all(
+            np.array_equal(a, getattr(other, k)) for k, a in self.arrays().items())  # fmt: skip
 
-    __hash__ = None  # mutable
+    __hash__ = None  # type: ignore[assignment]  # mutable
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array by name, in file order (no copies)."""
+        return {k: self.__dict__[k] for k in _array_names(self.meta) if k in self.__dict__}
 
     def final_errors(self) -> dict[str, float]:
-        """The final error of each output of eq. 28, ``|X_d - X|`` at the last sample, by name
-        (``x0, y0, th0`` of the base, ``x_l, y_l, th_l`` of the target), in m or rad.
+        """The final errors by name, in m or rad: planar, ``|X_d - X|`` of each output of
+        eq. 28 at the last sample (``x0, y0, th0, x_l, y_l, th_l``); spatial, the position and
+        attitude errors of the base and the target from their desired poses
+        (``base_position``, ``base_attitude``, ``target_position``, ``target_attitude``).
 
         Returns
         -------
         dict
         """
-        if not len(self.t):
-            return {}
-        return {n: float(abs(self.X_d[-1, i] - self.X[-1, i])) for i, n in enumerate(X_LABELS)}
+        return _final_errors_spatial(self) if self.dimension == 3 else _final_errors_planar(self)
 
     def summary(self) -> str:
-        """A few lines: status, scenario, final errors, settling time and peak inputs.
+        """A few lines: status, scenario, final errors, settling, peak inputs (planar), the
+        drift of the invariants over the free motion and the networks' bound (spatial).
 
         Returns
         -------
         str
         """
-        from .metrics import metrics
-
-        lines = [f"status      {self.status}{': ' + self.message if self.message else ''}",
-                 f"scenario    {self.meta.get('scenario')}, controller {self.meta.get('controller')}, "
-                 f"{len(self.t)} samples to t = {self.t[-1]:g} s" if len(self.t) else "no samples"]  # fmt: skip
-        if len(self.t) > 1 and "config" in self.meta and self.t[-1] >= float(self.meta["config"]["controller"]["t_on"]):
-            m = metrics(self)
-            finals = ", ".join(f"{n} {e:.3g}" for n, e in self.final_errors().items())
-            lines.append(f"final error {finals}  [m, rad]")
-            settle = m["settling_time_s"]
-            when = f"{settle:.3g} s after t_on" if np.isfinite(settle) else "never within the run"
-            lines.append(f"settling    {when} (2 % band)")
-            peaks = ", ".join(f"{n} {m[f'peak_{n}']:.3g}" for n in self.meta["columns"]["tau"]["columns"])
-            lines.append(f"peak input  {peaks}  [N, N m]")
-            lines.append(f"closure     max {m['closure_max']:.3g}")
-        net = self.meta.get("rfnn") or {}
-        if "err_bound_rel" in net:
-            over = "; EXCEEDS the tolerance" if net["err_bound_rel"] > net["tolerance"] else ""
-            lines.append(f"network     low-rank, ranks {net['ranks'][0]} + {net['ranks'][1]}, certified bound "
-                         f"{net['err_bound_rel']:.2g} of max |W^T Phi| "
-                         f"(tolerance {net['tolerance']:g}{over})")  # fmt: skip
-        return "\n".join(lines)
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """Every array by name (no copies)."""
-        return {k: getattr(self, k) for k in ARRAYS}
+        return _summary_spatial(self) if self.dimension == 3 else _summary_planar(self)
 
     def to_xarray(self):
         """The run as an xarray Dataset (dimension ``t``, a variable per signal with
@@ -291,12 +283,105 @@ class SimResult(_RunStatus):
 
         return to_dataframe(self)
 
+    def save(self, path: str | Path, force: bool = False) -> Path:
+        """Write the run to ``path`` atomically, in the format of its suffix: ``.npz`` (arrays +
+        ``meta`` as JSON; needs only NumPy, each array whole, the fastest), ``.nc`` (netCDF-4,
+        CF conventions, :meth:`to_xarray`; for xarray, netCDF and HDF5 tools) or ``.csv``
+        (text, a column per signal, ``meta`` on the first line).
+
+        Parameters
+        ----------
+        path : path
+            Its folder must exist.
+        force : bool
+            Overwrite an existing file.
+
+        Returns
+        -------
+        Path
+
+        Raises
+        ------
+        ConfigError
+            Another suffix, ``path`` exists and ``force`` is False, or it cannot be written
+            (a full disk): nothing is left behind.
+        """
+        return save_result(self, path, force)
+
+    @classmethod
+    def load(cls, path: str | Path) -> SimResult:
+        """Read a file written by :meth:`save` (no pickle): a planar or a spatial run.
+
+        Parameters
+        ----------
+        path : path
+            A ``.npz``, ``.nc`` or ``.csv`` file.
+
+        Raises
+        ------
+        ConfigError
+            The file is missing or is not a result file (saying why).
+        """
+        return load_result(path)
+
+
+#: Before 0.6 a spatial run had a class of its own; it is the one :class:`SimResult` now.
+SpatialResult = SimResult
+
+
+def _final_errors_planar(r: SimResult) -> dict[str, float]:
+    """The final error of each output of eq. 28, ``|X_d - X|`` at the last sample, by name
+    (``x0, y0, th0`` of the base, ``x_l, y_l, th_l`` of the target), in m or rad.
+
+    Returns
+    -------
+    dict
+    """
+    if not len(r.t):
+        return {}
+    return {n: float(abs(r.X_d[-1, i] - r.X[-1, i])) for i, n in enumerate(X_LABELS)}
+
+
+def _summary_planar(r: SimResult) -> str:
+    """A few lines: status, scenario, final errors, settling time and peak inputs.
+
+    Returns
+    -------
+    str
+    """
+    from .metrics import metrics
+
+    lines = [f"status      {r.status}{': ' + r.message if r.message else ''}",
+             f"scenario    {r.meta.get('scenario')}, controller {r.meta.get('controller')}, "
+             f"{len(r.t)} samples to t = {r.t[-1]:g} s" if len(r.t) else "no samples"]  # fmt: skip
+    if len(r.t) > 1 and "config" in r.meta and r.t[-1] >= float(r.meta["config"]["controller"]["t_on"]):
+        m = metrics(r)
+        finals = ", ".join(f"{n} {e:.3g}" for n, e in r.final_errors().items())
+        lines.append(f"final error {finals}  [m, rad]")
+        settle = m["settling_time_s"]
+        when = f"{settle:.3g} s after t_on" if np.isfinite(settle) else "never within the run"
+        lines.append(f"settling    {when} (2 % band)")
+        peaks = ", ".join(f"{n} {m[f'peak_{n}']:.3g}" for n in r.meta["columns"]["tau"]["columns"])
+        lines.append(f"peak input  {peaks}  [N, N m]")
+        lines.append(f"closure     max {m['closure_max']:.3g}")
+    net = r.meta.get("rfnn") or {}
+    if "err_bound_rel" in net:
+        over = "; EXCEEDS the tolerance" if net["err_bound_rel"] > net["tolerance"] else ""
+        lines.append(f"network     low-rank, ranks {net['ranks'][0]} + {net['ranks'][1]}, certified bound "
+                     f"{net['err_bound_rel']:.2g} of max |W^T Phi| "
+                     f"(tolerance {net['tolerance']:g}{over})")  # fmt: skip
+    return "\n".join(lines)
+
 
 #: The arrays of a spatial run (columns and units: :func:`spatial_columns`).
 SPATIAL_ARRAYS = ("t", "q", "v", "target_q", "target_twist", "invariants", "closure", "X", "X_d", "X_dot", "tau",
                   "u_model", "u_rfnn", "u_mu", "rfnn_err_bound", "w_norm")  # fmt: skip
 #: The arrays of the controller in 3D (zeros in a free motion; absent from files of 0.3).
 SPATIAL_CONTROL = SPATIAL_ARRAYS[7:]
+#: The arrays a result of each dimension must have.
+_REQUIRED = {2: ("t", "q", "qd", "X", "X_dot", "X_d", "tau", "closure", "invariants", "u_model", "u_rfnn", "u_mu",
+                 "w_norm"), 3: ("t", "q", "v", "target_q", "target_twist", "invariants", "closure")}  # fmt: skip
+_ALL_ARRAYS = {*ARRAYS, *SPATIAL_ARRAYS}
 
 
 #: The task output of a spatial robot (capture_ctrl.controller3d).
@@ -376,122 +461,66 @@ def quaternion_angle(a, b) -> float:
     return float(2 * math.atan2(np.linalg.norm(v), abs(w)))
 
 
-@dataclass(eq=False, repr=False)
-class SpatialResult(_RunStatus):
-    """The sampled free motion of a spatial run (the arrays of :data:`SPATIAL_ARRAYS`) with
-    ``meta`` (status, message, robot, capture, settings, ``columns`` with units)."""
+def _final_errors_spatial(r: SimResult) -> dict[str, float]:
+    """The final error of the base's and the target's poses from the desired ones (the
+    capture pose, ``[capture]``, or where a tracking reference ends), by name:
+    ``base_position``, ``base_attitude``, ``target_position``, ``target_attitude``, in m
+    (distance) or rad (the angle of ``R_d^T R``).
 
-    t: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    target_q: np.ndarray
-    target_twist: np.ndarray
-    invariants: np.ndarray
-    closure: np.ndarray
-    meta: dict = field(default_factory=dict)
-    X: np.ndarray | None = None  # (N, 12) the task output [p_0, a_0, p_l, a_l] (capture_ctrl.controller3d)
-    X_d: np.ndarray | None = None  # (N, 12)
-    X_dot: np.ndarray | None = None  # (N, 12)
-    tau: np.ndarray | None = None  # (N, nv) base force, torque (base frame), joint torques
-    u_model: np.ndarray | None = None  # (N, 12) the model term of eq. 34
-    u_rfnn: np.ndarray | None = None  # (N, 12) W^T Phi
-    u_mu: np.ndarray | None = None  # (N, 12) eq. 38
-    rfnn_err_bound: np.ndarray | None = None  # (N, 12) certified bound of the low-rank networks
-    w_norm: np.ndarray | None = None  # (N,) ||W||_F of both networks
+    Returns
+    -------
+    dict
+    """
+    from .robot3d import quat_from_matrix, rpy_matrix
 
-    def __post_init__(self) -> None:
-        n, nv = len(self.t), self.v.shape[1] if self.v.ndim == 2 else 0
-        for k in SPATIAL_CONTROL:  # a free motion, or a file written before the controller in 3D
-            if getattr(self, k) is None:
-                setattr(self, k, np.zeros(n) if k == "w_norm" else np.zeros((n, nv if k == "tau" else 12)))
+    capture = r.meta.get("config", {}).get("capture")
+    if not len(r.t) or not capture:
+        return {}
+    out = {}
+    if r.X.any():  # against X_d (a moving reference too), from the task's coordinates
+        return {k: float(v[0]) for k, v in pose_errors(r.X_d[-1:], r.X[-1:]).items()}
+    for body, pose in (("base", r.q[-1, :7]), ("target", r.target_q[-1])):  # a file of 0.3
+        d = capture[body]
+        out[f"{body}_position"] = float(np.linalg.norm(pose[:3] - np.asarray(d["xyz"], dtype=float)))
+        out[f"{body}_attitude"] = quaternion_angle(quat_from_matrix(rpy_matrix(d["rpy"])), pose[3:7])
+    return out
 
-    def __repr__(self) -> str:
-        return (f"SpatialResult(status={self.status!r}, structure={self.meta.get('structure')!r}, "
-                f"samples={len(self.t)}, t_end={self.t[-1] if len(self.t) else 0:g} s)")  # fmt: skip
 
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, SpatialResult):
-            return NotImplemented
-        return self.meta == other.meta and all(np.array_equal(getattr(self, k), getattr(other, k))
-                                               for k in SPATIAL_ARRAYS)  # fmt: skip
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """Every array by name."""
-        return {k: getattr(self, k) for k in SPATIAL_ARRAYS}
-
-    def final_errors(self) -> dict[str, float]:
-        """The final error of the base's and the target's poses from the desired ones (the
-        capture pose, ``[capture]``, or where a tracking reference ends), by name:
-        ``base_position``, ``base_attitude``, ``target_position``, ``target_attitude``, in m
-        (distance) or rad (the angle of ``R_d^T R``).
-
-        Returns
-        -------
-        dict
-        """
-        from .robot3d import quat_from_matrix, rpy_matrix
-
-        capture = self.meta.get("config", {}).get("capture")
-        if not len(self.t) or not capture:
-            return {}
-        out = {}
-        if self.X.any():  # against X_d (a moving reference too), from the task's coordinates
-            return {k: float(v[0]) for k, v in pose_errors(self.X_d[-1:], self.X[-1:]).items()}
-        for body, pose in (("base", self.q[-1, :7]), ("target", self.target_q[-1])):  # a file of 0.3
-            d = capture[body]
-            out[f"{body}_position"] = float(np.linalg.norm(pose[:3] - np.asarray(d["xyz"], dtype=float)))
-            out[f"{body}_attitude"] = quaternion_angle(quat_from_matrix(rpy_matrix(d["rpy"])), pose[3:7])
-        return out
-
-    def summary(self) -> str:
-        """Status, the controller and its network's bound, the drift of the invariants over
-        the free motion, the closure and the final errors."""
-        controller = self.meta.get("controller", "none")
-        t_on = float(self.meta.get("config", {}).get("controller", {}).get("t_on", np.inf))
-        free = self.t <= (t_on if controller != "none" else np.inf) + 1e-12
-        inv = self.invariants[free] if free.any() else self.invariants[:1]
-        drift = np.abs(inv - inv[0]).max(axis=0) / np.maximum(np.abs(inv[0]), 1e-300)
-        finals = ", ".join(f"{n} {e:.3g}" for n, e in self.final_errors().items())
-        what = "free motion" if controller == "none" else f"{controller} from t_on = {t_on:g} s"
-        net = self.meta.get("rfnn") or {}
-        lines = [
-            f"status      {self.status}{': ' + self.message if self.message else ''}",
-            f"structure   {self.meta.get('structure')}, {len(self.t)} samples to t = {self.t[-1]:g} s ({what})",
-        ]
-        if "err_bound_rel" in net:
-            lines.append(
-                f"network     {net['algorithm']} per subsystem ({', '.join(net['subsystems'])}), certified "
-                f"bound {net['err_bound_rel']:.3g} of max |W^T Phi| (tolerance {net['tolerance']:g})"
-            )
-        elif net:
-            lines.append(f"network     {net['algorithm']} (exact) per subsystem ({', '.join(net['subsystems'])})")
-        momentum = np.abs(inv - inv[0])[:, 1:].max()
-        lines += [f"invariants  energy drift {drift[0]:.2g}, largest momentum drift {momentum:.2g} (free motion"
-                  f"{', to t_on' if controller != 'none' else ''})",
-                  f"closure     max {self.closure.max():.3g}"]  # fmt: skip
-        if finals:
-            lines.append(f"final error {finals}  [m, rad] (from the desired pose)")
-        return "\n".join(lines)
-
-    def to_xarray(self):
-        """The run as an xarray Dataset (as :meth:`SimResult.to_xarray`)."""
-        from .formats import to_dataset
-
-        return to_dataset(self)
-
-    def to_pandas(self):
-        """The run as a pandas DataFrame indexed by ``t`` (as :meth:`SimResult.to_pandas`)."""
-        from .formats import to_dataframe
-
-        return to_dataframe(self)
+def _summary_spatial(r: SimResult) -> str:
+    """Status, the controller and its network's bound, the drift of the invariants over
+    the free motion, the closure and the final errors."""
+    controller = r.meta.get("controller", "none")
+    t_on = float(r.meta.get("config", {}).get("controller", {}).get("t_on", np.inf))
+    free = r.t <= (t_on if controller != "none" else np.inf) + 1e-12
+    inv = r.invariants[free] if free.any() else r.invariants[:1]
+    drift = np.abs(inv - inv[0]).max(axis=0) / np.maximum(np.abs(inv[0]), 1e-300)
+    finals = ", ".join(f"{n} {e:.3g}" for n, e in r.final_errors().items())
+    what = "free motion" if controller == "none" else f"{controller} from t_on = {t_on:g} s"
+    net = r.meta.get("rfnn") or {}
+    lines = [
+        f"status      {r.status}{': ' + r.message if r.message else ''}",
+        f"structure   {r.meta.get('structure')}, {len(r.t)} samples to t = {r.t[-1]:g} s ({what})",
+    ]
+    if "err_bound_rel" in net:
+        lines.append(
+            f"network     {net['algorithm']} per subsystem ({', '.join(net['subsystems'])}), certified "
+            f"bound {net['err_bound_rel']:.3g} of max |W^T Phi| (tolerance {net['tolerance']:g})"
+        )
+    elif net:
+        lines.append(f"network     {net['algorithm']} (exact) per subsystem ({', '.join(net['subsystems'])})")
+    momentum = np.abs(inv - inv[0])[:, 1:].max()
+    lines += [f"invariants  energy drift {drift[0]:.2g}, largest momentum drift {momentum:.2g} (free motion"
+              f"{', to t_on' if controller != 'none' else ''})",
+              f"closure     max {r.closure.max():.3g}"]  # fmt: skip
+    if finals:
+        lines.append(f"final error {finals}  [m, rad] (from the desired pose)")
+    return "\n".join(lines)
 
 
 # --- files: one writer and one reader per suffix, one set of checks -------------------------
 
 
-def _write_npz(result: SimResult | SpatialResult, tmp: Path) -> None:
+def _write_npz(result: SimResult, tmp: Path) -> None:
     with open(tmp, "wb") as f:
         np.savez(f, **result.arrays(), meta=np.array(json.dumps(result.meta, sort_keys=True)))
 
@@ -503,7 +532,7 @@ def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], dict]:
         return {k: z[k] for k in z.files if k != "meta"}, json.loads(str(z["meta"]))
 
 
-def _write_csv(result: SimResult | SpatialResult, tmp: Path) -> None:
+def _write_csv(result: SimResult, tmp: Path) -> None:
     cols, names = [], []
     for k, a in result.arrays().items():  # file order; widths and units from meta (they follow the robot)
         info = result.meta["columns"][k]
@@ -536,7 +565,7 @@ def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     return out, meta
 
 
-def _write_nc(result: SimResult | SpatialResult, tmp: Path) -> None:
+def _write_nc(result: SimResult, tmp: Path) -> None:
     try:
         result.to_xarray().to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
     except RuntimeError as exc:  # the netCDF library's own error (a full disk, a size limit)
@@ -587,10 +616,17 @@ def result_format(path: str | Path, flag: str = "--out") -> str:
     return suffix
 
 
-def save_result(result: SimResult | SpatialResult, path: str | Path, force: bool = False) -> Path:
+def save_result(result: SimResult, path: str | Path, force: bool = False) -> Path:
     """Write ``result`` to ``path`` in the format of its suffix (:data:`FORMATS`), atomically:
     on any failure (a full disk, a size limit) nothing is left behind and an existing file
     stays as it was.
+
+    Parameters
+    ----------
+    result : SimResult
+    path : path
+    force : bool
+        Overwrite an existing file.
 
     Raises
     ------
@@ -609,9 +645,13 @@ def save_result(result: SimResult | SpatialResult, path: str | Path, force: bool
     return path
 
 
-def load_result(path: str | Path) -> SimResult | SpatialResult:
+def load_result(path: str | Path) -> SimResult:
     """The result in a file written by :func:`save_result` (no pickle), planar or spatial
     as its ``meta`` says, after one set of checks (:func:`_check_arrays`).
+
+    Parameters
+    ----------
+    path : path
 
     Raises
     ------
@@ -623,8 +663,7 @@ def load_result(path: str | Path) -> SimResult | SpatialResult:
         read = FORMATS[result_format(path, "result file")][1]
         arrays, meta = read(path)
         names = _check_arrays(arrays, meta)
-        cls: type = SpatialResult if meta.get("dimension") == 3 else SimResult
-        return cls(**{k: arrays[k] for k in names if k in arrays}, meta=meta)
+        return SimResult(**{k: arrays[k] for k in names if k in arrays}, meta=meta)
     except FileNotFoundError:
         raise ConfigError(f"result file {path} does not exist") from None
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, EOFError, zipfile.BadZipFile) as exc:

@@ -197,9 +197,14 @@ class SpatialArm:
 
 
 def _check_joint_names(names: list[str]) -> None:
-    """Joint names name the columns of every result file: distinct, also as netCDF names."""
-    seen = {f"base_{c}": f"base_{c}" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")}  # the base's columns of q
+    """Joint names name the columns of every result file: distinct, also as netCDF names,
+    and none of the base's columns of ``q``."""
+    base = {f"base_{c}" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")}
+    seen: dict[str, str] = {}
     for n in names:
+        if netcdf_safe(n) in base:
+            raise ConfigError(f"joint name {n!r} is the name of a column of the base's pose ({', '.join(sorted(base))}"
+                              "); rename the joint")  # fmt: skip
         if n in seen.values():
             raise ConfigError(f"two joints are named {n!r}; joint names must differ")
         safe = netcdf_safe(n)

@@ -27,7 +27,7 @@ from .capture import capture_pose
 from .compiled_loop import DONE, ERROR, STATE, CompiledLoop, default_loop
 from .config import Config
 from .controller import Controller, ControlTerms, make_controller
-from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
+from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, SimulationError
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
 from .model import Model, load_model
@@ -41,10 +41,6 @@ from .trajectory import Reference
 __all__ = ["ClosureError", "Scenario", "identify", "prepare", "simulate"]
 
 log = logging.getLogger(__name__)
-
-
-class ClosureError(DivergenceError):
-    """The weld residual exceeded ``simulation.max_closure``: the chain came apart."""
 
 
 def _divisor(big: float, small: float, what: str) -> int:

@@ -17,10 +17,9 @@ from ._version import __version__
 from .compiled_loop import DONE, ERROR, STATE, SpatialLoop, runs_compiled3d
 from .config import fit
 from .controller3d import N_TASK_3D, SpatialController, reference_rotations
-from .errors import ConfigError, DivergenceError, Interrupted, SimulationError
-from .simulate import ClosureError
+from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, SimulationError
 from .kinds import controller_kind
-from .results import SPATIAL_ARRAYS, SpatialResult, spatial_columns
+from .results import SPATIAL_ARRAYS, SimResult, spatial_columns
 from .rfnn import LowRankRFNN
 from .robot3d import quat_from_matrix
 from .sensor import Sensor
@@ -96,7 +95,7 @@ def reference(config, model: SpatialModel, q0: np.ndarray) -> Reference:
 
 
 def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: bool = False,
-                     trace: list | None = None, loop: str = "compiled") -> SpatialResult:  # fmt: skip
+                     trace: list | None = None, loop: str = "compiled") -> SimResult:  # fmt: skip
     """The capture, the free motion to ``controller.t_on`` and the controller to
     ``simulation.t_end`` of a spatial robot (``controller.name = "none"``: free motion only).
 
@@ -268,7 +267,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
             "X_d": X_ref.X0.tolist(), **_controller_meta(ctrl, config), "loop": steps,
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
-    res = SpatialResult(**{k: a[:k_s] for k, a in rec.items()}, meta=meta)
+    res = SimResult(**{k: a[:k_s] for k, a in rec.items()}, meta=meta)
     if signum is not None:
         raise Interrupted(signum, res) from None
     if check and error is not None:
