@@ -165,6 +165,6 @@ def test_one_result_type_for_both_dimensions(run, tmp_path):
         assert {"t", "q", "tau", "closure", "invariants", "X", "X_d", "u_model"} <= set(r.arrays())
         assert r.tau.shape[1] == r.v.shape[1] and r.status == "complete"
     with pytest.raises(AttributeError, match="a 3-D run has no array 'qd'"):
-        spatial.qd
+        _ = spatial.qd
     with pytest.raises(TypeError, match=r"arrays \['target_q'\] that a 2-D run does not have"):
         cc.SimResult(meta={}, **run.arrays(), target_q=np.zeros((len(run.t), 7)))

@@ -54,13 +54,16 @@ def test_config_toml_round_trip(tmp_path):
     assert back.capture == c.capture
 
 
-def test_missing_and_unknown_keys(tmp_path):
+def test_missing_and_unknown_keys(tmp_path, caplog):
     path = tmp_path / "c.toml"
     Config().to_toml(path)
     text = path.read_text()
     (tmp_path / "missing.toml").write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("m_l ")))
-    with pytest.raises(cc.ConfigError, match=r"missing key load.m_l"):
-        Config.from_toml(tmp_path / "missing.toml")
+    # issue 37: a file without extends is layered on the default scenario, and says which physical values it takes
+    with caplog.at_level("WARNING", logger="capture_ctrl.config"):
+        loaded = Config.from_toml(tmp_path / "missing.toml")
+    assert loaded.robot.target_mass == Config.preset("corrected").robot.target_mass
+    assert "missing.toml names no base (extends)" in caplog.text and "(load.m_l)" in caplog.text
     with pytest.raises(cc.ConfigError, match=r"missing key load.m_l"):
         cc.Params.from_toml(tmp_path / "missing.toml")
     (tmp_path / "unknown.toml").write_text(text.replace("omega =", "omgea ="))

@@ -7,9 +7,9 @@ inputs: identical physics.
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
-import importlib
 import os
 import signal
 import subprocess

@@ -88,7 +88,7 @@ def test_robot_import_replaces_an_existing_file_only_by_a_valid_one(tmp_path, ca
     keep = tmp_path / "keep.toml"
     keep.write_text("# mine\n")
     bad = tmp_path / "bad.toml"
-    bad.write_text('[capture]\nno_such_key = 1.0\n')
+    bad.write_text("[capture]\nno_such_key = 1.0\n")
     args = ["-q", "robot", "import", str(URDF), "--base", "bus", "--hand", "left=left_tool", "--hand",
             "right=right_tool", "--out", str(keep), "--force"]  # fmt: skip
     assert main([*args, "--with", str(bad)]) == 2
@@ -139,9 +139,11 @@ def test_a_joint_name_with_control_characters_imports_and_reads_back(tmp_path):
     assert not re.search(r"[\x00-\x08\x0b-\x1f]", out.read_text().split("\n", 1)[0])
 
 
-@pytest.mark.parametrize("names,match", [(("j-1", "j_1"), r"joint names 'j-1' and 'j_1' are both 'j_1' as netCDF"),
-                                         (("base_x", "b"), r"joint name 'base_x' is the name of a column of the base's pose"),
-                                         (("same", "same"), r"two joints are named 'same'")])  # fmt: skip
+@pytest.mark.parametrize("names,match", [
+    (("j-1", "j_1"), r"joint names 'j-1' and 'j_1' are both 'j_1' as netCDF"),
+    (("base_x", "b"), r"joint name 'base_x' is the name of a column of the base's pose"),
+    (("same", "same"), r"two joints are named 'same'"),
+])  # fmt: skip
 def test_joint_names_that_would_collide_in_a_result_file_are_refused_when_read(tmp_path, names, match):
     """Issue 35, B9: refused with the description, not after the whole run at save time."""
     text = URDF.read_text().replace('name="left_elbow"', f'name="{names[0]}"').replace(

@@ -93,7 +93,8 @@ class Scheduler:
 
     A Dask worker runs the code (and the shared library) its clients send, so whoever can
     reach the scheduler can run code on the workers. A plain ``tcp://`` scheduler is
-    therefore used only on this machine unless ``insecure`` says so; on a network, use
+    therefore used only at an address of this machine (one a socket can be bound to)
+    unless ``insecure`` says so; on a network, use
     ``tls://`` with a certificate authority and a client certificate and key
     (``distributed.security.Security``; scheduler and workers started with the same
     ``--tls-*`` options), or Dask's own ``distributed.comm.tls`` configuration.
@@ -159,8 +160,21 @@ class Scheduler:
                                      require_encryption=True), insecure)  # fmt: skip
 
 
-#: Hosts of this machine: a plain tcp:// scheduler there is reachable from this machine only.
-_LOCAL_HOSTS = ("localhost", "0.0.0.0")
+def _on_this_machine(host: str) -> bool:
+    """Whether ``host`` is an address of this machine (a socket can be bound to it)."""
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)
+    except OSError:
+        return False
+    for family, kind, proto, _, addr in infos:
+        try:
+            with socket.socket(family, kind, proto) as sock:
+                sock.bind((addr[0], 0))
+        except OSError:
+            return False
+    return bool(infos)
 
 
 def check_scheduler(scheduler: str | Scheduler) -> str:
@@ -182,7 +196,7 @@ def check_scheduler(scheduler: str | Scheduler) -> str:
     m = _ADDRESS.match(address)
     if not m:
         raise ConfigError(f"--scheduler {address!r} is not a Dask scheduler address such as tcp://host:8786")
-    local = m[2] in _LOCAL_HOSTS or m[2].startswith("127.")
+    local = m[1] != "tcp" or _on_this_machine(m[2])
     if m[1] == "tcp" and not local and not sched.insecure:
         raise ConfigError(f"--scheduler {address}: a plain tcp:// scheduler on another host lets anyone who reaches it "
                           "run code on its workers; use tls:// with --tls-ca-file, --tls-cert and --tls-key, or pass "

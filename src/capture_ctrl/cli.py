@@ -22,10 +22,10 @@ from .config import PRESETS, SCENARIOS, load_config
 from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, ConfigError, Interrupted, SimulationError
 from .examples import catalogue, example_path, resolve
 from .io import check_output_file
-from .results import FORMATS, result_format
 from .kinds import controller_names
 from .model import BUILD_LOG
 from .names import COMPARED, CONTROLLERS, LOOPS
+from .results import FORMATS, result_format
 
 log = logging.getLogger("capture_ctrl")
 
@@ -35,7 +35,7 @@ def _progress(args) -> bool:
 
 
 def _config(args):
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, getattr(args, "set", None) or ())
     if getattr(args, "scenario", None):
         cfg = cfg.with_scenario(args.scenario)
     changes: dict = {}
@@ -232,9 +232,8 @@ def cmd_report(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import load_sweep, plot_sweep, run_sweep
-
     from .campaign import Scheduler
+    from .sweep import load_sweep, plot_sweep, run_sweep
 
     spec = load_sweep(resolve(args.config, ("sweep",)))
     out = Path(args.out)
@@ -332,10 +331,13 @@ def cmd_config(args) -> int:
     if args.action == "show":
         import tempfile
 
+        from .config import config_layers
+
+        sources = config_layers(args.config, args.set or ())[1]
         with tempfile.TemporaryDirectory() as d:
             p = Path(d) / "c.toml"
             cfg.to_toml(p)
-            sys.stdout.write(p.read_text())
+            sys.stdout.write(_with_sources(p.read_text(), sources))
         return 0
     path = check_output_file(args.path, args.force)
     if args.sweep:  # the shipped spec, annotated
@@ -362,6 +364,22 @@ def cmd_config(args) -> int:
     if not args.quiet:
         print(f"wrote {path} (preset {args.preset}{f', robot {args.robot}' if args.robot else ''})")
     return 0
+
+
+def _with_sources(text: str, sources: dict[str, str]) -> str:
+    """``config show``'s TOML with each value's source (``from ...``) in its comment."""
+    import re
+
+    out, table = [], ""
+    for line in text.splitlines():
+        head = re.match(r"^\[(\w+)\]\s*$", line)
+        table = head[1] if head else table
+        key = re.match(r"^(\w+) = ", line)
+        where = sources.get(f"{table}.{key[1]}") if key else None
+        if where:
+            line += f"; from {where}" if "  # " in line else f"  # from {where}"
+        out.append(line)
+    return "\n".join(out) + "\n"
 
 
 def _positive_int(text: str) -> int:
@@ -441,6 +459,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     cfg_help = (f"TOML file, preset ({', '.join(PRESETS)}) or example's name (capture-ctrl examples); default: the "
                 "'corrected' preset")  # fmt: skip
+    set_help = (
+        "change one value on top of --config, typed and checked like the file (load.m_l=80, "
+        "controller.name=pd); repeatable"
+    )
     scn_help = f"uncertainty scenario(s) on top of --config: {', '.join(SCENARIOS)}; combine with '+'"
 
     p = sub.add_parser("generate", parents=[common], help="derive, generate C and compile the dynamics (cached)")
@@ -452,6 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", parents=[common], help="run the capture scenario")
     p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE", help=set_help)
     p.add_argument("--scenario", default=None, help=scn_help)
     p.add_argument("--controller", default=None, help=f"override controller.name ({', '.join(CONTROLLERS)})")
     p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end [s]")
@@ -467,6 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", parents=[common], help="run several controllers on one scenario, metrics table")
     p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE", help=set_help)
     p.add_argument("--scenario", default=None, help=scn_help)
     p.add_argument("--controllers", default=None, help=f"comma list (default: {','.join(COMPARED)})")
     p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end [s]")
@@ -499,6 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
     what = "identify the target's mass, inertia and mass centre from the free motion after the capture"
     p = sub.add_parser("identify", parents=[common], help=what)
     p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE", help=set_help)
     p.add_argument("--scenario", default=None, help=scn_help)
     p.add_argument("--window", type=_window, default=None, help="T0,T1 [s] within the free motion (default: 0,t_on)")
     p.add_argument("--out", required=True, help="JSON file of the estimate")
@@ -509,6 +534,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "replay check (make -C DIR check)")  # fmt: skip
     p.add_argument("--out", required=True, type=Path, help="folder to write")
     p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE", help=set_help)
     p.add_argument("--scenario", default=None, help=scn_help)
     p.add_argument("--controller", default=None, help=f"override controller.name ({', '.join(CONTROLLERS)})")
     p.add_argument("--t-end", type=_finite_positive, default=None, help="override simulation.t_end of the recorded "
@@ -549,6 +575,7 @@ def build_parser() -> argparse.ArgumentParser:
     csub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     s = csub.add_parser("show", parents=[common], help="print the effective configuration as TOML")
     s.add_argument("--config", default=None, help=cfg_help)
+    s.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE", help=set_help)
     s.add_argument("--scenario", default=None, help=scn_help)
     s = csub.add_parser("init", parents=[common], help="write an annotated TOML of a preset or scenario")
     s.add_argument("path", help="file to write")

@@ -26,7 +26,8 @@ no eval, no pickle.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+import logging
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,8 @@ from .params import PARAM_FIELDS, Params
 from .robot import Robot
 from .robot3d import SpatialRobot
 from .values import check_value
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "CaptureSpec",
@@ -531,26 +534,39 @@ class Config:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Config:
-        """A config from a TOML file; its name is the file's stem.
+        """A config from a TOML file; its name is the file's stem. A file may hold only what
+        it changes on top of its ``extends`` base (:func:`load_config`).
 
         Parameters
         ----------
         path : path
             A TOML file (see :meth:`from_mapping`).
         """
-        return cls.from_mapping(read_toml(path), str(path), name=Path(path).stem)
+        return load_config(Path(path))
+
+    @classmethod
+    def from_toml_data(cls, data: Mapping, path: str | Path) -> Config:
+        """The config of parsed TOML ``data`` read from ``path`` (its name, the file's stem).
+
+        Parameters
+        ----------
+        data : mapping
+        path : path
+        """
+        return cls.from_mapping(data, str(path), name=Path(path).stem)
 
     @classmethod
     def preset(cls, name: str) -> Config:
-        """A named configuration of :data:`PRESETS`.
+        """A named configuration: a key of :data:`PRESETS`, or any other name that
+        ``--config`` and :func:`load_config` take (scenarios, examples such as
+        ``"spatial-dual"``).
 
         Parameters
         ----------
         name : str
-            A key of :data:`PRESETS`.
         """
-        if name not in PRESETS:
-            raise ConfigError(f"unknown preset {name!r}, known: {', '.join(PRESETS)}{suggest(name, PRESETS)}")
+        if name not in PRESETS:  # the names --config takes: scenarios, examples (load_config)
+            return load_config(name)
         base = cls(name=name)
         return base.with_changes(PRESETS[name]["changes"], name=name)
 
@@ -896,31 +912,162 @@ SCENARIOS: dict[str, dict[str, Any]] = {
 }
 
 
-def load_config(spec: str | Path | None) -> Config:
-    """A config from a TOML path, a preset name, a scenario name (on the default preset) or
-    an example's name (:mod:`capture_ctrl.examples`); the default scenario when None.
+def load_config(spec: str | Path | None = None, sets: Sequence[str] = ()) -> Config:
+    """A config from what ``--config`` accepts: a TOML path, a preset, scenarios on the
+    default preset (``"noisy+disturbed"``) or an example's name (:mod:`capture_ctrl.examples`);
+    the default scenario (preset ``corrected``) when None. Then ``sets`` on top.
+
+    A TOML file holds only what it changes, on top of a base named by its top-level key
+    ``extends`` (anything this function accepts; a relative path is read from the file's
+    folder; default: the default scenario): tables are merged key by key, chains of
+    ``extends`` resolved, cycles refused. A ``[robot]`` description replaces the base's robot
+    whole (and a base's flat ``[load]`` and grip keys with it).
 
     Parameters
     ----------
     spec : str, path or None
-        A TOML path, a preset, scenarios on the default preset, or an example.
+    sets : sequence of str
+        ``"table.key=value"`` (``--set``), applied in order and validated like the file; the
+        value is read as a TOML value (``80``, ``[1.0, 2.0]``, ``true``), else as a string.
+
+    Returns
+    -------
+    Config or SpatialConfig
+
+    Raises
+    ------
+    ConfigError
+        An unknown name, a bad file or value, a cycle of ``extends``, or a bad ``--set``.
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> cc.load_config("noisy", sets=["load.m_l=80"]).robot.target_mass
+    80.0
     """
+    return config_layers(spec, sets)[0]
+
+
+def config_layers(spec: str | Path | None = None, sets: Sequence[str] = ()) -> tuple[Config, dict[str, str]]:
+    """:func:`load_config`, and where each resolved value comes from: ``{"table.key": source}``
+    (a preset or scenario, a file, ``--set``), as ``config show`` prints it.
+
+    Parameters
+    ----------
+    spec : str, path or None
+    sets : sequence of str
+    """
+    sources: dict[str, str] = {}
+    cfg = _load_layer(spec, (), sources)
+    for item in sets:
+        table, key, value = _parse_set(item)
+        try:
+            cfg = cfg.with_changes({table: {key: value}})
+        except ConfigError as exc:
+            raise ConfigError(f"--set {item}: {exc}") from None
+        sources[f"{table}.{key}"] = "--set"
+    return cfg, sources
+
+
+def _parse_set(item: str) -> tuple[str, str, Any]:
+    """``"table.key=value"`` -> ``(table, key, value)``, the value read as TOML when it is one."""
+    import tomli
+
+    name, sep, text = item.partition("=")
+    table, dot, key = name.strip().partition(".")
+    if not sep or not dot or not table or not key or "." in key:
+        raise ConfigError(f"--set {item!r} must be TABLE.KEY=VALUE, such as load.m_l=80 or controller.name=pd")
+    try:
+        value = tomli.loads(f"v = {text.strip()}")["v"]
+    except tomli.TOMLDecodeError:
+        value = text.strip()  # a bare word: a string (controller.name=pd)
+    return table, key.strip(), value
+
+
+def _mark(sources: dict[str, str], tables: Mapping, label: str) -> None:
+    for table, body in tables.items():
+        if isinstance(body, Mapping):
+            sources.update({f"{table}.{k}": label for k in body})
+
+
+def _load_layer(spec: str | Path | None, stack: tuple[Path, ...], sources: dict[str, str]) -> Config:
+    """One layer of :func:`load_config`: a name, or a file on top of its base."""
     if spec is None:
-        return Config.preset(DEFAULT_PRESET)
+        cfg = Config.preset(DEFAULT_PRESET)
+        _mark(sources, cfg.as_tables(), f"preset {DEFAULT_PRESET} (the default)")
+        return cfg
     if str(spec) not in PRESETS and not all(part in SCENARIOS for part in str(spec).split("+")):
         spec = resolve(spec, ("robot", "config"))  # an example's name stands for its file
     path = Path(spec)
-    if path.suffix == ".toml" or path.exists():
-        return Config.from_toml(path)
-    if str(spec) in PRESETS:
-        return Config.preset(str(spec))
-    if all(part in SCENARIOS for part in str(spec).split("+")):
-        return Config.preset(DEFAULT_PRESET).with_scenario(str(spec))
-    known = [*PRESETS, *SCENARIOS, *catalogue()]
-    raise ConfigError(
-        f"--config {spec!r} is neither a TOML file, a preset ({', '.join(PRESETS)}), a scenario "
-        f"({', '.join(SCENARIOS)}) nor an example (capture-ctrl examples){suggest(str(spec), known)}"
-    )
+    if not (path.suffix == ".toml" or path.exists()):
+        if str(spec) in PRESETS:
+            cfg = Config.preset(str(spec))
+            _mark(sources, cfg.as_tables(), f"preset {spec}")
+            return cfg
+        if all(part in SCENARIOS for part in str(spec).split("+")):
+            cfg = Config.preset(DEFAULT_PRESET).with_scenario(str(spec))
+            _mark(sources, cfg.as_tables(), f"scenario {spec} on preset {DEFAULT_PRESET}")
+            return cfg
+        known = [*PRESETS, *SCENARIOS, *catalogue()]
+        raise ConfigError(
+            f"config {spec!r} is neither a TOML file, a preset ({', '.join(PRESETS)}), a scenario "
+            f"({', '.join(SCENARIOS)}) nor an example (capture-ctrl examples){suggest(str(spec), known)}"
+        )
+    data = read_toml(path)
+    own = {t: b for t, b in data.items() if isinstance(b, Mapping)}  # what this file sets
+    here = path.resolve()
+    if here in stack:
+        chain = " -> ".join(str(p) for p in (*stack[stack.index(here) :], here))
+        raise ConfigError(f"{path}: extends makes a cycle ({chain})")
+    base_spec = data.pop("extends", None)
+    if base_spec is not None and not isinstance(base_spec, str):
+        raise ConfigError(f"{path}: extends must be a string (an example's name, a preset or a path), got "
+                          f"{type(base_spec).__name__}")  # fmt: skip
+    if base_spec is not None and (Path(base_spec).suffix == ".toml" or len(Path(base_spec).parts) > 1):
+        base_spec = str(path.parent / base_spec)  # relative to the file that extends it
+    if base_spec is None and _complete(data):
+        cfg = Config.from_toml_data(data, path)  # a whole config: its own defaults, as before layering
+        _mark(sources, cfg.as_tables(), f"preset {DEFAULT_PRESET} (the default)")
+    else:
+        if base_spec is None:  # no physical value is taken without a word
+            missing = [f"{t}.{k}" for t, names in REQUIRED.items() for k in names
+                       if not (isinstance(data.get(t), Mapping) and k in data[t])]  # fmt: skip
+            log.warning("%s names no base (extends): the values it does not give, physical ones too (%s%s), are the "
+                        "default scenario's, preset %s; write extends = \"%s\" to say so", path,
+                        ", ".join(missing[:3]), ", ..." if len(missing) > 3 else "", DEFAULT_PRESET,
+                        DEFAULT_PRESET)  # fmt: skip
+        base = _load_layer(base_spec, (*stack, here), sources)
+        data = _merge(base.as_tables(), data)
+        cfg = Config.from_toml_data(data, path)
+    _mark(sources, own, str(path))
+    return cfg
+
+
+def _complete(data: Mapping) -> bool:
+    """Whether parsed TOML describes a whole robot and capture (no base needed)."""
+    robot = data.get("robot")
+    if isinstance(robot, Mapping) and ({"arms", "base", "target"} & set(robot) or robot.get("dimension") == 3):
+        return True
+    return all(isinstance(data.get(t), Mapping) and set(names) <= set(data[t]) for t, names in REQUIRED.items())
+
+
+def _merge(base: Mapping, top: Mapping) -> dict:
+    """``top``'s tables over ``base``'s, key by key; a ``[robot]`` description replaces the
+    base's robot whole, with the base's flat ``[load]`` and grip keys."""
+    out = {t: dict(b) if isinstance(b, Mapping) else b for t, b in base.items()}
+    robot = top.get("robot")
+    if isinstance(robot, Mapping) and ({"arms", "base", "target"} & set(robot) or robot.get("dimension") == 3):
+        out.pop("robot", None)
+        out.pop("load", None)
+        out["capture"] = {k: v for k, v in out.get("capture", {}).items() if k not in _CAPTURE_PARAMS}
+        if robot.get("dimension") != (base.get("robot") or {}).get("dimension"):
+            out.pop("capture", None)  # the other dimension's capture pose means nothing here
+    for table, body in top.items():
+        if isinstance(body, Mapping) and isinstance(out.get(table), Mapping) and table != "robot":
+            out[table] = {**out[table], **body}
+        else:
+            out[table] = body
+    return out
 
 
 def field_info(table: str, key: str) -> dict | None:

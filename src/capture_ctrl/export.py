@@ -93,8 +93,10 @@ def export_files(out: Path) -> set[str]:
         if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
             raise TypeError
     except (OSError, ValueError, KeyError, TypeError):
-        raise ConfigError(f"--out {out}: its replay.json does not list the files of the export (an export of an "
-                          "earlier version, or not one): remove the folder yourself or give another --out") from None
+        raise ConfigError(
+            f"--out {out}: its replay.json does not list the files of the export (an export of an "
+            "earlier version, or not one): remove the folder yourself or give another --out"
+        ) from None
     return {*files, *(f[:-2] + ".o" for f in files if f.endswith(".c")), *BUILD_PRODUCTS}
 
 
@@ -134,9 +136,11 @@ def over_tolerance(net: dict) -> str | None:
     full = max(np.ravel(net.get("peak_ranks") or [0])) >= net.get("capacity", math.inf)
     cause = (f"a basis filled its capacity of {net['capacity']}" if full else
              "residuals at the rounding level were dropped, no basis being full")  # fmt: skip
-    return (f"the recorded run's network exceeded its tolerance: certified bound {net['err_bound_rel']:.3g} of max "
-            f"|W^T Phi| > controller.rfnn_tolerance {net['tolerance']:g} ({cause}; {net.get('saturated', 0)} "
-            "saturated periods)")
+    return (
+        f"the recorded run's network exceeded its tolerance: certified bound {net['err_bound_rel']:.3g} of max "
+        f"|W^T Phi| > controller.rfnn_tolerance {net['tolerance']:g} ({cause}; {net.get('saturated', 0)} "
+        "saturated periods)"
+    )
 
 
 def export_controller(config: Config, out: str | Path, max_rank: int | None = None, force: bool = False,

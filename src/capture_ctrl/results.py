@@ -537,7 +537,8 @@ def _write_csv(result: SimResult, tmp: Path) -> None:
     for k, a in result.arrays().items():  # file order; widths and units from meta (they follow the robot)
         info = result.meta["columns"][k]
         cols.append(a.reshape(len(result.t), -1))
-        names += [f"{k if info['columns'] == [k] else f'{k}.{c}'} [{u}]" for c, u in zip(info["columns"], info["units"])]
+        labels = [k if info["columns"] == [k] else f"{k}.{c}" for c in info["columns"]]
+        names += [f"{n} [{u}]" for n, u in zip(labels, info["units"])]
     with open(tmp, "w") as f:
         f.write("# meta: " + json.dumps(result.meta, sort_keys=True) + "\n")
         np.savetxt(f, np.hstack(cols), delimiter=",", header=",".join(names), comments="", fmt="%.17g")

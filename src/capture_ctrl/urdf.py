@@ -239,14 +239,16 @@ def _tree(path, robot, links: dict) -> dict:
             walk.append(link)
             link = parent_joint[link].parent
             if link in walk:
-                cycle = walk[walk.index(link):] + [link]
+                cycle = walk[walk.index(link) :] + [link]
                 raise ConfigError(f"{path}: the joints {' -> '.join(parent_joint[k].name for k in cycle[:-1])} "
                                   f"form a cycle (links {' -> '.join(cycle)}); a URDF robot is a tree")  # fmt: skip
         rooted.update(walk)
     roots = [name for name in links if name not in parent_joint]
     if len(roots) > 1:
-        raise ConfigError(f"{path}: {len(roots)} links have no parent joint ({', '.join(map(repr, roots[:6]))}): the "
-                          "file holds more than one tree; a robot is one tree (connect or remove the others)")  # fmt: skip
+        raise ConfigError(
+            f"{path}: {len(roots)} links have no parent joint ({', '.join(map(repr, roots[:6]))}): "
+            "the file holds more than one tree; a robot is one tree (connect or remove the others)"
+        )
     return parent_joint
 
 
@@ -274,14 +276,16 @@ def _check_inertial(path, name: str, inertial) -> None:
     m = float(inertial.mass or 0.0)
     if not (math.isfinite(m) and m >= 0.0):
         raise ConfigError(f"{path}: link {name!r}: <inertial> mass = {m:g} kg; it must be finite and >= 0")
-    I = _tensor(inertial)
-    if not np.all(np.isfinite(I)):
+    tensor = _tensor(inertial)
+    if not np.all(np.isfinite(tensor)):
         raise ConfigError(f"{path}: link {name!r}: <inertia> has a value that is not finite")
-    eig = np.linalg.eigvalsh((I + I.T) / 2)
-    if eig.min() < -1e-12 * max(1.0, float(np.abs(I).max())):
-        raise ConfigError(f"{path}: link {name!r}: <inertia> (ixx, iyy, izz = {I[0, 0]:g}, {I[1, 1]:g}, {I[2, 2]:g} "
-                          f"kg m^2) has a principal moment {eig.min():.4g} < 0; an inertia tensor is positive "
-                          "semi-definite")  # fmt: skip
+    eig = np.linalg.eigvalsh((tensor + tensor.T) / 2)
+    if eig.min() < -1e-12 * max(1.0, float(np.abs(tensor).max())):
+        moments = ", ".join(f"{tensor[i, i]:g}" for i in range(3))
+        raise ConfigError(
+            f"{path}: link {name!r}: <inertia> (ixx, iyy, izz = {moments} kg m^2) has a principal "
+            f"moment {eig.min():.4g} < 0; an inertia tensor is positive semi-definite"
+        )
 
 
 def _arm_table(a: SpatialArm) -> dict:

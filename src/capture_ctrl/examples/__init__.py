@@ -98,7 +98,9 @@ def wrong_kind(ex: Example, kinds: tuple[str, ...]) -> str:
     """What to say of the example ``ex`` given where one of ``kinds`` is asked for."""
     asked = " or ".join(kinds)
     if ex.kind == "urdf":
-        return (f"{ex.name!r} is the URDF example {ex.path.name}, not a {asked} file: make a description of it "
-                f"first with `capture-ctrl robot import {ex.name} --base LINK --hand ARM=LINK ... --out robot.toml` "
-                "(docs/robots.md, 'URDF')")
+        return (
+            f"{ex.name!r} is the URDF example {ex.path.name}, not a {asked} file: make a description of it "
+            f"first with `capture-ctrl robot import {ex.name} --base LINK --hand ARM=LINK ... --out robot.toml` "
+            "(docs/robots.md, 'URDF')"
+        )
     return f"{ex.name!r} is the {ex.kind} example {ex.path.name}, not a {asked} file"
