@@ -13,7 +13,7 @@ all: demo
 help:
 	@echo "make demo      venv + install + generate + every controller on the paper scenario + figures + report,"
 	@echo "               then the spatial example (two 6-joint arms) under rfnn-hinf + its figures"
-	@echo "make test      venv + install + generate + pytest on 2 workers, without the tests marked slow (< 6 min)"
+	@echo "make test      venv + install + generate + mypy + pytest on 2 workers, without the tests marked slow (< 6 min)"
 	@echo "make test-all  the same with the slow tests (200 s runs, Dask clusters, every controller on every robot)"
 	@echo "make generate  derive (SymPy) -> C (CasADi) -> shared library, cached in generated/"
 	@echo "make bench     benchmark suite -> bench/results.json"
@@ -50,6 +50,7 @@ demo: generate
 PYTEST := $(PY) -m pytest -n 2 --dist loadfile
 
 test: generate
+	$(PY) -m mypy
 	$(PYTEST) -m "not slow"
 
 test-all: generate

@@ -204,7 +204,7 @@ def check_scheduler(scheduler: str | Scheduler) -> str:
     if m[1] == "tls" and sched.security is None:
         from distributed.security import Security
 
-        if Security().tls_ca_file is None:
+        if getattr(Security(), "tls_ca_file", None) is None:
             raise ConfigError(f"--scheduler {address}: tls:// needs --tls-ca-file, --tls-cert and --tls-key (or Dask's "
                               "distributed.comm.tls configuration)")  # fmt: skip
     return address

@@ -218,7 +218,7 @@ def capture_pose(robot, spec: CaptureSpec) -> CapturePose:
             except UnreachablePoseError as exc:
                 error = error or exc
         else:
-            raise error
+            raise error or UnreachablePoseError(f"arm {arm.name}: no inverse kinematics solution")
     # The target's angle implied by the primary weld, th0 + sum(joints) - alpha, on the branch
     # of the asked one: its last joint takes the whole turns (the same posture).
     pa = robot.structure.primary

@@ -264,7 +264,7 @@ def cmd_robot(args) -> int:
     from .robot import Robot
 
     path = check_output_file(args.out, args.force)
-    hands = {}
+    hands: dict[str, str] = {}
     for h in args.hand:
         name, sep, link = h.partition("=")
         if not sep or not name or not link:
@@ -343,7 +343,9 @@ def cmd_config(args) -> int:
     if args.sweep:  # the shipped spec, annotated
         from capture_ctrl_core.fsutil import atomic_write
 
-        atomic_write(path, example_path("sweep").read_text())
+        spec = example_path("sweep")
+        assert spec is not None  # shipped with the package
+        atomic_write(path, spec.read_text())
         if not args.quiet:
             print(f"wrote {path} (the sweep spec; run it with capture-ctrl sweep --config {path})")
         return 0

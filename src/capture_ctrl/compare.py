@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Any
 
 from .campaign import Job, Outcome, run_campaign, run_job
 from .config import Config, SpatialConfig
@@ -51,12 +52,14 @@ def compare(cfg: Config | SpatialConfig, controllers: list[str], out_dir: Path, 
     check_output_folder(out_dir / "runs")
     for p in outputs(out_dir, controllers):
         check_output_file(p, force, flag="force=True")
-    rows, results = [], {}
+    rows: list[dict[str, Any]] = []
+    results: dict[str, SimResult] = {}
 
     def done(job: Job, out: Outcome, _error) -> None:
         if out.result is None:  # could not start: reported in its row of the table
             log.info("%s not run: %s", job.id, out.error)
-            rows.append({"scenario": cfg.name, "controller": job.id, "status": f"error: {out.error.split(': ', 1)[1]}"})
+            why = (out.error or "").split(": ", 1)[-1]
+            rows.append({"scenario": cfg.name, "controller": job.id, "status": f"error: {why}"})
             return
         if not out.result.success:
             log.warning("%s stopped: %s", job.id, out.result.message)
@@ -66,7 +69,7 @@ def compare(cfg: Config | SpatialConfig, controllers: list[str], out_dir: Path, 
         if not quiet:
             print(f"  {job.id:24s} {out.result.status:10s} {out.wall_s:6.2f} s")
 
-    jobs = [Job(name, cfg.with_changes({"controller": {"name": name}})) for name in controllers]
+    jobs = [Job(name, cfg.with_changes({"controller": {"name": name}})) for name in controllers]  # type: ignore[arg-type]
     run_campaign(jobs, run_job, backend="serial", progress=progress, on_done=done)
     if not results:
         raise CaptureCtrlError(

@@ -243,14 +243,14 @@ class CompiledLoop:
         if net is not None:
             self.mu_prev = np.zeros(net.centres.size)
             keep.update(centres=net.centres, widths=net.widths, mu_prev=self.mu_prev)
-            if not L.dual:
+            if isinstance(net, LowRankRFNN):
                 keep["net"] = net.buffer
             L.recurrence = net.recurrence
         keep = {k: np.ascontiguousarray(v, dtype=np.int64 if k == "independent" else float) for k, v in keep.items()}
         for k, v in keep.items():
             setattr(L, k, v.ctypes.data)
         self._keep_ctrl = keep
-        if net is not None and not L.dual and keep["net"] is not net.buffer:
+        if isinstance(net, LowRankRFNN) and keep["net"] is not net.buffer:
             raise RuntimeError("the network's buffer must be C-contiguous float64 (the kernel updates it in place)")
 
     def usable(self, st) -> bool:

@@ -650,9 +650,9 @@ class Config:
                 tables.setdefault(f.table, {})[f.name] = getattr(flat, f.name)
         for table in _TABLES:
             obj = getattr(self, table)
-            for f in dataclasses.fields(obj):
-                v = getattr(obj, f.name)
-                tables.setdefault(table, {})[f.name] = list(v) if isinstance(v, tuple) else v
+            for fd in dataclasses.fields(obj):
+                v = getattr(obj, fd.name)
+                tables.setdefault(table, {})[fd.name] = list(v) if isinstance(v, tuple) else v
         n = self.robot.n  # lists with one entry per coordinate or joint, fitted to this robot
         for table, key, size in (("capture", "q_dot", n), ("controller", "E", n - 3), ("scenario", "viscous", n - 3),
                                  ("scenario", "coulomb", n - 3)):  # fmt: skip
@@ -1077,9 +1077,9 @@ def field_info(table: str, key: str) -> dict | None:
             return {"unit": f.unit, "doc": f.doc, "source": f.source}
     klass = _TABLES.get(table)
     if klass:
-        for f in dataclasses.fields(klass):
-            if f.name == key:
-                return dict(f.metadata)
+        for fd in dataclasses.fields(klass):
+            if fd.name == key:
+                return dict(fd.metadata)
     return None
 
 

@@ -222,7 +222,7 @@ class Controller:
             args = (*flat, O_flat, y.X_dot, err, X_d_ddot, w_phi, self._settings)
         tau, u_model, u_mu, g = self._law.into(*args)
         terms.model, terms.mu = u_model.copy(), u_mu.copy()
-        if mu_ is not None:
+        if mu_ is not None and self.rfnn is not None:
             self.rfnn.update(mu_, g, self.dt, out=w_phi)  # eq. 40
             terms.w_norm = self.rfnn.weight_norm()
         if self.trace is not None:
@@ -288,5 +288,5 @@ def make_controller(settings: ControllerSettings, model: Model, reference: Refer
     if not kind.acts:
         return None
     if kind.factory is not None:  # a user controller (capture_ctrl.kinds.register_controller)
-        return kind.factory(settings, model, reference, q_capture, max_condition)
+        return kind.factory(settings, model, reference, q_capture, max_condition)  # type: ignore[return-value]
     return Controller(settings, model, reference, q_capture, max_condition)

@@ -48,7 +48,8 @@ def _work_sizes(library, names) -> tuple[int, int, int, int]:
         sz = [ctypes.c_longlong() for _ in range(4)]
         fn(*[ctypes.byref(s) for s in sz])
         sizes = np.maximum(sizes, [s.value for s in sz])
-    return tuple(int(max(s, 1)) for s in sizes)
+    arg, res, iw, w = (int(max(s, 1)) for s in sizes)
+    return arg, res, iw, w
 
 
 def _c_array(values) -> str:
@@ -315,11 +316,12 @@ def _write_folder_spatial(out: Path, config, run, rows: np.ndarray) -> None:
     from .controller3d import CHART_LIMIT, SUBSYSTEMS
     from .model import load_model
     from .simulate3d import _controller
-    from .spatial import capture_state
+    from .spatial import SpatialModel, capture_state
 
-    model = load_model(config.robot)
+    model: SpatialModel = load_model(config.robot)  # type: ignore[assignment]  # a spatial robot's
     q0 = capture_state(model, config.capture)
     ctrl = _controller(config, model, q0)  # the run's controller as it started
+    assert ctrl is not None  # an exported controller acts (_check_exportable)
     own = ctrl.model
     _copy_sources(Path(own.library.directory), out)
     for name in ("capture_controller.c", "capture_controller.h"):

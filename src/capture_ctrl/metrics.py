@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from typing import Any
+
 import numpy as np
 
 from .io import atomic_path
@@ -35,7 +37,7 @@ def _x_labels(r) -> list[str]:
     return list(r.meta.get("columns", {}).get("X", {}).get("columns", X_LABELS))
 
 
-def metrics(r) -> dict[str, float | str]:
+def metrics(r) -> dict[str, Any]:
     """RMS and final error per output, settling time, peak ``|tau|`` per actuator, effort,
     largest closure residual; over the control phase ``t >= controller.t_on``.
 
@@ -58,7 +60,7 @@ def metrics(r) -> dict[str, float | str]:
     t, X, tau = r.t[sel], r.X[sel], r.tau[sel]
     e = r.X_d[sel] - X
     labels = _x_labels(r)
-    out: dict[str, float | str] = {"scenario": r.meta["scenario"], "controller": r.meta["controller"],
+    out: dict[str, Any] = {"scenario": r.meta["scenario"], "controller": r.meta["controller"],
                                    "status": r.meta["status"]}  # fmt: skip
     rms = np.sqrt(np.mean(e**2, axis=0))
     half = len(labels) // 2  # [base pose; target pose]

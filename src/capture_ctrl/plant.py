@@ -60,7 +60,8 @@ class Plant:
             State ``[q; qd]``.
         """
         n = self.model.n
-        return tuple(self._outputs.into(x[:n], x[n:], self.model.p))
+        X, X_dot, weld, inv = self._outputs.into(x[:n], x[n:], self.model.p)
+        return X, X_dot, weld, inv
 
     def guard(self, t: float, x: np.ndarray, max_condition: float) -> None:
         """Raise :class:`SingularConfigurationError` if the closed chain itself is singular

@@ -4,6 +4,7 @@ closed chain in motion (Fig. 9 strip) and an animation. PNG and SVG; GIF for mot
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -251,7 +252,8 @@ def _draw(job: tuple) -> list[Path]:
         r = args[0]
         fig = _snapshots(r, load_model(robot_of(r), build=False))
     else:
-        fig = {"history": _history, "overlay": _overlay, "errors": _errors, "torques": _torques}[kind](*args)
+        draw: dict[str, Callable] = {"history": _history, "overlay": _overlay, "errors": _errors, "torques": _torques}
+        fig = draw[kind](*args)
     _save(fig, out, stem, written)
     return written
 

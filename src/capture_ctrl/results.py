@@ -11,6 +11,7 @@ import math
 import warnings
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -521,8 +522,9 @@ def _summary_spatial(r: SimResult) -> str:
 
 
 def _write_npz(result: SimResult, tmp: Path) -> None:
+    arrays: dict[str, Any] = {**result.arrays(), "meta": np.array(json.dumps(result.meta, sort_keys=True))}
     with open(tmp, "wb") as f:
-        np.savez(f, **result.arrays(), meta=np.array(json.dumps(result.meta, sort_keys=True)))
+        np.savez(f, **arrays)
 
 
 def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], dict]:

@@ -460,7 +460,7 @@ class DenseRFNN(_Base):
         mu : (m, n) array
             Memberships.
         """
-        phi = np.ones(1)
+        phi: np.ndarray = np.ones(1)
         for row in mu:
             phi = np.kron(phi, row)
         return phi

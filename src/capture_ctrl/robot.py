@@ -218,6 +218,8 @@ class Robot:
         if self.structure != PAPER or [a.name for a in self.arms] != ["left", "right"]:
             return None
         L, R = self.arms
+        if L.grip is None or R.grip is None:
+            return None
         if (L.d != R.d or L.grip.y != 0 or R.grip.y != 0 or L.grip.x > 0 or R.grip.x < 0
                 or any(k.com != 0.5 for k in L.links + R.links) or L.rest or R.rest):  # fmt: skip
             return None
@@ -242,7 +244,7 @@ class Robot:
         if robot is None:
             return cls.paper()
         if isinstance(robot, Robot) or getattr(robot, "dimension", 2) == 3:  # a SpatialRobot passes through
-            return robot
+            return robot  # type: ignore[return-value]
         return cls.from_params(robot)
 
     # --- TOML ----------------------------------------------------------------------------
@@ -351,7 +353,7 @@ class Robot:
         arms = []
         for a in self.arms:
             links = [{"length": k.length, "mass": k.mass, "inertia": k.inertia, "com": k.com} for k in a.links]
-            d = {"name": a.name, "mount": {"d": a.d, "psi": a.psi}, "links": links}
+            d: dict[str, Any] = {"name": a.name, "mount": {"d": a.d, "psi": a.psi}, "links": links}
             if a.grip:
                 d["grip"] = {"x": a.grip.x, "y": a.grip.y, "alpha": a.grip.alpha}
             if a.rest is not None:
@@ -408,7 +410,9 @@ class Robot:
             if name not in grips:
                 raise ConfigError(f"grip scale of arm {name!r}: not a gripping arm (gripping: {', '.join(grips)})")
             a = arms[grips[name]]
-            arms[grips[name]] = Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x * f, a.grip.y * f, a.grip.alpha), a.rest)
+            g = a.grip
+            assert g is not None  # a gripping arm
+            arms[grips[name]] = Arm(a.name, a.d, a.psi, a.links, Grip(g.x * f, g.y * f, g.alpha), a.rest)
         return Robot(self.base_mass, self.base_inertia, self.target_mass if mass is None else mass,
                      self.target_inertia if inertia is None else inertia, tuple(arms))  # fmt: skip
 

@@ -61,8 +61,8 @@ def _inertia(value: Any, label: str) -> tuple[float, ...]:
 class Pose:
     """A frame: position ``xyz`` [m] and URDF ``rpy`` [rad]."""
 
-    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    xyz: tuple[float, ...] = (0.0, 0.0, 0.0)  # 3 entries
+    rpy: tuple[float, ...] = (0.0, 0.0, 0.0)  # 3 entries
 
     @classmethod
     def from_mapping(cls, data: Any, where: str) -> Pose:
@@ -142,9 +142,9 @@ class SpatialLink:
     the rigid link after it (``mass``, ``com`` and ``inertia`` in the joint frame)."""
 
     origin: Pose
-    axis: tuple[float, float, float]
+    axis: tuple[float, ...]  # 3 entries
     mass: float
-    com: tuple[float, float, float]
+    com: tuple[float, ...]  # 3 entries
     inertia: tuple[float, ...]
     name: str = ""
 

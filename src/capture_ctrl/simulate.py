@@ -238,6 +238,7 @@ def _identified_controller(sc: Scenario, rec: _Recorder) -> Controller:
     settings = dataclasses.replace(sc.config.controller, model_scale=1.0)  # the estimate replaces the nominal model
     ctrl = make_controller(settings, sc.model.with_params(robot), sc.reference, sc.q_capture,
                            sc.config.simulation.max_condition)  # fmt: skip
+    assert ctrl is not None  # the controller acts: the identified model is built for it
     ctrl.identification = {**est.as_dict(), "method": method, "samples": rec.n}
     return ctrl
 
@@ -364,9 +365,9 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
         model = model or load_model(config.robot)
         return simulate_spatial(
             config,
-            model,
+            model,  # type: ignore[arg-type]  # a spatial robot's model (load_model dispatches on the dimension)
             check=check,
-            progress=progress,  # type: ignore[arg-type, return-value]
+            progress=progress,
             trace=trace,
             loop=loop,
         )
@@ -407,8 +408,9 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     meta = _meta(sc, status, message, time.perf_counter() - t_wall, st.ctrl)
     meta["columns"] = columns(sc.model.robot_labels(), sc.model.n_f)
     meta["loop"] = st.steps  # plant steps run by each loop
-    if getattr(st.ctrl, "identification", None):
-        meta["identification"] = st.ctrl.identification
+    identification = getattr(st.ctrl, "identification", None)
+    if identification:
+        meta["identification"] = identification
     result = SimResult(**rec.arrays(), meta=meta)
     net = meta.get("rfnn") or {}
     if net.get("err_bound_rel", 0.0) > net.get("tolerance", math.inf):
@@ -497,13 +499,11 @@ def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller
             "dependent": [labels[i] for i in sc.model.dependent],
             "changes": [{"t": t, "dependent": dep} for t, dep in getattr(ctrl, "partition_changes", [])],
         }
-    if getattr(ctrl, "hinf", None) is not None:
-        meta["hinf"] = {
-            "riccati_residual": ctrl.hinf.residual,
-            "P_eig_min": float(np.linalg.eigvalsh(ctrl.hinf.P).min()),
-        }
-    if getattr(ctrl, "rfnn", None) is not None:
-        net = ctrl.rfnn
+    hinf = getattr(ctrl, "hinf", None)
+    if hinf is not None:
+        meta["hinf"] = {"riccati_residual": hinf.residual, "P_eig_min": float(np.linalg.eigvalsh(hinf.P).min())}
+    net = getattr(ctrl, "rfnn", None)
+    if net is not None:
         meta["rfnn"] = {"algorithm": cfg.controller.rfnn_algorithm, "terms": net.n_terms, "rules": net.n_rules}
         if isinstance(net, LowRankRFNN):  # the bound over every control period, not only the recorded samples
             st = net.stats

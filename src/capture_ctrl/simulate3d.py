@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import signal
 import time
+from typing import Any
 
 import numpy as np
 
@@ -189,7 +190,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, unit="step", desc=f"simulate {c.name} ({model.structure.slug})", mininterval=0.5)
-    st = {"x": x, "tau": tau, "terms": terms, "t": 0.0}
+    st: dict[str, Any] = {"x": x, "tau": tau, "terms": terms, "t": 0.0}
     kernel = SpatialLoop(model, ctrl, sensor, config, ref, d, n_sub) if loop == "compiled" and runs_compiled3d(ctrl) \
         else None  # fmt: skip
 

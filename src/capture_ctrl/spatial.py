@@ -294,7 +294,7 @@ def _arm_ik(model: SpatialModel, k: int, q: np.ndarray, x_d, R_d, tol: float = 1
         if np.linalg.norm(e) < tol:
             return q
         Jk = J[:, cols]
-        lam = 1e-10 + 1e-3 * min(np.linalg.norm(e), 1.0)
+        lam = 1e-10 + 1e-3 * min(float(np.linalg.norm(e)), 1.0)
         step = Jk.T @ np.linalg.solve(Jk @ Jk.T + lam * np.eye(6), e)
         step *= min(1.0, 0.5 / max(np.abs(step).max(), 1e-300))  # at most 0.5 rad per joint per iteration
         q = q.copy()

@@ -434,7 +434,7 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = No
     def write(task: _Task, result: dict | None, error: str | None) -> None:
         row = {"run": task.run, "sample": task.sample, "controller": task.controller, "key": task.key,
                **{f"in:{k}": v for k, v in task.inputs.items()}}  # fmt: skip
-        row.update(result if error is None else {"status": "error", "error": error})
+        row.update(result if result is not None and error is None else {"status": "error", "error": error})
         with atomic_path(out / "runs" / f"{task.run}.json") as tmp:
             tmp.write_text(json.dumps(row, default=float))
 

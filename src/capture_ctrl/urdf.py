@@ -53,7 +53,8 @@ class _Body:
     """Mass, mass centre and inertia (about the mass centre) accumulated in one frame."""
 
     def __init__(self) -> None:
-        self.m, self.mc, self.parts = 0.0, np.zeros(3), []
+        self.m, self.mc = 0.0, np.zeros(3)
+        self.parts: list[tuple[float, np.ndarray, np.ndarray]] = []
 
     def add(self, m: float, c: np.ndarray, I_c: np.ndarray) -> None:
         self.m += m
