@@ -345,3 +345,25 @@ def test_per_arm_settings_act_on_the_arm_they_name(examples):
     moved = np.flatnonzero(np.abs(q1 - q0) > 1e-9)
     assert list(moved) == [6, 7, 8]  # th4..th6: the right arm's joints
     assert flipped.capture == c.with_changes({"capture": {"elbow_R": "inward"}}).capture
+
+
+def test_one_robot_type_for_both_dimensions():
+    """Issue 34, item 1: cc.Robot is the description of planar and spatial robots alike; the
+    kind follows the description (its base: planar or free-flyer), for TOML and URDF."""
+    from capture_ctrl.robot import PlanarRobot
+    from capture_ctrl.robot3d import SpatialRobot
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1] / "src" / "capture_ctrl" / "examples" / "robots"
+    planar, spatial = cc.Robot.from_toml(root / "redundant.toml"), cc.Robot.from_toml(root / "spatial-dual.toml")
+    urdf = cc.Robot.from_urdf(
+        root / "urdf" / "satellite-dual.urdf", "bus", {"left": "left_tool", "right": "right_tool"}
+    )
+    for r, dim, kind in ((planar, 2, PlanarRobot), (spatial, 3, SpatialRobot), (urdf, 3, SpatialRobot)):
+        assert isinstance(r, cc.Robot) and type(r) is kind and r.dimension == dim
+        assert (r.nq, r.nv) == (r.structure.nq, r.structure.nv) and len(r.joint_names) == r.nv - (3 if dim == 2 else 6)
+        assert cc.Robot.from_mapping(r.as_dict()) == r and cc.Robot.of(r) is r
+    assert (planar.nq, planar.nv, spatial.nq, spatial.nv) == (10, 10, 19, 18)
+    paper = cc.Robot.paper()
+    assert cc.Robot(paper.base_mass, paper.base_inertia, paper.target_mass, paper.target_inertia, paper.arms) == paper
+    with pytest.raises(cc.ConfigError, match=r"robot.dimension must be 2 \(planar\) or 3 \(spatial\), got 4"):
+        cc.Robot.from_mapping({**spatial.as_dict(), "dimension": 4})

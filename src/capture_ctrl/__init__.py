@@ -9,7 +9,7 @@ Implements Cheng & Chen, IEEE/CAA JAS 7(5) 2020, with the conventions of docs/mo
 >>> r.status, r.message                          # "complete", or why it stopped
 """
 
-from . import kinds
+from . import kinds, robot3d, urdf  # noqa: F401  # the spatial kind of Robot and the URDF reader register themselves
 from ._version import __version__
 from .config import PRESETS, Config, load_config
 from .errors import (

@@ -40,7 +40,7 @@ from .io import read_toml, write_toml_tables
 from .kinds import controller_names
 from .names import ELBOWS, REFERENCES
 from .params import PARAM_FIELDS, Params
-from .robot import Robot
+from .robot import PlanarRobot, Robot
 from .robot3d import SpatialRobot
 from .values import check_value
 
@@ -424,7 +424,7 @@ class Config:
     :meth:`to_toml` writes back for a robot of the paper's kind.
     """
 
-    robot: Robot = field(default_factory=Robot.paper)
+    robot: PlanarRobot = field(default_factory=Robot.paper)
     capture: CaptureSpec = field(default_factory=CaptureSpec)
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     simulation: SimSettings = field(default_factory=SimSettings)
@@ -498,7 +498,7 @@ class Config:
             An unknown table or key (the closest known one suggested), a missing
             required key, or a value of the wrong type or out of range.
         """
-        robot = None
+        robot: PlanarRobot
         if isinstance(data.get("robot"), Mapping) and data["robot"].get("dimension") == 3:
             return SpatialConfig.from_mapping(data, where, name)  # type: ignore[return-value]
         if isinstance(data.get("robot"), Mapping) and {"arms", "base", "target"} & set(data["robot"]):  # a description
@@ -508,7 +508,9 @@ class Config:
                 if k in data.get("capture", {}):
                     raise ConfigError(f"{where}: capture.{k} belongs to the arm's grip (grip = {{x, y, alpha}}) in "
                                       "a [robot] description")  # fmt: skip
-            robot = Robot.from_mapping(data["robot"], f"{where}: robot")
+            described = Robot.from_mapping(data["robot"], f"{where}: robot")
+            assert isinstance(described, PlanarRobot)  # dimension 3 is read above
+            robot = described
             data = {k: v for k, v in data.items() if k != "robot"}
             _check_keys(data, where, {"capture": POSE})
             flat = False
@@ -599,7 +601,7 @@ class Config:
         return dataclasses.replace(out, name=f"{self.name}+{spec}" if spec != "paper" else self.name)
 
     @property
-    def controller_robot(self) -> Robot:
+    def controller_robot(self) -> PlanarRobot:
         """The robot of the controller's model: the scenario's target errors (mass,
         inertia, the grip point of each arm of ``model_grip_factor``) applied to the true one."""
         sc, r = self.scenario, self.robot

@@ -367,7 +367,7 @@ def identified_robot(robot, est: Identification):
         The robot as configured (its target parameters are replaced).
     est : Identification
     """
-    from .robot import Arm, Grip, Robot
+    from .robot import Arm, Grip, PlanarRobot
 
     primary = next(a.grip for a in robot.arms if a.grip)
     shift = np.array([-est.c[0] - primary.x, -est.c[1] - primary.y])
@@ -376,4 +376,4 @@ def identified_robot(robot, est: Identification):
         return Arm(a.name, a.d, a.psi, a.links, Grip(a.grip.x + shift[0], a.grip.y + shift[1], a.grip.alpha), a.rest)
 
     arms = tuple(a if a.grip is None else moved(a) for a in robot.arms)
-    return Robot(robot.base_mass, robot.base_inertia, est.m_l, max(est.I_l, 1e-9), arms)
+    return PlanarRobot(robot.base_mass, robot.base_inertia, est.m_l, max(est.I_l, 1e-9), arms)

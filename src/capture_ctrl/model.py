@@ -23,7 +23,7 @@ from capture_ctrl_core.structure import Structure
 from ._ffi import CompiledFunction, Library
 from .errors import CodegenError, SingularConfigurationError
 from .params import Params
-from .robot import Robot
+from .robot import PlanarRobot, Robot
 
 __all__ = ["Model", "load_model"]
 
@@ -50,6 +50,10 @@ class Model:
 
     def __init__(self, library: Library, params: Robot | Params):
         robot = Robot.of(params)
+        if not isinstance(robot, PlanarRobot):
+            raise CodegenError(
+                f"a planar model of a {robot.dimension}-D robot ({robot.structure.slug}): use load_model"
+            )
         st = robot.structure
         if library.manifest["structure"] != st.as_json():
             built = Structure.from_json(library.manifest["structure"]).slug

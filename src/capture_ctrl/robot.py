@@ -26,10 +26,10 @@ generated code; every number is a runtime input.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -40,7 +40,7 @@ from .io import read_toml, toml_value
 from .params import Params
 from .values import check_table, check_value
 
-__all__ = ["Arm", "Grip", "Link", "Robot", "MAX_ARMS", "MAX_LINKS"]
+__all__ = ["Arm", "Grip", "Link", "PlanarRobot", "Robot", "MAX_ARMS", "MAX_LINKS"]
 
 MAX_ARMS, MAX_LINKS = 4, 8
 
@@ -108,8 +108,191 @@ class Arm:
                                                    for i, v in enumerate(self.rest)))  # fmt: skip
 
 
-@dataclass(frozen=True)
 class Robot:
+    """A space robot and its target: the one description type of both dimensions.
+
+    ``dimension`` is carried by the base joint: 2 for a planar base (:class:`PlanarRobot`,
+    the schema of the module docstring), 3 for a free-flyer (:class:`capture_ctrl.robot3d.
+    SpatialRobot`, docs/robots.md). Read one with :meth:`from_toml`, :meth:`from_mapping` or
+    :meth:`from_urdf`; the kind follows the description. Every robot has a
+    :attr:`structure` (what selects the generated library), ``nq`` and ``nv``,
+    :attr:`joint_names`, its numbers (:meth:`values`, :meth:`vector`) and its table
+    (:meth:`as_dict`, :meth:`toml`).
+    """
+
+    dimension: ClassVar[int]
+    base_mass: float
+    target_mass: float
+    arms: tuple
+
+    #: The kinds by dimension, filled as each kind's class is made (``__init_subclass__``);
+    #: ``capture_ctrl`` imports both, so a description never needs to name its class.
+    kinds: ClassVar[dict[int, type[Robot]]] = {}
+    #: Readers of other formats by name (``"urdf"``: :func:`capture_ctrl.urdf.from_urdf`,
+    #: which registers itself).
+    readers: ClassVar[dict[str, Callable[..., Robot]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        Robot.kinds[cls.dimension] = cls
+
+    def __new__(cls, *args: Any, **kwargs: Any):
+        if cls is Robot:  # ``Robot(base_mass, ...)`` as in 0.5: the planar kind's fields
+            return PlanarRobot(*args, **kwargs)
+        return super().__new__(cls)
+
+    @property
+    def structure(self) -> Structure:
+        """The structure (arms, links, grips) that decides the generated code."""
+        raise NotImplementedError
+
+    @property
+    def nq(self) -> int:
+        """Length of ``q``."""
+        return self.structure.nq
+
+    @property
+    def nv(self) -> int:
+        """Length of the rates ``v``."""
+        return self.structure.nv
+
+    @property
+    def joint_names(self) -> list[str]:
+        """The joints' names in ``q`` order."""
+        raise NotImplementedError
+
+    def values(self) -> dict[str, float]:
+        """Every number by its name in :meth:`Structure.param_names`."""
+        raise NotImplementedError
+
+    def vector(self, names=None) -> np.ndarray:
+        """The parameter vector ``p`` in the order ``names`` (default: the structure's).
+
+        Parameters
+        ----------
+        names : sequence of str, optional
+            Parameter names.
+        """
+        v = self.values()
+        return np.array([v[k] for k in (names or self.structure.param_names())], dtype=float)
+
+    def as_dict(self) -> dict:
+        """The ``[robot]`` table (parsed TOML) of this robot."""
+        raise NotImplementedError
+
+    def toml(self) -> str:
+        """The ``[robot]`` table as TOML text."""
+        raise NotImplementedError
+
+    # --- the paper's robot ---------------------------------------------------------------
+    @classmethod
+    def paper(cls) -> PlanarRobot:
+        """The robot of the paper's section IV with the grip of model.md."""
+        return cls.from_params(Params.paper())
+
+    @classmethod
+    def from_params(cls, P: Params) -> PlanarRobot:
+        """The two-arm robot of the flat parameters (``m0``, ``l1``, ... of model.md).
+
+        Parameters
+        ----------
+        P : Params
+        """
+
+        def arm(name, i0, psi, x, alpha):
+            links = tuple(Link(getattr(P, f"l{i}"), getattr(P, f"m{i}"), getattr(P, f"I{i}"), 0.5)
+                          for i in range(i0, i0 + 3))  # fmt: skip
+            return Arm(name, P.d0, psi, links, Grip(x, 0.0, alpha))
+
+        return PlanarRobot(P.m0, P.I0, P.m_l, P.I_l, (arm("left", 1, P.psi1, -P.d_L, P.alpha_L),
+                                                       arm("right", 4, P.psi2, P.d_R, P.alpha_R)))  # fmt: skip
+
+    @classmethod
+    def of(cls, robot: Robot | Params | None) -> Robot:
+        """``robot`` as a Robot: itself, the robot of the paper's flat parameters, or the
+        paper's robot (None). Every entry point that takes either calls this.
+
+        Parameters
+        ----------
+        robot : Robot, Params or None
+        """
+        if robot is None:
+            return cls.paper()
+        if isinstance(robot, Robot):
+            return robot
+        return cls.from_params(robot)
+
+    # --- TOML and URDF -------------------------------------------------------------------
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "robot") -> Robot:
+        """A robot from the parsed ``[robot]`` table: planar, or with ``dimension = 3`` spatial
+        (docs/robots.md).
+
+        Parameters
+        ----------
+        data : mapping
+            The table.
+        where : str
+            For messages.
+
+        Raises
+        ------
+        ConfigError
+            An unknown or missing key, a bad value, or a structure that is not supported.
+        """
+        dim = data.get("dimension", 2) if isinstance(data, Mapping) else 2
+        if dim not in (2, 3) or isinstance(dim, bool):
+            raise ConfigError(f"{where}.dimension must be 2 (planar) or 3 (spatial), got {dim!r}")
+        return Robot.kinds[dim].from_mapping(data, where)
+
+    @classmethod
+    def from_urdf(cls, path: str | Path, base_link: str, hands: dict[str, str], target: dict | None = None,
+                  grips: dict[str, dict] | None = None) -> Robot:  # fmt: skip
+        """A spatial robot from a URDF file (:func:`capture_ctrl.urdf.from_urdf`).
+
+        Parameters
+        ----------
+        path : path
+            The URDF file.
+        base_link : str
+            The free-flying base's link.
+        hands : dict of str to str
+            Arm name -> hand link.
+        target : dict, optional
+            ``{"mass", "inertia"}`` of the target.
+        grips : dict of str to dict, optional
+            Arm name -> ``{"xyz", "rpy"}``: the hand frame in the target frame, welded.
+
+        Returns
+        -------
+        Robot
+            Of dimension 3.
+        """
+        return Robot.readers["urdf"](path, base_link, hands, target, grips)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Robot:
+        """The robot of the ``[robot]`` table of a TOML file (a config or a description).
+
+        Parameters
+        ----------
+        path : path
+
+        Raises
+        ------
+        ConfigError
+        """
+        data = read_toml(path)
+        if "robot" not in data:
+            raise ConfigError(f"{path}: no [robot] table")
+        if not {"arms", "base", "target"} & set(data["robot"]):
+            params = Params.from_mapping(data, str(path))  # the flat keys of the paper's robot
+            return cls.from_params(params)
+        return cls.from_mapping(data["robot"], f"{path}: robot")
+
+
+@dataclass(frozen=True)
+class PlanarRobot(Robot):
     """A planar space robot and its target (see the module docstring for the TOML schema).
 
     Parameters
@@ -127,6 +310,8 @@ class Robot:
     target_mass: float
     target_inertia: float
     arms: tuple[Arm, ...] = field(default_factory=tuple)
+
+    dimension = 2  # a planar base: x0, y0, th0
 
     def __post_init__(self) -> None:
         for f, unit in (("base_mass", "kg"), ("base_inertia", "kg m^2"), ("target_mass", "kg"),
@@ -173,43 +358,29 @@ class Robot:
                     out[f"arm{k}.link{j}.{f}"] = getattr(link, f)
         return out
 
-    def vector(self, names=None) -> np.ndarray:
-        """The parameter vector ``p`` in the order ``names`` (default: the structure's).
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "robot") -> PlanarRobot:
+        """A planar robot from its parsed ``[robot]`` description (module docstring).
 
         Parameters
         ----------
-        names : sequence of str, optional
-            Parameter names.
+        data : mapping
+            The table (``dimension = 2`` may stand in it).
+        where : str
+            For messages.
         """
-        v = self.values()
-        return np.array([v[k] for k in (names or self.structure.param_names())], dtype=float)
+        if isinstance(data, Mapping):
+            data = {k: v for k, v in data.items() if k != "dimension"}
+        return _planar_from_mapping(data, where)
 
     def q_labels(self) -> list[str]:
         """Names of the coordinates: ``x0, y0, th0`` and ``th1, th2, ...`` over the joints."""
         return ["x0", "y0", "th0"] + [f"th{i}" for i in range(1, self.n - 2)]
 
-    # --- the paper's robot ---------------------------------------------------------------
-    @classmethod
-    def paper(cls) -> Robot:
-        """The robot of the paper's section IV with the grip of model.md."""
-        return cls.from_params(Params.paper())
-
-    @classmethod
-    def from_params(cls, P: Params) -> Robot:
-        """The two-arm robot of the flat parameters (``m0``, ``l1``, ... of model.md).
-
-        Parameters
-        ----------
-        P : Params
-        """
-
-        def arm(name, i0, psi, x, alpha):
-            links = tuple(Link(getattr(P, f"l{i}"), getattr(P, f"m{i}"), getattr(P, f"I{i}"), 0.5)
-                          for i in range(i0, i0 + 3))  # fmt: skip
-            return Arm(name, P.d0, psi, links, Grip(x, 0.0, alpha))
-
-        return cls(P.m0, P.I0, P.m_l, P.I_l, (arm("left", 1, P.psi1, -P.d_L, P.alpha_L),
-                                               arm("right", 4, P.psi2, P.d_R, P.alpha_R)))  # fmt: skip
+    @property
+    def joint_names(self) -> list[str]:
+        """The joints' coordinates ``th1, th2, ...`` in ``q`` order (every arm's, in file order)."""
+        return self.q_labels()[3:]
 
     def to_params(self) -> Params | None:
         """The flat parameters of this robot if it is the paper's kind (two gripping
@@ -231,122 +402,6 @@ class Robot:
         if v["d_L"] + v["d_R"] <= 0:
             return None
         return Params(**v)
-
-    @classmethod
-    def of(cls, robot: Robot | Params | None) -> Robot:
-        """``robot`` as a Robot: itself, the robot of the paper's flat parameters, or the
-        paper's robot (None). Every entry point that takes either calls this.
-
-        Parameters
-        ----------
-        robot : Robot, Params or None
-        """
-        if robot is None:
-            return cls.paper()
-        if isinstance(robot, Robot) or getattr(robot, "dimension", 2) == 3:  # a SpatialRobot passes through
-            return robot  # type: ignore[return-value]
-        return cls.from_params(robot)
-
-    # --- TOML ----------------------------------------------------------------------------
-    @classmethod
-    def from_mapping(cls, data: Any, where: str = "robot") -> Robot:
-        """A robot from the parsed ``[robot]`` table; with ``dimension = 3`` a spatial one
-        (:class:`~capture_ctrl.robot3d.SpatialRobot`, docs/robots.md).
-
-        Parameters
-        ----------
-        data : mapping
-            The table.
-        where : str
-            For messages.
-
-        Raises
-        ------
-        ConfigError
-            An unknown or missing key, a bad value, or a structure that is not supported.
-        """
-        if isinstance(data, Mapping) and "dimension" in data:
-            dim = data["dimension"]
-            if dim not in (2, 3) or isinstance(dim, bool):
-                raise ConfigError(f"{where}.dimension must be 2 (planar) or 3 (spatial), got {dim!r}")
-            if dim == 3:
-                from .robot3d import SpatialRobot
-
-                return SpatialRobot.from_mapping(data, where)  # type: ignore[return-value]
-            data = {k: v for k, v in data.items() if k != "dimension"}
-        if isinstance(data, dict) and not data.get("arms"):
-            raise ConfigError(f"{where}: a robot description needs 1 to {MAX_ARMS} arms ([[robot.arms]] tables), "
-                              "got none")  # fmt: skip
-        t = check_table(data, where, {"base": True, "target": True, "arms": True})
-        base = check_table(t["base"], f"{where}.base", {"mass": True, "inertia": True})
-        target = check_table(t["target"], f"{where}.target", {"mass": True, "inertia": True})
-        arms_data = t["arms"]
-        if not isinstance(arms_data, list) or not arms_data:
-            raise ConfigError(f"{where}.arms must be a list of [[robot.arms]] tables, got {arms_data!r}")
-        arms = []
-        for k, a in enumerate(arms_data):
-            w = f"{where}.arms[{k}]"
-            a = check_table(a, w, {"name": True, "mount": True, "grip": False, "links": True, "rest": False})
-            mount = check_table(a["mount"], f"{w}.mount", {"d": True, "psi": True})
-            grip = None
-            if "grip" in a:
-                g = check_table(a["grip"], f"{w}.grip", {"x": True, "y": True, "alpha": True})
-                grip = Grip(g["x"], g["y"], g["alpha"])
-            links = a["links"]
-            if not isinstance(links, list):
-                raise ConfigError(f"{w}.links must be a list of {{length, mass, inertia, com}} tables")
-            links = tuple(_link(x, f"{w}.links[{j}]") for j, x in enumerate(links))
-            rest = a.get("rest")
-            if rest is not None and not isinstance(rest, list):
-                raise ConfigError(f"{w}.rest must be a list of joint angles [rad], got {rest!r}")
-            arms.append(Arm(a["name"], mount["d"], mount["psi"], links, grip, None if rest is None else tuple(rest)))
-        return cls(base["mass"], base["inertia"], target["mass"], target["inertia"], tuple(arms))
-
-    @classmethod
-    def from_urdf(cls, path: str | Path, base_link: str, hands: dict[str, str], target: dict | None = None,
-                  grips: dict[str, dict] | None = None):  # fmt: skip
-        """A spatial robot from a URDF file (:func:`capture_ctrl.urdf.from_urdf`).
-
-        Parameters
-        ----------
-        path : path
-            The URDF file.
-        base_link : str
-            The free-flying base's link.
-        hands : dict of str to str
-            Arm name -> hand link.
-        target : dict, optional
-            ``{"mass", "inertia"}`` of the target.
-        grips : dict of str to dict, optional
-            Arm name -> ``{"xyz", "rpy"}``: the hand frame in the target frame, welded.
-
-        Returns
-        -------
-        SpatialRobot
-        """
-        from .urdf import from_urdf
-
-        return from_urdf(path, base_link, hands, target, grips)
-
-    @classmethod
-    def from_toml(cls, path: str | Path) -> Robot:
-        """The robot of the ``[robot]`` table of a TOML file (a config or a description).
-
-        Parameters
-        ----------
-        path : path
-
-        Raises
-        ------
-        ConfigError
-        """
-        data = read_toml(path)
-        if "robot" not in data:
-            raise ConfigError(f"{path}: no [robot] table")
-        if not {"arms", "base", "target"} & set(data["robot"]):
-            params = Params.from_mapping(data, str(path))  # the flat keys of the paper's robot
-            return cls.from_params(params)
-        return cls.from_mapping(data["robot"], f"{path}: robot")
 
     def as_dict(self) -> dict:
         """The description as nested JSON data (the schema of the module docstring)."""
@@ -389,7 +444,7 @@ class Robot:
         return "\n".join(lines)
 
     # --- variations ------------------------------------------------------------------------
-    def with_target(self, mass: float | None = None, inertia: float | None = None, grip_scale=None) -> Robot:
+    def with_target(self, mass: float | None = None, inertia: float | None = None, grip_scale=None) -> PlanarRobot:
         """This robot with another target: mass, inertia, and grip points scaled per arm.
 
         Parameters
@@ -413,8 +468,39 @@ class Robot:
             g = a.grip
             assert g is not None  # a gripping arm
             arms[grips[name]] = Arm(a.name, a.d, a.psi, a.links, Grip(g.x * f, g.y * f, g.alpha), a.rest)
-        return Robot(self.base_mass, self.base_inertia, self.target_mass if mass is None else mass,
+        return PlanarRobot(self.base_mass, self.base_inertia, self.target_mass if mass is None else mass,
                      self.target_inertia if inertia is None else inertia, tuple(arms))  # fmt: skip
+
+
+def _planar_from_mapping(data: Any, where: str) -> PlanarRobot:
+    """The planar robot of a parsed ``[robot]`` description (module docstring)."""
+    if isinstance(data, dict) and not data.get("arms"):
+        raise ConfigError(f"{where}: a robot description needs 1 to {MAX_ARMS} arms ([[robot.arms]] tables), "
+                          "got none")  # fmt: skip
+    t = check_table(data, where, {"base": True, "target": True, "arms": True})
+    base = check_table(t["base"], f"{where}.base", {"mass": True, "inertia": True})
+    target = check_table(t["target"], f"{where}.target", {"mass": True, "inertia": True})
+    arms_data = t["arms"]
+    if not isinstance(arms_data, list) or not arms_data:
+        raise ConfigError(f"{where}.arms must be a list of [[robot.arms]] tables, got {arms_data!r}")
+    arms = []
+    for k, a in enumerate(arms_data):
+        w = f"{where}.arms[{k}]"
+        a = check_table(a, w, {"name": True, "mount": True, "grip": False, "links": True, "rest": False})
+        mount = check_table(a["mount"], f"{w}.mount", {"d": True, "psi": True})
+        grip = None
+        if "grip" in a:
+            g = check_table(a["grip"], f"{w}.grip", {"x": True, "y": True, "alpha": True})
+            grip = Grip(g["x"], g["y"], g["alpha"])
+        links = a["links"]
+        if not isinstance(links, list):
+            raise ConfigError(f"{w}.links must be a list of {{length, mass, inertia, com}} tables")
+        links = tuple(_link(x, f"{w}.links[{j}]") for j, x in enumerate(links))
+        rest = a.get("rest")
+        if rest is not None and not isinstance(rest, list):
+            raise ConfigError(f"{w}.rest must be a list of joint angles [rad], got {rest!r}")
+        arms.append(Arm(a["name"], mount["d"], mount["psi"], links, grip, None if rest is None else tuple(rest)))
+    return PlanarRobot(base["mass"], base["inertia"], target["mass"], target["inertia"], tuple(arms))
 
 
 def _link(data, where: str) -> Link:

@@ -32,6 +32,7 @@ from capture_ctrl_core.structure import ArmStructure, Structure
 
 from .errors import ConfigError
 from .formats import netcdf_safe
+from .robot import Robot
 from .values import check_table, check_value
 
 __all__ = ["Pose", "SpatialArm", "SpatialLink", "SpatialRobot"]
@@ -215,8 +216,9 @@ def _check_joint_names(names: list[str]) -> None:
 
 
 @dataclass(frozen=True)
-class SpatialRobot:
-    """A spatial floating-base robot: base and target bodies, arms (module docstring)."""
+class SpatialRobot(Robot):
+    """A spatial floating-base robot: base and target bodies, arms (module docstring); the
+    :class:`capture_ctrl.robot.Robot` of dimension 3."""
 
     base_mass: float
     base_inertia: tuple[float, ...]

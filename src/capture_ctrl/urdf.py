@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
+from .robot import Robot
 from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot, rpy_matrix
 
 __all__ = ["from_urdf"]
@@ -287,6 +288,9 @@ def _check_inertial(path, name: str, inertial) -> None:
             f"{path}: link {name!r}: <inertia> (ixx, iyy, izz = {moments} kg m^2) has a principal "
             f"moment {eig.min():.4g} < 0; an inertia tensor is positive semi-definite"
         )
+
+
+Robot.readers["urdf"] = from_urdf
 
 
 def _arm_table(a: SpatialArm) -> dict:
