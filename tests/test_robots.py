@@ -367,3 +367,31 @@ def test_one_robot_type_for_both_dimensions():
     assert cc.Robot(paper.base_mass, paper.base_inertia, paper.target_mass, paper.target_inertia, paper.arms) == paper
     with pytest.raises(cc.ConfigError, match=r"robot.dimension must be 2 \(planar\) or 3 \(spatial\), got 4"):
         cc.Robot.from_mapping({**spatial.as_dict(), "dimension": 4})
+
+
+def test_one_model_interface_for_both_dimensions(model, capture_q):
+    """Issue 34, item 2: cc.load_model gives a cc.Model of either kind with the same members;
+    a planar model's invariants from its full rates (the interface) equal those from the
+    independent rates of its fixed partition (eq. 14), two generated routes."""
+    from capture_ctrl.model import PlanarModel
+    from capture_ctrl.spatial import SpatialModel, capture_state
+
+    spatial_cfg = cc.load_config("spatial-dual")
+    spatial = cc.load_model(spatial_cfg.robot)
+    members = ("nq", "nv", "n_f", "joint_names", "M", "bias", "accel", "impact_full", "momentum", "invariants",
+               "target_pose", "weld_residual", "with_params", "hash", "dimension")  # fmt: skip
+    for m, kind, dim in ((model, PlanarModel, 2), (spatial, SpatialModel, 3)):
+        assert isinstance(m, cc.Model) and type(m) is kind and m.dimension == dim
+        assert all(hasattr(m, k) for k in members) and m.joint_names == m.robot.joint_names
+        q = np.zeros(m.nq)
+        q[6 if dim == 3 else 0] = 1.0  # the spatial base's unit quaternion (x, y, z, w)
+        assert m.M(q).shape == (m.nv, m.nv) and m.bias(q, np.zeros(m.nv)).shape == (m.nv,)
+    rng = np.random.default_rng(3)
+    qfd = rng.normal(size=model.n_f)
+    qd = model.qd_full(capture_q, qfd)[0]
+    assert np.allclose(model.invariants(capture_q, qd), model.invariants(capture_q, qfd), rtol=1e-12, atol=1e-12)
+    assert np.array_equal(model.momentum(capture_q, qd), model.invariants(capture_q, qd)[1:])
+    assert np.allclose(model.target_pose(capture_q), model.X(capture_q)[3:], atol=1e-12)
+    assert np.abs(model.weld_residual(capture_q)).max() < 1e-12
+    q0 = capture_state(spatial, spatial_cfg.capture)
+    assert np.abs(spatial.weld_residual(q0)).max() < 1e-9 and spatial.target_pose(q0).shape == (7,)

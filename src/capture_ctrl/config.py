@@ -318,7 +318,7 @@ class ScenarioSettings:
         _validate(self, "scenario")
 
     def disturbance(self, n_joints: int = 6) -> np.ndarray:
-        """The plant's disturbance vector d of :meth:`Model.disturbance` for a robot of
+        """The plant's disturbance vector d of :meth:`PlanarModel.disturbance` for a robot of
         ``n_joints`` joints (the friction lists fitted to it).
 
         Parameters

@@ -29,7 +29,7 @@ from .config import ControllerSettings, fit
 from .errors import ConfigError
 from .hinf import HinfDesign, design_hinf
 from .kinds import controller_kind
-from .model import Model
+from .model import PlanarModel
 from .rfnn import RFNN, LowRankRFNN, make_network
 from .sensor import Measurement
 from .trajectory import Reference
@@ -68,7 +68,7 @@ class Controller:
     ----------
     settings : ControllerSettings
         The ``[controller]`` table.
-    model : Model
+    model : PlanarModel
         The controller's own model (nominal, or the true one for
         ``computed-torque-exact``); ``settings.model_scale`` scales it except for
         ``computed-torque-exact``.
@@ -88,7 +88,7 @@ class Controller:
     controller is refused.
     """
 
-    def __init__(self, settings: ControllerSettings, model: Model, reference: Reference, q_capture,
+    def __init__(self, settings: ControllerSettings, model: PlanarModel, reference: Reference, q_capture,
                  max_condition: float = 1e8):  # fmt: skip
         c = settings
         nf, nj = model.n_f, model.n - 3
@@ -267,7 +267,7 @@ def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None
     return out
 
 
-def make_controller(settings: ControllerSettings, model: Model, reference: Reference, q_capture,
+def make_controller(settings: ControllerSettings, model: PlanarModel, reference: Reference, q_capture,
                     max_condition: float = 1e8) -> Controller | None:  # fmt: skip
     """The controller named by ``settings.name`` (None for ``none``); see :class:`Controller`.
 
@@ -275,7 +275,7 @@ def make_controller(settings: ControllerSettings, model: Model, reference: Refer
     ----------
     settings : ControllerSettings
         The ``[controller]`` table.
-    model : Model
+    model : PlanarModel
         The controller's own model.
     reference : Reference
         Desired output.

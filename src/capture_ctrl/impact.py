@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import Model
+from .model import PlanarModel
 
 __all__ = ["ImpactResult", "capture_impact"]
 
@@ -38,12 +38,12 @@ class ImpactResult:
         return self.energy_loss / float(self.invariants_pre[0]) if self.invariants_pre[0] > 0 else 0.0
 
 
-def capture_impact(model: Model, q, qd_pre, ql_dot_pre) -> ImpactResult:
+def capture_impact(model: PlanarModel, q, qd_pre, ql_dot_pre) -> ImpactResult:
     """Apply eq. 15 at pose ``q`` (on the weld manifold).
 
     Parameters
     ----------
-    model : Model
+    model : PlanarModel
     q : (n,) array
         Robot pose at contact; the load pose is the one the left weld implies.
     qd_pre : (n,) array

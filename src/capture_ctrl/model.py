@@ -22,18 +22,22 @@ from capture_ctrl_core.structure import Structure
 
 from ._ffi import CompiledFunction, Library
 from .errors import CodegenError, SingularConfigurationError
+from .interface import Model
 from .params import Params
 from .robot import PlanarRobot, Robot
 
-__all__ = ["Model", "load_model"]
+__all__ = ["Model", "PlanarModel", "load_model"]
 
 log = logging.getLogger(__name__)
 #: The logger of a build started by :func:`load_model` (its stages and times, at WARNING: shown by default).
 BUILD_LOG = "capture_ctrl.build"
 
 
-class Model:
-    """Compiled dynamics evaluated at one parameter set.
+class PlanarModel(Model):
+    """A planar robot's compiled dynamics at one parameter set: the :class:`Model`
+    interface, and the paper's closed-chain symbols of eq. 12-17 and 29-31 in the robot's
+    fixed partition (``U``, ``M_bar``, ``H_bar``, ``J_0``, ``Omega``, ``M_bar_X``, ...), its
+    independent rates ``qfd`` and the guards of that partition.
 
     Create with :func:`load_model`; :meth:`with_params` gives the same library at other
     parameters without rebuilding (parameters are a runtime input).
@@ -71,23 +75,20 @@ class Model:
         self.param_names: tuple[str, ...] = st.param_names()  # the runtime's own order, checked against the library's
         self.p = robot.vector(self.param_names)
         self.p.flags.writeable = False  # the compiled functions copy it once (capture_ctrl._ffi)
-        self.n, self.n_f = st.n, st.n_f
+        self.n = st.n
         self.independent, self.dependent = st.independent, st.dependent
         #: The disturbance vector of a plant without bias or friction (Coulomb speed 1 keeps tanh(w / v) defined).
         self.no_disturbance = np.concatenate([np.zeros(st.n_dist - 1), [1.0]])
         self._fns: dict[str, CompiledFunction] = {}
 
+    dimension = 2
+
     def __repr__(self) -> str:
         arms = ", ".join(f"{a.name} {len(a.links)}{'g' if a.grip else 'f'}" for a in self.robot.arms)
-        return (f"Model({self.structure.slug}: n = {self.n} coordinates, n_f = {self.n_f} degrees of freedom; "
+        return (f"PlanarModel({self.structure.slug}: n = {self.n} coordinates, n_f = {self.n_f} degrees of freedom; "
                 f"arms {arms}; hash {self.hash[:12]}, library {self.library.path})")  # fmt: skip
 
-    @property
-    def hash(self) -> str:
-        """Build key of the library (derivation source, settings, tool versions)."""
-        return self.library.hash
-
-    def with_params(self, params: Robot | Params) -> Model:
+    def with_params(self, params: Robot | Params) -> PlanarModel:
         """The same compiled library at other physical parameters (same structure).
 
         Parameters
@@ -96,9 +97,9 @@ class Model:
 
         Returns
         -------
-        Model
+        PlanarModel
         """
-        return Model(self.library, params)
+        return PlanarModel(self.library, params)
 
     def fn(self, name: str) -> CompiledFunction:
         """The generated function ``name`` (buffers owned by this model).
@@ -190,11 +191,6 @@ class Model:
     def nv(self) -> int:
         """Length of the rates (``n``)."""
         return self.n
-
-    @property
-    def joint_names(self) -> list[str]:
-        """Joint names in q order after the base's ``x0, y0, th0``: ``<arm>_<i>``."""
-        return [f"{a.name}_{i + 1}" for a in self.robot.arms for i in range(len(a.links))]
 
     def J(self, q) -> np.ndarray:
         """Jacobian of ``[x, y, angle]`` of b_L and b_R (eq. 2; absolute angles).
@@ -510,7 +506,7 @@ class Model:
         """
         return self.call("impact", q, qd_pre, ql_dot_pre)
 
-    def invariants(self, q, qfd) -> np.ndarray:
+    def invariants(self, q, v) -> np.ndarray:
         """``[T, P_x, P_y, L_z]`` of robot + load: kinetic energy [J], linear momentum
         [kg m/s], angular momentum about the inertial origin [kg m^2/s].
 
@@ -518,14 +514,45 @@ class Model:
         ----------
         q : (n,) array
             Robot coordinates [m, m, rad...].
-        qfd : (n_f,) array
-            Independent rates [m/s, rad/s].
+        v : (n,) or (n_f,) array
+            The robot's rates ``qd`` (the :class:`Model` interface; admissible), or the
+            independent rates ``qfd`` of the fixed partition (eq. 14).
 
         Returns
         -------
         ndarray, shape (4,)
         """
-        return self.call("invariants", q, qfd)
+        if np.shape(v) == (self.n,):
+            return self.outputs(q, v)[3]
+        return self.call("invariants", q, v)
+
+    def momentum(self, q, v) -> np.ndarray:
+        """``(P_x, P_y, L_z)`` of robot + load (:meth:`invariants` without the energy).
+
+        Parameters
+        ----------
+        q, v : (n,) arrays
+            Robot coordinates and admissible rates.
+        """
+        return self.invariants(q, v)[1:]
+
+    def target_pose(self, q) -> np.ndarray:
+        """``(x_l, y_l, th_l)`` of the load implied by the first gripping arm (eq. 1).
+
+        Parameters
+        ----------
+        q : (n,) array
+        """
+        return self.q_l(q)
+
+    def weld_residual(self, q) -> np.ndarray:
+        """The other gripping arms' weld residuals (3 each) at the load pose of :meth:`target_pose`.
+
+        Parameters
+        ----------
+        q : (n,) array
+        """
+        return self.weld(q, self.q_l(q))
 
     def open_invariants(self, q, qd, ql_dot) -> np.ndarray:
         """As :meth:`invariants` for free robot rates and load rates, the load at its
@@ -959,4 +986,4 @@ def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Pa
         from .spatial import SpatialModel
 
         return SpatialModel(lib, robot)  # type: ignore[return-value, arg-type]
-    return Model(lib, robot)
+    return PlanarModel(lib, robot)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import Model
+from .model import PlanarModel
 
 __all__ = ["Plant"]
 
@@ -19,13 +19,13 @@ class Plant:
 
     Parameters
     ----------
-    model : Model
+    model : PlanarModel
         The compiled model at the true physical parameters.
     disturbance : (n_dist,) array, optional
-        Plant-only forces ``d`` of :meth:`Model.disturbance` (default none).
+        Plant-only forces ``d`` of :meth:`PlanarModel.disturbance` (default none).
     """
 
-    def __init__(self, model: Model, disturbance=None):
+    def __init__(self, model: PlanarModel, disturbance=None):
         self.model = model
         self.d = model.no_disturbance.copy() if disturbance is None else np.asarray(disturbance, dtype=float)
         self._step, self._outputs, self._guards = model.fn("step"), model.fn("outputs"), model.fn("chain_guards")

@@ -379,8 +379,8 @@ class PlanarRobot(Robot):
 
     @property
     def joint_names(self) -> list[str]:
-        """The joints' coordinates ``th1, th2, ...`` in ``q`` order (every arm's, in file order)."""
-        return self.q_labels()[3:]
+        """The joints in ``q`` order after the base's ``x0, y0, th0``: ``<arm>_<i>``."""
+        return [f"{a.name}_{i + 1}" for a in self.arms for i in range(len(a.links))]
 
     def to_params(self) -> Params | None:
         """The flat parameters of this robot if it is the paper's kind (two gripping

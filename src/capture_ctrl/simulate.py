@@ -30,7 +30,7 @@ from .controller import Controller, ControlTerms, make_controller
 from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, SimulationError
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
-from .model import Model, load_model
+from .model import Model, PlanarModel, load_model
 from .names import LOOPS
 from .plant import Plant
 from .results import SimResult, array_columns, columns
@@ -41,6 +41,13 @@ from .trajectory import Reference
 __all__ = ["ClosureError", "Scenario", "identify", "prepare", "simulate"]
 
 log = logging.getLogger(__name__)
+
+
+def _planar(model: Model) -> PlanarModel:
+    """``model`` as the planar kind it must be here (a spatial robot's run is simulate3d's)."""
+    if not isinstance(model, PlanarModel):
+        raise ConfigError(f"a planar run was given the model of a {model.dimension}-D robot ({model.structure.slug})")
+    return model
 
 
 def _divisor(big: float, small: float, what: str) -> int:
@@ -69,7 +76,7 @@ class Scenario:
     given: Config | None = None  # the config as given (``config`` with rfnn_algorithm "auto" resolved)
 
     @property
-    def model(self) -> Model:
+    def model(self) -> PlanarModel:
         """The plant's compiled model."""
         return self.plant.model
 
@@ -105,15 +112,15 @@ def _check_budget(config: Config, library=None) -> tuple[int, int, int]:
     return n_steps, n_sub, n_samp
 
 
-def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None = None) -> Scenario:
+def prepare(config: Config, model: PlanarModel | None = None, ctrl_model: PlanarModel | None = None) -> Scenario:
     """Capture pose, impact, plant, sensor, reference and controller for ``config``.
 
     Parameters
     ----------
     config : Config
-    model : Model, optional
+    model : PlanarModel, optional
         A compiled model (its library is used at ``config.robot``); loaded if omitted.
-    ctrl_model : Model, optional
+    ctrl_model : PlanarModel, optional
         The controller's model; by default the plant's library at
         ``config.controller_robot`` (the true one for ``computed-torque-exact``).
 
@@ -133,7 +140,7 @@ def prepare(config: Config, model: Model | None = None, ctrl_model: Model | None
             f"controller {config.controller.name}: the closed chain of this robot ({config.robot.structure.slug}) has "
             f"{nf} degrees of freedom, fewer than the 6 of the task X = [base pose; target pose]; use controller none"
         )
-    model = model.with_params(config.robot) if model is not None else load_model(config.robot)
+    model = _planar(model.with_params(config.robot) if model is not None else load_model(config.robot))
     _check_budget(config, model.library)
     pose = capture_pose(config.robot, config.capture)
     impact = capture_impact(model, pose.q, config.q_dot, config.capture.load_velocity)
@@ -308,8 +315,9 @@ def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None, loop: str = "c
     rec.add(st.t, st.x, st.tau, st.terms)
 
 
-def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | None = None, progress: bool = False,
-             check: bool = True, trace: list | None = None, loop: str | None = None) -> SimResult:  # fmt: skip
+def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarModel | None = None,
+             progress: bool = False, check: bool = True, trace: list | None = None,
+             loop: str | None = None) -> SimResult:  # fmt: skip
     """Run the scenario of ``config`` and return its sampled trajectory.
 
     Parameters
@@ -318,7 +326,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     model : Model, optional
         The plant's compiled model (loaded if omitted; its parameters are replaced by
         ``config.robot``).
-    ctrl_model : Model, optional
+    ctrl_model : PlanarModel, optional
         The controller's model, when it should differ from the default (see
         :func:`prepare`).
     progress : bool
@@ -372,7 +380,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
             loop=loop,
         )
     t_wall = time.perf_counter()
-    sc = prepare(config, model, ctrl_model)
+    sc = prepare(config, None if model is None else _planar(model), ctrl_model)
     if trace is not None and sc.controller is not None:
         sc.controller.trace = trace
     rec = _Recorder(sc)
@@ -425,7 +433,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: Model | 
     return result
 
 
-def identify(config: Config, window: tuple[float, float] | None = None, model: Model | None = None) -> tuple:
+def identify(config: Config, window: tuple[float, float] | None = None, model: PlanarModel | None = None) -> tuple:
     """Simulate the free motion of ``config`` and identify its target from the measured motion.
 
     Parameters
@@ -435,7 +443,7 @@ def identify(config: Config, window: tuple[float, float] | None = None, model: M
         measurement noise.
     window : (float, float), optional
         ``(t0, t1)`` [s] within the free motion ``[0, controller.t_on]`` (default: all of it).
-    model : Model, optional
+    model : PlanarModel, optional
         The compiled model (loaded if omitted).
 
     Returns
@@ -458,7 +466,7 @@ def identify(config: Config, window: tuple[float, float] | None = None, model: M
     if not (0.0 <= t0 < t1 <= t_on + 1e-12):
         raise ConfigError(f"--window {t0!r},{t1!r}: it must satisfy 0 <= T0 < T1 <= t_on = {t_on!r} s (free motion, "
                           "when momentum and energy are conserved)")  # fmt: skip
-    model = load_model(config.robot) if model is None else model.with_params(config.robot)
+    model = _planar(load_model(config.robot) if model is None else model.with_params(config.robot))
     run = simulate(config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": t1}}), model)
     sel = (run.t >= t0 - 1e-12) & (run.t <= t1 + 1e-12)
     sc = config.scenario

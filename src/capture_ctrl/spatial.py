@@ -21,6 +21,7 @@ from capture_ctrl_core.loader import Library
 
 from ._ffi import CompiledFunction
 from .errors import ConfigError, UnreachablePoseError
+from .interface import Model
 from .robot3d import Pose, SpatialRobot, quat_from_matrix, rpy_matrix
 
 __all__ = ["SpatialCapture", "SpatialModel", "capture_state", "quat_from_matrix"]
@@ -42,7 +43,7 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
 
 
 # --- the model ------------------------------------------------------------------------------
-class SpatialModel:
+class SpatialModel(Model):
     """The compiled model of a spatial robot (``cc.load_model`` of a :class:`SpatialRobot`).
 
     Parameters
@@ -61,7 +62,6 @@ class SpatialModel:
             raise ConfigError(f"the library in {library.directory} takes its parameters in another order; run "
                               "`capture-ctrl generate --force`")  # fmt: skip
         self.library, self.robot, self.structure = library, robot, st
-        self.nq, self.nv, self.n_f = st.nq, st.nv, st.n_f
         self.p = robot.vector(st.param_names())
         self._fns: dict[str, CompiledFunction] = {}
         #: What the hot functions take: ``prepare(p)`` (rotations of the rpy angles, unit axes), once per model.
@@ -74,15 +74,7 @@ class SpatialModel:
         return (f"SpatialModel({self.structure.slug}: nq = {self.nq}, nv = {self.nv}, n_f = {self.n_f}; arms {arms}; "
                 f"hash {self.hash[:12]})")  # fmt: skip
 
-    @property
-    def hash(self) -> str:
-        """Build key of the library."""
-        return self.library.hash
-
-    @property
-    def joint_names(self) -> list[str]:
-        """Joint names in q order (URDF names for an imported robot, ``<arm>_<i>`` else)."""
-        return self.robot.joint_names
+    dimension = 3
 
     def with_params(self, robot: SpatialRobot) -> SpatialModel:
         """The same library at other numbers (same structure).

@@ -17,7 +17,7 @@ def user_script(folder: Path) -> float:
     params: cc.Params = cc.Params.paper().replace(m_l=60.0)
     robot: cc.Robot = cc.Robot.from_params(params)
     model: cc.Model = cc.load_model(robot)
-    q = np.zeros(model.n)
+    q = np.zeros(model.nq)
     M: np.ndarray = model.M(q)
     config: cc.Config = cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 3.0}})
     result: cc.SimResult = cc.simulate(config, model)
