@@ -27,31 +27,62 @@ def test_a_netcdf_file_loads_back_into_the_same_result(run, tmp_path):
 
 
 def test_the_netcdf_file_follows_cf_conventions(run, tmp_path):
+    """Issue 37, item 2: one variable per array, over ("t", D) with D's labels as its
+    coordinate; the units of every column in column_units, units when they agree."""
     run.save(tmp_path / "r.nc")
     with xr.open_dataset(tmp_path / "r.nc") as ds:
-        assert ds.attrs["Conventions"].startswith("CF-") and dict(ds.sizes) == {"t": len(run.t)}
+        assert ds.attrs["Conventions"].startswith("CF-") and ds.sizes["t"] == len(run.t)
         assert ds["t"].attrs["units"] == "s"
+        assert set(ds.data_vars) == set(run.arrays()) - {"t"}
         for name, v in ds.data_vars.items():
-            assert v.dims == ("t",) and v.dtype == np.float64, name
-            assert v.attrs["units"] and v.attrs["long_name"], name
-        assert ds["q_th1"].attrs["units"] == "rad" and ds["q_x0"].attrs["units"] == "m"
-        assert ds["tau_tau1"].attrs["units"] == "N m" and ds["w_norm"].attrs["units"] == "1"
+            assert v.dims[0] == "t" and v.dtype == np.float64 and v.attrs["long_name"], name
+            assert len(v.attrs.get("column_units", [v.attrs.get("units")])) == (v.shape[1] if v.ndim == 2 else 1)
+        joints = ["x0", "y0", "th0"] + [f"th{i}" for i in range(1, 7)]
+        assert ds.q.dims == ("t", "joint") and list(ds.joint.values) == joints
+        assert list(ds.q.attrs["column_units"]) == ["m", "m"] + ["rad"] * 7 and "units" not in ds.q.attrs
+        assert list(ds.qd.attrs["column_units"]) == ["m/s", "m/s"] + ["rad/s"] * 7
+        assert ds.X.dims == ds.X_d.dims == ds.X_dot.dims == ("t", "task")
+        assert ds.tau.sel(input="tau1").size == len(run.t) and ds.w_norm.attrs["units"] == "1"
         # issue 35, D20: literal units, not the writer's own tables read back
         assert ds["closure"].attrs["units"] == "1" and "mixed units (m, rad)" in ds["closure"].attrs["comment"]
-        assert ds["qd_th1_dot"].attrs["units"] == "rad/s" and ds["qd_x0_dot"].attrs["units"] == "m/s"
-        assert ds["X_dot_th_l_dot"].attrs["units"] == "rad/s" and ds["invariants_L_z"].attrs["units"] == "kg m^2/s"
+        assert list(ds.X_dot.attrs["column_units"])[-1] == "rad/s"
+        assert list(ds.invariants.attrs["column_units"]) == ["J", "kg m/s", "kg m/s", "kg m^2/s"]
         for key in ("status", "scenario", "controller", "library_hash", "config"):
             assert ds.attrs[key], key
         assert ds.attrs["library_hash"] == run.meta["library_hash"]
-        np.testing.assert_array_equal(ds["X_dot_th_l_dot"].values, run.X_dot[:, 5])
+        np.testing.assert_array_equal(ds.X_dot.sel(task="th_l").values, run.X_dot[:, 5])
+        np.testing.assert_array_equal(ds.q.sel(joint="th1").values, run.q[:, 3])
+
+
+def _old_layout(run) -> xr.Dataset:
+    """A run in the netCDF layout of 0.5: one variable per column, with array and column attributes."""
+    ds = xr.Dataset(coords={"t": ("t", run.t, {"units": "s"})},
+                    attrs={"capture_ctrl_meta": json.dumps(run.meta, sort_keys=True)})  # fmt: skip
+    for array, a in run.arrays().items():
+        if array == "t":
+            continue
+        if a.ndim == 1:
+            ds[array] = ("t", a, {"array": array, "column": 0})
+        else:
+            for i, c in enumerate(run.meta["columns"][array]["columns"]):
+                name = c if c.startswith(array + "_") else f"{array}_{c}"
+                ds[name] = ("t", a[:, i], {"array": array, "column": i})
+    return ds
+
+
+def test_a_netcdf_file_of_0_5_is_still_read(run, tmp_path):
+    _old_layout(run).to_netcdf(tmp_path / "old.nc")
+    back = cc.SimResult.load(tmp_path / "old.nc")
+    assert all(np.array_equal(getattr(back, k), a) for k, a in run.arrays().items())
 
 
 def test_to_pandas_labels_every_signal(run):
     df = run.to_pandas()
-    assert df.index.name == "t" and len(df) == len(run.t)
+    assert df.index.name == "t" and len(df) == len(run.t) and df.columns.names == ["array", "column"]
     width = sum(np.asarray(a).reshape(len(run.t), -1).shape[1] for k, a in run.arrays().items() if k != "t")
-    assert df.shape[1] == width and df.attrs["units"]["q.th1"] == "rad"
-    np.testing.assert_array_equal(df["tau.tau1"].to_numpy(), run.tau[:, 3])
+    assert df.shape[1] == width and df.attrs["units"][("q", "th1")] == "rad"
+    np.testing.assert_array_equal(df["tau"]["tau1"].to_numpy(), run.tau[:, 3])
+    np.testing.assert_array_equal(df[("closure", "closure")].to_numpy(), run.closure)
 
 
 def test_the_cli_writes_netcdf_and_refuses_a_damaged_file(tmp_path, capsys):
@@ -69,7 +100,7 @@ def test_the_cli_writes_netcdf_and_refuses_a_damaged_file(tmp_path, capsys):
 
 
 def _nc_with(run, path, edit) -> None:
-    ds = run.to_xarray()
+    ds = _old_layout(run)
     edit(ds)
     ds.to_netcdf(path)
 
@@ -80,12 +111,18 @@ def _nc_with(run, path, edit) -> None:
     ("meta a list", lambda ds: ds.attrs.__setitem__("capture_ctrl_meta", "[1, 2]"),
      r"capture_ctrl_meta is a JSON list, not an object"),
     ("a column missing", lambda ds: ds.__delitem__("q_th1"), r"array 'q' has columns \[0, 1, 2, 4"),
+    ("stored twice", lambda ds: ds.__setitem__("q", (("t", "joint"), np.zeros((ds.sizes["t"], 9)))),
+     r"array 'q' is stored both whole and by column"),
 ])  # fmt: skip
 def test_a_netcdf_file_that_does_not_hold_one_run_is_refused(run, tmp_path, what, edit, match):
-    """Issue 35, A7 and B12: two variables claiming one column (q would get 10 columns)."""
+    """Issue 35, A7 and B12: two variables claiming one column (q would get 10 columns), in
+    the layout of 0.5 (one variable per column); this version's layout: a column fewer."""
     _nc_with(run, tmp_path / "bad.nc", edit)
     with pytest.raises(cc.ConfigError, match=match):
         cc.SimResult.load(tmp_path / "bad.nc")
+    run.to_xarray().isel(joint=slice(0, 8)).to_netcdf(tmp_path / "narrow.nc")
+    with pytest.raises(cc.ConfigError, match=r"array 'q' has 8 columns; its meta names 9"):
+        cc.SimResult.load(tmp_path / "narrow.nc")
 
 
 def _npz_with(run, path, **changes) -> None:

@@ -364,7 +364,7 @@ def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_pat
                      str(tmp_path / f"r.{suffix}")]) == 0  # fmt: skip
     a, b = cc.SimResult.load(tmp_path / "r.nc"), cc.SimResult.load(tmp_path / "r.npz")
     assert all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("t", "q", "v", "target_q", "invariants"))
-    assert a.to_pandas()["q.base_qw"].iloc[0] == pytest.approx(1.0)
+    assert a.to_pandas()[("q", "base_qw")].iloc[0] == pytest.approx(1.0)
     assert main(["config", "show", "--config", str(EXAMPLE)]) == 0
     (tmp_path / "back.toml").write_text(capsys.readouterr().out)
     assert cc.load_config(str(tmp_path / "back.toml")).robot == cc.load_config(str(EXAMPLE)).robot
