@@ -247,16 +247,6 @@ class SpatialRobot(Robot):
         return Structure(tuple(ArmStructure(len(a.links), a.grip is not None) for a in self.arms), 3)
 
     @property
-    def nq(self) -> int:
-        """Length of q: base position (3), quaternion (4), joint angles."""
-        return self.structure.nq
-
-    @property
-    def nv(self) -> int:
-        """Length of v: base twist (6), joint rates."""
-        return self.structure.nv
-
-    @property
     def joint_names(self) -> list[str]:
         """Joint names in q order: the link's ``name`` (a URDF joint's) or ``<arm>_<i>``."""
         return [k.name or f"{a.name}_{i + 1}" for a in self.arms for i, k in enumerate(a.links)]
