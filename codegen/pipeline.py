@@ -406,7 +406,11 @@ def ensure_built(directory: str | Path | None = None, force: bool = False, log: 
             return BuildResult(lib, built=False, timings=timings)
         except CodegenError as exc:
             reason = re.sub(r"; run `capture-ctrl generate[^`]*`( to rebuild)?", "", str(exc))  # it is running
-            log(f"building the compiled model: {reason}")
+            if not (directory / mf.MANIFEST).exists():  # nothing built yet: not an error to report
+                log(f"building the compiled model: first build of {structure.slug} in {directory} (about "
+                    f"{structure.build_estimate():.0f} s)")  # fmt: skip
+            else:
+                log(f"building the compiled model: {reason}")
     check_build_cost(structure)  # before anything is created
     from filelock import FileLock
 

@@ -346,3 +346,15 @@ def test_a_build_limit_that_is_not_a_positive_number_of_seconds_is_refused(raw, 
     monkeypatch.setenv("CAPTURE_CTRL_BUILD_LIMIT", "2")
     with pytest.raises(CodegenError, match=r"would take about \d+ s to derive and compile, more than the limit of 2 s"):
         pipeline.check_build_cost(Structure.from_slug("3g-3g"))
+
+
+def test_a_first_build_says_so_not_a_missing_file(tmp_path, monkeypatch):
+    """Issue 37, item 4: an empty cache is a first build, not "manifest.json does not exist"
+    (the limit stops it before any stage, so no compile runs here)."""
+    from capture_ctrl_core.errors import CodegenError
+
+    monkeypatch.setenv("CAPTURE_CTRL_BUILD_LIMIT", "1")
+    log: list[str] = []
+    with pytest.raises(CodegenError, match="more than the limit of 1 s"):
+        pipeline.ensure_built(tmp_path / "cache", log=log.append)
+    assert log[0].startswith("building the compiled model: first build of 3g-3g in ") and "does not exist" not in log[0]
