@@ -163,3 +163,28 @@ def test_a_urdf_example_where_a_config_is_asked_says_how_to_import_it(tmp_path, 
         assert "'satellite-dual-urdf' is the URDF example satellite-dual.urdf" in err and "robot import" in err, err
         assert "did you mean" not in err and "does not exist" not in err and err.count("\n") == 1
     assert not list(tmp_path.iterdir())
+
+
+def test_a_massless_world_above_the_base_is_dropped_and_massless_bodies_are_named(tmp_path, caplog):
+    """Issue 36, item 1: UR files hang the arm under a massless ``world`` link (--base was refused);
+    a link without <inertial> on an arm is massless, as in Pinocchio, and named."""
+    world = (
+        '<link name="world"/><joint name="world_joint" type="fixed"><parent link="world"/><child link="bus"/></joint>'
+    )
+    with caplog.at_level("WARNING", logger="capture_ctrl.urdf"):
+        robot = cc.Robot.from_urdf(edited(tmp_path, world), "bus", HANDS)
+    assert robot == cc.Robot.from_urdf(URDF, "bus", HANDS)
+    assert "link 'world' above the base 'bus' is massless and holds nothing else: dropped" in caplog.text
+    heavy = '<link name="world"><inertial><mass value="5"/>' + INERTIA + '</inertial></link><joint name="wj" ' \
+            'type="fixed"><parent link="world"/><child link="bus"/></joint>'  # fmt: skip
+    with pytest.raises(cc.ConfigError, match=r"base link 'bus' has a parent joint \(wj\)"):
+        cc.Robot.from_urdf(edited(tmp_path, heavy), "bus", HANDS)
+    caplog.clear()
+    text = URDF.read_text()
+    i = text.index('<link name="left_wrist_roll_link">')
+    (tmp_path / "m.urdf").write_text(
+        text[:i] + '<link name="left_wrist_roll_link">\n' + text[text.index("</link>", i) :]
+    )
+    with caplog.at_level("WARNING", logger="capture_ctrl.urdf"):
+        cc.Robot.from_urdf(tmp_path / "m.urdf", "bus", HANDS)
+    assert "the bodies of links 'left_wrist_roll_link' have no mass and no inertia" in caplog.text

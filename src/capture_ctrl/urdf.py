@@ -16,6 +16,7 @@ joint shared by two arms are refused, naming the joint.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from pathlib import Path
@@ -26,6 +27,8 @@ import numpy as np
 from .errors import ConfigError
 from .robot import Robot
 from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot, rpy_matrix
+
+log = logging.getLogger(__name__)
 
 __all__ = ["from_urdf"]
 
@@ -108,7 +111,8 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
     """
     robot = _read(path)
     links = {link.name: link for link in robot.links}
-    parent_joint = _tree(path, robot, links)
+    joints = _drop_empty_parents(path, list(robot.joints), links, base_link)
+    parent_joint = _tree(path, joints, links)
     for name in [base_link, *hands.values()]:
         if name not in links:
             raise ConfigError(f"{path}: no link {name!r} (links: {', '.join(list(links)[:8])}...)")
@@ -126,6 +130,10 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
             T_in = T @ _origin(link.inertial)
             R = T_in[:3, :3]
             b.add(float(link.inertial.mass or 0.0), T_in[:3, 3], R @ _tensor(link.inertial) @ R.T)
+    moving = sorted(j.child for j in joints if j.type in _MOVABLE and _massless_body(bodies.get(j.child)))
+    if moving:  # URDF allows it, Pinocchio takes it so: said, not refused
+        log.warning("%s: the bodies of links %s have no mass and no inertia (no <inertial>): massless, as in "
+                    "Pinocchio", path, ", ".join(map(repr, moving)))  # fmt: skip
 
     # the arms: movable joints from the base to each hand
     arms_joints: dict[str, list] = {}
@@ -190,8 +198,6 @@ def _read(path: str | Path):
     """The robot of a URDF file: well-formed XML first (with its line and column when not),
     then yourdfpy, whose own fallback to a recovering parser would silently drop what follows
     a broken tag."""
-    import logging
-
     import yourdfpy
     from lxml import etree
 
@@ -214,12 +220,44 @@ def _read(path: str | Path):
         quiet.level = level
 
 
-def _tree(path, robot, links: dict) -> dict:
+def _massless_body(b: _Body | None) -> bool:
+    return b is None or (b.m == 0.0 and not any(np.any(I_c) for _, _, I_c in b.parts))
+
+
+def _massless(link) -> bool:
+    inertial = link.inertial
+    return inertial is None or (not inertial.mass and not np.any(_tensor(inertial)))
+
+
+def _drop_empty_parents(path, joints: list, links: dict, base_link: str) -> list:
+    """The joints without the massless links above the base (a ``world`` link, as UR files
+    have), each hung by a fixed joint and holding nothing else; dropped from ``links`` too,
+    with a note. Any other parent of the base stays (and is refused by the caller)."""
+    children: dict[str, list] = {}
+    for j in joints:
+        children.setdefault(j.parent, []).append(j)
+    link = base_link
+    while True:
+        above = [j for j in joints if j.child == link]
+        if len(above) != 1 or above[0].type != "fixed" or above[0].parent not in links:
+            return joints
+        j = above[0]
+        parent = links[j.parent]
+        if not _massless(parent) or len(children.get(j.parent, [])) != 1:
+            return joints
+        log.warning("%s: link %r above the base %r is massless and holds nothing else: dropped with its joint %r",
+                    path, j.parent, base_link, j.name)  # fmt: skip
+        joints = [k for k in joints if k is not j]
+        del links[j.parent]
+        link = j.parent
+
+
+def _tree(path, joints: list, links: dict) -> dict:
     """``{child link: its joint}`` of a URDF that is one tree of the supported joints:
     unique joint names, one parent per link, no cycle, one root; refused otherwise."""
     parent_joint: dict[str, Any] = {}
     names: set[str] = set()
-    for j in robot.joints:
+    for j in joints:
         if j.name in names:
             raise ConfigError(f"{path}: two joints are named {j.name!r}; joint names must be unique")
         names.add(j.name)
