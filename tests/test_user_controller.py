@@ -82,3 +82,35 @@ def test_a_user_controller_runs_in_a_dask_sweep(joint_pd, tmp_path):
     p.write_text(head + '[distributions]\n"load.m_l" = { dist = "uniform", low = 0.8, high = 1.2, mode = "factor" }\n')
     counts = run_sweep(load_sweep(p), tmp_path / "out", n_workers=1)
     assert counts["computed"] == 2 and counts["complete"] == 2, counts
+
+
+class JointHold:
+    """One class for both dimensions, through the model interface: a joint-space PD toward
+    the capture posture on the joints (the base and the target left free)."""
+
+    def __init__(self, settings, model, reference, q_capture, max_condition):
+        self.nv, self.base = model.nv, (3, 3) if model.dimension == 2 else (7, 6)  # base coordinates in q, v
+        self.q_joints = np.asarray(q_capture, dtype=float)[self.base[0] :]
+
+    def step(self, t, y):
+        tau = np.zeros(self.nv)
+        tau[self.base[1] :] = -200.0 * (y.q[self.base[0] :] - self.q_joints) - 400.0 * y.qd[self.base[1] :]
+        return ControlOutput(tau=tau, terms=ControlTerms())
+
+
+def test_a_user_controller_registered_once_runs_on_a_planar_and_a_spatial_robot():
+    """Issue 34, item 6: the same registered class on the paper robot and on spatial-dual
+    (the Python loop runs it); it holds the joints nearer the capture posture than free motion."""
+    register_controller("joint-hold", JointHold)
+    try:
+        for cfg, base, base_rates in ((cc.Config.preset("corrected"), 3, 3), (cc.load_config("spatial-dual"), 7, 6)):
+            cfg = cfg.with_changes({"controller": {"name": "joint-hold", "t_on": 0.5},
+                                    "simulation": {"t_end": 3.0}})  # fmt: skip
+            r = cc.simulate(cfg)
+            free = cc.simulate(cfg.with_changes({"controller": {"name": "none"}}))
+            assert r.status == "complete" and r.meta["controller"] == "joint-hold" and r.meta["loop"]["python"] > 0
+            drift, held = (np.abs(x.q[-1, base:] - x.q[0, base:]).max() for x in (free, r))
+            assert held < 0.5 * drift, (held, drift)
+            assert np.abs(r.tau[:, :base_rates]).max() == 0.0 and np.abs(r.tau[-1, base_rates:]).max() > 0
+    finally:
+        unregister_controller("joint-hold")

@@ -353,7 +353,10 @@ def runs_compiled3d(ctrl) -> bool:
     """
     if ctrl is None:
         return True
-    return ctrl.trace is None and all(type(n) in (LowRankRFNN, RFNN) for n in ctrl.networks)
+    from .controller3d import SpatialController
+
+    return type(ctrl) is SpatialController and ctrl.trace is None and all(type(n) in (LowRankRFNN, RFNN)
+                                                                          for n in ctrl.networks)  # fmt: skip
 
 
 def _checked_size(library, symbol: str, spec) -> None:

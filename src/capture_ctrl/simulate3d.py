@@ -47,7 +47,8 @@ def check_budget(config) -> tuple[int, int, int]:
     config : SpatialConfig
     """
     sim, c, st = config.simulation, config.controller, config.robot.structure
-    if controller_kind(c.name).acts and st.n_f < N_TASK_3D:
+    kind = controller_kind(c.name)
+    if kind.builtin and kind.acts and st.n_f < N_TASK_3D:
         raise ConfigError(
             f"controller {c.name}: the closed chain of this robot ({st.slug}) has {st.n_f} degrees of freedom, "
             "fewer than the 12 of the task X = [base pose; target pose]; use controller none (--no-control)"
@@ -67,15 +68,22 @@ def check_budget(config) -> tuple[int, int, int]:
 
 
 def _controller(config, model: SpatialModel, q0: np.ndarray) -> SpatialController | None:
+    """The run's controller: a built-in one (:class:`SpatialController`), or a user's of
+    :func:`capture_ctrl.kinds.register_controller`, made as in a planar run (its model the
+    controller's, a :class:`capture_ctrl.Model` of dimension 3)."""
     c = config.controller
-    if not controller_kind(c.name).acts:
+    kind = controller_kind(c.name)
+    if not kind.acts:
         return None
     if c.rfnn_algorithm == "auto":
         c = dataclasses.replace(c, rfnn_algorithm=config.network_form)
     own = model if config.controller_robot == config.robot else model.with_params(config.controller_robot)
-    if controller_kind(c.name).exact_model:
+    if kind.exact_model:
         own = model
-    return SpatialController(c, own, reference(config, model, q0), q0, config.simulation.max_condition)
+    ref = reference(config, model, q0)
+    if kind.factory is not None:  # the Python loop runs it (runs_compiled3d)
+        return kind.factory(c, own, ref, q0, config.simulation.max_condition)  # type: ignore[return-value]
+    return SpatialController(c, own, ref, q0, config.simulation.max_condition)
 
 
 def reference(config, model: SpatialModel, q0: np.ndarray) -> Reference:
@@ -146,7 +154,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
            for k in SPATIAL_ARRAYS}  # fmt: skip
     step, target, inv, weld, task = (model.fn(n) for n in ("step", "target", "invariants", "weld", "task"))
     ref = reference_rotations(model, q0)
-    X_ref = ctrl.reference if ctrl is not None else reference(config, model, q0)
+    X_ref = ctrl.reference if isinstance(ctrl, SpatialController) else reference(config, model, q0)
     d = config.disturbance()
     p, h = model.c, sim.dt
     tau, terms = np.zeros(model.nv), None
@@ -180,7 +188,9 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     def hold(row: int, tau: np.ndarray, terms) -> None:  # the input held from the row's sample on, and its terms
         rec["tau"][row] = tau
         if terms is not None:
-            rec["u_model"][row], rec["u_rfnn"][row], rec["u_mu"][row] = terms.model, terms.rfnn, terms.mu
+            for name, v in (("u_model", terms.model), ("u_rfnn", terms.rfnn), ("u_mu", terms.mu)):
+                if v.size:  # a controller that does not report a term leaves it zero
+                    rec[name][row] = v
             rec["w_norm"][row] = terms.w_norm
             if terms.rfnn_bound is not None:
                 rec["rfnn_err_bound"][row] = terms.rfnn_bound
@@ -200,7 +210,10 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             q, v = x[: model.nq], x[model.nq :]
             X, X_dot = task.into(q, v, ref, p)[:2]
             out = ctrl.step(t, sensor.measure(q, v, X, X_dot))
-            st["tau"], st["terms"] = out.tau, out.terms
+            st["tau"], st["terms"] = np.asarray(out.tau, dtype=float), out.terms
+            if st["tau"].shape != (model.nv,):
+                raise ConfigError(f"controller {c.name}: step() returned tau of shape {st['tau'].shape}, not "
+                                  f"({model.nv},) (the base's force and torque, then one per joint)")  # fmt: skip
         st["x"], st["t"] = step.into(x, st["tau"], p, h, d)[0].copy(), (k + 1) * h
         check_state(st["x"], st["t"])
 
@@ -282,10 +295,10 @@ def _controller_meta(ctrl: SpatialController | None, config) -> dict:
     if ctrl is None:
         return {}
     out: dict = {}
-    if ctrl.hinf is not None:
-        P_min = float(np.linalg.eigvalsh(ctrl.hinf.P).min())
-        out["hinf"] = {"riccati_residual": ctrl.hinf.residual, "P_eig_min": P_min}
-    if ctrl.networks:
+    hinf = getattr(ctrl, "hinf", None)  # a user's controller may have neither
+    if hinf is not None:
+        out["hinf"] = {"riccati_residual": hinf.residual, "P_eig_min": float(np.linalg.eigvalsh(hinf.P).min())}
+    if getattr(ctrl, "networks", None):
         form = config.network_form
         net: dict = {"algorithm": form, "subsystems": ["base", "target"], "rules": ctrl.networks[0].n_rules,
                      "terms": sum(n.n_terms for n in ctrl.networks)}  # fmt: skip
