@@ -44,7 +44,11 @@ def read_toml(path: str | Path) -> dict:
         with open(path, "rb") as f:
             return tomli.load(f)
     except FileNotFoundError:
-        raise ConfigError(f"config file {path} does not exist") from None
+        from .examples import catalogue
+
+        ex = catalogue().get(path.stem)
+        hint = f" (the example {path.stem!r} ships with the package: give its name, --config {path.stem})" if ex else ""
+        raise ConfigError(f"config file {path} does not exist{hint}") from None
     except IsADirectoryError:
         raise ConfigError(f"config file {path} is a folder") from None
     except UnicodeDecodeError as exc:
