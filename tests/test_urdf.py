@@ -188,3 +188,61 @@ def test_a_massless_world_above_the_base_is_dropped_and_massless_bodies_are_name
     with caplog.at_level("WARNING", logger="capture_ctrl.urdf"):
         cc.Robot.from_urdf(tmp_path / "m.urdf", "bus", HANDS)
     assert "the bodies of links 'left_wrist_roll_link' have no mass and no inertia" in caplog.text
+
+
+def test_joint_limits_are_read_as_pinocchio_reads_them_and_a_run_names_each_one_it_crosses(tmp_path, capsys):
+    """Issue 36, item 3 (recording): the <limit>s of the URDF as Pinocchio's buildModelFromUrdf
+    reads them (position limits of revolute joints; velocity and effort of all), kept through
+    the written description; a free motion names the limits it crosses in meta["limits"]
+    (joint, kind, limit, first time, worst) and `show` says so."""
+    import pinocchio as pin
+
+    text = URDF.read_text().replace(  # the elbow: a range of 2 mrad around 0 (its capture angle is 1.2 rad)
+        '<axis xyz="0 1 0"/><limit lower="-3.0" upper="3.0" effort="100" velocity="2"/></joint>\n  <link '
+        'name="left_wrist_roll_link">', '<axis xyz="0 1 0"/><limit lower="-0.001" upper="0.001" effort="100" '
+        'velocity="1e-4"/></joint>\n  <link name="left_wrist_roll_link">', 1)  # fmt: skip
+    path = tmp_path / "limits.urdf"
+    path.write_text(text)
+    out = tmp_path / "r.toml"
+    assert main(["-q", "robot", "import", str(path), "--base", "bus", "--hand", "left=left_tool", "--hand",
+                 "right=right_tool", "--with", str(URDF.with_name("satellite-dual.extra.toml")), "--out",
+                 str(out)]) == 0  # fmt: skip
+    cfg = cc.load_config(str(out))
+    limits = cfg.robot.joint_limits()
+    pm = pin.buildModelFromUrdf(str(path))
+    for name in cfg.robot.joint_names:
+        j, got = pm.getJointId(name), limits.get(name, {})
+        qi, vi = pm.idx_qs[j], pm.idx_vs[j]
+        for kind, pin_value in (("velocity", pm.velocityLimit[vi]), ("effort", pm.effortLimit[vi])):
+            assert got.get(kind, np.inf) == pin_value, (name, kind)  # no <limit>: none (Pinocchio: inf)
+        if pm.nqs[j] == 1:  # revolute: position limits; continuous (cos, sin): none
+            assert (got["lower"], got["upper"]) == (pm.lowerPositionLimit[qi], pm.upperPositionLimit[qi])
+        else:
+            assert "lower" not in got and "upper" not in got
+    run = tmp_path / "run.npz"
+    assert main(["-q", "simulate", "--config", str(out), "--no-control", "--t-end", "1", "--out", str(run)]) == 0
+    r = cc.SimResult.load(run)
+    crossed = {(c["joint"], c["kind"]): c for c in r.meta["limits"]}
+    assert set(crossed) == {("left_elbow", "upper"), ("left_elbow", "velocity")}, crossed
+    up, vel = crossed[("left_elbow", "upper")], crossed[("left_elbow", "velocity")]
+    j = 7 + cfg.robot.joint_names.index("left_elbow")
+    assert up["first_t"] == 0.0 and up["worst"] == r.q[:, j].max() and up["limit"] == 0.001
+    moving = np.abs(r.v[:, j - 1]) > 1e-4
+    assert vel["first_t"] == r.t[moving.argmax()] and vel["worst"] == np.abs(r.v[:, j - 1]).max()
+    capsys.readouterr()
+    assert main(["show", str(run)]) == 0
+    assert "limits      CROSSED: left_elbow upper 0.001 rad (from t = 0 s" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("limits,match", [
+    ({"velocity": 0.0}, r"limits.velocity must be > 0 \[rad/s\]"),
+    ({"lower": 1.0, "upper": -1.0}, r"lower = 1 rad must be <= upper = -1 rad"),
+    ({"speed": 1.0}, r"unknown key .*speed"),
+])  # fmt: skip
+def test_bad_joint_limits_are_refused_naming_the_key(limits, match):
+    from capture_ctrl.robot3d import SpatialRobot
+
+    data = cc.Robot.from_urdf(URDF, "bus", HANDS).as_dict()
+    data["arms"][0]["links"][1]["limits"] = limits
+    with pytest.raises(cc.ConfigError, match=match):
+        SpatialRobot.from_mapping(data)

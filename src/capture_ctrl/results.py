@@ -343,6 +343,17 @@ def _final_errors_planar(r: SimResult) -> dict[str, float]:
     return {n: float(abs(r.X_d[-1, i] - r.X[-1, i])) for i, n in enumerate(X_LABELS)}
 
 
+def _limit_lines(r: SimResult) -> list[str]:
+    """The summary's line on the joint limits the run crossed (``meta["limits"]``)."""
+    crossed = r.meta.get("limits") or []
+    if not crossed:
+        return []
+    unit = {"lower": "rad", "upper": "rad", "velocity": "rad/s", "effort": "N m"}
+    items = [f"{c['joint']} {c['kind']} {c['limit']:.4g} {unit.get(c['kind'], '')} (from t = {c['first_t']:.3g} s, "
+             f"worst {c['worst']:.4g})" for c in crossed]  # fmt: skip
+    return [f"limits      CROSSED: {'; '.join(items)}"]
+
+
 def _summary_planar(r: SimResult) -> str:
     """A few lines: status, scenario, final errors, settling time and peak inputs.
 
@@ -371,7 +382,7 @@ def _summary_planar(r: SimResult) -> str:
         lines.append(f"network     low-rank, ranks {net['ranks'][0]} + {net['ranks'][1]}, certified bound "
                      f"{net['err_bound_rel']:.2g} of max |W^T Phi| "
                      f"(tolerance {net['tolerance']:g}{over})")  # fmt: skip
-    return "\n".join(lines)
+    return "\n".join(lines + _limit_lines(r))
 
 
 #: The arrays of a spatial run (columns and units: :func:`spatial_columns`).
@@ -515,7 +526,7 @@ def _summary_spatial(r: SimResult) -> str:
               f"closure     max {r.closure.max():.3g}"]  # fmt: skip
     if finals:
         lines.append(f"final error {finals}  [m, rad] (from the desired pose)")
-    return "\n".join(lines)
+    return "\n".join(lines + _limit_lines(r))
 
 
 # --- files: one writer and one reader per suffix, one set of checks -------------------------

@@ -161,6 +161,11 @@ class Robot:
         """The joints' names in ``q`` order."""
         raise NotImplementedError
 
+    def joint_limits(self) -> dict[str, dict[str, float]]:
+        """``{joint: {kind: value}}`` of the joints that have limits (``lower``, ``upper``
+        [rad], ``velocity`` [rad/s], ``effort`` [N m]); none by default."""
+        return {}
+
     def values(self) -> dict[str, float]:
         """Every number by its name in :meth:`Structure.param_names`."""
         raise NotImplementedError

@@ -137,10 +137,34 @@ def rpy_matrix(rpy) -> np.ndarray:
     return Rz @ Ry @ Rx
 
 
+#: The limits a joint may have (all optional), with their units.
+LIMIT_UNITS = {"lower": "rad", "upper": "rad", "velocity": "rad/s", "effort": "N m"}
+
+
+def check_limits(data: Any, where: str) -> tuple[tuple[str, float], ...]:
+    """A joint's ``limits = {lower, upper, velocity, effort}`` table (each optional; the
+    velocity and effort limits > 0, lower <= upper) as sorted ``(kind, value)`` pairs.
+
+    Parameters
+    ----------
+    data : mapping
+    where : str
+        For messages.
+    """
+    t = check_table(data, where, dict.fromkeys(LIMIT_UNITS, False))
+    out = {k: check_value(k, t[k], LIMIT_UNITS[k], "positive" if k in ("velocity", "effort") else "finite",
+                          f"{where}.") for k in LIMIT_UNITS if k in t}  # fmt: skip
+    if "lower" in out and "upper" in out and not out["lower"] <= out["upper"]:
+        raise ConfigError(f"{where}: lower = {out['lower']:g} rad must be <= upper = {out['upper']:g} rad")
+    return tuple(sorted(out.items()))
+
+
 @dataclass(frozen=True)
 class SpatialLink:
     """A revolute joint (``origin`` in the parent's frame, ``axis`` in the joint frame) and
-    the rigid link after it (``mass``, ``com`` and ``inertia`` in the joint frame)."""
+    the rigid link after it (``mass``, ``com`` and ``inertia`` in the joint frame); the
+    joint's optional ``limits`` (position [rad], velocity [rad/s], effort [N m]), which a run
+    records when crossed (``meta["limits"]``)."""
 
     origin: Pose
     axis: tuple[float, ...]  # 3 entries
@@ -148,6 +172,7 @@ class SpatialLink:
     com: tuple[float, ...]  # 3 entries
     inertia: tuple[float, ...]
     name: str = ""
+    limits: tuple[tuple[str, float], ...] = ()
 
     @classmethod
     def from_mapping(cls, data: Any, where: str) -> SpatialLink:
@@ -160,7 +185,7 @@ class SpatialLink:
             For messages.
         """
         t = check_table(data, where, {"origin": False, "axis": True, "mass": True, "com": False, "inertia": True,
-                                 "name": False})  # fmt: skip
+                                 "name": False, "limits": False})  # fmt: skip
         axis = _vector(t["axis"], 3, f"{where}.axis", "-")
         if not np.linalg.norm(axis) > 1e-9:
             raise ConfigError(f"{where}.axis = {list(axis)} must be a nonzero vector (it is normalised)")
@@ -170,7 +195,7 @@ class SpatialLink:
         return cls(Pose.from_mapping(t.get("origin", {}), f"{where}.origin"), axis,
                    check_value("mass", t["mass"], "kg", "nonnegative", f"{where}."),
                    _vector(t.get("com", [0.0] * 3), 3, f"{where}.com", "m"), _inertia(t["inertia"], f"{where}.inertia"),
-                   name)  # fmt: skip
+                   name, check_limits(t.get("limits", {}), f"{where}.limits"))  # fmt: skip
 
     def as_dict(self) -> dict:
         """The link's table."""
@@ -178,6 +203,8 @@ class SpatialLink:
                "inertia": list(self.inertia)}  # fmt: skip
         if self.name:
             out["name"] = self.name
+        if self.limits:
+            out["limits"] = dict(self.limits)
         return out
 
 
@@ -250,6 +277,11 @@ class SpatialRobot(Robot):
     def joint_names(self) -> list[str]:
         """Joint names in q order: the link's ``name`` (a URDF joint's) or ``<arm>_<i>``."""
         return [k.name or f"{a.name}_{i + 1}" for a in self.arms for i, k in enumerate(a.links)]
+
+    def joint_limits(self) -> dict[str, dict[str, float]]:
+        """``{joint: {kind: value}}`` of the joints that have limits (:data:`LIMIT_UNITS`)."""
+        links = [k for a in self.arms for k in a.links]
+        return {n: dict(k.limits) for n, k in zip(self.joint_names, links) if k.limits}
 
     def values(self) -> dict[str, float]:
         """Every number by its name in :meth:`Structure.param_names`."""

@@ -30,6 +30,7 @@ from .controller import Controller, ControlTerms, make_controller
 from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, SimulationError
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
+from .limits import crossed
 from .model import Model, PlanarModel, load_model
 from .names import LOOPS
 from .plant import Plant
@@ -419,7 +420,10 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
     identification = getattr(st.ctrl, "identification", None)
     if identification:
         meta["identification"] = identification
-    result = SimResult(**rec.arrays(), meta=meta)
+    arrays = rec.arrays()
+    meta["limits"] = crossed(config.robot.joint_limits(), sc.model.joint_names, arrays["t"], arrays["q"][:, 3:],
+                             arrays["qd"][:, 3:], arrays["tau"][:, 3:])  # fmt: skip
+    result = SimResult(**arrays, meta=meta)
     net = meta.get("rfnn") or {}
     if net.get("err_bound_rel", 0.0) > net.get("tolerance", math.inf):
         log.warning(f"the network's certified bound {net['err_bound_rel']:.3g} of max |W^T Phi| exceeds "

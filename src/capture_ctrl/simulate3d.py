@@ -20,6 +20,7 @@ from .config import fit
 from .controller3d import N_TASK_3D, SpatialController, reference_rotations
 from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, SimulationError
 from .kinds import controller_kind
+from .limits import crossed
 from .results import SPATIAL_ARRAYS, SimResult, spatial_columns
 from .rfnn import LowRankRFNN
 from .robot3d import quat_from_matrix
@@ -281,7 +282,10 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
             "X_d": X_ref.X0.tolist(), **_controller_meta(ctrl, config), "loop": steps,
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
-    res = SimResult(**{k: a[:k_s] for k, a in rec.items()}, meta=meta)
+    arrays = {k: a[:k_s] for k, a in rec.items()}
+    meta["limits"] = crossed(config.robot.joint_limits(), model.joint_names, arrays["t"], arrays["q"][:, 7:],
+                             arrays["v"][:, 6:], arrays["tau"][:, 6:])  # fmt: skip
+    res = SimResult(**arrays, meta=meta)
     if signum is not None:
         raise Interrupted(signum, res) from None
     if check and error is not None:

@@ -26,7 +26,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .robot import Robot
-from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot, rpy_matrix
+from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot, check_limits, rpy_matrix
 
 log = logging.getLogger(__name__)
 
@@ -175,7 +175,8 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
                 T = to_com @ T
             b = bodies.get(j.child) or _Body()  # a massless link is valid (URDF links without <inertial>)
             axis = tuple(float(x) for x in (j.axis if j.axis is not None else (1.0, 0.0, 0.0)))
-            out.append(SpatialLink(_pose(T), axis, b.m, tuple(float(x) for x in b.com), _six(b.inertia()), j.name))
+            out.append(SpatialLink(_pose(T), axis, b.m, tuple(float(x) for x in b.com), _six(b.inertia()), j.name,
+                                   _limits(path, j)))  # fmt: skip
         _, T_hand = frames[hands[arm]]
         grip = grips.get(arm)
         arms.append(SpatialArm(arm, tuple(out), _pose(T_hand), Pose.from_mapping(grip, f"grips.{arm}")
@@ -218,6 +219,19 @@ def _read(path: str | Path):
         raise ConfigError(f"{path} is not a readable URDF file: {exc}") from None
     finally:
         quiet.level = level
+
+
+def _limits(path, joint) -> tuple[tuple[str, float], ...]:
+    """A joint's ``<limit>`` (a continuous joint has no position limits)."""
+    lim = joint.limit
+    if lim is None:
+        return ()
+    kinds = ("velocity", "effort") if joint.type == "continuous" else ("lower", "upper", "velocity", "effort")
+    table = {k: float(getattr(lim, k)) for k in kinds if getattr(lim, k, None) is not None}
+    if table.get("lower") == table.get("upper") == 0.0 and joint.type == "revolute":
+        table.pop("lower"), table.pop("upper")  # URDF's defaults for a limit that names none
+    return check_limits({k: v for k, v in table.items() if k in ("lower", "upper") or v > 0},
+                        f"{path}: joint {joint.name!r} <limit>")  # fmt: skip
 
 
 def _massless_body(b: _Body | None) -> bool:
