@@ -173,6 +173,11 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
     for ax in axes[1]:
         ax.set_xlabel("time t [s] (after the capture)")
     controlled = r.meta.get("controller", "none") != "none"
+    t_on = float((r.meta.get("config") or {}).get("controller", {}).get("t_on", np.inf)) if controlled else np.inf
+
+    def phase(t: float) -> str:  # what the frame at t shows
+        return f"{r.meta['controller']}, control" if t > t_on + 1e-12 else "free motion"
+
     what = f"capture, free motion, {r.meta['controller']} from t_on" if controlled else "Free motion after the capture"
     fig.suptitle(f"{what} ({r.meta.get('structure')}): target, base, invariants")
     fig.tight_layout()
@@ -190,14 +195,16 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
     ax.grid(alpha=0.3)
     save(fig, "joints")
 
-    times = [t for t in np.linspace(0, r.t[-1], 4)]
+    end = float(r.t[-1])
+    # the capture, the end of the free motion (the largest drift), and the control that follows
+    times = [0.0, t_on, t_on + 0.1 * (end - t_on), end] if t_on < end else list(np.linspace(0, end, 4))
     ks = [int(np.argmin(np.abs(r.t - t))) for t in times]
     lims = _limits(model, r, ks)
     fig = plt.figure(figsize=(14, 4))
     for i, k in enumerate(ks):
         ax = _axes3d(fig, (1, len(ks), i + 1), lims)
         _chain(ax, model, r.q[k])
-        ax.set_title(f"t = {r.t[k]:.2f} s", fontsize=9)
+        ax.set_title(f"t = {r.t[k]:.2f} s ({phase(r.t[k])})", fontsize=9)
     fig.suptitle("The closed chain after the capture (arms; the target's axes x, y, z in red, green, blue)")
     save(fig, "snapshots")
 
@@ -213,7 +220,7 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
 
         def draw(k):
             _chain(ax, model, r.q[k], artists)
-            title.set_text(f"t = {r.t[k]:5.2f} s ({'control from t_on' if controlled else 'free motion'})")
+            title.set_text(f"t = {r.t[k]:5.2f} s ({phase(r.t[k])})")
             return [*artists, title]
 
         p = out_dir / "capture.gif"
