@@ -322,3 +322,19 @@ def test_a_reader_that_left_is_no_traceback(args):
     finally:
         os.close(w)
     assert p.returncode == 0 and "Traceback" not in p.stderr and "Error" not in p.stderr, p.stderr
+
+
+def test_compare_refuses_to_replace_any_earlier_run_before_running(tmp_path, capsys, monkeypatch):
+    """Issue 35, A2: runs/pd.npz alone (no metrics.csv) is not replaced without --force, in the
+    CLI or the API, and nothing runs."""
+    from capture_ctrl.compare import compare
+
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "pd.npz").write_bytes(b"mine")
+    monkeypatch.setattr("capture_ctrl.compare.run_campaign", lambda *a, **k: pytest.fail("a run started"))
+    assert main(["compare", "--controllers", "pd", "--out-dir", str(tmp_path), "--t-end", "2.1"]) == 2
+    err = capsys.readouterr().err
+    assert f"output file {tmp_path / 'runs' / 'pd.npz'} exists; pass --force" in err and err.count("\n") == 1
+    with pytest.raises(cc.ConfigError, match=r"pd.npz exists; pass force=True to overwrite it"):
+        compare(cc.Config.preset("corrected"), ["pd"], tmp_path)
+    assert (tmp_path / "runs" / "pd.npz").read_bytes() == b"mine" and not (tmp_path / "metrics.csv").exists()
