@@ -232,6 +232,16 @@ def test_joint_limits_are_read_as_pinocchio_reads_them_and_a_run_names_each_one_
     capsys.readouterr()
     assert main(["show", str(run)]) == 0
     assert "limits      CROSSED: left_elbow upper 0.001 rad (from t = 0 s" in capsys.readouterr().out
+    stopped = tmp_path / "stopped.npz"  # simulation.limits = "stop": a LimitError at the first sample, kept
+    assert main(["-q", "simulate", "--config", str(out), "--no-control", "--t-end", "1", "--set",
+                 "simulation.limits=stop", "--out", str(stopped)]) == 1  # fmt: skip
+    err = capsys.readouterr().err
+    assert re.search(r"t = 0.0000 s: joint left_elbow crossed its upper limit 0.001 rad \([\d.]+\); simulation.limits"
+                     r' = "stop"', err), err  # fmt: skip
+    s = cc.SimResult.load(stopped)
+    assert s.status == "incomplete" and s.t[-1] == 0.0 and s.meta["limits"][0]["kind"] == "upper"
+    with pytest.raises(cc.LimitError):
+        cc.simulate(cfg.with_changes({"simulation": {"limits": "stop", "t_end": 1.0}}))
 
 
 @pytest.mark.parametrize("limits,match", [

@@ -266,6 +266,9 @@ class SimSettings:
                           "not in the paper: bounds the work of a config")  # fmt: skip
     max_memory: float = _f(4096.0, "MB", "positive", "largest memory a run may need (recorded samples, RFNN history)",
                            "not in the paper: bounds the memory of a config")  # fmt: skip
+    limits: str = _f("record", "-", "choice", "at a joint limit of the description: record it in meta['limits'], "
+                     "or stop the run there (LimitError, the partial result kept); read at the output samples",
+                     "not in the paper: the description's joint limits", kind="choice:record,stop")  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "simulation")

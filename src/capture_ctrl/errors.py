@@ -14,6 +14,7 @@ __all__ = [
     "ConfigError",
     "DivergenceError",
     "Interrupted",
+    "LimitError",
     "RiccatiError",
     "SimulationError",
     "SingularConfigurationError",
@@ -113,3 +114,7 @@ class DivergenceError(SimulationError):
 
 class ClosureError(DivergenceError):
     """The weld residual exceeded ``simulation.max_closure``: the chain came apart."""
+
+
+class LimitError(SimulationError):
+    """A joint crossed a limit of its description and ``simulation.limits = "stop"``."""

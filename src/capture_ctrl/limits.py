@@ -3,9 +3,10 @@
 A description may give a joint ``lower`` and ``upper`` position limits [rad], a
 ``velocity`` limit [rad/s] and an ``effort`` limit [N m] (a URDF's ``<limit>``; in TOML a
 link's ``limits = {...}``). A run records, for each limit some sample crosses, the joint, the
-kind, the limit, the first sample time it is crossed and the worst value; the run itself
-neither stops nor saturates at a limit. Samples are the recorded ones
-(``simulation.sample_rate``), so a crossing shorter than a sample period can go unseen.
+kind, the limit, the first sample time it is crossed and the worst value; with
+``simulation.limits = "stop"`` a spatial run stops at the first sample that crosses one
+(``LimitError``). Samples are the recorded ones (``simulation.sample_rate``), so a crossing
+shorter than a sample period can go unseen.
 """
 
 from __future__ import annotations

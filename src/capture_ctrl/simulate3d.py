@@ -18,7 +18,7 @@ from ._version import __version__
 from .compiled_loop import DONE, ERROR, STATE, SpatialLoop, runs_compiled3d
 from .config import fit
 from .controller3d import N_TASK_3D, SpatialController, reference_rotations
-from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, SimulationError
+from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, LimitError, SimulationError
 from .kinds import controller_kind
 from .limits import crossed
 from .results import SPATIAL_ARRAYS, SimResult, spatial_columns
@@ -162,6 +162,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     x = np.r_[q0, v0]
     prev_quat = None
     status, message, k_s, signum = "complete", "", 0, None
+    limits = config.robot.joint_limits()
     error: SimulationError | None = None
     steps = {"compiled": 0, "python": 0}  # plant steps run by each loop
 
@@ -185,9 +186,23 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             raise ClosureError(f"t = {t:.4f} s: the weld residual {rec['closure'][k_s - 1]:.3g} exceeds "
                                f"simulation.max_closure = {sim.max_closure:g} (m and rad): the closed chain came "
                                "apart")  # fmt: skip
+        stop_at_limits(k_s - 1, ("lower", "upper", "velocity"))
+
+    def stop_at_limits(row: int, kinds: tuple[str, ...]) -> None:  # simulation.limits = "stop", at a sample
+        if sim.limits != "stop" or not limits:
+            return
+        s = slice(row, row + 1)
+        for hit in crossed(limits, model.joint_names, rec["t"][s], rec["q"][s, 7:], rec["v"][s, 6:], rec["tau"][s, 6:]):
+            if hit["kind"] in kinds:
+                unit = {"velocity": "rad/s", "effort": "N m"}.get(hit["kind"], "rad")
+                raise LimitError(
+                    f"t = {hit['first_t']:.4f} s: joint {hit['joint']} crossed its {hit['kind']} limit "
+                    f'{hit["limit"]:g} {unit} ({hit["worst"]:.4g}); simulation.limits = "stop"'
+                )
 
     def hold(row: int, tau: np.ndarray, terms) -> None:  # the input held from the row's sample on, and its terms
         rec["tau"][row] = tau
+        stop_at_limits(row, ("effort",))
         if terms is not None:
             for name, v in (("u_model", terms.model), ("u_rfnn", terms.rfnn), ("u_mu", terms.mu)):
                 if v.size:  # a controller that does not report a term leaves it zero
