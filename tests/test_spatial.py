@@ -259,6 +259,17 @@ def _edited_urdf(edit: str) -> str:
         return text[:i] + ('<link name="left_wrist_roll_link"><inertial><origin xyz="0.05 0 0" rpy="0.3 0 0"/>'
                            '<mass value="0"/><inertia ixx="0.05" iyy="0.06" izz="0.03" ixy="0.001" ixz="0" iyz="0"/>'
                            '</inertial>\n') + text[j:]  # fmt: skip
+    if edit == "fingers and a sensor, locked":  # joints on no arm's path: fixed at 0 and merged, as buildReducedModel
+        body = ('<inertial><origin xyz="0.01 0.02 0.0" rpy="0.2 0 0"/><mass value="{m}"/><inertia ixx="0.002" '
+                'iyy="0.003" izz="0.001" ixy="0.0001" ixz="0" iyz="0"/></inertial>')  # fmt: skip
+        joints = [("finger_a", "revolute", "left_flange", 0.3, '<origin xyz="0.05 0.01 0" rpy="0 0.3 0"/><axis '
+                   'xyz="0 0 1"/>'), ("finger_b", "prismatic", "left_flange", 0.2, '<origin xyz="0.05 -0.01 0" '
+                   'rpy="0.1 0 0"/><axis xyz="0 1 0"/>'), ("sensor_pan", "continuous", "camera", 1.5,
+                   '<origin xyz="0.1 0 0.2" rpy="0 0 0.4"/><axis xyz="0 0 1"/>')]  # fmt: skip
+        extra = "".join(f'<link name="{n}_link">{body.format(m=m)}</link><joint name="{n}" type="{t}"><parent '
+                        f'link="{p}"/><child link="{n}_link"/>{o}<limit lower="-1" upper="1" effort="1" velocity="1"/>'
+                        "</joint>" for n, t, p, m, o in joints)  # fmt: skip
+        return text.replace("</robot>", extra + "</robot>")
     assert edit == "rotated fixed chains"  # two fixed joints in a row, each rotated and moved, with masses
     body = ('<inertial><origin xyz="0.02 0.01 -0.03" rpy="0.4 -0.1 0.7"/><mass value="{m}"/><inertia ixx="0.3" '
             'iyy="0.2" izz="0.25" ixy="0.02" ixz="-0.01" iyz="0.03"/></inertial>')  # fmt: skip
@@ -272,7 +283,10 @@ def _edited_urdf(edit: str) -> str:
                         'xyz="0.03 -0.04 0.05" rpy="-0.6 0.3 1.1"/></joint></robot>')  # fmt: skip
 
 
-@pytest.mark.parametrize("edit", ["as shipped", "massless", "zero mass, with a tensor", "rotated fixed chains"])
+@pytest.mark.parametrize(
+    "edit",
+    ["as shipped", "massless", "zero mass, with a tensor", "rotated fixed chains", "fingers and a sensor, locked"],
+)
 def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model, tmp_path, edit):
     """The imported robot's M and bias at random states equal those of Pinocchio's
     buildModelFromUrdf (free flyer at the base link), mapped by joint names and by the base
@@ -284,9 +298,17 @@ def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model, tmp_path, 
         path = tmp_path / "edited.urdf"
         path.write_text(_edited_urdf(edit))
     target = {"mass": 100.0, "inertia": [20, 25, 30, 0, 0, 0]}
-    robot = cc.Robot.from_urdf(path, "bus", HANDS, grips=GRIPS, target=target)
+    lock = {"finger_a": 0.7, "finger_b": 0.03, "sensor_pan": 0.5} if edit == "fingers and a sensor, locked" else None
+    robot = cc.Robot.from_urdf(path, "bus", HANDS, grips=GRIPS, target=target, lock=lock)
     m = model.with_params(robot)  # the same structure as the example: s6g-6g
     pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    if edit == "fingers and a sensor, locked":
+        q_ref = pin.neutral(pm)
+        for name, value in lock.items():  # a continuous joint is (cos, sin) in Pinocchio
+            j = pm.getJointId(name)
+            at = pm.idx_qs[j]
+            q_ref[at : at + pm.nqs[j]] = [np.cos(value), np.sin(value)] if pm.nqs[j] == 2 else value
+        pm = pin.buildReducedModel(pm, [pm.getJointId(n) for n in lock], q_ref)
     pm.gravity = pin.Motion.Zero()
     d = pm.createData()
     # the base's mass centre in the bus frame (Pinocchio's subtree of the root: everything fixed to it)
@@ -313,7 +335,8 @@ def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model, tmp_path, 
         h_pin = pin.rnea(pm, d, q_pin, T @ v, np.zeros(pm.nv))
         assert rel(m.M(q), T.T @ M_pin @ T) < TOL
         assert rel(m.bias(q, v), T.T @ h_pin) < TOL
-    assert robot.base_mass == pytest.approx(507.0 if edit == "rotated fixed chains" else 500.0)
+    assert robot.base_mass == pytest.approx({"rotated fixed chains": 507.0, "fingers and a sensor, locked": 501.5}.get(
+        edit, 500.0))  # fmt: skip
     assert len(m.joint_names) == 12
     assert cc.Robot.from_urdf(path, "bus", HANDS).arms[0].grip is not None  # grips omitted: the first arm grips
 
@@ -335,23 +358,22 @@ def test_robot_import_writes_a_description_that_runs(tmp_path):
     assert r.success and r.closure.max() < 1e-9
 
 
-@pytest.mark.parametrize("edit,match", [
-    ('type="continuous"', r"joint 'left_wrist_roll' is prismatic; only revolute, continuous and fixed"),
-    ('<link name="camera">', r"joint 'extra' is on no arm's chain"),
-])  # fmt: skip
-def test_unsupported_urdf_joints_are_refused_by_name(tmp_path, edit, match):
-    text = URDF.read_text()
-    if "continuous" in edit:
-        text = text.replace('name="left_wrist_roll" type="continuous"', 'name="left_wrist_roll" type="prismatic"')
-    else:
-        text = text.replace("</robot>", '<link name="x"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" '
-                            'ixy="0" ixz="0" iyz="0"/></inertial></link><joint name="extra" type="revolute"><parent '
-                            'link="camera"/><child link="x"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" '
-                            'effort="1" velocity="1"/></joint></robot>')  # fmt: skip
+def test_a_joint_on_an_arms_path_that_is_not_revolute_is_refused_unless_locked(tmp_path):
+    text = URDF.read_text().replace(
+        'name="left_wrist_roll" type="continuous"', 'name="left_wrist_roll" type="prismatic"'
+    )
     path = tmp_path / "bad.urdf"
     path.write_text(text)
-    with pytest.raises(cc.ConfigError, match=match):
+    with pytest.raises(
+        cc.ConfigError,
+        match=r"joint 'left_wrist_roll' on the path of arm 'left' is prismatic; only "
+        r"revolute and continuous joints move an arm: lock it with --lock left_wrist_roll=VALUE",
+    ):
         cc.Robot.from_urdf(path, "bus", HANDS, grips=GRIPS)
+    locked = cc.Robot.from_urdf(path, "bus", HANDS, grips=GRIPS, lock={"left_wrist_roll": 0.02})
+    assert "left_wrist_roll" not in locked.joint_names and len(locked.joint_names) == 11
+    with pytest.raises(cc.ConfigError, match=r"--lock names no joint of the file: nope"):
+        cc.Robot.from_urdf(path, "bus", HANDS, lock={"nope": 0.0})
 
 
 def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_path, capsys):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import time
@@ -277,8 +278,17 @@ def cmd_robot(args) -> int:
     if unknown:
         raise CaptureCtrlError(f"--with {args.with_}: unknown table [{sorted(unknown)[0]}] (target, grips, capture, "
                                "simulation)")  # fmt: skip
+    lock: dict[str, float] = {}
+    for item in args.lock or []:
+        name, sep, value = item.partition("=")
+        try:
+            lock[name] = float(value) if sep and name else math.nan
+        except ValueError:
+            lock[name] = math.nan
+        if not math.isfinite(lock[name]):
+            raise CaptureCtrlError(f"--lock {item!r} must be JOINT=VALUE with a finite value [rad or m]")
     urdf = resolve(args.urdf, ("urdf",))
-    robot = Robot.from_urdf(urdf, args.base, hands, extra.get("target"), extra.get("grips"))
+    robot = Robot.from_urdf(urdf, args.base, hands, extra.get("target"), extra.get("grips"), lock)
     head = f"{Path(urdf).name} imported by capture-ctrl robot import (base {args.base!r})"
     text = "# " + "".join(c if c.isprintable() else "?" for c in head) + "\n" + robot.toml()
     for table in ("capture", "simulation"):
@@ -562,6 +572,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("urdf", help="the URDF file")
     s.add_argument("--base", required=True, help="the free-flying base's link")
     s.add_argument("--hand", action="append", required=True, help="NAME=LINK: an arm and its hand link (repeat)")
+    s.add_argument(
+        "--lock",
+        action="append",
+        default=None,
+        metavar="JOINT=VALUE",
+        help="fix a joint at a value [rad or m] (repeat); joints on no arm's path are locked at 0 anyway",
+    )
     s.add_argument("--with", dest="with_", default=None, help="TOML with [target] (mass, inertia), [grips] (arm = "
                    "{xyz, rpy}), [capture], [simulation]: what a URDF does not hold")  # fmt: skip
     s.add_argument("--out", required=True, help="the description to write (TOML)")

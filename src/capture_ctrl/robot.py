@@ -252,7 +252,7 @@ class Robot:
 
     @classmethod
     def from_urdf(cls, path: str | Path, base_link: str, hands: dict[str, str], target: dict | None = None,
-                  grips: dict[str, dict] | None = None) -> Robot:  # fmt: skip
+                  grips: dict[str, dict] | None = None, lock: dict[str, float] | None = None) -> Robot:  # fmt: skip
         """A spatial robot from a URDF file (:func:`capture_ctrl.urdf.from_urdf`).
 
         Parameters
@@ -267,13 +267,16 @@ class Robot:
             ``{"mass", "inertia"}`` of the target.
         grips : dict of str to dict, optional
             Arm name -> ``{"xyz", "rpy"}``: the hand frame in the target frame, welded.
+        lock : dict of str to float, optional
+            Joint name -> the value it is fixed at (joints on no arm's path are locked at 0
+            anyway: fingers, sensors).
 
         Returns
         -------
         Robot
             Of dimension 3.
         """
-        return Robot.readers["urdf"](path, base_link, hands, target, grips)
+        return Robot.readers["urdf"](path, base_link, hands, target, grips, lock)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Robot:

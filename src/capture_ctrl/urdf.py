@@ -9,9 +9,11 @@ merged into its parent: masses, mass centres and inertias combined exactly, the 
 later joints composed through it (each link visited once).
 The base frame is then the merged base's mass centre with the base link's axes (the
 convention of the schema); a link's ``<inertial>`` rotation is turned into its joint
-frame. Revolute and continuous joints only (a continuous joint is one unbounded angle);
-prismatic, floating and planar joints, mimic joints, a movable joint on no arm, and a
-joint shared by two arms are refused, naming the joint.
+frame. An arm's joints are revolute or continuous (a continuous joint is one unbounded
+angle). Every joint on no arm's path (fingers, sensors: of any type, mimic joints too) is
+locked at 0 or at its ``lock`` value and merged like a fixed one, as Pinocchio's
+``buildReducedModel`` does; a joint on a path of another type, and a joint shared by two arms,
+are refused unless locked, naming the joint.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -84,7 +87,7 @@ def _six(T: np.ndarray) -> tuple[float, ...]:
 
 
 def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: dict[str, Any] | None = None,
-              grips: dict[str, dict] | None = None) -> SpatialRobot:  # fmt: skip
+              grips: dict[str, dict] | None = None, lock: dict[str, float] | None = None) -> SpatialRobot:  # fmt: skip
     """The spatial robot of a URDF file (module docstring).
 
     Parameters
@@ -102,6 +105,10 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
         Arm name -> ``{"xyz": ..., "rpy": ...}``, the hand frame in the target frame when
         welded; an arm without one is free. Default: the first arm grips the target at its
         hand frame (identity grip), which is enough for the robot's own M and bias.
+    lock : dict of str to float, optional
+        Joint name -> the value it is fixed at [rad or m]. Joints on no arm's path are
+        locked anyway (at 0 unless given); a joint on a path that is not revolute or
+        continuous must be.
 
     Raises
     ------
@@ -121,6 +128,7 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
                           "base must be the root of the tree")  # fmt: skip
     for name, link in links.items():
         _check_inertial(path, name, link.inertial)
+    _lock_off_path(path, parent_joint, base_link, hands, lock or {})
     frames = _fixed_frames(links, parent_joint)  # link -> the body it is merged into, its frame there
     bodies: dict[str, _Body] = {}
     for name, link in links.items():
@@ -130,7 +138,8 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
             T_in = T @ _origin(link.inertial)
             R = T_in[:3, :3]
             b.add(float(link.inertial.mass or 0.0), T_in[:3, 3], R @ _tensor(link.inertial) @ R.T)
-    moving = sorted(j.child for j in joints if j.type in _MOVABLE and _massless_body(bodies.get(j.child)))
+    moving = sorted(j.child for j in parent_joint.values() if j.type in _MOVABLE
+                    and _massless_body(bodies.get(j.child)))  # fmt: skip
     if moving:  # URDF allows it, Pinocchio takes it so: said, not refused
         log.warning("%s: the bodies of links %s have no mass and no inertia (no <inertial>): massless, as in "
                     "Pinocchio", path, ", ".join(map(repr, moving)))  # fmt: skip
@@ -154,10 +163,6 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
         if not chain:
             raise ConfigError(f"{path}: arm {arm!r} has no revolute joint between {base_link!r} and {hand!r}")
         arms_joints[arm] = chain[::-1]
-    for j in robot.joints:
-        if j.type in _MOVABLE and j.name not in owner:
-            raise ConfigError(f"{path}: joint {j.name!r} is on no arm's chain (hands: {', '.join(hands.values())}); "
-                              "every movable joint must lead to a hand")  # fmt: skip
 
     base = bodies[base_link]
     if not base.m > 0:
@@ -234,6 +239,70 @@ def _limits(path, joint) -> tuple[tuple[str, float], ...]:
                         f"{path}: joint {joint.name!r} <limit>")  # fmt: skip
 
 
+@dataclass(frozen=True)
+class _Locked:
+    """A joint fixed at a value: a fixed joint whose origin includes the joint's motion."""
+
+    name: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    type: str = "fixed"
+
+
+def _motion(joint, value: float) -> np.ndarray:
+    """The transform of ``joint`` at ``value`` (a rotation about its axis, or a translation along it)."""
+    from scipy.spatial.transform import Rotation
+
+    axis = np.asarray(joint.axis if joint.axis is not None else (1.0, 0.0, 0.0), dtype=float)
+    axis = axis / np.linalg.norm(axis)
+    T = np.eye(4)
+    if joint.type in _MOVABLE:
+        T[:3, :3] = Rotation.from_rotvec(axis * value).as_matrix()
+    elif joint.type == "prismatic":
+        T[:3, 3] = axis * value
+    return T
+
+
+def _lock_off_path(path, parent_joint: dict, base_link: str, hands: dict[str, str], lock: dict[str, float]) -> None:
+    """Lock, in ``parent_joint``, every joint the arms do not need, and those of ``lock``.
+
+    A joint on no path from the base to a hand (fingers, sensors, a panel's drive) is fixed
+    at ``lock[name]`` (default 0, the reference value of a revolute or prismatic joint; a
+    mimic joint at 0 too, unless locked explicitly), its bodies merged exactly. A joint on an
+    arm's path must be revolute or continuous (and not a mimic joint) unless it is locked
+    explicitly. The locked joints are named in a warning.
+    """
+    known = {j.name for j in parent_joint.values()}
+    unknown = sorted(set(lock) - known)
+    if unknown:
+        raise ConfigError(f"{path}: --lock names no joint of the file: {', '.join(unknown)}")
+    on_path: dict[str, str] = {}
+    for arm, hand in hands.items():
+        link = hand
+        while link != base_link and link in parent_joint:
+            on_path.setdefault(parent_joint[link].name, arm)
+            link = parent_joint[link].parent
+    locked = []
+    for child, j in list(parent_joint.items()):
+        if j.type == "fixed":
+            continue
+        movable = j.type in _MOVABLE and j.mimic is None
+        if j.name in on_path and j.name not in lock and not movable:
+            what = "a mimic joint" if j.mimic is not None else j.type
+            raise ConfigError(
+                f"{path}: joint {j.name!r} on the path of arm {on_path[j.name]!r} is {what}; only "
+                f"revolute and continuous joints move an arm: lock it with --lock {j.name}=VALUE"
+            )
+        if j.name in lock or j.name not in on_path:
+            value = float(lock.get(j.name, 0.0))
+            origin = j.origin if j.origin is not None else np.eye(4)
+            parent_joint[child] = _Locked(j.name, j.parent, j.child, origin @ _motion(j, value))
+            locked.append(f"{j.name}={value:g}")
+    if locked:
+        log.warning("%s: joints locked (on no arm's path, or --lock): %s", path, ", ".join(locked))
+
+
 def _massless_body(b: _Body | None) -> bool:
     return b is None or (b.m == 0.0 and not any(np.any(I_c) for _, _, I_c in b.parts))
 
@@ -281,11 +350,6 @@ def _tree(path, joints: list, links: dict) -> dict:
             raise ConfigError(f"{path}: link {j.child!r} has two parent joints ({parent_joint[j.child].name}, "
                               f"{j.name}): a closed loop, which URDF import does not support")  # fmt: skip
         parent_joint[j.child] = j
-        if j.mimic is not None:
-            raise ConfigError(f"{path}: joint {j.name!r} is a mimic joint, which is not supported")
-        if j.type not in (*_MOVABLE, "fixed"):
-            raise ConfigError(f"{path}: joint {j.name!r} is {j.type}; only revolute, continuous and fixed joints are "
-                              "supported")  # fmt: skip
     rooted: set[str] = set()  # links known to lead to a root
     for name in links:
         walk, link = [], name
