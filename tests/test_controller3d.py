@@ -225,7 +225,7 @@ def test_the_capture_pose_is_restored_in_20_s(path):
     ({"scenario": {"bias": [1.0, 0.0, 0.0]}}, r"scenario.bias must have 6 entries for this robot"),
     ({"scenario": {"move": [0.1, 0.2] * 3}}, r"scenario.move must have 12 entries for this robot"),
     ({"scenario": {"model_grip_factor": {"lft": 0.9}}}, r"model_grip_factor.lft names no gripping arm.*'left'"),
-    ({"controller": {"model": "identified"}}, r"identification is planar only"),
+    ({"controller": {"model": "guessed"}}, r"controller.model must be one of nominal, identified, got .guessed."),
 ])  # fmt: skip
 def test_bad_spatial_controller_settings_are_one_line_errors(example, change, match):
     with pytest.raises(cc.ConfigError, match=match):

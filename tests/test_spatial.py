@@ -377,8 +377,8 @@ def test_a_joint_on_an_arms_path_that_is_not_revolute_is_refused_unless_locked(t
 
 
 def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_path, capsys):
-    """`--out run.nc` holds the same run as `.npz`; `config show` reads back; the planar-only
-    identification is a one-line error that writes nothing."""
+    """`--out run.nc` holds the same run as `.npz`; `config show` reads back; an identification
+    window outside the free motion is a one-line error that writes nothing."""
     from capture_ctrl.cli import main
 
     for suffix in ("npz", "nc"):
@@ -390,9 +390,9 @@ def test_a_spatial_run_in_netcdf_and_the_commands_that_need_a_controller(tmp_pat
     assert main(["config", "show", "--config", str(EXAMPLE)]) == 0
     (tmp_path / "back.toml").write_text(capsys.readouterr().out)
     assert cc.load_config(str(tmp_path / "back.toml")).robot == cc.load_config(str(EXAMPLE)).robot
-    assert main(["identify", "--config", str(EXAMPLE), "--out", str(tmp_path / "i.json")]) == 2
+    assert main(["identify", "--config", str(EXAMPLE), "--window", "1,3", "--out", str(tmp_path / "i.json")]) == 2
     err = capsys.readouterr().err
-    assert "is a spatial robot; the identification" in err and "planar only" in err and err.count("\n") == 1
+    assert "--window 1.0,3.0: it must satisfy 0 <= T0 < T1 <= t_on = 2.0 s" in err and err.count("\n") == 1
     assert not (tmp_path / "i.json").exists()
 
 

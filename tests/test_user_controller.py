@@ -9,7 +9,15 @@ import pytest
 import capture_ctrl as cc
 from capture_ctrl.compare import compare
 from capture_ctrl.controller import ControlOutput, ControlTerms
-from capture_ctrl.kinds import BUILTIN, controller_kind, register_controller, unregister_controller
+from capture_ctrl.kinds import (
+    BUILTIN,
+    NoCompensation,
+    RfnnHinf,
+    TaskSpaceLaw,
+    controller_kind,
+    register_controller,
+    unregister_controller,
+)
 from capture_ctrl.sweep import load_sweep, run_sweep
 
 
@@ -37,6 +45,8 @@ def joint_pd():
 
 
 def test_the_builtin_kinds_say_what_each_uses():
+    assert all(k.cls is None or issubclass(k.cls, TaskSpaceLaw) for k in BUILTIN)  # classes, as user ones
+    assert all(k.compiled == k.acts and k.builtin for k in BUILTIN)
     uses = {k.name: (k.network, k.mu, k.exact_model, k.frozen_gains, k.exportable, k.acts) for k in BUILTIN}
     assert uses["rfnn-hinf"] == (True, True, False, False, True, True)
     assert uses["pd"] == (False, False, False, True, False, True)
@@ -114,3 +124,55 @@ def test_a_user_controller_registered_once_runs_on_a_planar_and_a_spatial_robot(
             assert np.abs(r.tau[:, :base_rates]).max() == 0.0 and np.abs(r.tau[-1, base_rates:]).max() > 0
     finally:
         unregister_controller("joint-hold")
+
+
+class DoubleGainNoCompensation(NoCompensation):
+    """A variant of a built-in law: the same terms, so the compiled form is the generated law."""
+
+    label = "no compensation (variant)"
+
+
+class HinfOnTrueModel(TaskSpaceLaw):
+    """A law of eq. 34 that no built-in is: the H-infinity term on the exact model."""
+
+    mu, model = True, "true"
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_a_user_law_class_runs_compiled_on_either_robot(dimension):
+    """Issue 34, item 4: a subclass of TaskSpaceLaw registered once has a compiled form on a
+    planar and a spatial robot; with a built-in's terms it is that built-in to the bit, and the
+    compiled loop equals the Python one."""
+    base = cc.Config.preset("corrected") if dimension == 2 else cc.load_config("spatial-dual")
+    base = base.with_changes({"simulation": {"t_end": 2.5}})
+    register_controller("nc-variant", DoubleGainNoCompensation)
+    register_controller("hinf-true", HinfOnTrueModel)
+    try:
+        kind = controller_kind("nc-variant")
+        assert kind.compiled and not kind.builtin and kind.label == "no compensation (variant)"
+        twin = cc.simulate(base.with_changes({"controller": {"name": "no-compensation"}}))
+        mine = cc.simulate(base.with_changes({"controller": {"name": "nc-variant"}}))
+        assert np.array_equal(mine.tau, twin.tau) and mine.meta["loop"]["python"] == 0
+        cfg = base.with_changes({"controller": {"name": "hinf-true"}})
+        compiled, python = cc.simulate(cfg), cc.simulate(cfg, loop="python")
+        assert compiled.success and compiled.meta["loop"]["python"] == 0 and python.meta["loop"]["compiled"] == 0
+        np.testing.assert_allclose(compiled.tau, python.tau, rtol=0, atol=1e-9 * np.abs(python.tau).max())
+        exact = cc.simulate(base.with_changes({"controller": {"name": "computed-torque-exact"}}))
+        assert not np.array_equal(compiled.tau, exact.tau)  # the mu term acts
+    finally:
+        unregister_controller("nc-variant")
+        unregister_controller("hinf-true")
+
+
+def test_a_controller_class_that_is_not_a_law_is_named():
+    """A law's class is a TaskSpaceLaw; ``law_of`` says so of any other controller."""
+    from capture_ctrl.kinds import law_of
+
+    assert law_of("rfnn-hinf") is RfnnHinf
+    register_controller("joint-pd", JointPD)
+    try:
+        assert controller_kind("joint-pd").law is None and not controller_kind("joint-pd").compiled
+        with pytest.raises(cc.ConfigError, match="controller 'joint-pd' is not a law of eq. 34"):
+            law_of("joint-pd")
+    finally:
+        unregister_controller("joint-pd")

@@ -98,18 +98,6 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-#: What the commands that are planar-only say of a spatial robot.
-PLANAR_ONLY = {"identify": "the identification of the target from the free motion is planar only"}
-
-
-def _planar_config(args, command: str):
-    """The config of a command that is planar-only (:data:`PLANAR_ONLY`)."""
-    cfg = _config(args)
-    if getattr(cfg.robot, "dimension", 2) == 3:
-        raise CaptureCtrlError(f"{command}: {cfg.robot.structure.slug} is a spatial robot; {PLANAR_ONLY[command]}")
-    return cfg
-
-
 def cmd_compare(args) -> int:
     cfg = _config(args)
     names = args.controllers.split(",") if args.controllers else list(COMPARED)
@@ -187,13 +175,13 @@ def cmd_identify(args) -> int:
     from .io import atomic_write
     from .simulate import identify
 
-    cfg = _planar_config(args, "identify")
+    cfg = _config(args)
     out = check_output_file(args.out, args.force)
     _, record = identify(cfg, args.window)
     atomic_write(out, json.dumps(record, indent=1) + "\n")
     if not args.quiet:
         est, std, tr = record["estimate"], record["std"], record["truth"]
-        for k in ("m_l", "I_l", "c_x", "c_y"):
+        for k in est:  # mass, c from the primary grip, central inertia
             print(f"{k:4s} = {est[k]:.6g} +- {3 * std[k]:.3g} (3 sigma)   truth {tr[k]:.6g}")
         print(f"condition number {record['condition']:.3g}, {record['samples']} samples; wrote {out}")
     return 0

@@ -730,8 +730,6 @@ class SpatialConfig:
             if arm not in grips:
                 raise ConfigError(f"scenario.model_grip_factor.{arm} names no gripping arm of this robot (gripping "
                                   f"arms: {', '.join(grips)}){suggest(arm, grips)}")  # fmt: skip
-        if c.model == "identified":
-            raise ConfigError("controller.model = 'identified': the identification is planar only; use 'nominal'")
 
     @property
     def network_form(self) -> str:

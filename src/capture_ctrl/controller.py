@@ -28,7 +28,7 @@ from capture_ctrl_core.layout import N_TASK, law_settings_layout
 from .config import ControllerSettings, fit
 from .errors import ConfigError
 from .hinf import HinfDesign, design_hinf
-from .kinds import controller_kind
+from .kinds import TaskSpaceLaw, law_of, make_controller
 from .model import PlanarModel
 from .rfnn import RFNN, LowRankRFNN, make_network
 from .sensor import Measurement
@@ -78,6 +78,9 @@ class Controller:
         Capture pose (for ``pd``'s constant gain matrix and the null-space posture).
     max_condition : float
         Largest condition number of the model's G_R, J_lL, J_0, M_bar it accepts.
+    law : type, optional
+        The :class:`~capture_ctrl.kinds.TaskSpaceLaw` whose terms it runs (default: that of
+        ``settings.name``).
 
     Notes
     -----
@@ -89,8 +92,9 @@ class Controller:
     """
 
     def __init__(self, settings: ControllerSettings, model: PlanarModel, reference: Reference, q_capture,
-                 max_condition: float = 1e8):  # fmt: skip
+                 max_condition: float = 1e8, law: type[TaskSpaceLaw] | None = None):  # fmt: skip
         c = settings
+        law = law or law_of(c.name)
         nf, nj = model.n_f, model.n - 3
         if nf < N_TASK:
             raise ConfigError(
@@ -106,9 +110,7 @@ class Controller:
         self.reference = reference
         self.dt = c.period
         self.max_condition = max_condition
-        kind = controller_kind(c.name)
-        self.use_rfnn, self.use_mu, self.exact = kind.network, kind.mu, kind.exact_model
-        self.scale = 1.0 if self.exact else c.model_scale
+        self.use_rfnn, self.use_mu, self.scale, frozen = law.terms(c)
         self.model = model
         self._ctrl = model.fn("ctrl_model")
         self.hinf: HinfDesign | None = None
@@ -121,7 +123,7 @@ class Controller:
         #: ``[t, dependent coordinates]`` each time the partition changed during the run.
         self.partition_changes: list[tuple[float, list[str]]] = []
         self.pd_gain = None
-        if kind.frozen_gains:  # pd: the nominal model's matrices frozen at the capture pose
+        if frozen:  # pd: the nominal model's matrices frozen at the capture pose
             if self.redundant:
                 M_X, _, MXp, N_M = (np.array(a) for a in self._ctrl.into(q_capture, np.zeros(nf), self._part,
                                                                           model.p)[2:-2])  # fmt: skip
@@ -267,26 +269,4 @@ def law_settings(K_p, K_v, scale: float, use_mu: bool, E, mu_gain=None, BtP=None
     return out
 
 
-def make_controller(settings: ControllerSettings, model: PlanarModel, reference: Reference, q_capture,
-                    max_condition: float = 1e8) -> Controller | None:  # fmt: skip
-    """The controller named by ``settings.name`` (None for ``none``); see :class:`Controller`.
-
-    Parameters
-    ----------
-    settings : ControllerSettings
-        The ``[controller]`` table.
-    model : PlanarModel
-        The controller's own model.
-    reference : Reference
-        Desired output.
-    q_capture : (n,) array
-        Capture pose.
-    max_condition : float
-        Largest accepted condition number.
-    """
-    kind = controller_kind(settings.name)
-    if not kind.acts:
-        return None
-    if kind.factory is not None:  # a user controller (capture_ctrl.kinds.register_controller)
-        return kind.factory(settings, model, reference, q_capture, max_condition)  # type: ignore[return-value]
-    return Controller(settings, model, reference, q_capture, max_condition)
+TaskSpaceLaw.implementations[2] = Controller

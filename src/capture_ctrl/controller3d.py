@@ -40,7 +40,7 @@ from .config import ControllerSettings, fit
 from .controller import ControlOutput, ControlTerms, law_settings
 from .errors import ConfigError, SingularConfigurationError
 from .hinf import HinfDesign, design_hinf
-from .kinds import controller_kind
+from .kinds import TaskSpaceLaw, law_of
 from .rfnn import LowRankRFNN, make_network
 from .sensor import Measurement
 from .trajectory import Reference
@@ -125,14 +125,15 @@ class SpatialController:
         The capture pose (the chart's centre, ``pd``'s frozen gains, the null-space posture).
     max_condition : float
         Largest condition number of ``M_X`` accepted.
+    law : type, optional
+        The :class:`~capture_ctrl.kinds.TaskSpaceLaw` whose terms it runs (default: that of
+        ``settings.name``).
     """
 
     def __init__(self, settings: ControllerSettings, model, reference: Reference, q_capture,
-                 max_condition: float = 1e8):  # fmt: skip
+                 max_condition: float = 1e8, law: type[TaskSpaceLaw] | None = None):  # fmt: skip
         c = settings
-        kind = controller_kind(c.name)
-        if not kind.builtin:
-            raise ConfigError(f"controller {c.name}: user controllers run on planar robots only")
+        law = law or law_of(c.name)
         if model.n_f < N_TASK_3D:
             raise ConfigError(
                 f"controller {c.name}: the closed chain has {model.n_f} degrees of freedom, fewer than the 12 of the "
@@ -140,8 +141,7 @@ class SpatialController:
             )
         self.name, self.settings, self.model, self.reference = c.name, c, model, reference
         self.dt, self.max_condition = c.period, max_condition
-        self.use_rfnn, self.use_mu, exact = kind.network, kind.mu, kind.exact_model
-        self.scale = 1.0 if exact else c.model_scale
+        self.use_rfnn, self.use_mu, self.scale, frozen = law.terms(c)
         self.K_p, self.K_v = fit("controller.K_p", c.K_p, N_TASK_3D), fit("controller.K_v", c.K_v, N_TASK_3D)
         self.redundant = model.n_f > N_TASK_3D
         self.E = np.r_[np.ones(6), fit("controller.E", c.E, model.nv - 6)]
@@ -154,7 +154,7 @@ class SpatialController:
                                     fit("controller.Gamma", c.Gamma, N_TASK_3D), c.omega)  # fmt: skip
         self.networks = [make_network(c, 6, model.library) for _ in SUBSYSTEMS] if self.use_rfnn else []
         self.pd_gain = None
-        if kind.frozen_gains:
+        if frozen:
             self.pd_gain = self.scale * self.task_space(self.q_capture, np.zeros(model.nv)).M_X
         self._law = model.fn("control_law")
         self._frozen = np.zeros((N_TASK_3D, N_TASK_3D)) if self.pd_gain is None else self.pd_gain
@@ -243,3 +243,6 @@ class SpatialController:
         if self.trace is not None:
             self.trace.append(np.concatenate([[t], y.q, y.qd, y.X, y.X_dot, tau]))
         return ControlOutput(tau=tau.copy(), terms=terms)
+
+
+TaskSpaceLaw.implementations[3] = SpatialController

@@ -28,7 +28,7 @@ from capture_ctrl_core.layout import N_TASK, law_settings_fields, law_settings_l
 
 from .config import Config
 from .errors import ConfigError
-from .kinds import BUILTIN
+from .kinds import BUILTIN, controller_kind
 from .rfnn import N_INPUTS, LowRankRFNN
 
 __all__ = ["CAPACITY_EXTRA", "CAPACITY_MARGIN", "EXPORTED_CONTROLLERS", "export_controller"]
@@ -62,8 +62,9 @@ def _spatial(config) -> bool:
 
 def _check_exportable(config: Config) -> None:
     c = config.controller
+    kind = controller_kind(c.name)
     exported = EXPORTED_CONTROLLERS + (("pd",) if _spatial(config) else ())  # in 3D pd's law is the generated one
-    if c.name not in exported:
+    if not (kind.exportable or (kind.law is not None and _spatial(config))):  # a user's law class too
         raise ConfigError(f"export-controller: controller.name = {c.name!r} cannot be exported; one of "
                           f"{', '.join(exported)} can")  # fmt: skip
     n_task = 12 if _spatial(config) else N_TASK

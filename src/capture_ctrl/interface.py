@@ -167,3 +167,32 @@ class Model:
         q : (nq,) array
         """
         raise NotImplementedError
+
+    #: The rows of :meth:`id_regressor`: the momenta's components, then the kinetic energy.
+    id_rows: ClassVar[tuple[str, ...]]
+
+    def id_regressor(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        """``Y``, ``b`` with :meth:`momentum` and the kinetic energy of robot + welded target
+        equal to ``Y theta + b`` (rows :attr:`id_rows`), ``theta = [m, m c, I_g]``: the
+        target's mass, mass centre ``c`` from the primary grip point and inertia ``I_g``
+        about that point (planar: ``I_zz``; spatial: ``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``),
+        in the target's axes (docs/identification.md). ``Y`` and ``b`` do not depend on
+        the target's numbers.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        v : (nv,) or (k, nv) array
+            Rates; k of them give ``Y`` and ``b`` with a leading axis k, at the one ``q``.
+        """
+        raise NotImplementedError
+
+    def displaced(self, q, dq) -> np.ndarray:
+        """``q`` moved by the tangent vector ``dq`` (nv,) (planar: ``q + dq``).
+
+        Parameters
+        ----------
+        q : (nq,) array
+        dq : (nv,) array
+        """
+        raise NotImplementedError

@@ -1,23 +1,30 @@
-"""The registry of controller kinds: what each built-in controller uses, and user controllers.
+"""The registry of controllers: names to classes, built-in and user ones alike.
 
-Every part that treats controllers differently (the simulator, the export, plots and the
-report) reads a :class:`ControllerKind` from here instead of testing names. A user adds a
-controller of their own with :func:`register_controller`; it is then a valid
-``controller.name`` for ``simulate``, ``compare`` and ``sweep``. Its factory returns an
-object with the :class:`Controller protocol <ControllerProtocol>`: ``step(t, y)`` returning a
-:class:`~capture_ctrl.controller.ControlOutput`. See docs/controller.md for an example.
+Every controller is a class called as ``cls(settings, model, reference, q_capture,
+max_condition)`` whose instances have ``step(t, y)`` returning a
+:class:`~capture_ctrl.controller.ControlOutput` (:class:`ControllerProtocol`). The built-in
+ones are the :class:`TaskSpaceLaw` subclasses: each names the terms of eq. 34 it uses, and
+:meth:`TaskSpaceLaw.terms` is the one place that turns them into the generated law's
+switches, for planar and spatial robots. Every part that treats controllers differently
+(the simulator, the export, plots and the report) reads a :class:`ControllerKind` from here
+instead of testing names. A user adds a class of their own with :func:`register_controller`;
+it is then a valid ``controller.name`` for ``simulate``, ``compare`` and ``sweep``, on any
+robot (in the Python loop; a subclass of :class:`TaskSpaceLaw` has the compiled form too).
+See docs/controller.md for an example.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 from .errors import ConfigError, suggest
 
-__all__ = ["BUILTIN", "ControllerKind", "ControllerProtocol", "controller_color", "controller_kind", "controller_names",
-           "register_controller", "unregister_controller", "user_kinds"]  # fmt: skip
+__all__ = ["BUILTIN", "ComputedTorqueExact", "ControllerKind", "ControllerProtocol", "FrozenPD", "MuOnly",
+           "NoCompensation", "RfnnHinf", "RfnnOnly", "TaskSpaceLaw", "controller_color", "controller_kind",
+           "controller_names", "law_of", "make_controller", "register_controller", "unregister_controller",
+           "user_kinds"]  # fmt: skip
 
 
 class ControllerProtocol(Protocol):
@@ -49,36 +56,145 @@ class ControllerProtocol(Protocol):
 Factory = Callable[..., ControllerProtocol]
 
 
+class TaskSpaceLaw:
+    """A built-in controller class: eq. 34 with the terms the subclass names, on planar and
+    spatial robots alike (solve_ivp's METHODS is the model: the registry maps names to
+    classes, built-in and user ones alike).
+
+    Calling the class builds the law for the model's dimension
+    (:class:`capture_ctrl.controller.Controller` or
+    :class:`capture_ctrl.controller3d.SpatialController`, which register themselves in
+    :attr:`implementations`); both read the terms through :meth:`terms`, the one place that
+    interprets them. The law is the generated ``control_law``, so every subclass has a
+    compiled form (the compiled loop; ``export-controller`` where :attr:`exportable`). A
+    subclass of your own, registered with :func:`register_controller`, is a new variant
+    with a compiled form too.
+
+    Parameters
+    ----------
+    settings : ControllerSettings
+    model : Model
+        The controller's own model (nominal numbers).
+    reference : Reference
+    q_capture : array
+    max_condition : float
+    """
+
+    name: ClassVar[str] = ""
+    label: ClassVar[str] = ""
+    color: ClassVar[str] = "C8"
+    network: ClassVar[bool] = False  # the RFNN of eq. 18-22, 40
+    mu: ClassVar[bool] = False  # the H-infinity term of eq. 38
+    model: ClassVar[str] = "nominal"  # "nominal" (model_scale x), "true" (the exact model) or "frozen" (pd)
+    compiled: ClassVar[bool] = True  # runs in the compiled loop
+    exportable: ClassVar[bool] = True  # export-controller writes it (planar; in 3D every law)
+    #: The law by dimension (filled by the modules of the two implementations).
+    implementations: ClassVar[dict[int, Callable[..., Any]]] = {}
+
+    def __new__(cls, settings, model, reference, q_capture, max_condition: float = 1e8):  # type: ignore[misc]
+        return TaskSpaceLaw.implementations[model.dimension](settings, model, reference, q_capture, max_condition,
+                                                             law=cls)  # fmt: skip
+
+    @classmethod
+    def terms(cls, settings) -> tuple[bool, bool, float, bool]:
+        """``(use_rfnn, use_mu, scale, frozen)`` of the generated law under ``settings``.
+
+        Parameters
+        ----------
+        settings : ControllerSettings
+        """
+        scale = 1.0 if cls.model == "true" else float(settings.model_scale)
+        return cls.network, cls.mu, scale, cls.model == "frozen"
+
+
+class RfnnHinf(TaskSpaceLaw):
+    """Eq. 34: computed torque on the nominal model + the RFNN + the H-infinity term."""
+
+    name, label, color, network, mu = "rfnn-hinf", "RFNN + H-infinity (eq. 34)", "C0", True, True
+
+
+class NoCompensation(TaskSpaceLaw):
+    """Eq. 34 without W^T Phi and mu (the paper's Figs. 10-14)."""
+
+    name, label, color = "no-compensation", "no compensation (Figs. 10-14)", "C1"
+
+
+class FrozenPD(TaskSpaceLaw):
+    """``tau_bar = M_X_hat(capture) (K_p e + K_v e_dot)``: the task matrices frozen at the capture pose."""
+
+    name, label, color, model, exportable = "pd", "PD, frozen task matrices", "C2", "frozen", False
+
+
+class ComputedTorqueExact(TaskSpaceLaw):
+    """Eq. 34 on the true model, no RFNN, no mu (the ideal baseline)."""
+
+    name, label, color, model = "computed-torque-exact", "computed torque, true model", "C3", "true"
+
+
+class MuOnly(TaskSpaceLaw):
+    """Eq. 34 without W^T Phi."""
+
+    name, label, color, mu = "mu-only", "H-infinity term only", "C4", True
+
+
+class RfnnOnly(TaskSpaceLaw):
+    """Eq. 34 without mu."""
+
+    name, label, color, network = "rfnn-only", "RFNN only", "C5", True
+
+
 @dataclass(frozen=True)
 class ControllerKind:
-    """One controller kind and what it uses."""
+    """One entry of the registry: a name, its class (None: free motion) and how it is drawn."""
 
     name: str
     label: str  # for tables and figures
     color: str  # matplotlib colour of its curves
-    acts: bool = True  # False: free motion (no input)
-    network: bool = False  # the RFNN of eq. 18-22, 40
-    mu: bool = False  # the H-infinity term of eq. 38
-    exact_model: bool = False  # the true model instead of the nominal one
-    frozen_gains: bool = False  # the model's matrices frozen at the capture pose (pd)
-    exportable: bool = False  # its law is the generated control_law (export-controller)
-    factory: Factory | None = None  # a user controller; None for the built-in law
+    cls: Callable[..., Any] | None = None  # the controller class (or factory); None for "none"
+
+    @property
+    def acts(self) -> bool:
+        """False for free motion (no input)."""
+        return self.cls is not None
 
     @property
     def builtin(self) -> bool:
         """Whether this is one of the package's own controllers."""
-        return self.factory is None
+        return self.cls is None or self.cls in _BUILTIN_CLASSES
+
+    @property
+    def law(self) -> type[TaskSpaceLaw] | None:
+        """The class if it is a law of eq. 34 (built-in or a user's subclass), else None."""
+        return self.cls if isinstance(self.cls, type) and issubclass(self.cls, TaskSpaceLaw) else None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether it has a compiled form (the compiled loop); a user's class other than a
+        :class:`TaskSpaceLaw` runs in the Python loop."""
+        return self.law is not None and self.law.compiled
+
+    @property
+    def exportable(self) -> bool:
+        """Whether ``export-controller`` writes it (its law is the generated ``control_law``)."""
+        return self.law is not None and self.law.exportable
+
+    @property
+    def factory(self) -> Factory | None:
+        """A user's class or factory (None for the built-in ones)."""
+        return None if self.builtin else self.cls
+
+    # what a law of eq. 34 uses (False for other controllers)
+    network = property(lambda self: self.law is not None and self.law.network)
+    mu = property(lambda self: self.law is not None and self.law.mu)
+    exact_model = property(lambda self: self.law is not None and self.law.model == "true")
+    frozen_gains = property(lambda self: self.law is not None and self.law.model == "frozen")
 
 
+_BUILTIN_CLASSES = (RfnnHinf, NoCompensation, FrozenPD, ComputedTorqueExact, MuOnly, RfnnOnly)
 #: The built-in controllers, in the order of tables and figures (section III and baselines).
 BUILTIN: tuple[ControllerKind, ...] = (
-    ControllerKind("rfnn-hinf", "RFNN + H-infinity (eq. 34)", "C0", network=True, mu=True, exportable=True),
-    ControllerKind("no-compensation", "no compensation (Figs. 10-14)", "C1", exportable=True),
-    ControllerKind("pd", "PD, frozen task matrices", "C2", frozen_gains=True),
-    ControllerKind("computed-torque-exact", "computed torque, true model", "C3", exact_model=True, exportable=True),
-    ControllerKind("mu-only", "H-infinity term only", "C4", mu=True, exportable=True),
-    ControllerKind("rfnn-only", "RFNN only", "C5", network=True, exportable=True),
-    ControllerKind("none", "none (free motion)", "C7", acts=False),
+    *(ControllerKind(c.name, c.label, c.color, c) for c in _BUILTIN_CLASSES),
+    ControllerKind("none", "none (free motion)", "C7"),
 )
 
 _REGISTRY: dict[str, ControllerKind] = {k.name: k for k in BUILTIN}
@@ -151,9 +267,50 @@ def register_controller(name: str, factory: Factory, *, label: str | None = None
         raise ConfigError(f"controller {name!r} is built in; register yours under another name")
     if not callable(factory):
         raise ConfigError(f"the factory of controller {name!r} must be callable, got {type(factory).__name__}")
-    kind = ControllerKind(name, label or name, color, factory=factory)
+    own = vars(factory) if isinstance(factory, type) else {}  # a class's own label and colour, not inherited ones
+    kind = ControllerKind(name, label or own.get("label") or name, own.get("color", color) if color == "C8" else color,
+                          factory)  # fmt: skip
     _REGISTRY[name] = kind
     return kind
+
+
+def law_of(name: str) -> type[TaskSpaceLaw]:
+    """The :class:`TaskSpaceLaw` class of controller ``name`` (a built-in one or a user's subclass).
+
+    Parameters
+    ----------
+    name : str
+
+    Raises
+    ------
+    ConfigError
+        An unknown name, or a controller that is not a law of eq. 34.
+    """
+    law = controller_kind(name).law
+    if law is None:
+        raise ConfigError(f"controller {name!r} is not a law of eq. 34 (a TaskSpaceLaw subclass)")
+    return law
+
+
+def make_controller(settings, model, reference, q_capture, max_condition: float = 1e8):
+    """The controller named by ``settings.name`` on ``model`` (planar or spatial), or None
+    for ``none``: its class called as every registered class is.
+
+    Parameters
+    ----------
+    settings : ControllerSettings
+        The ``[controller]`` table.
+    model : Model
+        The controller's own model.
+    reference : Reference
+        Desired output ``X_d(t)``.
+    q_capture : array
+        Capture pose.
+    max_condition : float
+        Largest accepted condition number.
+    """
+    kind = controller_kind(settings.name)
+    return None if kind.cls is None else kind.cls(settings, model, reference, q_capture, max_condition)
 
 
 def unregister_controller(name: str) -> None:

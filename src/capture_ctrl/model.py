@@ -526,6 +526,33 @@ class PlanarModel(Model):
             return self.outputs(q, v)[3]
         return self.call("invariants", q, v)
 
+    id_rows = ("P_x", "P_y", "L_z", "T")
+
+    def id_regressor(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        """``Y`` (4, 4), ``b`` (4,) of :meth:`Model.id_regressor`, ``theta = [m_l, m_l c_x,
+        m_l c_y, I_l + m_l |c|^2]`` (SymPy's ``id_Y``, ``id_b``).
+
+        Parameters
+        ----------
+        q : (n,) array
+            Robot coordinates.
+        v : (n,) or (k, n) array
+            Rates; k of them give ``Y`` (k, 4, 4) and ``b`` (k, 4) at the one ``q``.
+        """
+        f, V = self.fn("id_regressor"), np.asarray(v, dtype=float)
+        rows = [tuple(x.copy() for x in f.into(q, row, self.p)) for row in np.atleast_2d(V)]
+        Y, b = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+        return (Y[0], b[0]) if V.ndim == 1 else (Y, b)
+
+    def displaced(self, q, dq) -> np.ndarray:
+        """``q + dq``.
+
+        Parameters
+        ----------
+        q, dq : (n,) arrays
+        """
+        return np.asarray(q, dtype=float) + dq
+
     def momentum(self, q, v) -> np.ndarray:
         """``(P_x, P_y, L_z)`` of robot + load (:meth:`invariants` without the energy).
 

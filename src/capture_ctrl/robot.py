@@ -26,6 +26,7 @@ generated code; every number is a runtime input.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -183,6 +184,27 @@ class Robot:
 
     def as_dict(self) -> dict:
         """The ``[robot]`` table (parsed TOML) of this robot."""
+        raise NotImplementedError
+
+    @property
+    def grip_point(self) -> np.ndarray:
+        """The primary (first) grip's point in the target frame [m] (2 or 3 entries)."""
+        raise NotImplementedError
+
+    def with_target_at(self, mass: float, com, inertia) -> Robot:
+        """This robot with another target: its mass, central inertia, and mass centre at
+        ``com`` of the current target frame, which becomes the new frame's origin (the
+        grips move by ``-com``; the axes stay).
+
+        Parameters
+        ----------
+        mass : float
+            [kg].
+        com : (2,) or (3,) array
+            [m], target frame.
+        inertia : float or (6,) array
+            [kg m^2]: planar ``I_l``; spatial ``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``, target axes.
+        """
         raise NotImplementedError
 
     def toml(self) -> str:
@@ -452,6 +474,26 @@ class PlanarRobot(Robot):
         return "\n".join(lines)
 
     # --- variations ------------------------------------------------------------------------
+    @property
+    def grip_point(self) -> np.ndarray:
+        """The primary (first) grip's tip ``(x, y)`` in the target frame [m]."""
+        g = next(a.grip for a in self.arms if a.grip)
+        return np.array([g.x, g.y])
+
+    def with_target_at(self, mass: float, com, inertia) -> PlanarRobot:
+        """This robot with the target's mass, inertia and mass centre at ``com`` (:meth:`Robot.with_target_at`).
+
+        Parameters
+        ----------
+        mass : float
+        com : (2,) array
+        inertia : float or (1,) array
+        """
+        cx, cy = (float(x) for x in com)
+        arms = tuple(a if a.grip is None else dataclasses.replace(a, grip=Grip(a.grip.x - cx, a.grip.y - cy,
+                     a.grip.alpha)) for a in self.arms)  # fmt: skip
+        return PlanarRobot(self.base_mass, self.base_inertia, float(mass), float(np.ravel(inertia)[0]), arms)
+
     def with_target(self, mass: float | None = None, inertia: float | None = None, grip_scale=None) -> PlanarRobot:
         """This robot with another target: mass, inertia, and grip points scaled per arm.
 

@@ -21,6 +21,7 @@ Rot(axis_i, q_i) (URDF's joint convention, rpy = Rz(yaw) Ry(pitch) Rx(roll)); a 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass
@@ -369,6 +370,30 @@ class SpatialRobot(Robot):
             lines += [f"  {toml_value(k.as_dict())}," for k in a.links]
             lines += ["]", ""]
         return "\n".join(lines)
+
+    @property
+    def grip_point(self) -> np.ndarray:
+        """The primary (first) grip's hand origin in the target frame [m] (3,)."""
+        return np.array(next(a.grip for a in self.arms if a.grip).xyz)
+
+    def with_target_at(self, mass: float, com, inertia) -> SpatialRobot:
+        """This robot with the target's mass, inertia and mass centre at ``com`` (:meth:`Robot.with_target_at`).
+
+        Parameters
+        ----------
+        mass : float
+        com : (3,) array
+        inertia : (6,) array
+        """
+        c = np.asarray(com, dtype=float)
+
+        def moved(g: Pose) -> Pose:
+            return Pose(tuple((np.array(g.xyz) - c).tolist()), g.rpy)
+
+        arms = tuple(a if a.grip is None else dataclasses.replace(a, grip=moved(a.grip)) for a in self.arms)
+        return dataclasses.replace(
+            self, target_mass=float(mass), arms=arms, target_inertia=_inertia(list(np.ravel(inertia)), "target.inertia")
+        )
 
     def as_dict(self) -> dict:
         """The description as nested JSON data (the schema of the module docstring)."""

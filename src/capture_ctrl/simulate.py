@@ -136,7 +136,7 @@ def prepare(config: Config, model: PlanarModel | None = None, ctrl_model: Planar
     n_steps, n_sub, n_samp = _check_budget(config)
     nf = config.robot.structure.n_f
     kind = controller_kind(config.controller.name)
-    if kind.builtin and kind.acts and nf < 6:
+    if kind.law is not None and nf < 6:
         raise ConfigError(
             f"controller {config.controller.name}: the closed chain of this robot ({config.robot.structure.slug}) has "
             f"{nf} degrees of freedom, fewer than the 6 of the task X = [base pose; target pose]; use controller none"
@@ -437,8 +437,9 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
     return result
 
 
-def identify(config: Config, window: tuple[float, float] | None = None, model: PlanarModel | None = None) -> tuple:
-    """Simulate the free motion of ``config`` and identify its target from the measured motion.
+def identify(config: Config, window: tuple[float, float] | None = None, model: Model | None = None) -> tuple:
+    """Simulate the free motion of ``config`` (planar or spatial) and identify its target
+    from the measured motion.
 
     Parameters
     ----------
@@ -447,7 +448,7 @@ def identify(config: Config, window: tuple[float, float] | None = None, model: P
         measurement noise.
     window : (float, float), optional
         ``(t0, t1)`` [s] within the free motion ``[0, controller.t_on]`` (default: all of it).
-    model : PlanarModel, optional
+    model : Model, optional
         The compiled model (loaded if omitted).
 
     Returns
@@ -470,11 +471,11 @@ def identify(config: Config, window: tuple[float, float] | None = None, model: P
     if not (0.0 <= t0 < t1 <= t_on + 1e-12):
         raise ConfigError(f"--window {t0!r},{t1!r}: it must satisfy 0 <= T0 < T1 <= t_on = {t_on!r} s (free motion, "
                           "when momentum and energy are conserved)")  # fmt: skip
-    model = _planar(load_model(config.robot) if model is None else model.with_params(config.robot))
+    model = load_model(config.robot) if model is None else model.with_params(config.robot)
     run = simulate(config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": t1}}), model)
     sel = (run.t >= t0 - 1e-12) & (run.t <= t1 + 1e-12)
     sc = config.scenario
-    est, method = from_measurements(model, run.q[sel], run.qd[sel], sc, (t0, t1))
+    est, method = from_measurements(model, run.q[sel], run.v[sel], sc, (t0, t1))
     noise = {"q": sc.noise_q, "qd": sc.noise_qd, "seed": sc.noise_seed}
     record = {**est.as_dict(), "truth": truth(config.robot), "window": [t0, t1], "method": method, "noise": noise,
               "scenario": config.name}  # fmt: skip

@@ -19,7 +19,7 @@ from .compiled_loop import DONE, ERROR, STATE, SpatialLoop, runs_compiled3d
 from .config import fit
 from .controller3d import N_TASK_3D, SpatialController, reference_rotations
 from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, LimitError, SimulationError
-from .kinds import controller_kind
+from .kinds import controller_kind, make_controller
 from .limits import crossed
 from .results import SPATIAL_ARRAYS, SimResult, spatial_columns
 from .rfnn import LowRankRFNN
@@ -49,7 +49,7 @@ def check_budget(config) -> tuple[int, int, int]:
     """
     sim, c, st = config.simulation, config.controller, config.robot.structure
     kind = controller_kind(c.name)
-    if kind.builtin and kind.acts and st.n_f < N_TASK_3D:
+    if kind.law is not None and st.n_f < N_TASK_3D:
         raise ConfigError(
             f"controller {c.name}: the closed chain of this robot ({st.slug}) has {st.n_f} degrees of freedom, "
             "fewer than the 12 of the task X = [base pose; target pose]; use controller none (--no-control)"
@@ -68,23 +68,30 @@ def check_budget(config) -> tuple[int, int, int]:
     return n_steps, every, n_sub
 
 
-def _controller(config, model: SpatialModel, q0: np.ndarray) -> SpatialController | None:
+def _deferred(config) -> bool:
+    """Whether the controller is built at ``t_on`` on the target identified from the free
+    motion (``controller.model = "identified"``), as in a planar run."""
+    kind = controller_kind(config.controller.name)
+    return config.controller.model == "identified" and kind.acts and not kind.exact_model
+
+
+def _controller(config, model: SpatialModel, q0: np.ndarray, robot=None) -> SpatialController | None:
     """The run's controller: a built-in one (:class:`SpatialController`), or a user's of
     :func:`capture_ctrl.kinds.register_controller`, made as in a planar run (its model the
-    controller's, a :class:`capture_ctrl.Model` of dimension 3)."""
+    controller's, a :class:`capture_ctrl.Model` of dimension 3; ``robot``: the identified
+    one, at scale 1)."""
     c = config.controller
     kind = controller_kind(c.name)
     if not kind.acts:
         return None
     if c.rfnn_algorithm == "auto":
         c = dataclasses.replace(c, rfnn_algorithm=config.network_form)
-    own = model if config.controller_robot == config.robot else model.with_params(config.controller_robot)
+    own_robot = config.controller_robot if robot is None else robot
+    own = model if own_robot == config.robot else model.with_params(own_robot)
     if kind.exact_model:
         own = model
     ref = reference(config, model, q0)
-    if kind.factory is not None:  # the Python loop runs it (runs_compiled3d)
-        return kind.factory(c, own, ref, q0, config.simulation.max_condition)  # type: ignore[return-value]
-    return SpatialController(c, own, ref, q0, config.simulation.max_condition)
+    return make_controller(c, own, ref, q0, config.simulation.max_condition)  # a user's class: the Python loop
 
 
 def reference(config, model: SpatialModel, q0: np.ndarray) -> Reference:
@@ -143,7 +150,8 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     n_steps, every, n_sub = check_budget(config)
     q0 = capture_state(model, config.capture)
     v0, tw0 = model.impact_full(q0, np.zeros(model.nv), config.capture.target_twist)
-    ctrl = _controller(config, model, q0)
+    deferred = _deferred(config)
+    ctrl = None if deferred else _controller(config, model, q0)
     if ctrl is not None and trace is not None:
         ctrl.trace = trace  # runs_compiled3d: the Python loop
     sc = config.scenario
@@ -216,12 +224,30 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, unit="step", desc=f"simulate {c.name} ({model.structure.slug})", mininterval=0.5)
-    st: dict[str, Any] = {"x": x, "tau": tau, "terms": terms, "t": 0.0}
-    kernel = SpatialLoop(model, ctrl, sensor, config, ref, d, n_sub) if loop == "compiled" and runs_compiled3d(ctrl) \
-        else None  # fmt: skip
+    st: dict[str, Any] = {"x": x, "tau": tau, "terms": terms, "t": 0.0, "ctrl": ctrl, "identification": None}
+
+    def make_kernel() -> SpatialLoop | None:
+        ctrl = st["ctrl"]
+        return SpatialLoop(model, ctrl, sensor, config, ref, d, n_sub) if loop == "compiled" and \
+            runs_compiled3d(ctrl) else None  # fmt: skip
+
+    kernel = make_kernel()
+    # the first control period (a deferred controller is built there, from the samples before it)
+    k_on = next((k for k in range(0, n_steps + 1, n_sub) if k * h >= c.t_on - 1e-12), n_steps + 1)
+
+    def identify_target() -> None:  # controller.model = "identified": the controller from the free motion
+        nonlocal kernel
+        from .identify import from_measurements, identified_robot
+
+        est, method = from_measurements(model, rec["q"][:k_s], rec["v"][:k_s], sc, (0.0, rec["t"][k_s - 1]))
+        st["ctrl"] = _controller(config, model, q0, identified_robot(config.robot, est))
+        st["identification"] = {**est.as_dict(), "method": method, "samples": k_s}
+        if st["ctrl"] is not None and trace is not None:
+            st["ctrl"].trace = trace
+        kernel = make_kernel()
 
     def python_step(k: int) -> None:  # the reference: one plant step, its control period, its guard
-        x, t = st["x"], k * h
+        x, t, ctrl = st["x"], k * h, st["ctrl"]
         if ctrl is not None and k % n_sub == 0 and t >= c.t_on - 1e-12:
             q, v = x[: model.nq], x[model.nq :]
             X, X_dot = task.into(q, v, ref, p)[:2]
@@ -244,6 +270,11 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
                                   f"= {sim.max_rate:g}")  # fmt: skip
 
     def advance(k: int, k1: int) -> None:  # plant steps k to k1: in the kernel, and what it declines in Python
+        if deferred and st["ctrl"] is None and k < k_on < k1:
+            advance(k, k_on)
+            k = k_on
+        if deferred and st["ctrl"] is None and k == k_on:
+            identify_target()
         while k < k1:
             if kernel is not None:
                 result = kernel.run(st, k, k1)
@@ -295,8 +326,10 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "structure": model.structure.slug, "robot": config.robot.as_dict(), "config": config.as_tables(),
             "joint_names": model.joint_names, "columns": spatial_columns(config.robot),
             "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
-            "X_d": X_ref.X0.tolist(), **_controller_meta(ctrl, config), "loop": steps,
+            "X_d": X_ref.X0.tolist(), **_controller_meta(st["ctrl"], config), "loop": steps,
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
+    if st["identification"] is not None:
+        meta["identification"] = st["identification"]
     arrays = {k: a[:k_s] for k, a in rec.items()}
     meta["limits"] = crossed(config.robot.joint_limits(), model.joint_names, arrays["t"], arrays["q"][:, 7:],
                              arrays["v"][:, 6:], arrays["tau"][:, 6:])  # fmt: skip

@@ -42,6 +42,14 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
     return angle / (2 * math.sin(angle)) * axis
 
 
+def _skew(a: np.ndarray) -> np.ndarray:
+    """``[a]_x`` (3, 3), or (k, 3, 3) of a (k, 3) array: ``_skew(a) @ b = a x b``."""
+    a = np.asarray(a, dtype=float)
+    S = np.zeros((*a.shape[:-1], 3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -a[..., 2], a[..., 1], -a[..., 0]
+    return S - np.swapaxes(S, -1, -2)
+
+
 # --- the model ------------------------------------------------------------------------------
 class SpatialModel(Model):
     """The compiled model of a spatial robot (``cc.load_model`` of a :class:`SpatialRobot`).
@@ -68,6 +76,7 @@ class SpatialModel(Model):
         self.c = np.array(self.fn("prepare")(self.p), dtype=float).ravel()
         self.c.flags.writeable = False  # the compiled functions copy it once (capture_ctrl._ffi)
         self._M, self._bias = self.fn("M"), self.fn("bias")  # the calls a user times against Pinocchio's
+        self._massless: np.ndarray | None = None  # prepare(p) with the target's numbers zero (id_regressor)
 
     def __repr__(self) -> str:
         arms = ", ".join(f"{a.name} {len(a.links)}{'g' if a.grip else 'f'}" for a in self.robot.arms)
@@ -220,6 +229,68 @@ class SpatialModel(Model):
         q : (nq,) array
         """
         return self._call("weld", self._q(q))[0]
+
+    id_rows = ("P_x", "P_y", "P_z", "L_x", "L_y", "L_z", "T")
+
+    def id_regressor(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        """``Y`` (7, 10), ``b`` (7,): ``[P; L; T] = Y theta + b`` of robot + welded target,
+        ``theta = [m, m c (3), I_g (6)]`` (``c``: mass centre from the primary grip point,
+        ``I_g``: inertia about that point, ``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``, both in the
+        target's axes; docs/identification.md). ``b`` is the robot's share: the generated
+        invariants at a massless target; ``Y`` is composed here from the primary hand's
+        frame, so that a test against the generated invariants checks both.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        v : (nv,) or (k, nv) array
+            Rates; k of them give ``Y`` (k, 7, 10) and ``b`` (k, 7) at the one ``q``.
+        """
+        q, V = self._q(q), np.asarray(v, dtype=float)
+        one = V.ndim == 1
+        V = np.atleast_2d(V)
+        for row in V:
+            self._v(row)
+        if self._massless is None:
+            p = self.p.copy()
+            names = list(self.structure.param_names())
+            p[[i for i, n in enumerate(names) if n.startswith("target.")]] = 0.0
+            self._massless = np.array(self.fn("prepare")(p), dtype=float).ravel()
+        inv = self.fn("invariants")
+        b = np.array([inv.into_finite(q, row, self._massless)[0].copy() for row in V])[:, [1, 2, 3, 4, 5, 6, 0]]
+        k = next(i for i, a in enumerate(self.robot.arms) if a.grip)
+        x, R_h, J = self.hand(k, q)
+        R = R_h @ rpy_matrix(self.robot.arms[k].grip.rpy).T  # the target's axes (world)
+        v_g, w = V @ J[:3].T, V @ J[3:].T
+        w_l = w @ R
+        G = np.zeros((len(V), 3, 6))  # I_g w_l = G theta_I
+        for i, (r, c) in enumerate([(0, 0), (1, 1), (2, 2), (0, 3), (1, 3), (0, 4), (2, 4), (1, 5), (2, 5)]):
+            G[:, r, c] = w_l[:, [0, 1, 2, 1, 0, 2, 0, 2, 1][i]]
+        W, X, Vg = _skew(w), _skew(x), _skew(v_g)
+        Y = np.zeros((len(V), 7, 10))
+        Y[:, 0:3, 0], Y[:, 0:3, 1:4] = v_g, W @ R  # P = m v_g + w x (R m c)
+        Y[:, 3:6, 0], Y[:, 3:6, 1:4], Y[:, 3:6, 4:] = v_g @ X.T, (X @ W - Vg) @ R, R @ G  # L about the world origin
+        Y[:, 6, 0], Y[:, 6, 4:] = 0.5 * np.einsum("ki,ki->k", v_g, v_g), 0.5 * np.einsum("ki,kij->kj", w_l, G)  # T
+        Y[:, 6, 1:4] = np.einsum("ki,kij->kj", v_g, W @ R)
+        return (Y[0], b[0]) if one else (Y, b)
+
+    def displaced(self, q, dq) -> np.ndarray:
+        """``q`` moved by ``dq`` (nv,): position, rotation vector in the base frame, joints.
+
+        Parameters
+        ----------
+        q : (nq,) array
+        dq : (nv,) array
+        """
+        q, dq = self._q(q), self._v(dq, "dq")
+        x, y, z, w = q[3:7]
+        half = 0.5 * dq[3:6]
+        a = math.sqrt(float(half @ half))
+        u = half * (math.sin(a) / a if a > 1e-12 else 1.0)
+        c = math.cos(a)  # q * exp(dq / 2), Hamilton product, (x, y, z, w)
+        quat = np.array([w * u[0] + x * c + y * u[2] - z * u[1], w * u[1] - x * u[2] + y * c + z * u[0],
+                         w * u[2] + x * u[1] - y * u[0] + z * c, w * c - x * u[0] - y * u[1] - z * u[2]])  # fmt: skip
+        return np.r_[q[:3] + dq[:3], quat / np.linalg.norm(quat), q[7:] + dq[6:]]
 
     def hand(self, k: int, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Arm ``k``'s hand frame: origin (3,), axes (3, 3) and Jacobian (6, nv) ``[v; w]``, world.
