@@ -18,6 +18,7 @@ from capture_ctrl_core.structure import PAPER
 
 from . import composites as cx
 from .derive import Primitives, derive
+from .integrators import INTEGRATOR, INTEGRATORS
 
 NEWTON_ITERATIONS = 2  # weld projection after a step: residuals start at rounding level
 
@@ -160,8 +161,9 @@ class _Builder:
 
 
 def plant_step(b: _Builder, prefix: str) -> tuple[ca.Function, ca.Function]:
-    """The plant's right-hand side (SX) and one RK4 step + weld projection (MX) that
-    calls it four times, so the dynamics are compiled once, not inlined per stage.
+    """The plant's right-hand side (SX) and one step of the integrator
+    (:data:`~capture_ctrl_codegen.integrators.INTEGRATOR`, RK4) + weld projection (MX) that
+    calls it once per stage, so the dynamics are compiled once, not inlined per stage.
 
     The state is ``x = [q; qd]`` (2n) in all robot coordinates: no coordinate is singled
     out as dependent, so the step is regular wherever the weld Jacobian has full rank.
@@ -180,11 +182,7 @@ def plant_step(b: _Builder, prefix: str) -> tuple[ca.Function, ca.Function]:
     def f(y):
         return rhs(y[:n], y[n:], T, P, D)
 
-    k1 = f(x)
-    k2 = f(x + h / 2 * k1)
-    k3 = f(x + h / 2 * k2)
-    k4 = f(x + h * k3)
-    y = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    y = INTEGRATORS[INTEGRATOR](f, x, h)
     step = ca.Function(prefix + "step", [x, T, P, h, D], [proj(y[:n], y[n:], P)],
                        ["x", "tau", "p", "h", "d"], ["x_next"])  # fmt: skip
     return rhs, step

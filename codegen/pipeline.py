@@ -41,6 +41,8 @@ from capture_ctrl_core.fsutil import atomic_write, clean_stale_temporaries
 from capture_ctrl_core.loader import Library, load
 from capture_ctrl_core.structure import PAPER, Structure
 
+from .integrators import INTEGRATOR
+
 __all__ = ["BuildResult", "build", "default_cache_dir", "ensure_built", "find_compiler", "generate"]
 
 SOURCES = "sources.json"
@@ -202,6 +204,7 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         "chain_guard_names": chain_guards,
         "functions": {s.name: s.as_dict() for s in (emit.spec_of(f, mf.SYMBOL_PREFIX) for f in funcs)},
         "kernels": [k.name for k in kernels],
+        "integrator": INTEGRATOR,  # the plant step's (capture_ctrl_codegen.integrators)
     }
     # The controller's functions in units of their own (what an export copies); the other large
     # functions too (compiled at -O1, manifest.LARGE_CFLAGS); each kind balanced over N_UNITS
@@ -222,7 +225,7 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         units.update({f"{kind}_{i}.c": g for i, g in enumerate(groups) if g})
     files: dict[str, str] = {name: emit.c_source(g, mf.HEADER, unit=name[:-2]) for name, g in units.items()}
     files["describe.c"] = emit.describe_source(description, mf.HEADER)
-    for k in kernels:
+    for k in [*kernels, *sorted(KERNELS.glob("*.h"))]:  # the kernels and their header (cc_kernels.h)
         files[k.name] = f"/* copied by `make generate` from core/kernels/{k.name}; do not edit */\n" + k.read_text()
     for name, text in files.items():
         _replaceable(directory / name)
@@ -281,13 +284,13 @@ def read_sources(directory: Path, key: str | None = None) -> dict:
     path = Path(directory) / SOURCES
     try:
         record = json.loads(path.read_text())
-        description, shas = record["description"], record["source_sha256"]
+        description, shas = record["description"], dict(record["source_sha256"])
         units, kernels = list(record["units"]), list(record["kernel_units"])
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
         raise CodegenError(f"{path} is missing or unreadable: run `capture-ctrl generate`") from None
     if key is not None and description.get("hash") != key:
         raise CodegenError(f"the C sources in {directory} were generated from another derivation")
-    for name in units + kernels:
+    for name in dict.fromkeys(units + kernels + list(shas)):  # the header too
         p = Path(directory) / name
         if Path(name).name != name or not p.is_file() or mf.sha256_file(p) != shas.get(name):
             raise CodegenError(f"the C source {p} is missing or was changed since it was generated")

@@ -36,6 +36,7 @@ import casadi as ca
 from capture_ctrl_core.structure import Structure
 
 from .composites import casadi_ops, spd_solver
+from .integrators import INTEGRATOR, INTEGRATORS
 
 NEWTON_ITERATIONS = 2  # the welds after a step: residuals start at rounding level
 
@@ -622,7 +623,7 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     chain = [ca.SX.zeros(3, 1)] + [x for k in range(len(st.arms)) for x in (*s.joint_origins[k], s.hands[k].x)]
     local = ca.horzcat(*chain, t.x, *[t.x + 0.3 * t.R[:, i] for i in range(3)])
     add("points", [("q", q), ("c", p)], [("points", ca.repmat(s.p0, 1, local.shape[1]) + s.R0 @ local)])
-    # the plant: RK4 on (q, v) calling one compiled right-hand side, then the welds closed
+    # the plant: the integrator (RK4) on (q, v) calling one compiled right-hand side, then the welds closed
     rhs = ca.Function(prefix + "rhs", [q, v, tau, p], ca.cse([ca.vertcat(s.q_dot(q, v), qdd)]),
                       ["q", "v", "tau", "c"], ["x_dot"])  # fmt: skip
     qn = ca.vertcat(q[0:3], q[3:7] / ca.norm_2(q[3:7]), q[7:])
@@ -644,11 +645,7 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     def f(y):
         return rhs(y[:nq], y[nq:], T + disturbance(y[nq:], D, nv), P)
 
-    k1 = f(X)
-    k2 = f(X + H / 2 * k1)
-    k3 = f(X + H / 2 * k2)
-    k4 = f(X + H * k3)
-    Y = X + H / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    Y = INTEGRATORS[INTEGRATOR](f, X, H)
     funcs.append(ca.Function(prefix + "step", [X, T, P, H, D], [proj(Y[:nq], Y[nq:], P)], ["x", "tau", "c", "h", "d"],
                              ["x_next"]))  # fmt: skip
     return funcs

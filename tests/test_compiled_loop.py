@@ -286,3 +286,51 @@ def test_a_spatial_pose_must_hold_a_unit_quaternion(spatial_short):
         q[6] = w
         with pytest.raises(ValueError, match=r"q\[3:7\] must be a unit quaternion \(x, y, z, w\), its norm is"):
             model.accel(q, v, v)
+
+
+# --- one layout table (issue 34, item 3) ------------------------------------------------------
+def test_the_ctypes_mirrors_are_the_header_tables_checked_offset_by_offset(model, monkeypatch):
+    """The mirrors come from cc_kernels.h's tables and agree with the compiled structs at
+    every field; a mirror that keeps the size but moves a field is refused."""
+    import ctypes
+
+    compiled_loop.check_layout(model.library)
+    for table, spec in (("loop", compiled_loop._LoopSpec), ("loop3d", compiled_loop._SpatialSpec)):
+        assert [name for name, _ in spec._fields_] == [name for _, name, _ in compiled_loop.TABLES[table]]
+    fields = list(compiled_loop._LoopSpec._fields_)
+    moved = [f for f in fields if f[0] != "n_inv"] + [("n_inv", ctypes.c_long)]  # same size, one field moved
+
+    class Moved(ctypes.Structure):
+        _fields_ = moved
+
+    assert ctypes.sizeof(Moved) == ctypes.sizeof(compiled_loop._LoopSpec)
+    monkeypatch.setattr(compiled_loop, "_LoopSpec", Moved)
+    with pytest.raises(RuntimeError, match=r"cc_loop and its mirror differ at field 5 \(n_inv compiled, "
+                                           r"n_chain_guards here\)"):  # fmt: skip
+        compiled_loop.check_layout(model.library)
+    grown = fields[:-1] + [("t", ctypes.c_double), ("extra", ctypes.c_long)]  # the names agree up to a new field
+
+    class Grown(ctypes.Structure):
+        _fields_ = grown
+
+    monkeypatch.setattr(compiled_loop, "_LoopSpec", Grown)
+    with pytest.raises(RuntimeError, match=r"differ at field 86 \(none compiled, extra here\)"):
+        compiled_loop.check_layout(model.library)
+
+
+def test_the_kernels_are_declared_once_in_their_header():
+    """Every C file that calls or defines a kernel includes cc_kernels.h and declares none itself."""
+    import re
+    from pathlib import Path
+
+    from capture_ctrl_core import KERNELS
+
+    export_c = Path(cc.__file__).parent / "export_c"
+    header = (KERNELS / "cc_kernels.h").read_text()
+    kernels = set(re.findall(r"^\w[\w\s\*]*?\b(cc_\w+)\(", header, flags=re.M))
+    assert {"cc_loop_run", "cc_lr_update", "cc_memberships", "cc_loop3d_offsets"} <= kernels
+    for path in [*KERNELS.glob("*.c"), *export_c.rglob("*.c")]:
+        text = path.read_text()
+        assert '#include "cc_kernels.h"' in text or not any(k in text for k in kernels), path
+        declared = set(re.findall(r"^\w[\w\s\*]*?\b(cc_\w+)\([^;{]*\);", text, flags=re.M | re.S))
+        assert not declared & kernels, (path.name, declared & kernels)

@@ -9,6 +9,8 @@
  */
 #include <math.h>
 
+#include "cc_kernels.h"
+
 /* Python's x ** y: libm's pow, which the compiler must not fold (pow(x, 2) into x * x). */
 double cc_py_pow(double x, double y)
 {

@@ -26,85 +26,38 @@
 #include <math.h>
 #include <string.h>
 
-typedef long long cc_int;
-typedef int (*cc_generated)(const double **arg, double **res, cc_int *iw, double *w, int mem);
-
-/* One generated function: its address, pointer arrays of its work sizes, its work buffers.
- * res[k] points at the Python wrapper's k-th output buffer. */
-typedef struct {
-    cc_generated f;
-    const double **arg;
-    double **res;
-    cc_int *iw;
-    double *w;
-} cc_fun;
-
-/* The dual form of a network (rfnn.RFNN): its stored terms (arrays of cap columns, live
- * in [start, len)) and numbers, copied from and back into the Python object per chunk. */
-typedef struct {
-    double *mu, *c, *born;
-    long cap, start, len, s; /* s outputs */
-    double scale, log_decay, norm2, gain, leakage, max_norm, log_prune;
-} cc_dual;
-
-/* Mirrored field by field by capture_ctrl.compiled_loop._LoopSpec (ctypes); cc_loop_size()
- * lets Python check the two agree. */
-typedef struct {
-    /* sizes */
-    long n, nf, nx, nmf, n_weld, n_inv, n_chain_guards, n_ctrl_guards, n_ctrl_out;
-    /* plant (eq. 17, the generated step) */
-    cc_fun step, outputs, chain_guards;
-    const double *p, *d;
-    double dt, h_last;
-    long n_steps, n_sub, n_samp;
-    double max_condition, max_closure, max_position, max_rate;
-    double *x, *tau, *h; /* the state [q; qd], the held input, the step's h input (1) */
-    /* sensor: rows of [noise on X (nx); noise on X_dot (nx)], or NULL for an exact one */
-    const double *noise;
-    long noise_rows, noise_used;
-    /* controller: 0 none, 1 this kernel runs it, 2 Python runs every control period */
-    long ctrl, check_partition, redundant, use_rfnn, identify_at_t_on;
-    double t_on, switch_bound, period;
-    cc_fun ctrl_model, control_law;
-    const double *p_ctrl, *partition, *settings, *q_capture, *pd_M, *pd_H, *pd_P; /* pd_M: NULL unless pd */
-    double pd_scale; /* pd of a redundant robot: model_scale of its current N_M */
-    const long *independent;
-    const double *X0, *move;
-    double move_t0, move_T;
-    const double *centres, *widths; /* (nx * 2) x nmf, row-major */
-    double recurrence;
-    double *mu_prev;
-    long have_prev;
-    double *net;
-    long dual; /* the dual form instead */
-    cc_dual dnet;
-    /* the terms of the last control period */
-    double *u_model, *u_rfnn, *u_mu, *bound;
-    double w_norm;
-    long has_terms, has_bound;
-    /* recorder: row-major arrays of rows_cap rows */
-    double *r_t, *r_q, *r_qd, *r_X, *r_X_dot, *r_X_d, *r_tau, *r_closure, *r_inv, *r_u_model, *r_u_rfnn, *r_u_mu,
-        *r_w_norm, *r_bound;
-    long rows_cap, rows;
-    double last_t;
-    /* where a call stopped */
-    long stop;
-    double t;
-} cc_loop;
-
-enum { CC_LOOP_DONE = 0, CC_LOOP_DECLINE = 1, CC_LOOP_STATE = 2, CC_LOOP_ERROR = 3 };
-
-void cc_lr_output(double *buf, const double *mu, double *out, double *bound);
-void cc_lr_update(double *buf, const double *mu, const double *g, double dt);
-void cc_rfnn_eval(const double *mu_hist, const double *coef, long n_hist, long stride, long m, long n, long s,
-                  const double *mu_t, double *out); /* rfnn.c */
-double cc_py_pow(double x, double y); /* controller_parts.c */
-void cc_quintic(long nx, const double *X0, const double *move, double t0, double T, double t, double *X_d,
-                double *X_d_dot, double *X_d_ddot);
-void cc_memberships(const double *x, long ny, long nmf, const double *centres, const double *widths, long stride,
-                    double recurrence, const double *prev, int have_prev, double *mu);
+#include "cc_kernels.h"
 
 long cc_loop_size(void) { return (long)sizeof(cc_loop); }
+
+/* The offsets of a table's fields (capture_ctrl.compiled_loop checks its mirror by them). */
+#define CC_OFFSET(type, name) out[k++] = (long)offsetof(CC_STRUCT, name);
+#define CC_OFFSETS(type, name, count) \
+    for (long i = 0; i < (count); ++i) out[k++] = (long)(offsetof(CC_STRUCT, name) + i * sizeof(type));
+#define CC_STRUCT cc_fun
+long cc_fun_offsets(long *out) { long k = 0; CC_FUN_FIELDS(CC_OFFSET, CC_OFFSETS) return k; }
+#undef CC_STRUCT
+#define CC_STRUCT cc_dual
+long cc_dual_offsets(long *out) { long k = 0; CC_DUAL_FIELDS(CC_OFFSET, CC_OFFSETS) return k; }
+#undef CC_STRUCT
+#define CC_STRUCT cc_loop
+long cc_loop_offsets(long *out) { long k = 0; CC_LOOP_FIELDS(CC_OFFSET, CC_OFFSETS) return k; }
+#undef CC_STRUCT
+#define CC_STRUCT cc_loop3d
+long cc_loop3d_offsets(long *out) { long k = 0; CC_LOOP3D_FIELDS(CC_OFFSET, CC_OFFSETS) return k; }
+#undef CC_STRUCT
+#undef CC_OFFSET
+#undef CC_OFFSETS
+
+/* The names of a table's fields, each followed by a comma. */
+#define CC_NAME(type, name) #name ","
+#define CC_NAMES(type, name, count) #name ","
+const char *cc_fun_fields(void) { return CC_FUN_FIELDS(CC_NAME, CC_NAMES); }
+const char *cc_dual_fields(void) { return CC_DUAL_FIELDS(CC_NAME, CC_NAMES); }
+const char *cc_loop_fields(void) { return CC_LOOP_FIELDS(CC_NAME, CC_NAMES); }
+const char *cc_loop3d_fields(void) { return CC_LOOP3D_FIELDS(CC_NAME, CC_NAMES); }
+#undef CC_NAME
+#undef CC_NAMES
 
 static int call(const cc_fun *F) { return F->f(F->arg, F->res, F->iw, F->w, 0); }
 
@@ -340,32 +293,6 @@ int cc_loop_run(cc_loop *L, long i0, long i1)
 }
 
 /* ---- a spatial robot (simulate3d.simulate_spatial, controller3d.SpatialController) ---- */
-
-/* Mirrored by capture_ctrl.compiled_loop._SpatialSpec. The recorder stays in Python (at
- * the output rate: a chunk ends at a sample). */
-typedef struct {
-    long nq, nv, nx, nmf, nsub; /* nx = 12, nsub = 2 networks of 2 * nx / nsub inputs */
-    cc_fun step, task_plant, task, control_law;
-    const double *c, *d, *ref, *ref_ctrl;
-    double dt, max_rate, max_condition, chart_limit, period, t_on;
-    long n_sub, ctrl; /* ctrl: 0 none, 1 this kernel */
-    double *x, *tau, *h;
-    const double *noise;
-    long noise_rows, noise_used;
-    const double *c_ctrl, *settings, *q_capture, *frozen, *X0, *move;
-    double move_t0, move_T;
-    long use_rfnn;
-    const double *centres, *widths; /* per network: (2 nx / nsub) x nmf */
-    double recurrence;
-    double *net[2], *mu_prev[2];
-    long have_prev[2], dual;
-    cc_dual dnet[2];
-    double *u_model, *u_rfnn, *u_mu, *bound;
-    double w_norm;
-    long has_terms, has_bound;
-    long stop;
-    double t;
-} cc_loop3d;
 
 long cc_loop3d_size(void) { return (long)sizeof(cc_loop3d); }
 

@@ -15,6 +15,8 @@
  */
 #include <stddef.h>
 
+#include "cc_kernels.h"
+
 #define BLOCK 256
 
 void cc_rfnn_eval(const double *mu_hist, const double *coef, long n_hist, long stride, long m, long n,

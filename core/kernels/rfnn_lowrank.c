@@ -45,6 +45,8 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "cc_kernels.h"
+
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
 #define CC_HOT __attribute__((target_clones("avx2", "default")))
 #else

@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import ctypes
 import os
+import re
 
 import numpy as np
+
+from capture_ctrl_core import KERNELS
 
 from . import controller as _controller
 from .controller import Controller, ControlTerms
@@ -31,6 +34,7 @@ __all__ = [
     "STATE",
     "CompiledLoop",
     "SpatialLoop",
+    "check_layout",
     "default_loop",
     "runs_compiled",
     "runs_compiled3d",
@@ -43,16 +47,46 @@ DONE, DECLINE, STATE, ERROR = 0, 1, 2, 3
 _L, _D, _P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 
 
+def _tables(text: str) -> dict[str, list[tuple[str, str, int]]]:
+    """The layout tables of core/kernels/cc_kernels.h: ``CC_<NAME>_FIELDS`` -> ``[(C type,
+    field, count)]`` in order (the one description of the kernels' structs)."""
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    out = {}
+    for m in re.finditer(r"#define CC_(\w+)_FIELDS\(F, A\)((?:[^\n]*\\\n)*[^\n]*)", text):
+        fields = re.findall(r"\b([FA])\(([^,()]+),\s*(\w+)(?:,\s*(\d+))?\)", m.group(2))
+        out[m.group(1).lower()] = [(t.strip(), name, int(k or 1)) for _, t, name, k in fields]
+    return out
+
+
+#: Read once: the header that the compiled library was built from holds the same tables
+#: (its copy in the cache folder is checked by hash; the offsets are checked on loading).
+TABLES = _tables((KERNELS / "cc_kernels.h").read_text())
+
+
+def _layout(table: str, structs: dict) -> list:
+    """ctypes ``_fields_`` of a table: scalars by C type, pointers as ``void *``, nested
+    structs from ``structs``, arrays as ctypes arrays."""
+    kinds = {"long": _L, "double": _D, **structs}
+    out = []
+    for t, name, count in TABLES[table]:
+        if t not in kinds and not (t.endswith("*") or t == "cc_generated"):
+            raise TypeError(f"cc_kernels.h: field {name} of CC_{table.upper()}_FIELDS has type {t!r}, which has no "
+                            "ctypes mirror here")  # fmt: skip
+        kind = kinds.get(t, _P)  # a pointer or a function pointer: void *
+        out.append((name, kind * count if count > 1 else kind))
+    return out
+
+
 class _Fun(ctypes.Structure):
-    _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P)]
+    """cc_kernels.h's ``cc_fun``: a generated function and its work buffers."""
+
+    _fields_ = _layout("fun", {})
 
 
 class _Dual(ctypes.Structure):
     """loop.c's ``cc_dual``: an :class:`~capture_ctrl.rfnn.RFNN`'s stored terms and numbers."""
 
-    _fields_ = [("mu", _P), ("c", _P), ("born", _P), ("cap", _L), ("start", _L), ("len", _L), ("s", _L),
-                ("scale", _D), ("log_decay", _D), ("norm2", _D), ("gain", _D), ("leakage", _D), ("max_norm", _D),
-                ("log_prune", _D)]  # fmt: skip
+    _fields_ = _layout("dual", {})
 
     def load(self, net: RFNN) -> None:
         """Point at ``net``'s arrays (they grow or compact in Python) and copy its numbers in."""
@@ -68,10 +102,6 @@ class _Dual(ctypes.Structure):
         net._scale, net._log_decay, net._norm2 = self.scale, self.log_decay, self.norm2
 
 
-def _fields(kind, *names) -> list:
-    return [(n, kind) for n in names]
-
-
 #: The recorder's arrays the kernel writes, in cc_loop's order (loop.c's names -> SimResult's).
 _RECORDED = {"t": "t", "q": "q", "qd": "qd", "X": "X", "X_dot": "X_dot", "X_d": "X_d", "tau": "tau",
              "closure": "closure", "inv": "invariants", "u_model": "u_model", "u_rfnn": "u_rfnn", "u_mu": "u_mu",
@@ -79,30 +109,9 @@ _RECORDED = {"t": "t", "q": "q", "qd": "qd", "X": "X", "X_dot": "X_dot", "X_d": 
 
 
 class _LoopSpec(ctypes.Structure):
-    """core/kernels/loop.c's ``cc_loop``, field by field."""
+    """cc_kernels.h's ``cc_loop`` (CC_LOOP_FIELDS), field by field."""
 
-    _fields_ = (
-        _fields(_L, *"n nf nx nmf n_weld n_inv n_chain_guards n_ctrl_guards n_ctrl_out".split())
-        + _fields(_Fun, "step", "outputs", "chain_guards")
-        + _fields(_P, "p", "d")
-        + _fields(_D, "dt", "h_last")
-        + _fields(_L, "n_steps", "n_sub", "n_samp")
-        + _fields(_D, "max_condition", "max_closure", "max_position", "max_rate")
-        + _fields(_P, "x", "tau", "h", "noise")
-        + _fields(_L, *"noise_rows noise_used ctrl check_partition redundant use_rfnn identify_at_t_on".split())
-        + _fields(_D, "t_on", "switch_bound", "period")
-        + _fields(_Fun, "ctrl_model", "control_law")
-        + _fields(_P, *"p_ctrl partition settings q_capture pd_M pd_H pd_P".split())
-        + [("pd_scale", _D)]
-        + _fields(_P, "independent", "X0", "move")
-        + _fields(_D, "move_t0", "move_T")
-        + _fields(_P, "centres", "widths")
-        + [("recurrence", _D), ("mu_prev", _P), ("have_prev", _L), ("net", _P), ("dual", _L), ("dnet", _Dual)]
-        + _fields(_P, "u_model", "u_rfnn", "u_mu", "bound")
-        + [("w_norm", _D), ("has_terms", _L), ("has_bound", _L)]
-        + _fields(_P, *("r_" + k for k in _RECORDED))
-        + [("rows_cap", _L), ("rows", _L), ("last_t", _D), ("stop", _L), ("t", _D)]
-    )
+    _fields_ = _layout("loop", {"cc_fun": _Fun, "cc_dual": _Dual})
 
 
 def _fun(fn) -> _Fun:
@@ -183,7 +192,7 @@ class CompiledLoop:
 
     def __init__(self, sc, rec):
         model, sim, c = sc.model, sc.config.simulation, sc.config.controller
-        _checked_size(model.library, "cc_loop_size", _LoopSpec)
+        check_layout(model.library)
         self._run = model.library.symbol("cc_loop_run")
         self._run.argtypes, self._run.restype = [_P, _L, _L], ctypes.c_int
         n, L = model.n, _LoopSpec()
@@ -315,32 +324,9 @@ def default_loop() -> str:
 
 
 class _SpatialSpec(ctypes.Structure):
-    """core/kernels/loop.c's ``cc_loop3d``, field by field."""
+    """cc_kernels.h's ``cc_loop3d`` (CC_LOOP3D_FIELDS), field by field."""
 
-    _fields_ = (
-        _fields(_L, "nq", "nv", "nx", "nmf", "nsub")
-        + _fields(_Fun, "step", "task_plant", "task", "control_law")
-        + _fields(_P, "c", "d", "ref", "ref_ctrl")
-        + _fields(_D, "dt", "max_rate", "max_condition", "chart_limit", "period", "t_on")
-        + _fields(_L, "n_sub", "ctrl")
-        + _fields(_P, "x", "tau", "h", "noise")
-        + _fields(_L, "noise_rows", "noise_used")
-        + _fields(_P, "c_ctrl", "settings", "q_capture", "frozen", "X0", "move")
-        + _fields(_D, "move_t0", "move_T")
-        + [
-            ("use_rfnn", _L),
-            ("centres", _P),
-            ("widths", _P),
-            ("recurrence", _D),
-            ("net", _P * 2),
-            ("mu_prev", _P * 2),
-            ("have_prev", _L * 2),
-            ("dual", _L),
-            ("dnet", _Dual * 2),
-        ]  # fmt: skip
-        + _fields(_P, "u_model", "u_rfnn", "u_mu", "bound")
-        + [("w_norm", _D), ("has_terms", _L), ("has_bound", _L), ("stop", _L), ("t", _D)]
-    )
+    _fields_ = _layout("loop3d", {"cc_fun": _Fun, "cc_dual": _Dual})
 
 
 def runs_compiled3d(ctrl) -> bool:
@@ -359,12 +345,57 @@ def runs_compiled3d(ctrl) -> bool:
                                                                           for n in ctrl.networks)  # fmt: skip
 
 
-def _checked_size(library, symbol: str, spec) -> None:
-    size = library.symbol(symbol)
-    size.restype = _L
-    if size() != ctypes.sizeof(spec):
-        raise RuntimeError(f"core/kernels/loop.c's {symbol}() is {size()} bytes, {spec.__name__} "
-                           f"{ctypes.sizeof(spec)}: the two must list the same fields")  # fmt: skip
+def _offsets(spec) -> list[int]:
+    """Each field's offset in ``spec`` (an array's per element), in table order."""
+    out = []
+    for name, kind in spec._fields_:
+        base = getattr(spec, name).offset
+        n = getattr(kind, "_length_", 1)
+        step = ctypes.sizeof(kind) // n
+        out += [base + i * step for i in range(n)]
+    return out
+
+
+def _first_difference(compiled: list[str], mirror: list[str]) -> str:
+    """Where two lists of field names first differ, or "the offsets" when they agree."""
+    for i in range(max(len(compiled), len(mirror))):
+        a, b = (names[i] if i < len(names) else "none" for names in (compiled, mirror))
+        if a != b:
+            return f"field {i} ({a} compiled, {b} here)"
+    return "the offsets"
+
+
+def check_layout(library) -> None:
+    """Check the ctypes mirrors against the compiled kernels field by field: the names in
+    order (``cc_*_fields``), every offset (``cc_*_offsets``) and each struct's size.
+
+    Parameters
+    ----------
+    library : Library
+        A loaded model library.
+
+    Raises
+    ------
+    RuntimeError
+        A mirror that does not match (a header and a library of different versions).
+    """
+    for table, spec in (("fun", _Fun), ("dual", _Dual), ("loop", _LoopSpec), ("loop3d", _SpatialSpec)):
+        names, offsets = library.symbol(f"cc_{table}_fields"), library.symbol(f"cc_{table}_offsets")
+        names.restype, offsets.restype, offsets.argtypes = ctypes.c_char_p, _L, [ctypes.POINTER(_L)]
+        compiled = names().decode().rstrip(",").split(",")
+        mirror = [name for name, _ in spec._fields_]
+        expected = _offsets(spec)
+        got = (_L * (len(expected) + 256))()
+        n = offsets(got)
+        if compiled != mirror or list(got[:n]) != expected:
+            where = _first_difference(compiled, mirror)
+            raise RuntimeError(f"the compiled cc_{table} and its mirror differ at {where}: the header and the library "
+                               "are of different versions; rebuild with `capture-ctrl generate --force`")  # fmt: skip
+    for symbol, spec in (("cc_loop_size", _LoopSpec), ("cc_loop3d_size", _SpatialSpec)):
+        size = library.symbol(symbol)
+        size.restype = _L
+        if size() != ctypes.sizeof(spec):
+            raise RuntimeError(f"the compiled {symbol}() is {size()} bytes, {spec.__name__} {ctypes.sizeof(spec)}")
 
 
 class SpatialLoop:
@@ -392,7 +423,7 @@ class SpatialLoop:
 
         sim, c = config.simulation, config.controller
         lib = model.library
-        _checked_size(lib, "cc_loop3d_size", _SpatialSpec)
+        check_layout(lib)
         self._run = lib.symbol("cc_loop3d_run")
         self._run.argtypes, self._run.restype = [_P, _L, _L], ctypes.c_int
         L = self.spec = _SpatialSpec()

@@ -370,7 +370,7 @@ def _write_folder_spatial(out: Path, config, run, rows: np.ndarray) -> None:
 
 
 #: The hand-written kernels an export compiles (core/kernels/): the network, the reference and memberships.
-EXPORTED_KERNELS = ("rfnn_lowrank.c", "controller_parts.c")
+EXPORTED_KERNELS = ("rfnn_lowrank.c", "controller_parts.c", "cc_kernels.h")  # and their one header
 
 
 def _copy_sources(build: Path, out: Path) -> None:

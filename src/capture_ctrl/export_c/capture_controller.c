@@ -5,20 +5,13 @@
 #include <string.h>
 
 #include "capture_controller.h"
+#include "cc_kernels.h" /* the kernels' one declaration (rfnn_lowrank.c, controller_parts.c) */
 
 typedef long long int casadi_int;
 int cc_ctrl_model(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 int cc_ctrl_model_work(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int cc_control_law(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 int cc_control_law_work(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-long cc_lr_size(long m, long n, long s, long cap);
-int cc_lr_init(double *buf, long size, long m, long n, long s, long cap, const double *opts);
-void cc_lr_output(double *buf, const double *mu, double *out, double *bound);
-void cc_lr_update(double *buf, const double *mu, const double *g, double dt);
-void cc_quintic(long nx, const double *X0, const double *move, double t0, double T, double t, double *X_d,
-                double *X_d_dot, double *X_d_ddot); /* controller_parts.c */
-void cc_memberships(const double *x, long ny, long nmf, const double *centres, const double *widths, long stride,
-                    double recurrence, const double *prev, int have_prev, double *mu);
 
 static int fits(int (*work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *))
 {
