@@ -211,6 +211,21 @@ def cmd_show(args) -> int:
     return 0
 
 
+def cmd_view(args) -> int:
+    from .results import SimResult
+    from .view import view
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise CaptureCtrlError(f"--out {out}: the page is HTML; give a file name ending in .html")
+    check_output_file(out, args.force)
+    run = SimResult.load(args.run)
+    view(run).save(out)
+    if not args.quiet:
+        print(f"wrote {out} ({len(run.t)} samples of {run.t[-1]:g} s; open it in a browser, offline)")
+    return 0
+
+
 def cmd_report(args) -> int:
     from .report import write_report
 
@@ -550,6 +565,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run", help=f"a result file of simulate ({', '.join(FORMATS)})")
     p.set_defaults(func=cmd_show)
 
+    p = sub.add_parser("view", parents=[common], help="one run in 3D in the browser: a self-contained HTML page")
+    p.add_argument("run", help=f"a result file of simulate ({', '.join(FORMATS)})")
+    p.add_argument("--out", required=True, help="the page to write (.html)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output")
+    p.set_defaults(func=cmd_view)
+
     p = sub.add_parser("report", parents=[common], help="results/report.md and report.html")
     p.add_argument("--results", default="results", help="folder written by compare and plot (default: %(default)s)")
     p.set_defaults(func=cmd_report)
@@ -610,6 +631,7 @@ HELP_EXAMPLES = {
     "identify": ["capture-ctrl identify --scenario noisy --out estimate.json"],
     "export-controller": ["capture-ctrl export-controller --out ctrl && make -C ctrl check"],
     "show": ["capture-ctrl show run.npz"],
+    "view": ["capture-ctrl view run.npz --out run.html"],
     "report": ["capture-ctrl compare --out-dir results && capture-ctrl plot --results results && "
                "capture-ctrl report --results results"],
     "examples": ["capture-ctrl examples --paths"],

@@ -249,6 +249,23 @@ class SimResult:
         """
         return _final_errors_spatial(self) if self.dimension == 3 else _final_errors_planar(self)
 
+    def view(self, model=None):
+        """This run in 3D in the browser (:mod:`capture_ctrl.view`): shown inline in a
+        notebook, or ``.save("run.html")``; ``capture-ctrl view RUN --out run.html``.
+
+        Parameters
+        ----------
+        model : Model, optional
+            The run's compiled model (loaded from its robot if omitted).
+
+        Returns
+        -------
+        View
+        """
+        from .view import view
+
+        return view(self, model)
+
     def summary(self) -> str:
         """A few lines: status, scenario, final errors, settling, peak inputs (planar), the
         drift of the invariants over the free motion and the networks' bound (spatial).
