@@ -339,6 +339,14 @@ def test_a_urdf_robot_equals_pinocchios_model_of_the_same_file(model, tmp_path, 
         edit, 500.0))  # fmt: skip
     assert len(m.joint_names) == 12
     assert cc.Robot.from_urdf(path, "bus", HANDS).arms[0].grip is not None  # grips omitted: the first arm grips
+    if edit == "fingers and a sensor, locked":  # the description names what it holds fixed (issue 36, item 2)
+        assert dict(robot.locked) == lock
+        written = tmp_path / "robot.toml"
+        written.write_text(robot.toml())
+        again = cc.Robot.from_toml(written)
+        assert again == robot and "locked = {" in written.read_text()
+        shown = again.summary()
+        assert "locked (held fixed, merged): finger_a = 0.7, finger_b = 0.03, sensor_pan = 0.5" in shown
 
 
 def test_robot_import_writes_a_description_that_runs(tmp_path):
@@ -430,3 +438,24 @@ def test_a_spatial_run_in_csv_and_its_typed_errors(example, tmp_path):
     assert header[0] == "t [s]" and "q.base_qw [1]" in header and "tau.left_1 [N m]" in header
     with pytest.raises(cc.DivergenceError, match=r"t = 0.0010 s: \|v\[\d+\]\| = [\d.]+ exceeds simulation.max_rate"):
         cc.simulate(example.with_changes({"simulation": {"t_end": 0.2, "max_rate": 1e-6}}))
+
+
+def test_robot_show_names_structure_joints_and_limits(tmp_path, capsys):
+    """``capture-ctrl robot show`` on an example, a written description and a missing file."""
+    from capture_ctrl.cli import main
+
+    assert main(["robot", "show", "spatial-dual"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("s6g-6g: dimension 3, nq 19, nv 18, 6 weld equations, 12 degrees of freedom")
+    assert "arm left: 6 joints, grips the target" in out and out.count("no limits") == 12
+    robot = cc.Robot.from_toml(EXAMPLE)
+    arm = robot.arms[0]
+    limited = dataclasses.replace(arm.links[0], limits=(("effort", 80.0), ("lower", -1.5), ("upper", 1.5)))
+    path = tmp_path / "limited.toml"
+    path.write_text(dataclasses.replace(robot, arms=(dataclasses.replace(arm, links=(limited, *arm.links[1:])),
+                                                     *robot.arms[1:])).toml())  # fmt: skip
+    assert main(["robot", "show", str(path)]) == 0
+    assert "effort 80, lower -1.5, upper 1.5" in capsys.readouterr().out
+    assert main(["robot", "show", str(tmp_path / "none.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "none.toml" in err and err.count("\n") == 1

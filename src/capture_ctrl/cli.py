@@ -211,6 +211,13 @@ def cmd_show(args) -> int:
     return 0
 
 
+def cmd_robot_show(args) -> int:
+    from .robot import Robot
+
+    print(Robot.from_toml(resolve(args.robot, ("robot", "config"))).summary())
+    return 0
+
+
 def cmd_view(args) -> int:
     from .results import SimResult
     from .view import view
@@ -575,7 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="results", help="folder written by compare and plot (default: %(default)s)")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("robot", parents=[common], help="robot descriptions: import a URDF file")
+    p = sub.add_parser("robot", parents=[common], help="robot descriptions: import a URDF file, show one")
     rsub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     s = rsub.add_parser("import", parents=[common], help="a spatial robot description (TOML) from a URDF file")
     s.add_argument("urdf", help="the URDF file")
@@ -592,7 +599,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "{xyz, rpy}), [capture], [simulation]: what a URDF does not hold")  # fmt: skip
     s.add_argument("--out", required=True, help="the description to write (TOML)")
     s.add_argument("--force", action="store_true", help="overwrite an existing file")
-    p.set_defaults(func=cmd_robot)
+    s.set_defaults(func=cmd_robot)
+    s = rsub.add_parser("show", parents=[common], help="a description's structure, bodies, joints, limits and "
+                        "locked joints")  # fmt: skip
+    s.add_argument("robot", help="a robot description or config (TOML), or an example's name")
+    s.set_defaults(func=cmd_robot_show)
 
     p = sub.add_parser("examples", parents=[common], help="list the example robots, configs and sweep spec "
                        "that ship with the package")  # fmt: skip
@@ -635,7 +646,8 @@ HELP_EXAMPLES = {
     "report": ["capture-ctrl compare --out-dir results && capture-ctrl plot --results results && "
                "capture-ctrl report --results results"],
     "examples": ["capture-ctrl examples --paths"],
-    "robot": ["capture-ctrl robot import arm.urdf --base bus --hand left=left_tool --with extra.toml --out robot.toml"],
+    "robot": ["capture-ctrl robot import arm.urdf --base bus --hand left=left_tool --with extra.toml --out robot.toml",
+              "capture-ctrl robot show robot.toml"],
     "config": ["capture-ctrl config show --config noisy", "capture-ctrl config init my.toml --robot asymmetric"],
 }  # fmt: skip
 

@@ -191,6 +191,26 @@ class Robot:
         """The primary (first) grip's point in the target frame [m] (2 or 3 entries)."""
         raise NotImplementedError
 
+    def summary(self) -> str:
+        """A few lines on this robot (``capture-ctrl robot show``): its structure, bodies,
+        arms and joints with their limits, and the source's joints held fixed."""
+        st = self.structure
+        lines = [f"{st.slug}: dimension {self.dimension}, nq {self.nq}, nv {self.nv}, "
+                 f"{st.n_constraints} weld equations, {st.n_f} degrees of freedom after the capture",
+                 f"base {self.base_mass:g} kg, target {self.target_mass:g} kg"]  # fmt: skip
+        limits, names, at = self.joint_limits(), self.joint_names, 0
+        for arm in self.arms:
+            joints = names[at : at + len(arm.links)]
+            at += len(arm.links)
+            lines.append(f"arm {arm.name}: {len(joints)} joints, {'grips the target' if arm.grip else 'free'}")
+            for j, link in zip(joints, arm.links):
+                lim = ", ".join(f"{k} {v:g}" for k, v in limits.get(j, {}).items()) or "no limits"
+                lines.append(f"  {j:24s} {link.mass:9.4g} kg   {lim}")
+        locked = getattr(self, "locked", ())
+        if locked:
+            lines.append("locked (held fixed, merged): " + ", ".join(f"{n} = {v:g}" for n, v in locked))
+        return "\n".join(lines)
+
     def with_target_at(self, mass: float, com, inertia) -> Robot:
         """This robot with another target: its mass, central inertia, and mass centre at
         ``com`` of the current target frame, which becomes the new frame's origin (the

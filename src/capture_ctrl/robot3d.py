@@ -253,6 +253,9 @@ class SpatialRobot(Robot):
     target_mass: float
     target_inertia: tuple[float, ...]
     arms: tuple[SpatialArm, ...]
+    #: Joints of the source (a URDF file) held fixed and merged into their bodies: ``(name,
+    #: value [rad or m])``. A record of how the description was made; the model has no such joint.
+    locked: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         names = [a.name for a in self.arms]
@@ -334,7 +337,7 @@ class SpatialRobot(Robot):
         ConfigError
             An unknown or missing key, or a bad value, named with its path.
         """
-        t = check_table(data, where, {"dimension": True, "base": True, "target": True, "arms": True})
+        t = check_table(data, where, {"dimension": True, "base": True, "target": True, "arms": True, "locked": False})
         bodies = {}
         for body in ("base", "target"):
             b = check_table(t[body], f"{where}.{body}", {"mass": True, "inertia": True})
@@ -351,7 +354,11 @@ class SpatialRobot(Robot):
             links = tuple(SpatialLink.from_mapping(k, f"{at}.links[{j}]") for j, k in enumerate(a["links"]))
             grip = Pose.from_mapping(a["grip"], f"{at}.grip") if "grip" in a else None
             arms.append(SpatialArm(a["name"], links, Pose.from_mapping(a.get("hand", {}), f"{at}.hand"), grip))
-        return cls(*bodies["base"], *bodies["target"], tuple(arms))
+        locked = t.get("locked", {})
+        if not isinstance(locked, dict):
+            raise ConfigError(f"{where}.locked must be a table of joint = value (the source's joints held fixed)")
+        held = tuple((str(k), check_value(k, v, "rad or m", "finite", f"{where}.locked.")) for k, v in locked.items())
+        return cls(*bodies["base"], *bodies["target"], tuple(arms), held)
 
     def toml(self) -> str:
         """The ``[robot]`` description as TOML text (a link per line)."""
@@ -361,7 +368,10 @@ class SpatialRobot(Robot):
         target = toml_value({"mass": self.target_mass, "inertia": list(self.target_inertia)})
         lines = ["[robot]", "dimension = 3",
                  f"base = {base}  # inertia [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] kg m^2 about the mass centre, body axes",
-                 f"target = {target}", ""]  # fmt: skip
+                 f"target = {target}"]  # fmt: skip
+        if self.locked:
+            lines.append(f"locked = {toml_value(dict(self.locked))}  # the source's joints held fixed [rad, m]")
+        lines.append("")
         for a in self.arms:
             lines += ["[[robot.arms]]", f"name = {toml_value(a.name)}"]
             if a.grip:
@@ -403,5 +413,8 @@ class SpatialRobot(Robot):
             if a.grip:
                 d["grip"] = a.grip.as_dict()
             arms.append(d)
-        return {"dimension": 3, "base": {"mass": self.base_mass, "inertia": list(self.base_inertia)},
-                "target": {"mass": self.target_mass, "inertia": list(self.target_inertia)}, "arms": arms}  # fmt: skip
+        out = {"dimension": 3, "base": {"mass": self.base_mass, "inertia": list(self.base_inertia)},
+               "target": {"mass": self.target_mass, "inertia": list(self.target_inertia)}, "arms": arms}  # fmt: skip
+        if self.locked:
+            out["locked"] = dict(self.locked)
+        return out

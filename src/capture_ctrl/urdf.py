@@ -128,7 +128,7 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
                           "base must be the root of the tree")  # fmt: skip
     for name, link in links.items():
         _check_inertial(path, name, link.inertial)
-    _lock_off_path(path, parent_joint, base_link, hands, lock or {})
+    locked = _lock_off_path(path, parent_joint, base_link, hands, lock or {})
     frames = _fixed_frames(links, parent_joint)  # link -> the body it is merged into, its frame there
     bodies: dict[str, _Body] = {}
     for name, link in links.items():
@@ -188,7 +188,8 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
                                if grip is not None else None))  # fmt: skip
     t = target or {"mass": 1.0, "inertia": [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]}
     return SpatialRobot.from_mapping({"dimension": 3, "base": {"mass": base.m, "inertia": list(_six(base.inertia()))},
-                                      "target": t, "arms": [_arm_table(a) for a in arms]}, f"{path}")  # fmt: skip
+                                      "target": t, "arms": [_arm_table(a) for a in arms],
+                                      "locked": dict(locked)}, f"{path}")  # fmt: skip
 
 
 def _origin(element) -> np.ndarray:
@@ -264,7 +265,8 @@ def _motion(joint, value: float) -> np.ndarray:
     return T
 
 
-def _lock_off_path(path, parent_joint: dict, base_link: str, hands: dict[str, str], lock: dict[str, float]) -> None:
+def _lock_off_path(path, parent_joint: dict, base_link: str, hands: dict[str, str],
+                   lock: dict[str, float]) -> list[tuple[str, float]]:  # fmt: skip
     """Lock, in ``parent_joint``, every joint the arms do not need, and those of ``lock``.
 
     A joint on no path from the base to a hand (fingers, sensors, a panel's drive) is fixed
@@ -298,9 +300,11 @@ def _lock_off_path(path, parent_joint: dict, base_link: str, hands: dict[str, st
             value = float(lock.get(j.name, 0.0))
             origin = j.origin if j.origin is not None else np.eye(4)
             parent_joint[child] = _Locked(j.name, j.parent, j.child, origin @ _motion(j, value))
-            locked.append(f"{j.name}={value:g}")
+            locked.append((j.name, value))
     if locked:
-        log.warning("%s: joints locked (on no arm's path, or --lock): %s", path, ", ".join(locked))
+        log.warning("%s: joints locked (on no arm's path, or --lock): %s", path,
+                    ", ".join(f"{n}={v:g}" for n, v in locked))  # fmt: skip
+    return locked
 
 
 def _massless_body(b: _Body | None) -> bool:
