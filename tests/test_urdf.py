@@ -5,6 +5,7 @@ existing output untouched."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import tomllib
@@ -256,3 +257,71 @@ def test_bad_joint_limits_are_refused_naming_the_key(limits, match):
     data["arms"][0]["links"][1]["limits"] = limits
     with pytest.raises(cc.ConfigError, match=match):
         SpatialRobot.from_mapping(data)
+
+
+# --- planar limits and torque saturation (issue 36, item 3) ------------------------------------
+def _with_limits(robot, arm_index: int, link_index: int, **limits):
+    arm = robot.arms[arm_index]
+    links = list(arm.links)
+    links[link_index] = dataclasses.replace(links[link_index], limits=tuple(sorted(limits.items())))
+    arms = list(robot.arms)
+    arms[arm_index] = dataclasses.replace(arm, links=tuple(links))
+    return dataclasses.replace(robot, arms=tuple(arms))
+
+
+def test_a_planar_description_holds_joint_limits_and_a_run_names_and_stops_at_them(tmp_path):
+    """The planar TOML takes the same per-joint ``limits``; a free motion names each limit it
+    crosses and ``simulation.limits = "stop"`` stops at the first (the Python loop records it)."""
+    base = cc.load_config().with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 2.0}})
+    free = cc.simulate(base)
+    j = 3 + base.robot.joint_names.index("left_2")
+    q_hi = float(free.q[:, j].max())
+    robot = _with_limits(base.robot, 0, 1, upper=q_hi - 1e-4, lower=-3.0, velocity=10.0)
+    path = tmp_path / "robot.toml"
+    path.write_text(robot.toml())
+    assert cc.Robot.from_toml(path) == robot and robot.joint_limits() == {"left_2": {"lower": -3.0,
+                                                                                    "upper": q_hi - 1e-4,
+                                                                                    "velocity": 10.0}}  # fmt: skip
+    cfg = dataclasses.replace(base, robot=robot)
+    r = cc.simulate(cfg)
+    hits = r.meta["limits"]
+    first = int(np.argmax(r.q[:, j] > q_hi - 1e-4))
+    assert [(h["joint"], h["kind"]) for h in hits] == [("left_2", "upper")] and hits[0]["first_t"] == r.t[first]
+    assert hits[0]["worst"] == q_hi and r.success
+    with pytest.raises(cc.LimitError, match=rf"t = {r.t[first]:.4f} s: joint left_2 crossed its upper limit"):
+        cc.simulate(cfg.with_changes({"simulation": {"limits": "stop"}}))
+    stopped = cc.simulate(cfg.with_changes({"simulation": {"limits": "stop"}}), check=False)
+    assert stopped.status == "incomplete" and stopped.t[-1] == r.t[first]
+    assert np.array_equal(stopped.q, r.q[: first + 1])  # the same run up to the sample that crossed
+    data = robot.as_dict()
+    data["arms"][0]["links"][1]["limits"] = {"lower": 1.0, "upper": -1.0}
+    with pytest.raises(cc.ConfigError, match=r"robot.arms\[0\].links\[1\].limits: lower = 1 rad must be <= upper"):
+        cc.Robot.from_mapping(data)
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_saturation_clips_the_commanded_torques_to_the_effort_limits(dimension):
+    """``controller.saturate``: no held joint torque exceeds its effort limit, and
+    meta["saturation"] names each joint clipped, its first time and its worst command; without
+    effort limits it changes nothing."""
+    cfg = (cc.load_config() if dimension == 2 else cc.load_config("spatial-dual")).with_changes(
+        {"simulation": {"t_end": 2.6}})  # fmt: skip
+    nb = 3 if dimension == 2 else 6
+    free = cc.simulate(cfg)
+    peak = np.abs(free.tau[:, nb:]).max(axis=0)
+    k = int(np.argmax(peak))  # the joint with the largest torque: limited to half of it
+    arm, link = divmod(k, len(cfg.robot.arms[0].links))
+    effort = 0.5 * float(peak[k])
+    robot = _with_limits(cfg.robot, arm, link, effort=effort)
+    name = robot.joint_names[k]
+    limited = dataclasses.replace(cfg, robot=robot)
+    r = cc.simulate(limited.with_changes({"controller": {"saturate": True}}))
+    assert np.abs(r.tau[:, nb + k]).max() == pytest.approx(effort, rel=1e-12)
+    assert np.abs(np.delete(r.tau[:, nb:], k, axis=1)).max() > 0  # the others act
+    (sat,) = r.meta["saturation"]
+    assert sat["joint"] == name and sat["limit"] == effort and sat["worst"] > effort
+    assert sat["first_t"] >= cfg.controller.t_on and r.meta["loop"]["compiled"] == 0
+    unsaturated = cc.simulate(limited)
+    assert any(h["joint"] == name and h["kind"] == "effort" for h in unsaturated.meta["limits"])
+    same = cc.simulate(cfg.with_changes({"controller": {"saturate": True}}))  # no effort limit anywhere
+    assert same.meta["saturation"] == [] and np.abs(same.tau - free.tau).max() <= 1e-9 * np.abs(free.tau).max()

@@ -115,6 +115,10 @@ def _validate(obj, table: str) -> None:
                 else:
                     out[str(arm)] = check_value(f"{f.name}.{arm}", x, m["unit"], rule, label)
             v = out
+        elif kind == "bool":
+            if not isinstance(v, (bool, np.bool_)):
+                raise ConfigError(f"{label}{f.name} must be true or false, got {v!r}")
+            v = bool(v)
         elif kind.startswith("choice:") or kind == "controller":
             choices = list(controller_names()) if kind == "controller" else kind.split(":", 1)[1].split(",")
             if v not in choices:
@@ -232,6 +236,9 @@ class ControllerSettings:
                          "more than 6 degrees of freedom)", "not in the paper: redundant robots only")  # fmt: skip
     null_K_v: float = _f(2.0, "1/s", "positive", "null-space damping of the internal motion (robots with more than 6 "
                          "degrees of freedom)", "not in the paper: redundant robots only")  # fmt: skip
+    saturate: bool = _f(False, "-", "bool", "clip each joint's commanded torque to its effort limit (the "
+                        "description's limits) before it is held; meta['saturation'] records what was clipped (the "
+                        "run takes the Python loop)", "not in the paper: actuator limits", kind="bool")  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "controller")

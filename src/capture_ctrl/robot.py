@@ -38,6 +38,7 @@ from capture_ctrl_core.structure import PAPER, ArmStructure, Structure
 
 from .errors import ConfigError
 from .io import read_toml, toml_value
+from .limits import check_limits
 from .params import Params
 from .values import check_table, check_value
 
@@ -55,6 +56,7 @@ class Link:
     mass: float
     inertia: float
     com: float = 0.5
+    limits: tuple[tuple[str, float], ...] = ()  # its joint's, sorted (kind, value) (capture_ctrl.limits)
 
     def __post_init__(self) -> None:
         for f, rule in (("length", "positive"), ("mass", "positive"), ("inertia", "nonnegative"), ("com", "finite")):
@@ -432,6 +434,11 @@ class PlanarRobot(Robot):
         """The joints in ``q`` order after the base's ``x0, y0, th0``: ``<arm>_<i>``."""
         return [f"{a.name}_{i + 1}" for a in self.arms for i in range(len(a.links))]
 
+    def joint_limits(self) -> dict[str, dict[str, float]]:
+        """``{joint: {kind: value}}`` of the joints that have limits (:data:`capture_ctrl.limits.LIMIT_UNITS`)."""
+        links = [k for a in self.arms for k in a.links]
+        return {n: dict(k.limits) for n, k in zip(self.joint_names, links) if k.limits}
+
     def to_params(self) -> Params | None:
         """The flat parameters of this robot if it is the paper's kind (two gripping
         three-link arms on one mount radius, mass centres at the midpoints, grips on the
@@ -457,7 +464,8 @@ class PlanarRobot(Robot):
         """The description as nested JSON data (the schema of the module docstring)."""
         arms = []
         for a in self.arms:
-            links = [{"length": k.length, "mass": k.mass, "inertia": k.inertia, "com": k.com} for k in a.links]
+            links = [{"length": k.length, "mass": k.mass, "inertia": k.inertia, "com": k.com,
+                      **({"limits": dict(k.limits)} if k.limits else {})} for k in a.links]  # fmt: skip
             d: dict[str, Any] = {"name": a.name, "mount": {"d": a.d, "psi": a.psi}, "links": links}
             if a.grip:
                 d["grip"] = {"x": a.grip.x, "y": a.grip.y, "alpha": a.grip.alpha}
@@ -485,7 +493,8 @@ class PlanarRobot(Robot):
                 lines.append(f"grip = {inline({'x': arm.grip.x, 'y': arm.grip.y, 'alpha': arm.grip.alpha})}")
             lines.append("links = [")
             for link in arm.links:
-                vals = {"length": link.length, "mass": link.mass, "inertia": link.inertia, "com": link.com}
+                vals = {"length": link.length, "mass": link.mass, "inertia": link.inertia, "com": link.com,
+                        **({"limits": dict(link.limits)} if link.limits else {})}  # fmt: skip
                 lines.append(f"  {inline(vals)},")
             lines.append("]")
             if arm.rest is not None:
@@ -575,7 +584,9 @@ def _planar_from_mapping(data: Any, where: str) -> PlanarRobot:
 
 def _link(data, where: str) -> Link:
     """A link of a description; its errors name the arm and the link (``robot.arms[0].links[2].mass``)."""
-    t = check_table(data, where, {"length": True, "mass": True, "inertia": True, "com": False})
+    t = dict(check_table(data, where, {"length": True, "mass": True, "inertia": True, "com": False, "limits": False}))
+    if "limits" in t:
+        t["limits"] = check_limits(t["limits"], f"{where}.limits")
     try:
         return Link(**t)
     except ConfigError as exc:

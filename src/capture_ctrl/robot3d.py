@@ -33,6 +33,7 @@ from capture_ctrl_core.structure import ArmStructure, Structure
 
 from .errors import ConfigError
 from .formats import netcdf_safe
+from .limits import check_limits
 from .robot import Robot
 from .values import check_table, check_value
 
@@ -136,28 +137,6 @@ def rpy_matrix(rpy) -> np.ndarray:
     Ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
     Rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
     return Rz @ Ry @ Rx
-
-
-#: The limits a joint may have (all optional), with their units.
-LIMIT_UNITS = {"lower": "rad", "upper": "rad", "velocity": "rad/s", "effort": "N m"}
-
-
-def check_limits(data: Any, where: str) -> tuple[tuple[str, float], ...]:
-    """A joint's ``limits = {lower, upper, velocity, effort}`` table (each optional; the
-    velocity and effort limits > 0, lower <= upper) as sorted ``(kind, value)`` pairs.
-
-    Parameters
-    ----------
-    data : mapping
-    where : str
-        For messages.
-    """
-    t = check_table(data, where, dict.fromkeys(LIMIT_UNITS, False))
-    out = {k: check_value(k, t[k], LIMIT_UNITS[k], "positive" if k in ("velocity", "effort") else "finite",
-                          f"{where}.") for k in LIMIT_UNITS if k in t}  # fmt: skip
-    if "lower" in out and "upper" in out and not out["lower"] <= out["upper"]:
-        raise ConfigError(f"{where}: lower = {out['lower']:g} rad must be <= upper = {out['upper']:g} rad")
-    return tuple(sorted(out.items()))
 
 
 @dataclass(frozen=True)
@@ -283,7 +262,7 @@ class SpatialRobot(Robot):
         return [k.name or f"{a.name}_{i + 1}" for a in self.arms for i, k in enumerate(a.links)]
 
     def joint_limits(self) -> dict[str, dict[str, float]]:
-        """``{joint: {kind: value}}`` of the joints that have limits (:data:`LIMIT_UNITS`)."""
+        """``{joint: {kind: value}}`` of the joints that have limits (:data:`capture_ctrl.limits.LIMIT_UNITS`)."""
         links = [k for a in self.arms for k in a.links]
         return {n: dict(k.limits) for n, k in zip(self.joint_names, links) if k.limits}
 

@@ -27,10 +27,10 @@ from .capture import capture_pose
 from .compiled_loop import DONE, ERROR, STATE, CompiledLoop, default_loop
 from .config import Config
 from .controller import Controller, ControlTerms, make_controller
-from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, SimulationError
+from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, LimitError, SimulationError
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
-from .limits import crossed
+from .limits import Saturation, crossed, limit_message
 from .model import Model, PlanarModel, load_model
 from .names import LOOPS
 from .plant import Plant
@@ -75,6 +75,13 @@ class Scenario:
     n_samp: int  # plant steps per output sample
     identified: bool = False  # the controller is built at t_on from the identified target
     given: Config | None = None  # the config as given (``config`` with rfnn_algorithm "auto" resolved)
+    saturation: Saturation | None = None  # controller.saturate: the effort limits clip the commanded torques
+
+    @property
+    def python_only(self) -> bool:
+        """Whether every step runs in the Python loop: saturation, or a stop at a limit."""
+        limits = self.config.simulation.limits == "stop" and bool(self.config.robot.joint_limits())
+        return self.saturation is not None or limits
 
     @property
     def model(self) -> PlanarModel:
@@ -159,7 +166,15 @@ def prepare(config: Config, model: PlanarModel | None = None, ctrl_model: Planar
     plant = Plant(model, sc.disturbance(model.n - 3))
     return Scenario(config=config, plant=plant, sensor=Sensor.from_settings(sc),
                     controller=ctrl, reference=reference, q_capture=pose.q, X_d=X_d, impact=impact,
-                    n_steps=n_steps, n_sub=n_sub, n_samp=n_samp, identified=deferred, given=given)  # fmt: skip
+                    n_steps=n_steps, n_sub=n_sub, n_samp=n_samp, identified=deferred, given=given,
+                    saturation=_saturation(config, model))  # fmt: skip
+
+
+def _saturation(config, model) -> Saturation | None:
+    """The clipping of ``controller.saturate`` (None when off)."""
+    if not config.controller.saturate:
+        return None
+    return Saturation(config.robot.joint_limits(), model.joint_names, model.nv)
 
 
 class _Recorder:
@@ -169,6 +184,7 @@ class _Recorder:
         n = sc.n_steps // sc.n_samp + 3
         self.n, self.sc, self.last_t = 0, sc, -math.inf
         self.columns = array_columns([(v, "") for v in sc.model.robot.q_labels()], sc.model.n_f)
+        self.limits = sc.config.robot.joint_limits()
         self.a = {k: np.zeros((n, len(labels)) if labels else n) for k, labels in self.columns.items()}
 
     def add(self, t: float, x: np.ndarray, tau: np.ndarray, terms: ControlTerms | None) -> None:
@@ -200,6 +216,12 @@ class _Recorder:
                 f"t = {t:.4f} s: load position |x_l|, |y_l| = {pos:.4g} m exceeds "
                 f"simulation.max_position = {sim.max_position:g} m"
             )
+        if sim.limits == "stop" and self.limits:
+            s = slice(k, k + 1)
+            hits = crossed(self.limits, self.sc.model.joint_names, a["t"][s], a["q"][s, 3:], a["qd"][s, 3:],
+                           a["tau"][s, 3:])  # fmt: skip
+            if hits:
+                raise LimitError(limit_message(hits[0]))
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The recorded samples (copies)."""
@@ -274,6 +296,8 @@ def _step(sc: Scenario, rec: _Recorder, st: _LoopState, i: int) -> None:
             if st.tau.shape != (n,):
                 raise ConfigError(f"controller {c.name}: step() returned tau of shape {st.tau.shape}, not "
                                   f"({n},) (the base's 3 then one per joint)")  # fmt: skip
+            if sc.saturation is not None:
+                st.tau = sc.saturation(t, st.tau)
     if i % sc.n_samp == 0:
         rec.add(t, st.x, st.tau, st.terms)
     h = sim.t_end - sc.n_steps * dt if i == sc.n_steps else dt  # a final partial step lands exactly on t_end
@@ -287,7 +311,7 @@ def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None, loop: str = "c
     applies (:mod:`capture_ctrl.compiled_loop`), the other steps in :func:`_step`."""
     sim = sc.config.simulation
     total = sc.n_steps + (1 if sim.t_end - sc.n_steps * sim.dt > 1e-12 else 0)
-    kernel = CompiledLoop(sc, rec) if loop == "compiled" else None
+    kernel = CompiledLoop(sc, rec) if loop == "compiled" and not sc.python_only else None
     done = st.steps
     i = 0
     while i < total:
@@ -420,6 +444,8 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
     identification = getattr(st.ctrl, "identification", None)
     if identification:
         meta["identification"] = identification
+    if sc.saturation is not None:
+        meta["saturation"] = sc.saturation.record()
     arrays = rec.arrays()
     meta["limits"] = crossed(config.robot.joint_limits(), sc.model.joint_names, arrays["t"], arrays["q"][:, 3:],
                              arrays["qd"][:, 3:], arrays["tau"][:, 3:])  # fmt: skip

@@ -20,7 +20,7 @@ from .config import fit
 from .controller3d import N_TASK_3D, SpatialController, reference_rotations
 from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, LimitError, SimulationError
 from .kinds import controller_kind, make_controller
-from .limits import crossed
+from .limits import Saturation, crossed, limit_message
 from .results import SPATIAL_ARRAYS, SimResult, spatial_columns
 from .rfnn import LowRankRFNN
 from .robot3d import quat_from_matrix
@@ -202,11 +202,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         s = slice(row, row + 1)
         for hit in crossed(limits, model.joint_names, rec["t"][s], rec["q"][s, 7:], rec["v"][s, 6:], rec["tau"][s, 6:]):
             if hit["kind"] in kinds:
-                unit = {"velocity": "rad/s", "effort": "N m"}.get(hit["kind"], "rad")
-                raise LimitError(
-                    f"t = {hit['first_t']:.4f} s: joint {hit['joint']} crossed its {hit['kind']} limit "
-                    f'{hit["limit"]:g} {unit} ({hit["worst"]:.4g}); simulation.limits = "stop"'
-                )
+                raise LimitError(limit_message(hit))
 
     def hold(row: int, tau: np.ndarray, terms) -> None:  # the input held from the row's sample on, and its terms
         rec["tau"][row] = tau
@@ -226,10 +222,12 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         bar = tqdm(total=n_steps, unit="step", desc=f"simulate {c.name} ({model.structure.slug})", mininterval=0.5)
     st: dict[str, Any] = {"x": x, "tau": tau, "terms": terms, "t": 0.0, "ctrl": ctrl, "identification": None}
 
-    def make_kernel() -> SpatialLoop | None:
+    saturation = Saturation(limits, model.joint_names, model.nv) if c.saturate else None
+
+    def make_kernel() -> SpatialLoop | None:  # saturation: the Python loop (the kernel does not clip)
         ctrl = st["ctrl"]
         return SpatialLoop(model, ctrl, sensor, config, ref, d, n_sub) if loop == "compiled" and \
-            runs_compiled3d(ctrl) else None  # fmt: skip
+            runs_compiled3d(ctrl) and saturation is None else None  # fmt: skip
 
     kernel = make_kernel()
     # the first control period (a deferred controller is built there, from the samples before it)
@@ -256,6 +254,8 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             if st["tau"].shape != (model.nv,):
                 raise ConfigError(f"controller {c.name}: step() returned tau of shape {st['tau'].shape}, not "
                                   f"({model.nv},) (the base's force and torque, then one per joint)")  # fmt: skip
+            if saturation is not None:
+                st["tau"] = saturation(t, st["tau"])
         st["x"], st["t"] = step.into(x, st["tau"], p, h, d)[0].copy(), (k + 1) * h
         check_state(st["x"], st["t"])
 
@@ -330,6 +330,8 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
     if st["identification"] is not None:
         meta["identification"] = st["identification"]
+    if saturation is not None:
+        meta["saturation"] = saturation.record()
     arrays = {k: a[:k_s] for k, a in rec.items()}
     meta["limits"] = crossed(config.robot.joint_limits(), model.joint_names, arrays["t"], arrays["q"][:, 7:],
                              arrays["v"][:, 6:], arrays["tau"][:, 6:])  # fmt: skip

@@ -28,8 +28,9 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
+from .limits import check_limits
 from .robot import Robot
-from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot, check_limits, rpy_matrix
+from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot, rpy_matrix
 
 log = logging.getLogger(__name__)
 
