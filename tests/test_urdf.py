@@ -323,5 +323,11 @@ def test_saturation_clips_the_commanded_torques_to_the_effort_limits(dimension):
     assert sat["first_t"] >= cfg.controller.t_on and r.meta["loop"]["compiled"] == 0
     unsaturated = cc.simulate(limited)
     assert any(h["joint"] == name and h["kind"] == "effort" for h in unsaturated.meta["limits"])
+    from capture_ctrl.report import limit_findings  # show and the report name both
+
+    assert f"saturated   {name} at {effort:.4g} N m" in r.summary()
+    (said,) = limit_findings({"rfnn-hinf": r})
+    assert said.startswith(f"- **rfnn-hinf saturated** its torques (controller.saturate): {name} at")
+    assert f"{name} effort {effort:.4g} N m" in limit_findings({"rfnn-hinf": unsaturated})[0]
     same = cc.simulate(cfg.with_changes({"controller": {"saturate": True}}))  # no effort limit anywhere
     assert same.meta["saturation"] == [] and np.abs(same.tau - free.tau).max() <= 1e-9 * np.abs(free.tau).max()

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import atomic_path
+from .limits import LIMIT_UNITS
 from .metrics import RESTORED_ERROR, format_cell, metrics
 from .names import PAPER_X_2S as _PAPER_X_2S
 from .results import SimResult, load_runs
@@ -244,12 +245,36 @@ def findings(runs: dict[str, SimResult]) -> list[str]:
     if "rfnn-hinf" in m and "no-compensation" in m:
         out.append(f"- **Torque cost:** rfnn-hinf needs x{m['rfnn-hinf']['peak_T_B'] / m['no-compensation']['peak_T_B']:.1f} "
                    "the peak base torque of the uncompensated law.")  # fmt: skip
+    out += limit_findings(runs)
     if paper and _changed_settings(main):
         out.append("- **This run is not the paper's scenario:** its settings that differ are in the table below.")
     out.append(
         f"- Success criterion: a run restores the pose when it finishes, every final error is at most "
         f"{RESTORED_ERROR:g} (m, rad) and every output settles in its 2 % band within the run."
     )
+    return out
+
+
+def limit_findings(runs: dict[str, SimResult]) -> list[str]:
+    """A finding per run that crossed a joint limit of the description or had its torques
+    saturated (``meta["limits"]``, ``meta["saturation"]``).
+
+    Parameters
+    ----------
+    runs : dict of str to SimResult
+    """
+    out = []
+    for name, r in runs.items():
+        crossed = r.meta.get("limits") or []
+        if crossed:
+            items = [f"{c['joint']} {c['kind']} {c['limit']:.4g} {LIMIT_UNITS[c['kind']]} (from t = "
+                     f"{c['first_t']:.3g} s, worst {c['worst']:.4g})" for c in crossed]  # fmt: skip
+            out.append(f"- **{name} crossed joint limits** of the description: {'; '.join(items)}.")
+        clipped = r.meta.get("saturation") or []
+        if clipped:
+            items = [f"{c['joint']} at {c['limit']:.4g} N m (from t = {c['first_t']:.3g} s, commanded up to "
+                     f"{c['worst']:.4g})" for c in clipped]  # fmt: skip
+            out.append(f"- **{name} saturated** its torques (controller.saturate): {'; '.join(items)}.")
     return out
 
 
@@ -416,6 +441,7 @@ def _spatial_report(runs: dict, main, rows: list[dict], figs: Path) -> list[str]
         *([f"- Its networks (per subsystem: {', '.join(net['subsystems'])}): certified bound "
            f"{net['err_bound_rel']:.2g} of the largest output (tolerance {net['tolerance']:g}), peak ranks "
            f"{net['peak_ranks']}."] if "err_bound_rel" in net else []),
+        *limit_findings(runs),
     ]  # fmt: skip
     parts = [
         f"# capture_ctrl report: spatial robot {main.meta['structure']}",

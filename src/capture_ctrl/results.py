@@ -362,13 +362,17 @@ def _final_errors_planar(r: SimResult) -> dict[str, float]:
 
 def _limit_lines(r: SimResult) -> list[str]:
     """The summary's line on the joint limits the run crossed (``meta["limits"]``)."""
-    crossed = r.meta.get("limits") or []
-    if not crossed:
-        return []
+    crossed, clipped, out = r.meta.get("limits") or [], r.meta.get("saturation") or [], []
     unit = {"lower": "rad", "upper": "rad", "velocity": "rad/s", "effort": "N m"}
-    items = [f"{c['joint']} {c['kind']} {c['limit']:.4g} {unit.get(c['kind'], '')} (from t = {c['first_t']:.3g} s, "
-             f"worst {c['worst']:.4g})" for c in crossed]  # fmt: skip
-    return [f"limits      CROSSED: {'; '.join(items)}"]
+    if crossed:
+        items = [f"{c['joint']} {c['kind']} {c['limit']:.4g} {unit.get(c['kind'], '')} (from t = {c['first_t']:.3g} "
+                 f"s, worst {c['worst']:.4g})" for c in crossed]  # fmt: skip
+        out.append(f"limits      CROSSED: {'; '.join(items)}")
+    if clipped:
+        items = [f"{c['joint']} at {c['limit']:.4g} N m (from t = {c['first_t']:.3g} s, commanded up to "
+                 f"{c['worst']:.4g})" for c in clipped]  # fmt: skip
+        out.append(f"saturated   {'; '.join(items)}")
+    return out
 
 
 def _summary_planar(r: SimResult) -> str:
