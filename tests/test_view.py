@@ -122,3 +122,23 @@ def test_the_page_draws_and_its_slider_moves_the_scene_in_headless_chromium(runs
     assert not errors, errors
     assert pixels > 8  # the scene is drawn at the centre, not a blank background
     assert np.linalg.norm(np.subtract(after, before)) > 1e-3 and first != moved
+
+
+def test_the_figures_draw_the_target_as_its_box_and_crop_the_idle_tail(runs):
+    """Issue 36, item 6: the snapshots' target box has the equivalent box's edges around the
+    target's centre; the torque plot's crop starts where every input has died out."""
+    from capture_ctrl.plotting import _idle_from
+    from capture_ctrl.plotting3d import _segments, _target_box
+
+    r = cc.SimResult.load(runs["spatial"])
+    model = cc.load_model(cc.Robot.from_mapping(r.meta["robot"]))
+    segs = _segments(model, r.q[-1])
+    edges = _target_box(model, segs).T.reshape(12, 3, 3)[:, :2]  # 12 edges of 2 corners (and a NaN break)
+    lengths = np.sort(np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1))
+    sides = np.sort(equivalent_box(model.robot.target_mass, model.robot.target_inertia)[0])
+    assert_close(lengths, np.repeat(sides, 4), rtol=1e-12, atol=0, what="edges")
+    assert_close(edges.reshape(-1, 3).mean(axis=0), r.target_q[-1, :3], rtol=0, atol=1e-9, what="centre")
+    t = np.linspace(0, 10, 1001)
+    tau = np.c_[np.exp(-t), -2 * np.exp(-t)]
+    assert _idle_from(t, tau) == pytest.approx(-np.log(1e-3), abs=0.02)  # |tau| < 1e-3 of the peak from there
+    assert _idle_from(t, np.c_[np.cos(t)]) is None  # active to the end: nothing to crop

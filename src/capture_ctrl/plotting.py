@@ -119,9 +119,25 @@ def _torques(r: SimResult):
     b.set_xlabel("time t [s]")
     a.legend(fontsize=7, ncol=3)
     b.legend(fontsize=7, ncol=3)
-    a.set_title(f"Actuator inputs tau (eq. 25, 47), {r.meta['controller']}")
+    title = f"Actuator inputs tau (eq. 25, 47), {r.meta['controller']}"
+    idle = _idle_from(r.t, r.tau)
+    if idle is not None:  # the idle tail is cropped, and said so
+        b.set_xlim(r.t[0], idle + 0.1 * (idle - r.t[0]))
+        title += f"\n(below 0.1 % of the peak from t = {idle:.3g} s to {r.t[-1]:.3g} s: not shown)"
+    a.set_title(title)
     fig.tight_layout()
     return fig
+
+
+def _idle_from(t: np.ndarray, tau: np.ndarray, rel: float = 1e-3) -> float | None:
+    """The time after which every input stays below ``rel`` of the peak, if that leaves at
+    least a fifth of the run idle (else None: nothing to crop)."""
+    peak = np.abs(tau).max()
+    if not peak > 0:
+        return None
+    active = np.flatnonzero((np.abs(tau) > rel * peak).any(axis=1))
+    end = float(t[active[-1] + 1]) if len(active) and active[-1] + 1 < len(t) else float(t[-1])
+    return end if t[-1] - end > 0.2 * (t[-1] - t[0]) else None
 
 
 def _errors(runs: dict[str, SimResult]):

@@ -32,11 +32,32 @@ def _segments(model, q) -> list[np.ndarray]:
     return lines
 
 
+def _target_box(model, segs: list[np.ndarray]) -> np.ndarray:
+    """The edges (3, k; NaN between edges) of the target's equivalent-inertia box
+    (:func:`capture_ctrl.view.equivalent_box`) at the pose its axes in ``segs`` show."""
+    from scipy.spatial.transform import Rotation
+
+    from .view import equivalent_box
+
+    centre = segs[-3][:, 0]
+    R = np.column_stack([(a[:, 1] - a[:, 0]) / np.linalg.norm(a[:, 1] - a[:, 0]) for a in segs[-3:]])
+    sides, quat = equivalent_box(model.robot.target_mass, model.robot.target_inertia)
+    B = R @ Rotation.from_quat(quat).as_matrix() * (np.asarray(sides) / 2)
+    corner = [np.array(c) for c in np.ndindex(2, 2, 2)]
+    edges = [(a, b) for a in corner for b in corner if (b - a).sum() == 1 and (b >= a).all()]
+    cols = []
+    for a, b in edges:
+        cols += [centre + B @ (2 * a - 1), centre + B @ (2 * b - 1), np.full(3, np.nan)]
+    return np.column_stack(cols)
+
+
 def _chain(ax, model, q, artists=None):
     segs = _segments(model, q)
+    segs.append(_target_box(model, segs))
     n_arms = len(model.robot.arms)
     styles = [dict(color=f"C{k}", marker="o", ms=3, lw=2) for k in range(n_arms)]
     styles += [dict(color=c, lw=2.5) for c in ("r", "g", "b")]  # the target's x, y, z axes
+    styles.append(dict(color="C3", lw=0.8, alpha=0.7))  # the target as a body: its equivalent-inertia box
     if artists is None:
         artists = [ax.plot(*s, **st)[0] for s, st in zip(segs, styles)]
         artists.append(ax.plot(*segs[0][:, :1], "ks", ms=9)[0])  # the base centre
@@ -50,7 +71,7 @@ def _chain(ax, model, q, artists=None):
 
 
 def _limits(model, r, frames):
-    pts = np.hstack([np.hstack(_segments(model, r.q[k])) for k in frames])
+    pts = np.hstack([np.hstack(_segments(model, r.q[k])) for k in frames])  # the chain: the box may reach out
     c, half = pts.mean(axis=1), 0.55 * max(np.ptp(pts, axis=1).max(), 1.0)
     return [(c[i] - half, c[i] + half) for i in range(3)]
 
@@ -187,8 +208,10 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
         save(_pose_errors(r), "pose_errors")
 
     fig, ax = plt.subplots(figsize=(8, 4))
-    for i, name in enumerate(r.meta["joint_names"]):
-        ax.plot(r.t, r.q[:, 7 + i], label=name)
+    colors = plt.get_cmap("tab20" if len(r.meta["joint_names"]) > 10 else "tab10").colors
+    arm_of = [k for k, arm in enumerate(model.robot.arms) for _ in arm.links]
+    for i, name in enumerate(r.meta["joint_names"]):  # a colour per joint, a line style per arm
+        ax.plot(r.t, r.q[:, 7 + i], label=name, color=colors[i % len(colors)], ls=("-", "--", ":", "-.")[arm_of[i] % 4])
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("joint angle [rad]")
     ax.legend(fontsize=7, ncol=3)
@@ -205,7 +228,10 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
         ax = _axes3d(fig, (1, len(ks), i + 1), lims)
         _chain(ax, model, r.q[k])
         ax.set_title(f"t = {r.t[k]:.2f} s ({phase(r.t[k])})", fontsize=9)
-    fig.suptitle("The closed chain after the capture (arms; the target's axes x, y, z in red, green, blue)")
+    fig.suptitle(
+        "The closed chain after the capture (arms; the target: its equivalent-inertia box and its axes x, "
+        "y, z in red, green, blue)"
+    )
     save(fig, "snapshots")
 
     if gif:
