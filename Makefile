@@ -54,6 +54,7 @@ test: generate
 	$(PYTEST) -m "not slow"
 
 test-all: generate
+	$(PY) -m pip install --quiet -e ".[robots]"  # the real-arm example's UR10 (example-robot-data, ~130 MB)
 	$(PYTEST)
 
 bench: generate

@@ -269,10 +269,14 @@ def test_examples_ship_with_the_package_and_stand_for_files(tmp_path, capsys, mo
     shipped = catalogue()
     assert {"redundant", "asymmetric", "single-arm", "free-arm", "paper-robot", "sweep", "noisy"} <= set(shipped)
     root = Path(__file__).resolve().parents[1]
-    data = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    setuptools = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    data = setuptools["package-data"]
     src = root / "src"
-    for ex in shipped.values():  # every example is covered by the package data of its folder
+    for ex in shipped.values():  # every example is covered by the package data of its folder (a script: a module)
         package = ".".join(ex.path.parent.relative_to(src).parts)
+        if ex.kind == "script":
+            assert ex.path.suffix == ".py" and package in setuptools["packages"], ex.path
+            continue
         assert any(ex.path.match(g) for g in data.get(package, [])), ex.path
     assert main(["examples"]) == 0
     out = capsys.readouterr().out

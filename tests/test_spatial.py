@@ -459,3 +459,33 @@ def test_robot_show_names_structure_joints_and_limits(tmp_path, capsys):
     assert main(["robot", "show", str(tmp_path / "none.toml")]) == 2
     err = capsys.readouterr().err
     assert "none.toml" in err and err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_a_satellite_built_from_example_robot_data_s_ur10_captures_and_is_controlled(tmp_path):
+    """Issue 36, item 4: two UR10 as shipped (example-robot-data, the `robots` extra) on a bus,
+    composed and imported by the example script: its mass is Pinocchio's for the same file, and
+    the capture, the free motion and rfnn-hinf run (momentum kept, welds closed, pose restored)."""
+    pytest.importorskip("pinocchio")
+    from importlib import metadata
+
+    try:
+        metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        pytest.skip('example-robot-data is not installed (pip install "capture_ctrl[robots]"; make test-all does)')
+    import pinocchio as pin
+
+    from capture_ctrl.examples import ur10_satellite
+
+    assert ur10_satellite.main([str(tmp_path)]) == 0
+    cfg = cc.load_config(str(tmp_path / "ur10-satellite.toml"))
+    pm = pin.buildModelFromUrdf(str(tmp_path / "ur10-satellite.urdf"), pin.JointModelFreeFlyer())
+    arms = sum(k.mass for a in cfg.robot.arms for k in a.links)
+    assert cfg.robot.base_mass + arms == pytest.approx(pin.computeTotalMass(pm), rel=1e-12)
+    assert len(cfg.robot.joint_names) == 12 and cfg.robot.joint_limits()["left_elbow_joint"]["effort"] == 150.0
+    r = cc.simulate(cfg.with_changes({"simulation": {"t_end": 20.0}}))
+    assert r.success
+    free = r.t <= cfg.controller.t_on
+    drift = np.abs(r.invariants[free, 1:] - r.invariants[0, 1:]).max() / np.abs(r.invariants[0, 1:]).max()
+    assert drift < 1e-10 and r.closure.max() < 1e-9
+    assert max(r.final_errors().values()) < 1e-6

@@ -43,6 +43,12 @@ def _doc_xml(path: Path) -> str:
     return text[start + 4 :].strip().splitlines()[0].strip() if start >= 0 else ""
 
 
+def _doc_py(path: Path) -> str:
+    """The first line of a script's docstring."""
+    text = path.read_text()
+    return text.split('"""', 2)[1].strip().splitlines()[0] if text.startswith('"""') else ""
+
+
 def catalogue() -> dict[str, Example]:
     """Every shipped example by name: the robots, then the configs and the sweep spec.
 
@@ -57,7 +63,10 @@ def catalogue() -> dict[str, Example]:
             kind = "sweep" if path.stem == "sweep" else _KINDS[folder]
             name = path.stem if path.stem not in out else f"{path.stem}-robot"
             out[name] = Example(name, kind, path, _doc(path))
-    order = ["robot", "urdf", "config", "sweep"]
+    for path in sorted(root.glob("*_satellite.py")):  # composed from arm descriptions a user installs
+        name = path.stem.replace("_", "-")
+        out[name] = Example(name, "script", path, _doc_py(path))
+    order = ["robot", "urdf", "script", "config", "sweep"]
     return dict(sorted(out.items(), key=lambda kv: (order.index(kv[1].kind), kv[0])))
 
 
@@ -103,4 +112,9 @@ def wrong_kind(ex: Example, kinds: tuple[str, ...]) -> str:
             f"first with `capture-ctrl robot import {ex.name} --base LINK --hand ARM=LINK ... --out robot.toml` "
             "(docs/robots.md, 'URDF')"
         )
+    if ex.kind == "script":
+        module = f"capture_ctrl.examples.{ex.path.stem}"
+        return (f"{ex.name!r} is the script example {ex.path.name}, not a {asked} file: run `python -m {module} DIR` "
+                f"first (it needs the robots extra: pip install \"capture_ctrl[robots]\"), then use "
+                f"DIR/{ex.name}.toml")  # fmt: skip
     return f"{ex.name!r} is the {ex.kind} example {ex.path.name}, not a {asked} file"
