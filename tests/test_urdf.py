@@ -12,6 +12,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from conftest import assert_close
 from scipy.spatial.transform import Rotation
 
 import capture_ctrl as cc
@@ -331,3 +332,33 @@ def test_saturation_clips_the_commanded_torques_to_the_effort_limits(dimension):
     assert f"{name} effort {effort:.4g} N m" in limit_findings({"rfnn-hinf": unsaturated})[0]
     same = cc.simulate(cfg.with_changes({"controller": {"saturate": True}}))  # no effort limit anywhere
     assert same.meta["saturation"] == [] and np.abs(same.tau - free.tau).max() <= 1e-9 * np.abs(free.tau).max()
+
+
+def test_a_lone_arm_asks_for_a_bus_and_gets_one_from_the_flags_or_the_with_file(tmp_path, capsys):
+    """Issue 36, item 2: a base link with no mass is refused with the flags that give it a bus;
+    --base-mass/--base-inertia (or [base] in --with) add the same body as an <inertial> would."""
+    text = URDF.read_text()
+    bus = '<inertial><origin xyz="0.02 -0.01 0.05" rpy="0 0 0.1"/><mass value="480.0"/><inertia ixx="80.0" iyy="85.0" izz="78.0" ixy="0.5" ixz="-0.3" iyz="0.2"/></inertial>'  # noqa: E501
+    camera = '<mass value="20.0"/>'
+    assert bus in text and camera in text
+    at_origin = text.replace(bus, bus.replace('xyz="0.02 -0.01 0.05" rpy="0 0 0.1"', 'xyz="0 0 0" rpy="0 0 0"'))
+    lone = text.replace(bus, "").replace(camera, '<mass value="0.0"/>')
+    (tmp_path / "origin.urdf").write_text(at_origin.replace(camera, '<mass value="0.0"/>'))
+    (tmp_path / "lone.urdf").write_text(lone)
+    args = ["robot", "import", str(tmp_path / "lone.urdf"), "--base", "bus", "--hand", "left=left_tool", "--hand",
+            "right=right_tool"]  # fmt: skip
+    assert main([*args, "--out", str(tmp_path / "r.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "has no mass: a lone arm needs a bus: give --base-mass KG and --base-inertia" in err and err.count("\n") == 1
+    assert main([*args, "--base-mass", "480", "--base-inertia", "80,85,78,0.5,-0.3,0.2", "--out",
+                 str(tmp_path / "r.toml")]) == 0  # fmt: skip
+    (tmp_path / "with.toml").write_text("[base]\nmass = 480.0\ninertia = [80.0, 85.0, 78.0, 0.5, -0.3, 0.2]\n")
+    assert main([*args, "--with", str(tmp_path / "with.toml"), "--out", str(tmp_path / "w.toml")]) == 0
+    reference = cc.Robot.from_urdf(tmp_path / "origin.urdf", "bus", HANDS)
+    for out in ("r.toml", "w.toml"):
+        got = cc.Robot.from_toml(tmp_path / out)
+        assert got.base_mass == reference.base_mass
+        assert_close(got.base_inertia, reference.base_inertia, rtol=0, atol=1e-12, what="bus inertia")
+        assert_close(got.vector(), reference.vector(), rtol=0, atol=1e-12, what="every number")
+    assert main([*args, "--base-mass", "480", "--out", str(tmp_path / "x.toml")]) == 2
+    assert "--base-mass and --base-inertia go together" in capsys.readouterr().err

@@ -211,6 +211,17 @@ def cmd_show(args) -> int:
     return 0
 
 
+def _inertia_arg(text: str) -> list[float]:
+    """``IXX,IYY,IZZ`` or six numbers, for --base-inertia."""
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be 3 or 6 numbers separated by commas, got {text!r}") from None
+    if len(values) not in (3, 6):
+        raise argparse.ArgumentTypeError(f"must be 3 or 6 numbers separated by commas, got {text!r}")
+    return values + [0.0] * (6 - len(values))
+
+
 def cmd_robot_show(args) -> int:
     from .robot import Robot
 
@@ -284,10 +295,17 @@ def cmd_robot(args) -> int:
             raise CaptureCtrlError(f"--hand: arm {name!r} is named twice ({name}={hands[name]}, {h}); each arm once")
         hands[name] = link
     extra = read_toml(args.with_) if args.with_ else {}
-    unknown = set(extra) - {"target", "grips", "capture", "simulation"}
+    unknown = set(extra) - {"target", "grips", "capture", "simulation", "base"}
     if unknown:
-        raise CaptureCtrlError(f"--with {args.with_}: unknown table [{sorted(unknown)[0]}] (target, grips, capture, "
-                               "simulation)")  # fmt: skip
+        raise CaptureCtrlError(f"--with {args.with_}: unknown table [{sorted(unknown)[0]}] (target, grips, base, "
+                               "capture, simulation)")  # fmt: skip
+    bus = extra.get("base")
+    if (args.base_mass is None) != (args.base_inertia is None):
+        raise CaptureCtrlError("--base-mass and --base-inertia go together (the bus a lone arm is mounted on)")
+    if args.base_mass is not None:
+        if bus is not None:
+            raise CaptureCtrlError(f"--base-mass: the --with file {args.with_} has a [base] table too; give one of them")
+        bus = {"mass": args.base_mass, "inertia": args.base_inertia}
     lock: dict[str, float] = {}
     for item in args.lock or []:
         name, sep, value = item.partition("=")
@@ -298,7 +316,7 @@ def cmd_robot(args) -> int:
         if not math.isfinite(lock[name]):
             raise CaptureCtrlError(f"--lock {item!r} must be JOINT=VALUE with a finite value [rad or m]")
     urdf = resolve(args.urdf, ("urdf",))
-    robot = Robot.from_urdf(urdf, args.base, hands, extra.get("target"), extra.get("grips"), lock)
+    robot = Robot.from_urdf(urdf, args.base, hands, extra.get("target"), extra.get("grips"), lock, bus)
     head = f"{Path(urdf).name} imported by capture-ctrl robot import (base {args.base!r})"
     text = "# " + "".join(c if c.isprintable() else "?" for c in head) + "\n" + robot.toml()
     for table in ("capture", "simulation"):
@@ -596,7 +614,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="fix a joint at a value [rad or m] (repeat); joints on no arm's path are locked at 0 anyway",
     )
     s.add_argument("--with", dest="with_", default=None, help="TOML with [target] (mass, inertia), [grips] (arm = "
-                   "{xyz, rpy}), [capture], [simulation]: what a URDF does not hold")  # fmt: skip
+                   "{xyz, rpy}), [base] (mass, inertia: a bus for a lone arm), [capture], [simulation]: what a URDF "
+                   "does not hold")  # fmt: skip
+    s.add_argument("--base-mass", type=float, default=None, metavar="KG",
+                   help="a bus added to the base link (a lone arm): its mass [kg], its centre at the link's origin")
+    s.add_argument("--base-inertia", type=_inertia_arg, default=None, metavar="IXX,IYY,IZZ[,IXY,IXZ,IYZ]",
+                   help="the bus's inertia about its centre, the base link's axes [kg m^2]")  # fmt: skip
     s.add_argument("--out", required=True, help="the description to write (TOML)")
     s.add_argument("--force", action="store_true", help="overwrite an existing file")
     s.set_defaults(func=cmd_robot)

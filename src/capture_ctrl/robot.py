@@ -296,7 +296,8 @@ class Robot:
 
     @classmethod
     def from_urdf(cls, path: str | Path, base_link: str, hands: dict[str, str], target: dict | None = None,
-                  grips: dict[str, dict] | None = None, lock: dict[str, float] | None = None) -> Robot:  # fmt: skip
+                  grips: dict[str, dict] | None = None, lock: dict[str, float] | None = None,
+                  bus: dict | None = None) -> Robot:  # fmt: skip
         """A spatial robot from a URDF file (:func:`capture_ctrl.urdf.from_urdf`).
 
         Parameters
@@ -314,13 +315,15 @@ class Robot:
         lock : dict of str to float, optional
             Joint name -> the value it is fixed at (joints on no arm's path are locked at 0
             anyway: fingers, sensors).
+        bus : dict, optional
+            ``{"mass", "inertia"}`` of a body added to the base link (a lone arm's bus).
 
         Returns
         -------
         Robot
             Of dimension 3.
         """
-        return Robot.readers["urdf"](path, base_link, hands, target, grips, lock)
+        return Robot.readers["urdf"](path, base_link, hands, target, grips, lock, bus)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Robot:

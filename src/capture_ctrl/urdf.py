@@ -88,7 +88,8 @@ def _six(T: np.ndarray) -> tuple[float, ...]:
 
 
 def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: dict[str, Any] | None = None,
-              grips: dict[str, dict] | None = None, lock: dict[str, float] | None = None) -> SpatialRobot:  # fmt: skip
+              grips: dict[str, dict] | None = None, lock: dict[str, float] | None = None,
+              bus: dict[str, Any] | None = None) -> SpatialRobot:  # fmt: skip
     """The spatial robot of a URDF file (module docstring).
 
     Parameters
@@ -110,6 +111,10 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
         Joint name -> the value it is fixed at [rad or m]. Joints on no arm's path are
         locked anyway (at 0 unless given); a joint on a path that is not revolute or
         continuous must be.
+    bus : dict, optional
+        ``{"mass": ..., "inertia": [Ixx, Iyy, Izz, Ixy, Ixz, Iyz]}``: a body added to the base
+        link, its mass centre at the link's origin, inertia in its axes (a lone arm's
+        description has no bus).
 
     Raises
     ------
@@ -166,8 +171,18 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
         arms_joints[arm] = chain[::-1]
 
     base = bodies[base_link]
+    if bus is not None:
+        from .robot3d import _inertia
+        from .values import check_table, check_value
+
+        b = check_table(bus, "base", {"mass": True, "inertia": True})
+        I_b = np.array(_inertia(b["inertia"], "base.inertia"))
+        T_b = np.array([[I_b[0], I_b[3], I_b[4]], [I_b[3], I_b[1], I_b[5]], [I_b[4], I_b[5], I_b[2]]])
+        base.add(check_value("mass", b["mass"], "kg", "positive", "base."), np.zeros(3), T_b)
     if not base.m > 0:
-        raise ConfigError(f"{path}: the base {base_link!r} (with what is fixed to it) has no mass")
+        raise ConfigError(f"{path}: the base {base_link!r} (with what is fixed to it) has no mass: a lone arm needs a "
+                          "bus: give --base-mass KG and --base-inertia IXX,IYY,IZZ[,IXY,IXZ,IYZ] (or [base] mass, "
+                          "inertia in the --with file; bus={...} in Python)")  # fmt: skip
     to_com = np.eye(4)
     to_com[:3, 3] = -base.com  # the base frame at the merged base's mass centre, the base link's axes
     grips = grips if grips is not None else {next(iter(hands)): {}}
