@@ -304,7 +304,7 @@ def cmd_robot(args) -> int:
         raise CaptureCtrlError("--base-mass and --base-inertia go together (the bus a lone arm is mounted on)")
     if args.base_mass is not None:
         if bus is not None:
-            raise CaptureCtrlError(f"--base-mass: the --with file {args.with_} has a [base] table too; give one of them")
+            raise CaptureCtrlError(f"--base-mass: the --with file {args.with_} has a [base] too; give one of them")
         bus = {"mass": args.base_mass, "inertia": args.base_inertia}
     lock: dict[str, float] = {}
     for item in args.lock or []:
