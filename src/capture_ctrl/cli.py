@@ -616,8 +616,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--with", dest="with_", default=None, help="TOML with [target] (mass, inertia), [grips] (arm = "
                    "{xyz, rpy}), [base] (mass, inertia: a bus for a lone arm), [capture], [simulation]: what a URDF "
                    "does not hold")  # fmt: skip
-    s.add_argument("--base-mass", type=float, default=None, metavar="KG",
-                   help="a bus added to the base link (a lone arm): its mass [kg], its centre at the link's origin")
+    s.add_argument(
+        "--base-mass",
+        type=float,
+        default=None,
+        metavar="KG",
+        help="a bus added to the base link (a lone arm): its mass [kg], its centre at the link's origin",
+    )
     s.add_argument("--base-inertia", type=_inertia_arg, default=None, metavar="IXX,IYY,IZZ[,IXY,IXZ,IYZ]",
                    help="the bus's inertia about its centre, the base link's axes [kg m^2]")  # fmt: skip
     s.add_argument("--out", required=True, help="the description to write (TOML)")

@@ -208,7 +208,8 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
         save(_pose_errors(r), "pose_errors")
 
     fig, ax = plt.subplots(figsize=(8, 4))
-    colors = plt.get_cmap("tab20" if len(r.meta["joint_names"]) > 10 else "tab10").colors
+    cmap = plt.get_cmap("tab20" if len(r.meta["joint_names"]) > 10 else "tab10")
+    colors = [cmap(i) for i in range(cmap.N)]
     arm_of = [k for k, arm in enumerate(model.robot.arms) for _ in arm.links]
     for i, name in enumerate(r.meta["joint_names"]):  # a colour per joint, a line style per arm
         ax.plot(r.t, r.q[:, 7 + i], label=name, color=colors[i % len(colors)], ls=("-", "--", ":", "-.")[arm_of[i] % 4])

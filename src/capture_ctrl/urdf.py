@@ -175,10 +175,10 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
         from .robot3d import _inertia
         from .values import check_table, check_value
 
-        b = check_table(bus, "base", {"mass": True, "inertia": True})
-        I_b = np.array(_inertia(b["inertia"], "base.inertia"))
+        given = check_table(bus, "base", {"mass": True, "inertia": True})
+        I_b = list(_inertia(given["inertia"], "base.inertia"))
         T_b = np.array([[I_b[0], I_b[3], I_b[4]], [I_b[3], I_b[1], I_b[5]], [I_b[4], I_b[5], I_b[2]]])
-        base.add(check_value("mass", b["mass"], "kg", "positive", "base."), np.zeros(3), T_b)
+        base.add(check_value("mass", given["mass"], "kg", "positive", "base."), np.zeros(3), T_b)
     if not base.m > 0:
         raise ConfigError(f"{path}: the base {base_link!r} (with what is fixed to it) has no mass: a lone arm needs a "
                           "bus: give --base-mass KG and --base-inertia IXX,IYY,IZZ[,IXY,IXZ,IYZ] (or [base] mass, "
