@@ -371,3 +371,30 @@ def test_retiring_a_worker_leaves_the_others_their_library_and_stores_no_fault(t
         client.close()
         cluster.close()
     assert not list(worker_tmp.glob("capture_ctrl-*"))
+
+
+def test_a_sweep_says_its_progress_and_the_dashboard_in_lines_a_log_keeps(sweep_file, tmp_path, capsys):
+    """Issue 37, item 4: off a terminal, the sweep writes lines (runs done of the total,
+    failures, time and what is left) and the address of the Dask dashboard, which answers."""
+    import re
+    import urllib.request
+
+    from capture_ctrl.campaign import Progress
+
+    assert cli.main(["sweep", "--config", str(sweep_file), "--out", str(tmp_path / "out"), "--workers", "2"]) == 0
+    err = capsys.readouterr().err
+    assert "campaign: 6 runs on the dask backend" in err
+    with open(tmp_path / "out" / "table.csv") as f:
+        bad = sum(r["status"] != "complete" for r in csv.DictReader(f))
+    assert bad >= 2 and re.search(rf"campaign: 6/6 runs \({bad} failed\) in \d+ s\n", err), err
+    link = re.search(r"campaign: Dask dashboard (http://\S+)", err)
+    assert link, err
+    lines = []
+    p = Progress(
+        4, bar=False, stream=type("S", (), {"write": lambda self, s: lines.append(s), "flush": lambda self: 0})()
+    )
+    p.t0 = 0.0
+    p.update(False)
+    assert p.line(p.t0 + 10.0) == "1/4 runs (0 failed) in 10 s, about 30 s left"
+    with pytest.raises(OSError):  # the dashboard went with its cluster: it was a real server
+        urllib.request.urlopen(link.group(1), timeout=2)

@@ -30,6 +30,7 @@ __all__ = [
     "BACKENDS",
     "Job",
     "Outcome",
+    "Progress",
     "Scheduler",
     "check_scheduler",
     "library_files",
@@ -264,8 +265,14 @@ def _dask_client(scheduler: str | Scheduler | None, workers: int | None):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"--scheduler {sched.address}: cannot reach a Dask scheduler there within 10 s "
                               f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from None  # fmt: skip
+    try:  # the dashboard on a free port where bokeh is there to draw it
+        import bokeh  # noqa: F401
+
+        dashboard: str | None = "127.0.0.1:0"
+    except ImportError:
+        dashboard = None
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.WARNING)  # fmt: skip
+                           dashboard_address=dashboard, silence_logs=logging.WARNING)  # fmt: skip
     return Client(cluster), cluster
 
 
@@ -306,10 +313,92 @@ def _handshake(address: str, timeout: float = 10.0) -> None:
                           f"a scheduler's handshake is at most {HANDSHAKE_LIMIT // 2**20} MiB)")  # fmt: skip
 
 
+class Progress:
+    """A campaign's progress: runs done of the total, failures, the time so far and an
+    estimate of the rest; a tqdm bar on a terminal, else a line on ``stream`` at most every
+    :attr:`every` seconds (and at the start and the end), which a log keeps.
+
+    Parameters
+    ----------
+    total : int
+        Runs to do.
+    bar : bool
+        A tqdm bar (a terminal) instead of lines.
+    stream : file, optional
+        Where lines go (default: standard error).
+    what : str
+        The first word of each line.
+    """
+
+    every = 10.0
+
+    def __init__(self, total: int, bar: bool, stream=None, what: str = "campaign"):
+        import sys
+
+        self.total, self.what, self.stream = total, what, stream or sys.stderr
+        self.done = self.failed = 0
+        self.t0 = self.last = time.monotonic()
+        self.bar = None
+        if bar:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="run", desc=what)
+
+    def say(self, text: str) -> None:
+        """A line of its own (above the bar on a terminal).
+
+        Parameters
+        ----------
+        text : str
+        """
+        if self.bar is not None:
+            self.bar.write(f"{self.what}: {text}", file=self.stream)
+        else:
+            print(f"{self.what}: {text}", file=self.stream, flush=True)
+
+    def update(self, failed: bool) -> None:
+        """One run finished.
+
+        Parameters
+        ----------
+        failed : bool
+            Whether it raised.
+        """
+        self.done += 1
+        self.failed += bool(failed)
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(failed=self.failed)
+            return
+        now = time.monotonic()
+        if now - self.last >= self.every or self.done == self.total:
+            self.last = now
+            self.say(self.line(now))
+
+    def line(self, now: float) -> str:
+        """``12/24 runs (1 failed) in 33 s, about 33 s left``.
+
+        Parameters
+        ----------
+        now : float
+            ``time.monotonic()``.
+        """
+        spent = now - self.t0
+        left = spent / self.done * (self.total - self.done) if self.done else float("nan")
+        rest = f", about {left:.0f} s left" if self.done < self.total else ""
+        return f"{self.done}/{self.total} runs ({self.failed} failed) in {spent:.0f} s{rest}"
+
+    def close(self) -> None:
+        """Close the bar."""
+        if self.bar is not None:
+            self.bar.close()
+
+
 def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "serial", workers: int | None = None,
-                 scheduler: str | Scheduler | None = None, progress: bool = False,
+                 scheduler: str | Scheduler | None = None, progress: bool | str = False,
                  on_done: Callable[[T, Any, str | None], None] | None = None,
-                 ship: dict[str, bytes] | None = None) -> list[tuple[T, Any, str | None]]:  # fmt: skip
+                 ship: dict[str, bytes] | None = None,
+                 failed: Callable[[Any], bool] | None = None) -> list[tuple[T, Any, str | None]]:  # fmt: skip
     """Apply ``fn`` to every task on a backend; return ``(task, value, error)`` in task order.
 
     Parameters
@@ -325,14 +414,18 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
         scheduler.
     scheduler : str or Scheduler, optional
         An existing Dask scheduler (``"dask"`` only; :class:`Scheduler` for TLS).
-    progress : bool
-        Show a progress bar.
+    progress : bool or str
+        ``True`` or ``"bar"``: a progress bar; ``"lines"``: a line now and then on standard
+        error (:class:`Progress`), with the Dask dashboard's address.
     on_done : callable, optional
         ``on_done(task, value, error)`` as each task finishes; ``error`` is a string
         when ``fn`` raised (``value`` is then None).
     ship : dict, optional
         ``dask`` only: files of a compiled library (:func:`library_files`) installed on
         every worker (:class:`capture_ctrl._dask.ShipLibrary`), so that workers need no compiler.
+    failed : callable, optional
+        ``failed(value)``: whether a run that returned counts as failed in the progress
+        (one that raised always does).
 
     Raises
     ------
@@ -344,18 +437,17 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"--workers must be an integer >= 1, got {workers!r}")
     done: dict[int, tuple[T, Any, str | None]] = {}
-    bar = None
-    if progress and tasks:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(tasks), unit="run", desc="campaign")
+    bar = Progress(len(tasks), bar=progress in (True, "bar")) if progress and tasks else None
+    if bar is not None:
+        bar.say(f"{len(tasks)} runs on the {backend} backend" + (f" at {Scheduler.of(scheduler).address}"
+                                                                   if scheduler else ""))  # fmt: skip
 
     def finish(i: int, value: Any, error: str | None) -> None:
         done[i] = (tasks[i], value, error)
         if on_done is not None:
             on_done(tasks[i], value, error)
         if bar is not None:
-            bar.update(1)
+            bar.update(error is not None or (failed is not None and bool(failed(value))))
 
     lost: list[tuple[int, str]] = []
     try:
@@ -369,6 +461,9 @@ def run_campaign(tasks: Sequence[T], fn: Callable[[T], Any], backend: str = "ser
                     _collect(fut, futures[fut], finish, lost)
         elif tasks:
             client, cluster = _dask_client(scheduler, workers)
+            if bar is not None:
+                link = getattr(client, "dashboard_link", None)
+                bar.say(f"Dask dashboard {link}" if link else "no Dask dashboard (it needs bokeh >= 3.1)")
             try:
                 if ship:
                     from ._dask import RemoveShippedLibrary, ShipLibrary, shipped_folder

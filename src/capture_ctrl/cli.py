@@ -267,7 +267,8 @@ def cmd_sweep(args) -> int:
     if not args.quiet:
         where = args.scheduler or f"a LocalCluster of {args.workers or 'all'} workers"
         print(f"sweep {args.config}: {spec.runs} samples x {len(spec.controllers)} controllers on {where}")
-    counts = run_sweep(spec, out, scheduler=scheduler, n_workers=args.workers, progress=_progress(args))
+    progress = False if args.quiet else "bar" if sys.stderr.isatty() else "lines"  # lines: what a log keeps
+    counts = run_sweep(spec, out, scheduler=scheduler, n_workers=args.workers, progress=progress)
     figs = plot_sweep(out)
     if not args.quiet:
         print(

@@ -360,7 +360,7 @@ def _run_task(task: _Task) -> dict:
 
 
 def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = None, n_workers: int | None = None,
-              progress: bool = False) -> dict:  # fmt: skip
+              progress: bool | str = False) -> dict:  # fmt: skip
     """Run every missing (sample, controller) of ``spec`` on Dask; return counts.
 
     A folder holds one campaign: rerunning the same spec into it computes only the runs
@@ -378,8 +378,9 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = No
         ``LocalCluster`` with one single-threaded worker process per core (``n_workers``).
     n_workers : int, optional
         Workers of the LocalCluster (>= 1).
-    progress : bool
-        Show a progress bar.
+    progress : bool or str
+        A progress bar (``True``, ``"bar"``) or lines on standard error (``"lines"``;
+        :class:`capture_ctrl.campaign.Progress`).
 
     Returns
     -------
@@ -441,7 +442,7 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = No
     try:
         run_campaign(todo, _run_task, backend="dask", workers=n_workers, scheduler=scheduler, progress=progress,
                      on_done=write, ship=library_files({s[2].robot.structure: s[2].robot for s in samples}.values())
-                     if scheduler else None)  # fmt: skip
+                     if scheduler else None, failed=lambda row: row.get("status") != "complete")  # fmt: skip
     finally:  # what finished is in the table, also when runs were lost
         table = _write_table(out)
     rows = [_read_run(p) for p in (out / "runs").glob("*.json")]
