@@ -142,3 +142,15 @@ def test_the_figures_draw_the_target_as_its_box_and_crop_the_idle_tail(runs):
     tau = np.c_[np.exp(-t), -2 * np.exp(-t)]
     assert _idle_from(t, tau) == pytest.approx(-np.log(1e-3), abs=0.02)  # |tau| < 1e-3 of the peak from there
     assert _idle_from(t, np.c_[np.cos(t)]) is None  # active to the end: nothing to crop
+
+
+@pytest.mark.parametrize("kind", ["planar", "spatial"])
+def test_the_gif_says_how_far_it_is(runs, kind, tmp_path):
+    """Issue 37, item 4: the animation (the longest part of ``plot``) reports each quarter."""
+    from capture_ctrl.plotting import plot_run
+
+    lines: list[str] = []
+    written = plot_run(runs[kind], tmp_path / "figures", gif=True, say=lines.append)
+    assert (tmp_path / "figures" / "capture.gif") in written
+    assert len(lines) >= 4 and all(line.startswith("plot: capture.gif frame ") for line in lines)
+    assert re.fullmatch(r"plot: capture.gif frame (\d+)/\1 in \d+ s", lines[-1]), lines[-1]

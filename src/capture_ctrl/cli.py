@@ -35,6 +35,11 @@ def _progress(args) -> bool:
     return not args.quiet and sys.stderr.isatty()
 
 
+def _say(line: str) -> None:
+    """A progress line on standard error (a terminal or a log)."""
+    print(line, file=sys.stderr, flush=True)
+
+
 def _config(args):
     cfg = load_config(args.config, getattr(args, "set", None) or ())
     if getattr(args, "scenario", None):
@@ -152,7 +157,7 @@ def cmd_plot(args) -> int:
     if args.run:  # one simulate output
         run = Path(args.run)
         out = Path(args.out or args.out_dir or run.with_name(run.stem + "_figures"))
-        written = plot_run(run, out, gif=not args.no_gif)
+        written = plot_run(run, out, gif=not args.no_gif, say=None if args.quiet else _say)
     else:
         written = plot_all(Path(args.results), Path(args.out_dir) if args.out_dir else None, gif=not args.no_gif,
                            progress=_progress(args))  # fmt: skip

@@ -224,7 +224,7 @@ def _snapshots(r: SimResult, model):
     return fig
 
 
-def _animate(r: SimResult, model, path: Path, fps: int = 10) -> None:
+def _animate(r: SimResult, model, path: Path, fps: int = 10, say: Callable[[str], None] | None = None) -> None:
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     fig, ax = plt.subplots(figsize=(5, 5))
@@ -248,7 +248,9 @@ def _animate(r: SimResult, model, path: Path, fps: int = 10) -> None:
         return [*artists, title]
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(path, writer=PillowWriter(fps=fps))
+    from .plotting3d import gif_progress
+
+    anim.save(path, writer=PillowWriter(fps=fps), progress_callback=gif_progress(path, say))
     plt.close(fig)
 
 
@@ -328,7 +330,7 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True, p
     return [p for _, paths, _ in done for p in paths]
 
 
-def plot_run(path: Path, out_dir: Path, gif: bool = True) -> list[Path]:
+def plot_run(path: Path, out_dir: Path, gif: bool = True, say: Callable[[str], None] | None = None) -> list[Path]:
     """The figures of one ``simulate`` output: outputs against the desired ones, the error,
     the inputs, the snapshots of the chain and (optionally) the animation.
 
@@ -340,6 +342,8 @@ def plot_run(path: Path, out_dir: Path, gif: bool = True) -> list[Path]:
         Figure folder (created).
     gif : bool
         Also write the animation.
+    say : callable, optional
+        Receives a line at each quarter of the animation's frames (it takes longest).
 
     Returns
     -------
@@ -357,7 +361,7 @@ def plot_run(path: Path, out_dir: Path, gif: bool = True) -> list[Path]:
         from .plotting3d import plot_spatial_run
         from .robot import Robot
 
-        return plot_spatial_run(r, load_model(Robot.from_mapping(r.meta["robot"]), build=False), out_dir, gif)
+        return plot_spatial_run(r, load_model(Robot.from_mapping(r.meta["robot"]), build=False), out_dir, gif, say)
     written: list[Path] = []
     name = r.meta.get("controller", "run")
     _save(_overlay({name: r}), out_dir, "outputs", written)
@@ -371,6 +375,6 @@ def plot_run(path: Path, out_dir: Path, gif: bool = True) -> list[Path]:
     _save(_snapshots(r, model), out_dir, "snapshots", written)
     if gif:
         p = out_dir / "capture.gif"
-        _animate(r, model, p)
+        _animate(r, model, p, say=say)
         written.append(p)
     return written

@@ -5,6 +5,7 @@ the run (matplotlib, mplot3d)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -15,7 +16,7 @@ import numpy as np  # noqa: E402
 
 from .results import pose_errors  # noqa: E402
 
-__all__ = ["plot_pose_errors_all", "plot_spatial_run"]
+__all__ = ["gif_progress", "plot_pose_errors_all", "plot_spatial_run"]
 
 
 def _segments(model, q) -> list[np.ndarray]:
@@ -148,7 +149,31 @@ def plot_pose_errors_all(runs: dict, out_dir: Path) -> list[Path]:
     return written
 
 
-def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
+def gif_progress(path: Path, say: Callable[[str], None] | None):
+    """A ``progress_callback`` for ``Animation.save`` that says how far the GIF is, at each
+    quarter of its frames, with the time so far (None when there is no one to tell).
+
+    Parameters
+    ----------
+    path : Path
+        The GIF being written.
+    say : callable, optional
+        Where the lines go.
+    """
+    if say is None:
+        return None
+    import time
+
+    t0 = time.monotonic()
+
+    def callback(i: int, n: int) -> None:
+        if n and (i + 1 == n or (i + 1) % max(n // 4, 1) == 0):
+            say(f"plot: {path.name} frame {i + 1}/{n} in {time.monotonic() - t0:.0f} s")
+
+    return callback
+
+
+def plot_spatial_run(r, model, out_dir: Path, gif: bool = True, say=None) -> list[Path]:
     """Write the figures of a spatial run into ``out_dir`` (PNG and SVG; GIF if ``gif``).
 
     Parameters
@@ -158,6 +183,8 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
         The run's compiled model (for the chain's points).
     out_dir : path
     gif : bool
+    say : callable, optional
+        Receives a line at each quarter of the animation's frames.
 
     Returns
     -------
@@ -251,7 +278,8 @@ def plot_spatial_run(r, model, out_dir: Path, gif: bool = True) -> list[Path]:
             return [*artists, title]
 
         p = out_dir / "capture.gif"
-        FuncAnimation(fig, draw, frames=frames, blit=False).save(p, writer=PillowWriter(fps=10))
+        FuncAnimation(fig, draw, frames=frames, blit=False).save(p, writer=PillowWriter(fps=10),
+                                                                 progress_callback=gif_progress(p, say))  # fmt: skip
         plt.close(fig)
         written.append(p)
     return written
