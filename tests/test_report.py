@@ -121,3 +121,39 @@ def test_compare_exits_1_when_a_run_stopped_and_keeps_it(tmp_path, capsys):
     assert (out / "runs" / "no-compensation.npz").is_file()
     assert cli.main(["report", "--results", str(out), "-q"]) == 0
     assert "- **no-compensation stopped** at t = " in (out / "report.md").read_text()
+
+
+def test_a_reader_of_the_paper_finds_units_symbols_one_format_results_and_a_citation(report_dir):
+    """Issue 37, item 5: every column has its unit, the parameters their meaning and unit
+    with subscripts apart, one number format per column, the same word for the same thing
+    in every file, captions that state the result, and BibTeX of the paper and the software."""
+    from capture_ctrl import __version__
+    from capture_ctrl.metrics import metrics
+    from capture_ctrl.results import load_runs
+
+    text = (report_dir / "report.md").read_text()
+    tables = [block for block in text.split("\n\n") if block.startswith("| controller")]
+    assert len(tables) == 2
+    for block in tables:
+        header, _, *rows = block.splitlines()
+        for name in header.strip("|").split("|")[3:] if "status" in header else header.strip("|").split("|")[1:]:
+            assert re.search(r"\[[^\]]+\]", name), name  # a unit in every numeric column's header
+        cells = [row.strip("|").split("|") for row in rows]
+        for j in range(1, len(cells[0])):
+            column = [c[j].strip() for c in cells]
+            if all(re.fullmatch(r"-?[\d.]+(e[+-]\d+)?", v) for v in column):
+                assert len({"e" in v for v in column}) == 1, column  # one format per column
+    assert "| `I_1` | central inertia of link 1 (left arm) | 5 | kg m^2 |" in text
+    assert "| `l_1` | length of link 1 (left arm) | 2 | m |" in text
+    assert "| `m_l` | mass of the target | 50 | kg |" in text
+    metrics_md = (report_dir / "metrics.md").read_text()
+    assert "| yes |" in metrics_md or "| no |" in metrics_md
+    assert not re.search(r"\| [01] \|\n", metrics_md)  # restored in words, as in the report
+    runs = load_runs(report_dir)
+    m = metrics(runs["no-compensation"])
+    said = "returns to within" if m["restored"] else "does not restore the capture pose"
+    fig10 = text.split("### Fig. 10 of the paper")[1].split("###")[0]
+    assert f"Here no-compensation {said}" in fig10 and "look whether" not in text
+    cite = text.split("## Cite this")[1]
+    assert "@article{cheng2020fuzzy," in cite and "doi     = {10.1109/JAS.2018.7511180}" in cite
+    assert f"version = {{{__version__}}}" in cite and cite.count("{") == cite.count("}")

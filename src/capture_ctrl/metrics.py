@@ -138,7 +138,8 @@ def write_table(rows: list[dict], csv_path: Path, md_path: Path, columns: list[s
         w.writerows(rows)
     cols = columns or keys
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(format_cell(row.get(c, "")) for c in cols) + " |" for row in rows]
+    lines += ["| " + " | ".join(("yes" if row.get(c) else "no") if c == "restored" else format_cell(row.get(c, ""))
+                                for c in cols) + " |" for row in rows]  # the report's words  # fmt: skip
     with atomic_path(md_path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
 

@@ -97,7 +97,7 @@ CAPTIONS = {
     "fig10_base_position_no-compensation": (
         "Fig. 10",
         "Base position without compensation.",
-        "The paper shows no convergence; look whether it returns here.",
+        "The paper shows no convergence.",
     ),
     "fig11_base_attitude_no-compensation": ("Fig. 11", "Base attitude without compensation.", ""),
     "fig12_load_x_no-compensation": ("Fig. 12", "Target position x_l without compensation.", ""),
@@ -111,6 +111,24 @@ CAPTIONS = {
     ),
     "capture": ("Fig. 9 (animation)", "The capture in motion.", ""),
 }
+
+
+def outcome(name: str, row: dict) -> str:
+    """What a controller's run did, in a sentence (a figure's caption states the result).
+
+    Parameters
+    ----------
+    name : str
+        The controller.
+    row : dict
+        Its :func:`capture_ctrl.metrics.metrics`.
+    """
+    final = max(v for k, v in row.items() if k.startswith("final_") and isinstance(v, float))
+    if row.get("restored"):
+        return (f"Here {name} returns to within {final:.2g} (m, rad) of the capture pose, every output settled "
+                f"{row['settling_time_s']:.3g} s after t_on.")  # fmt: skip
+    why = "it stopped" if row.get("status") != "complete" else f"its largest final error is {final:.2g} (m, rad)"
+    return f"Here {name} does not restore the capture pose: {why}."
 
 
 def is_paper_robot(r: SimResult) -> bool:
@@ -133,9 +151,31 @@ def _fmt(v) -> str:
     return ("yes" if v else "no") if isinstance(v, bool) else format_cell(v)
 
 
+def column_format(values: list) -> str:
+    """One format for a column of numbers: 4 significant digits where every entry reads so
+    (|v| in [1e-3, 1e5) or 0), else 3 digits in scientific notation for all of them.
+
+    Parameters
+    ----------
+    values : list
+    """
+    nums = [abs(float(v)) for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)
+            and np.isfinite(v)]  # fmt: skip
+    return ".3e" if any(v != 0 and not 1e-3 <= v < 1e5 for v in nums) else ".4g"
+
+
+def _cell(v, fmt: str) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, float)) and np.isfinite(v):
+        return f"{v:{fmt}}"
+    return format_cell(v)
+
+
 def _table(rows: list[dict], cols: list[tuple[str, str]]) -> list[str]:
+    fmts = {k: column_format([r.get(k) for r in rows]) for k, _ in cols}
     lines = ["| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
-    return lines + ["| " + " | ".join(_fmt(r.get(k, "")) for k, _ in cols) + " |" for r in rows]
+    return lines + ["| " + " | ".join(_cell(r.get(k, ""), fmts[k]) for k, _ in cols) + " |" for r in rows]
 
 
 def _scenario_text(main: SimResult) -> list[str]:
@@ -278,6 +318,90 @@ def limit_findings(runs: dict[str, SimResult]) -> list[str]:
     return out
 
 
+#: What the paper's flat parameters mean (model.md), by kind, and their units.
+_MEANING = {"m": ("mass of ", "kg"), "I": ("central inertia of ", "kg m^2"), "l": ("length of ", "m"),
+            "d0": ("base centre to each shoulder", "m"), "psi": ("mount angle of ", "rad"),
+            "d_": ("target centre to the grip of ", "m"), "alpha_": ("grip angle of ", "rad")}  # fmt: skip
+_BODIES = {
+    "0": "the base",
+    "l": "the target",
+    "1": "link 1 (left arm)",
+    "2": "link 2 (left arm)",
+    "3": "link 3 (left arm)",
+    "4": "link 4 (right arm)",
+    "5": "link 5 (right arm)",
+    "6": "link 6 (right arm)",
+}
+
+
+def _kind(key: str) -> str:
+    if key == "d0":
+        return "d0"
+    for prefix in ("alpha_", "d_", "psi"):
+        if key.startswith(prefix):
+            return prefix
+    return key[0]
+
+
+def _which(key: str) -> str:
+    """The body or arm a parameter belongs to, for its meaning."""
+    kind = _kind(key)
+    if kind == "d0":
+        return ""
+    if kind == "psi":
+        return "the left arm" if key.endswith("1") else "the right arm"
+    if kind in ("d_", "alpha_"):
+        return "the left arm" if key.endswith("L") else "the right arm"
+    return _BODIES.get(key[len(kind) :].lstrip("_"), key)
+
+
+def _symbol(key: str) -> str:
+    """``m_1``, ``I_0``, ``l_4``: the subscript apart, so that ``I1`` and ``l1`` do not look alike."""
+    kind = _kind(key)
+    if kind in ("m", "I", "l") and len(key) > 1:
+        return f"{key[0]}_{key[1:].lstrip('_')}"
+    return key
+
+
+def _unit(u: str) -> str:
+    return "rad" if u in ("rad", "deg") else u
+
+
+#: BibTeX of the paper and of this software (CITATION.cff).
+CITE = r"""```bibtex
+@article{cheng2020fuzzy,
+  author  = {Cheng, Jing and Chen, Li},
+  title   = {The fuzzy neural network control scheme with {H}-infinity tracking characteristic of space robot
+             system with dual-arm after capturing a spin spacecraft},
+  journal = {IEEE/CAA Journal of Automatica Sinica},
+  volume  = {7},
+  number  = {5},
+  pages   = {1417--1424},
+  month   = sep,
+  year    = {2020},
+  doi     = {10.1109/JAS.2018.7511180}
+}
+@software{capture_ctrl,
+  author  = {{The capture\_ctrl developers}},
+  title   = {capture\_ctrl: dynamics and {RFNN} + {H}-infinity control of a dual-arm space robot after
+             capturing a spinning target},
+  version = {VERSION},
+  license = {MIT}
+}
+```"""
+
+
+def cite_block(version: str) -> list[str]:
+    """The report's "Cite this" section.
+
+    Parameters
+    ----------
+    version : str
+        capture_ctrl's version that wrote the runs.
+    """
+    return ["## Cite this", "", CITE.replace("VERSION", version), ""]
+
+
 def _embed(md_text: str, results_dir: Path) -> str:
     """Markdown -> HTML with every image embedded (a self-contained file)."""
     import base64
@@ -352,12 +476,12 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
         ),  # fmt: skip
         "## Metrics (control phase)",
         "",
-        "Errors [m, rad]:",
+        "RMS errors of the outputs X (eq. 28) from the desired pose over the control phase:",
         "",
         *_table(
             rows,
             [("controller", "controller"), ("status", "status"), ("restored", "restored")]
-            + [(f"rms_{n}", f"rms {n}") for n, _ in _X_ROWS]
+            + [(f"rms_{n}", f"rms {n} [{_unit(u)}]") for n, u in _X_ROWS]
             + [("settling_time_s", "settling [s]")],
         ),
         "",
@@ -366,12 +490,12 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
         *_table(
             rows,
             [("controller", "controller")]
-            + [(f"final_{n}", f"final {n}") for n, _ in _X_ROWS]
+            + [(f"final_{n}", f"final {n} [{_unit(u)}]") for n, u in _X_ROWS]
             + [
-                ("peak_T_B", "peak T_B [N m]"),
-                ("peak_tau1", "peak tau1"),
-                ("effort", "effort"),
-                ("closure_max", "closure"),
+                ("peak_T_B", "peak base torque T_B [N m]"),
+                ("peak_tau1", "peak joint 1 torque [N m]"),
+                ("effort", "effort, integral of sum tau_i^2 [N^2 s, N^2 m^2 s]"),
+                ("closure_max", "largest weld residual [m, rad]"),
             ],
         ),  # fmt: skip
         "",
@@ -381,11 +505,17 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
         "## Figures",
         "",
     ]
+    by_name = {r.meta["controller"]: row for r, row in zip([r for r in runs.values() if len(r.t) > 1], rows)}
     if figs.is_dir():
         for p in sorted(figs.glob("*.png")) + sorted(figs.glob("*.gif")):
             fig, caption, paper_only = CAPTIONS.get(p.stem, ("-", p.stem.replace("_", " "), ""))
+            if p.stem.startswith("torques_"):
+                caption = f"Actuator inputs tau (eq. 25, 47) of {p.stem[len('torques_') :]}."
             title = f"{fig} of the paper" if fig != "-" and paper else _figure_title(p.stem)
             caption = f"{caption} {paper_only}".strip() if paper else caption
+            name = next((n for n in by_name if p.stem.endswith("_" + n)), None)
+            if name is not None and not p.stem.startswith("torques_"):
+                caption += " " + outcome(name, by_name[name])
             parts += [f"### {title}", "", f"![{p.stem}](figures/{p.name})", "", f"*{caption}*", ""]
     if paper and main.t[-1] >= 2.0:
         parts += [
@@ -413,9 +543,12 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
     ]
     params = main.meta.get("params")
     if params:
-        parts += ["| parameter | value |", "|---|---|"] + [f"| {k} | {v:.6g} |" for k, v in params.items()]
+        parts += ["| symbol | meaning | value | unit |", "|---|---|---|---|"]
+        parts += [f"| `{_symbol(k)}` | {_MEANING.get(_kind(k), (k, ''))[0]}{_which(k)} | {v:.6g} | "
+                  f"{_MEANING.get(_kind(k), ('', '-'))[1]} |" for k, v in params.items()]  # fmt: skip
     else:
         parts += _robot_table(main.meta["robot"])
+    parts += ["", *cite_block(str(main.meta.get("package_version", "")))]
     abl = results_dir / "ablation" / "ablation.md"
     if abl.exists():
         parts += ["", "## Scenarios and ablation", "", abl.read_text()]
