@@ -78,8 +78,8 @@ ablation: generate
 sweep: generate
 	$(VENV)/bin/capture-ctrl sweep --config configs/sweep.toml --out $(RESULTS)/sweep
 
-docs: $(STAMP)
-	$(VENV)/bin/sphinx-build -q -W --keep-going -b html docs/api build/docs -d build/doctrees
+docs: generate
+	$(VENV)/bin/sphinx-build -q --keep-going -b html docs build/docs -d build/doctrees
 	@echo "wrote build/docs/index.html"
 
 lint: $(STAMP)

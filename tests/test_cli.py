@@ -147,12 +147,12 @@ def test_result_repr_and_equality(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_quickstart_notebook_runs_headless():
-    """examples/quickstart.ipynb is committed without outputs and runs from top to bottom."""
+    """docs/tutorials/quickstart.ipynb is committed without outputs and runs from top to bottom."""
     import pathlib
 
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
-    path = pathlib.Path(__file__).resolve().parents[1] / "examples" / "quickstart.ipynb"
+    path = pathlib.Path(__file__).resolve().parents[1] / "docs" / "tutorials" / "quickstart.ipynb"
     nb = nbformat.read(path, as_version=4)
     assert all(not c.get("outputs") and c.get("execution_count") is None for c in nb.cells if c.cell_type == "code")
     nbclient.NotebookClient(

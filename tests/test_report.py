@@ -157,3 +157,29 @@ def test_a_reader_of_the_paper_finds_units_symbols_one_format_results_and_a_cita
     cite = text.split("## Cite this")[1]
     assert "@article{cheng2020fuzzy," in cite and "doi     = {10.1109/JAS.2018.7511180}" in cite
     assert f"version = {{{__version__}}}" in cite and cite.count("{") == cite.count("}")
+
+
+@pytest.mark.slow
+def test_the_docs_site_renders_the_guide_and_runs_every_tutorial(tmp_path):
+    """Issue 37, item 6: ``make docs``'s build: the guide pages from docs/*.md, the API pages,
+    and each tutorial notebook executed (its outputs in the page), with no error."""
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("myst_nb")
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "site"
+    command = [sys.executable, "-m", "sphinx", "-q", "--keep-going", "-b", "html", str(root / "docs"), str(out), "-d",
+               str(tmp_path / "doctrees")]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=1500)
+    assert done.returncode == 0, done.stderr[-2000:]
+    errors = [line for line in done.stderr.splitlines() if "ERROR" in line or "Traceback" in line]
+    assert not errors, errors
+    for page in ("model", "robots", "controller", "architecture", "api/runtime"):
+        assert (out / f"{page}.html").is_file(), page
+    for name in ("quickstart", "parameters", "own-robot", "urdf-satellite", "sweep", "exported-controller"):
+        html = (out / "tutorials" / f"{name}.html").read_text()
+        assert "cell_output" in html, name  # executed: its outputs are in the page
+    assert "same library: True" in (out / "tutorials" / "parameters.html").read_text()
+    assert "replay" in (out / "tutorials" / "exported-controller.html").read_text().lower()
+    assert not list((root / "docs" / "tutorials").glob("*.toml"))  # the tutorials ran in a scratch folder

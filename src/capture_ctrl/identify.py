@@ -77,6 +77,13 @@ def derived(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Parameters
     ----------
     theta : (4,) or (10,) array
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> values, _ = derived(np.array([2.0, 1.0, 0.0, 3.0]))  # m, m c_x, m c_y, I_g
+    >>> values.tolist()  # m, c_x, c_y, central I = I_g - m |c|^2
+    [2.0, 0.5, 0.0, 2.5]
     """
     d = {4: 2, 10: 3}[len(theta)]
     m, u, I_g = theta[0], theta[1 : 1 + d], theta[1 + d :]
@@ -311,7 +318,7 @@ def truth(robot) -> dict:
     g = robot.grip_point
     inertia = np.atleast_1d(np.asarray(robot.target_inertia, dtype=float))
     names = NAMES[1 + len(g) + len(inertia)]
-    named = dict(zip(names, [float(robot.target_mass), *(-g).tolist(), *inertia.tolist()]))
+    named = dict(zip(names, [float(robot.target_mass), *(0.0 - g).tolist(), *inertia.tolist()]))
     return {"mass": float(robot.target_mass), "com": [0.0] * len(g), "inertia": inertia.tolist(), **named}
 
 

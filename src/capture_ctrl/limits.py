@@ -62,6 +62,13 @@ def crossed(limits: dict[str, dict[str, float]], joint_names: list[str], t: np.n
     -------
     list of dict
         ``{"joint", "kind", "limit", "first_t", "worst"}`` in joint order, then kind order.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t, q = np.array([0.0, 0.1, 0.2]), np.array([[0.0], [0.6], [0.4]])
+    >>> crossed({"j1": {"upper": 0.5}}, ["j1"], t, q, 0 * q, 0 * q)
+    [{'joint': 'j1', 'kind': 'upper', 'limit': 0.5, 'first_t': 0.1, 'worst': 0.6}]
     """
     out = []
     for j, name in enumerate(joint_names):

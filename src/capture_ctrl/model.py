@@ -993,6 +993,13 @@ def load_model(params: Robot | Params | None = None, cache_dir: str | pathlib.Pa
     CodegenError
         The cached build is not usable and cannot be rebuilt (no C compiler, compiler
         error). A valid cached build is used without a compiler.
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> model = cc.load_model(cc.Robot.paper())
+    >>> model.nq, model.nv, model.n_f
+    (9, 9, 6)
     """
     robot = Robot.of(params)
     st = robot.structure

@@ -246,6 +246,14 @@ class SimResult:
         Returns
         -------
         dict
+
+        Examples
+        --------
+        >>> import capture_ctrl as cc
+        >>> r = cc.simulate(cc.load_config().with_changes({"controller": {"name": "none"},
+        ...                                                "simulation": {"t_end": 1.0}}))
+        >>> sorted(r.final_errors())
+        ['th0', 'th_l', 'x0', 'x_l', 'y0', 'y_l']
         """
         return _final_errors_spatial(self) if self.dimension == 3 else _final_errors_planar(self)
 

@@ -336,6 +336,15 @@ class Robot:
         Raises
         ------
         ConfigError
+
+
+        Examples
+        --------
+        >>> import capture_ctrl as cc
+        >>> from capture_ctrl.examples import example_path
+        >>> robot = cc.Robot.from_toml(example_path("spatial-dual"))
+        >>> robot.dimension, robot.structure.slug, robot.nv
+        (3, 's6g-6g', 18)
         """
         data = read_toml(path)
         if "robot" not in data:

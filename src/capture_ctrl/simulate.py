@@ -387,6 +387,13 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
         arrived; ``exc.result`` holds the trajectory up to that point.
     ConfigError, UnreachablePoseError, RiccatiError, CodegenError
         Bad input, found before the run starts.
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> r = cc.simulate(cc.load_config().with_changes({"simulation": {"t_end": 2.5}}))
+    >>> r.status, r.q.shape, float(r.t[-1])
+    ('complete', (251, 9), 2.5)
     """
     loop = default_loop() if loop is None else loop
     if loop not in LOOPS:
@@ -489,6 +496,14 @@ def identify(config: Config, window: tuple[float, float] | None = None, model: M
         A window outside the free motion.
     IdentificationError
         The window does not identify the target.
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> from capture_ctrl.simulate import identify
+    >>> est, record = identify(cc.load_config("unknown-target"))
+    >>> round(record["mass"], 6), record["truth"]["mass"]
+    (50.0, 50.0)
     """
     from .identify import from_measurements, truth
 

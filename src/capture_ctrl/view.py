@@ -314,6 +314,14 @@ def view(r, model=None) -> View:
     model : Model, optional
         Its compiled model (loaded from the run's robot if omitted; never built for a page
         if it is not there: the build is the usual cached one).
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> r = cc.simulate(cc.load_config().with_changes({"simulation": {"t_end": 2.1}}))
+    >>> page = r.view()
+    >>> page.html.startswith("<!DOCTYPE html>"), "OrbitControls" in page.html
+    (True, True)
     """
     if model is None:
         from .model import load_model
