@@ -176,3 +176,15 @@ def test_a_controller_class_that_is_not_a_law_is_named():
             law_of("joint-pd")
     finally:
         unregister_controller("joint-pd")
+
+
+def test_a_built_in_class_under_another_name_is_a_user_entry_and_a_bad_law_is_refused():
+    """Registering a built-in class again makes a user entry (removable), and a law class
+    that names a model other than nominal, true or frozen is refused as it is written."""
+    kind = register_controller("rfnn-again", RfnnHinf)
+    assert not kind.builtin and kind.compiled and kind.network and kind.mu
+    unregister_controller("rfnn-again")
+    with pytest.raises(cc.ConfigError, match="unknown controller 'rfnn-again'"):
+        controller_kind("rfnn-again")
+    with pytest.raises(TypeError, match="a law's model is 'nominal', 'true' or 'frozen'"):
+        type("Bogus", (TaskSpaceLaw,), {"model": "guessed"})

@@ -95,6 +95,11 @@ class TaskSpaceLaw:
         return TaskSpaceLaw.implementations[model.dimension](settings, model, reference, q_capture, max_condition,
                                                              law=cls)  # fmt: skip
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.model not in ("nominal", "true", "frozen"):
+            raise TypeError(f"{cls.__name__}.model = {cls.model!r}: a law's model is 'nominal', 'true' or 'frozen'")
+
     @classmethod
     def terms(cls, settings) -> tuple[bool, bool, float, bool]:
         """``(use_rfnn, use_mu, scale, frozen)`` of the generated law under ``settings``.
@@ -151,16 +156,12 @@ class ControllerKind:
     label: str  # for tables and figures
     color: str  # matplotlib colour of its curves
     cls: Callable[..., Any] | None = None  # the controller class (or factory); None for "none"
+    builtin: bool = False  # one of the package's own (BUILTIN), which cannot be replaced or removed
 
     @property
     def acts(self) -> bool:
         """False for free motion (no input)."""
         return self.cls is not None
-
-    @property
-    def builtin(self) -> bool:
-        """Whether this is one of the package's own controllers."""
-        return self.cls is None or self.cls in _BUILTIN_CLASSES
 
     @property
     def law(self) -> type[TaskSpaceLaw] | None:
@@ -193,8 +194,8 @@ class ControllerKind:
 _BUILTIN_CLASSES = (RfnnHinf, NoCompensation, FrozenPD, ComputedTorqueExact, MuOnly, RfnnOnly)
 #: The built-in controllers, in the order of tables and figures (section III and baselines).
 BUILTIN: tuple[ControllerKind, ...] = (
-    *(ControllerKind(c.name, c.label, c.color, c) for c in _BUILTIN_CLASSES),
-    ControllerKind("none", "none (free motion)", "C7"),
+    *(ControllerKind(c.name, c.label, c.color, c, builtin=True) for c in _BUILTIN_CLASSES),
+    ControllerKind("none", "none (free motion)", "C7", builtin=True),
 )
 
 _REGISTRY: dict[str, ControllerKind] = {k.name: k for k in BUILTIN}
