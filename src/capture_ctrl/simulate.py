@@ -31,6 +31,7 @@ from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, Lim
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
 from .limits import Saturation, crossed, limit_message
+from .loop import control_period
 from .model import Model, PlanarModel, load_model
 from .names import LOOPS
 from .plant import Plant
@@ -289,15 +290,9 @@ def _step(sc: Scenario, rec: _Recorder, st: _LoopState, i: int) -> None:
             st.ctrl = _identified_controller(sc, rec)
         ctrl = st.ctrl
         if ctrl is not None and t >= c.t_on - 1e-12:
-            X, X_dot = plant.outputs(st.x)[:2]
             n = plant.model.n
-            out = ctrl.step(t, sensor.measure(st.x[:n], st.x[n:], X, X_dot))  # checks its own model
-            st.tau, st.terms = np.asarray(out.tau, dtype=float), out.terms
-            if st.tau.shape != (n,):
-                raise ConfigError(f"controller {c.name}: step() returned tau of shape {st.tau.shape}, not "
-                                  f"({n},) (the base's 3 then one per joint)")  # fmt: skip
-            if sc.saturation is not None:
-                st.tau = sc.saturation(t, st.tau)
+            st.tau, st.terms = control_period(t, st.x[:n], st.x[n:], plant.outputs(st.x)[:2], ctrl, sensor, c.name,
+                                              sc.saturation)  # fmt: skip
     if i % sc.n_samp == 0:
         rec.add(t, st.x, st.tau, st.terms)
     h = sim.t_end - sc.n_steps * dt if i == sc.n_steps else dt  # a final partial step lands exactly on t_end

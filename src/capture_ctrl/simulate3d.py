@@ -21,6 +21,7 @@ from .controller3d import N_TASK_3D, SpatialController, reference_rotations
 from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, LimitError, SimulationError
 from .kinds import controller_kind, make_controller
 from .limits import Saturation, crossed, limit_message
+from .loop import control_period
 from .results import SPATIAL_ARRAYS, SimResult, spatial_columns
 from .rfnn import LowRankRFNN
 from .robot3d import quat_from_matrix
@@ -248,14 +249,8 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         x, t, ctrl = st["x"], k * h, st["ctrl"]
         if ctrl is not None and k % n_sub == 0 and t >= c.t_on - 1e-12:
             q, v = x[: model.nq], x[model.nq :]
-            X, X_dot = task.into(q, v, ref, p)[:2]
-            out = ctrl.step(t, sensor.measure(q, v, X, X_dot))
-            st["tau"], st["terms"] = np.asarray(out.tau, dtype=float), out.terms
-            if st["tau"].shape != (model.nv,):
-                raise ConfigError(f"controller {c.name}: step() returned tau of shape {st['tau'].shape}, not "
-                                  f"({model.nv},) (the base's force and torque, then one per joint)")  # fmt: skip
-            if saturation is not None:
-                st["tau"] = saturation(t, st["tau"])
+            st["tau"], st["terms"] = control_period(t, q, v, task.into(q, v, ref, p)[:2], ctrl, sensor, c.name,
+                                                    saturation)  # fmt: skip
         st["x"], st["t"] = step.into(x, st["tau"], p, h, d)[0].copy(), (k + 1) * h
         check_state(st["x"], st["t"])
 
