@@ -244,7 +244,8 @@ def test_the_kernels_rate_guard_reads_the_rates_and_a_nan_guard_declines(paper_c
     whole free motion in one call a chunk (a guard reading q would hand back every step). A
     state whose chain guards are NaN: the kernel declines its first step (NaN fails the
     bound), it does not step it."""
-    from capture_ctrl.simulate import CHUNK, _LoopState, _Recorder, prepare
+    from capture_ctrl.loop import LoopState
+    from capture_ctrl.simulate import CHUNK, _Recorder, prepare
 
     free = paper_config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 2.0}})
     ref = cc.simulate(free, model, loop="python")
@@ -258,7 +259,7 @@ def test_the_kernels_rate_guard_reads_the_rates_and_a_nan_guard_declines(paper_c
     x = np.concatenate([sc.q_capture, sc.impact.qd_post])
     x[3] = np.nan
     assert sc.n_sub == 1 and sc.n_samp == 10  # step 1: a control period's guards, no sample's closure check
-    st = _LoopState(t=sc.config.simulation.dt, x=x, tau=np.zeros(sc.model.n), ctrl=sc.controller)
+    st = LoopState(t=sc.config.simulation.dt, x=x, tau=np.zeros(sc.model.n), ctrl=sc.controller)
     kernel = compiled_loop.CompiledLoop(sc, _Recorder(sc))
     assert kernel.run(st, 1, 10) == compiled_loop.DECLINE and kernel.spec.stop == 1
 

@@ -286,7 +286,7 @@ int cc_loop_run(cc_loop *L, long i0, long i1)
         S->arg[0] = L->x, S->arg[1] = L->tau, S->arg[2] = L->p, S->arg[3] = L->h, S->arg[4] = L->d;
         if (call(S)) return CC_LOOP_ERROR;
         memcpy(L->x, S->res[0], sizeof(double) * 2 * n);
-        L->t = t + h;
+        L->t = i == L->n_steps ? t + h : (i + 1) * L->dt; /* capture_ctrl.loop.reference_step's clock */
         if (bad_state(L, L->x)) return CC_LOOP_STATE;
     }
     return CC_LOOP_DONE;

@@ -25,6 +25,7 @@ from capture_ctrl_core import KERNELS
 
 from . import controller as _controller
 from .controller import Controller, ControlTerms
+from .loop import LoopState
 from .rfnn import RFNN, LowRankRFNN
 
 __all__ = [
@@ -269,7 +270,7 @@ class CompiledLoop:
 
         Parameters
         ----------
-        st : capture_ctrl.simulate._LoopState
+        st : capture_ctrl.loop.LoopState
             The loop's state (time, controller).
         """
         ctrl = st.ctrl
@@ -282,7 +283,7 @@ class CompiledLoop:
 
         Parameters
         ----------
-        st : capture_ctrl.simulate._LoopState
+        st : capture_ctrl.loop.LoopState
             The loop's state, updated in place (also when a signal's exception arrives).
         i0, i1 : int
             The plant steps.
@@ -458,12 +459,12 @@ class SpatialLoop:
         for k, v in self._keep.items():
             setattr(L, k, v.ctypes.data)
 
-    def run(self, st: dict, k0: int, k1: int) -> int:
+    def run(self, st: LoopState, k0: int, k1: int) -> int:
         """Steps ``k0 .. k1 - 1`` from and back into ``st`` (``x``, ``tau``, ``terms``, ``t``).
 
         Parameters
         ----------
-        st : dict
+        st : LoopState
             The loop's state, updated in place (also when a signal's exception arrives).
         k0, k1 : int
             The plant steps.
@@ -474,8 +475,8 @@ class SpatialLoop:
             As :meth:`CompiledLoop.run`.
         """
         L, ctrl = self.spec, self.ctrl
-        self.x[:], self.tau[:], L.t = st["x"], st["tau"], st["t"]
-        self.terms.load(L, st["terms"])
+        self.x[:], self.tau[:], L.t = st.x, st.tau, st.t
+        self.terms.load(L, st.terms)
         nets = ctrl.networks if ctrl is not None else []
         for s, net in enumerate(nets):
             L.have_prev[s] = _memory_in(net, self.mu_prev[s])
@@ -485,9 +486,9 @@ class SpatialLoop:
         try:
             return self._run(ctypes.addressof(L), k0, k1)
         finally:
-            st["x"], st["tau"], st["t"] = self.x.copy(), self.tau.copy(), L.t
+            st.x, st.tau, st.t = self.x.copy(), self.tau.copy(), L.t
             self.sensor.consume(L.noise_used)
-            st["terms"] = self.terms.store(L, st["terms"])
+            st.terms = self.terms.store(L, st.terms)
             for s, net in enumerate(nets):
                 _memory_out(net, self.mu_prev[s], L.have_prev[s])
                 if L.dual:

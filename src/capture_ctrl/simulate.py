@@ -31,7 +31,7 @@ from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, Lim
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
 from .limits import Saturation, crossed, limit_message
-from .loop import control_period
+from .loop import LoopState, Schedule, reference_step
 from .model import Model, PlanarModel, load_model
 from .names import LOOPS
 from .plant import Plant
@@ -248,17 +248,6 @@ def _check_state(t: float, x: np.ndarray, sim) -> None:
         )
 
 
-@dataclass
-class _LoopState:
-    t: float
-    x: np.ndarray
-    tau: np.ndarray
-    terms: ControlTerms | None = None
-    ctrl: Controller | None = None
-    identification: dict | None = None
-    steps: dict = dataclasses.field(default_factory=lambda: {"compiled": 0, "python": 0})  # by each loop
-
-
 def _identified_controller(sc: Scenario, rec: _Recorder) -> Controller:
     """The controller on the target identified from the free motion recorded so far."""
     from .identify import from_measurements, identified_robot
@@ -278,35 +267,53 @@ def _identified_controller(sc: Scenario, rec: _Recorder) -> Controller:
 CHUNK = 1000
 
 
-def _step(sc: Scenario, rec: _Recorder, st: _LoopState, i: int) -> None:
-    """Plant step ``i`` of the sample-and-hold loop in Python (the reference): the guards and
-    the controller at every ``n_sub``-th step, the recorder at every ``n_samp``-th."""
-    sim, c, dt = sc.config.simulation, sc.config.controller, sc.config.simulation.dt
-    plant, sensor = sc.plant, sc.sensor
-    st.t = t = i * dt
-    if i % sc.n_sub == 0:
-        plant.guard(t, st.x, sim.max_condition)
-        if st.ctrl is None and sc.identified and t >= c.t_on - 1e-12:
+class _PlanarPlant:
+    """The planar plant as :class:`capture_ctrl.loop.Plant`: ``[q; qd]``, the chain's
+    guard before a control period, the state's bounds after a step."""
+
+    def __init__(self, sc: Scenario):
+        self.plant, self.sim, self.n = sc.plant, sc.config.simulation, sc.model.n
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return x[: self.n], x[self.n :]
+
+    def step(self, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
+        return self.plant.step(x, tau, h)
+
+    def outputs(self, x: np.ndarray):
+        return self.plant.outputs(x)[:2]
+
+    def guard(self, t: float, x: np.ndarray) -> None:
+        self.plant.guard(t, x, self.sim.max_condition)
+
+    def check(self, t: float, x: np.ndarray) -> None:
+        _check_state(t, x, self.sim)
+
+
+def _clock(sc: Scenario) -> Schedule:
+    sim = sc.config.simulation
+    return Schedule(sim.dt, sc.n_steps, sc.n_sub, sc.n_samp, sc.config.controller.t_on, sim.t_end)
+
+
+def _step(sc: Scenario, rec: _Recorder, st: LoopState, i: int, plant: _PlanarPlant, clock: Schedule) -> None:
+    """Plant step ``i`` in Python (:func:`capture_ctrl.loop.reference_step`), the controller
+    built at ``t_on`` from the identified target when the scenario says so."""
+
+    def starting(t: float) -> None:
+        if st.ctrl is None and t >= clock.t_on - 1e-12:
             st.ctrl = _identified_controller(sc, rec)
-        ctrl = st.ctrl
-        if ctrl is not None and t >= c.t_on - 1e-12:
-            n = plant.model.n
-            st.tau, st.terms = control_period(t, st.x[:n], st.x[n:], plant.outputs(st.x)[:2], ctrl, sensor, c.name,
-                                              sc.saturation)  # fmt: skip
-    if i % sc.n_samp == 0:
-        rec.add(t, st.x, st.tau, st.terms)
-    h = sim.t_end - sc.n_steps * dt if i == sc.n_steps else dt  # a final partial step lands exactly on t_end
-    st.x = plant.step(st.x, st.tau, h)
-    st.t = t + h
-    _check_state(st.t, st.x, sim)
+
+    reference_step(i, st, plant, sc.sensor, clock, sc.config.controller.name, sc.saturation, rec,
+                   starting if sc.identified else None)  # fmt: skip
 
 
-def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None, loop: str = "compiled") -> None:
+def _loop(sc: Scenario, rec: _Recorder, st: LoopState, bar=None, loop: str = "compiled") -> None:
     """Sample and hold over the whole run: chunks of steps in the compiled loop where it
     applies (:mod:`capture_ctrl.compiled_loop`), the other steps in :func:`_step`."""
     sim = sc.config.simulation
     total = sc.n_steps + (1 if sim.t_end - sc.n_steps * sim.dt > 1e-12 else 0)
     kernel = CompiledLoop(sc, rec) if loop == "compiled" and not sc.python_only else None
+    plant, clock = _PlanarPlant(sc), _clock(sc)
     done = st.steps
     i = 0
     while i < total:
@@ -326,7 +333,7 @@ def _loop(sc: Scenario, rec: _Recorder, st: _LoopState, bar=None, loop: str = "c
                 raise SimulationError(f"t = {st.t:.4f} s: a generated function reported an error in the compiled loop")
             if result == DONE:
                 continue
-        _step(sc, rec, st, i)  # what the kernel declined, or every step of the Python loop
+        _step(sc, rec, st, i, plant, clock)  # what the kernel declined, or every step of the Python loop
         done["python"] += 1
         i += 1
         if bar is not None and i % 500 == 0:
@@ -411,7 +418,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
     if trace is not None and sc.controller is not None:
         sc.controller.trace = trace
     rec = _Recorder(sc)
-    st = _LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qd_post]), tau=np.zeros(sc.model.n),
+    st = LoopState(t=0.0, x=np.concatenate([sc.q_capture, sc.impact.qd_post]), tau=np.zeros(sc.model.n),
                     ctrl=sc.controller)  # fmt: skip
     bar = None
     if progress:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import signal
 import time
-from typing import Any
 
 import numpy as np
 
@@ -21,7 +20,7 @@ from .controller3d import N_TASK_3D, SpatialController, reference_rotations
 from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, LimitError, SimulationError
 from .kinds import controller_kind, make_controller
 from .limits import Saturation, crossed, limit_message
-from .loop import control_period
+from .loop import LoopState, Schedule, reference_step
 from .results import SPATIAL_ARRAYS, SimResult, spatial_columns
 from .rfnn import LowRankRFNN
 from .robot3d import quat_from_matrix
@@ -93,6 +92,40 @@ def _controller(config, model: SpatialModel, q0: np.ndarray, robot=None) -> Spat
         own = model
     ref = reference(config, model, q0)
     return make_controller(c, own, ref, q0, config.simulation.max_condition)  # a user's class: the Python loop
+
+
+class _SpatialPlant:
+    """The spatial plant as :class:`capture_ctrl.loop.Plant`: the free-flyer state ``[q; v]``
+    stepped by the generated RK4 + weld projection, its task as the measured output, the
+    rates' bound after a step (no guard before a period: the law's own bound is checked)."""
+
+    def __init__(self, model: SpatialModel, sim, ref: np.ndarray, d: np.ndarray):
+        self.model, self.sim, self.ref, self.d = model, sim, ref, d
+        self._step, self._task = model.fn("step"), model.fn("task")
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return x[: self.model.nq], x[self.model.nq :]
+
+    def step(self, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
+        return self._step.into(x, tau, self.model.c, h, self.d)[0].copy()
+
+    def outputs(self, x: np.ndarray):
+        q, v = self.split(x)
+        return self._task.into(q, v, self.ref, self.model.c)[:2]
+
+    def guard(self, t: float, x: np.ndarray) -> None:
+        return None
+
+    def check(self, t: float, x: np.ndarray) -> None:
+        nq = self.model.nq
+        if not np.all(np.isfinite(x)):
+            i = int(np.flatnonzero(~np.isfinite(x))[0])
+            raise DivergenceError(f"t = {t:.4f} s: the state is not finite ({'q' if i < nq else 'v'}"
+                                  f"[{i if i < nq else i - nq}] = {x[i]})")  # fmt: skip
+        i = int(np.argmax(np.abs(x[nq:])))
+        if abs(x[nq + i]) > self.sim.max_rate:
+            raise DivergenceError(f"t = {t:.4f} s: |v[{i}]| = {abs(x[nq + i]):.4g} exceeds simulation.max_rate "
+                                  f"= {self.sim.max_rate:g}")  # fmt: skip
 
 
 def reference(config, model: SpatialModel, q0: np.ndarray) -> Reference:
@@ -173,7 +206,6 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
     status, message, k_s, signum = "complete", "", 0, None
     limits = config.robot.joint_limits()
     error: SimulationError | None = None
-    steps = {"compiled": 0, "python": 0}  # plant steps run by each loop
 
     def record(t: float, x: np.ndarray, tau: np.ndarray, terms) -> None:
         nonlocal k_s, prev_quat
@@ -221,12 +253,12 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, unit="step", desc=f"simulate {c.name} ({model.structure.slug})", mininterval=0.5)
-    st: dict[str, Any] = {"x": x, "tau": tau, "terms": terms, "t": 0.0, "ctrl": ctrl, "identification": None}
+    st = LoopState(t=0.0, x=x, tau=tau, terms=terms, ctrl=ctrl)
 
     saturation = Saturation(limits, model.joint_names, model.nv) if c.saturate else None
 
     def make_kernel() -> SpatialLoop | None:  # saturation: the Python loop (the kernel does not clip)
-        ctrl = st["ctrl"]
+        ctrl = st.ctrl
         return SpatialLoop(model, ctrl, sensor, config, ref, d, n_sub) if loop == "compiled" and \
             runs_compiled3d(ctrl) and saturation is None else None  # fmt: skip
 
@@ -239,52 +271,39 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         from .identify import from_measurements, identified_robot
 
         est, method = from_measurements(model, rec["q"][:k_s], rec["v"][:k_s], sc, (0.0, rec["t"][k_s - 1]))
-        st["ctrl"] = _controller(config, model, q0, identified_robot(config.robot, est))
-        st["identification"] = {**est.as_dict(), "method": method, "samples": k_s}
-        if st["ctrl"] is not None and trace is not None:
-            st["ctrl"].trace = trace
+        st.ctrl = _controller(config, model, q0, identified_robot(config.robot, est))
+        st.identification = {**est.as_dict(), "method": method, "samples": k_s}
+        if st.ctrl is not None and trace is not None:
+            st.ctrl.trace = trace
         kernel = make_kernel()
 
-    def python_step(k: int) -> None:  # the reference: one plant step, its control period, its guard
-        x, t, ctrl = st["x"], k * h, st["ctrl"]
-        if ctrl is not None and k % n_sub == 0 and t >= c.t_on - 1e-12:
-            q, v = x[: model.nq], x[model.nq :]
-            st["tau"], st["terms"] = control_period(t, q, v, task.into(q, v, ref, p)[:2], ctrl, sensor, c.name,
-                                                    saturation)  # fmt: skip
-        st["x"], st["t"] = step.into(x, st["tau"], p, h, d)[0].copy(), (k + 1) * h
-        check_state(st["x"], st["t"])
+    plant = _SpatialPlant(model, sim, ref, d)
+    clock = Schedule(h, n_steps, n_sub, every, c.t_on, n_steps * h)
 
-    def check_state(x: np.ndarray, t: float) -> None:
-        if not np.all(np.isfinite(x)):
-            i = int(np.flatnonzero(~np.isfinite(x))[0])
-            raise DivergenceError(f"t = {t:.4f} s: the state is not finite ({'q' if i < model.nq else 'v'}"
-                                  f"[{i % model.nq if i < model.nq else i - model.nq}] = {x[i]})")  # fmt: skip
-        i = int(np.argmax(np.abs(x[model.nq :])))
-        if abs(x[model.nq + i]) > sim.max_rate:
-            raise DivergenceError(f"t = {t:.4f} s: |v[{i}]| = {abs(x[model.nq + i]):.4g} exceeds simulation.max_rate "
-                                  f"= {sim.max_rate:g}")  # fmt: skip
+    def python_step(k: int) -> None:  # the reference (capture_ctrl.loop); Python records the samples
+        reference_step(k, st, plant, sensor, clock, c.name, saturation)
 
     def advance(k: int, k1: int) -> None:  # plant steps k to k1: in the kernel, and what it declines in Python
-        if deferred and st["ctrl"] is None and k < k_on < k1:
+        if deferred and st.ctrl is None and k < k_on < k1:
             advance(k, k_on)
             k = k_on
-        if deferred and st["ctrl"] is None and k == k_on:
+        if deferred and st.ctrl is None and k == k_on:
             identify_target()
         while k < k1:
             if kernel is not None:
                 result = kernel.run(st, k, k1)
                 stop = k1 if result == DONE else kernel.spec.stop
-                steps["compiled"] += stop - k + (result == STATE)
+                st.steps["compiled"] += stop - k + (result == STATE)
                 k = stop
                 if result == STATE:
-                    check_state(st["x"], st["t"])  # raises its error
+                    plant.check(st.t, st.x)  # raises its error
                     k += 1
                 elif result == ERROR:
-                    raise SimulationError(f"t = {st['t']:.4f} s: a generated function reported an error in the "
+                    raise SimulationError(f"t = {st.t:.4f} s: a generated function reported an error in the "
                                           "compiled loop")  # fmt: skip
             while k < k1 and (kernel is None or k == kernel.spec.stop):  # what the kernel declined, or all
                 python_step(k)
-                steps["python"] += 1
+                st.steps["python"] += 1
                 k += 1
 
     try:
@@ -293,27 +312,27 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
         while k < n_steps:
             k1 = min(n_steps, (k // every + 1) * every)  # to the next sample
             advance(k, k + 1)  # the step from the last sample on decides the input held from it (docs/results.md)
-            hold(k_s - 1, st["tau"], st["terms"])
+            hold(k_s - 1, st.tau, st.terms)
             advance(k + 1, k1)
             k = k1
             if k % every == 0 or k == n_steps:
-                record(st["t"], st["x"], st["tau"], st["terms"])
+                record(st.t, st.x, st.tau, st.terms)
             if bar is not None:
                 bar.update(min(k1 - bar.n, n_steps - bar.n))
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
-        status, message = "incomplete", f"t = {st['t']:.4f} s: interrupted by {signal.Signals(signum).name}"
+        status, message = "incomplete", f"t = {st.t:.4f} s: interrupted by {signal.Signals(signum).name}"
     except SimulationError as exc:
         status, message, error = "incomplete", str(exc), exc
     except np.linalg.LinAlgError as exc:
-        status, message = "incomplete", f"t = {st['t']:.4f} s: linear solve failed in the controller ({exc})"
+        status, message = "incomplete", f"t = {st.t:.4f} s: linear solve failed in the controller ({exc})"
         error = SimulationError(message)
     finally:
         if bar is not None:
             bar.close()
-    if status != "complete" and np.all(np.isfinite(st["x"])) and st["t"] > rec["t"][k_s - 1]:
+    if status != "complete" and np.all(np.isfinite(st.x)) and st.t > rec["t"][k_s - 1]:
         try:
-            record(st["t"], st["x"], st["tau"], st["terms"])  # the state where it stopped, as in a planar run
+            record(st.t, st.x, st.tau, st.terms)  # the state where it stopped, as in a planar run
         except SimulationError:
             pass
     meta = {"status": status, "message": message, "dimension": 3, "package_version": __version__,
@@ -321,10 +340,10 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "structure": model.structure.slug, "robot": config.robot.as_dict(), "config": config.as_tables(),
             "joint_names": model.joint_names, "columns": spatial_columns(config.robot),
             "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
-            "X_d": X_ref.X0.tolist(), **_controller_meta(st["ctrl"], config), "loop": steps,
+            "X_d": X_ref.X0.tolist(), **_controller_meta(st.ctrl, config), "loop": st.steps,
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
-    if st["identification"] is not None:
-        meta["identification"] = st["identification"]
+    if st.identification is not None:
+        meta["identification"] = st.identification
     if saturation is not None:
         meta["saturation"] = saturation.record()
     arrays = {k: a[:k_s] for k, a in rec.items()}
