@@ -78,7 +78,8 @@ def test_a_user_controller_with_a_wrong_torque_size_is_named(tmp_path):
         config = cc.Config.preset("corrected").with_changes({"controller": {"name": "wrong-size"},
                                                              "simulation": {"t_end": 2.1}})  # fmt: skip
         with pytest.raises(
-            cc.ConfigError, match=r"controller wrong-size: step\(\) returned tau of shape \(3,\), not \(9,\) \(the base.s 3 entries"
+            cc.ConfigError,
+            match=r"controller wrong-size: step\(\) returned tau of shape \(3,\), not \(9,\) \(the base.s 3 entries",
         ):
             cc.simulate(config)
     finally:

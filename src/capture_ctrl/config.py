@@ -432,6 +432,13 @@ class Config:
     ``robot`` is the one physical description; ``flat_keys`` says whether the config was
     written in the paper's flat keys (``[robot]`` m0 ..., ``[load]``), the form
     :meth:`to_toml` writes back for a robot of the paper's kind.
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> c = cc.Config.preset("corrected").with_changes({"controller": {"name": "pd"}})
+    >>> c.controller.name, c.controller.t_on, c.simulation.t_end
+    ('pd', 2.0, 20.0)
     """
 
     robot: PlanarRobot = field(default_factory=Robot.paper)

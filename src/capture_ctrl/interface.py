@@ -29,6 +29,17 @@ class Model:
         What selected the library (arms, links, grips, dimension).
     library : Library
         The loaded, verified shared library.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import capture_ctrl as cc
+    >>> model = cc.load_model(cc.Robot.paper())
+    >>> isinstance(model, cc.Model), model.dimension
+    (True, 2)
+    >>> M = model.M(np.zeros(model.nq))
+    >>> bool(np.allclose(M, M.T)) and bool(np.linalg.eigvalsh(M).min() > 0)
+    True
     """
 
     dimension: ClassVar[int]

@@ -94,6 +94,13 @@ class Params:
 
     Build with :meth:`paper`, :meth:`from_toml` or :meth:`replace`; the field list with
     units is :data:`PARAM_FIELDS`.
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> p = cc.Params.paper().replace(m_l=80.0)
+    >>> p.m_l, p.m0, p.l1
+    (80.0, 200.0, 2.0)
     """
 
     m0: float

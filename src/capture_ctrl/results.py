@@ -138,6 +138,13 @@ class SimResult:
         As the attribute; ``meta["dimension"] = 3`` for a spatial run.
     **arrays : ndarray
         The arrays by name (missing control arrays of a spatial free motion are zeros).
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> r = cc.simulate(cc.load_config().with_changes({"simulation": {"t_end": 2.2}}))
+    >>> r.success, r.dimension, r.q.shape == (len(r.t), 9), bool((r.v == r.qd).all())
+    (True, 2, True, True)
     """
 
     t: np.ndarray

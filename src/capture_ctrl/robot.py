@@ -50,7 +50,14 @@ MAX_ARMS, MAX_LINKS = 4, 8
 @dataclass(frozen=True)
 class Link:
     """A straight link: length [m], mass [kg], central inertia [kg m^2], mass centre at
-    ``com`` x length from its joint."""
+    ``com`` x length from its joint.
+
+    Examples
+    --------
+    >>> from capture_ctrl import Link
+    >>> Link(2.0, 10.0, 5.0).com
+    0.5
+    """
 
     length: float
     mass: float
@@ -72,7 +79,15 @@ _UNITS = {"length": "m", "mass": "kg", "inertia": "kg m^2", "com": "-", "d": "m"
 @dataclass(frozen=True)
 class Grip:
     """A weld on the target: tip at ``(x, y)`` of the target frame [m], last link at angle
-    ``alpha`` to the target's x-axis [rad] (stored in (-pi, pi])."""
+    ``alpha`` to the target's x-axis [rad] (stored in (-pi, pi]).
+
+    Examples
+    --------
+    >>> import math
+    >>> from capture_ctrl import Grip
+    >>> round(Grip(0.5, 0.0, 3 * math.pi).alpha, 12) == round(math.pi, 12)
+    True
+    """
 
     x: float
     y: float
@@ -86,7 +101,15 @@ class Grip:
 @dataclass(frozen=True)
 class Arm:
     """An arm: a name, its mount on the base, its links (proximal first), its grip or
-    None for a free arm, and optionally its joint angles at capture (``rest``)."""
+    None for a free arm, and optionally its joint angles at capture (``rest``).
+
+    Examples
+    --------
+    >>> from capture_ctrl import Arm, Grip, Link
+    >>> arm = Arm("left", 1.0, 2.8, (Link(2.0, 10.0, 5.0), Link(2.0, 10.0, 5.0)), Grip(-0.5, 0.0, 0.0))
+    >>> len(arm.links), arm.grip is not None
+    (2, True)
+    """
 
     name: str
     d: float
@@ -121,6 +144,15 @@ class Robot:
     :attr:`structure` (what selects the generated library), ``nq`` and ``nv``,
     :attr:`joint_names`, its numbers (:meth:`values`, :meth:`vector`) and its table
     (:meth:`as_dict`, :meth:`toml`).
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> robot = cc.Robot.paper()
+    >>> robot.dimension, robot.structure.slug, robot.nq, robot.joint_names[:2]
+    (2, '3g-3g', 9, ['left_1', 'left_2'])
+    >>> cc.Robot.from_mapping(robot.as_dict()) == robot
+    True
     """
 
     dimension: ClassVar[int]
