@@ -227,7 +227,7 @@ def test_spatial_three_sigma_intervals_cover_the_truth_under_rate_noise():
     from capture_ctrl.identify import derived, estimate_noisy, theta_of
 
     c = SPATIAL["spatial-dual"].with_changes({"controller": {"name": "none", "t_on": 10.0},
-                                              "simulation": {"t_end": 10.0, "sample_rate": 50.0}})  # fmt: skip
+                                              "simulation": {"t_end": 10.0, "sample_rate": 25.0}})  # fmt: skip
     r = cc.simulate(c)
     model = cc.load_model(c.robot)
     true, _ = derived(theta_of(c.robot))

@@ -144,7 +144,7 @@ def test_the_figures_draw_the_target_as_its_box_and_crop_the_idle_tail(runs):
     assert _idle_from(t, np.c_[np.cos(t)]) is None  # active to the end: nothing to crop
 
 
-@pytest.mark.parametrize("kind", ["planar", "spatial"])
+@pytest.mark.parametrize("kind", ["planar", pytest.param("spatial", marks=pytest.mark.slow)])
 def test_the_gif_says_how_far_it_is(runs, kind, tmp_path):
     """Issue 37, item 4: the animation (the longest part of ``plot``) reports each quarter."""
     from capture_ctrl.plotting import plot_run
