@@ -271,6 +271,27 @@ def bench_peers(model, quick: bool) -> dict:
     return out
 
 
+def bench_startup() -> dict:
+    """Issue 38, a quick start: whole processes of the command line against ``python -c
+    "import numpy"``, best of 7 each, with the bytecode cache a user's installation has
+    (``PYTHONDONTWRITEBYTECODE`` removed, one warm-up run of each)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cli = [sys.executable, "-m", "capture_ctrl.cli"]
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as d:
+        run = str(pathlib.Path(d) / "run.npz")
+        commands = {"import_numpy": [sys.executable, "-c", "import numpy"], "help": cli + ["--help"],
+                    "version": cli + ["--version"],
+                    "simulate_1s_free": cli + ["simulate", "--no-control", "--t-end", "1", "--out", run, "--force", "-q"],
+                    "show": cli + ["show", run]}  # fmt: skip
+        for name, argv in commands.items():
+            subprocess.run(argv, check=True, env=env, capture_output=True)  # warm-up (and the run `show` reads)
+            out[f"{name}_s"] = _best_of(lambda: subprocess.run(argv, check=True, env=env, capture_output=True), 7)
+    for name in ("help", "version", "simulate_1s_free", "show"):
+        out[f"{name}_over_numpy"] = out[f"{name}_s"] / out["import_numpy_s"]
+    return out
+
+
 def bench_scaling(model, quick: bool) -> dict:
     """Per-step cost of the RFNN (output + update) vs rules 3^k and vs stored steps."""
     rng = np.random.default_rng(1)
@@ -357,6 +378,7 @@ def main() -> int:
     n_rfnn = int((cfg.simulation.t_end - cfg.controller.t_on) * cfg.controller.rate)
     res["scenario"] = bench_scenario("corrected", n_rfnn)
     res["peers"] = bench_peers(model, args.quick)
+    res["startup"] = bench_startup()
     res["codegen"] = bench_codegen()
     res["build_scaling"] = bench_build_scaling()
     res["scaling"] = bench_scaling(model, args.quick)
@@ -399,6 +421,13 @@ def table(res: dict, out: pathlib.Path) -> int:
         f"{fmt_t(pe['process_peer_free_motion_s'])} | {pe['process_peer_over_free']:.1f}x, "
         f"{pe['process_peer_over_scenario']:.2f}x | >= 5x, >= 2x |",
     ]
+    if "startup" in res:
+        st = res["startup"]
+        lines += [f"| start-up, `capture-ctrl {what}`, whole process | {fmt_t(st[f'{key}_s'])} | `python -c \"import "
+                  f"numpy\"` {fmt_t(st['import_numpy_s'])} | {st[f'{key}_over_numpy']:.2f}x numpy's | <= {target}x |"
+                  for key, what, target in (("help", "--help", 1.5), ("version", "--version", 1.5),
+                                            ("show", "show run.npz", 1.5),
+                                            ("simulate_1s_free", "simulate --no-control --t-end 1", 2.5))]  # fmt: skip
     if "noisy_dual_s" in pe:
         lines.append(f"| `noisy` 20 s, low-rank network (bound {pe['noisy_low-rank_bound_rel']:.1e} relative; "
                      "the default `auto` takes the dual form here) "

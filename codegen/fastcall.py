@@ -63,8 +63,6 @@ def ensure_fastcall() -> ModuleType:
     CodegenError
         No compiler, no Python headers, or a compiler error.
     """
-    from filelock import FileLock
-
     from .pipeline import _run, find_compiler
 
     source = FASTCALL_SOURCE.read_bytes()
@@ -76,6 +74,8 @@ def ensure_fastcall() -> ModuleType:
     path = directory / f"{MODULE}.{_key(source, cc, include)}{sysconfig.get_config_var('EXT_SUFFIX')}"
     if path.is_file() and _intact(path):
         return _import(path)
+    from filelock import FileLock  # a build only (20 ms to import)
+
     directory.mkdir(parents=True, exist_ok=True)
     with FileLock(str(directory / ".build.lock")):
         if not (path.is_file() and _intact(path)):

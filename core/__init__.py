@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import CaptureCtrlError, CodegenError
-from .structure import PAPER, Structure
+
+if TYPE_CHECKING:  # the structure (hashlib, json) is imported where it is used
+    from .structure import Structure
 
 __all__ = ["FASTCALL_SOURCE", "KERNELS", "CaptureCtrlError", "CodegenError", "cache_root", "default_cache_dir"]
 
@@ -43,7 +46,7 @@ def cache_root() -> Path:
     return Path(user_cache_dir("capture_ctrl", appauthor=False))
 
 
-def default_cache_dir(structure: Structure = PAPER) -> Path:
+def default_cache_dir(structure: Structure | None = None) -> Path:
     """Where the library of ``structure`` is built and looked for: ``<root>/<slug>``
     (:func:`cache_root`). Each structure has a folder of its own (``3g-3g`` for the paper's
     robot), so that libraries of several robots are cached side by side.
@@ -53,4 +56,8 @@ def default_cache_dir(structure: Structure = PAPER) -> Path:
     structure : Structure
         The robot's structure (default: the paper's).
     """
+    if structure is None:
+        from .structure import PAPER
+
+        structure = PAPER
     return cache_root() / structure.slug

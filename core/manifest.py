@@ -21,7 +21,6 @@ updated or absent.
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import importlib.util
 import json
 import platform
@@ -137,6 +136,27 @@ def settings() -> dict:
             "units": N_UNITS, "controller_functions": list(CONTROLLER_FUNCTIONS)}  # fmt: skip
 
 
+def tool_version(name: str) -> str:
+    """An installed distribution's version, from its ``{name}-{version}.dist-info`` folder
+    beside the package (the wheel format's name for it), which is read without importing
+    :mod:`importlib.metadata` (30 ms, on every model load); :func:`importlib.metadata.version`
+    where there is no such single folder (an egg, a source tree).
+
+    Parameters
+    ----------
+    name : str
+        The distribution, also its top-level package (``sympy``, ``casadi``).
+    """
+    spec = importlib.util.find_spec(name)
+    if spec is not None and spec.origin:
+        found = list(Path(spec.origin).parent.parent.glob(f"{name}-*.dist-info"))
+        if len(found) == 1:
+            return found[0].name[len(name) + 1 : -len(".dist-info")]
+    from importlib.metadata import version
+
+    return version(name)
+
+
 def build_key(roots: dict[str, Path] | None = None, structure: Structure = PAPER) -> BuildKey:
     """The key of the code that the sources of :data:`GENERATION_SOURCES` generate for
     ``structure`` (no compiler needed).
@@ -149,7 +169,7 @@ def build_key(roots: dict[str, Path] | None = None, structure: Structure = PAPER
         The robot's structure (default: the paper's); a new structure has its own key.
     """
     sources = {name: sha256_file(p) for name, p in generation_sources(roots).items()}
-    tools = {"sympy": importlib.metadata.version("sympy"), "casadi": importlib.metadata.version("casadi")}
+    tools = {name: tool_version(name) for name in ("sympy", "casadi")}
     return BuildKey(sources=sources, settings={**settings(), "structure": structure.as_json()}, tools=tools)
 
 

@@ -248,6 +248,47 @@ def test_help_version_and_show_import_no_scipy_casadi_or_sympy(tmp_path, capsys)
     assert r.returncode == 0 and r.stdout.strip().splitlines()[-1] == "[]", r.stdout + r.stderr
 
 
+def test_help_and_version_start_without_numpy_and_the_registries_fill_on_demand():
+    """Issue 38, a quick start: ``--help`` and ``--version`` import no NumPy (the package
+    imports its modules when a name is used), and the built-in kinds register however the
+    package is entered."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\nfrom capture_ctrl import cli\n"
+        "for argv in (['--help'], ['--version'], ['simulate', '--help']):\n"
+        "    try:\n        cli.main(argv)\n    except SystemExit:\n        pass\n"
+        "print('numpy' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip().splitlines()[-1] == "False", r.stdout + r.stderr
+    code = (
+        "from capture_ctrl.robot import Robot\nfrom capture_ctrl.examples import example_path\n"
+        "r = Robot.from_toml(example_path('spatial-dual'))\n"
+        "import capture_ctrl as cc, capture_ctrl.simulate\n"
+        "print(r.dimension, type(r).__name__, callable(cc.simulate), cc.simulate.__module__)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.split() == ["3", "SpatialRobot", "True", "capture_ctrl.simulate"], r.stderr
+
+
+def test_the_suffixes_the_command_line_names_are_the_result_formats():
+    from capture_ctrl.names import RESULT_FORMATS
+    from capture_ctrl.results import FORMATS
+
+    assert RESULT_FORMATS == tuple(FORMATS)
+
+
+def test_tool_versions_read_without_importlib_metadata_agree_with_it():
+    from importlib.metadata import version
+
+    from capture_ctrl_core.manifest import tool_version
+
+    for name in ("sympy", "casadi", "numpy"):
+        assert tool_version(name) == version(name)
+
+
 def test_version_names_the_cache_the_library_key_and_the_compiler(capsys, monkeypatch, tmp_path):
     """Issue 26: what a bug report needs."""
     monkeypatch.setenv("CAPTURE_CTRL_CACHE", str(tmp_path / "c"))

@@ -7,11 +7,20 @@ Implements Cheng & Chen, IEEE/CAA JAS 7(5) 2020, with the conventions of docs/mo
 >>> model.M(q)                                   # (9, 9)
 >>> r = cc.simulate(cc.Config.preset("corrected"), check=False)
 >>> r.status, r.message                          # "complete", or why it stopped
+
+The package imports its modules when a name is first used (PEP 562), so the command line's
+``--help`` and ``--version`` start without NumPy; :mod:`capture_ctrl._plugins` loads the
+built-in kinds (spatial robots, the URDF reader, both controllers) with the first of them.
 """
 
-from . import kinds, robot3d, urdf  # noqa: F401  # the spatial kind of Robot and the URDF reader register themselves
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING, Any
+
 from ._version import __version__
-from .config import PRESETS, Config, load_config
 from .errors import (
     CampaignIncomplete,
     CaptureCtrlError,
@@ -26,11 +35,20 @@ from .errors import (
     SingularConfigurationError,
     UnreachablePoseError,
 )
-from .model import Model, load_model
-from .params import Params
-from .results import SimResult
-from .robot import Arm, Grip, Link, Robot
-from .simulate import simulate
+
+if TYPE_CHECKING:
+    from . import kinds
+    from .config import PRESETS, Config, load_config
+    from .model import Model, load_model
+    from .params import Params
+    from .results import SimResult
+    from .robot import Arm, Grip, Link, Robot
+    from .simulate import simulate
+
+#: Each lazily imported name and its module.
+_LAZY = {"kinds": "", "PRESETS": "config", "Config": "config", "load_config": "config", "Model": "model",
+         "load_model": "model", "Params": "params", "SimResult": "results", "Arm": "robot", "Grip": "robot",
+         "Link": "robot", "Robot": "robot", "simulate": "simulate"}  # fmt: skip
 
 __all__ = [
     "kinds",
@@ -60,3 +78,35 @@ __all__ = [
     "load_model",
     "simulate",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'capture_ctrl' has no attribute {name!r}")
+    from ._plugins import load_builtins
+
+    load_builtins()
+    where = _LAZY[name]
+    value = importlib.import_module(f"{__name__}.{where or name}")
+    if where:
+        value = getattr(value, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+class _Package(types.ModuleType):
+    """The package's module: ``cc.simulate`` stays the function when its module
+    ``capture_ctrl.simulate`` is imported (the import system binds a submodule to the
+    package's attribute of its name)."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "simulate" and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

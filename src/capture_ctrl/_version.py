@@ -1,6 +1,3 @@
-from importlib.metadata import PackageNotFoundError, version
+"""The package's version: the one place it is written (pyproject.toml reads it from here)."""
 
-try:
-    __version__ = version("capture_ctrl")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+__version__ = "0.7.0"

@@ -19,14 +19,11 @@ import traceback
 from pathlib import Path
 
 from ._version import __version__
-from .config import PRESETS, SCENARIOS, load_config
 from .errors import CampaignIncomplete, CaptureCtrlError, CodegenError, ConfigError, Interrupted, SimulationError
 from .examples import catalogue, example_path, resolve
-from .io import check_output_file
 from .kinds import controller_names
-from .model import BUILD_LOG
-from .names import COMPARED, CONTROLLERS, LOOPS
-from .results import FORMATS, result_format
+from .names import BUILD_LOG, COMPARED, CONTROLLERS, LOOPS, RESULT_FORMATS
+from .presets import PRESETS, SCENARIOS
 
 log = logging.getLogger("capture_ctrl")
 
@@ -40,7 +37,16 @@ def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def _output_file(path, force: bool) -> Path:
+    """:func:`capture_ctrl.io.check_output_file` (imported when a command writes)."""
+    from .io import check_output_file
+
+    return check_output_file(path, force)
+
+
 def _config(args):
+    from .config import load_config
+
     cfg = load_config(args.config, getattr(args, "set", None) or ())
     if getattr(args, "scenario", None):
         cfg = cfg.with_scenario(args.scenario)
@@ -78,6 +84,7 @@ def _save(result, outputs: list[Path], args) -> None:
 
 
 def cmd_simulate(args) -> int:
+    from .results import result_format
     from .simulate import simulate
 
     cfg = _config(args)
@@ -85,7 +92,7 @@ def cmd_simulate(args) -> int:
     outputs = [out] + ([out.with_suffix(".csv")] if args.csv else [])
     for p in outputs:
         result_format(p)  # a format that exists, before any work
-        check_output_file(p, args.force)
+        _output_file(p, args.force)
     try:
         result = simulate(cfg, progress=_progress(args), check=False, loop=args.loop)
     except Interrupted as exc:
@@ -181,7 +188,7 @@ def cmd_identify(args) -> int:
     from .simulate import identify
 
     cfg = _config(args)
-    out = check_output_file(args.out, args.force)
+    out = _output_file(args.out, args.force)
     _, record = identify(cfg, args.window)
     atomic_write(out, json.dumps(record, indent=1) + "\n")
     if not args.quiet:
@@ -241,7 +248,7 @@ def cmd_view(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".html", ".htm"):
         raise CaptureCtrlError(f"--out {out}: the page is HTML; give a file name ending in .html")
-    check_output_file(out, args.force)
+    _output_file(out, args.force)
     run = SimResult.load(args.run)
     view(run).save(out)
     if not args.quiet:
@@ -288,10 +295,11 @@ def cmd_sweep(args) -> int:
 
 def cmd_robot(args) -> int:
     """``robot import``: a URDF file (and what it does not hold, from --with) as a description."""
+    from .config import load_config
     from .io import read_toml, toml_value
     from .robot import Robot
 
-    path = check_output_file(args.out, args.force)
+    path = _output_file(args.out, args.force)
     hands: dict[str, str] = {}
     for h in args.hand:
         name, sep, link = h.partition("=")
@@ -371,6 +379,8 @@ def cmd_examples(args) -> int:
 
 
 def cmd_config(args) -> int:
+    from .config import load_config
+
     cfg = _config(args) if args.action == "show" else load_config(args.preset)
     if args.action == "show":
         import tempfile
@@ -383,7 +393,7 @@ def cmd_config(args) -> int:
             cfg.to_toml(p)
             sys.stdout.write(_with_sources(p.read_text(), sources))
         return 0
-    path = check_output_file(args.path, args.force)
+    path = _output_file(args.path, args.force)
     if args.sweep:  # the shipped spec, annotated
         from capture_ctrl_core.fsutil import atomic_write
 
@@ -559,7 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("plot", parents=[common], help="figures (PNG, SVG, GIF) of one run, or of a compare folder")
-    p.add_argument("run", nargs="?", default=None, help=f"a result file of simulate ({', '.join(FORMATS)})")
+    p.add_argument("run", nargs="?", default=None, help=f"a result file of simulate ({', '.join(RESULT_FORMATS)})")
     p.add_argument("--out", default=None, help="figure folder for RUN (default: RUN_figures/ beside it)")
     p.add_argument("--results", default="results", help="folder written by compare (default: %(default)s)")
     p.add_argument("--out-dir", default=None, help="figure folder (default: RESULTS/figures)")
@@ -593,11 +603,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export_controller)
 
     p = sub.add_parser("show", parents=[common], help="a short summary of one run")
-    p.add_argument("run", help=f"a result file of simulate ({', '.join(FORMATS)})")
+    p.add_argument("run", help=f"a result file of simulate ({', '.join(RESULT_FORMATS)})")
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("view", parents=[common], help="one run in 3D in the browser: a self-contained HTML page")
-    p.add_argument("run", help=f"a result file of simulate ({', '.join(FORMATS)})")
+    p.add_argument("run", help=f"a result file of simulate ({', '.join(RESULT_FORMATS)})")
     p.add_argument("--out", required=True, help="the page to write (.html)")
     p.add_argument("--force", action="store_true", help="overwrite existing output")
     p.set_defaults(func=cmd_view)

@@ -15,6 +15,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ._plugins import registered
+
 __all__ = ["Model"]
 
 
@@ -56,7 +58,7 @@ class Model:
 
     def __new__(cls, *args: Any, **kwargs: Any):
         if cls is Model:  # ``Model(library, params)`` as in 0.5: the planar kind
-            return Model.kinds[2](*args, **kwargs)
+            return registered(Model.kinds, 2)(*args, **kwargs)
         return super().__new__(cls)
 
     @property

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
+from ._plugins import registered
 from .errors import ConfigError, suggest
 
 __all__ = ["BUILTIN", "ComputedTorqueExact", "ControllerKind", "ControllerProtocol", "FrozenPD", "MuOnly",
@@ -92,8 +93,8 @@ class TaskSpaceLaw:
     implementations: ClassVar[dict[int, Callable[..., Any]]] = {}
 
     def __new__(cls, settings, model, reference, q_capture, max_condition: float = 1e8):  # type: ignore[misc]
-        return TaskSpaceLaw.implementations[model.dimension](settings, model, reference, q_capture, max_condition,
-                                                             law=cls)  # fmt: skip
+        law = registered(TaskSpaceLaw.implementations, model.dimension)
+        return law(settings, model, reference, q_capture, max_condition, law=cls)
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

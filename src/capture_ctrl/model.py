@@ -23,14 +23,13 @@ from capture_ctrl_core.structure import Structure
 from ._ffi import CompiledFunction, Library
 from .errors import CodegenError, SingularConfigurationError
 from .interface import Model
+from .names import BUILD_LOG
 from .params import Params
 from .robot import PlanarRobot, Robot
 
 __all__ = ["Model", "PlanarModel", "load_model"]
 
 log = logging.getLogger(__name__)
-#: The logger of a build started by :func:`load_model` (its stages and times, at WARNING: shown by default).
-BUILD_LOG = "capture_ctrl.build"
 
 
 class PlanarModel(Model):

@@ -5,6 +5,8 @@ from __future__ import annotations
 from .kinds import BUILTIN
 
 __all__ = [
+    "BUILD_LOG",
+    "RESULT_FORMATS",
     "COMPARED",
     "CONTROLLERS",
     "PAPER_X_2S",
@@ -23,6 +25,14 @@ CONTROLLERS: tuple[str, ...] = tuple(k.name for k in BUILTIN)
 
 #: The controllers that ``compare`` runs by default (all but free motion).
 COMPARED: tuple[str, ...] = ("rfnn-hinf", "no-compensation", "mu-only", "rfnn-only", "pd", "computed-torque-exact")
+
+#: The logger of a build started by :func:`capture_ctrl.load_model` (its stages and
+#: times, at WARNING: shown by default).
+BUILD_LOG = "capture_ctrl.build"
+
+#: The suffixes of result files, one per entry of :data:`capture_ctrl.results.FORMATS`
+#: (its writer and reader), in its order: what the command line names.
+RESULT_FORMATS: tuple[str, ...] = (".npz", ".csv", ".nc")
 
 #: Elbow branches of the capture inverse kinematics.
 ELBOWS: tuple[str, ...] = ("outward", "inward")

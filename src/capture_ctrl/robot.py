@@ -36,6 +36,7 @@ import numpy as np
 
 from capture_ctrl_core.structure import PAPER, ArmStructure, Structure
 
+from ._plugins import registered
 from .errors import ConfigError
 from .io import read_toml, toml_value
 from .limits import check_limits
@@ -324,7 +325,7 @@ class Robot:
         dim = data.get("dimension", 2) if isinstance(data, Mapping) else 2
         if dim not in (2, 3) or isinstance(dim, bool):
             raise ConfigError(f"{where}.dimension must be 2 (planar) or 3 (spatial), got {dim!r}")
-        return Robot.kinds[dim].from_mapping(data, where)
+        return registered(Robot.kinds, dim).from_mapping(data, where)
 
     @classmethod
     def from_urdf(cls, path: str | Path, base_link: str, hands: dict[str, str], target: dict | None = None,
@@ -355,7 +356,7 @@ class Robot:
         Robot
             Of dimension 3.
         """
-        return Robot.readers["urdf"](path, base_link, hands, target, grips, lock, bus)
+        return registered(Robot.readers, "urdf")(path, base_link, hands, target, grips, lock, bus)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Robot:

@@ -9,7 +9,6 @@ package has them; a source checkout links ``robots/`` and ``configs/`` here.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -54,7 +53,7 @@ def catalogue() -> dict[str, Example]:
 
     A robot whose name is also a config's (``paper``) is listed as ``paper-robot``.
     """
-    root = Path(str(resources.files(__name__)))
+    root = Path(__file__).resolve().parent  # installed as files (package-data), not zipped
     out: dict[str, Example] = {}
     for path in sorted((root / "robots" / "urdf").glob("*.urdf")):  # import with capture-ctrl robot import
         out[f"{path.stem}-urdf"] = Example(f"{path.stem}-urdf", "urdf", path, _doc_xml(path))
