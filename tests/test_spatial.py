@@ -9,6 +9,7 @@ CasADi expressions before compilation, so that the suite builds one spatial libr
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -483,6 +484,8 @@ def test_a_satellite_built_from_example_robot_data_s_ur10_captures_and_is_contro
     arms = sum(k.mass for a in cfg.robot.arms for k in a.links)
     assert cfg.robot.base_mass + arms == pytest.approx(pin.computeTotalMass(pm), rel=1e-12)
     assert len(cfg.robot.joint_names) == 12 and cfg.robot.joint_limits()["left_elbow_joint"]["effort"] == 150.0
+    meshes = [v.mesh for a in cfg.robot.arms for k in a.links for v in k.visuals]  # the 3D view's: every link's
+    assert len(meshes) == 12 and all(m.endswith(".dae") and Path(m).is_file() for m in meshes)
     r = cc.simulate(cfg.with_changes({"simulation": {"t_end": 20.0}}))
     assert r.success
     free = r.t <= cfg.controller.t_on

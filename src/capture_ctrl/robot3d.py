@@ -17,6 +17,13 @@
 Joint frame of link i = (frame of link i-1, the base frame for i = 1) * T(origin_i) *
 Rot(axis_i, q_i) (URDF's joint convention, rpy = Rz(yaw) Ry(pitch) Rx(roll)); a link's
 ``com`` and ``inertia`` are in its joint frame. Units SI, angles rad.
+
+What a body looks like (the 3D view only; a URDF's ``<visual>`` elements, which ``robot
+import`` keeps) is an optional list ``visuals`` of the base's table and of a link's::
+
+    visuals = [ { geometry = "mesh", mesh = "/abs/path/shoulder.dae", size = [1, 1, 1],   # size: the scale
+                  origin = { xyz = [...], rpy = [...] }, color = [0.7, 0.7, 0.7, 1.0] },
+                { geometry = "box", size = [0.2, 0.1, 0.1] } ]   # cylinder: [radius, length]; sphere: [radius]
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from .limits import check_limits
 from .robot import Robot
 from .values import check_table, check_value
 
-__all__ = ["Pose", "SpatialArm", "SpatialLink", "SpatialRobot"]
+__all__ = ["Pose", "SpatialArm", "SpatialLink", "SpatialRobot", "Visual"]
 
 
 def _vector(value: Any, n: int, label: str, unit: str, rule: str = "finite") -> tuple[float, ...]:
@@ -139,6 +146,82 @@ def rpy_matrix(rpy) -> np.ndarray:
     return Rz @ Ry @ Rx
 
 
+#: A visual's geometries and the length of each one's ``size``.
+GEOMETRIES = {"box": 3, "cylinder": 2, "sphere": 1, "mesh": 3}
+#: The mesh formats the 3D view reads (three.js's loaders), by suffix.
+MESH_FORMATS = (".stl", ".dae", ".obj")
+
+
+@dataclass(frozen=True)
+class Visual:
+    """What a body looks like, in its frame (a URDF ``<visual>``; the 3D view only).
+
+    ``size`` is a box's sides, a cylinder's radius and length (along its z), a sphere's
+    radius or a mesh's scale; ``mesh`` the mesh file (STL, COLLADA or OBJ), ``color`` RGBA
+    in [0, 1] (empty: the view's colour)."""
+
+    geometry: str
+    size: tuple[float, ...]
+    origin: Pose = Pose()
+    mesh: str = ""
+    color: tuple[float, ...] = ()
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str) -> Visual:
+        """A visual from its table (module docstring).
+
+        Parameters
+        ----------
+        data : mapping
+        where : str
+            For messages.
+        """
+        t = check_table(data, where, {"geometry": True, "size": False, "origin": False, "mesh": False, "color": False})
+        kind = t["geometry"]
+        if kind not in GEOMETRIES:
+            raise ConfigError(f"{where}.geometry = {kind!r} must be one of {', '.join(GEOMETRIES)}")
+        n = GEOMETRIES[kind]
+        size = _vector(t.get("size", [1.0] * n if kind == "mesh" else None), n, f"{where}.size", "m or -", "positive")
+        mesh = t.get("mesh", "")
+        if kind == "mesh" and not (isinstance(mesh, str) and mesh.lower().endswith(MESH_FORMATS)):
+            raise ConfigError(f"{where}.mesh = {mesh!r} must be a mesh file ({', '.join(MESH_FORMATS)})")
+        color = t.get("color", [])
+        if color:
+            color = _vector(color, 4, f"{where}.color", "-", "finite")
+            if not all(0.0 <= c <= 1.0 for c in color):
+                raise ConfigError(f"{where}.color = {list(color)}: RGBA entries are in [0, 1]")
+        return cls(kind, size, Pose.from_mapping(t.get("origin", {}), f"{where}.origin"), mesh, tuple(color))
+
+    def as_dict(self) -> dict:
+        """The visual's table."""
+        out: dict[str, Any] = {"geometry": self.geometry, "size": list(self.size), "origin": self.origin.as_dict()}
+        if self.mesh:
+            out["mesh"] = self.mesh
+        if self.color:
+            out["color"] = list(self.color)
+        return out
+
+
+def _visuals(data: Any, where: str) -> tuple[Visual, ...]:
+    if not isinstance(data, list):
+        raise ConfigError(f"{where} must be a list of visual tables ({{geometry = ..., size = [...]}})")
+    return tuple(Visual.from_mapping(v, f"{where}[{i}]") for i, v in enumerate(data))
+
+
+def axis_rotation(axis, angle: float) -> np.ndarray:
+    """The rotation by ``angle`` about the unit vector of ``axis`` (Rodrigues).
+
+    Parameters
+    ----------
+    axis : (3,) array
+    angle : float
+        [rad]
+    """
+    u = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
+
+
 @dataclass(frozen=True)
 class SpatialLink:
     """A revolute joint (``origin`` in the parent's frame, ``axis`` in the joint frame) and
@@ -153,6 +236,7 @@ class SpatialLink:
     inertia: tuple[float, ...]
     name: str = ""
     limits: tuple[tuple[str, float], ...] = ()
+    visuals: tuple[Visual, ...] = ()
 
     @classmethod
     def from_mapping(cls, data: Any, where: str) -> SpatialLink:
@@ -165,7 +249,7 @@ class SpatialLink:
             For messages.
         """
         t = check_table(data, where, {"origin": False, "axis": True, "mass": True, "com": False, "inertia": True,
-                                 "name": False, "limits": False})  # fmt: skip
+                                 "name": False, "limits": False, "visuals": False})  # fmt: skip
         axis = _vector(t["axis"], 3, f"{where}.axis", "-")
         if not np.linalg.norm(axis) > 1e-9:
             raise ConfigError(f"{where}.axis = {list(axis)} must be a nonzero vector (it is normalised)")
@@ -175,7 +259,8 @@ class SpatialLink:
         return cls(Pose.from_mapping(t.get("origin", {}), f"{where}.origin"), axis,
                    check_value("mass", t["mass"], "kg", "nonnegative", f"{where}."),
                    _vector(t.get("com", [0.0] * 3), 3, f"{where}.com", "m"), _inertia(t["inertia"], f"{where}.inertia"),
-                   name, check_limits(t.get("limits", {}), f"{where}.limits"))  # fmt: skip
+                   name, check_limits(t.get("limits", {}), f"{where}.limits"),
+                   _visuals(t.get("visuals", []), f"{where}.visuals"))  # fmt: skip
 
     def as_dict(self) -> dict:
         """The link's table."""
@@ -185,6 +270,8 @@ class SpatialLink:
             out["name"] = self.name
         if self.limits:
             out["limits"] = dict(self.limits)
+        if self.visuals:
+            out["visuals"] = [v.as_dict() for v in self.visuals]
         return out
 
 
@@ -235,6 +322,8 @@ class SpatialRobot(Robot):
     #: Joints of the source (a URDF file) held fixed and merged into their bodies: ``(name,
     #: value [rad or m])``. A record of how the description was made; the model has no such joint.
     locked: tuple[tuple[str, float], ...] = ()
+    #: What the base looks like, in the base frame (the 3D view only).
+    base_visuals: tuple[Visual, ...] = ()
 
     def __post_init__(self) -> None:
         names = [a.name for a in self.arms]
@@ -319,7 +408,11 @@ class SpatialRobot(Robot):
         t = check_table(data, where, {"dimension": True, "base": True, "target": True, "arms": True, "locked": False})
         bodies = {}
         for body in ("base", "target"):
-            b = check_table(t[body], f"{where}.{body}", {"mass": True, "inertia": True})
+            b = check_table(
+                t[body],
+                f"{where}.{body}",
+                {"mass": True, "inertia": True, **({"visuals": False} if body == "base" else {})},
+            )
             bodies[body] = (check_value("mass", b["mass"], "kg", "positive", f"{where}.{body}."),
                             _inertia(b["inertia"], f"{where}.{body}.inertia"))  # fmt: skip
         if not isinstance(t["arms"], list) or not t["arms"]:
@@ -337,13 +430,14 @@ class SpatialRobot(Robot):
         if not isinstance(locked, dict):
             raise ConfigError(f"{where}.locked must be a table of joint = value (the source's joints held fixed)")
         held = tuple((str(k), check_value(k, v, "rad or m", "finite", f"{where}.locked.")) for k, v in locked.items())
-        return cls(*bodies["base"], *bodies["target"], tuple(arms), held)
+        visuals = _visuals(t["base"].get("visuals", []), f"{where}.base.visuals")
+        return cls(*bodies["base"], *bodies["target"], tuple(arms), held, visuals)
 
     def toml(self) -> str:
         """The ``[robot]`` description as TOML text (a link per line)."""
         from .io import toml_value
 
-        base = toml_value({"mass": self.base_mass, "inertia": list(self.base_inertia)})
+        base = toml_value(self._base_table())
         target = toml_value({"mass": self.target_mass, "inertia": list(self.target_inertia)})
         lines = ["[robot]", "dimension = 3",
                  f"base = {base}  # inertia [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] kg m^2 about the mass centre, body axes",
@@ -384,6 +478,36 @@ class SpatialRobot(Robot):
             self, target_mass=float(mass), arms=arms, target_inertia=_inertia(list(np.ravel(inertia)), "target.inertia")
         )
 
+    def _base_table(self) -> dict:
+        out: dict[str, Any] = {"mass": self.base_mass, "inertia": list(self.base_inertia)}
+        if self.base_visuals:
+            out["visuals"] = [v.as_dict() for v in self.base_visuals]
+        return out
+
+    def body_frames(self, q) -> np.ndarray:
+        """The world frames (n + 1, 4, 4) of the base and of every link (joint frames, in
+        ``q`` order) at ``q``: the schema's ``T(origin_i) Rot(axis_i, q_i)`` composed in
+        Python, for drawing (the generated ``points`` are these frames' origins).
+
+        Parameters
+        ----------
+        q : (nq,) array
+            ``[base position (3), base quaternion (x, y, z, w), joint angles]``.
+        """
+        q = np.asarray(q, dtype=float)
+        base = np.eye(4)
+        base[:3, :3], base[:3, 3] = quat_matrix(q[3:7] / np.linalg.norm(q[3:7])), q[:3]
+        out, i = [base], 7
+        for arm in self.arms:
+            T = base
+            for link in arm.links:
+                J = np.eye(4)
+                J[:3, :3] = axis_rotation(link.axis, q[i])
+                T = T @ link.origin.matrix() @ J
+                out.append(T)
+                i += 1
+        return np.array(out)
+
     def as_dict(self) -> dict:
         """The description as nested JSON data (the schema of the module docstring)."""
         arms = []
@@ -392,7 +516,7 @@ class SpatialRobot(Robot):
             if a.grip:
                 d["grip"] = a.grip.as_dict()
             arms.append(d)
-        out = {"dimension": 3, "base": {"mass": self.base_mass, "inertia": list(self.base_inertia)},
+        out = {"dimension": 3, "base": self._base_table(),
                "target": {"mass": self.target_mass, "inertia": list(self.target_inertia)}, "arms": arms}  # fmt: skip
         if self.locked:
             out["locked"] = dict(self.locked)

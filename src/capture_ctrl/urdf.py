@@ -1,19 +1,23 @@
 """URDF import of a spatial robot (``cc.Robot.from_urdf``, ``capture-ctrl robot import``).
 
 The file must be well-formed XML (refused with its line and column otherwise) and is then
-read with yourdfpy (no meshes). It must be one tree (one root, no cycle, unique joint
-names), and every ``<inertial>`` a mass >= 0 with a positive semi-definite tensor, checked
-per link before any merging; a zero mass keeps its tensor, as in Pinocchio. The arms are
-the chains of movable joints from ``base_link`` to each hand link; every fixed joint is
-merged into its parent: masses, mass centres and inertias combined exactly, the frames of
-later joints composed through it (each link visited once).
-The base frame is then the merged base's mass centre with the base link's axes (the
-convention of the schema); a link's ``<inertial>`` rotation is turned into its joint
-frame. An arm's joints are revolute or continuous (a continuous joint is one unbounded
-angle). Every joint on no arm's path (fingers, sensors: of any type, mimic joints too) is
-locked at 0 or at its ``lock`` value and merged like a fixed one, as Pinocchio's
-``buildReducedModel`` does; a joint on a path of another type, and a joint shared by two arms,
-are refused unless locked, naming the joint.
+read with yourdfpy (meshes are not read; the 3D view reads their files). It must be one tree
+(one root, no cycle, unique joint names), and every ``<inertial>`` a mass >= 0 with a
+positive semi-definite tensor, checked per link before any merging; a zero mass keeps its
+tensor, as in Pinocchio. The arms are the chains of movable joints from ``base_link`` to
+each hand link; every fixed joint is merged into its parent: masses, mass centres and
+inertias combined exactly, the frames of later joints composed through it (each link visited
+once). The base frame is then the merged base's mass centre with the base link's axes (the
+convention of the schema); a link's ``<inertial>`` rotation is turned into its joint frame.
+An arm's joints are revolute or continuous (a continuous joint is one unbounded angle).
+Every joint on no arm's path (fingers, sensors: of any type, mimic joints too) is locked at
+0 or at its ``lock`` value and merged like a fixed one, as Pinocchio's ``buildReducedModel``
+does; a joint on a path of another type, and a joint shared by two arms, are refused unless
+locked, naming the joint. Each link's ``<visual>`` elements (boxes, cylinders, spheres,
+meshes) are kept on the body it is merged into, in that body's frame, for the 3D view: a
+mesh's ``package://PKG/...`` is found in a folder ``PKG`` above the file or on
+``$ROS_PACKAGE_PATH``, and a mesh that is not found (or of a format the view cannot read) is
+left out with a warning naming it.
 """
 
 from __future__ import annotations
@@ -30,11 +34,11 @@ import numpy as np
 from .errors import ConfigError
 from .limits import check_limits
 from .robot import Robot
-from .robot3d import Pose, SpatialArm, SpatialLink, SpatialRobot, rpy_matrix
+from .robot3d import MESH_FORMATS, Pose, SpatialArm, SpatialLink, SpatialRobot, rpy_matrix
 
 log = logging.getLogger(__name__)
 
-__all__ = ["from_urdf"]
+__all__ = ["from_urdf", "mesh_file"]
 
 _MOVABLE = ("revolute", "continuous")
 
@@ -185,6 +189,7 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
                           "inertia in the --with file; bus={...} in Python)")  # fmt: skip
     to_com = np.eye(4)
     to_com[:3, 3] = -base.com  # the base frame at the merged base's mass centre, the base link's axes
+    visuals = _body_visuals(path, links, frames)
     grips = grips if grips is not None else {next(iter(hands)): {}}
     arms = []
     for arm, chain in arms_joints.items():
@@ -196,16 +201,98 @@ def from_urdf(path: str | Path, base_link: str, hands: dict[str, str], target: d
                 T = to_com @ T
             b = bodies.get(j.child) or _Body()  # a massless link is valid (URDF links without <inertial>)
             axis = tuple(float(x) for x in (j.axis if j.axis is not None else (1.0, 0.0, 0.0)))
+            shapes = tuple(_visual(v, np.eye(4)) for v in visuals.get(j.child, ()))
             out.append(SpatialLink(_pose(T), axis, b.m, tuple(float(x) for x in b.com), _six(b.inertia()), j.name,
-                                   _limits(path, j)))  # fmt: skip
+                                   _limits(path, j), shapes))  # fmt: skip
         _, T_hand = frames[hands[arm]]
         grip = grips.get(arm)
         arms.append(SpatialArm(arm, tuple(out), _pose(T_hand), Pose.from_mapping(grip, f"grips.{arm}")
                                if grip is not None else None))  # fmt: skip
     t = target or {"mass": 1.0, "inertia": [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]}
-    return SpatialRobot.from_mapping({"dimension": 3, "base": {"mass": base.m, "inertia": list(_six(base.inertia()))},
-                                      "target": t, "arms": [_arm_table(a) for a in arms],
-                                      "locked": dict(locked)}, f"{path}")  # fmt: skip
+    base_table = {"mass": base.m, "inertia": list(_six(base.inertia()))}
+    if visuals.get(base_link):
+        base_table["visuals"] = [_visual(v, to_com).as_dict() for v in visuals[base_link]]
+    return SpatialRobot.from_mapping({"dimension": 3, "base": base_table, "target": t,
+                                      "arms": [_arm_table(a) for a in arms], "locked": dict(locked)},
+                                     f"{path}")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """A ``<visual>`` in its body's frame ``T``: geometry, size, mesh file, colour."""
+
+    geometry: str
+    size: tuple[float, ...]
+    T: np.ndarray
+    mesh: str = ""
+    color: tuple[float, ...] = ()
+
+
+def _visual(shape: _Shape, T_body: np.ndarray):
+    from .robot3d import Visual
+
+    return Visual(shape.geometry, shape.size, _pose(T_body @ shape.T), shape.mesh, shape.color)
+
+
+def _body_visuals(path, links: dict, frames: dict) -> dict[str, list[_Shape]]:
+    """Body -> the ``<visual>`` elements of the links merged into it, in its frame (module docstring)."""
+    out: dict[str, list[_Shape]] = {}
+    for name, link in links.items():
+        body, T = frames[name]
+        for v in link.visuals or ():
+            g = v.geometry
+            color = tuple(float(c) for c in v.material.color.rgba) if v.material is not None and \
+                v.material.color is not None else ()  # fmt: skip
+            T_v = T @ _origin(v)
+            if g is None:
+                continue
+            if g.box is not None:
+                out.setdefault(body, []).append(_Shape("box", tuple(float(x) for x in g.box.size), T_v, "", color))
+            elif g.cylinder is not None:
+                out.setdefault(body, []).append(_Shape("cylinder", (float(g.cylinder.radius), float(g.cylinder.length)),
+                                                       T_v, "", color))  # fmt: skip
+            elif g.sphere is not None:
+                out.setdefault(body, []).append(_Shape("sphere", (float(g.sphere.radius),), T_v, "", color))
+            elif g.mesh is not None:
+                found = mesh_file(path, g.mesh.filename)
+                if found is None:
+                    log.warning("%s: link %r: mesh %r not found (looked beside the file, in a folder of its package "
+                                "above it and on $ROS_PACKAGE_PATH); the view draws the body without it", path, name,
+                                g.mesh.filename)  # fmt: skip
+                elif not found.lower().endswith(MESH_FORMATS):
+                    log.warning("%s: link %r: mesh %s is not %s; the view draws the body without it", path, name,
+                                found, "/".join(MESH_FORMATS))  # fmt: skip
+                else:
+                    scale = g.mesh.scale if g.mesh.scale is not None else (1.0, 1.0, 1.0)
+                    scale = tuple(float(x) for x in np.broadcast_to(np.asarray(scale, dtype=float), (3,)))
+                    out.setdefault(body, []).append(_Shape("mesh", scale, T_v, found, color))
+    return out
+
+
+def mesh_file(path: str | Path, name: str) -> str | None:
+    """The mesh file a URDF names (``package://PKG/REST``, ``file://``, absolute or relative
+    to the URDF file), as an absolute path, or None when there is no such file.
+
+    Parameters
+    ----------
+    path : path
+        The URDF file.
+    name : str
+        A ``<mesh filename>``.
+    """
+    import os
+
+    urdf = Path(path).resolve()
+    candidates: list[Path] = []
+    if name.startswith("package://"):
+        pkg, _, rest = name[len("package://") :].partition("/")
+        above = [d / rest for d in urdf.parents if d.name == pkg] + [d / pkg / rest for d in urdf.parents]
+        roots = [Path(r) for r in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if r]
+        candidates = above + [r / pkg / rest for r in roots]
+    else:
+        local = Path(name[len("file://") :] if name.startswith("file://") else name)
+        candidates = [local if local.is_absolute() else urdf.parent / local]
+    return next((str(c.resolve()) for c in candidates if c.is_file()), None)
 
 
 def _origin(element) -> np.ndarray:

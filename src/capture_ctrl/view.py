@@ -6,19 +6,28 @@ cylinders through its joints, the hands' frames, and the base's and the target's
 with a time slider and a play button. The 3D scene is three.js (``viewer/three-bundle.min.js``:
 three 0.187.0 and its OrbitControls, bundled by esbuild from ``viewer/three-entry.js``; MIT,
 ``viewer/LICENSE.three``), inlined, so the page works offline. A planar robot is drawn in
-its plane (z = 0). URDF visual meshes are not drawn (the description keeps no meshes).
+its plane (z = 0). A spatial description's visuals (a URDF's ``<visual>`` boxes, cylinders,
+spheres and STL, COLLADA or OBJ meshes, which ``robot import`` keeps) are drawn on their bodies
+instead of the inertia boxes and cylinders, each mesh file embedded once; a mesh file that is
+gone when the page is made is left out with a warning naming it.
 """
 
 from __future__ import annotations
 
+import base64
 import html
 import json
+import logging
 import math
+import re
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["View", "equivalent_box", "scene", "scene_title", "view", "view_html"]
+__all__ = ["View", "equivalent_box", "scene", "scene_title", "view", "view_html", "visuals"]
+
+log = logging.getLogger(__name__)
 
 #: Most frames a page holds (a longer run is sampled evenly; the trails keep every sample).
 MAX_FRAMES = 400
@@ -103,6 +112,62 @@ def _hand_frames(model, q: np.ndarray, target_quat: np.ndarray) -> list[list[flo
     return out
 
 
+def _mesh_data(path: str) -> dict | None:
+    """A mesh file for the page: its format and its bytes in base64 (a COLLADA file without
+    its images, which a page cannot load offline)."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        log.warning("the mesh %s cannot be read (%s); the view draws its body without it", path, exc.strerror)
+        return None
+    kind = Path(path).suffix.lower().lstrip(".")
+    if kind == "dae":
+        raw = re.sub(rb"<library_images>.*?</library_images>", b"", raw, flags=re.S)
+    return {"format": kind, "data": base64.b64encode(raw).decode("ascii")}
+
+
+def visuals(robot) -> tuple[list[dict], list[dict]]:
+    """The page's visuals of a spatial description: per visual its body (0 the base, then the
+    links in ``q`` order), geometry, size, pose in the body ``[x, y, z, qx, qy, qz, qw]``,
+    colour and mesh (an index into the second list, the mesh files, each once).
+
+    Parameters
+    ----------
+    robot : Robot
+        A planar robot has none.
+    """
+    from .robot3d import quat_from_matrix
+
+    if robot.dimension != 3:
+        return [], []
+    bodies = [robot.base_visuals] + [link.visuals for arm in robot.arms for link in arm.links]
+    out: list[dict] = []
+    meshes: list[dict] = []
+    index: dict[str, int | None] = {}
+    for k, shapes in enumerate(bodies):
+        for v in shapes:
+            item = {"body": k, "geometry": v.geometry, "size": list(v.size), "color": list(v.color) or None,
+                    "pose": [*v.origin.xyz, *quat_from_matrix(v.origin.matrix()[:3, :3]).tolist()]}  # fmt: skip
+            if v.geometry == "mesh":
+                if v.mesh not in index:
+                    data = _mesh_data(v.mesh)
+                    index[v.mesh] = len(meshes) if data is not None else None
+                    if data is not None:
+                        meshes.append(data)
+                if index[v.mesh] is None:
+                    continue
+                item["mesh"] = index[v.mesh]
+            out.append(item)
+    return out, meshes
+
+
+def _body_poses(robot, q: np.ndarray) -> list[list[float]]:
+    from .robot3d import quat_from_matrix
+
+    return [[*np.round(T[:3, 3], 6).tolist(), *quat_from_matrix(T[:3, :3]).round(9).tolist()]
+            for T in robot.body_frames(q)]  # fmt: skip
+
+
 def scene(r, model) -> dict:
     """What the page draws, as JSON data: the bodies, and per frame the chains, hands and poses.
 
@@ -120,6 +185,8 @@ def scene(r, model) -> dict:
     if r.meta.get("controller") == "none":
         t_on = math.inf
     links = [[float(link.mass) for link in arm.links] for arm in robot.arms]
+    shapes, meshes = visuals(robot)
+    drawn = sorted({v["body"] for v in shapes})
     return {
         "title": scene_title(r, model),
         "dimension": model.dimension,
@@ -130,6 +197,9 @@ def scene(r, model) -> dict:
         "arm_names": [a.name for a in robot.arms],
         "trail_base": base_p.round(6).tolist(),
         "trail_target": target_p.round(6).tolist(),
+        "visuals": shapes,
+        "meshes": meshes,
+        "drawn_bodies": drawn,  # the bodies drawn by their visuals, not by a box or a cylinder
         "frames": [
             {
                 "t": float(r.t[k]),
@@ -137,6 +207,7 @@ def scene(r, model) -> dict:
                 "target": [*target_p[k].round(6).tolist(), *target_q[k].round(9).tolist()],
                 "chains": _chains(model, r.q[k]),
                 "hands": _hand_frames(model, r.q[k], target_q[k]),
+                "bodies": _body_poses(robot, r.q[k]) if shapes else [],
             }
             for k in frames
         ],  # fmt: skip
@@ -184,12 +255,55 @@ _APP = r"""
     scene.add(body); return body;
   }
   const base = box(D.base_box, 0x8899aa), target = box(D.target_box, 0xcc4433);
+  const drawn = new Set(D.drawn_bodies);
+  if (drawn.has(0)) base.children[0].visible = false;  // the base's own visuals instead of its box
   const palette = [0x1f77b4, 0x2ca02c, 0x9467bd, 0xff7f0e];
-  const links = D.frames[0].chains.map((chain, a) => chain.slice(1).map((_, i) => {
-    const r = i === 0 ? 0.02 : D.link_radius[a][i - 1];
-    const m = new T.Mesh(new T.CylinderGeometry(r, r, 1, 16), new T.MeshStandardMaterial({color: palette[a % 4]}));
-    scene.add(m); return m;
-  }));
+  let first = 1;  // the body index of each arm's first link (0 is the base)
+  const links = D.frames[0].chains.map((chain, a) => {
+    const start = first; first += chain.length - 2;
+    return chain.slice(1).map((_, i) => {
+      const r = i === 0 ? 0.02 : D.link_radius[a][i - 1];
+      const m = new T.Mesh(new T.CylinderGeometry(r, r, 1, 16), new T.MeshStandardMaterial({color: palette[a % 4]}));
+      m.visible = !(i === 0 ? drawn.has(0) : drawn.has(start + i - 1));  // segment i >= 1 is link i - 1
+      scene.add(m); return m;
+    });
+  });
+  // the visuals (URDF <visual>): a group per body, posed each frame
+  function bytes(b64) { const s = atob(b64), a = new Uint8Array(s.length);
+                        for (let i = 0; i < s.length; ++i) a[i] = s.charCodeAt(i); return a; }
+  const meshCache = D.meshes.map(() => null);
+  function meshObject(k, material) {
+    const M = D.meshes[k];
+    if (M.format === 'stl') return new T.Mesh(new T.STLLoader().parse(bytes(M.data).buffer), material);
+    const text = new TextDecoder().decode(bytes(M.data));
+    if (M.format === 'obj') return new T.OBJLoader().parse(text);
+    const dae = new T.ColladaLoader().parse(text, '').scene;
+    dae.rotation.set(0, 0, 0);  // the file's own axes, as URDF tools draw it (the loader turns Z_UP to Y_UP)
+    return dae;
+  }
+  const groups = D.drawn_bodies.length ? (D.frames[0].bodies || []).map(() => null) : [];
+  D.visuals.forEach(v => {
+    const c = v.color ? new T.Color(v.color[0], v.color[1], v.color[2]) : new T.Color(0xb8bcc4);
+    const material = new T.MeshStandardMaterial({color: c, transparent: !!v.color && v.color[3] < 1,
+                                                 opacity: v.color ? v.color[3] : 1});
+    let obj;
+    if (v.geometry === 'box') obj = new T.Mesh(new T.BoxGeometry(v.size[0], v.size[1], v.size[2]), material);
+    else if (v.geometry === 'sphere') obj = new T.Mesh(new T.SphereGeometry(v.size[0], 24, 16), material);
+    else if (v.geometry === 'cylinder') {  // three's cylinders are along y, URDF's along z
+      obj = new T.Group();
+      const m = new T.Mesh(new T.CylinderGeometry(v.size[0], v.size[0], v.size[1], 24), material);
+      m.rotation.x = Math.PI / 2; obj.add(m);
+    } else {
+      if (meshCache[v.mesh] === null) meshCache[v.mesh] = meshObject(v.mesh, material);
+      obj = new T.Group(); obj.add(meshCache[v.mesh].clone());
+      obj.scale.set(v.size[0], v.size[1], v.size[2]);
+    }
+    const holder = new T.Group(); holder.add(obj);
+    holder.position.set(v.pose[0], v.pose[1], v.pose[2]);
+    holder.quaternion.set(v.pose[3], v.pose[4], v.pose[5], v.pose[6]);
+    if (!groups[v.body]) { groups[v.body] = new T.Group(); scene.add(groups[v.body]); }
+    groups[v.body].add(holder);
+  });
   const hands = D.frames[0].hands.map(() => { const h = new T.AxesHelper(0.3); scene.add(h); return h; });
   function trail(points, color) {
     const g = new T.BufferGeometry();
@@ -217,6 +331,7 @@ _APP = r"""
     pose(base, F.base); pose(target, F.target);
     F.chains.forEach((chain, a) => chain.slice(1).forEach((p, i) => segment(links[a][i], chain[i], p)));
     F.hands.forEach((h, i) => pose(hands[i], F.hands[i]));
+    groups.forEach((g, b) => { if (g) pose(g, F.bodies[b]); });
     label.textContent = 't = ' + F.t.toFixed(3) + ' s';
     phase.textContent = D.t_on === null || F.t < D.t_on ? 'free motion (no control)'
                                                         : 'control (from t_on = ' + D.t_on + ' s)';
@@ -246,7 +361,9 @@ _APP = r"""
   });
   // for tests and scripts: the frame shown and the bodies' positions
   window.viewer = {frames: D.frames.length, show: show, frame: () => current,
-                   basePosition: () => base.position.toArray(), targetPosition: () => target.position.toArray()};
+                   basePosition: () => base.position.toArray(), targetPosition: () => target.position.toArray(),
+                   visuals: () => groups.filter(g => g).reduce((n, g) => n + g.children.length, 0),
+                   bodyPosition: (b) => groups[b] ? groups[b].position.toArray() : null};
   show(0);
 })();
 """

@@ -80,6 +80,8 @@ def compose(arm_urdf: Path) -> str:
     """
     from lxml import etree
 
+    from ..urdf import mesh_file
+
     arm = etree.parse(str(arm_urdf), etree.XMLParser(remove_comments=True, resolve_entities=False)).getroot()
     out = etree.Element("robot", name="ur10_satellite")
     bus = etree.SubElement(out, "link", name="bus")
@@ -88,6 +90,9 @@ def compose(arm_urdf: Path) -> str:
     etree.SubElement(inertial, "mass", value=repr(BUS["mass"]))
     i = repr(BUS["inertia"])
     etree.SubElement(inertial, "inertia", ixx=i, iyy=i, izz=i, ixy="0", ixz="0", iyz="0")
+    visual = etree.SubElement(bus, "visual")  # what the 3D view draws: the 1.2 m cube, gold foil
+    etree.SubElement(etree.SubElement(visual, "geometry"), "box", size="1.2 1.2 1.2")
+    etree.SubElement(etree.SubElement(visual, "material", name="foil"), "color", rgba="0.85 0.7 0.3 1")
     joints, links = [e for e in arm if e.tag == "joint"], [e for e in arm if e.tag == "link"]
     children = {j.find("child").get("link") for j in joints}
     roots = [link.get("name") for link in links if link.get("name") not in children]
@@ -104,6 +109,8 @@ def compose(arm_urdf: Path) -> str:
                 ref.set("link", f"{side}_{ref.get('link')}")
             for mimic in copy.iter("mimic"):
                 mimic.set("joint", f"{side}_{mimic.get('joint')}")
+            for mesh in copy.iter("mesh"):  # package:// is the arm file's: the installed file, by its path
+                mesh.set("filename", mesh_file(arm_urdf, mesh.get("filename", "")) or mesh.get("filename", ""))
             out.append(copy)
         mount = etree.SubElement(out, "joint", name=f"{side}_mount", type="fixed")
         etree.SubElement(mount, "origin", xyz=" ".join(map(repr, xyz)), rpy=" ".join(map(repr, rpy)))
