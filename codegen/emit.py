@@ -18,7 +18,7 @@ from capture_ctrl_core.structure import PAPER
 
 from . import composites as cx
 from .derive import Primitives, derive
-from .integrators import INTEGRATOR, INTEGRATORS
+from .integrators import plant_steps
 
 NEWTON_ITERATIONS = 2  # weld projection after a step: residuals start at rounding level
 
@@ -160,10 +160,11 @@ class _Builder:
         return q, cx.project_rates(self.o, self.st, self.prim, q, qd, self.mass_l)
 
 
-def plant_step(b: _Builder, prefix: str) -> tuple[ca.Function, ca.Function]:
-    """The plant's right-hand side (SX) and one step of the integrator
-    (:data:`~capture_ctrl_codegen.integrators.INTEGRATOR`, RK4) + weld projection (MX) that
-    calls it once per stage, so the dynamics are compiled once, not inlined per stage.
+def plant_step(b: _Builder, prefix: str) -> list[ca.Function]:
+    """The plant's right-hand side (SX) and its steps (:func:`~capture_ctrl_codegen.
+    integrators.plant_steps`: RK4, the error-controlled pair and its dense output) + weld
+    projection (MX), which call it once per stage, so the dynamics are compiled once, not
+    inlined per stage.
 
     The state is ``x = [q; qd]`` (2n) in all robot coordinates: no coordinate is singled
     out as dependent, so the step is regular wherever the weld Jacobian has full rank.
@@ -182,10 +183,10 @@ def plant_step(b: _Builder, prefix: str) -> tuple[ca.Function, ca.Function]:
     def f(y):
         return rhs(y[:n], y[n:], T, P, D)
 
-    y = INTEGRATORS[INTEGRATOR](f, x, h)
-    step = ca.Function(prefix + "step", [x, T, P, h, D], [proj(y[:n], y[n:], P)],
-                       ["x", "tau", "p", "h", "d"], ["x_next"])  # fmt: skip
-    return rhs, step
+    def project(y):
+        return proj(y[:n], y[n:], P)
+
+    return [rhs, *plant_steps(prefix, f, project, [x, T, P, h, D], ["x", "tau", "p", "h", "d"])]
 
 
 def _abs_det(A):
@@ -284,8 +285,7 @@ def build_functions(prims: Primitives | None = None, prefix: str = "") -> list[c
     add("M_t", [("q", q), ("p", p)], [("M_t", M_t)])
 
     # Closed chain, partition-free: the plant, its conditioning, accel and the impact (eq. 15).
-    rhs, step = plant_step(b, prefix)
-    funcs += [rhs, step]
+    funcs += plant_step(b, prefix)
     add("accel", [("q", q), ("qd", qd), ("tau", b.tau), ("p", p)], [("qdd", b.accel(q, qd, b.tau))])
     qd_post, ql_post = cx.impact_free(o, st, b.prim, q, b.qd_pre, b.qld_pre, b.mass_l)
     add("impact_full", [("q", q), ("qd_pre", b.qd_pre), ("ql_dot_pre", b.qld_pre), ("p", p)],

@@ -41,7 +41,7 @@ from capture_ctrl_core.fsutil import atomic_write, clean_stale_temporaries
 from capture_ctrl_core.loader import Library, load
 from capture_ctrl_core.structure import PAPER, Structure
 
-from .integrators import INTEGRATOR
+from .integrators import ADAPTIVE_INTEGRATOR, INTEGRATOR
 
 __all__ = ["BuildResult", "build", "default_cache_dir", "ensure_built", "find_compiler", "generate"]
 
@@ -205,23 +205,28 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         "functions": {s.name: s.as_dict() for s in (emit.spec_of(f, mf.SYMBOL_PREFIX) for f in funcs)},
         "kernels": [k.name for k in kernels],
         "integrator": INTEGRATOR,  # the plant step's (capture_ctrl_codegen.integrators)
+        "free_integrator": ADAPTIVE_INTEGRATOR,  # free_step's and dense's
     }
     # The controller's functions in units of their own (what an export copies); the other large
     # functions too (compiled at -O1, manifest.LARGE_CFLAGS); each kind balanced over N_UNITS
     # units by emitted size, largest first.
-    size = {f.name(): emitted_size(f) for f in funcs}
     controller = {mf.SYMBOL_PREFIX + n for n in mf.CONTROLLER_FUNCTIONS}
     units: dict[str, list] = {}
-    rest = [f for f in funcs if f.name() not in controller]
-    for kind, members in (("model_ctrl", [f for f in funcs if f.name() in controller]),
-                          ("model_large", [f for f in rest if size[f.name()] > mf.LARGE_FUNCTION]),
-                          ("model", [f for f in rest if size[f.name()] <= mf.LARGE_FUNCTION])):  # fmt: skip
+    bundles = _bundles(funcs)  # functions that call the same function share a unit: it is emitted once
+    size = {b[0].name(): emitted_size(*b) for b in bundles}
+    large = {f.name() for b in bundles if size[b[0].name()] > mf.LARGE_FUNCTION for f in b}
+    kinds = [("model_ctrl", [b for b in bundles if b[0].name() in controller]),
+             ("model_large", [b for b in bundles if b[0].name() not in controller and size[b[0].name()] >
+                              mf.LARGE_FUNCTION]),
+             ("model", [b for b in bundles if b[0].name() not in controller and size[b[0].name()] <=
+                        mf.LARGE_FUNCTION])]  # fmt: skip
+    for kind, members in kinds:
         groups: list[list] = [[] for _ in range(mf.N_UNITS)]
         load_ = [0] * mf.N_UNITS
-        for f in sorted(members, key=lambda f: -size[f.name()]):
+        for b in sorted(members, key=lambda b: -size[b[0].name()]):
             i = load_.index(min(load_))
-            groups[i].append(f)
-            load_[i] += size[f.name()]
+            groups[i] += b
+            load_[i] += size[b[0].name()]
         units.update({f"{kind}_{i}.c": g for i, g in enumerate(groups) if g})
     files: dict[str, str] = {name: emit.c_source(g, mf.HEADER, unit=name[:-2]) for name, g in units.items()}
     files["describe.c"] = emit.describe_source(description, mf.HEADER)
@@ -234,7 +239,7 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
         "comment": mf.HEADER,
         "description": description,
         "units": [*units, "describe.c"],
-        "large_units": [u for u, g in units.items() if any(size[f.name()] > mf.LARGE_FUNCTION for f in g)],
+        "large_units": [u for u, g in units.items() if any(f.name() in large for f in g)],
         "controller_units": [u for u in units if u.startswith("model_ctrl_")],
         "kernel_units": [k.name for k in kernels],
         "source_sha256": {name: mf.sha256_file(directory / name) for name in files},
@@ -248,19 +253,48 @@ def generate(directory: str | Path, structure: Structure = PAPER, log: Log = _qu
     return record
 
 
-def emitted_size(f) -> int:
-    """Instructions of ``f`` as emitted: an MX function's C includes every function it calls
-    (the step calls the right-hand side four times and the projection once; each once)."""
+def _called(f) -> dict:
+    """The functions an MX function calls, by name (each once)."""
     import casadi as ca
 
-    if not f.is_a("MXFunction"):
-        return f.n_instructions()
     called = {}
-    for k in range(f.n_instructions()):
-        if f.instruction_id(k) == ca.OP_CALL:
-            g = f.instruction_MX(k).which_function()
-            called[g.name()] = g
-    return f.n_instructions() + sum(emitted_size(g) for g in called.values())
+    if f.is_a("MXFunction"):
+        for k in range(f.n_instructions()):
+            if f.instruction_id(k) == ca.OP_CALL:
+                g = f.instruction_MX(k).which_function()
+                called[g.name()] = g
+    return called
+
+
+def emitted_size(*fs) -> int:
+    """Instructions of the functions ``fs`` emitted in one unit: an MX function's C includes
+    every function it calls, once per unit (the steps call the right-hand side once per
+    stage and the projection once)."""
+    called: dict = {}
+    for f in fs:
+        called.update(_called(f))
+    return sum(f.n_instructions() for f in fs) + sum(emitted_size(g) for g in called.values())
+
+
+def _bundles(funcs: list) -> list[list]:
+    """``funcs`` grouped so that functions calling a common function are together (in their
+    order), each other function alone."""
+    groups: list[list] = []
+    callees: list[set] = []
+    for f in funcs:
+        mine = set(_called(f))
+        joined = [i for i, c in enumerate(callees) if c & mine]
+        if not joined:
+            groups.append([f])
+            callees.append(mine)
+            continue
+        first = joined[0]
+        groups[first].append(f)
+        callees[first] |= mine
+        for i in reversed(joined[1:]):
+            groups[first] += groups.pop(i)
+            callees[first] |= callees.pop(i)
+    return groups
 
 
 def spatial_q_names(structure: Structure) -> list[str]:

@@ -36,7 +36,7 @@ import casadi as ca
 from capture_ctrl_core.structure import Structure
 
 from .composites import casadi_ops, spd_solver
-from .integrators import INTEGRATOR, INTEGRATORS
+from .integrators import plant_steps
 
 NEWTON_ITERATIONS = 2  # the welds after a step: residuals start at rounding level
 
@@ -645,7 +645,7 @@ def build_functions(st: Structure, prefix: str = "") -> list[ca.Function]:
     def f(y):
         return rhs(y[:nq], y[nq:], T + disturbance(y[nq:], D, nv), P)
 
-    Y = INTEGRATORS[INTEGRATOR](f, X, H)
-    funcs.append(ca.Function(prefix + "step", [X, T, P, H, D], [proj(Y[:nq], Y[nq:], P)], ["x", "tau", "c", "h", "d"],
-                             ["x_next"]))  # fmt: skip
-    return funcs
+    def project(y):
+        return proj(y[:nq], y[nq:], P)
+
+    return funcs + plant_steps(prefix, f, project, [X, T, P, H, D], ["x", "tau", "c", "h", "d"])

@@ -131,6 +131,7 @@ def test_guards_stop_both_loops_with_the_same_error_and_partial_result(short, mo
 
 
 def test_an_interrupt_between_chunks_keeps_what_the_kernel_did(short, model, monkeypatch):
+    short = short.with_changes({"simulation": {"integrator": "rk4"}})  # the free motion in chunks too
     real, calls = compiled_loop.CompiledLoop.run, {"n": 0}
 
     def run(self, st, i0, i1):
@@ -218,7 +219,7 @@ def test_spatial_guards_and_interrupts(spatial_short, monkeypatch):
 
     monkeypatch.setattr(compiled_loop.SpatialLoop, "run", run)
     with pytest.raises(cc.Interrupted) as info:
-        cc.simulate(spatial_short, loop="compiled")
+        cc.simulate(spatial_short.with_changes({"simulation": {"integrator": "rk4"}}), loop="compiled")
     r = info.value.result
     # two calls a sample (the step that decides the input held from the sample, then the rest): the fifth
     # call is the first step after t = 0.02 s; the state where it stopped is the last sample, as in planar runs
@@ -247,7 +248,9 @@ def test_the_kernels_rate_guard_reads_the_rates_and_a_nan_guard_declines(paper_c
     from capture_ctrl.loop import LoopState
     from capture_ctrl.simulate import CHUNK, _Recorder, prepare
 
-    free = paper_config.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 2.0}})
+    free = paper_config.with_changes(
+        {"controller": {"name": "none"}, "simulation": {"t_end": 2.0, "integrator": "rk4"}}
+    )
     ref = cc.simulate(free, model, loop="python")
     top = np.abs(ref.qd).max()
     assert np.abs(ref.q[:, 2:]).max() > 2 * top  # the bound below lies between the rates and the angles
@@ -266,7 +269,9 @@ def test_the_kernels_rate_guard_reads_the_rates_and_a_nan_guard_declines(paper_c
 
 def test_the_spatial_kernels_rate_guard_reads_the_rates(spatial_short, monkeypatch):
     """As above in 3D: two calls a sample (the step that decides the held input, then the rest)."""
-    free = spatial_short.with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 0.5}})
+    free = spatial_short.with_changes(
+        {"controller": {"name": "none"}, "simulation": {"t_end": 0.5, "integrator": "rk4"}}
+    )
     ref = cc.simulate(free, loop="python")
     top = np.abs(ref.v).max()
     assert np.abs(ref.q[:, 7:]).max() > 2 * top

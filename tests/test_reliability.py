@@ -235,7 +235,11 @@ def test_interrupted_api_run_carries_its_partial_result(model, monkeypatch):
 
     monkeypatch.setattr(Plant, "step", step)
     with pytest.raises(cc.Interrupted) as info:
-        cc.simulate(cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.0}}), model, loop="python")
+        cc.simulate(
+            cc.Config.preset("corrected").with_changes({"simulation": {"t_end": 2.0, "integrator": "rk4"}}),
+            model,
+            loop="python",
+        )
     r = info.value.result
     assert r.status == "incomplete" and "interrupted by SIGINT" in r.message and r.t[-1] == pytest.approx(0.699)
 

@@ -437,7 +437,7 @@ def test_a_spatial_run_in_csv_and_its_typed_errors(example, tmp_path):
     assert all(np.array_equal(a, getattr(back, k)) for k, a in r.arrays().items())
     header = (tmp_path / "r.csv").read_text().splitlines()[1].split(",")
     assert header[0] == "t [s]" and "q.base_qw [1]" in header and "tau.left_1 [N m]" in header
-    with pytest.raises(cc.DivergenceError, match=r"t = 0.0010 s: \|v\[\d+\]\| = [\d.]+ exceeds simulation.max_rate"):
+    with pytest.raises(cc.DivergenceError, match=r"t = 0.0\d\d0 s: \|v\[\d+\]\| = [\d.]+ exceeds simulation.max_rate"):
         cc.simulate(example.with_changes({"simulation": {"t_end": 0.2, "max_rate": 1e-6}}))
 
 

@@ -90,12 +90,28 @@ typedef int (*cc_generated)(const double **arg, double **res, cc_int *iw, double
     F(double, w_norm) F(long, has_terms) F(long, has_bound)                                                     \
     F(long, stop) F(double, t)
 
+/* A free phase by the error-controlled pair (cc_free_run; capture_ctrl.compiled_loop.FreeKernel,
+ * capture_ctrl.loop.free_phase): the generated free_step and dense, the state, the clock's
+ * samples still to give (plant step `next`, every n_samp, before i1) and where they go. */
+#define CC_FREE_FIELDS(F, A)                                                                                    \
+    F(long, nx) F(long, nq) F(long, n_pos) /* n_pos: leading coordinates bounded by max_position */             \
+    F(cc_fun, free_step) F(cc_fun, dense)                                                                       \
+    F(const double *, p) F(const double *, d) F(const double *, tau) F(const double *, tol)                     \
+    F(double *, x) F(double *, h_buf) F(double *, theta_buf) /* the state; the step's h and theta (1 each) */   \
+    F(double, dt) F(long, n_samp) F(long, next) F(long, i1) F(double, t) F(double, t1) F(double, h)             \
+    F(long, after_reject) F(double, max_position) F(double, max_rate) F(double, min_step) F(double, h_max)      \
+    F(double, safety) F(double, min_factor) F(double, max_factor) F(double, exponent)                           \
+    /* the samples given: times and states (rows of nx), up to s_cap per call */                                \
+    F(double *, s_t) F(double *, s_x) F(long, s_cap) F(long, s_len)                                             \
+    F(long, max_steps) F(long, accepted) F(long, rejected) F(double, error)
+
 #define CC_FIELD(type, name) type name;
 #define CC_ARRAY(type, name, count) type name[count];
 typedef struct { CC_FUN_FIELDS(CC_FIELD, CC_ARRAY) } cc_fun;
 typedef struct { CC_DUAL_FIELDS(CC_FIELD, CC_ARRAY) } cc_dual;
 typedef struct { CC_LOOP_FIELDS(CC_FIELD, CC_ARRAY) } cc_loop;
 typedef struct { CC_LOOP3D_FIELDS(CC_FIELD, CC_ARRAY) } cc_loop3d;
+typedef struct { CC_FREE_FIELDS(CC_FIELD, CC_ARRAY) } cc_free;
 #undef CC_FIELD
 #undef CC_ARRAY
 
@@ -103,21 +119,28 @@ typedef struct { CC_LOOP3D_FIELDS(CC_FIELD, CC_ARRAY) } cc_loop3d;
  * element's offset per element; the count is returned). */
 long cc_loop_size(void);
 long cc_loop3d_size(void);
+long cc_free_size(void);
 long cc_fun_offsets(long *out);
 long cc_dual_offsets(long *out);
 long cc_loop_offsets(long *out);
 long cc_loop3d_offsets(long *out);
+long cc_free_offsets(long *out);
 /* ... and their names, each followed by a comma ("n,nf,..."). */
 const char *cc_fun_fields(void);
 const char *cc_dual_fields(void);
 const char *cc_loop_fields(void);
 const char *cc_loop3d_fields(void);
+const char *cc_free_fields(void);
 
 /* loop.c: the results of a chunk: it ran; it stopped before step L->stop (Python runs it);
  * after it (its state failed the check); in it (a generated function failed). */
-enum { CC_LOOP_DONE = 0, CC_LOOP_DECLINE = 1, CC_LOOP_STATE = 2, CC_LOOP_ERROR = 3 };
+enum { CC_LOOP_DONE = 0, CC_LOOP_DECLINE = 1, CC_LOOP_STATE = 2, CC_LOOP_ERROR = 3, CC_LOOP_SMALL_STEP = 4 };
 int cc_loop_run(cc_loop *L, long i0, long i1);
+long cc_loop_record(cc_loop *L, long n, const double *ts, const double *xs);
 int cc_loop3d_run(cc_loop3d *L, long k0, long k1);
+/* loop.c: a free phase to S->t1 (capture_ctrl.loop.free_phase); DECLINE: the sample buffer is
+ * full or max_steps were taken (call again); SMALL_STEP: the step fell below min_step. */
+int cc_free_run(cc_free *S);
 
 /* rfnn_lowrank.c: the network at bounded cost (eq. 19-22, 40) */
 const char *cc_lr_describe(void);

@@ -46,6 +46,9 @@ long cc_loop_offsets(long *out) { long k = 0; CC_LOOP_FIELDS(CC_OFFSET, CC_OFFSE
 #define CC_STRUCT cc_loop3d
 long cc_loop3d_offsets(long *out) { long k = 0; CC_LOOP3D_FIELDS(CC_OFFSET, CC_OFFSETS) return k; }
 #undef CC_STRUCT
+#define CC_STRUCT cc_free
+long cc_free_offsets(long *out) { long k = 0; CC_FREE_FIELDS(CC_OFFSET, CC_OFFSETS) return k; }
+#undef CC_STRUCT
 #undef CC_OFFSET
 #undef CC_OFFSETS
 
@@ -56,6 +59,7 @@ const char *cc_fun_fields(void) { return CC_FUN_FIELDS(CC_NAME, CC_NAMES); }
 const char *cc_dual_fields(void) { return CC_DUAL_FIELDS(CC_NAME, CC_NAMES); }
 const char *cc_loop_fields(void) { return CC_LOOP_FIELDS(CC_NAME, CC_NAMES); }
 const char *cc_loop3d_fields(void) { return CC_LOOP3D_FIELDS(CC_NAME, CC_NAMES); }
+const char *cc_free_fields(void) { return CC_FREE_FIELDS(CC_NAME, CC_NAMES); }
 #undef CC_NAME
 #undef CC_NAMES
 
@@ -232,6 +236,30 @@ static void record(cc_loop *L, double t, const double *x, const double *X, const
     L->rows = k + 1, L->last_t = t;
 }
 
+/* Samples of a free phase (ts, xs: n rows of 2n) into the recorder, as cc_loop_run records
+ * them: the chain's guard, the outputs and their guards first. Returns how many were
+ * recorded: fewer than n when a sample fails a guard (Python records it, raising) or the
+ * recorder is full, -1 when a generated function failed. */
+long cc_loop_record(cc_loop *L, long n, const double *ts, const double *xs)
+{
+    const cc_fun *O = &L->outputs, *G = &L->chain_guards;
+    for (long k = 0; k < n; ++k) {
+        const double *x = xs + 2 * L->n * k;
+        G->arg[0] = x, G->arg[1] = L->p;
+        if (call(G)) return -1;
+        if (!within(G->res[0], L->n_chain_guards, L->max_condition) || L->rows >= L->rows_cap) return k;
+        O->arg[0] = x, O->arg[1] = x + L->n, O->arg[2] = L->p;
+        if (call(O)) return -1;
+        double closure = 0.0;
+        for (long j = 0; j < L->n_weld; ++j) closure += O->res[2][j] * O->res[2][j];
+        closure = sqrt(closure);
+        const double *X = O->res[0];
+        if (!(closure <= L->max_closure) || !(fmax(fabs(X[3]), fabs(X[4])) <= L->max_position)) return k;
+        record(L, ts[k], x, X, O->res[1], closure, O->res[3]);
+    }
+    return n;
+}
+
 /* simulate._check_state: 1 when the state is not finite or leaves its bounds */
 static int bad_state(const cc_loop *L, const double *x)
 {
@@ -384,4 +412,77 @@ int cc_loop3d_run(cc_loop3d *L, long k0, long k1)
             if (fabs(L->x[nq + i]) > L->max_rate) return CC_LOOP_STATE;
     }
     return CC_LOOP_DONE;
+}
+
+/* ---- a free phase by the error-controlled pair (either dimension) ---- */
+
+long cc_free_size(void) { return (long)sizeof(cc_free); }
+
+/* capture_ctrl.loop.next_step_size, operation by operation */
+static double next_step(const cc_free *S, double h, double error, int accepted)
+{
+    if (accepted) {
+        double f = error == 0.0 ? S->max_factor : fmin(S->max_factor, S->safety * cc_py_pow(error, S->exponent));
+        return h * (S->after_reject ? fmin(1.0, f) : f);
+    }
+    double f = S->safety * cc_py_pow(error, S->exponent);
+    return h * (f > S->min_factor ? f : S->min_factor);
+}
+
+/* Plant._check_state / _SpatialPlant.check: 1 when x is not finite or leaves its bounds */
+static int free_bad_state(const cc_free *S, const double *x)
+{
+    for (long i = 0; i < S->nx; ++i)
+        if (!isfinite(x[i])) return 1;
+    for (long i = 0; i < S->n_pos; ++i)
+        if (fabs(x[i]) > S->max_position) return 1;
+    for (long i = S->nq; i < S->nx; ++i)
+        if (fabs(x[i]) > S->max_rate) return 1;
+    return 0;
+}
+
+/* capture_ctrl.loop.free_phase from S->t, to the end of the first accepted step that has
+ * samples (in s_t, s_x: the caller records them, then calls again) or of the phase. */
+int cc_free_run(cc_free *S)
+{
+    const cc_fun *P = &S->free_step, *Q = &S->dense;
+    const long nx = S->nx;
+    S->s_len = 0;
+    for (long k = 0; k < S->max_steps && S->t < S->t1; ++k) {
+        double h = fmin(S->h, S->h_max);
+        const int last = h >= S->t1 - S->t;
+        if (last) h = S->t1 - S->t;
+        S->h_buf[0] = h;
+        P->arg[0] = S->x, P->arg[1] = S->tau, P->arg[2] = S->p, P->arg[3] = S->h_buf, P->arg[4] = S->d,
+        P->arg[5] = S->tol;
+        if (call(P)) return CC_LOOP_ERROR;
+        const double error = P->res[1][0];
+        S->error = error;
+        if (!(error <= 1.0)) {
+            S->rejected++;
+            S->h = next_step(S, h, error, 0), S->after_reject = 1;
+            if (S->h < S->min_step) return CC_LOOP_SMALL_STEP;
+            continue;
+        }
+        const double t_new = last ? S->t1 : S->t + h;
+        long pending = 0; /* samples in this step (a call hands over one accepted step's) */
+        for (long i = S->next; i < S->i1 && i * S->dt < t_new; i += S->n_samp) pending++;
+        if (pending > S->s_cap) return CC_LOOP_ERROR; /* h_max keeps a step's samples below s_cap */
+        for (; S->next < S->i1 && S->next * S->dt < t_new; S->next += S->n_samp) {
+            const double ts = S->next * S->dt;
+            S->theta_buf[0] = (ts - S->t) / h;
+            Q->arg[0] = S->x, Q->arg[1] = P->res[2], Q->arg[2] = S->theta_buf, Q->arg[3] = S->p;
+            if (call(Q)) return CC_LOOP_ERROR;
+            S->s_t[S->s_len] = ts;
+            memcpy(S->s_x + nx * S->s_len, Q->res[0], sizeof(double) * nx);
+            S->s_len++;
+        }
+        S->accepted++;
+        S->t = t_new;
+        memcpy(S->x, P->res[0], sizeof(double) * nx);
+        if (free_bad_state(S, S->x)) return CC_LOOP_STATE;
+        S->h = next_step(S, h, error, 1), S->after_reject = 0;
+        if (S->s_len) return S->t < S->t1 ? CC_LOOP_DECLINE : CC_LOOP_DONE; /* the caller records them first */
+    }
+    return S->t < S->t1 ? CC_LOOP_DECLINE : CC_LOOP_DONE;
 }

@@ -25,15 +25,27 @@ from capture_ctrl_core import KERNELS
 
 from . import controller as _controller
 from .controller import Controller, ControlTerms
-from .loop import LoopState
+from .loop import (
+    ERROR_EXPONENT,
+    MAX_FACTOR,
+    MAX_STEP_SAMPLES,
+    MIN_FACTOR,
+    MIN_STEP,
+    SAFETY,
+    FreeStats,
+    LoopState,
+    free_samples,
+)
 from .rfnn import RFNN, LowRankRFNN
 
 __all__ = [
     "DECLINE",
     "DONE",
     "ERROR",
+    "SMALL_STEP",
     "STATE",
     "CompiledLoop",
+    "FreeKernel",
     "SpatialLoop",
     "check_layout",
     "default_loop",
@@ -42,8 +54,9 @@ __all__ = [
 ]
 
 #: cc_loop_run's results: the chunk ran; it stopped before step ``stop`` (Python runs it);
-#: after it (its state failed the check); in it (a generated function failed).
-DONE, DECLINE, STATE, ERROR = 0, 1, 2, 3
+#: after it (its state failed the check); in it (a generated function failed); and
+#: cc_free_run's: the step fell below its floor.
+DONE, DECLINE, STATE, ERROR, SMALL_STEP = 0, 1, 2, 3, 4
 
 _L, _D, _P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 
@@ -222,6 +235,36 @@ class CompiledLoop:
             setattr(L, "r_" + name, rec.a[array].ctypes.data)
         L.rows_cap = rec.a["t"].shape[0]
         self._ctrl: object = False  # the controller the spec holds (False: none bound yet)
+        self._free: FreeKernel | None = None
+
+    def free(self, st, plant, clock, i0: int, i1: int, stats: FreeStats, record) -> None:
+        """A free phase in the kernel ``cc_free_run`` (:meth:`FreeKernel.run`).
+
+        Parameters
+        ----------
+        st : capture_ctrl.loop.LoopState
+        plant : Plant
+        clock : Schedule
+        i0, i1 : int
+        stats : FreeStats
+        record : callable
+            ``record(t, x)``.
+        """
+        if self._free is None:
+            self._free = FreeKernel(self.sc.model, self.sc.plant.model.p, self.sc.plant.d, 2, self.sc.config.simulation)
+            self._record = self.sc.model.library.symbol("cc_loop_record")
+            self._record.argtypes, self._record.restype = [_P, _L, _P, _P], _L
+
+        def many(ts: np.ndarray, xs: np.ndarray) -> int:  # the recorder in compiled code (cc_loop_record)
+            L, rec = self.spec, self.rec
+            self.tau[:], L.rows, L.last_t = st.tau, rec.n, rec.last_t
+            self.terms.load(L, st.terms)
+            try:
+                return self._record(ctypes.addressof(L), len(ts), ts.ctypes.data, xs.ctypes.data)
+            finally:
+                rec.n, rec.last_t = L.rows, L.last_t
+
+        self._free.run(st, plant, clock, i0, i1, stats, record, many)
 
     def _bind(self, ctrl: Controller | None, identify: bool) -> None:
         """The controller's part of the spec, when it changed."""
@@ -380,7 +423,8 @@ def check_layout(library) -> None:
     RuntimeError
         A mirror that does not match (a header and a library of different versions).
     """
-    for table, spec in (("fun", _Fun), ("dual", _Dual), ("loop", _LoopSpec), ("loop3d", _SpatialSpec)):
+    for table, spec in (("fun", _Fun), ("dual", _Dual), ("loop", _LoopSpec), ("loop3d", _SpatialSpec),
+                        ("free", _FreeSpec)):  # fmt: skip
         names, offsets = library.symbol(f"cc_{table}_fields"), library.symbol(f"cc_{table}_offsets")
         names.restype, offsets.restype, offsets.argtypes = ctypes.c_char_p, _L, [ctypes.POINTER(_L)]
         compiled = names().decode().rstrip(",").split(",")
@@ -392,7 +436,7 @@ def check_layout(library) -> None:
             where = _first_difference(compiled, mirror)
             raise RuntimeError(f"the compiled cc_{table} and its mirror differ at {where}: the header and the library "
                                "are of different versions; rebuild with `capture-ctrl generate --force`")  # fmt: skip
-    for symbol, spec in (("cc_loop_size", _LoopSpec), ("cc_loop3d_size", _SpatialSpec)):
+    for symbol, spec in (("cc_loop_size", _LoopSpec), ("cc_loop3d_size", _SpatialSpec), ("cc_free_size", _FreeSpec)):
         size = library.symbol(symbol)
         size.restype = _L
         if size() != ctypes.sizeof(spec):
@@ -493,3 +537,103 @@ class SpatialLoop:
                 _memory_out(net, self.mu_prev[s], L.have_prev[s])
                 if L.dual:
                     L.dnet[s].store(net)
+
+
+class _FreeSpec(ctypes.Structure):
+    """cc_kernels.h's ``cc_free`` (CC_FREE_FIELDS), field by field."""
+
+    _fields_ = _layout("free", {"cc_fun": _Fun})
+
+
+class FreeKernel:
+    """The kernel ``cc_free_run``'s view of a run's free phases: the same steps and samples
+    as :func:`capture_ctrl.loop.free_phase`, in compiled code (either dimension).
+
+    Parameters
+    ----------
+    model : Model
+        The plant's model (its generated ``free_step`` and ``dense``).
+    p, d : arrays
+        The plant's numbers and disturbance.
+    n_pos : int
+        Leading coordinates of the state bounded by ``max_position`` (planar 2, spatial 0).
+    sim : SimSettings
+    """
+
+    #: Samples per call: one step's (a signal is handled between calls).
+    BUFFER = MAX_STEP_SAMPLES + 1
+
+    def __init__(self, model, p: np.ndarray, d: np.ndarray, n_pos: int, sim):
+        check_layout(model.library)
+        self._run = model.library.symbol("cc_free_run")
+        self._run.argtypes, self._run.restype = [_P], ctypes.c_int
+        S = self.spec = _FreeSpec()
+        nx = model.nq + model.nv
+        self.x, self.tau = np.zeros(nx), np.zeros(model.nv)
+        self.tol = np.array([sim.rtol, sim.atol])
+        self.h, self.theta = np.zeros(1), np.zeros(1)
+        self.s_t, self.s_x = np.zeros(self.BUFFER), np.zeros((self.BUFFER, nx))
+        self._keep = [np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(d, dtype=float)]
+        S.nx, S.nq, S.n_pos = nx, model.nq, n_pos
+        S.free_step, S.dense = _fun(model.fn("free_step")), _fun(model.fn("dense"))
+        S.p, S.d = (a.ctypes.data for a in self._keep)
+        S.tau, S.tol, S.x = self.tau.ctypes.data, self.tol.ctypes.data, self.x.ctypes.data
+        S.h_buf, S.theta_buf = self.h.ctypes.data, self.theta.ctypes.data
+        S.s_t, S.s_x, S.s_cap = self.s_t.ctypes.data, self.s_x.ctypes.data, self.BUFFER
+        S.max_position, S.max_rate, S.min_step = sim.max_position, sim.max_rate, MIN_STEP
+        S.safety, S.min_factor, S.max_factor, S.exponent = SAFETY, MIN_FACTOR, MAX_FACTOR, ERROR_EXPONENT
+        S.max_steps = 200  # step attempts per call at most
+
+    def run(self, st: LoopState, plant, clock, i0: int, i1: int, stats: FreeStats, record, many=None) -> None:
+        """:func:`capture_ctrl.loop.free_phase` in the kernel (the same arguments; ``many(ts,
+        xs) -> count`` records samples in compiled code, up to one that ``record`` then takes
+        to raise its error).
+
+        Parameters
+        ----------
+        st : LoopState
+        plant : Plant
+            Raises the error of a state that fails its check.
+        clock : Schedule
+        i0, i1 : int
+        stats : FreeStats
+        record : callable
+            ``record(t, x)`` of each sample.
+        many : callable, optional
+            ``many(ts, xs) -> int``: the samples recorded (or -1: a generated function failed).
+        """
+        from .errors import SimulationError
+
+        S = self.spec
+        self.x[:], self.tau[:] = st.x, st.tau
+        S.dt, S.n_samp, S.i1 = clock.dt, clock.n_samp, i1
+        S.t, S.t1 = st.t, (clock.t_end if i1 > clock.n_steps else i1 * clock.dt)
+        S.next = free_samples(clock, i0, i1).start
+        S.h, S.after_reject = (stats.h if stats.h > 0 else clock.n_samp * clock.dt), 0
+        S.h_max = MAX_STEP_SAMPLES * clock.n_samp * clock.dt
+        S.accepted = S.rejected = 0
+        result = DECLINE
+        try:
+            while result == DECLINE:
+                result = self._run(ctypes.addressof(S))
+                done = many(self.s_t[: S.s_len], self.s_x[: S.s_len]) if many is not None and S.s_len else 0
+                if done < 0:
+                    result = ERROR
+                    break
+                for k in range(done, S.s_len):  # what the compiled recorder declined: its error, raised here
+                    record(float(self.s_t[k]), self.s_x[k].copy())
+        finally:  # also when a signal's exception or a recorder's error arrives: keep what the kernel did
+            st.x, st.t = self.x.copy(), S.t
+            stats.accepted += S.accepted
+            stats.rejected += S.rejected
+            stats.h = S.h
+        if result == STATE:
+            plant.check(st.t, st.x)  # raises its error
+        if result == SMALL_STEP:
+            raise SimulationError(f"t = {st.t:.4f} s: the error-controlled step fell below {MIN_STEP:g} s (error "
+                                  f"norm {S.error:.3g}): the free motion is too stiff for simulation.rtol and atol; "
+                                  "try simulation.integrator = 'rk4'")  # fmt: skip
+        if result == ERROR:
+            raise SimulationError(
+                f"t = {st.t:.4f} s: a generated function reported an error in the compiled free phase"
+            )

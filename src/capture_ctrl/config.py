@@ -262,6 +262,17 @@ class SimSettings:
     t_end: float = _f(20.0, "s", "positive", "end of the run", "section IV figures")
     dt: float = _f(1.0e-3, "s", "positive", "plant RK4 step (a divisor of the control period)",
                    "not in the paper: conserves energy to 1e-11 over 2 s")  # fmt: skip
+    integrator: str = _f("dop853", "-", "choice", "free phases (before t_on; the whole run without control): "
+                         "dop853 takes the steps rtol and atol need and samples its dense output; rk4 takes steps "
+                         "of dt. Under control every step is RK4 of dt (sample and hold)",
+                         "not in the paper: 20 s of free motion in about 80 steps instead of 20,000",
+                         kind="choice:dop853,rk4")  # fmt: skip
+    rtol: float = _f(1.0e-11, "-", "positive", "relative tolerance of dop853 (free phases)",
+                     "not in the paper: every example's 20 s free motion keeps its invariants to 3e-11",
+                     within=(1e-14, 1e-3, "below 1e-14 no step can meet it; above 1e-3 the free motion is not "
+                             "worth recording"))  # fmt: skip
+    atol: float = _f(1.0e-13, "m, rad, m/s, rad/s", "positive", "absolute tolerance of dop853 (free phases)",
+                     "not in the paper", within=(1e-16, 1e-3, "below 1e-16 no step can meet it"))  # fmt: skip
     sample_rate: float = _f(100.0, "Hz", "positive", "output sampling (plus the exact end time)",
                             "not in the paper")  # fmt: skip
     max_condition: float = _f(1.0e8, "-", "positive", "largest condition number of G_R, J_lL, J_0, M_bar",

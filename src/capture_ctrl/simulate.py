@@ -31,7 +31,7 @@ from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, Lim
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
 from .limits import Saturation, crossed, limit_message
-from .loop import LoopState, Schedule, reference_step
+from .loop import FreeStats, GeneratedPair, LoopState, Schedule, free_phase, integrator_meta, phase_end, reference_step
 from .model import Model, PlanarModel, load_model
 from .names import LOOPS
 from .plant import Plant
@@ -77,6 +77,7 @@ class Scenario:
     identified: bool = False  # the controller is built at t_on from the identified target
     given: Config | None = None  # the config as given (``config`` with rfnn_algorithm "auto" resolved)
     saturation: Saturation | None = None  # controller.saturate: the effort limits clip the commanded torques
+    free_stats: FreeStats = dataclasses.field(default_factory=FreeStats)  # the free phases' steps
 
     @property
     def python_only(self) -> bool:
@@ -273,12 +274,19 @@ class _PlanarPlant:
 
     def __init__(self, sc: Scenario):
         self.plant, self.sim, self.n = sc.plant, sc.config.simulation, sc.model.n
+        self.pair = GeneratedPair(sc.model, sc.plant.model.p, sc.plant.d)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return x[: self.n], x[self.n :]
 
     def step(self, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
         return self.plant.step(x, tau, h)
+
+    def free_step(self, x: np.ndarray, tau: np.ndarray, h: float, tol: np.ndarray):
+        return self.pair.free_step(x, tau, h, tol)
+
+    def dense(self, x: np.ndarray, F: np.ndarray, theta: float) -> np.ndarray:
+        return self.pair.dense(x, F, theta)
 
     def outputs(self, x: np.ndarray):
         return self.plant.outputs(x)[:2]
@@ -307,16 +315,45 @@ def _step(sc: Scenario, rec: _Recorder, st: LoopState, i: int, plant: _PlanarPla
                    starting if sc.identified else None)  # fmt: skip
 
 
+def _free(sc: Scenario, rec: _Recorder, st: LoopState, plant: _PlanarPlant, clock: Schedule, i: int, i1: int,
+          stats: FreeStats, kernel: CompiledLoop | None) -> None:  # fmt: skip
+    """Steps ``i .. i1 - 1`` as a free phase (:func:`capture_ctrl.loop.free_phase`; compiled
+    with ``kernel``): the chain's guard and the recorder at each sample."""
+    if i % clock.n_samp == 0:
+        plant.guard(st.t, st.x)
+        rec.add(st.t, st.x, st.tau, st.terms)
+
+    def record(t: float, x: np.ndarray) -> None:
+        plant.guard(t, x)
+        rec.add(t, x, st.tau, st.terms)
+
+    tol = np.array([sc.config.simulation.rtol, sc.config.simulation.atol])
+    if kernel is None:
+        free_phase(st, plant, clock, i, i1, tol, stats, record)
+    else:
+        kernel.free(st, plant, clock, i, i1, stats, record)
+
+
 def _loop(sc: Scenario, rec: _Recorder, st: LoopState, bar=None, loop: str = "compiled") -> None:
     """Sample and hold over the whole run: chunks of steps in the compiled loop where it
-    applies (:mod:`capture_ctrl.compiled_loop`), the other steps in :func:`_step`."""
+    applies (:mod:`capture_ctrl.compiled_loop`), the other steps in :func:`_step`; a free
+    phase as one (``simulation.integrator = "dop853"``)."""
     sim = sc.config.simulation
     total = sc.n_steps + (1 if sim.t_end - sc.n_steps * sim.dt > 1e-12 else 0)
     kernel = CompiledLoop(sc, rec) if loop == "compiled" and not sc.python_only else None
     plant, clock = _PlanarPlant(sc), _clock(sc)
     done = st.steps
+    controlled = st.ctrl is not None or sc.identified
     i = 0
     while i < total:
+        end = phase_end(clock, i, total, controlled) if sim.integrator == "dop853" else i
+        if end > i:
+            _free(sc, rec, st, plant, clock, i, end, sc.free_stats, kernel)
+            done["free"] = done.get("free", 0) + end - i
+            if bar is not None:
+                bar.update(min(end - i, bar.total - bar.n))
+            i = end
+            continue
         if kernel is not None and kernel.usable(st):
             j = min(total, i + CHUNK)
             result = kernel.run(st, i, j)
@@ -450,6 +487,7 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
     meta = _meta(sc, status, message, time.perf_counter() - t_wall, st.ctrl)
     meta["columns"] = columns(sc.model.robot_labels(), sc.model.n_f)
     meta["loop"] = st.steps  # plant steps run by each loop
+    meta["integrator"] = integrator_meta(config.simulation, sc.free_stats)
     identification = getattr(st.ctrl, "identification", None)
     if identification:
         meta["identification"] = identification

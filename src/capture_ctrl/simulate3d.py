@@ -14,13 +14,13 @@ import time
 import numpy as np
 
 from ._version import __version__
-from .compiled_loop import DONE, ERROR, STATE, SpatialLoop, runs_compiled3d
+from .compiled_loop import DONE, ERROR, STATE, FreeKernel, SpatialLoop, runs_compiled3d
 from .config import fit
 from .controller3d import N_TASK_3D, SpatialController, reference_rotations
 from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, LimitError, SimulationError
 from .kinds import controller_kind, make_controller
 from .limits import Saturation, crossed, limit_message
-from .loop import LoopState, Schedule, reference_step
+from .loop import FreeStats, GeneratedPair, LoopState, Schedule, free_phase, integrator_meta, phase_end, reference_step
 from .results import SPATIAL_ARRAYS, SimResult, spatial_columns
 from .rfnn import LowRankRFNN
 from .robot3d import quat_from_matrix
@@ -102,12 +102,19 @@ class _SpatialPlant:
     def __init__(self, model: SpatialModel, sim, ref: np.ndarray, d: np.ndarray):
         self.model, self.sim, self.ref, self.d = model, sim, ref, d
         self._step, self._task = model.fn("step"), model.fn("task")
+        self.pair = GeneratedPair(model, model.c, d)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return x[: self.model.nq], x[self.model.nq :]
 
     def step(self, x: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
         return self._step.into(x, tau, self.model.c, h, self.d)[0].copy()
+
+    def free_step(self, x: np.ndarray, tau: np.ndarray, h: float, tol: np.ndarray):
+        return self.pair.free_step(x, tau, h, tol)
+
+    def dense(self, x: np.ndarray, F: np.ndarray, theta: float) -> np.ndarray:
+        return self.pair.dense(x, F, theta)
 
     def outputs(self, x: np.ndarray):
         q, v = self.split(x)
@@ -279,6 +286,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
 
     plant = _SpatialPlant(model, sim, ref, d)
     clock = Schedule(h, n_steps, n_sub, every, c.t_on, n_steps * h)
+    free_stats = FreeStats()
 
     def python_step(k: int) -> None:  # the reference (capture_ctrl.loop); Python records the samples
         reference_step(k, st, plant, sensor, clock, c.name, saturation)
@@ -306,13 +314,37 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
                 st.steps["python"] += 1
                 k += 1
 
+    free = FreeKernel(model, p, d, 0, sim) if loop == "compiled" and saturation is None else None
+    controlled = ctrl is not None or deferred
+
+    def free_phase_to(k: int, k1: int) -> None:  # steps k to k1 as a free phase (capture_ctrl.loop.free_phase)
+        def at_sample(t: float, x: np.ndarray) -> None:
+            record(t, x, st.tau, st.terms)
+
+        tol = np.array([sim.rtol, sim.atol])
+        if free is None:
+            free_phase(st, plant, clock, k, k1, tol, free_stats, at_sample)
+        else:
+            free.run(st, plant, clock, k, k1, free_stats, at_sample)
+        st.steps["free"] = st.steps.get("free", 0) + k1 - k
+
     try:
         record(0.0, x, tau, terms)
         k = 0
         while k < n_steps:
+            end = phase_end(clock, k, n_steps, controlled) if sim.integrator == "dop853" else k
+            if end > k:
+                free_phase_to(k, end)
+                k = end
+                if k % every == 0 or k == n_steps:
+                    record(st.t, st.x, st.tau, st.terms)
+                if bar is not None:
+                    bar.update(min(k - bar.n, n_steps - bar.n))
+                continue
             k1 = min(n_steps, (k // every + 1) * every)  # to the next sample
             advance(k, k + 1)  # the step from the last sample on decides the input held from it (docs/results.md)
-            hold(k_s - 1, st.tau, st.terms)
+            if k % every == 0:  # (a free phase may end between two samples)
+                hold(k_s - 1, st.tau, st.terms)
             advance(k + 1, k1)
             k = k1
             if k % every == 0 or k == n_steps:
@@ -341,6 +373,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "joint_names": model.joint_names, "columns": spatial_columns(config.robot),
             "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
             "X_d": X_ref.X0.tolist(), **_controller_meta(st.ctrl, config), "loop": st.steps,
+            "integrator": integrator_meta(sim, free_stats),
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
     if st.identification is not None:
         meta["identification"] = st.identification
