@@ -226,11 +226,15 @@ def bench_peers(model, quick: bool) -> dict:
     for loop in ("compiled", "python"):
         out[f"free_motion_{loop}_s"] = _best_of(lambda: cc.simulate(free, model, loop=loop))
         out[f"scenario_{loop}_s"] = _best_of(lambda: cc.simulate(cfg, model, loop=loop))
-    coarse = free.with_changes({"simulation": {"dt": 5e-3}, "controller": {"rate": 200.0}})  # free motion: no hold
-    out["free_motion_dt5ms_s"] = _best_of(lambda: cc.simulate(coarse, model))
-    E = cc.simulate(coarse, model).invariants[:, 0]
-    out["free_motion_dt5ms_energy_drift"] = float(np.abs(E - E[0]).max() / abs(E[0]))
+    rk4 = free.with_changes({"simulation": {"integrator": "rk4"}})  # 20,000 steps of 1 ms
+    out["free_motion_rk4_s"] = _best_of(lambda: cc.simulate(rk4, model))
     r = cc.simulate(free, model)
+    inv = r.invariants
+    scale = np.maximum(np.abs(inv).max(axis=0), 1e-300)
+    scale[1:] = scale[1:].max()
+    out["free_motion_drift"] = float((np.abs(inv - inv[0]).max(axis=0) / scale).max())
+    out["free_motion_steps"] = r.meta["integrator"]["accepted"] + r.meta["integrator"]["rejected"]
+    out["free_motion_vs_rk4_q"] = float(np.abs(r.q - cc.simulate(rk4, model).q).max())
     sys_ = ref.build(cc.Params.paper())
     q_full = np.concatenate([r.q[0], ref.load_pose_from_primary(sys_, r.q[0])])
     A, _ = ref.constraint_jacobian(sys_, q_full)
@@ -240,7 +244,7 @@ def bench_peers(model, quick: bool) -> dict:
     out.update(free_motion_s=out["free_motion_compiled_s"], scenario_s=out["scenario_compiled_s"],
                peer_free_motion_s=t_peer, peer_over_free=t_peer / out["free_motion_compiled_s"],
                peer_over_scenario=t_peer / out["scenario_compiled_s"],
-               peer_over_free_dt5ms=t_peer / out["free_motion_dt5ms_s"],
+               rk4_over_free=out["free_motion_rk4_s"] / out["free_motion_compiled_s"],
                python_over_compiled_free=out["free_motion_python_s"] / out["free_motion_compiled_s"],
                python_over_compiled_scenario=out["scenario_python_s"] / out["scenario_compiled_s"])  # fmt: skip
     with tempfile.TemporaryDirectory() as d:  # whole processes
@@ -289,6 +293,29 @@ def bench_startup() -> dict:
             out[f"{name}_s"] = _best_of(lambda: subprocess.run(argv, check=True, env=env, capture_output=True), 7)
     for name in ("help", "version", "simulate_1s_free", "show"):
         out[f"{name}_over_numpy"] = out[f"{name}_s"] / out["import_numpy_s"]
+    return out
+
+
+def bench_periods() -> dict:
+    """Issue 38, items 2 and 4: the control period of the paper's scenario and of spatial-dual's
+    (20 s, rfnn-hinf), split by the controllers that leave parts out (same run): ``none``
+    (the plant alone), ``pd`` (the plant, the task and the law, no network), ``rfnn-hinf``;
+    the networks' share is the difference, with their peak ranks."""
+    out: dict = {}
+    for key, config in (("planar", cc.Config.preset("corrected")), ("spatial", cc.load_config("spatial-dual"))):
+        model = cc.load_model(config.robot)
+        periods = int(round((config.simulation.t_end - config.controller.t_on) * config.controller.rate))
+        row: dict = {"periods": periods}
+        for name in ("none", "pd", "rfnn-hinf"):
+            c = config.with_changes({"controller": {"name": name}})
+            row[f"{name}_s"] = _best_of(lambda c=c: cc.simulate(c, model), 2)
+        r = cc.simulate(config, model)
+        row["ranks"] = r.meta["rfnn"]["peak_ranks"]
+        row["period_us"] = (row["rfnn-hinf_s"] - row["none_s"]) / periods * 1e6 + row["none_s"] / periods * 1e6
+        row["networks_us"] = (row["rfnn-hinf_s"] - row["pd_s"]) / periods * 1e6
+        row["rest_us"] = row["pd_s"] / periods * 1e6
+        out[key] = row
+    out["spatial_over_planar_scenario"] = out["spatial"]["rfnn-hinf_s"] / out["planar"]["rfnn-hinf_s"]
     return out
 
 
@@ -365,6 +392,8 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="fewer sizes (a smoke run)")
     ap.add_argument("--out", type=pathlib.Path, default=ROOT / "bench" / "results.json")
     ap.add_argument("--table", action="store_true", help="only print the table of the results in --out again")
+    ap.add_argument("--only", default=None, help="comma list of sections to run again (dynamics, control_period, "
+                    "scenario, peers, startup, periods, codegen, build_scaling, scaling, sweep), the others kept from --out")  # fmt: skip
     args = ap.parse_args()
     if args.table:
         return table(json.loads(args.out.read_text()), args.out)
@@ -373,16 +402,21 @@ def main() -> int:
     q_cap = capture_pose(cfg.params, cfg.capture).q
     res = {"machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}  # fmt: skip
-    res["dynamics"] = bench_dynamics(model, q_cap, cfg.params)
-    res["control_period"] = bench_control_period(cfg, model)
     n_rfnn = int((cfg.simulation.t_end - cfg.controller.t_on) * cfg.controller.rate)
-    res["scenario"] = bench_scenario("corrected", n_rfnn)
-    res["peers"] = bench_peers(model, args.quick)
-    res["startup"] = bench_startup()
-    res["codegen"] = bench_codegen()
-    res["build_scaling"] = bench_build_scaling()
-    res["scaling"] = bench_scaling(model, args.quick)
-    res["sweep"] = bench_sweep(args.quick)
+    sections = {"dynamics": lambda: bench_dynamics(model, q_cap, cfg.params),
+                "control_period": lambda: bench_control_period(cfg, model),
+                "scenario": lambda: bench_scenario("corrected", n_rfnn), "peers": lambda: bench_peers(model, args.quick),
+                "startup": bench_startup, "periods": bench_periods, "codegen": bench_codegen, "build_scaling": bench_build_scaling,
+                "scaling": lambda: bench_scaling(model, args.quick), "sweep": lambda: bench_sweep(args.quick)}  # fmt: skip
+    only = args.only.split(",") if args.only else list(sections)
+    unknown = sorted(set(only) - set(sections))
+    if unknown:
+        ap.error(f"--only: unknown sections {', '.join(unknown)} (known: {', '.join(sections)})")
+    if args.only:  # each row's ratio is within one run: a section run again replaces its rows whole
+        res = {**json.loads(args.out.read_text()), "created": res["created"], "machine": res["machine"]}
+        res.setdefault("partial_runs", []).append({"sections": only, "created": res["created"]})
+    for name in only:
+        res[name] = sections[name]()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=1) + "\n")
     return table(res, args.out)
@@ -411,15 +445,17 @@ def table(res: dict, out: pathlib.Path) -> int:
         f"| the paper's scenario (capture, 2 s free, rfnn-hinf to 20 s), compiled loop | {fmt_t(pe['scenario_s'])} | "
         f"Python loop {fmt_t(pe['scenario_python_s'])} | {pe['python_over_compiled_scenario']:.1f}x | |",
         f"| 20 s free motion of the paper robot | {fmt_t(pe['free_motion_s'])} | Pinocchio KKT + DOP853 (rtol 1e-10) "
-        f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_free']:.1f}x | >= 5x |",
-        f"| same, `simulation.dt = 5 ms` (energy drift {pe['free_motion_dt5ms_energy_drift']:.1e} relative) | "
-        f"{fmt_t(pe['free_motion_dt5ms_s'])} | the same script | {pe['peer_over_free_dt5ms']:.1f}x | |",
+        f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_free']:.1f}x | >= 20x |",
+        f"| same, DOP853 free phase ({pe['free_motion_steps']} steps; invariants kept to "
+        f"{pe['free_motion_drift']:.1e}, q within {pe['free_motion_vs_rk4_q']:.1e} of RK4) | "
+        f'{fmt_t(pe["free_motion_s"])} | `simulation.integrator = "rk4"` (20,000 steps of 1 ms) '
+        f"{fmt_t(pe['free_motion_rk4_s'])} | {pe['rk4_over_free']:.1f}x | |",
         f"| the paper's scenario (capture, 2 s free, rfnn-hinf to 20 s) | {fmt_t(pe['scenario_s'])} | that free motion "
         f"{fmt_t(pe['peer_free_motion_s'])} | {pe['peer_over_scenario']:.2f}x | >= 2x |",
         f"| same two, whole processes (`import numpy` alone: {fmt_t(pe['process_import_numpy_s'])}) | free motion "
         f"{fmt_t(pe['process_free_motion_s'])}, scenario {fmt_t(pe['process_scenario_s'])} | Pinocchio script "
         f"{fmt_t(pe['process_peer_free_motion_s'])} | {pe['process_peer_over_free']:.1f}x, "
-        f"{pe['process_peer_over_scenario']:.2f}x | >= 5x, >= 2x |",
+        f"{pe['process_peer_over_scenario']:.2f}x | >= 3x, >= 2x |",
     ]
     if "startup" in res:
         st = res["startup"]
@@ -428,6 +464,19 @@ def table(res: dict, out: pathlib.Path) -> int:
                   for key, what, target in (("help", "--help", 1.5), ("version", "--version", 1.5),
                                             ("show", "show run.npz", 1.5),
                                             ("simulate_1s_free", "simulate --no-control --t-end 1", 2.5))]  # fmt: skip
+    if "periods" in res:
+        pr = res["periods"]
+        pl, sp = pr["planar"], pr["spatial"]
+
+        def split(r: dict) -> str:
+            return (
+                f"{r['period_us']:.0f} us a period: plant, task and law {r['rest_us']:.0f} us, the networks "
+                f"{r['networks_us']:.0f} us (peak ranks {r['ranks']})"
+            )
+
+        lines.append(f"| spatial-dual, 20 s under rfnn-hinf ({split(sp)}) | {fmt_t(sp['rfnn-hinf_s'])} | the paper's "
+                     f"scenario ({split(pl)}) {fmt_t(pl['rfnn-hinf_s'])} | "
+                     f"{pr['spatial_over_planar_scenario']:.1f}x the planar | <= 3x |")  # fmt: skip
     if "noisy_dual_s" in pe:
         lines.append(f"| `noisy` 20 s, low-rank network (bound {pe['noisy_low-rank_bound_rel']:.1e} relative; "
                      "the default `auto` takes the dual form here) "

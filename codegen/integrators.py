@@ -10,10 +10,10 @@ Two kinds:
   Dormand and Prince's 8(5,3), Hairer's DOP853 as SciPy implements it): the generated
   ``free_step(x, tau, p, h, d, tol) -> (x_next, error, F)`` gives the step's end
   (projected), its error norm in the tolerances ``tol = [rtol, atol]`` (accept when <= 1)
-  and the coefficients ``F`` of its dense output, which ``dense(x, F, theta, p)``
-  evaluates at ``t + theta h`` and puts on the welds (the samples lie on the closed chain,
-  as the steps' ends do). The runtime's driver (capture_ctrl.loop, core/kernels/loop.c)
-  chooses the steps in free phases.
+  and the coefficients ``F`` of its dense output, which ``dense(x, F, theta)`` evaluates
+  at ``t + theta h`` (the interpolant itself: a sample is off the welds by its
+  interpolation error, about the tolerance). The runtime's driver (capture_ctrl.loop,
+  core/kernels/loop.c) chooses the steps in free phases.
 
 Another integrator is one entry of a table. This file is a generation source (part of the
 build key), and each library names its integrators in its self-description
@@ -103,16 +103,16 @@ def dop853_dense(x, F, theta):
 
     Parameters
     ----------
-    x : casadi.MX
+    x : casadi.SX
         The step's start.
-    F : casadi.MX
+    F : casadi.SX
         (n, 7) coefficients of :func:`dop853`.
-    theta : casadi.MX
+    theta : casadi.SX
         In [0, 1].
     """
     import casadi as ca
 
-    y = ca.MX.zeros(x.numel())
+    y = ca.SX.zeros(x.numel())
     for i, k in enumerate(reversed(range(F.shape[1]))):
         y = (y + F[:, k]) * (theta if i % 2 == 0 else 1 - theta)
     return y + x
@@ -156,7 +156,6 @@ def plant_steps(prefix: str, f: Callable, project: Callable, inputs: list, names
     y, error, F = pair(f, x, h, tol)
     free = ca.Function(prefix + "free_step", [*inputs, tol], [project(y), error, F], [*names, "tol"],
                        ["x_next", "error", "F"])  # fmt: skip
-    xs, Fs, theta = ca.MX.sym("x", x.numel()), ca.MX.sym("F", x.numel(), F.shape[1]), ca.MX.sym("theta")
-    out = ca.Function(prefix + "dense", [xs, Fs, theta, inputs[2]], [project(dense(xs, Fs, theta))],
-                      [names[0], "F", "theta", names[2]], ["x_t"])  # fmt: skip
+    xs, Fs, theta = ca.SX.sym("x", x.numel()), ca.SX.sym("F", x.numel(), F.shape[1]), ca.SX.sym("theta")
+    out = ca.Function(prefix + "dense", [xs, Fs, theta], [dense(xs, Fs, theta)], [names[0], "F", "theta"], ["x_t"])
     return [step, free, out]

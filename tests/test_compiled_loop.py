@@ -310,6 +310,7 @@ def test_the_ctypes_mirrors_are_the_header_tables_checked_offset_by_offset(model
         _fields_ = moved
 
     assert ctypes.sizeof(Moved) == ctypes.sizeof(compiled_loop._LoopSpec)
+    monkeypatch.setattr(compiled_loop, "_LAYOUT_CHECKED", __import__("weakref").WeakSet())  # checked again
     monkeypatch.setattr(compiled_loop, "_LoopSpec", Moved)
     with pytest.raises(RuntimeError, match=r"cc_loop and its mirror differ at field 5 \(n_inv compiled, "
                                            r"n_chain_guards here\)"):  # fmt: skip

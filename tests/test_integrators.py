@@ -94,7 +94,7 @@ def test_every_planar_example_keeps_its_invariants_to_1e_10_over_20_s(name):
     assert r.status == "complete" and r.meta["integrator"]["free"] == "dop853", r.message
     assert r.meta["integrator"]["accepted"] < 1000  # the steps the tolerance needs, not 20,000
     assert _relative_drift(r.invariants) < 1e-10, name
-    assert r.closure.max() < 1e-11
+    assert r.closure.max() < 1e-10  # samples between the projected steps' ends
 
 
 @pytest.mark.parametrize("name", ["paper", "redundant", "asymmetric", "free-arm"])
@@ -128,7 +128,7 @@ def test_every_spatial_example_agrees_with_the_kkt_reference_over_20_s(name):
 def test_spatial_examples_keep_their_invariants_to_1e_10_over_20_s(name):
     c = cc.load_config(name).with_changes({"controller": {"name": "none"}, "simulation": {"t_end": 20.0}})
     a, b = (cc.simulate(c, loop=loop) for loop in ("compiled", "python"))
-    assert a.status == "complete" and _relative_drift(a.invariants) < 1e-10 and a.closure.max() < 1e-11
+    assert a.status == "complete" and _relative_drift(a.invariants) < 1e-10 and a.closure.max() < 1e-10
     assert np.array_equal(a.q, b.q) and a.meta["integrator"] == b.meta["integrator"]
 
 

@@ -60,7 +60,7 @@ def test_equivalent_grip_angles_give_identical_runs(model, field, value, same_as
     a = cc.simulate(base.with_changes({"capture": {field: value}}), model)
     b = cc.simulate(base.with_changes({"capture": {field: same_as}}), model)
     assert np.array_equal(a.X, b.X) and np.array_equal(a.tau, b.tau)
-    assert a.closure.max() < 1e-12
+    assert a.closure.max() < 1e-10  # the free phase's samples interpolate between projected steps
 
 
 def test_weld_residual_is_compared_modulo_two_pi(model, capture_q):

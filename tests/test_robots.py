@@ -214,7 +214,7 @@ def test_example_capture_conserves_momentum_and_energy(examples, name):
     assert_close(imp["invariants_post"][1:], imp["invariants_pre"][1:], rtol=1e-10, atol=1e-9, what="impact momenta")
     for k in range(4):
         assert_close(r.invariants[:, k], np.full(len(r.t), r.invariants[0, k]), rtol=1e-9, atol=1e-10, what=name)
-    assert r.closure.max() < 1e-12
+    assert r.closure.max() < 1e-10  # the free phase's samples: its dense output between projected steps
 
 
 @pytest.mark.parametrize("name", EXAMPLES)

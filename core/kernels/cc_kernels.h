@@ -95,7 +95,8 @@ typedef int (*cc_generated)(const double **arg, double **res, cc_int *iw, double
  * samples still to give (plant step `next`, every n_samp, before i1) and where they go. */
 #define CC_FREE_FIELDS(F, A)                                                                                    \
     F(long, nx) F(long, nq) F(long, n_pos) /* n_pos: leading coordinates bounded by max_position */             \
-    F(cc_fun, free_step) F(cc_fun, dense)                                                                       \
+    F(cc_fun, free_step) F(cc_fun, dense) F(cc_fun, guards) /* guards: the plant's, at each step's end */       \
+    F(long, n_guards) F(double, max_condition) /* n_guards 0: none (a spatial plant) */                          \
     F(const double *, p) F(const double *, d) F(const double *, tau) F(const double *, tol)                     \
     F(double *, x) F(double *, h_buf) F(double *, theta_buf) /* the state; the step's h and theta (1 each) */   \
     F(double, dt) F(long, n_samp) F(long, next) F(long, i1) F(double, t) F(double, t1) F(double, h)             \
@@ -134,12 +135,14 @@ const char *cc_free_fields(void);
 
 /* loop.c: the results of a chunk: it ran; it stopped before step L->stop (Python runs it);
  * after it (its state failed the check); in it (a generated function failed). */
-enum { CC_LOOP_DONE = 0, CC_LOOP_DECLINE = 1, CC_LOOP_STATE = 2, CC_LOOP_ERROR = 3, CC_LOOP_SMALL_STEP = 4 };
+enum { CC_LOOP_DONE = 0, CC_LOOP_DECLINE = 1, CC_LOOP_STATE = 2, CC_LOOP_ERROR = 3, CC_LOOP_SMALL_STEP = 4,
+       CC_LOOP_GUARD = 5 };
 int cc_loop_run(cc_loop *L, long i0, long i1);
 long cc_loop_record(cc_loop *L, long n, const double *ts, const double *xs);
 int cc_loop3d_run(cc_loop3d *L, long k0, long k1);
-/* loop.c: a free phase to S->t1 (capture_ctrl.loop.free_phase); DECLINE: the sample buffer is
- * full or max_steps were taken (call again); SMALL_STEP: the step fell below min_step. */
+/* loop.c: a free phase to S->t1 (capture_ctrl.loop.free_phase); DECLINE: a step's samples to
+ * record or max_steps were taken (call again); SMALL_STEP: the step fell below min_step; GUARD:
+ * the state at a step's end failed the plant's guard (Python raises its error). */
 int cc_free_run(cc_free *S);
 
 /* rfnn_lowrank.c: the network at bounded cost (eq. 19-22, 40) */

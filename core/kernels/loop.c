@@ -237,17 +237,15 @@ static void record(cc_loop *L, double t, const double *x, const double *X, const
 }
 
 /* Samples of a free phase (ts, xs: n rows of 2n) into the recorder, as cc_loop_run records
- * them: the chain's guard, the outputs and their guards first. Returns how many were
+ * them: the outputs and their guards first. Returns how many were
  * recorded: fewer than n when a sample fails a guard (Python records it, raising) or the
  * recorder is full, -1 when a generated function failed. */
 long cc_loop_record(cc_loop *L, long n, const double *ts, const double *xs)
 {
-    const cc_fun *O = &L->outputs, *G = &L->chain_guards;
+    const cc_fun *O = &L->outputs;
     for (long k = 0; k < n; ++k) {
         const double *x = xs + 2 * L->n * k;
-        G->arg[0] = x, G->arg[1] = L->p;
-        if (call(G)) return -1;
-        if (!within(G->res[0], L->n_chain_guards, L->max_condition) || L->rows >= L->rows_cap) return k;
+        if (L->rows >= L->rows_cap) return k;
         O->arg[0] = x, O->arg[1] = x + L->n, O->arg[2] = L->p;
         if (call(O)) return -1;
         double closure = 0.0;
@@ -471,7 +469,7 @@ int cc_free_run(cc_free *S)
         for (; S->next < S->i1 && S->next * S->dt < t_new; S->next += S->n_samp) {
             const double ts = S->next * S->dt;
             S->theta_buf[0] = (ts - S->t) / h;
-            Q->arg[0] = S->x, Q->arg[1] = P->res[2], Q->arg[2] = S->theta_buf, Q->arg[3] = S->p;
+            Q->arg[0] = S->x, Q->arg[1] = P->res[2], Q->arg[2] = S->theta_buf;
             if (call(Q)) return CC_LOOP_ERROR;
             S->s_t[S->s_len] = ts;
             memcpy(S->s_x + nx * S->s_len, Q->res[0], sizeof(double) * nx);
@@ -481,6 +479,12 @@ int cc_free_run(cc_free *S)
         S->t = t_new;
         memcpy(S->x, P->res[0], sizeof(double) * nx);
         if (free_bad_state(S, S->x)) return CC_LOOP_STATE;
+        if (S->n_guards) {
+            const cc_fun *G = &S->guards;
+            G->arg[0] = S->x, G->arg[1] = S->p;
+            if (call(G)) return CC_LOOP_ERROR;
+            if (!within(G->res[0], S->n_guards, S->max_condition)) return CC_LOOP_GUARD;
+        }
         S->h = next_step(S, h, error, 1), S->after_reject = 0;
         if (S->s_len) return S->t < S->t1 ? CC_LOOP_DECLINE : CC_LOOP_DONE; /* the caller records them first */
     }

@@ -23,6 +23,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import logging
+import math
 import os
 from collections.abc import Callable
 from types import ModuleType
@@ -99,14 +100,15 @@ class CompiledFunction:
         n_arg, n_res, n_iw, n_w = (int(s.value) for s in sz)
         self._n_arg, self._n_res = max(n_arg, 1), max(n_res, 1)
         self._native: tuple | None = None
-        self._in = [np.zeros(int(np.prod(s))) for s in self.in_shapes]
-        self._out = [np.zeros(int(np.prod(s))) for s in self.out_shapes]
+        self._in = [np.zeros(math.prod(s)) for s in self.in_shapes]
+        self._out = [np.zeros(math.prod(s)) for s in self.out_shapes]
+        in_at, out_at = [b.ctypes.data for b in self._in], [b.ctypes.data for b in self._out]  # read once (slow)
         # Column vectors come back 1-D; matrices column-major, as CasADi stores them.
         self.outputs = [b if s[1] == 1 else b.reshape(s, order="F") for b, s in zip(self._out, self.out_shapes)]
         self._iw = np.zeros(max(n_iw, 1), dtype=np.int64)
         self._w = np.zeros(max(n_w, 1))
-        arg = [b.ctypes.data for b in self._in] + [None] * (n_arg - len(self._in))
-        res = [b.ctypes.data for b in self._out] + [None] * (n_res - len(self._out))
+        arg = in_at + [None] * (n_arg - len(self._in))
+        res = out_at + [None] * (n_res - len(self._out))
         self._arg = (_ptr * max(n_arg, 1))(*arg)
         self._res = (_ptr * max(n_res, 1))(*res)
         self._args = (self._arg, self._res, _ptr(self._iw.ctypes.data), _ptr(self._w.ctypes.data), ctypes.c_int(0))
@@ -119,9 +121,8 @@ class CompiledFunction:
         else:
             address = ctypes.cast(self._fn, _ptr).value
             self._fast = fast.Function(name, tuple(self.in_names), self._checked, address,
-                                       tuple(b.size for b in self._in), tuple(b.ctypes.data for b in self._in),
-                                       max(n_arg, 1),
-                                       tuple(b.size for b in self._out), tuple(b.ctypes.data for b in self._out),
+                                       tuple(b.size for b in self._in), tuple(in_at), max(n_arg, 1),
+                                       tuple(b.size for b in self._out), tuple(out_at),
                                        max(n_res, 1), self._iw.ctypes.data, self._w.ctypes.data, self.outputs,
                                        _contiguous, (self._in, self._out, self._iw, self._w))  # fmt: skip
             self.into, self.into_finite = self._fast.into, self._fast.into_finite

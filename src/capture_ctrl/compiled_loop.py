@@ -16,8 +16,10 @@ between two output samples, which Python records.
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import re
+import weakref
 
 import numpy as np
 
@@ -42,6 +44,7 @@ __all__ = [
     "DECLINE",
     "DONE",
     "ERROR",
+    "GUARD",
     "SMALL_STEP",
     "STATE",
     "CompiledLoop",
@@ -55,8 +58,8 @@ __all__ = [
 
 #: cc_loop_run's results: the chunk ran; it stopped before step ``stop`` (Python runs it);
 #: after it (its state failed the check); in it (a generated function failed); and
-#: cc_free_run's: the step fell below its floor.
-DONE, DECLINE, STATE, ERROR, SMALL_STEP = 0, 1, 2, 3, 4
+#: cc_free_run's: the step fell below its floor; a step's end failed the plant's guard.
+DONE, DECLINE, STATE, ERROR, SMALL_STEP, GUARD = 0, 1, 2, 3, 4, 5
 
 _L, _D, _P = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 
@@ -251,7 +254,8 @@ class CompiledLoop:
             ``record(t, x)``.
         """
         if self._free is None:
-            self._free = FreeKernel(self.sc.model, self.sc.plant.model.p, self.sc.plant.d, 2, self.sc.config.simulation)
+            self._free = FreeKernel(self.sc.model, self.sc.plant.model.p, self.sc.plant.d, 2, self.sc.config.simulation,
+                                    "chain_guards")  # fmt: skip
             self._record = self.sc.model.library.symbol("cc_loop_record")
             self._record.argtypes, self._record.restype = [_P, _L, _P, _P], _L
 
@@ -409,6 +413,10 @@ def _first_difference(compiled: list[str], mirror: list[str]) -> str:
     return "the offsets"
 
 
+#: The libraries (their ctypes handles) whose layout was checked.
+_LAYOUT_CHECKED: weakref.WeakSet = weakref.WeakSet()
+
+
 def check_layout(library) -> None:
     """Check the ctypes mirrors against the compiled kernels field by field: the names in
     order (``cc_*_fields``), every offset (``cc_*_offsets``) and each struct's size.
@@ -423,6 +431,8 @@ def check_layout(library) -> None:
     RuntimeError
         A mirror that does not match (a header and a library of different versions).
     """
+    if library.handle in _LAYOUT_CHECKED:  # once per loaded library (a run checks at its start)
+        return
     for table, spec in (("fun", _Fun), ("dual", _Dual), ("loop", _LoopSpec), ("loop3d", _SpatialSpec),
                         ("free", _FreeSpec)):  # fmt: skip
         names, offsets = library.symbol(f"cc_{table}_fields"), library.symbol(f"cc_{table}_offsets")
@@ -441,6 +451,7 @@ def check_layout(library) -> None:
         size.restype = _L
         if size() != ctypes.sizeof(spec):
             raise RuntimeError(f"the compiled {symbol}() is {size()} bytes, {spec.__name__} {ctypes.sizeof(spec)}")
+    _LAYOUT_CHECKED.add(library.handle)
 
 
 class SpatialLoop:
@@ -558,12 +569,15 @@ class FreeKernel:
     n_pos : int
         Leading coordinates of the state bounded by ``max_position`` (planar 2, spatial 0).
     sim : SimSettings
+    guards : str, optional
+        The generated function ``(x, p) -> bounds`` that each step's end must keep below
+        ``max_condition`` (planar ``chain_guards``; the plant's ``guard`` raises the error).
     """
 
     #: Samples per call: one step's (a signal is handled between calls).
     BUFFER = MAX_STEP_SAMPLES + 1
 
-    def __init__(self, model, p: np.ndarray, d: np.ndarray, n_pos: int, sim):
+    def __init__(self, model, p: np.ndarray, d: np.ndarray, n_pos: int, sim, guards: str | None = None):
         check_layout(model.library)
         self._run = model.library.symbol("cc_free_run")
         self._run.argtypes, self._run.restype = [_P], ctypes.c_int
@@ -576,6 +590,9 @@ class FreeKernel:
         self._keep = [np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(d, dtype=float)]
         S.nx, S.nq, S.n_pos = nx, model.nq, n_pos
         S.free_step, S.dense = _fun(model.fn("free_step")), _fun(model.fn("dense"))
+        if guards is not None:  # the plant's guard function (x, p) -> bounds, at each step's end
+            g = model.fn(guards)
+            S.guards, S.n_guards, S.max_condition = _fun(g), math.prod(g.out_shapes[0]), sim.max_condition
         S.p, S.d = (a.ctypes.data for a in self._keep)
         S.tau, S.tol, S.x = self.tau.ctypes.data, self.tol.ctypes.data, self.x.ctypes.data
         S.h_buf, S.theta_buf = self.h.ctypes.data, self.theta.ctypes.data
@@ -629,6 +646,8 @@ class FreeKernel:
             stats.h = S.h
         if result == STATE:
             plant.check(st.t, st.x)  # raises its error
+        if result == GUARD:
+            plant.guard(st.t, st.x)  # raises its error
         if result == SMALL_STEP:
             raise SimulationError(f"t = {st.t:.4f} s: the error-controlled step fell below {MIN_STEP:g} s (error "
                                   f"norm {S.error:.3g}): the free motion is too stiff for simulation.rtol and atol; "

@@ -73,8 +73,8 @@ class Plant(Protocol):
         ...
 
     def dense(self, x: np.ndarray, F: np.ndarray, theta: float) -> np.ndarray:
-        """The state at ``t + theta h`` of the step from ``x`` whose coefficients are ``F``,
-        put on the welds.
+        """The state at ``t + theta h`` of the step from ``x`` whose coefficients are ``F``
+        (the interpolant: off the welds by its interpolation error, about the tolerance).
 
         Parameters
         ----------
@@ -180,7 +180,7 @@ class GeneratedPair:
         theta : float
         """
         self._theta[0] = theta
-        return self._dense.into(x, F, self._theta, self.p)[0].copy()
+        return self._dense.into(x, F, self._theta)[0].copy()
 
 
 @dataclass
@@ -332,6 +332,7 @@ def free_phase(st: LoopState, plant: Plant, clock: Schedule, i0: int, i1: int, t
         for ts, xs in inside:
             record(ts, xs)
         plant.check(t, x)
+        plant.guard(t, x)  # the plant's guard at each step's end (not at every sample)
         h, rejected = next_step_size(h, error, True, rejected), False
     stats.h = h
 

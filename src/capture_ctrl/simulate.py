@@ -318,13 +318,13 @@ def _step(sc: Scenario, rec: _Recorder, st: LoopState, i: int, plant: _PlanarPla
 def _free(sc: Scenario, rec: _Recorder, st: LoopState, plant: _PlanarPlant, clock: Schedule, i: int, i1: int,
           stats: FreeStats, kernel: CompiledLoop | None) -> None:  # fmt: skip
     """Steps ``i .. i1 - 1`` as a free phase (:func:`capture_ctrl.loop.free_phase`; compiled
-    with ``kernel``): the chain's guard and the recorder at each sample."""
+    with ``kernel``): the chain's guard at its start and at each step's end, the recorder at
+    each sample."""
     if i % clock.n_samp == 0:
         plant.guard(st.t, st.x)
         rec.add(st.t, st.x, st.tau, st.terms)
 
     def record(t: float, x: np.ndarray) -> None:
-        plant.guard(t, x)
         rec.add(t, x, st.tau, st.terms)
 
     tol = np.array([sc.config.simulation.rtol, sc.config.simulation.atol])
