@@ -10,7 +10,6 @@ is saved, marked incomplete).
 from __future__ import annotations
 
 import argparse
-import logging
 import math
 import signal
 import sys
@@ -24,8 +23,6 @@ from .examples import catalogue, example_path, resolve
 from .kinds import controller_names
 from .names import BUILD_LOG, COMPARED, CONTROLLERS, LOOPS, RESULT_FORMATS
 from .presets import PRESETS, SCENARIOS
-
-log = logging.getLogger("capture_ctrl")
 
 
 def _progress(args) -> bool:
@@ -488,13 +485,20 @@ class _Version(argparse.Action):
         parser.exit()
 
 
-class _Formatter(logging.Formatter):
-    """The build's stage lines as ``build: ...``, not as warnings."""
+def _configure_logging(verbose: int) -> None:
+    """Log lines on stderr (``-v``: INFO, ``-vv``: DEBUG); the build's stage lines as
+    ``build: ...``, not as warnings. (logging is imported here: ``--help`` needs none.)"""
+    import logging
 
-    def format(self, record: logging.LogRecord) -> str:
-        if record.name == BUILD_LOG:
-            return f"build: {record.getMessage()}"
-        return super().format(record)
+    class BuildLines(logging.Formatter):
+        def format(self, record: logging.LogRecord) -> str:
+            if record.name == BUILD_LOG:
+                return f"build: {record.getMessage()}"
+            return super().format(record)
+
+    logging.basicConfig(level=logging.WARNING - 10 * min(verbose, 2), format="%(levelname)s %(name)s: %(message)s")
+    for handler in logging.getLogger().handlers:
+        handler.setFormatter(BuildLines("%(levelname)s %(name)s: %(message)s"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -712,10 +716,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     except BrokenPipeError:  # `capture-ctrl --version | head -1`
         return _reader_left()
-    level = logging.WARNING - 10 * min(args.verbose, 2)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    for handler in logging.getLogger().handlers:
-        handler.setFormatter(_Formatter("%(levelname)s %(name)s: %(message)s"))
+    _configure_logging(args.verbose)
     try:  # SIGTERM unwinds like SIGINT: partial results are kept, temporaries removed
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread

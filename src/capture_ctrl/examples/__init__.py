@@ -8,8 +8,8 @@ package has them; a source checkout links ``robots/`` and ``configs/`` here.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from ..errors import ConfigError
 
@@ -18,8 +18,7 @@ __all__ = ["Example", "catalogue", "example_path", "resolve"]
 _KINDS = {"robots": "robot", "configs": "config"}
 
 
-@dataclass(frozen=True)
-class Example:
+class Example(NamedTuple):
     """One shipped example: its name, kind (robot, config or sweep), file and first comment line."""
 
     name: str
