@@ -9,6 +9,8 @@ robot's geometry (tests/reference.py), as the independent engine.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib
 import json
 import os
 import pathlib
@@ -296,11 +298,48 @@ def bench_startup() -> dict:
     return out
 
 
+@contextlib.contextmanager
+def _built_controllers():
+    """The controllers the runs inside build (the measurement reads their networks' final state)."""
+    planar, simulate3d = (importlib.import_module(f"capture_ctrl.{m}") for m in ("simulate", "simulate3d"))
+    built: list = []
+    original = planar.make_controller
+
+    def make(*args, **kwargs):
+        built.append(original(*args, **kwargs))
+        return built[-1]
+
+    planar.make_controller = simulate3d.make_controller = make  # type: ignore[assignment]
+    try:
+        yield built
+    finally:
+        planar.make_controller = simulate3d.make_controller = original  # type: ignore[assignment]
+
+
+def _networks(ctrl) -> list:
+    return list(getattr(ctrl, "networks", None) or [ctrl.rfnn])
+
+
+def _network_hot_s(net, dt: float) -> float:
+    """A period's work of one network with its bases resident (the same sample over and over:
+    ``W^T Phi`` and eq. 40 at the network's final ranks, nothing else between; the
+    memberships, 36 exponentials, left out)."""
+    mu, g = net.memberships(np.zeros(net.m)), np.full(net.s, 1e-12)
+    net.update(mu, g, dt)  # the first may extend the bases; the timed ones only project
+
+    def period():
+        net.output(mu)
+        net.update(mu, g, dt)
+
+    return per_call(period)
+
+
 def bench_periods() -> dict:
     """Issue 38, items 2 and 4: the control period of the paper's scenario and of spatial-dual's
     (20 s, rfnn-hinf), split by the controllers that leave parts out (same run): ``none``
     (the plant alone), ``pd`` (the plant, the task and the law, no network), ``rfnn-hinf``;
-    the networks' share is the difference, with their peak ranks."""
+    the networks' share is the difference, with their peak ranks. The floor: ``pd``'s period
+    plus each network's period of work with its bases resident, at the run's final ranks."""
     out: dict = {}
     for key, config in (("planar", cc.Config.preset("corrected")), ("spatial", cc.load_config("spatial-dual"))):
         model = cc.load_model(config.robot)
@@ -309,11 +348,17 @@ def bench_periods() -> dict:
         for name in ("none", "pd", "rfnn-hinf"):
             c = config.with_changes({"controller": {"name": name}})
             row[f"{name}_s"] = _best_of(lambda c=c: cc.simulate(c, model), 2)
-        r = cc.simulate(config, model)
+        with _built_controllers() as built:
+            r = cc.simulate(config, model)
         row["ranks"] = r.meta["rfnn"]["peak_ranks"]
-        row["period_us"] = (row["rfnn-hinf_s"] - row["none_s"]) / periods * 1e6 + row["none_s"] / periods * 1e6
+        row["period_us"] = row["rfnn-hinf_s"] / periods * 1e6
         row["networks_us"] = (row["rfnn-hinf_s"] - row["pd_s"]) / periods * 1e6
         row["rest_us"] = row["pd_s"] / periods * 1e6
+        nets = _networks(built[-1])
+        row["ranks_end"] = [[n.stats["r1"], n.stats["r2"]] for n in nets]
+        row["networks_hot_us"] = sum(_network_hot_s(n, config.controller.period) for n in nets) * 1e6
+        row["floor_us"] = row["rest_us"] + row["networks_hot_us"]
+        row["period_over_floor"] = row["period_us"] / row["floor_us"]
         out[key] = row
     out["spatial_over_planar_scenario"] = out["spatial"]["rfnn-hinf_s"] / out["planar"]["rfnn-hinf_s"]
     return out
@@ -412,6 +457,9 @@ def main() -> int:
     unknown = sorted(set(only) - set(sections))
     if unknown:
         ap.error(f"--only: unknown sections {', '.join(unknown)} (known: {', '.join(sections)})")
+    if args.only and not args.out.exists():
+        ap.error(f"--only keeps the other sections of an earlier full run, and {args.out} does not exist: run "
+                 "`python bench/run.py` once without --only")  # fmt: skip
     if args.only:  # each row's ratio is within one run: a section run again replaces its rows whole
         res = {**json.loads(args.out.read_text()), "created": res["created"], "machine": res["machine"]}
         res.setdefault("partial_runs", []).append({"sections": only, "created": res["created"]})
@@ -477,6 +525,12 @@ def table(res: dict, out: pathlib.Path) -> int:
         lines.append(f"| spatial-dual, 20 s under rfnn-hinf ({split(sp)}) | {fmt_t(sp['rfnn-hinf_s'])} | the paper's "
                      f"scenario ({split(pl)}) {fmt_t(pl['rfnn-hinf_s'])} | "
                      f"{pr['spatial_over_planar_scenario']:.1f}x the planar | <= 3x |")  # fmt: skip
+        for r, what, target in ((pl, "the paper's scenario", ""), (sp, "spatial-dual", "<= 1.5x")):
+            if "floor_us" in r:
+                lines.append(f"| a control period of {what}, against its floor (`pd`'s period {r['rest_us']:.0f} us + "
+                             f"the networks with their bases resident {r['networks_hot_us']:.0f} us, final ranks "
+                             f"{r['ranks_end']}) | {r['period_us']:.0f} us | floor {r['floor_us']:.0f} us | "
+                             f"{r['period_over_floor']:.2f}x the floor | {target} |")  # fmt: skip
     if "noisy_dual_s" in pe:
         lines.append(f"| `noisy` 20 s, low-rank network (bound {pe['noisy_low-rank_bound_rel']:.1e} relative; "
                      "the default `auto` takes the dual form here) "

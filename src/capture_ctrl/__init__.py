@@ -41,13 +41,15 @@ if TYPE_CHECKING:
     from .config import PRESETS, Config, load_config
     from .model import Model, load_model
     from .params import Params
+    from .predict import TargetMotion, predict_target
     from .results import SimResult
     from .robot import Arm, Grip, Link, Robot
     from .simulate import simulate
 
 #: Each lazily imported name and its module.
 _LAZY = {"kinds": "", "PRESETS": "config", "Config": "config", "load_config": "config", "Model": "model",
-         "load_model": "model", "Params": "params", "SimResult": "results", "Arm": "robot", "Grip": "robot",
+         "load_model": "model", "Params": "params", "predict_target": "predict",
+         "TargetMotion": "predict", "SimResult": "results", "Arm": "robot", "Grip": "robot",
          "Link": "robot", "Robot": "robot", "simulate": "simulate"}  # fmt: skip
 
 __all__ = [
@@ -72,10 +74,12 @@ __all__ = [
     "SimResult",
     "SimulationError",
     "SingularConfigurationError",
+    "TargetMotion",
     "UnreachablePoseError",
     "__version__",
     "load_config",
     "load_model",
+    "predict_target",
     "simulate",
 ]
 
