@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 RESULTS ?= results
 
-.PHONY: all demo test test-all generate build bench bench-robots bench-identification bench-longrun bench-partition ablation sweep lint docs clean help
+.PHONY: all demo test test-all generate build bench bench-robots bench-identification bench-longrun bench-partition bench-plan ablation sweep lint docs clean help
 
 all: demo
 
@@ -20,6 +20,7 @@ help:
 	@echo "make bench-robots          the example robots drawn, cold generation time per robot -> docs/img/robots.png"
 	@echo "make bench-identification  identification over noise, window, controllers -> docs/identification_results.md"
 	@echo "make bench-longrun         200 s runs, per-period time of both networks, the C export -> bench/longrun.md"
+	@echo "make bench-plan            planned captures as the soft grip's weight changes, against waiting -> docs/plan_front.md"
 	@echo "make bench-partition       the paper's 20 s free motion, fixed partition vs the plant -> docs/img/free_motion_energy.png"
 	@echo "make ablation  scenario x controller table and tuning search -> results/ablation/"
 	@echo "make sweep     example Monte Carlo campaign on Dask -> results/sweep/"
@@ -68,6 +69,9 @@ bench-identification: generate
 
 bench-longrun: generate
 	$(PY) bench/longrun.py
+
+bench-plan: generate
+	$(PY) bench/plan_front.py
 
 bench-partition: generate
 	$(PY) bench/free_motion_energy.py

@@ -11,4 +11,20 @@ fast-call extension for the running Python. Run ``python -m capture_ctrl_codegen
 from .fastcall import ensure_fastcall
 from .pipeline import BuildResult, build, ensure_built, find_compiler, generate
 
-__all__ = ["BuildResult", "build", "ensure_built", "ensure_fastcall", "find_compiler", "generate"]
+__all__ = ["BuildResult", "build", "ensure_built", "ensure_fastcall", "find_compiler", "free_floating", "generate"]
+
+
+def free_floating(st, p):
+    """The robot before the capture as CasADi functions (:func:`planning.free_floating`;
+    SymPy and CasADi imported on this call).
+
+    Parameters
+    ----------
+    st : Structure
+        A planar structure.
+    p : (n_p,) array
+        Its parameter vector.
+    """
+    from .planning import free_floating as functions
+
+    return functions(st, p)

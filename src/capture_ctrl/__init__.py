@@ -30,6 +30,7 @@ from .errors import (
     DivergenceError,
     Interrupted,
     LimitError,
+    PlanError,
     RiccatiError,
     SimulationError,
     SingularConfigurationError,
@@ -41,6 +42,7 @@ if TYPE_CHECKING:
     from .config import PRESETS, Config, load_config
     from .model import Model, load_model
     from .params import Params
+    from .plan import CapturePlan, plan_capture
     from .predict import TargetMotion, predict_target
     from .results import SimResult
     from .robot import Arm, Grip, Link, Robot
@@ -48,7 +50,8 @@ if TYPE_CHECKING:
 
 #: Each lazily imported name and its module.
 _LAZY = {"kinds": "", "PRESETS": "config", "Config": "config", "load_config": "config", "Model": "model",
-         "load_model": "model", "Params": "params", "predict_target": "predict",
+         "load_model": "model", "Params": "params", "plan_capture": "plan",
+         "CapturePlan": "plan", "predict_target": "predict",
          "TargetMotion": "predict", "SimResult": "results", "Arm": "robot", "Grip": "robot",
          "Link": "robot", "Robot": "robot", "simulate": "simulate"}  # fmt: skip
 
@@ -56,6 +59,7 @@ __all__ = [
     "kinds",
     "CampaignIncomplete",
     "CaptureCtrlError",
+    "CapturePlan",
     "ClosureError",
     "CodegenError",
     "Config",
@@ -64,6 +68,7 @@ __all__ = [
     "Interrupted",
     "LimitError",
     "Model",
+    "PlanError",
     "PRESETS",
     "Arm",
     "Grip",
@@ -79,6 +84,7 @@ __all__ = [
     "__version__",
     "load_config",
     "load_model",
+    "plan_capture",
     "predict_target",
     "simulate",
 ]

@@ -196,6 +196,19 @@ def cmd_identify(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    from .plan import plan_capture
+
+    cfg = _config(args)
+    out = _output_file(args.out, args.force)
+    plan = plan_capture(cfg)
+    plan.save(out)
+    if not args.quiet:
+        print(plan.summary())
+        print(f"wrote {out}")
+    return 0
+
+
 def cmd_export_controller(args) -> int:
     from .export import export_controller
 
@@ -590,6 +603,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=cmd_identify)
 
+    what = "plan the capture: the approach's joint torques and the capture time for a soft grip (IPOPT)"
+    p = sub.add_parser("plan", parents=[common], help=what)
+    p.add_argument("--config", default=None, help=cfg_help)
+    p.add_argument("--set", action="append", default=None, metavar="TABLE.KEY=VALUE", help=set_help)
+    p.add_argument("--scenario", default=None, help=scn_help)
+    p.add_argument("--out", required=True, help="the plan (.npz)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=cmd_plan)
+
     p = sub.add_parser("export-controller", parents=[common], help="the controller as a standalone C library, with a "
                        "replay check (make -C DIR check)")  # fmt: skip
     p.add_argument("--out", required=True, type=Path, help="folder to write")
@@ -688,6 +710,7 @@ HELP_EXAMPLES = {
     "sweep": ["capture-ctrl sweep --config sweep --out results/sweep --workers 2"],
     "plot": ["capture-ctrl plot run.npz", "capture-ctrl plot --results results --no-gif"],
     "identify": ["capture-ctrl identify --scenario noisy --out estimate.json"],
+    "plan": ["capture-ctrl plan --out plan.npz", "capture-ctrl plan --set plan.w_soft=1e3 --out plan.npz"],
     "export-controller": ["capture-ctrl export-controller --out ctrl && make -C ctrl check"],
     "show": ["capture-ctrl show run.npz"],
     "view": ["capture-ctrl view run.npz --out run.html"],

@@ -52,6 +52,7 @@ __all__ = [
     "Config",
     "ControllerSettings",
     "PRESETS",
+    "PlanSettings",
     "SimSettings",
     "SpatialConfig",
     "load_config",
@@ -352,6 +353,48 @@ class ScenarioSettings:
                                fit("scenario.coulomb", self.coulomb, n_joints), [self.coulomb_speed]])  # fmt: skip
 
 
+@dataclass(frozen=True)
+class PlanSettings:
+    """The planned capture (issue 39, :func:`capture_ctrl.plan.plan_capture`): its window,
+    discretisation, objective weights and bounds."""
+
+    horizon: float = _f(4.0, "s", "positive", "the plan starts this long before the waiting capture's contact "
+                        "instant (t = 0), the robot at rest in the capture pose",
+                        "not in the paper: issue 39")  # fmt: skip
+    t_c_min: float = _f(-3.0, "s", "finite", "earliest capture time, from the waiting capture's contact instant",
+                        "not in the paper: issue 39")  # fmt: skip
+    t_c_max: float = _f(1.0, "s", "finite", "latest capture time, from the waiting capture's contact instant",
+                        "not in the paper: issue 39")  # fmt: skip
+    intervals: int = _f(20, "-", "int", "collocation intervals from the plan's start to the capture (the torque is "
+                        "held over each)", "not in the paper: issue 39", kind="int")  # fmt: skip
+    degree: int = _f(4, "-", "int", "Radau collocation points per interval (order 2 degree - 1 at its ends)",
+                     "not in the paper: issue 39", kind="int")  # fmt: skip
+    w_attitude: float = _f(1.0e5, "1/(rad^2 s)", "nonnegative", "weight of the integral of the base attitude's "
+                           "squared deviation from its start over the approach",
+                           "not in the paper: issue 39")  # fmt: skip
+    w_rate: float = _f(1.0e2, "s/rad^2", "nonnegative", "weight of the integral of the base's squared spin rate "
+                       "over the approach", "not in the paper: issue 39")  # fmt: skip
+    w_effort: float = _f(1.0e-1, "1/(N^2 m^2 s)", "nonnegative", "weight of the integral of the squared joint "
+                         "torques", "not in the paper: issue 39")  # fmt: skip
+    w_soft: float = _f(1.0e4, "s^2/m^2", "nonnegative", "weight of the squared velocity of the hands relative to "
+                       "their grips at the capture (m/s and rad/s alike)", "not in the paper: issue 39")  # fmt: skip
+    w_after: float = _f(1.0e5, "s^2/rad^2", "nonnegative", "weight of the base's squared spin rate just after the "
+                        "impact", "not in the paper: issue 39")  # fmt: skip
+    max_torque: float = _f(20.0, "N m", "positive", "bound on each joint torque where the description gives no "
+                           "effort limit", "not in the paper: issue 39")  # fmt: skip
+    tolerance: float = _f(1.0e-9, "-", "positive", "IPOPT's tolerance", "not in the paper: issue 39",
+                          within=(1e-14, 1e-2, "IPOPT stops at its own floor below 1e-14"))  # fmt: skip
+    max_iter: int = _f(500, "-", "int", "IPOPT's iteration limit", "not in the paper: issue 39", kind="int")
+
+    def __post_init__(self) -> None:
+        _validate(self, "plan")
+        if not self.t_c_min < self.t_c_max:
+            raise ConfigError(f"plan.t_c_min = {self.t_c_min:g} s must be below plan.t_c_max = {self.t_c_max:g} s")
+        if self.t_c_min <= -self.horizon:
+            raise ConfigError(f"plan.t_c_min = {self.t_c_min:g} s must be after the plan's start, -plan.horizon = "
+                              f"{-self.horizon:g} s")  # fmt: skip
+
+
 def fit(label: str, values, n: int) -> np.ndarray:
     """``values`` as n entries: a list of n, or of equal entries (any length) spread to n.
 
@@ -369,7 +412,7 @@ def fit(label: str, values, n: int) -> np.ndarray:
 
 
 _TABLES = {"capture": CaptureSpec, "controller": ControllerSettings, "simulation": SimSettings,
-           "scenario": ScenarioSettings}  # fmt: skip
+           "scenario": ScenarioSettings, "plan": PlanSettings}  # fmt: skip
 _PARAM_TABLES = {"robot": [f for f in PARAM_FIELDS if f.table == "robot"],
                  "load": [f for f in PARAM_FIELDS if f.table == "load"]}  # fmt: skip
 _CAPTURE_PARAMS = [f.name for f in PARAM_FIELDS if f.table == "capture"]
@@ -404,7 +447,7 @@ def schema() -> dict[str, list[str]]:
     """Every table and its keys."""
     out = {t: [f.name for f in fs] for t, fs in _PARAM_TABLES.items()}
     out["capture"] = _CAPTURE_PARAMS + [f.name for f in dataclasses.fields(CaptureSpec)]
-    for t in ("controller", "simulation", "scenario"):
+    for t in ("controller", "simulation", "scenario", "plan"):
         out[t] = [f.name for f in dataclasses.fields(_TABLES[t])]
     return out
 
@@ -458,6 +501,7 @@ class Config:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     simulation: SimSettings = field(default_factory=SimSettings)
     scenario: ScenarioSettings = field(default_factory=ScenarioSettings)
+    plan: PlanSettings = field(default_factory=PlanSettings)
     name: str = "custom"
     flat_keys: bool = True
 
@@ -743,6 +787,7 @@ class SpatialConfig:
     name: str = "spatial"
     controller: ControllerSettings = field(default_factory=lambda: Config.preset(DEFAULT_PRESET).controller)
     scenario: ScenarioSettings = field(default_factory=ScenarioSettings)
+    plan: PlanSettings = field(default_factory=PlanSettings)
 
     def __post_init__(self) -> None:
         c, nj = self.controller, self.robot.structure.nv - 6
@@ -800,7 +845,7 @@ class SpatialConfig:
         where : str
         name : str
         """
-        tables = ("robot", "capture", "controller", "simulation", "scenario")
+        tables = ("robot", "capture", "controller", "simulation", "scenario", "plan")
         for table in data:
             if table not in tables:
                 raise ConfigError(f"{where}: unknown table [{table}] for a spatial robot ({', '.join(tables)})"
@@ -813,7 +858,7 @@ class SpatialConfig:
         capture = SpatialCapture.from_mapping(data["capture"], robot, f"{where}: capture")
         defaults = Config.preset(DEFAULT_PRESET)
         parts = {}
-        for table in ("controller", "simulation", "scenario"):
+        for table in ("controller", "simulation", "scenario", "plan"):
             body = data.get(table, {})
             known = {f.name for f in dataclasses.fields(getattr(defaults, table))}
             for key in body:
@@ -838,7 +883,7 @@ class SpatialConfig:
         """
         out = self
         for table, body in changes.items():
-            if table not in ("controller", "simulation", "scenario"):
+            if table not in ("controller", "simulation", "scenario", "plan"):
                 raise ConfigError(f"{table}.{', '.join(body)}: not a setting of a spatial scenario")
             out = dataclasses.replace(out, **{table: dataclasses.replace(getattr(out, table), **body)})
         return dataclasses.replace(out, name=name or out.name)
@@ -874,7 +919,7 @@ class SpatialConfig:
 
         tables = self.as_tables()
         text = f"# capture_ctrl configuration: {self.name} (spatial)\n" + self.robot.toml()
-        for table in ("capture", "controller", "simulation", "scenario"):
+        for table in ("capture", "controller", "simulation", "scenario", "plan"):
             text += f"\n[{table}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in tables[table].items())
         atomic_write(path, text)
 
@@ -885,7 +930,8 @@ class SpatialConfig:
             return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
 
         return {"robot": self.robot.as_dict(), "capture": self.capture.as_dict(), "controller": table(self.controller),
-                "simulation": table(self.simulation), "scenario": table(self.scenario)}  # fmt: skip
+                "simulation": table(self.simulation), "scenario": table(self.scenario),
+                "plan": table(self.plan)}  # fmt: skip
 
 
 def load_config(spec: str | Path | None = None, sets: Sequence[str] = ()) -> Config:

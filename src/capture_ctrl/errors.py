@@ -15,6 +15,7 @@ __all__ = [
     "DivergenceError",
     "Interrupted",
     "LimitError",
+    "PlanError",
     "RiccatiError",
     "SimulationError",
     "SingularConfigurationError",
@@ -45,6 +46,10 @@ class ConfigError(CaptureCtrlError, ValueError):
 
 class UnreachablePoseError(CaptureCtrlError, ValueError):
     """An arm cannot reach its touch point (out of reach, or exactly stretched)."""
+
+
+class PlanError(CaptureCtrlError, RuntimeError):
+    """A capture plan could not be found (IPOPT's status, and the bounds active at its end)."""
 
 
 class RiccatiError(CaptureCtrlError, ValueError):

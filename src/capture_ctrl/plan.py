@@ -1,0 +1,368 @@
+"""Planning the capture (issue 39): when and how to grip the target so that the impact is soft.
+
+In the paper the robot waits at rest in the capture pose and the target runs into its
+hands: the plastic impact (eq. 15) takes 26 % of the target's energy and the whole impulse
+lands on the hands. :func:`plan_capture` instead starts ``plan.horizon`` seconds before
+that contact instant, the robot at rest in the same pose and the target on its predicted
+free motion (:mod:`capture_ctrl.predict`), and solves an optimal control problem for the
+joint torques and the capture time ``t_c``: at ``t_c`` each hand is at its grip on the
+target, and the hands' velocity relative to the grips, the base's attitude deviation and
+rate over the approach, its rate just after the impact and the torque effort are small,
+as the weights of ``[plan]`` trade them. The base is unactuated and drifts as momentum
+conservation makes it (the robot's free-floating dynamics, :mod:`capture_ctrl_codegen.planning`).
+
+Discretisation: Radau collocation (``plan.degree`` points in each of ``plan.intervals``
+intervals, the torque held over an interval), solved by IPOPT through CasADi's ``Opti``.
+The collocation is of order ``2 degree - 1`` at the intervals' ends: the plan's contact
+state agrees with an independent integration of its torques (SciPy's DOP853 on the SymPy
+derivation, tests/test_plan.py) to about 1e-10.
+
+Not yet (issue 39 continues): spatial robots, executing a plan in ``simulate --plan``,
+the figures of the approach, and the sweep under uncertainty. Collisions of the target
+with the arms before ``t_c`` are not modelled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, PlanError
+
+__all__ = ["CapturePlan", "plan_capture"]
+
+#: Arrays of a plan's file, besides its JSON ``meta``.
+ARRAYS = ("t", "q", "v", "tau")
+
+
+@dataclasses.dataclass(frozen=True)
+class CapturePlan:
+    """A planned capture: the approach, the capture time and what the impact will do.
+
+    Attributes
+    ----------
+    t : (N + 1,) array
+        The collocation intervals' ends [s], from the waiting capture's contact instant
+        (the plan starts at ``-plan.horizon``, ends at ``t_c``).
+    q, v : (N + 1, n) arrays
+        The robot's coordinates and rates there.
+    tau : (N, n) array
+        The generalized forces held over each interval (the base's three are zero).
+    t_c : float
+        The capture time [s].
+    target : dict
+        The target at ``t_c``: ``pose`` ``[x_l, y_l, th_l]`` and ``rates`` (world).
+    impact, waiting : dict
+        At the planned and at the waiting capture: ``impulse`` on the target
+        ``[N s, N s, N m s]`` (world), ``hand_impulses`` (per gripping arm, the same units),
+        ``energy_before``/``energy_lost`` [J], ``base_rate_after`` [rad/s].
+    objective : dict
+        Each term of the objective, unweighted, and the weighted total.
+    solver : dict
+        IPOPT's ``status``, ``iterations`` and ``time_s``.
+    meta : dict
+        The settings, the config's name, the robot's structure and joint names.
+
+    Examples
+    --------
+    >>> plan = CapturePlan.load("plan.npz")  # written by capture-ctrl plan  # doctest: +SKIP
+    >>> print(plan.summary())                        # doctest: +SKIP
+    >>> plan.torque(plan.t_c - 0.1)                  # doctest: +SKIP
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    t_c: float
+    target: dict
+    impact: dict
+    waiting: dict
+    objective: dict
+    solver: dict
+    meta: dict
+
+    def torque(self, t: float) -> np.ndarray:
+        """The planned generalized forces held at time ``t`` (zero outside the plan).
+
+        Parameters
+        ----------
+        t : float
+            [s], from the waiting capture's contact instant.
+        """
+        k = int(np.searchsorted(self.t, t, side="right")) - 1
+        return self.tau[k].copy() if 0 <= k < len(self.tau) else np.zeros(self.q.shape[1])
+
+    def base_deviation(self) -> float:
+        """The base attitude's largest deviation from its start over the approach [rad]
+        (at the intervals' ends)."""
+        return float(np.abs(self.q[:, 2] - self.q[0, 2]).max())
+
+    def summary(self) -> str:
+        """A few lines: the solver, the capture time, the impact planned against waiting."""
+        a, w, sv = self.impact, self.waiting, self.solver
+
+        def norm(x) -> float:
+            return float(np.linalg.norm(x))
+
+        return "\n".join([
+            f"solver      IPOPT {sv['status']}, {sv['iterations']} iterations, {sv['time_s']:.2f} s",
+            f"capture     t_c = {self.t_c:.4g} s (waiting capture: 0 s), plan from {self.t[0]:.4g} s",
+            f"impulse     {norm(a['impulse']):.4g} N s, N m s on the target (waiting: {norm(w['impulse']):.4g}), "
+            f"{norm(a['impulse']) / norm(w['impulse']):.1%}",
+            f"energy lost {a['energy_lost']:.4g} J of {a['energy_before']:.4g} J (waiting: {w['energy_lost']:.4g} J of "
+            f"{w['energy_before']:.4g} J), {a['energy_lost'] / w['energy_lost']:.1%}",
+            f"base        largest attitude deviation over the approach {self.base_deviation():.3g} rad, spin just "
+            f"after the impact {a['base_rate_after']:.3g} rad/s (waiting: {w['base_rate_after']:.3g} rad/s)",
+        ])  # fmt: skip
+
+    def contact_config(self, config):
+        """``config`` with its capture at the planned contact: the base's pose and the
+        robot's rates at ``t_c`` (``capture.q_dot``), the target's pose there, so that
+        :func:`capture_ctrl.simulate` goes on from the planned impact (the free interval,
+        then the controller) as from the waiting one.
+
+        Parameters
+        ----------
+        config : Config
+            The config the plan was made for.
+
+        Raises
+        ------
+        PlanError
+            The capture pose of those poses (closed-form inverse kinematics, ``capture.elbow``)
+            is not the plan's: another elbow branch.
+        """
+        from .capture import capture_pose
+
+        q, v = self.q[-1], self.v[-1]
+        x_l, y_l, th_l = self.target["pose"]
+        out = config.with_changes({"capture": {"x0": q[0], "y0": q[1], "th0": q[2], "x_l": x_l, "y_l": y_l,
+                                               "th_l": th_l, "q_dot": list(v)}})  # fmt: skip
+        gap = float(np.abs(capture_pose(out.robot, out.capture).q - q).max())
+        if gap > 1e-6:
+            raise PlanError(f"the plan's contact pose is {gap:.3g} rad from the capture pose of capture.elbow at those "
+                            "poses: the plan ends on another elbow branch")  # fmt: skip
+        return out
+
+    def save(self, path: str | Path) -> None:
+        """Write the plan as ``.npz`` (atomically): the arrays and a JSON ``meta``.
+
+        Parameters
+        ----------
+        path : path
+        """
+        from capture_ctrl_core.fsutil import atomic_path
+
+        head = {k: getattr(self, k) for k in ("t_c", "target", "impact", "waiting", "objective", "solver", "meta")}
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **{k: getattr(self, k) for k in ARRAYS}, meta=np.array(json.dumps(head)))
+
+    @classmethod
+    def load(cls, path: str | Path) -> CapturePlan:
+        """A plan written by :meth:`save`.
+
+        Parameters
+        ----------
+        path : path
+
+        Raises
+        ------
+        ConfigError
+            Not a plan file (missing arrays, unreadable, shapes that disagree).
+        """
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                data = {k: f[k] for k in (*ARRAYS, "meta")}
+            head = json.loads(str(data.pop("meta")))
+        except (OSError, KeyError, ValueError) as exc:
+            raise ConfigError(f"{path}: not a capture plan of `capture-ctrl plan` ({exc})") from None
+        n = data["q"].shape[-1] if data["q"].ndim == 2 else -1
+        if data["v"].shape != data["q"].shape or data["tau"].shape != (len(data["t"]) - 1, n) or n < 0:
+            raise ConfigError(f"{path}: a capture plan's arrays disagree in shape (t {data['t'].shape}, q "
+                              f"{data['q'].shape}, v {data['v'].shape}, tau {data['tau'].shape})")  # fmt: skip
+        return cls(**data, **head)
+
+
+def _effort_bounds(robot, default: float) -> np.ndarray:
+    """Each joint's torque bound: its effort limit, or ``plan.max_torque``."""
+    limits = robot.joint_limits()
+    return np.array([limits.get(j, {}).get("effort", default) for j in robot.joint_names])
+
+
+def _collocation(degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Radau collocation on [0, 1]: ``C[r, j]`` the derivative at point j of the Lagrange
+    basis polynomial r (point 0 the interval's start), ``B[j]`` the quadrature weights."""
+    import casadi as ca
+
+    tau = np.array([0.0, *ca.collocation_points(degree, "radau")])
+    C, B = np.zeros((degree + 1, degree + 1)), np.zeros(degree + 1)
+    for j in range(degree + 1):
+        basis = np.poly1d([1.0])
+        for r in range(degree + 1):
+            if r != j:
+                basis *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+        C[j] = np.polyder(basis)(tau)
+        B[j] = np.polyint(basis)(1.0)
+    return C, B
+
+
+def _impact_summary(ff, q: np.ndarray, v: np.ndarray, rates: np.ndarray, mass: float, inertia: float) -> dict:
+    """What the plastic impact at ``(q, v)`` with the target at ``rates`` does (eq. 15)."""
+    v_post, rates_post = (np.asarray(x).ravel() for x in ff.impact(q, v, rates))
+    M, J = np.asarray(ff.inertia(q)), np.asarray(ff.hands(q))
+    M_l = np.diag([mass, mass, inertia])
+    # The hands' impulses on the robot: M dv = J^T lambda (the base takes no other impulse).
+    hand = np.linalg.lstsq(J.T, M @ (v_post - v), rcond=None)[0]
+
+    def energy(v_r, v_l):
+        return 0.5 * float(v_r @ M @ v_r + v_l @ M_l @ v_l)
+
+    before = energy(v, rates)
+    return {"impulse": (M_l @ (rates_post - rates)).tolist(), "hand_impulses": (-hand).reshape(-1, 3).tolist(),
+            "energy_before": before, "energy_lost": before - energy(v_post, rates_post),
+            "base_rate_after": float(v_post[2])}  # fmt: skip
+
+
+def plan_capture(config, settings=None) -> CapturePlan:
+    """Plan the capture of ``config``'s target (see the module's description).
+
+    Parameters
+    ----------
+    config : Config
+        A planar scenario: its robot, ``[capture]`` (the waiting capture: the robot's pose,
+        the target's pose and velocities at contact) and ``[plan]``.
+    settings : PlanSettings, optional
+        Instead of ``config.plan``.
+
+    Returns
+    -------
+    CapturePlan
+
+    Raises
+    ------
+    ConfigError
+        A spatial robot (not yet), or a robot whose base is not free.
+    PlanError
+        IPOPT found no plan: its status, iterations and the bounds active at its last iterate.
+
+    Examples
+    --------
+    >>> import capture_ctrl as cc
+    >>> plan = cc.plan_capture(cc.Config.preset("corrected"))    # doctest: +SKIP
+    >>> plan.impact["energy_lost"] < 0.1 * plan.waiting["energy_lost"]   # doctest: +SKIP
+    True
+    """
+    import casadi as ca
+
+    from capture_ctrl_codegen import free_floating
+
+    from .capture import capture_pose
+
+    s = config.plan if settings is None else settings
+    robot, cap = config.robot, config.capture
+    if getattr(robot, "dimension", 2) != 2:
+        raise ConfigError(f"capture planning: {robot.structure.slug} is a spatial robot; plans are for planar robots "
+                          "so far (issue 39)")  # fmt: skip
+    st = robot.structure
+    n, N, d = st.n, s.intervals, s.degree
+    q_start = capture_pose(robot, cap).q
+    ff = free_floating(st, robot.vector(st.param_names()))
+    pose0 = np.array([cap.x_l, cap.y_l, cap.th_l])
+    rates = np.array([cap.x_l_dot, cap.y_l_dot, cap.th_l_dot])  # a planar target moves uniformly (predict.py)
+    bound = _effort_bounds(robot, s.max_torque)
+    C, B = _collocation(d)
+
+    opti = ca.Opti()
+    Q, V, U = opti.variable(n, N + 1), opti.variable(n, N + 1), opti.variable(n - 3, N)
+    t_c = opti.variable()
+    h = (t_c + s.horizon) / N
+    opti.subject_to([Q[:, 0] == q_start, V[:, 0] == 0])
+    terms = {"attitude": 0, "rate": 0, "effort": 0}
+    for k in range(N):
+        Qc, Vc = opti.variable(n, d), opti.variable(n, d)
+        opti.set_initial(Qc, np.tile(q_start[:, None], (1, d)))
+        Qk, Vk = ca.horzcat(Q[:, k], Qc), ca.horzcat(V[:, k], Vc)
+        for j in range(1, d + 1):
+            opti.subject_to(Qk @ C[:, j] == h * Vk[:, j])
+            opti.subject_to(Vk @ C[:, j] == h * ff.accel(Qk[:, j], Vk[:, j], U[:, k]))
+            terms["attitude"] += B[j] * h * (Qk[2, j] - q_start[2]) ** 2
+            terms["rate"] += B[j] * h * Vk[2, j] ** 2
+        terms["effort"] += h * ca.sumsqr(U[:, k])
+        opti.subject_to([Q[:, k + 1] == Qc[:, -1], V[:, k + 1] == Vc[:, -1]])
+    pose_c = ca.DM(pose0) + ca.DM(rates) * t_c
+    opti.subject_to(ff.grip_error(Q[:, N], pose_c) == 0)
+    v_post = ff.impact(Q[:, N], V[:, N], ca.DM(rates))[0]
+    terms["soft"] = ca.sumsqr(ff.grip_rate(Q[:, N], V[:, N], pose_c, ca.DM(rates)))
+    terms["after"] = v_post[2] ** 2
+    weights = {"attitude": s.w_attitude, "rate": s.w_rate, "effort": s.w_effort, "soft": s.w_soft,
+               "after": s.w_after}  # fmt: skip
+    total = sum(weights[k] * terms[k] for k in weights)
+    opti.minimize(total)
+    opti.subject_to(opti.bounded(s.t_c_min, t_c, s.t_c_max))
+    for i in range(n - 3):
+        opti.subject_to(opti.bounded(-bound[i], U[i, :], bound[i]))
+    _joint_bounds(opti, robot, Q, V)
+    opti.set_initial(Q, np.tile(q_start[:, None], (1, N + 1)))
+    opti.set_initial(t_c, min(max(0.0, s.t_c_min), s.t_c_max))
+    opti.solver("ipopt", {"print_time": False},
+                {"print_level": 0, "sb": "yes", "tol": s.tolerance, "max_iter": s.max_iter})  # fmt: skip
+    start = time.perf_counter()
+    try:
+        sol = opti.solve()
+    except RuntimeError:
+        stats = opti.stats()
+        raise PlanError(f"plan: IPOPT found no plan ({stats.get('return_status')} after {stats.get('iter_count')} "
+                        f"iterations){_active(opti, t_c, U, bound, s)}") from None  # fmt: skip
+    elapsed = time.perf_counter() - start
+    stats = sol.stats()
+    q, v = (np.asarray(sol.value(X)).reshape(n, N + 1).T for X in (Q, V))
+    tc = float(sol.value(t_c))
+    tau = np.hstack([np.zeros((N, 3)), np.atleast_2d(sol.value(U)).reshape(n - 3, N).T])
+    t = np.linspace(-s.horizon, tc, N + 1)
+    summary = {k: float(sol.value(terms[k])) for k in weights}
+    summary["total"] = float(sol.value(total))
+    m_l, I_l = robot.target_mass, robot.target_inertia
+    return CapturePlan(
+        t=t, q=q, v=v, tau=tau, t_c=tc, target={"pose": (pose0 + rates * tc).tolist(), "rates": rates.tolist()},
+        impact=_impact_summary(ff, q[-1], v[-1], rates, m_l, I_l),
+        waiting=_impact_summary(ff, q_start, np.zeros(n), rates, m_l, I_l),
+        objective=summary,
+        solver={"status": stats["return_status"], "iterations": int(stats["iter_count"]), "time_s": elapsed},
+        meta={"config": config.name, "structure": st.slug, "joints": list(robot.joint_names),
+              "settings": dataclasses.asdict(s), "torque_bounds": bound.tolist()},
+    )  # fmt: skip
+
+
+def _joint_bounds(opti, robot, Q, V) -> None:
+    """The description's position and velocity limits at the intervals' ends."""
+    limits = robot.joint_limits()
+    for i, name in enumerate(robot.joint_names):
+        lim = limits.get(name, {})
+        if "lower" in lim:
+            opti.subject_to(Q[3 + i, :] >= lim["lower"])
+        if "upper" in lim:
+            opti.subject_to(Q[3 + i, :] <= lim["upper"])
+        if "velocity" in lim:
+            opti.subject_to(opti.bounded(-lim["velocity"], V[3 + i, :], lim["velocity"]))
+
+
+def _active(opti, t_c, U, bound: np.ndarray, s) -> str:
+    """The bounds active at IPOPT's last iterate, for the message."""
+    try:
+        tc, u = float(opti.debug.value(t_c)), np.atleast_2d(opti.debug.value(U))
+    except RuntimeError:  # pragma: no cover - no iterate to read
+        return ""
+    out = []
+    for name, value in (("plan.t_c_min", s.t_c_min), ("plan.t_c_max", s.t_c_max)):
+        if abs(tc - value) <= 1e-6 * max(1.0, abs(value)):
+            out.append(f"{name} = {value:g} s")
+    at = [i for i in range(len(bound)) if np.any(np.abs(u[i]) >= bound[i] * (1 - 1e-6))]
+    if at:
+        out.append(f"the torque bound of joints {', '.join(str(i + 1) for i in at)} ({bound[at[0]]:g} N m, "
+                   "plan.max_torque or the effort limits)")  # fmt: skip
+    return f"; active at its last iterate: {'; '.join(out)}" if out else "; no bound active at its last iterate"
