@@ -317,7 +317,7 @@ def plan_capture(config, settings=None) -> CapturePlan:
     except RuntimeError:
         stats = opti.stats()
         raise PlanError(f"plan: IPOPT found no plan ({stats.get('return_status')} after {stats.get('iter_count')} "
-                        f"iterations){_active(opti, t_c, U, bound, s)}") from None  # fmt: skip
+                        f"iterations){_active(opti, t_c, U, bound, s, robot.joint_names)}") from None  # fmt: skip
     elapsed = time.perf_counter() - start
     stats = sol.stats()
     q, v = (np.asarray(sol.value(X)).reshape(n, N + 1).T for X in (Q, V))
@@ -351,7 +351,7 @@ def _joint_bounds(opti, robot, Q, V) -> None:
             opti.subject_to(opti.bounded(-lim["velocity"], V[3 + i, :], lim["velocity"]))
 
 
-def _active(opti, t_c, U, bound: np.ndarray, s) -> str:
+def _active(opti, t_c, U, bound: np.ndarray, s, joints) -> str:
     """The bounds active at IPOPT's last iterate, for the message."""
     try:
         tc, u = float(opti.debug.value(t_c)), np.atleast_2d(opti.debug.value(U))
@@ -363,6 +363,6 @@ def _active(opti, t_c, U, bound: np.ndarray, s) -> str:
             out.append(f"{name} = {value:g} s")
     at = [i for i in range(len(bound)) if np.any(np.abs(u[i]) >= bound[i] * (1 - 1e-6))]
     if at:
-        out.append(f"the torque bound of joints {', '.join(str(i + 1) for i in at)} ({bound[at[0]]:g} N m, "
-                   "plan.max_torque or the effort limits)")  # fmt: skip
+        out.append(f"the torque bound of {', '.join(joints[i] for i in at)} ({bound[at[0]]:g} N m, plan.max_torque "
+                   "or the effort limits)")  # fmt: skip
     return f"; active at its last iterate: {'; '.join(out)}" if out else "; no bound active at its last iterate"
