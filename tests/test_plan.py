@@ -5,6 +5,9 @@ the impact recomputed by the compiled model."""
 
 from __future__ import annotations
 
+import json
+import pathlib
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -123,6 +126,13 @@ def test_a_plan_file_round_trips_and_a_bad_one_is_refused(plan, tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a plan")
     with pytest.raises(ConfigError, match="not a capture plan"):
         CapturePlan.load(tmp_path / "bad.npz")
+    with np.load(path) as f:  # a file of another version: a field of its meta missing
+        arrays = dict(f)
+    meta = json.loads(str(arrays.pop("meta")))
+    del meta["target"]
+    np.savez(tmp_path / "old.npz", **arrays, meta=np.array(json.dumps(meta)))
+    with pytest.raises(ConfigError, match="without target .*plan again"):
+        CapturePlan.load(tmp_path / "old.npz")
 
 
 def test_a_plan_out_of_reach_names_the_active_bound(config):
@@ -145,3 +155,23 @@ def test_the_command_line_writes_the_plan(tmp_path, capsys):
     assert "IPOPT Solve_Succeeded" in text and "energy lost" in text and CapturePlan.load(out).tau.shape[0] == 10
     assert main(args) != 0  # exists: refused without --force
     assert "exists" in capsys.readouterr().err
+
+
+def test_a_signal_during_the_solve_stops_the_command_without_a_file(tmp_path):
+    """SIGTERM while IPOPT iterates (CasADi swallows the handler's exception; the plan
+    raises it again): exit 143, one line, no plan written. The free-arm robot's plan takes
+    minutes, so the signal arrives before it ends on any machine."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "plan.npz"
+    cmd = [sys.executable, "-m", "capture_ctrl.cli", "plan", "--config", "robots/free-arm.toml", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=pathlib.Path(__file__).resolve().parents[1], stderr=subprocess.PIPE, text=True)
+    time.sleep(5.0)  # past the start-up (about 0.2 s); the solve takes minutes
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "interrupted by SIGTERM" in err and "Traceback" not in err
+    assert not out.exists() and not list(tmp_path.iterdir())

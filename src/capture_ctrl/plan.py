@@ -31,12 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError, PlanError
+from .errors import ConfigError, Interrupted, PlanError
 
 __all__ = ["CapturePlan", "plan_capture"]
 
-#: Arrays of a plan's file, besides its JSON ``meta``.
+#: Arrays of a plan's file, and the fields in its JSON ``meta``.
 ARRAYS = ("t", "q", "v", "tau")
+HEAD = ("t_c", "target", "impact", "waiting", "objective", "solver", "meta")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,7 +159,7 @@ class CapturePlan:
         """
         from capture_ctrl_core.fsutil import atomic_path
 
-        head = {k: getattr(self, k) for k in ("t_c", "target", "impact", "waiting", "objective", "solver", "meta")}
+        head = {k: getattr(self, k) for k in HEAD}
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, **{k: getattr(self, k) for k in ARRAYS}, meta=np.array(json.dumps(head)))
 
@@ -181,11 +182,15 @@ class CapturePlan:
             head = json.loads(str(data.pop("meta")))
         except (OSError, KeyError, ValueError) as exc:
             raise ConfigError(f"{path}: not a capture plan of `capture-ctrl plan` ({exc})") from None
+        missing = sorted(set(HEAD) - set(head))
+        if missing:
+            raise ConfigError(f"{path}: a capture plan without {', '.join(missing)} (written by another version of "
+                              "capture_ctrl): plan again with `capture-ctrl plan`")  # fmt: skip
         n = data["q"].shape[-1] if data["q"].ndim == 2 else -1
         if data["v"].shape != data["q"].shape or data["tau"].shape != (len(data["t"]) - 1, n) or n < 0:
             raise ConfigError(f"{path}: a capture plan's arrays disagree in shape (t {data['t'].shape}, q "
                               f"{data['q'].shape}, v {data['v'].shape}, tau {data['tau'].shape})")  # fmt: skip
-        return cls(**data, **head)
+        return cls(**data, **{k: head[k] for k in HEAD})
 
 
 def _effort_bounds(robot, default: float) -> np.ndarray:
@@ -313,7 +318,7 @@ def plan_capture(config, settings=None) -> CapturePlan:
                 {"print_level": 0, "sb": "yes", "tol": s.tolerance, "max_iter": s.max_iter})  # fmt: skip
     start = time.perf_counter()
     try:
-        sol = opti.solve()
+        sol = _solve(opti)
     except RuntimeError:
         stats = opti.stats()
         raise PlanError(f"plan: IPOPT found no plan ({stats.get('return_status')} after {stats.get('iter_count')} "
@@ -336,6 +341,32 @@ def plan_capture(config, settings=None) -> CapturePlan:
         meta={"config": config.name, "structure": st.slug, "joints": list(robot.joint_names),
               "settings": dataclasses.asdict(s), "torque_bounds": bound.tolist()},
     )  # fmt: skip
+
+
+def _solve(opti):
+    """``opti.solve()``; a SIGINT or SIGTERM during it is raised as :class:`Interrupted`
+    after IPOPT returns (CasADi turns the exception of a signal handler into a failed solve)."""
+    import signal
+
+    caught: list[int] = []
+
+    def note(signum, _frame):
+        caught.append(signum)
+        raise Interrupted(signum)
+
+    try:
+        previous = {sig: signal.signal(sig, note) for sig in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: no handlers to wrap
+        return opti.solve()
+    try:
+        return opti.solve()
+    except RuntimeError:
+        if caught:
+            raise Interrupted(caught[0]) from None
+        raise
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _joint_bounds(opti, robot, Q, V) -> None:
