@@ -20,7 +20,7 @@ from capture_ctrl.errors import PlanError
 from capture_ctrl.plan import plan_capture
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-WEIGHTS = (1e1, 1e2, 1e3, 3e3, 1e4, 1e5, 1e6)
+WEIGHTS = (1e1, 1e2, 1e3, 3e3, 1e4, 3e4, 1e5, 1e6)
 FREE = {"controller": {"name": "none"}, "simulation": {"t_end": 2.0}}
 
 

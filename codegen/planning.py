@@ -40,6 +40,9 @@ class FreeFloating:
         along the robot's and the target's motion (the hands' velocity relative to the grips).
     impact : casadi.Function
         ``(q, v_pre, target_rates_pre) -> (v_post, target_rates_post)``: eq. 15 at a pose on the welds.
+    accel_captured : casadi.Function
+        ``(q, v) -> v_dot``: the closed chain after the capture, free (no torque; the
+        null-space method of :func:`composites.accel_free`).
     inertia : casadi.Function
         ``q -> M``.
     hands : casadi.Function
@@ -51,6 +54,7 @@ class FreeFloating:
     grip_error: ca.Function
     grip_rate: ca.Function
     impact: ca.Function
+    accel_captured: ca.Function
     inertia: ca.Function
     hands: ca.Function
 
@@ -81,6 +85,7 @@ def free_floating(st: Structure, p: np.ndarray) -> FreeFloating:
     weld_dot = ca.jacobian(weld, q) @ v + ca.jacobian(weld, pose) @ rates
     v_pre = ca.SX.sym("v_pre", n)
     v_post, rates_post = cx.impact_free(b.o, st, b.prim, q, v_pre, rates, b.mass_l)
+    captured = cx.accel_free(b.o, st, b.prim, q, v, ca.SX.zeros(n), b.mass_l)
     return FreeFloating(
         n=n,
         accel=accel,
@@ -95,6 +100,7 @@ def free_floating(st: Structure, p: np.ndarray) -> FreeFloating:
             ["q", "v_pre", "target_rates_pre"],
             ["v_post", "target_rates_post"],
         ),  # fmt: skip
+        accel_captured=ca.Function("accel_captured", [q, v], [fold(captured)], ["q", "v"], ["v_dot"]),
         inertia=ca.Function("inertia", [q], [M], ["q"], ["M"]),
         hands=ca.Function("hands", [q], [fold(b.prim("J", q))], ["q"], ["J"]),
     )

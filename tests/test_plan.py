@@ -103,8 +103,8 @@ def test_the_planned_impact_is_soft_against_waiting(plan, config):
 
 def test_the_run_goes_on_from_the_planned_impact(plan, config):
     """simulate from the plan's contact state (the capture moved there): its impact is the
-    plan's prediction, and the approach disturbs the base less than the waiting capture's
-    free interval does (the free interval after the planned capture does not: docs/capture.md)."""
+    plan's prediction, and the base's largest deviation over the approach, the impact and
+    the 2 s free interval is below the waiting capture's (the issue's target)."""
     free = {"controller": {"name": "none"}, "simulation": {"t_end": 2.0}}
     after = cc.simulate(plan.contact_config(config).with_changes(free))
     waiting = cc.simulate(config.with_changes(free))
@@ -112,7 +112,9 @@ def test_the_run_goes_on_from_the_planned_impact(plan, config):
     assert after.meta["impact"]["energy_loss_J"] == pytest.approx(plan.impact["energy_lost"], rel=1e-6)
     assert waiting.meta["impact"]["energy_loss_J"] == pytest.approx(plan.waiting["energy_lost"], rel=1e-9)
     np.testing.assert_allclose(after.q[0], plan.q[-1], rtol=0, atol=1e-9)
-    assert plan.base_deviation() < float(np.abs(waiting.q[:, 2] - plan.q[0, 2]).max())
+    th0 = plan.q[0, 2]
+    planned = max(plan.base_deviation(), float(np.abs(after.q[:, 2] - th0).max()))
+    assert planned < float(np.abs(waiting.q[:, 2] - th0).max())
 
 
 def test_a_plan_file_round_trips_and_a_bad_one_is_refused(plan, tmp_path):

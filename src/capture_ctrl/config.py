@@ -367,16 +367,21 @@ class PlanSettings:
                         "not in the paper: issue 39")  # fmt: skip
     intervals: int = _f(20, "-", "int", "collocation intervals from the plan's start to the capture (the torque is "
                         "held over each)", "not in the paper: issue 39", kind="int")  # fmt: skip
+    t_free: float = _f(2.0, "s", "nonnegative", "the free interval after the capture that the objective's base "
+                       "terms see (the captured chain without torque; 0: the impact's instant only)",
+                       "not in the paper: issue 39 (the paper's 2 s before t_on)")  # fmt: skip
+    intervals_free: int = _f(8, "-", "int", "collocation intervals of that free interval", "not in the paper: issue 39",
+                             kind="int")  # fmt: skip
     degree: int = _f(4, "-", "int", "Radau collocation points per interval (order 2 degree - 1 at its ends)",
                      "not in the paper: issue 39", kind="int")  # fmt: skip
     w_attitude: float = _f(1.0e5, "1/(rad^2 s)", "nonnegative", "weight of the integral of the base attitude's "
-                           "squared deviation from its start over the approach",
+                           "squared deviation from its start over the approach and the free interval after it",
                            "not in the paper: issue 39")  # fmt: skip
     w_rate: float = _f(1.0e2, "s/rad^2", "nonnegative", "weight of the integral of the base's squared spin rate "
-                       "over the approach", "not in the paper: issue 39")  # fmt: skip
+                       "over the approach and the free interval after it", "not in the paper: issue 39")  # fmt: skip
     w_effort: float = _f(1.0e-1, "1/(N^2 m^2 s)", "nonnegative", "weight of the integral of the squared joint "
                          "torques", "not in the paper: issue 39")  # fmt: skip
-    w_soft: float = _f(1.0e4, "s^2/m^2", "nonnegative", "weight of the squared velocity of the hands relative to "
+    w_soft: float = _f(3.0e4, "s^2/m^2", "nonnegative", "weight of the squared velocity of the hands relative to "
                        "their grips at the capture (m/s and rad/s alike)", "not in the paper: issue 39")  # fmt: skip
     w_after: float = _f(1.0e5, "s^2/rad^2", "nonnegative", "weight of the base's squared spin rate just after the "
                         "impact", "not in the paper: issue 39")  # fmt: skip

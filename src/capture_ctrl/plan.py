@@ -7,8 +7,9 @@ that contact instant, the robot at rest in the same pose and the target on its p
 free motion (:mod:`capture_ctrl.predict`), and solves an optimal control problem for the
 joint torques and the capture time ``t_c``: at ``t_c`` each hand is at its grip on the
 target, and the hands' velocity relative to the grips, the base's attitude deviation and
-rate over the approach, its rate just after the impact and the torque effort are small,
-as the weights of ``[plan]`` trade them. The base is unactuated and drifts as momentum
+rate over the approach and over ``plan.t_free`` of the captured chain's free motion after
+the impact, its rate just after the impact and the torque effort are small, as the weights
+of ``[plan]`` trade them. The base is unactuated and drifts as momentum
 conservation makes it (the robot's free-floating dynamics, :mod:`capture_ctrl_codegen.planning`).
 
 Discretisation: Radau collocation (``plan.degree`` points in each of ``plan.intervals``
@@ -17,9 +18,9 @@ The collocation is of order ``2 degree - 1`` at the intervals' ends: the plan's 
 state agrees with an independent integration of its torques (SciPy's DOP853 on the SymPy
 derivation, tests/test_plan.py) to about 1e-10.
 
-Not yet (issue 39 continues): spatial robots, executing a plan in ``simulate --plan``,
-the figures of the approach, and the sweep under uncertainty. Collisions of the target
-with the arms before ``t_c`` are not modelled.
+Not yet (issue 39 continues): spatial robots, executing a plan's approach in
+``simulate --plan``, the figures of the approach, and the sweep under uncertainty.
+Collisions of the target with the arms before ``t_c`` are not modelled.
 """
 
 from __future__ import annotations
@@ -274,13 +275,26 @@ def plan_capture(config, settings=None) -> CapturePlan:
         raise ConfigError(f"capture planning: {robot.structure.slug} is a spatial robot; plans are for planar robots "
                           "so far (issue 39)")  # fmt: skip
     st = robot.structure
-    n, N, d = st.n, s.intervals, s.degree
     q_start = capture_pose(robot, cap).q
     ff = free_floating(st, robot.vector(st.param_names()))
     pose0 = np.array([cap.x_l, cap.y_l, cap.th_l])
     rates = np.array([cap.x_l_dot, cap.y_l_dot, cap.th_l_dot])  # a planar target moves uniformly (predict.py)
     bound = _effort_bounds(robot, s.max_torque)
+    guess = None
+    if s.t_free > 0.0:  # the captured chain's interval makes a hard start: from the plan without it
+        guess = plan_capture(config, dataclasses.replace(s, t_free=0.0))
+    return _plan(config, s, ff, q_start, pose0, rates, bound, guess)
+
+
+def _plan(config, s, ff, q_start, pose0, rates, bound, guess: CapturePlan | None) -> CapturePlan:
+    """The collocation problem of :func:`plan_capture`, solved from ``guess`` (or rest)."""
+    import casadi as ca
+
+    robot, st = config.robot, config.robot.structure
+    n, N, d = st.n, s.intervals, s.degree
     C, B = _collocation(d)
+    g_q = np.tile(q_start, (N + 1, 1)) if guess is None else guess.q
+    g_v = np.zeros((N + 1, n)) if guess is None else guess.v
 
     opti = ca.Opti()
     Q, V, U = opti.variable(n, N + 1), opti.variable(n, N + 1), opti.variable(n - 3, N)
@@ -290,7 +304,8 @@ def plan_capture(config, settings=None) -> CapturePlan:
     terms = {"attitude": 0, "rate": 0, "effort": 0}
     for k in range(N):
         Qc, Vc = opti.variable(n, d), opti.variable(n, d)
-        opti.set_initial(Qc, np.tile(q_start[:, None], (1, d)))
+        opti.set_initial(Qc, np.tile(g_q[k + 1][:, None], (1, d)))
+        opti.set_initial(Vc, np.tile(g_v[k + 1][:, None], (1, d)))
         Qk, Vk = ca.horzcat(Q[:, k], Qc), ca.horzcat(V[:, k], Vc)
         for j in range(1, d + 1):
             opti.subject_to(Qk @ C[:, j] == h * Vk[:, j])
@@ -302,6 +317,9 @@ def plan_capture(config, settings=None) -> CapturePlan:
     pose_c = ca.DM(pose0) + ca.DM(rates) * t_c
     opti.subject_to(ff.grip_error(Q[:, N], pose_c) == 0)
     v_post = ff.impact(Q[:, N], V[:, N], ca.DM(rates))[0]
+    if s.t_free > 0.0:  # the captured chain's free interval: where the base pays for a soft grip
+        v_guess = np.asarray(ff.impact(g_q[-1], g_v[-1], rates)[0]).ravel()
+        _free_interval(opti, ff, s, C, B, Q[:, N], v_post, q_start, terms, (g_q[-1], v_guess))
     terms["soft"] = ca.sumsqr(ff.grip_rate(Q[:, N], V[:, N], pose_c, ca.DM(rates)))
     terms["after"] = v_post[2] ** 2
     weights = {"attitude": s.w_attitude, "rate": s.w_rate, "effort": s.w_effort, "soft": s.w_soft,
@@ -312,8 +330,11 @@ def plan_capture(config, settings=None) -> CapturePlan:
     for i in range(n - 3):
         opti.subject_to(opti.bounded(-bound[i], U[i, :], bound[i]))
     _joint_bounds(opti, robot, Q, V)
-    opti.set_initial(Q, np.tile(q_start[:, None], (1, N + 1)))
-    opti.set_initial(t_c, min(max(0.0, s.t_c_min), s.t_c_max))
+    opti.set_initial(Q, g_q.T)
+    opti.set_initial(V, g_v.T)
+    if guess is not None:
+        opti.set_initial(U, guess.tau[:, 3:].T)
+    opti.set_initial(t_c, min(max(0.0, s.t_c_min), s.t_c_max) if guess is None else guess.t_c)
     opti.solver("ipopt", {"print_time": False},
                 {"print_level": 0, "sb": "yes", "tol": s.tolerance, "max_iter": s.max_iter})  # fmt: skip
     start = time.perf_counter()
@@ -325,6 +346,9 @@ def plan_capture(config, settings=None) -> CapturePlan:
                         f"iterations){_active(opti, t_c, U, bound, s, robot.joint_names)}") from None  # fmt: skip
     elapsed = time.perf_counter() - start
     stats = sol.stats()
+    if guess is not None:  # both stages
+        elapsed += guess.solver["time_s"]
+        stats = {**stats, "iter_count": stats["iter_count"] + guess.solver["iterations"]}
     q, v = (np.asarray(sol.value(X)).reshape(n, N + 1).T for X in (Q, V))
     tc = float(sol.value(t_c))
     tau = np.hstack([np.zeros((N, 3)), np.atleast_2d(sol.value(U)).reshape(n - 3, N).T])
@@ -341,6 +365,27 @@ def plan_capture(config, settings=None) -> CapturePlan:
         meta={"config": config.name, "structure": st.slug, "joints": list(robot.joint_names),
               "settings": dataclasses.asdict(s), "torque_bounds": bound.tolist()},
     )  # fmt: skip
+
+
+def _free_interval(opti, ff, s, C, B, q_c, v_c, q_start, terms, guess) -> None:
+    """Collocation of the captured chain, free, over ``plan.t_free`` after the impact, its
+    base terms added to ``terms``; ``guess``: the contact pose and the rates after the impact."""
+    import casadi as ca
+
+    n, d, M = q_c.shape[0], C.shape[0] - 1, s.intervals_free
+    h = s.t_free / M
+    q, v = q_c, v_c
+    for _ in range(M):
+        Qc, Vc = opti.variable(n, d), opti.variable(n, d)
+        opti.set_initial(Qc, np.tile(guess[0][:, None], (1, d)))
+        opti.set_initial(Vc, np.tile(guess[1][:, None], (1, d)))
+        Qk, Vk = ca.horzcat(q, Qc), ca.horzcat(v, Vc)
+        for j in range(1, d + 1):
+            opti.subject_to(Qk @ C[:, j] == h * Vk[:, j])
+            opti.subject_to(Vk @ C[:, j] == h * ff.accel_captured(Qk[:, j], Vk[:, j]))
+            terms["attitude"] += B[j] * h * (Qk[2, j] - q_start[2]) ** 2
+            terms["rate"] += B[j] * h * Vk[2, j] ** 2
+        q, v = Qc[:, -1], Vc[:, -1]
 
 
 def _solve(opti):
