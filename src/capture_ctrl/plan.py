@@ -263,8 +263,6 @@ def plan_capture(config, settings=None) -> CapturePlan:
     >>> plan.impact["energy_lost"] < 0.1 * plan.waiting["energy_lost"]   # doctest: +SKIP
     True
     """
-    import casadi as ca
-
     from capture_ctrl_codegen import free_floating
 
     from .capture import capture_pose
