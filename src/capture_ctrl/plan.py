@@ -280,7 +280,7 @@ def plan_capture(config, settings=None) -> CapturePlan:
     bound = _effort_bounds(robot, s.max_torque)
     guess = None
     if s.t_free > 0.0:  # the captured chain's interval makes a hard start: from the plan without it
-        guess = plan_capture(config, dataclasses.replace(s, t_free=0.0))
+        guess = _plan(config, dataclasses.replace(s, t_free=0.0), ff, q_start, pose0, rates, bound, None)
     return _plan(config, s, ff, q_start, pose0, rates, bound, guess)
 
 
