@@ -252,7 +252,7 @@ def plan_capture(config, settings=None) -> CapturePlan:
     Raises
     ------
     ConfigError
-        A spatial robot (not yet), or a robot whose base is not free.
+        A spatial robot (not yet).
     PlanError
         IPOPT found no plan: its status, iterations and the bounds active at its last iterate.
 
