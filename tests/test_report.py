@@ -159,6 +159,33 @@ def test_a_reader_of_the_paper_finds_units_symbols_one_format_results_and_a_cita
     assert f"version = {{{__version__}}}" in cite and cite.count("{") == cite.count("}")
 
 
+def _build_errors(stderr: str) -> list[str]:
+    """The error lines of a Sphinx build's stderr, without the Jupyter kernel's shutdown
+    noise: tornado's "Uncaught exception in ZMQStream callback" and the traceback it prints
+    (a race in the kernel's I/O loop as a notebook's kernel stops, seen under load; a cell's
+    error fails the build itself, nb_execution_raise_on_error)."""
+    out, noise = [], False
+    for line in stderr.splitlines():
+        if "Uncaught exception in ZMQStream callback" in line:
+            noise = True
+            continue
+        part_of_it = line.startswith((" ", "Traceback", "During handling", "The above exception"))
+        if noise and (part_of_it or re.match(r"[\w.]+(Error|Exception)\b", line)):
+            continue
+        noise = False
+        if "ERROR" in line or "Traceback" in line:
+            out.append(line)
+    return out
+
+
+def test_the_build_errors_leave_out_only_the_kernels_shutdown_noise():
+    noise = ("ERROR:tornado.general:Uncaught exception in ZMQStream callback\nTraceback (most recent call last):\n"
+             '  File "x.py", line 1, in f\n    g()\nzmq.error.ZMQError: Socket operation on non-socket\n')  # fmt: skip
+    assert _build_errors(noise) == []
+    real = "docs/x.md:3: ERROR: Unknown directive type\nTraceback (most recent call last):\n"
+    assert _build_errors(noise + real) == real.splitlines()
+
+
 @pytest.mark.slow
 def test_the_docs_site_renders_the_guide_and_runs_every_tutorial(tmp_path):
     """Issue 37, item 6: ``make docs``'s build: the guide pages from docs/*.md, the API pages,
@@ -173,7 +200,7 @@ def test_the_docs_site_renders_the_guide_and_runs_every_tutorial(tmp_path):
                str(tmp_path / "doctrees")]  # fmt: skip
     done = subprocess.run(command, capture_output=True, text=True, timeout=1500)
     assert done.returncode == 0, done.stderr[-2000:]
-    errors = [line for line in done.stderr.splitlines() if "ERROR" in line or "Traceback" in line]
+    errors = _build_errors(done.stderr)
     assert not errors, errors
     for page in ("model", "robots", "controller", "architecture", "api/runtime"):
         assert (out / f"{page}.html").is_file(), page
