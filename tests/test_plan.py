@@ -157,6 +157,7 @@ def test_the_command_line_writes_the_plan(tmp_path, capsys):
     assert "IPOPT Solve_Succeeded" in text and "energy lost" in text and CapturePlan.load(out).tau.shape[0] == 10
     assert main(args) != 0  # exists: refused without --force
     assert "exists" in capsys.readouterr().err
+    assert main(["show", str(out)]) == 0 and "capture     t_c = " in capsys.readouterr().out
 
 
 def test_a_signal_during_the_solve_stops_the_command_without_a_file(tmp_path):

@@ -229,7 +229,15 @@ def cmd_export_controller(args) -> int:
 def cmd_show(args) -> int:
     from .results import SimResult
 
-    print(SimResult.load(args.run).summary())
+    try:
+        print(SimResult.load(args.run).summary())
+    except ConfigError as not_a_run:  # a plan of `capture-ctrl plan`, or neither
+        from .plan import CapturePlan
+
+        try:
+            print(CapturePlan.load(args.run).summary())
+        except ConfigError:
+            raise not_a_run from None
     return 0
 
 
@@ -628,7 +636,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "saturated (its certified bound exceeded the tolerance)")  # fmt: skip
     p.set_defaults(func=cmd_export_controller)
 
-    p = sub.add_parser("show", parents=[common], help="a short summary of one run")
+    p = sub.add_parser("show", parents=[common], help="a short summary of one run (or of a plan)")
     p.add_argument("run", help=f"a result file of simulate ({', '.join(RESULT_FORMATS)})")
     p.set_defaults(func=cmd_show)
 
