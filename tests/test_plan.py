@@ -126,8 +126,10 @@ def test_a_plan_file_round_trips_and_a_bad_one_is_refused(plan, tmp_path):
     np.testing.assert_array_equal(back.torque(plan.t[0]), plan.tau[0])
     np.testing.assert_array_equal(back.torque(plan.t_c + 1.0), 0.0)
     (tmp_path / "bad.npz").write_bytes(b"not a plan")
-    with pytest.raises(ConfigError, match="not a capture plan"):
-        CapturePlan.load(tmp_path / "bad.npz")
+    (tmp_path / "cut.npz").write_bytes(path.read_bytes()[:2000])  # truncated
+    for bad in ("bad.npz", "cut.npz"):
+        with pytest.raises(ConfigError, match="not a capture plan"):
+            CapturePlan.load(tmp_path / bad)
     with np.load(path) as f:  # a file of another version: a field of its meta missing
         arrays = dict(f)
     meta = json.loads(str(arrays.pop("meta")))

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -181,8 +182,9 @@ class CapturePlan:
             with np.load(path, allow_pickle=False) as f:
                 data = {k: f[k] for k in (*ARRAYS, "meta")}
             head = json.loads(str(data.pop("meta")))
-        except (OSError, KeyError, ValueError) as exc:
-            raise ConfigError(f"{path}: not a capture plan of `capture-ctrl plan` ({exc})") from None
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            why = f"{type(exc).__name__}: {exc}"
+            raise ConfigError(f"{path}: not a capture plan of `capture-ctrl plan` ({why})") from None
         missing = sorted(set(HEAD) - set(head))
         if missing:
             raise ConfigError(f"{path}: a capture plan without {', '.join(missing)} (written by another version of "
