@@ -291,8 +291,8 @@ def _plan(config, s, ff, q_start, pose0, rates, bound, guess: CapturePlan | None
     import casadi as ca
 
     robot, st = config.robot, config.robot.structure
-    n, N, d = st.n, s.intervals, s.degree
-    C, B = _collocation(d)
+    n, N = st.n, s.intervals
+    C, B = _collocation(s.degree)
     g_q = np.tile(q_start, (N + 1, 1)) if guess is None else guess.q
     g_v = np.zeros((N + 1, n)) if guess is None else guess.v
 
@@ -303,23 +303,19 @@ def _plan(config, s, ff, q_start, pose0, rates, bound, guess: CapturePlan | None
     opti.subject_to([Q[:, 0] == q_start, V[:, 0] == 0])
     terms = {"attitude": 0, "rate": 0, "effort": 0}
     for k in range(N):
-        Qc, Vc = opti.variable(n, d), opti.variable(n, d)
-        opti.set_initial(Qc, np.tile(g_q[k + 1][:, None], (1, d)))
-        opti.set_initial(Vc, np.tile(g_v[k + 1][:, None], (1, d)))
-        Qk, Vk = ca.horzcat(Q[:, k], Qc), ca.horzcat(V[:, k], Vc)
-        for j in range(1, d + 1):
-            opti.subject_to(Qk @ C[:, j] == h * Vk[:, j])
-            opti.subject_to(Vk @ C[:, j] == h * ff.accel(Qk[:, j], Vk[:, j], U[:, k]))
-            terms["attitude"] += B[j] * h * (Qk[2, j] - q_start[2]) ** 2
-            terms["rate"] += B[j] * h * Vk[2, j] ** 2
+        end = _collocate(opti, C, B, (Q[:, k], V[:, k]), h, lambda q, v, u=U[:, k]: ff.accel(q, v, u),
+                         (g_q[k + 1], g_v[k + 1]), q_start[2], terms)  # fmt: skip
         terms["effort"] += h * ca.sumsqr(U[:, k])
-        opti.subject_to([Q[:, k + 1] == Qc[:, -1], V[:, k + 1] == Vc[:, -1]])
+        opti.subject_to([Q[:, k + 1] == end[0], V[:, k + 1] == end[1]])
     pose_c = ca.DM(pose0) + ca.DM(rates) * t_c
     opti.subject_to(ff.grip_error(Q[:, N], pose_c) == 0)
     v_post = ff.impact(Q[:, N], V[:, N], ca.DM(rates))[0]
     if s.t_free > 0.0:  # the captured chain's free interval: where the base pays for a soft grip
-        v_guess = np.asarray(ff.impact(g_q[-1], g_v[-1], rates)[0]).ravel()
-        _free_interval(opti, ff, s, C, B, Q[:, N], v_post, q_start, terms, (g_q[-1], v_guess))
+        after = (g_q[-1], np.asarray(ff.impact(g_q[-1], g_v[-1], rates)[0]).ravel())
+        state = (Q[:, N], v_post)
+        for _ in range(s.intervals_free):
+            state = _collocate(opti, C, B, state, s.t_free / s.intervals_free, ff.accel_captured, after, q_start[2],
+                               terms)  # fmt: skip
     terms["soft"] = ca.sumsqr(ff.grip_rate(Q[:, N], V[:, N], pose_c, ca.DM(rates)))
     terms["after"] = v_post[2] ** 2
     weights = {"attitude": s.w_attitude, "rate": s.w_rate, "effort": s.w_effort, "soft": s.w_soft,
@@ -367,25 +363,23 @@ def _plan(config, s, ff, q_start, pose0, rates, bound, guess: CapturePlan | None
     )  # fmt: skip
 
 
-def _free_interval(opti, ff, s, C, B, q_c, v_c, q_start, terms, guess) -> None:
-    """Collocation of the captured chain, free, over ``plan.t_free`` after the impact, its
-    base terms added to ``terms``; ``guess``: the contact pose and the rates after the impact."""
+def _collocate(opti, C, B, start, h, accel, guess, th0: float, terms: dict):
+    """One Radau interval of ``v_dot = accel(q, v)`` from ``start = (q, v)`` over ``h``: its
+    collocation states, guessed at ``guess = (q, v)``, and their defects; the base's
+    attitude (from ``th0``) and rate terms added to ``terms``. Returns the interval's end."""
     import casadi as ca
 
-    n, d, M = q_c.shape[0], C.shape[0] - 1, s.intervals_free
-    h = s.t_free / M
-    q, v = q_c, v_c
-    for _ in range(M):
-        Qc, Vc = opti.variable(n, d), opti.variable(n, d)
-        opti.set_initial(Qc, np.tile(guess[0][:, None], (1, d)))
-        opti.set_initial(Vc, np.tile(guess[1][:, None], (1, d)))
-        Qk, Vk = ca.horzcat(q, Qc), ca.horzcat(v, Vc)
-        for j in range(1, d + 1):
-            opti.subject_to(Qk @ C[:, j] == h * Vk[:, j])
-            opti.subject_to(Vk @ C[:, j] == h * ff.accel_captured(Qk[:, j], Vk[:, j]))
-            terms["attitude"] += B[j] * h * (Qk[2, j] - q_start[2]) ** 2
-            terms["rate"] += B[j] * h * Vk[2, j] ** 2
-        q, v = Qc[:, -1], Vc[:, -1]
+    n, d = start[0].shape[0], C.shape[0] - 1
+    Qc, Vc = opti.variable(n, d), opti.variable(n, d)
+    opti.set_initial(Qc, np.tile(guess[0][:, None], (1, d)))
+    opti.set_initial(Vc, np.tile(guess[1][:, None], (1, d)))
+    Qk, Vk = ca.horzcat(start[0], Qc), ca.horzcat(start[1], Vc)
+    for j in range(1, d + 1):
+        opti.subject_to(Qk @ C[:, j] == h * Vk[:, j])
+        opti.subject_to(Vk @ C[:, j] == h * accel(Qk[:, j], Vk[:, j]))
+        terms["attitude"] += B[j] * h * (Qk[2, j] - th0) ** 2
+        terms["rate"] += B[j] * h * Vk[2, j] ** 2
+    return Qc[:, -1], Vc[:, -1]
 
 
 def _solve(opti):
