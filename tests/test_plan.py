@@ -55,6 +55,7 @@ def test_the_plan_converges_from_rest_in_the_waiting_pose(plan, config):
     np.testing.assert_allclose(plan.q[0], capture_pose(config.robot, config.capture).q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(plan.v[0], 0.0, rtol=0, atol=1e-12)
     assert config.plan.t_c_min - 1e-9 <= plan.t_c <= config.plan.t_c_max + 1e-9
+    assert plan.grip_distance[0].min() > 0.1 and plan.grip_distance[-1].max() <= 1e-9  # it approaches, then grips
     assert np.all(plan.tau[:, :3] == 0.0)  # the base is not actuated
     assert np.abs(plan.tau).max() <= config.plan.max_torque * (1 + 1e-8)
 
@@ -160,6 +161,10 @@ def test_the_command_line_writes_the_plan(tmp_path, capsys):
     assert main(args) != 0  # exists: refused without --force
     assert "exists" in capsys.readouterr().err
     assert main(["show", str(out)]) == 0 and "capture     t_c = " in capsys.readouterr().out
+    assert main(["plot", str(out), "--out", str(tmp_path / "fig")]) == 0
+    names = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert names == [f"plan_{k}.{e}" for k in ("base_attitude", "grips", "torques") for e in ("png", "svg")]
+    assert all(p.stat().st_size > 1000 for p in (tmp_path / "fig").iterdir())
 
 
 def test_a_signal_during_the_solve_stops_the_command_without_a_file(tmp_path):

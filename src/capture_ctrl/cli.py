@@ -158,10 +158,16 @@ def summary_table(rows: list[dict]) -> str:
 def cmd_plot(args) -> int:
     from .plotting import plot_all, plot_run
 
-    if args.run:  # one simulate output
+    if args.run:  # one simulate output, or a plan
         run = Path(args.run)
         out = Path(args.out or args.out_dir or run.with_name(run.stem + "_figures"))
-        written = plot_run(run, out, gif=not args.no_gif, say=None if args.quiet else _say)
+        plan = _plan_or_none(run)
+        if plan is not None:
+            from .plotting import plot_plan
+
+            written = plot_plan(plan, out)
+        else:
+            written = plot_run(run, out, gif=not args.no_gif, say=None if args.quiet else _say)
     else:
         written = plot_all(Path(args.results), Path(args.out_dir) if args.out_dir else None, gif=not args.no_gif,
                            progress=_progress(args))  # fmt: skip
@@ -226,18 +232,21 @@ def cmd_export_controller(args) -> int:
     return 0
 
 
+def _plan_or_none(path):
+    """The plan in ``path`` (of `capture-ctrl plan`), or None for any other file."""
+    from .plan import CapturePlan
+
+    try:
+        return CapturePlan.load(path)
+    except ConfigError:
+        return None
+
+
 def cmd_show(args) -> int:
     from .results import SimResult
 
-    try:
-        print(SimResult.load(args.run).summary())
-    except ConfigError as not_a_run:  # a plan of `capture-ctrl plan`, or neither
-        from .plan import CapturePlan
-
-        try:
-            print(CapturePlan.load(args.run).summary())
-        except ConfigError:
-            raise not_a_run from None
+    plan = _plan_or_none(args.run)
+    print(plan.summary() if plan is not None else SimResult.load(args.run).summary())
     return 0
 
 
@@ -594,7 +603,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("plot", parents=[common], help="figures (PNG, SVG, GIF) of one run, or of a compare folder")
-    p.add_argument("run", nargs="?", default=None, help=f"a result file of simulate ({', '.join(RESULT_FORMATS)})")
+    p.add_argument("run", nargs="?", default=None, help=f"a result file of simulate ({', '.join(RESULT_FORMATS)}), or "
+                   "a plan of `capture-ctrl plan`")  # fmt: skip
     p.add_argument("--out", default=None, help="figure folder for RUN (default: RUN_figures/ beside it)")
     p.add_argument("--results", default="results", help="folder written by compare (default: %(default)s)")
     p.add_argument("--out-dir", default=None, help="figure folder (default: RESULTS/figures)")

@@ -19,7 +19,7 @@ state agrees with an independent integration of its torques (SciPy's DOP853 on t
 derivation, tests/test_plan.py) to about 1e-10.
 
 Not yet (issue 39 continues): spatial robots, executing a plan's approach in
-``simulate --plan``, the figures of the approach, and the sweep under uncertainty.
+``simulate --plan``, the report's comparison, and the sweep under uncertainty.
 Collisions of the target with the arms before ``t_c`` are not modelled.
 """
 
@@ -38,7 +38,7 @@ from .errors import ConfigError, Interrupted, PlanError
 __all__ = ["CapturePlan", "plan_capture"]
 
 #: Arrays of a plan's file, and the fields in its JSON ``meta``.
-ARRAYS = ("t", "q", "v", "tau")
+ARRAYS = ("t", "q", "v", "tau", "grip_distance", "grip_speed")
 HEAD = ("t_c", "target", "impact", "waiting", "objective", "solver", "meta")
 
 
@@ -55,6 +55,9 @@ class CapturePlan:
         The robot's coordinates and rates there.
     tau : (N, n) array
         The generalized forces held over each interval (the base's three are zero).
+    grip_distance, grip_speed : (N + 1, g) arrays
+        Each gripping hand's distance [m] to its grip on the predicted target and its speed
+        relative to it [m/s] there (0 at ``t_c``, the latter by the soft term's weight).
     t_c : float
         The capture time [s].
     target : dict
@@ -81,6 +84,8 @@ class CapturePlan:
     q: np.ndarray
     v: np.ndarray
     tau: np.ndarray
+    grip_distance: np.ndarray
+    grip_speed: np.ndarray
     t_c: float
     target: dict
     impact: dict
@@ -190,7 +195,14 @@ class CapturePlan:
             raise ConfigError(f"{path}: a capture plan without {', '.join(missing)} (written by another version of "
                               "capture_ctrl): plan again with `capture-ctrl plan`")  # fmt: skip
         n = data["q"].shape[-1] if data["q"].ndim == 2 else -1
-        if data["v"].shape != data["q"].shape or data["tau"].shape != (len(data["t"]) - 1, n) or n < 0:
+        nodes = (len(data["t"]),)
+        if (
+            data["v"].shape != data["q"].shape
+            or data["tau"].shape != (len(data["t"]) - 1, n)
+            or n < 0
+            or data["grip_distance"].shape[:1] != nodes
+            or data["grip_speed"].shape != data["grip_distance"].shape
+        ):
             raise ConfigError(f"{path}: a capture plan's arrays disagree in shape (t {data['t'].shape}, q "
                               f"{data['q'].shape}, v {data['v'].shape}, tau {data['tau'].shape})")  # fmt: skip
         return cls(**data, **{k: head[k] for k in HEAD})
@@ -217,6 +229,13 @@ def _collocation(degree: int) -> tuple[np.ndarray, np.ndarray]:
         C[j] = np.polyder(basis)(tau)
         B[j] = np.polyint(basis)(1.0)
     return C, B
+
+
+def _grip_motion(ff, q, v, pose, rates) -> tuple[np.ndarray, np.ndarray]:
+    """Each gripping hand's distance to its grip and its speed relative to it."""
+    e = np.asarray(ff.grip_error(q, pose)).reshape(-1, 3)
+    e_dot = np.asarray(ff.grip_rate(q, v, pose, rates)).reshape(-1, 3)
+    return np.hypot(e[:, 0], e[:, 1]), np.hypot(e_dot[:, 0], e_dot[:, 1])
 
 
 def _impact_summary(ff, q: np.ndarray, v: np.ndarray, rates: np.ndarray, mass: float, inertia: float) -> dict:
@@ -349,11 +368,14 @@ def _plan(config, s, ff, q_start, pose0, rates, bound, guess: CapturePlan | None
     tc = float(sol.value(t_c))
     tau = np.hstack([np.zeros((N, 3)), np.atleast_2d(sol.value(U)).reshape(n - 3, N).T])
     t = np.linspace(-s.horizon, tc, N + 1)
+    grips = [_grip_motion(ff, q[k], v[k], pose0 + rates * t[k], rates) for k in range(N + 1)]
     summary = {k: float(sol.value(terms[k])) for k in weights}
     summary["total"] = float(sol.value(total))
     m_l, I_l = robot.target_mass, robot.target_inertia
     return CapturePlan(
-        t=t, q=q, v=v, tau=tau, t_c=tc, target={"pose": (pose0 + rates * tc).tolist(), "rates": rates.tolist()},
+        t=t, q=q, v=v, tau=tau, grip_distance=np.array([g[0] for g in grips]),
+        grip_speed=np.array([g[1] for g in grips]), t_c=tc,
+        target={"pose": (pose0 + rates * tc).tolist(), "rates": rates.tolist()},
         impact=_impact_summary(ff, q[-1], v[-1], rates, m_l, I_l),
         waiting=_impact_summary(ff, q_start, np.zeros(n), rates, m_l, I_l),
         objective=summary,

@@ -378,3 +378,58 @@ def plot_run(path: Path, out_dir: Path, gif: bool = True, say: Callable[[str], N
         _animate(r, model, p, say=say)
         written.append(p)
     return written
+
+
+def plot_plan(plan, out_dir: Path) -> list[Path]:
+    """The figures of a capture plan (:class:`capture_ctrl.plan.CapturePlan`): the base's
+    attitude over the approach, the hands' distance and relative speed to their grips, and
+    the joint torques, each with the capture time marked.
+
+    Parameters
+    ----------
+    plan : CapturePlan
+    out_dir : path
+        Figure folder (created).
+
+    Returns
+    -------
+    list of Path
+        The files written (PNG and SVG of each figure).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    t, joints = plan.t, plan.meta["joints"]
+
+    def mark(ax) -> None:
+        ax.axvline(plan.t_c, color="k", lw=0.8, ls="--", label=f"capture, t_c = {plan.t_c:.3g} s")
+        ax.axvline(0.0, color="0.6", lw=0.8, ls=":", label="the waiting capture's contact")
+        ax.set_xlabel("t [s] from the waiting capture's contact")
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(t, plan.q[:, 2] - plan.q[0, 2], "o-", ms=3, label="th0 - th0(start)")
+    mark(ax)
+    ax.set(ylabel="[rad]", title="planned approach: base attitude")
+    ax.legend(fontsize=8)
+    _save(fig, out_dir, "plan_base_attitude", written)
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.4), sharex=True)
+    for i in range(plan.grip_distance.shape[1]):
+        a1.semilogy(t, np.maximum(plan.grip_distance[:, i], 1e-16), "o-", ms=3, label=f"hand {i + 1}")
+        a2.plot(t, plan.grip_speed[:, i], "o-", ms=3, label=f"hand {i + 1}")
+    a1.set(ylabel="distance to the grip [m]", title="planned approach: the hands and their grips")
+    a2.set(ylabel="speed relative to the grip [m/s]")
+    mark(a2)
+    a1.legend(fontsize=8)
+    a2.legend(fontsize=8)
+    _save(fig, out_dir, "plan_grips", written)
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    colors = plt.get_cmap("tab10")
+    for i, name in enumerate(joints):
+        ax.stairs(plan.tau[:, 3 + i], t, color=colors(i % 10), label=name)
+    mark(ax)
+    ax.set(ylabel="joint torque [N m]", title="planned approach: torques (held over each interval)")
+    ax.legend(fontsize=7, ncol=3)
+    _save(fig, out_dir, "plan_torques", written)
+    return written
