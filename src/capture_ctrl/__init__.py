@@ -24,6 +24,7 @@ from ._version import __version__
 from .errors import (
     CampaignIncomplete,
     CaptureCtrlError,
+    CaptureMissedError,
     ClosureError,
     CodegenError,
     ConfigError,
@@ -59,6 +60,7 @@ __all__ = [
     "kinds",
     "CampaignIncomplete",
     "CaptureCtrlError",
+    "CaptureMissedError",
     "CapturePlan",
     "ClosureError",
     "CodegenError",

@@ -90,8 +90,13 @@ def cmd_simulate(args) -> int:
     for p in outputs:
         result_format(p)  # a format that exists, before any work
         _output_file(p, args.force)
+    plan = None
+    if args.plan is not None:
+        from .plan import CapturePlan
+
+        plan = CapturePlan.load(args.plan)
     try:
-        result = simulate(cfg, progress=_progress(args), check=False, loop=args.loop)
+        result = simulate(cfg, progress=_progress(args), check=False, loop=args.loop, plan=plan)
     except Interrupted as exc:
         if exc.result is not None:
             _save(exc.result, outputs, args)
@@ -575,6 +580,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="run.npz", help="result file: .npz, .nc (netCDF, CF conventions) or .csv "
                    "(default: %(default)s)")  # fmt: skip
     p.add_argument("--csv", action="store_true", help="also write the result as CSV beside --out")
+    p.add_argument("--plan", default=None, metavar="PLAN.npz", help="capture as planned (a file of capture-ctrl "
+                   "plan): its approach on the plant, the contact and the impact, then the run (t < 0 over the "
+                   "approach)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="overwrite existing output")
     p.set_defaults(func=cmd_simulate)
 

@@ -390,6 +390,14 @@ class PlanSettings:
     tolerance: float = _f(1.0e-9, "-", "positive", "IPOPT's tolerance", "not in the paper: issue 39",
                           within=(1e-14, 1e-2, "IPOPT stops at its own floor below 1e-14"))  # fmt: skip
     max_iter: int = _f(500, "-", "int", "IPOPT's iteration limit", "not in the paper: issue 39", kind="int")
+    track_kp: float = _f(400.0, "N m/rad", "nonnegative", "simulate --plan: stiffness of the joint-space tracking "
+                         "term added to the planned torques (about the approach the controller's model predicts)",
+                         "not in the paper: issue 39")  # fmt: skip
+    track_kd: float = _f(40.0, "N m s/rad", "nonnegative", "simulate --plan: damping of that tracking term",
+                         "not in the paper: issue 39")  # fmt: skip
+    capture_radius: float = _f(0.01, "m", "positive", "simulate --plan: the grippers close when every gripping hand "
+                               "is this near its grip at the nearest approach; farther is a missed capture",
+                               "not in the paper: issue 39")  # fmt: skip
 
     def __post_init__(self) -> None:
         _validate(self, "plan")

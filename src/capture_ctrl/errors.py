@@ -9,6 +9,7 @@ from capture_ctrl_core.errors import CaptureCtrlError, CodegenError
 __all__ = [
     "CampaignIncomplete",
     "CaptureCtrlError",
+    "CaptureMissedError",
     "ClosureError",
     "CodegenError",
     "ConfigError",
@@ -119,6 +120,11 @@ class DivergenceError(SimulationError):
 
 class ClosureError(DivergenceError):
     """The weld residual exceeded ``simulation.max_closure``: the chain came apart."""
+
+
+class CaptureMissedError(SimulationError):
+    """A planned approach ended with a gripping hand farther from its grip than
+    ``plan.capture_radius`` (``simulate --plan``)."""
 
 
 class LimitError(SimulationError):

@@ -13,10 +13,12 @@ __all__ = ["ImpactResult", "capture_impact"]
 
 @dataclass(frozen=True)
 class ImpactResult:
-    """Rates and invariants just before and just after the capture.
+    """Rates, invariants and impulses just before and just after the capture.
 
     ``invariants_*`` are ``[T, P_x, P_y, L_z]`` of robot + load (see
-    :meth:`Model.invariants`).
+    :meth:`Model.invariants`). ``hand_impulses`` are what the target gives each gripping
+    hand, ``target_impulse`` what the hands give the target (its linear part is minus the
+    hands' sum: momentum is conserved).
     """
 
     q: np.ndarray  # (n,) pose at impact
@@ -27,6 +29,8 @@ class ImpactResult:
     ql_dot_post: np.ndarray  # (3,)
     invariants_pre: np.ndarray  # (4,)
     invariants_post: np.ndarray  # (4,)
+    hand_impulses: np.ndarray  # (g, 3) on each gripping hand [N s, N s, N m s] (world; the moment about the hand)
+    target_impulse: np.ndarray  # (3,) on the target [N s, N s, N m s] (world; the moment about its mass centre)
 
     @property
     def energy_loss(self) -> float:
@@ -55,8 +59,13 @@ def capture_impact(model: PlanarModel, q, qd_pre, ql_dot_pre) -> ImpactResult:
     qd_pre = np.asarray(qd_pre, dtype=float)
     ql_dot_pre = np.asarray(ql_dot_pre, dtype=float)
     qd_post, ql_dot_post = model.impact_full(q, qd_pre, ql_dot_pre)
+    # The hands' impulses: M (qd+ - qd-) = J^T Lambda (the base takes no other impulse).
+    hands = np.linalg.lstsq(model.J(q).T, model.M(q) @ (qd_post - qd_pre), rcond=None)[0]
+    robot = model.robot
+    M_l = np.array([robot.target_mass, robot.target_mass, robot.target_inertia])
     return ImpactResult(
         q=q, qd_pre=qd_pre, ql_dot_pre=ql_dot_pre, qfd=qd_post[list(model.independent)], qd_post=qd_post,
         ql_dot_post=ql_dot_post, invariants_pre=model.open_invariants(q, qd_pre, ql_dot_pre),
-        invariants_post=model.open_invariants(q, qd_post, ql_dot_post),
+        invariants_post=model.open_invariants(q, qd_post, ql_dot_post), hand_impulses=hands.reshape(-1, 3),
+        target_impulse=M_l * (ql_dot_post - ql_dot_pre),
     )  # fmt: skip

@@ -80,7 +80,9 @@ def metrics(r) -> dict[str, Any]:
     out["peak_base_torque"] = float(np.abs(tau[:, base_torque]).max())
     dts = np.diff(t, append=t[-1])
     out["effort"] = float(np.sum(np.sum(tau**2, axis=1) * dts))
-    out["closure_max"] = float(r.closure.max())
+    out["closure_max"] = float(
+        r.closure[r.t >= 0.0].max(initial=0.0)
+    )  # the captured chain's (a planned approach: t < 0)
     # Restored: the run finished, every output ends within RESTORED_ERROR, and every output
     # settled in its 2 % band before the end of the run.
     out["restored"] = bool(r.meta.get("status") == "complete" and out["final_max"] <= RESTORED_ERROR

@@ -18,9 +18,9 @@ The collocation is of order ``2 degree - 1`` at the intervals' ends: the plan's 
 state agrees with an independent integration of its torques (SciPy's DOP853 on the SymPy
 derivation, tests/test_plan.py) to about 1e-10.
 
-Not yet (issue 39 continues): spatial robots, executing a plan's approach in
-``simulate --plan``, the report's comparison, and the sweep under uncertainty.
-Collisions of the target with the arms before ``t_c`` are not modelled.
+:mod:`capture_ctrl.approach` executes a plan on the plant (``simulate --plan``). Not yet
+(issue 39 continues): spatial robots and the sweep under uncertainty. Collisions of the
+target with the arms before ``t_c`` are not modelled.
 """
 
 from __future__ import annotations
@@ -145,16 +145,12 @@ class CapturePlan:
             The capture pose of those poses (closed-form inverse kinematics, ``capture.elbow``)
             is not the plan's: another elbow branch.
         """
-        from .capture import capture_pose
+        from .approach import contact_config
 
-        q, v = self.q[-1], self.v[-1]
-        x_l, y_l, th_l = self.target["pose"]
-        out = config.with_changes({"capture": {"x0": q[0], "y0": q[1], "th0": q[2], "x_l": x_l, "y_l": y_l,
-                                               "th_l": th_l, "q_dot": list(v)}})  # fmt: skip
-        gap = float(np.abs(capture_pose(out.robot, out.capture).q - q).max())
-        if gap > 1e-6:
-            raise PlanError(f"the plan's contact pose is {gap:.3g} rad from the capture pose of capture.elbow at those "
-                            "poses: the plan ends on another elbow branch")  # fmt: skip
+        out, snap = contact_config(config, self.q[-1], self.v[-1], self.target["pose"])
+        if snap > 1e-6:
+            raise PlanError(f"the plan's contact pose is {snap:.3g} rad from the capture pose of capture.elbow at "
+                            "those poses: the plan ends on another elbow branch")  # fmt: skip
         return out
 
     def save(self, path: str | Path) -> None:

@@ -56,6 +56,8 @@ def _shade_free(ax, r: SimResult) -> None:
     if r.meta["controller"] == "none":
         t_on = r.t[-1]
     ax.axvspan(0, t_on, color="0.92", zorder=0, label="free motion (no control)")
+    if r.meta.get("approach") and len(r.t) and r.t[0] < 0:  # simulate --plan: the approach before the contact
+        ax.axvspan(r.t[0], 0, color="#e3edf7", zorder=0, label="planned approach")
 
 
 def _save(fig, out: Path, stem: str, written: list[Path]) -> None:

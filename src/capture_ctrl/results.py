@@ -390,6 +390,18 @@ def _limit_lines(r: SimResult) -> list[str]:
     return out
 
 
+def _approach_line(r: SimResult, ap: dict) -> str:
+    """The summary's line on a planned capture's approach (``meta["approach"]``)."""
+    gap = ap["planned_contact_gap"]
+    if ap.get("snap_rad") is None:  # missed: no contact
+        return f"approach    planned, from t = {r.t[0]:.4g} s; no capture (nearest {ap['miss_m']:.3g} m)"
+    imp, planned = r.meta.get("impact", {}), ap.get("planned_impact", {})
+    return (f"approach    planned, from t = {r.t[0]:.4g} s: contact {ap['miss_m']:.2g} m from the grips, "
+            f"{gap['t']:+.3g} s from the plan's, state within {max(gap['q'], gap['qd']):.2g} of its prediction; "
+            f"impact lost {imp.get('energy_loss_J', float('nan')):.4g} J (planned "
+            f"{planned.get('energy_lost', float('nan')):.4g} J)")  # fmt: skip
+
+
 def _summary_planar(r: SimResult) -> str:
     """A few lines: status, scenario, final errors, settling time and peak inputs.
 
@@ -412,6 +424,9 @@ def _summary_planar(r: SimResult) -> str:
         peaks = ", ".join(f"{n} {m[f'peak_{n}']:.3g}" for n in r.meta["columns"]["tau"]["columns"])
         lines.append(f"peak input  {peaks}  [N, N m]")
         lines.append(f"closure     max {m['closure_max']:.3g}")
+    ap = r.meta.get("approach")
+    if ap:
+        lines.append(_approach_line(r, ap))
     net = r.meta.get("rfnn") or {}
     if "err_bound_rel" in net:
         over = "; EXCEEDS the tolerance" if net["err_bound_rel"] > net["tolerance"] else ""

@@ -27,7 +27,15 @@ from .capture import capture_pose
 from .compiled_loop import DONE, ERROR, STATE, CompiledLoop, default_loop
 from .config import Config
 from .controller import Controller, ControlTerms, make_controller
-from .errors import ClosureError, ConfigError, DivergenceError, Interrupted, LimitError, SimulationError
+from .errors import (
+    CaptureMissedError,
+    ClosureError,
+    ConfigError,
+    DivergenceError,
+    Interrupted,
+    LimitError,
+    SimulationError,
+)
 from .impact import ImpactResult, capture_impact
 from .kinds import controller_kind
 from .limits import Saturation, crossed, limit_message
@@ -381,7 +389,7 @@ def _loop(sc: Scenario, rec: _Recorder, st: LoopState, bar=None, loop: str = "co
 
 def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarModel | None = None,
              progress: bool = False, check: bool = True, trace: list | None = None,
-             loop: str | None = None) -> SimResult:  # fmt: skip
+             loop: str | None = None, plan=None) -> SimResult:  # fmt: skip
     """Run the scenario of ``config`` and return its sampled trajectory.
 
     Parameters
@@ -411,6 +419,10 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
         the steps it cannot take; ``"python"`` runs every step in Python, the reference
         (the same trajectory). A spatial robot's run records its samples in Python
         (:class:`capture_ctrl.compiled_loop.SpatialLoop`).
+    plan : CapturePlan, optional
+        Capture as planned (issue 39, :mod:`capture_ctrl.approach`): the plan's approach
+        on the plant first, its contact and impact, then the run from there; ``t`` is
+        negative over the approach (planar robots).
 
     Returns
     -------
@@ -420,7 +432,8 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
     ------
     SimulationError
         (``check=True`` only) the run stopped (singular configuration, divergence,
-        closure); ``exc.result`` holds the trajectory up to that point.
+        closure, a planned capture missed); ``exc.result`` holds the trajectory up to
+        that point.
     Interrupted
         SIGINT (or SIGTERM, where the caller turns it into :class:`Interrupted`)
         arrived; ``exc.result`` holds the trajectory up to that point.
@@ -437,6 +450,8 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
     loop = default_loop() if loop is None else loop
     if loop not in LOOPS:
         raise ConfigError(f"loop = {loop!r} (or $CAPTURE_CTRL_LOOP): it must be one of {', '.join(LOOPS)}")
+    if plan is not None:
+        return _simulate_plan(config, plan, model, check=check, progress=progress, trace=trace, loop=loop)
     if getattr(config.robot, "dimension", 2) == 3:  # a spatial robot: its capture and free motion
         from .simulate3d import check_budget, simulate_spatial
 
@@ -508,6 +523,68 @@ def simulate(config: Config, model: Model | None = None, *, ctrl_model: PlanarMo
         error.result = result
         raise error
     return result
+
+
+def _simulate_plan(config, plan, model=None, *, check: bool = True, **kwargs):
+    """The approach of ``plan`` (:func:`capture_ctrl.approach.execute`), then :func:`simulate` from
+    its contact: one :class:`SimResult`, ``t`` from the approach's start (negative) through
+    the contact (0) to ``simulation.t_end``; ``meta["approach"]`` the plan and the contact,
+    ``meta["config"]`` the config from the contact on (:func:`capture_ctrl.approach.contact_config`).
+
+    Parameters
+    ----------
+    config : Config
+    plan : CapturePlan
+    model : PlanarModel, optional
+    check : bool
+        Raise when the run stops early (:func:`capture_ctrl.simulate`).
+    **kwargs
+        For :func:`simulate` (``progress``, ``loop``, ``trace``).
+
+    Raises
+    ------
+    CaptureMissedError
+        (``check=True``) the hands missed their grips; ``exc.result`` holds the approach
+        (``t`` from the planned contact).
+    SimulationError, Interrupted
+        As :func:`capture_ctrl.simulate`; ``exc.result`` holds the approach and the run.
+    ConfigError, PlanError
+        A plan of another robot; a contact on another elbow branch.
+    """
+    from .approach import approach_rows, contact_config, execute, limits, record
+
+    model = load_model(config.robot) if model is None else model.with_params(config.robot)
+    try:
+        ap = execute(plan, config, model)
+    except CaptureMissedError as exc:
+        rows = approach_rows(exc.approach, model, model.X(plan.q[-1]), model.n_f, last=True)
+        meta = {"status": "incomplete", "message": str(exc), "package_version": __version__,
+                "scenario": config.name, "controller": config.controller.name, "config": config.as_tables(),
+                "robot": config.robot.as_dict(), "structure": config.robot.structure.slug,
+                "columns": columns(model.robot_labels(), model.n_f),
+                "approach": record(plan, config, exc.approach, None)}  # fmt: skip
+        meta["limits"] = limits(config, model, rows)
+        exc.result = SimResult(**rows, meta=meta)
+        if check:
+            raise
+        return exc.result
+    after, snap = contact_config(config, ap.q[-1], ap.qd[-1], ap.target[-1])
+    caught: BaseException | None = None
+    try:
+        result = simulate(after, model, check=check, **kwargs)
+    except (SimulationError, Interrupted) as exc:
+        result, caught = exc.result, exc
+    if result is None:  # stopped before its first sample
+        raise caught  # type: ignore[misc]
+    rows = approach_rows(ap, model, result.X_d[0] if len(result.t) else model.X(ap.q[-1]), result.u_model.shape[1])
+    arrays = {k: np.concatenate([rows[k], a]) for k, a in result.arrays().items()}
+    meta = {**result.meta, "approach": record(plan, config, ap, snap)}
+    meta["limits"] = limits(config, model, arrays)
+    merged = SimResult(**arrays, meta=meta)
+    if caught is not None:
+        caught.result = merged  # type: ignore[union-attr]
+        raise caught
+    return merged
 
 
 def identify(config: Config, window: tuple[float, float] | None = None, model: Model | None = None) -> tuple:
@@ -584,6 +661,10 @@ def _meta(sc: Scenario, status: str, message: str, wall: float, ctrl: Controller
             "invariants_post": imp.invariants_post.tolist(),
             "energy_loss_J": imp.energy_loss,
             "energy_loss_fraction": imp.energy_loss_fraction,
+            "hand_impulses": imp.hand_impulses.tolist(),
+            "target_impulse": imp.target_impulse.tolist(),
+            "qd_pre": imp.qd_pre.tolist(),
+            "base_twist_post": imp.qd_post[:3].tolist(),
         },
         "wall_time_s": wall,
     }

@@ -371,7 +371,7 @@ def simulate_spatial(config, model: SpatialModel, check: bool = True, progress: 
             "library_hash": model.hash, "scenario": config.name, "controller": c.name,
             "structure": model.structure.slug, "robot": config.robot.as_dict(), "config": config.as_tables(),
             "joint_names": model.joint_names, "columns": spatial_columns(config.robot),
-            "impact": {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist()},
+            "impact": _impact_meta(config, model, q0, v0, tw0),
             "X_d": X_ref.X0.tolist(), **_controller_meta(st.ctrl, config), "loop": st.steps,
             "integrator": integrator_meta(sim, free_stats),
             "wall_time_s": time.perf_counter() - wall}  # fmt: skip
@@ -412,3 +412,23 @@ def _controller_meta(ctrl: SpatialController | None, config) -> dict:
                         "capacity": ctrl.networks[0].cap, "saturated": sum(s["saturated"] for s in st)})  # fmt: skip
         out["rfnn"] = net
     return out
+
+
+def _impact_meta(config, model, q0: np.ndarray, v0: np.ndarray, tw0: np.ndarray) -> dict:
+    """``meta["impact"]``: the rates after it, the impulses and the energy lost (the robot
+    at rest before it, as the planar record). The hands' impulses ``[force; moment]`` (world,
+    at each hand's origin) solve ``M v+ = sum J_k^T Lambda_k``; the target takes the opposite."""
+    from .predict import predict_target
+
+    grips = [k for k, a in enumerate(config.robot.arms) if a.grip is not None]
+    frames = [model.hand(k, q0) for k in grips]
+    J = np.vstack([f[2] for f in frames])
+    hands = np.linalg.lstsq(J.T, model.M(q0) @ v0, rcond=None)[0].reshape(-1, 6)
+    force = hands[:, :3].sum(axis=0)
+    moment = sum(h[3:] + np.cross(f[0], h[:3]) for h, f in zip(hands, frames))
+    before = float(predict_target(config, [0.0]).energy()[0])
+    lost = before - float(model.invariants(q0, v0)[0])
+    return {"v_plus": v0.tolist(), "target_twist_plus": tw0.tolist(), "q_capture": q0.tolist(),
+            "hand_impulses": hands.tolist(), "target_impulse": np.r_[-force, -moment].tolist(),
+            "energy_before_J": before, "energy_loss_J": lost, "energy_loss_fraction": lost / before if before else 0.0,
+            "base_twist_post": v0[:6].tolist()}  # fmt: skip
