@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 RESULTS ?= results
 
-.PHONY: all demo test test-all generate build bench bench-robots bench-identification bench-longrun bench-partition bench-plan ablation sweep lint docs clean help
+.PHONY: all demo test test-all generate build bench bench-robots bench-identification bench-longrun bench-partition bench-plan ablation sweep sweep-plan lint docs clean help
 
 all: demo
 
@@ -24,6 +24,7 @@ help:
 	@echo "make bench-partition       the paper's 20 s free motion, fixed partition vs the plant -> docs/img/free_motion_energy.png"
 	@echo "make ablation  scenario x controller table and tuning search -> results/ablation/"
 	@echo "make sweep     example Monte Carlo campaign on Dask -> results/sweep/"
+	@echo "make sweep-plan planned against waiting capture under errors in the target's estimate -> results/sweep-plan/"
 	@echo "make docs      the API documentation site from the numpydoc docstrings (Sphinx) -> build/docs/index.html"
 	@echo "make clean     remove the venv, generated/ build, results/"
 
@@ -81,6 +82,12 @@ ablation: generate
 
 sweep: generate
 	$(VENV)/bin/capture-ctrl sweep --config configs/sweep.toml --out $(RESULTS)/sweep
+
+sweep-plan: generate
+	mkdir -p $(RESULTS)/sweep-plan
+	test -f $(RESULTS)/sweep-plan/plan.npz || $(VENV)/bin/capture-ctrl plan --out $(RESULTS)/sweep-plan/plan.npz
+	$(VENV)/bin/capture-ctrl sweep --config configs/sweep-plan.toml --plan $(RESULTS)/sweep-plan/plan.npz \
+		--out $(RESULTS)/sweep-plan
 
 docs: generate
 	$(VENV)/bin/sphinx-build -q --keep-going -b html docs build/docs -d build/doctrees

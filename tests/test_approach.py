@@ -5,6 +5,8 @@ the plan's own prediction, the waiting capture's run, and the missed capture's r
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -165,3 +167,46 @@ def test_the_command_line_runs_a_plan_and_keeps_a_missed_one(plan_file, tmp_path
     assert cc.SimResult.load(missed).status == "incomplete"
     assert main(["simulate", "--plan", str(tmp_path / "none.npz"), "--out", str(tmp_path / "x.npz")]) != 0
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_a_sweep_captures_each_sample_as_planned_and_waiting(plan_file, tmp_path):
+    """Under an error in the target's estimated position: a 5 cm error is missed by both
+    captures, none is gripped by both, the planned one with a tenth of the impulse; the
+    captures' statistics and a rerun that reuses every run."""
+    from capture_ctrl.sweep import load_sweep, run_sweep
+
+    spec_file = tmp_path / "sweep.toml"
+    spec_file.write_text(f"""
+[sweep]
+base = "corrected"
+runs = 4
+seed = 2
+controllers = ["none"]
+t_end = 2.0
+plan = "{plan_file}"
+
+[distributions]
+"capture.x_l" = {{ dist = "choice", values = [0.3, 0.35] }}
+""")
+    out = tmp_path / "out"
+    counts = run_sweep(load_sweep(spec_file), out, n_workers=2)
+    assert counts["total"] == counts["computed"] == 8
+    rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+    by = {(r["sample"], r["capture"]): r for r in rows}
+    assert sorted({c for _, c in by}) == ["planned", "waiting"]
+    for (i, capture), r in by.items():
+        near = r["in:capture.x_l"] == 0.3
+        assert r["captured"] is near and (r["status"] == "complete") is near, (i, capture, r.get("error"))
+        if near and capture == "planned":
+            assert r["impulse"] <= 0.1 * by[i, "waiting"]["impulse"]
+            assert r["base_deviation"] < by[i, "waiting"]["base_deviation"]
+        if not near:
+            assert "capture missed" in r["error"] and r["contact_miss"] > 0.01
+    stats = counts["captures"]
+    n_near = sum(r["in:capture.x_l"] == 0.3 for r in rows) // 2
+    assert stats["none, planned"]["captured"].successes == n_near == stats["none, waiting"]["captured"].successes
+    assert run_sweep(load_sweep(spec_file), out, n_workers=1)["reused"] == 8
+    other = tmp_path / "other.toml"
+    other.write_text(spec_file.read_text().replace('base = "corrected"', 'base = "redundant"'))
+    with pytest.raises(ConfigError, match="the plan is for"):
+        load_sweep(other)

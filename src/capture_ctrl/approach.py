@@ -31,7 +31,7 @@ from scipy.optimize import minimize_scalar
 
 from .errors import CaptureMissedError, ConfigError, PlanError
 
-__all__ = ["Approach", "approach_rows", "contact_config", "execute", "limits", "record"]
+__all__ = ["Approach", "approach_rows", "check_plan", "contact_config", "execute", "limits", "record"]
 
 #: A contact pose this far (any joint, rad) from the one the capture's inverse kinematics
 #: finds there is on another elbow branch: no gripper pulls an arm across.
@@ -76,9 +76,19 @@ class Approach:
         return float(self.t[-1])
 
 
-def _check(plan, config, model) -> None:
-    """The plan is of this robot and starts where the robot is."""
-    robot = config.robot
+def check_plan(plan, robot) -> None:
+    """Refuse a plan that is not of ``robot`` (its structure and joints).
+
+    Parameters
+    ----------
+    plan : CapturePlan
+    robot : Robot
+
+    Raises
+    ------
+    ConfigError
+        A spatial robot, or a plan of another structure or joints.
+    """
     if getattr(robot, "dimension", 2) != 2:
         raise ConfigError(f"--plan: {robot.structure.slug} is a spatial robot; plans are for planar robots so far "
                           "(issue 39)")  # fmt: skip
@@ -87,9 +97,6 @@ def _check(plan, config, model) -> None:
     ):
         raise ConfigError(f"--plan: the plan is for {plan.meta.get('structure')} (joints {plan.meta.get('joints')}), "
                           f"the config's robot is {robot.structure.slug}: plan again for this config")  # fmt: skip
-    weld = np.asarray(model.weld(plan.q[0], np.zeros(3)))  # any pose: the shapes only
-    if plan.q.shape[1] != model.n or weld.size % 3:
-        raise ConfigError(f"--plan: the plan has {plan.q.shape[1]} coordinates, the robot {model.n}")
 
 
 class _FreeFloating:
@@ -156,8 +163,8 @@ def execute(plan, config, model=None) -> Approach:
     """
     from .model import load_model
 
+    check_plan(plan, config.robot)
     model = load_model(config.robot) if model is None else model.with_params(config.robot)
-    _check(plan, config, model)
     s, n = config.plan, model.n
     ctrl = model if config.controller_robot == config.robot else model.with_params(config.controller_robot)
     plant = _FreeFloating(model, config.scenario.disturbance(n - 3))
@@ -185,7 +192,7 @@ def execute(plan, config, model=None) -> Approach:
     k = int(np.argmin(d))  # the nearest approach: a soft one stays near its grips for a while
     if d[k] > s.capture_radius:
         j = k
-        exc = CaptureMissedError(f"t = {t[j] - t[-1]:.4f} s: the capture missed: the hands came {d[j]:.4g} m from "
+        exc = CaptureMissedError(f"t = {t[j] - plan.t_c:.4f} s: the capture missed: the hands came {d[j]:.4g} m from "
                                  f"their grips at best (plan.capture_radius = {s.capture_radius:g} m)")  # fmt: skip
         t_arr = np.array(t)
         exc.approach = Approach(
@@ -253,10 +260,11 @@ def contact_config(config, q, qd, pose):
     return out, snap
 
 
-def approach_rows(ap: Approach, model, X_d: np.ndarray, n_f: int, last: bool = False) -> dict[str, np.ndarray]:
+def approach_rows(ap: Approach, model, X_d: np.ndarray, n_f: int, last: bool = False,
+                  origin: float | None = None) -> dict[str, np.ndarray]:  # fmt: skip
     """The approach as result rows (its contact sample only if ``last``): the target free,
     so ``X`` holds its true pose, ``closure`` the grips' residual and ``invariants`` the
-    robot's plus the target's; ``t`` from the contact (the approach's last sample).
+    robot's plus the target's.
 
     Parameters
     ----------
@@ -268,6 +276,9 @@ def approach_rows(ap: Approach, model, X_d: np.ndarray, n_f: int, last: bool = F
         The width of the control terms' arrays.
     last : bool
         Include the last sample (a missed capture: there is no contact sample after it).
+    origin : float, optional
+        The plan-clock time of ``t = 0`` (default: the contact; a missed capture: the
+        planned one).
     """
     n, k = model.n, len(ap.t) if last else len(ap.tau)
     q, qd, tgt = ap.q[:k], ap.qd[:k], ap.target[:k]
@@ -280,7 +291,7 @@ def approach_rows(ap: Approach, model, X_d: np.ndarray, n_f: int, last: bool = F
     zeros = np.zeros((k, n_f))
     tau = np.vstack([ap.tau, np.zeros((1, n))])[:k]  # after the last step of a missed capture: none
     return {
-        "t": ap.t[:k] - ap.t_contact, "q": q, "qd": qd,
+        "t": ap.t[:k] - (ap.t_contact if origin is None else origin), "q": q, "qd": qd,
         "X": np.hstack([q[:, :3], tgt]), "X_dot": np.hstack([qd[:, :3], np.tile(ap.rates, (k, 1))]),
         "X_d": np.tile(X_d, (k, 1)), "tau": tau,
         "closure": np.array([np.linalg.norm(model.weld(q[i], tgt[i])) for i in range(k)]),

@@ -302,6 +302,10 @@ def cmd_sweep(args) -> int:
     from .sweep import load_sweep, plot_sweep, run_sweep
 
     spec = load_sweep(resolve(args.config, ("sweep",)))
+    if args.plan:
+        from .sweep import with_plan
+
+        spec = with_plan(spec, args.plan)
     out = Path(args.out)
     scheduler = None
     if args.scheduler:
@@ -310,7 +314,8 @@ def cmd_sweep(args) -> int:
         raise CaptureCtrlError("--tls-ca-file, --tls-cert, --tls-key and --insecure go with --scheduler")
     if not args.quiet:
         where = args.scheduler or f"a LocalCluster of {args.workers or 'all'} workers"
-        print(f"sweep {args.config}: {spec.runs} samples x {len(spec.controllers)} controllers on {where}")
+        plan = f" x {len(spec.captures)} captures (planned, waiting)" if spec.plan else ""
+        print(f"sweep {args.config}: {spec.runs} samples x {len(spec.controllers)} controllers{plan} on {where}")
     progress = False if args.quiet else "bar" if sys.stderr.isatty() else "lines"  # lines: what a log keeps
     counts = run_sweep(spec, out, scheduler=scheduler, n_workers=args.workers, progress=progress)
     figs = plot_sweep(out)
@@ -322,6 +327,8 @@ def cmd_sweep(args) -> int:
         )
         for c, rate in counts["rates"].items():
             print(f"  {c}: restored {rate}")
+        for c, st in counts["captures"].items():
+            print(f"  {c}: captured {st['captured']}; impulse [N s] {st['impulse']}")
     return 0
 
 
@@ -600,6 +607,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", required=True, help="sweep TOML, or 'sweep' for the shipped spec (capture-ctrl "
                    "config init my.toml --sweep writes it)")  # fmt: skip
     p.add_argument("--out", required=True, help="output folder (runs/, table.csv, summary.png); reruns resume")
+    p.add_argument("--plan", default=None, metavar="PLAN.npz", help="capture each sample as this plan (capture-ctrl "
+                   "plan, for the sweep's base) says and waiting, and compare them (captures.md); sweep.plan in the "
+                   "file")  # fmt: skip
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster): "
                    "tcp:// on this machine, tls:// with the --tls-* files elsewhere")  # fmt: skip
     p.add_argument("--tls-ca-file", default=None, help="certificate authority of a tls:// scheduler (PEM)")

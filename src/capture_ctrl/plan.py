@@ -128,6 +128,38 @@ class CapturePlan:
             f"after the impact {a['base_rate_after']:.3g} rad/s (waiting: {w['base_rate_after']:.3g} rad/s)",
         ])  # fmt: skip
 
+    @classmethod
+    def at_rest(cls, config, window: float = 1.0) -> CapturePlan:
+        """The paper's capture as a plan: at rest in ``config``'s capture pose, no torque,
+        from ``-window`` to ``window`` seconds about its contact instant. Executed against
+        a target off its estimate (``simulate --plan``), the hands grip it at its nearest
+        approach, or miss it, by the rule a planned approach obeys: the fair baseline of a
+        sweep under uncertainty.
+
+        Parameters
+        ----------
+        config : Config
+            The estimate: its robot and ``[capture]``.
+        window : float
+            [s], > 0.
+        """
+        from .capture import capture_pose
+
+        if not window > 0:
+            raise ConfigError(f"waiting plan: window = {window!r} s must be > 0")
+        robot = config.robot
+        q = capture_pose(robot, config.capture).q
+        g = sum(a.grip is not None for a in robot.arms)
+        rates = config.capture.load_velocity
+        return cls(t=np.array([-window, window]), q=np.tile(q, (2, 1)), v=np.zeros((2, q.size)),
+                   tau=np.zeros((1, q.size)), grip_distance=np.full((2, g), np.nan),
+                   grip_speed=np.full((2, g), np.nan), t_c=0.0,
+                   target={"pose": config.capture.load_pose.tolist(), "rates": rates.tolist()}, impact={}, waiting={},
+                   objective={}, solver={"status": "waiting", "iterations": 0, "time_s": 0.0},
+                   meta={"config": config.name, "structure": robot.structure.slug, "joints": list(robot.joint_names),
+                         "settings": None, "torque_bounds": _effort_bounds(robot, config.plan.max_torque).tolist(),
+                         "waiting": True})  # fmt: skip
+
     def contact_config(self, config):
         """``config`` with its capture at the planned contact: the base's pose and the
         robot's rates at ``t_c`` (``capture.q_dot``), the target's pose there, so that

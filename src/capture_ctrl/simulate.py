@@ -551,13 +551,14 @@ def _simulate_plan(config, plan, model=None, *, check: bool = True, **kwargs):
     ConfigError, PlanError
         A plan of another robot; a contact on another elbow branch.
     """
-    from .approach import approach_rows, contact_config, execute, limits, record
+    from .approach import approach_rows, check_plan, contact_config, execute, limits, record
 
+    check_plan(plan, config.robot)  # before a build
     model = load_model(config.robot) if model is None else model.with_params(config.robot)
     try:
         ap = execute(plan, config, model)
     except CaptureMissedError as exc:
-        rows = approach_rows(exc.approach, model, model.X(plan.q[-1]), model.n_f, last=True)
+        rows = approach_rows(exc.approach, model, model.X(plan.q[-1]), model.n_f, last=True, origin=plan.t_c)
         meta = {"status": "incomplete", "message": str(exc), "package_version": __version__,
                 "scenario": config.name, "controller": config.controller.name, "config": config.as_tables(),
                 "robot": config.robot.as_dict(), "structure": config.robot.structure.slug,

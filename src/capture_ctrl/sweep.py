@@ -47,7 +47,16 @@ from .io import atomic_path, check_output_folder, read_toml
 from .kinds import controller_names, user_kinds
 from .metrics import RESTORED_ERROR, format_cell
 
-__all__ = ["SweepSpec", "load_sweep", "run_sweep", "sample_configs"]
+__all__ = [
+    "Spread",
+    "SweepSpec",
+    "capture_stats",
+    "impact_metrics",
+    "load_sweep",
+    "run_sweep",
+    "sample_configs",
+    "with_plan",
+]
 
 log = logging.getLogger(__name__)
 DISTS = ("uniform", "normal", "loguniform", "choice")
@@ -81,6 +90,13 @@ class SweepSpec:
     controllers: tuple[str, ...]
     distributions: tuple[Distribution, ...]
     t_end: float | None = None
+    plan: str | None = None  # a plan file (capture-ctrl plan): each sample is captured as planned and waiting
+    plan_digest: str | None = None  # SHA-256 of that file: a changed plan recomputes its runs
+
+    @property
+    def captures(self) -> tuple[str | None, ...]:
+        """How each sample is captured: planned and waiting (with a plan), else as the paper."""
+        return ("planned", "waiting") if self.plan else (None,)
 
 
 _REQUIRED_ARGS = {"uniform": ("low", "high"), "loguniform": ("low", "high"), "normal": ("mean", "std"),
@@ -141,7 +157,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     sw = data.get("sweep")
     if not isinstance(sw, dict):
         raise ConfigError(f"{where}: missing table [sweep]")
-    known = {"base", "runs", "seed", "controllers", "t_end"}
+    known = {"base", "runs", "seed", "controllers", "t_end", "plan"}
     for k in sw:
         if k not in known:
             raise ConfigError(f"{where}: unknown key sweep.{k}{suggest(k, known)}")
@@ -178,13 +194,66 @@ def load_sweep(path: str | Path) -> SweepSpec:
     base = sw.get("base", "corrected")
     if not isinstance(base, str):
         raise ConfigError(f"{where}: sweep.base must be a preset, a scenario or a TOML path, got {base!r}")
-    spec = SweepSpec(base, runs, seed, tuple(ctrls), tuple(dists), None if t_end is None else float(t_end))
+    plan, digest = _plan_file(where, sw.get("plan"), Path(where).parent)
+    spec = SweepSpec(base, runs, seed, tuple(ctrls), tuple(dists), None if t_end is None else float(t_end), plan,
+                     digest)  # fmt: skip
+    if plan is not None:
+        _plans(spec)  # of this robot: refused now, not on a worker
     for _, _, cfg in sample_configs(spec):  # every sample must make a valid config: fail now, not on a worker
         from .simulate import _check_budget
         from .simulate3d import check_budget
 
         check_budget(cfg) if getattr(cfg.robot, "dimension", 2) == 3 else _check_budget(cfg)
     return spec
+
+
+def with_plan(spec: SweepSpec, path: str | Path) -> SweepSpec:
+    """``spec`` with every sample captured as the plan in ``path`` says and waiting
+    (``capture-ctrl sweep --plan``).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    path : path
+        A plan file of ``capture-ctrl plan`` for the spec's base config.
+
+    Raises
+    ------
+    ConfigError
+        An unreadable file, not a plan, or a plan of another robot.
+    """
+    plan, digest = _plan_file("--plan", str(path), Path.cwd())
+    out = dataclasses.replace(spec, plan=plan, plan_digest=digest)
+    _plans(out)
+    return out
+
+
+def _plan_file(where: str, value: Any, folder: Path) -> tuple[str | None, str | None]:
+    """``sweep.plan``: its path (relative to ``folder``) and its content's digest."""
+    if value is None:
+        return None, None
+    if not isinstance(value, str):
+        raise ConfigError(f"{where}: sweep.plan must be the path of a plan file (capture-ctrl plan), got {value!r}")
+    path = Path(value) if Path(value).is_absolute() else folder / value
+    try:
+        return str(path.resolve()), hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise ConfigError(f"{where}: sweep.plan = {value!r}: cannot read {path} ({exc.strerror or exc})") from None
+
+
+def _plans(spec: SweepSpec) -> dict[str, Any]:
+    """Per capture, the plan a sample executes: the file's, or waiting at rest in the base
+    config's capture pose (both made from the estimate, the base config; the samples are
+    the truth)."""
+    from .approach import check_plan
+    from .plan import CapturePlan
+
+    if spec.plan is None:
+        return {None: None}
+    base = _base(spec)
+    planned = CapturePlan.load(spec.plan)
+    check_plan(planned, base.robot)
+    return {"planned": planned, "waiting": CapturePlan.at_rest(base)}
 
 
 def _target(key: str) -> tuple[str, str, str | None]:
@@ -259,8 +328,9 @@ def sample_configs(spec: SweepSpec) -> list[tuple[int, dict, Config]]:
 MAX_WORKERS_PER_CORE = 4
 
 
-def _run_one(cfg: Config) -> dict:
-    """Run one configuration on a worker; never raises (status and error in the row)."""
+def _run_one(cfg: Config, plan=None) -> dict:
+    """Run one configuration (captured as ``plan`` says, if given) on a worker; never
+    raises (status and error in the row)."""
     import time
 
     from .metrics import metrics
@@ -271,9 +341,11 @@ def _run_one(cfg: Config) -> dict:
     row: dict[str, Any] = {}
     try:
         model = load_model(cfg.robot)  # built once per process, then reused (parameters are inputs)
-        r = simulate(cfg, model, check=False)
+        r = simulate(cfg, model, check=False, plan=plan)
         if len(r.t) > 1 and r.t[-1] >= cfg.controller.t_on:
             row.update(metrics(r))
+        row.update(impact_metrics(r))
+        row["status"] = "complete"  # also a run that ends before t_on (no control metrics)
         if not r.success:
             row["status"] = "failed"
             row["error"] = r.message
@@ -288,8 +360,37 @@ def _run_one(cfg: Config) -> dict:
     return row
 
 
-def _run_id(sample: int, controller: str) -> str:
-    return f"{sample:05d}-{controller}"
+def impact_metrics(r) -> dict:
+    """A run's capture in numbers: ``captured``, the impulse on the target (its norm, N s
+    and N m s alike), the energy lost, the base attitude's largest deviation from the run's
+    start to ``t_on`` (planar: over a planned approach too), the contact's miss [m].
+
+    Parameters
+    ----------
+    r : SimResult
+    """
+    approach = r.meta.get("approach") or {}
+    imp = r.meta.get("impact") or {}
+    captured = not approach or approach.get("snap_rad") is not None
+    out: dict[str, Any] = {"captured": captured}
+    if captured and "target_impulse" in imp:
+        out.update(impulse=float(np.linalg.norm(imp["target_impulse"])), energy_lost=float(imp["energy_loss_J"]))
+    if approach:
+        out["contact_miss"] = float(approach["miss_m"])
+    if r.dimension == 2 and len(r.t):
+        t_on = float(r.meta.get("config", {}).get("controller", {}).get("t_on", np.inf))
+        sel = r.t <= t_on + 1e-12
+        out["base_deviation"] = float(np.abs(r.q[sel, 2] - r.q[0, 2]).max())
+    return out
+
+
+def _run_id(sample: int, controller: str, capture: str | None = None) -> str:
+    return f"{sample:05d}-{controller}" + (f"-{capture}" if capture else "")
+
+
+def _group(row: dict) -> str:
+    """What a row's rates and figures are grouped by: its controller, and its capture."""
+    return row["controller"] + (f", {row['capture']}" if row.get("capture") else "")
 
 
 def _write_table(out: Path) -> Path:
@@ -349,6 +450,8 @@ class _Task:
     config: Config
     key: str
     kinds: tuple = ()  # the user controllers registered in the client, for the workers
+    capture: str | None = None  # "planned" or "waiting" (a sweep with a plan)
+    plan: Any = None  # the CapturePlan it executes
 
 
 def _run_task(task: _Task) -> dict:
@@ -356,7 +459,7 @@ def _run_task(task: _Task) -> dict:
 
     for kind in task.kinds:  # a worker process knows only the built-in controllers
         register_controller(kind.name, kind.factory, label=kind.label, color=kind.color)
-    return _run_one(task.config)
+    return _run_one(task.config, task.plan)
 
 
 def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = None, n_workers: int | None = None,
@@ -418,15 +521,17 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = No
     existing = {p.stem: _read_run(p) for p in sorted((out / "runs").glob("*.json"))} if (out / "runs").is_dir() else {}
     library = ensure_built().library
     library_hash = library.hash
+    plans = _plans(spec)
     todo = []
     for i, inputs, cfg in samples:
         for c in spec.controllers:
-            rid = _run_id(i, c)
             cfg_c = cfg.with_changes({"controller": {"name": c}})
-            key = run_key(cfg_c, c, library_hash)
-            if existing.get(rid, {}).get("key") != key:
-                todo.append(_Task(rid, i, c, inputs, cfg_c, key, user_kinds()))
-    total = len(samples) * len(spec.controllers)
+            for capture, plan in plans.items():
+                rid = _run_id(i, c, capture)
+                key = run_key(cfg_c, c, library_hash + (f"/{capture}/{spec.plan_digest}" if capture else ""))
+                if existing.get(rid, {}).get("key") != key:
+                    todo.append(_Task(rid, i, c, inputs, cfg_c, key, user_kinds(), capture, plan))
+    total = len(samples) * len(spec.controllers) * len(plans)
     check_output_folder(out / "runs")
     with atomic_path(out / "sweep.json") as tmp:
         tmp.write_text(json.dumps({"spec": dataclasses.asdict(spec), "spec_digest": digest, "total": total,
@@ -434,6 +539,7 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = No
 
     def write(task: _Task, result: dict | None, error: str | None) -> None:
         row = {"run": task.run, "sample": task.sample, "controller": task.controller, "key": task.key,
+               **({"capture": task.capture} if task.capture else {}),
                **{f"in:{k}": v for k, v in task.inputs.items()}}  # fmt: skip
         row.update(result if result is not None and error is None else {"status": "error", "error": error})
         with atomic_path(out / "runs" / f"{task.run}.json") as tmp:
@@ -449,7 +555,8 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | Scheduler | None = No
     ok = sum(r.get("status") == "complete" for r in rows)
     restored = sum(bool(r.get("restored")) for r in rows)
     return {"total": total, "computed": len(todo), "reused": total - len(todo), "complete": ok, "restored": restored,
-            "rates": success_rates(rows) if rows else {}, "table": str(table)}  # fmt: skip
+            "rates": success_rates(rows) if rows else {}, "captures": capture_stats(rows) if spec.plan else {},
+            "table": str(table)}  # fmt: skip
 
 
 _OUTPUTS = ("x0", "y0", "th0", "x_l", "y_l", "th_l")
@@ -483,21 +590,82 @@ class Rate:
 
 
 def success_rates(rows: list[dict]) -> dict[str, Rate]:
-    """Per controller, the share of runs that restored the pose, with its 95 % interval.
+    """Per controller (and capture, in a sweep with a plan), the share of runs that restored
+    the pose, with its 95 % interval.
 
     Parameters
     ----------
     rows : list of dict
         Run records (``controller``, ``restored``).
     """
+    return {c: _rate([bool(r.get("restored")) for r in rows if _group(r) == c]) for c in sorted(set(map(_group, rows)))}
+
+
+def _rate(flags: list[bool]) -> Rate:
+    """The share of true ``flags`` with its 95 % Wilson interval."""
     from scipy.stats import binomtest
 
+    k, n = sum(flags), len(flags)
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return Rate(k, n, float(ci.low), float(ci.high))
+
+
+@dataclass(frozen=True)
+class Spread:
+    """A sample's median with its 95 % bootstrap interval (scipy.stats.bootstrap,
+    percentile) and its 5 % and 95 % quantiles."""
+
+    median: float
+    low: float
+    high: float
+    q05: float
+    q95: float
+    n: int
+
+    @classmethod
+    def of(cls, values, seed: int = 0) -> Spread:
+        """The spread of ``values`` (finite ones; NaN for none).
+
+        Parameters
+        ----------
+        values : sequence of float
+        seed : int
+            The bootstrap's generator.
+        """
+        from scipy.stats import bootstrap
+
+        v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+        if v.size == 0:
+            return cls(*(float("nan"),) * 5, 0)
+        low = high = float(np.median(v))
+        if v.size > 1 and np.ptp(v) > 0:
+            ci = bootstrap((v,), np.median, confidence_level=0.95, method="percentile",
+                           random_state=np.random.default_rng(seed)).confidence_interval  # fmt: skip
+            low, high = float(ci.low), float(ci.high)
+        return cls(float(np.median(v)), low, high, float(np.quantile(v, 0.05)), float(np.quantile(v, 0.95)), v.size)
+
+    def __str__(self) -> str:
+        return (f"median {self.median:.4g} (95 % CI {self.low:.4g}-{self.high:.4g}; 5-95 % of runs "
+                f"{self.q05:.4g}-{self.q95:.4g}; {self.n} runs)")  # fmt: skip
+
+
+def capture_stats(rows: list[dict]) -> dict[str, dict]:
+    """Per controller and capture (planned, waiting): the share captured (95 % Wilson
+    interval), and the impulse on the target, the energy lost and the base's deviation of
+    the captured runs (:class:`Spread`).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Run records of a sweep with a plan (``capture``, ``captured``, ``impulse``, ...).
+    """
     out = {}
-    for c in sorted({r["controller"] for r in rows}):
-        n = sum(r["controller"] == c for r in rows)
-        k = sum(r["controller"] == c and bool(r.get("restored")) for r in rows)
-        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-        out[c] = Rate(k, n, float(ci.low), float(ci.high))
+    for g in sorted({_group(r) for r in rows if r.get("capture")}):
+        mine = [r for r in rows if _group(r) == g]
+        caught = [r for r in mine if r.get("captured")]
+        out[g] = {"captured": _rate([bool(r.get("captured")) for r in mine]),
+                  **{k: Spread.of([r.get(k, float("nan")) for r in caught])
+                     for k in ("impulse", "energy_lost", "base_deviation")}}  # fmt: skip
     return out
 
 
@@ -526,7 +694,7 @@ def plot_sweep(out: Path) -> list[Path]:
         raise ConfigError(f"no finished runs in {out / 'runs'}")
     from matplotlib.ticker import MaxNLocator
 
-    ctrls = sorted({r["controller"] for r in rows})
+    ctrls = sorted({_group(r) for r in rows})
     rates = success_rates(rows)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     value = np.array([rates[c].value for c in ctrls]) * 100
@@ -543,7 +711,7 @@ def plot_sweep(out: Path) -> list[Path]:
         (axes[1, 0], "settling_time_s", "settling time [s]", False),
         (axes[1, 1], "peak_base_torque", "peak base torque [N m]", False),
     ]:
-        per = {c: [v for r in rows if r["controller"] == c and r.get("status") == "complete"
+        per = {c: [v for r in rows if _group(r) == c and r.get("status") == "complete"
                    for v in [_final_error(r) if key == "final_err" else r.get(key, r.get("peak_T_B", float("nan")))]
                    if np.isfinite(v)]
                for c in ctrls}  # fmt: skip
@@ -594,4 +762,29 @@ def plot_sweep(out: Path) -> list[Path]:
     with atomic_path(p) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     written.append(p)
+    stats = capture_stats(rows)
+    if stats:
+        p = out / "captures.md"
+        with atomic_path(p) as tmp:
+            tmp.write_text(_captures_md(stats, len(rows)))
+        written.append(p)
     return written
+
+
+def _captures_md(stats: dict[str, dict], runs: int) -> str:
+    """The planned against the waiting capture, for ``captures.md``."""
+    lines = [f"## Planned against waiting capture ({runs} runs)", "",
+             "Each sample's target (the truth) is captured by the plan made for the estimate (the sweep's base) and "
+             "by waiting at rest in the estimate's capture pose; a hand farther than plan.capture_radius from its "
+             "grip at the nearest approach misses. Medians of the captured runs with 95 % bootstrap intervals, and "
+             "the 5-95 % range of the runs.", "",
+             "| controller, capture | captured (95 % Wilson) | impulse [N s] | energy lost [J] | base deviation [rad]",
+             "|---|---|---|---|---|"]  # fmt: skip
+
+    def cell(s: Spread) -> str:
+        return f"{s.median:.4g} ({s.low:.4g}-{s.high:.4g}; runs {s.q05:.4g}-{s.q95:.4g})" if s.n else "-"
+
+    for g, st in stats.items():
+        lines.append(f"| {g} | {st['captured']} | {cell(st['impulse'])} | {cell(st['energy_lost'])} | "
+                     f"{cell(st['base_deviation'])} |")  # fmt: skip
+    return "\n".join(lines) + "\n"

@@ -58,7 +58,7 @@ def catalogue() -> dict[str, Example]:
         out[f"{path.stem}-urdf"] = Example(f"{path.stem}-urdf", "urdf", path, _doc_xml(path))
     for folder in ("configs", "robots"):
         for path in sorted((root / folder).glob("*.toml")):
-            kind = "sweep" if path.stem == "sweep" else _KINDS[folder]
+            kind = "sweep" if path.stem.startswith("sweep") else _KINDS[folder]
             name = path.stem if path.stem not in out else f"{path.stem}-robot"
             out[name] = Example(name, kind, path, _doc(path))
     for path in sorted(root.glob("*_satellite.py")):  # composed from arm descriptions a user installs
