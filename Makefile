@@ -11,8 +11,8 @@ RESULTS ?= results
 all: demo
 
 help:
-	@echo "make demo      venv + install + generate + every controller on the paper scenario + figures + report,"
-	@echo "               then the spatial example (two 6-joint arms) under rfnn-hinf + its figures"
+	@echo "make demo      venv + install + generate + every controller on the paper scenario + a planned capture"
+	@echo "               (issue 39) + figures + report, then the spatial example (two 6-joint arms) + its figures"
 	@echo "make test      venv + install + generate + mypy + pytest on 2 workers, without the tests marked slow (< 6 min)"
 	@echo "make test-all  the same with the slow tests (200 s runs, Dask clusters, every controller on every robot)"
 	@echo "make generate  derive (SymPy) -> C (CasADi) -> shared library, cached in generated/"
@@ -41,6 +41,9 @@ generate build: $(STAMP)
 
 demo: generate
 	$(VENV)/bin/capture-ctrl compare --out-dir $(RESULTS) --force
+	@mkdir -p $(RESULTS)/planned
+	$(VENV)/bin/capture-ctrl plan --out $(RESULTS)/planned/plan.npz --force
+	$(VENV)/bin/capture-ctrl simulate --plan $(RESULTS)/planned/plan.npz --out $(RESULTS)/planned/run.npz --force
 	$(VENV)/bin/capture-ctrl plot --results $(RESULTS)
 	$(VENV)/bin/capture-ctrl report --results $(RESULTS)
 	@mkdir -p $(RESULTS)/spatial

@@ -210,3 +210,23 @@ plan = "{plan_file}"
     other.write_text(spec_file.read_text().replace('base = "corrected"', 'base = "redundant"'))
     with pytest.raises(ConfigError, match="the plan is for"):
         load_sweep(other)
+
+
+def test_the_report_and_the_figures_compare_planned_and_waiting(run, config, tmp_path):
+    """A results folder with a planned run (planned/run.npz, as `make demo` writes it): the
+    report's section and the figure, its ratios from the two saved runs."""
+    from capture_ctrl.plotting import plot_all
+    from capture_ctrl.report import write_report
+
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "planned").mkdir()
+    waiting = cc.simulate(config.with_changes(FREE))
+    waiting.save(tmp_path / "runs" / "none.npz")
+    run.save(tmp_path / "planned" / "run.npz")
+    written = plot_all(tmp_path, gif=False, workers=1)
+    assert tmp_path / "figures" / "planned_vs_waiting.png" in written
+    md = write_report(tmp_path)[0].read_text()
+    section = md[md.index("## Planned against waiting capture") :].split("## Figures")[0]
+    lost = run.meta["impact"]["energy_loss_J"] / waiting.meta["impact"]["energy_loss_J"]
+    assert f"| kinetic energy lost in the impact [J] | {waiting.meta['impact']['energy_loss_J']:.4g} |" in section
+    assert f"{lost:.1%} |" in section and lost <= 0.1

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from .kinds import controller_color  # noqa: E402
 from .names import PAPER_X_2S  # noqa: E402
 from .names import TAU_LABELS as _TAU  # noqa: E402
-from .results import SimResult, load_runs  # noqa: E402
+from .results import SimResult, load_runs, planned_run  # noqa: E402
 
 TAU_LABELS = [n for n, _ in _TAU]
 
@@ -272,7 +272,8 @@ def _draw(job: tuple) -> list[Path]:
         r = args[0]
         fig = _snapshots(r, load_model(robot_of(r), build=False))
     else:
-        draw: dict[str, Callable] = {"history": _history, "overlay": _overlay, "errors": _errors, "torques": _torques}
+        draw: dict[str, Callable] = {"history": _history, "overlay": _overlay, "errors": _errors, "torques": _torques,
+                                     "planned": _planned_vs_waiting}  # fmt: skip
         fig = draw[kind](*args)
     _save(fig, out, stem, written)
     return written
@@ -325,11 +326,41 @@ def plot_all(results_dir: Path, out_dir: Path | None = None, gif: bool = True, p
     jobs.append(("overlay", out, "outputs_all_controllers", (runs,)))
     jobs.append(("errors", out, "tracking_error", (runs,)))
     jobs += [("torques", out, f"torques_{name}", (r,)) for name, r in runs.items()]
+    planned = planned_run(results_dir)
+    if planned is not None:
+        jobs.append(("planned", out, "planned_vs_waiting", (runs.get(planned.meta["controller"], main), planned)))
     done = run_campaign(jobs, _draw, backend="processes", workers=workers, progress=progress)
     failed = [err for _, _, err in done if err]
     if failed:
         raise ConfigError(f"{len(failed)} figures failed, first: {failed[0]}")
     return [p for _, paths, _ in done for p in paths]
+
+
+def _planned_vs_waiting(waiting: SimResult, planned: SimResult):
+    """The base's attitude and spin, and the hands' distance to their grips, of a planned
+    capture (its approach at t < 0) against the waiting one (at rest before t = 0)."""
+    t_on = float(planned.meta["config"]["controller"]["t_on"])
+    fig, axes = plt.subplots(3, 1, figsize=(7.2, 7.4), sharex=True)
+    t0 = planned.t[0]
+    for r, label, color in ((waiting, "waiting (the paper's)", "C1"), (planned, "planned", "C0")):
+        t, th, w = r.t, r.q[:, 2] - r.q[0, 2], r.qd[:, 2]
+        if t[0] > t0:  # at rest until the contact
+            t, th, w = np.r_[t0, t], np.r_[0.0, th], np.r_[0.0, w]
+        axes[0].plot(t, np.degrees(th), color=color, label=label)
+        axes[1].plot(t, w, color=color, label=label)
+    k = planned.t < 0
+    axes[2].semilogy(planned.t[k], np.maximum(planned.closure[k], 1e-12), color="C0", label="planned approach")
+    axes[0].set(ylabel="th0 - th0(start) [deg]", title="Planned against waiting capture: the base")
+    axes[1].set(ylabel="base spin th0_dot [rad/s]")
+    axes[2].set(ylabel="grips' residual [m, rad]", xlabel="t [s] from the contact")
+    for ax in axes:
+        ax.axvline(0.0, color="k", lw=0.8, ls="--")
+        ax.axvspan(0.0, t_on, color="0.92", zorder=0)
+        ax.grid(alpha=0.3)
+        ax.set_xlim(t0, min(float(planned.t[-1]), t_on + 4.0))  # the approach, the impact and the control's start
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
 
 
 def plot_run(path: Path, out_dir: Path, gif: bool = True, say: Callable[[str], None] | None = None) -> list[Path]:

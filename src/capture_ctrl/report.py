@@ -15,9 +15,9 @@ from .io import atomic_path
 from .limits import LIMIT_UNITS
 from .metrics import RESTORED_ERROR, format_cell, metrics
 from .names import PAPER_X_2S as _PAPER_X_2S
-from .results import SimResult, load_runs
+from .results import SimResult, load_runs, planned_run
 
-__all__ = ["PAPER_X_2S", "paper_vs_ours", "write_report"]
+__all__ = ["PAPER_X_2S", "capture_comparison", "paper_vs_ours", "write_report"]
 
 PAPER_X_2S = np.array(_PAPER_X_2S)  # the paper's reported state at t = 2 s [m, m, deg, m, m, deg]
 _X_ROWS = [("x0", "m"), ("y0", "m"), ("th0", "deg"), ("x_l", "m"), ("y_l", "m"), ("th_l", "deg")]
@@ -110,7 +110,50 @@ CAPTIONS = {
         "",
     ),
     "capture": ("Fig. 9 (animation)", "The capture in motion.", ""),
+    "planned_vs_waiting": (
+        "-",
+        "Planned against waiting capture (issue 39): the base's attitude and spin through the approach (t < 0), the "
+        "impact and the free motion (shaded), and the planned hands' residual to their grips.",
+        "",
+    ),
 }
+
+
+def capture_comparison(waiting: SimResult, planned: SimResult) -> list[str]:
+    """The report's section on a planned capture against the waiting one (both saved runs):
+    the impact's impulses and energy lost, the base's spin after it and its largest attitude
+    deviation from the run's start to ``t_on``, and the executed contact against the plan's.
+
+    Parameters
+    ----------
+    waiting, planned : SimResult
+        The paper's capture and ``simulate --plan``'s, with the same controller.
+    """
+
+    def row(r: SimResult) -> list[float]:
+        imp = r.meta["impact"]
+        t_on = float(r.meta["config"]["controller"]["t_on"])
+        sel = r.t <= t_on + 1e-12
+        hands = max(float(np.linalg.norm(h)) for h in imp["hand_impulses"])
+        return [float(np.linalg.norm(imp["target_impulse"])), hands, imp["energy_loss_J"],
+                abs(float(imp["base_twist_post"][2])), float(np.abs(r.q[sel, 2] - r.q[0, 2]).max())]  # fmt: skip
+
+    a, w = row(planned), row(waiting)
+    ap = planned.meta["approach"]
+    names = ["impulse on the target [N s, N m s]", "largest impulse at a hand [N s, N m s]",
+             "kinetic energy lost in the impact [J]", "base spin just after the impact, magnitude [rad/s]",
+             "largest base attitude deviation, start to t_on [rad]"]  # fmt: skip
+    lines = ["## Planned against waiting capture", "",
+             f"The plan (`capture-ctrl plan`, IPOPT) starts {-ap['t_start'] + ap['t_c_planned']:.3g} s before its "
+             f"capture, {-ap['t_c_planned']:.3g} s before the paper's contact instant; `simulate --plan` runs its "
+             f"approach on the plant and grips {ap['miss_m']:.2g} m from the grips, its contact state within "
+             f"{max(ap['planned_contact_gap']['q'], ap['planned_contact_gap']['qd']):.2g} of the plan's prediction "
+             f"(docs/capture.md).", "",
+             "| | waiting (the paper's) | planned | planned / waiting |", "|---|---|---|---|"]  # fmt: skip
+    for name, x, y in zip(names, w, a):
+        ratio = f"{y / x:.1%}" if x else "-"
+        lines.append(f"| {name} | {x:.4g} | {y:.4g} | {ratio} |")
+    return lines + [""]
 
 
 def outcome(name: str, row: dict) -> str:
@@ -502,9 +545,11 @@ def write_report(results_dir: Path) -> tuple[Path, Path]:
         "Settling: from t_on to the last exit from a 2 % band of each output's largest error. Every column: "
         "`metrics.csv`.",
         "",
-        "## Figures",
-        "",
     ]
+    planned = planned_run(results_dir)
+    if planned is not None:
+        parts += capture_comparison(runs.get(planned.meta["controller"], main), planned)
+    parts += ["## Figures", ""]
     by_name = {r.meta["controller"]: row for r, row in zip([r for r in runs.values() if len(r.t) > 1], rows)}
     if figs.is_dir():
         for p in sorted(figs.glob("*.png")) + sorted(figs.glob("*.gif")):

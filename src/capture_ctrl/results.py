@@ -20,7 +20,7 @@ from capture_ctrl_core.fsutil import atomic_path
 from .errors import ConfigError
 
 __all__ = ["ARRAYS", "FORMATS", "SPATIAL_ARRAYS", "SimResult", "SpatialResult", "array_columns", "atomic_path",
-           "columns", "load_result", "result_format", "save_result", "spatial_columns"]  # fmt: skip
+           "columns", "load_result", "planned_run", "result_format", "save_result", "spatial_columns"]  # fmt: skip
 
 from .names import INV_LABELS as INV_LABELS_U
 from .names import Q_LABELS
@@ -810,6 +810,18 @@ def load_runs(results_dir: str | Path) -> dict[str, SimResult]:
                     f"({_short(b)}); report and plot them from separate folders"
                 )
     return {k: runs[k] for k in sorted(runs, key=lambda k: CONTROLLERS.index(k) if k in CONTROLLERS else 99)}
+
+
+def planned_run(results_dir: Path) -> SimResult | None:
+    """The planned capture of a results folder (``planned/run.npz``, of ``simulate --plan``;
+    ``make demo`` writes it), or None.
+
+    Parameters
+    ----------
+    results_dir : path
+    """
+    path = Path(results_dir) / "planned" / "run.npz"
+    return SimResult.load(path) if path.exists() else None
 
 
 #: What the runs of one report share: the same robot, scenario, length and control start.
