@@ -186,7 +186,10 @@ def execute(plan, config, model=None) -> Approach:
             tau = np.clip(tau, -bound, bound)
         q, qd = plant.step(q, qd, tau, h)
         q_ref, qd_ref = nominal.step(q_ref, qd_ref, u, h)
-        t.append(t0 + h), Q.append(q), QD.append(qd), TAU.append(tau)
+        t.append(t0 + h)
+        Q.append(q)
+        QD.append(qd)
+        TAU.append(tau)
         dist.append(_miss(model, q, pose0 + rates * (t0 + h)))
     d = np.array(dist)
     k = int(np.argmin(d))  # the nearest approach: a soft one stays near its grips for a while

@@ -570,20 +570,20 @@ def _simulate_plan(config, plan, model=None, *, check: bool = True, **kwargs):
             raise
         return exc.result
     after, snap = contact_config(config, ap.q[-1], ap.qd[-1], ap.target[-1])
-    caught: BaseException | None = None
+    caught: SimulationError | Interrupted | None = None
     try:
         result = simulate(after, model, check=check, **kwargs)
     except (SimulationError, Interrupted) as exc:
         result, caught = exc.result, exc
     if result is None:  # stopped before its first sample
-        raise caught  # type: ignore[misc]
+        raise caught  # type: ignore[misc]  # set with result None
     rows = approach_rows(ap, model, result.X_d[0] if len(result.t) else model.X(ap.q[-1]), result.u_model.shape[1])
     arrays = {k: np.concatenate([rows[k], a]) for k, a in result.arrays().items()}
     meta = {**result.meta, "approach": record(plan, config, ap, snap)}
     meta["limits"] = limits(config, model, arrays)
     merged = SimResult(**arrays, meta=meta)
     if caught is not None:
-        caught.result = merged  # type: ignore[union-attr]
+        caught.result = merged
         raise caught
     return merged
 

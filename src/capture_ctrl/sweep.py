@@ -241,7 +241,7 @@ def _plan_file(where: str, value: Any, folder: Path) -> tuple[str | None, str | 
         raise ConfigError(f"{where}: sweep.plan = {value!r}: cannot read {path} ({exc.strerror or exc})") from None
 
 
-def _plans(spec: SweepSpec) -> dict[str, Any]:
+def _plans(spec: SweepSpec) -> dict[str | None, Any]:
     """Per capture, the plan a sample executes: the file's, or waiting at rest in the base
     config's capture pose (both made from the estimate, the base config; the samples are
     the truth)."""
