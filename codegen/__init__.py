@@ -15,16 +15,16 @@ __all__ = ["BuildResult", "build", "ensure_built", "ensure_fastcall", "find_comp
 
 
 def free_floating(st, p):
-    """The robot before the capture as CasADi functions (:func:`planning.free_floating`;
-    SymPy and CasADi imported on this call).
+    """The robot before the capture as CasADi functions (:func:`planning.free_floating` of
+    a planar structure, :func:`planning.spatial_free_floating` of a spatial one; SymPy and
+    CasADi imported on this call).
 
     Parameters
     ----------
     st : Structure
-        A planar structure.
     p : (n_p,) array
         Its parameter vector.
     """
-    from .planning import free_floating as functions
+    from . import planning
 
-    return functions(st, p)
+    return (planning.spatial_free_floating if st.spatial else planning.free_floating)(st, p)

@@ -147,11 +147,6 @@ def test_a_plan_out_of_reach_names_the_active_bound(config):
         plan_capture(tight)
 
 
-def test_a_spatial_robot_is_refused_with_the_reason():
-    with pytest.raises(ConfigError, match="plans are for planar robots so far"):
-        plan_capture(cc.load_config("spatial-dual"))
-
-
 def test_the_command_line_writes_the_plan(tmp_path, capsys):
     out = tmp_path / "plan.npz"
     args = ["plan", "--config", "corrected", "--set", "plan.intervals=10", "--out", str(out)]

@@ -90,8 +90,8 @@ def check_plan(plan, robot) -> None:
         A spatial robot, or a plan of another structure or joints.
     """
     if getattr(robot, "dimension", 2) != 2:
-        raise ConfigError(f"--plan: {robot.structure.slug} is a spatial robot; plans are for planar robots so far "
-                          "(issue 39)")  # fmt: skip
+        raise ConfigError(f"--plan: {robot.structure.slug} is a spatial robot; a spatial plan (capture-ctrl plan) is "
+                          "not executed on the plant yet, only planar ones (issue 39)")  # fmt: skip
     if plan.meta.get("structure") != robot.structure.slug or list(plan.meta.get("joints", [])) != list(
         robot.joint_names
     ):
@@ -210,7 +210,7 @@ def execute(plan, config, model=None) -> Approach:
         )
         raise exc
     # Refine within the steps either side of sample k: the partial step from its start.
-    best = (d[k], k, 0.0)
+    best = (float(d[k]), k, 0.0)
     for j in (k - 1, k):
         if 0 <= j < len(TAU):
 

@@ -18,9 +18,15 @@ The collocation is of order ``2 degree - 1`` at the intervals' ends: the plan's 
 state agrees with an independent integration of its torques (SciPy's DOP853 on the SymPy
 derivation, tests/test_plan.py) to about 1e-10.
 
-:mod:`capture_ctrl.approach` executes a plan on the plant (``simulate --plan``). Not yet
-(issue 39 continues): spatial robots and the sweep under uncertainty. Collisions of the
-target with the arms before ``t_c`` are not modelled.
+A spatial robot's problem is the same on its generated tree (:class:`_Spatial`): the base
+quaternion among the coordinates, the target's attitude and body rates collocated beside
+the robot from their predicted state at the plan's start (Euler's equations), its grip
+frames matched in position and orientation. IPOPT there runs on the expanded graph with an
+adaptive barrier and stops at its acceptable level (:attr:`_Spatial.options`).
+
+:mod:`capture_ctrl.approach` executes a planar plan on the plant (``simulate --plan``); a
+spatial plan is not executed yet. Collisions of the target with the arms before ``t_c``
+are not modelled.
 """
 
 from __future__ import annotations
@@ -51,21 +57,25 @@ class CapturePlan:
     t : (N + 1,) array
         The collocation intervals' ends [s], from the waiting capture's contact instant
         (the plan starts at ``-plan.horizon``, ends at ``t_c``).
-    q, v : (N + 1, n) arrays
+    q, v : (N + 1, nq), (N + 1, nv) arrays
         The robot's coordinates and rates there.
-    tau : (N, n) array
-        The generalized forces held over each interval (the base's three are zero).
+    tau : (N, nv) array
+        The generalized forces held over each interval (the base's are zero).
     grip_distance, grip_speed : (N + 1, g) arrays
         Each gripping hand's distance [m] to its grip on the predicted target and its speed
         relative to it [m/s] there (0 at ``t_c``, the latter by the soft term's weight).
     t_c : float
         The capture time [s].
     target : dict
-        The target at ``t_c``: ``pose`` ``[x_l, y_l, th_l]`` and ``rates`` (world).
+        The target at ``t_c``: planar, ``pose`` ``[x_l, y_l, th_l]`` and ``rates`` (world);
+        spatial, ``position`` (world), ``quaternion`` (x, y, z, w) and ``twist`` (its frame,
+        ``[linear; angular]``).
     impact, waiting : dict
-        At the planned and at the waiting capture: ``impulse`` on the target
-        ``[N s, N s, N m s]`` (world), ``hand_impulses`` (per gripping arm, the same units),
-        ``energy_before``/``energy_lost`` [J], ``base_rate_after`` [rad/s].
+        At the planned and at the waiting capture: ``impulse`` on the target (planar
+        ``[N s, N s, N m s]``, world; spatial its momentum change in its twist's coordinates),
+        ``hand_impulses`` (per gripping arm, the same units; spatial ``[force; moment]``,
+        world), ``energy_before``/``energy_lost`` [J], ``base_rate_after`` [rad/s] (spatial:
+        the norm of the base's angular velocity).
     objective : dict
         Each term of the objective, unweighted, and the weighted total.
     solver : dict
@@ -105,10 +115,19 @@ class CapturePlan:
         k = int(np.searchsorted(self.t, t, side="right")) - 1
         return self.tau[k].copy() if 0 <= k < len(self.tau) else np.zeros(self.q.shape[1])
 
+    @property
+    def dimension(self) -> int:
+        """2 (planar) or 3 (a spatial robot's plan)."""
+        return 3 if "quaternion" in self.target else 2
+
     def base_deviation(self) -> float:
         """The base attitude's largest deviation from its start over the approach [rad]
-        (at the intervals' ends)."""
-        return float(np.abs(self.q[:, 2] - self.q[0, 2]).max())
+        (at the intervals' ends; in 3D the angle of the turn)."""
+        if self.dimension == 2:
+            return float(np.abs(self.q[:, 2] - self.q[0, 2]).max())
+        from .results import quaternion_angle
+
+        return max(quaternion_angle(self.q[0, 3:7], q[3:7] / np.linalg.norm(q[3:7])) for q in self.q)
 
     def summary(self) -> str:
         """A few lines: the solver, the capture time, the impact planned against waiting."""
@@ -222,12 +241,14 @@ class CapturePlan:
         if missing:
             raise ConfigError(f"{path}: a capture plan without {', '.join(missing)} (written by another version of "
                               "capture_ctrl): plan again with `capture-ctrl plan`")  # fmt: skip
-        n = data["q"].shape[-1] if data["q"].ndim == 2 else -1
         nodes = (len(data["t"]),)
+        nq = data["q"].shape[-1] if data["q"].ndim == 2 else -1
+        nv = data["v"].shape[-1] if data["v"].ndim == 2 else -2
         if (
-            data["v"].shape != data["q"].shape
-            or data["tau"].shape != (len(data["t"]) - 1, n)
-            or n < 0
+            data["q"].shape[:1] != nodes
+            or data["v"].shape[:1] != nodes
+            or nq - nv not in (0, 1)  # planar; spatial (the base quaternion's 4 for its 3 rates)
+            or data["tau"].shape != (len(data["t"]) - 1, nv)
             or data["grip_distance"].shape[:1] != nodes
             or data["grip_speed"].shape != data["grip_distance"].shape
         ):
@@ -259,28 +280,222 @@ def _collocation(degree: int) -> tuple[np.ndarray, np.ndarray]:
     return C, B
 
 
-def _grip_motion(ff, q, v, pose, rates) -> tuple[np.ndarray, np.ndarray]:
-    """Each gripping hand's distance to its grip and its speed relative to it."""
-    e = np.asarray(ff.grip_error(q, pose)).reshape(-1, 3)
-    e_dot = np.asarray(ff.grip_rate(q, v, pose, rates)).reshape(-1, 3)
-    return np.hypot(e[:, 0], e[:, 1]), np.hypot(e_dot[:, 0], e_dot[:, 1])
+class _Planar:
+    """The planar side of the problem: ``x = [q; v]`` (n each), the target moving uniformly
+    (its pose at ``t_c`` closed form), angles for the base's attitude."""
+
+    nb = 3  # base coordinates and rates
+
+    def __init__(self, config, ff):
+        from .capture import capture_pose
+
+        cap, robot = config.capture, config.robot
+        self.ff, self.robot = ff, robot
+        self.q_start = capture_pose(robot, cap).q
+        self.nq = self.nv = self.q_start.size
+        self.pose0, self.rates = cap.load_pose, cap.load_velocity  # from the waiting capture's contact instant
+        self.M_l = np.diag([robot.target_mass, robot.target_mass, robot.target_inertia])
+
+    def f(self, x, u):
+        import casadi as ca
+
+        n = self.nq
+        return ca.vertcat(x[n:], self.ff.accel(x[:n], x[n:], u))
+
+    def f_captured(self, x):
+        import casadi as ca
+
+        n = self.nq
+        return ca.vertcat(x[n:], self.ff.accel_captured(x[:n], x[n:]))
+
+    def base(self, x) -> dict:
+        """The objective's integrands: the base's attitude from its start, its spin."""
+        return {"attitude": (x[2] - self.q_start[2]) ** 2, "rate": x[self.nq + 2] ** 2}
+
+    def target(self, opti, t_c, h, N, radau, guess) -> dict:
+        import casadi as ca
+
+        return {"pose": ca.DM(self.pose0) + ca.DM(self.rates) * t_c, "rates": ca.DM(self.rates)}
+
+    def grip_error(self, q, tgt):
+        return self.ff.grip_error(q, tgt["pose"])
+
+    def grip_rate(self, q, v, tgt):
+        return self.ff.grip_rate(q, v, tgt["pose"], tgt["rates"])
+
+    def impact(self, q, v, tgt):
+        return self.ff.impact(q, v, tgt["rates"])[0]
+
+    def spin(self, v):
+        return v[2] ** 2
+
+    def impact_state(self, q, v) -> np.ndarray:
+        """``[q; v_post]`` after the impact at ``(q, v)`` (a guess for the free interval)."""
+        return np.r_[q, np.asarray(self.ff.impact(q, v, self.rates)[0]).ravel()]
+
+    def waiting(self) -> dict:
+        """The target at the waiting capture's contact."""
+        return self.target_at(0.0)
+
+    def target_at(self, t: float, state=None) -> dict:
+        """The target at ``t`` (from the waiting capture's contact instant)."""
+        return {"pose": self.pose0 + self.rates * t, "rates": self.rates}
+
+    def grips(self, q, v, tgt) -> tuple[np.ndarray, np.ndarray]:
+        """Each gripping hand's distance to its grip and its speed relative to it."""
+        e = np.asarray(self.ff.grip_error(q, tgt["pose"])).reshape(-1, 3)
+        e_dot = np.asarray(self.ff.grip_rate(q, v, tgt["pose"], tgt["rates"])).reshape(-1, 3)
+        return np.hypot(e[:, 0], e[:, 1]), np.hypot(e_dot[:, 0], e_dot[:, 1])
+
+    def impact_summary(self, q: np.ndarray, v: np.ndarray, tgt) -> dict:
+        """What the plastic impact at ``(q, v)`` does (eq. 15)."""
+        rates = tgt["rates"]
+        v_post, rates_post = (np.asarray(x).ravel() for x in self.ff.impact(q, v, rates))
+        return _summary(self.ff, q, v, v_post, self.M_l, rates, rates_post, 3, float(abs(v_post[2])))
+
+    def record(self, tgt) -> dict:
+        return {"pose": np.asarray(tgt["pose"], float).ravel().tolist(), "rates": self.rates.tolist()}
+
+    options: dict = {}
 
 
-def _impact_summary(ff, q: np.ndarray, v: np.ndarray, rates: np.ndarray, mass: float, inertia: float) -> dict:
-    """What the plastic impact at ``(q, v)`` with the target at ``rates`` does (eq. 15)."""
-    v_post, rates_post = (np.asarray(x).ravel() for x in ff.impact(q, v, rates))
+class _Spatial:
+    """The spatial side: ``x = [q (nq, the base quaternion in it); v (nv)]``, the target's
+    attitude and body rates collocated beside the robot (Euler's equations) from its predicted
+    state at the plan's start, its mass centre moving uniformly; the base's attitude as the
+    turn ``2 eps`` from its start."""
+
+    nb = 6
+
+    #: IPOPT in 3D: the expanded graph (its exact Hessian is 30x cheaper to evaluate), the
+    #: adaptive barrier, and a stop once the objective no longer moves (measured on
+    #: spatial-dual: at 1e-9 IPOPT crawls at a barrier of 1e-4 for hundreds of iterations).
+    options = {"expand": True, "ipopt": {"mu_strategy": "adaptive", "acceptable_tol": 1e-2, "acceptable_iter": 10,
+                                         "acceptable_obj_change_tol": 1e-4, "acceptable_dual_inf_tol": 1e2,
+                                         "acceptable_compl_inf_tol": 1.0}}  # fmt: skip
+
+    def __init__(self, config, ff, horizon: float):
+        from .model import load_model
+        from .predict import predict_target
+        from .spatial import capture_state
+
+        self.ff, self.robot, self.nq, self.nv = ff, config.robot, ff.nq, ff.nv
+        self.q_start = capture_state(load_model(config.robot), config.capture)
+        m = predict_target(config, [-horizon, 0.0])
+        self.horizon, self.mass, self.J = horizon, m.mass, np.asarray(m.inertia)
+        self.p0, self.vel = m.position[0], m.velocity[0]
+        self.z0, self.z_contact = np.r_[m.attitude[0], m.omega[0]], np.r_[m.attitude[1], m.omega[1]]
+        self.quat0 = self.q_start[3:7]
+        self.twist_waiting = np.asarray(config.capture.target_twist, float)
+
+    def f(self, x, u):
+        import casadi as ca
+
+        n = self.nq
+        return ca.vertcat(self.ff.q_dot(x[:n], x[n:]), self.ff.accel(x[:n], x[n:], u))
+
+    def f_captured(self, x):
+        import casadi as ca
+
+        n = self.nq
+        return ca.vertcat(self.ff.q_dot(x[:n], x[n:]), self.ff.accel_captured(x[:n], x[n:]))
+
+    def base(self, x) -> dict:
+        import casadi as ca
+
+        return {"attitude": ca.sumsqr(self.ff.attitude(x[: self.nq], self.quat0)),
+                "rate": ca.sumsqr(x[self.nq + 3 : self.nq + 6])}  # fmt: skip
+
+    def _euler(self, z):
+        """The torque-free target: its quaternion's rate, Euler's equations."""
+        import casadi as ca
+
+        J, w = ca.DM(self.J), z[4:]
+        return ca.vertcat(self.ff.quat_rate(z[:4], w), ca.DM(np.linalg.inv(self.J)) @ (-ca.cross(w, J @ w)))
+
+    def target(self, opti, t_c, h, N, radau, guess) -> dict:
+        import casadi as ca
+
+        Z = opti.variable(7, N + 1)
+        opti.subject_to(Z[:, 0] == self.z0)
+        g = np.tile(self.z0, (N + 1, 1)) if guess is None else np.array(guess.meta["target_states"])
+        opti.set_initial(Z, g.T)
+        for k in range(N):
+            opti.subject_to(Z[:, k + 1] == radau(Z[:, k], h, self._euler, g[k + 1]))
+        quat, w = Z[:4, N], Z[4:, N]
+        R = self.ff.rotation(quat)
+        return {"p": ca.DM(self.p0) + ca.DM(self.vel) * (t_c + self.horizon), "quat": quat, "w_world": R @ w,
+                "twist": ca.vertcat(R.T @ ca.DM(self.vel), w), "Z": Z}  # fmt: skip
+
+    def grip_error(self, q, tgt):
+        return self.ff.grip_error(q, tgt["p"], tgt["quat"])
+
+    def grip_rate(self, q, v, tgt):
+        import casadi as ca
+
+        return self.ff.grip_rate(q, v, tgt["p"], tgt["quat"], ca.DM(self.vel), tgt["w_world"])
+
+    def impact(self, q, v, tgt):
+        return self.ff.impact(q, v, tgt["twist"])[0]
+
+    def spin(self, v):
+        import casadi as ca
+
+        return ca.sumsqr(v[3:6])
+
+    def impact_state(self, q, v) -> np.ndarray:
+        """``[q; v_post]`` after the waiting impact at ``(q, v)`` (a guess for the free interval)."""
+        return np.r_[q, np.asarray(self.ff.impact(q, v, self.twist_waiting)[0]).ravel()]
+
+    def waiting(self) -> dict:
+        """The target at the waiting capture's contact (``[capture]``)."""
+        return {**self.target_at(0.0, self.z_contact), "twist": self.twist_waiting}
+
+    def target_at(self, t: float, state) -> dict:
+        """The target at node time ``t``: its attitude and body rates ``state`` (7,)."""
+        from .predict import _quat_matrix
+
+        R = _quat_matrix(state[:4])
+        return {"p": self.p0 + self.vel * (t + self.horizon), "quat": state[:4], "w_world": R @ state[4:],
+                "twist": np.r_[R.T @ self.vel, state[4:]]}  # fmt: skip
+
+    def grips(self, q, v, tgt) -> tuple[np.ndarray, np.ndarray]:
+        e = np.asarray(self.ff.grip_error(q, tgt["p"], tgt["quat"])).reshape(-1, 6)
+        e_dot = np.asarray(self.ff.grip_rate(q, v, tgt["p"], tgt["quat"], self.vel, tgt["w_world"])).reshape(-1, 6)
+        return np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e_dot[:, :3], axis=1)
+
+    def impact_summary(self, q: np.ndarray, v: np.ndarray, tgt) -> dict:
+        """Eq. 15 in 3D at ``(q, v)``; the target's twists in its frame, its mass centre at
+        the frame's origin (as :func:`capture_ctrl.predict.predict_target` has it)."""
+        tw = np.asarray(tgt["twist"], float).ravel()
+        v_post, tw_post = (np.asarray(x).ravel() for x in self.ff.impact(q, v, tw))
+        M_l = np.block([[self.mass * np.eye(3), np.zeros((3, 3))], [np.zeros((3, 3)), self.J]])
+        return _summary(self.ff, q, v, v_post, M_l, tw, tw_post, 6, float(np.linalg.norm(v_post[3:6])))
+
+    def record(self, tgt) -> dict:
+        return {"position": np.asarray(tgt["p"], float).ravel().tolist(),
+                "quaternion": np.asarray(tgt["quat"], float).ravel().tolist(),
+                "twist": np.asarray(tgt["twist"], float).ravel().tolist()}  # fmt: skip
+
+
+def _summary(ff, q, v, v_post, M_l, tw, tw_post, k: int, spin: float) -> dict:
+    """The impact's record: the impulse on the target (its momentum change, in the target's
+    twist coordinates), the hands' (``M dv = J^T lambda``: the base takes no other impulse),
+    the energy before and lost, the base's spin after."""
     M, J = np.asarray(ff.inertia(q)), np.asarray(ff.hands(q))
-    M_l = np.diag([mass, mass, inertia])
-    # The hands' impulses on the robot: M dv = J^T lambda (the base takes no other impulse).
     hand = np.linalg.lstsq(J.T, M @ (v_post - v), rcond=None)[0]
 
     def energy(v_r, v_l):
         return 0.5 * float(v_r @ M @ v_r + v_l @ M_l @ v_l)
 
-    before = energy(v, rates)
-    return {"impulse": (M_l @ (rates_post - rates)).tolist(), "hand_impulses": (-hand).reshape(-1, 3).tolist(),
-            "energy_before": before, "energy_lost": before - energy(v_post, rates_post),
-            "base_rate_after": float(v_post[2])}  # fmt: skip
+    before = energy(v, tw)
+    return {
+        "impulse": (M_l @ (tw_post - tw)).tolist(),
+        "hand_impulses": (-hand).reshape(-1, k).tolist(),
+        "energy_before": before,
+        "energy_lost": before - energy(v_post, tw_post),
+        "base_rate_after": spin,
+    }
 
 
 def plan_capture(config, settings=None) -> CapturePlan:
@@ -288,9 +503,9 @@ def plan_capture(config, settings=None) -> CapturePlan:
 
     Parameters
     ----------
-    config : Config
-        A planar scenario: its robot, ``[capture]`` (the waiting capture: the robot's pose,
-        the target's pose and velocities at contact) and ``[plan]``.
+    config : Config or SpatialConfig
+        A scenario: its robot, ``[capture]`` (the waiting capture: the robot's pose, the
+        target's pose and velocities at contact) and ``[plan]``.
     settings : PlanSettings, optional
         Instead of ``config.plan``.
 
@@ -300,8 +515,6 @@ def plan_capture(config, settings=None) -> CapturePlan:
 
     Raises
     ------
-    ConfigError
-        A spatial robot (not yet).
     PlanError
         IPOPT found no plan: its status, iterations and the bounds active at its last iterate.
 
@@ -314,72 +527,71 @@ def plan_capture(config, settings=None) -> CapturePlan:
     """
     from capture_ctrl_codegen import free_floating
 
-    from .capture import capture_pose
-
     s = config.plan if settings is None else settings
-    robot, cap = config.robot, config.capture
-    if getattr(robot, "dimension", 2) != 2:
-        raise ConfigError(f"capture planning: {robot.structure.slug} is a spatial robot; plans are for planar robots "
-                          "so far (issue 39)")  # fmt: skip
+    robot = config.robot
     st = robot.structure
-    q_start = capture_pose(robot, cap).q
     ff = free_floating(st, robot.vector(st.param_names()))
-    pose0 = np.array([cap.x_l, cap.y_l, cap.th_l])
-    rates = np.array([cap.x_l_dot, cap.y_l_dot, cap.th_l_dot])  # a planar target moves uniformly (predict.py)
+    side = _Spatial(config, ff, s.horizon) if st.spatial else _Planar(config, ff)
     bound = _effort_bounds(robot, s.max_torque)
     guess = None
     if s.t_free > 0.0:  # the captured chain's interval makes a hard start: from the plan without it
-        guess = _plan(config, dataclasses.replace(s, t_free=0.0), ff, q_start, pose0, rates, bound, None)
-    return _plan(config, s, ff, q_start, pose0, rates, bound, guess)
+        guess = _plan(config, dataclasses.replace(s, t_free=0.0), side, bound, None)
+    return _plan(config, s, side, bound, guess)
 
 
-def _plan(config, s, ff, q_start, pose0, rates, bound, guess: CapturePlan | None) -> CapturePlan:
-    """The collocation problem of :func:`plan_capture`, solved from ``guess`` (or rest)."""
+def _plan(config, s, side, bound, guess: CapturePlan | None) -> CapturePlan:
+    """The collocation problem of :func:`plan_capture` on ``side`` (:class:`_Planar` or
+    :class:`_Spatial`), solved from ``guess`` (or rest)."""
     import casadi as ca
 
     robot, st = config.robot, config.robot.structure
-    n, N = st.n, s.intervals
+    nq, nv, nb, N = side.nq, side.nv, side.nb, s.intervals
     C, B = _collocation(s.degree)
-    g_q = np.tile(q_start, (N + 1, 1)) if guess is None else guess.q
-    g_v = np.zeros((N + 1, n)) if guess is None else guess.v
+    g_q = np.tile(side.q_start, (N + 1, 1)) if guess is None else guess.q
+    g_v = np.zeros((N + 1, nv)) if guess is None else guess.v
 
     opti = ca.Opti()
-    Q, V, U = opti.variable(n, N + 1), opti.variable(n, N + 1), opti.variable(n - 3, N)
+    Q, V, U = opti.variable(nq, N + 1), opti.variable(nv, N + 1), opti.variable(nv - nb, N)
     t_c = opti.variable()
     h = (t_c + s.horizon) / N
-    opti.subject_to([Q[:, 0] == q_start, V[:, 0] == 0])
+    opti.subject_to([Q[:, 0] == side.q_start, V[:, 0] == 0])
     terms = {"attitude": 0, "rate": 0, "effort": 0}
+
+    def radau(x0, step, f, g, integrands=lambda x: {}):
+        return _radau(opti, C, B, x0, step, f, g, integrands, terms)
+
     for k in range(N):
-        end = _collocate(opti, C, B, (Q[:, k], V[:, k]), h, lambda q, v, u=U[:, k]: ff.accel(q, v, u),
-                         (g_q[k + 1], g_v[k + 1]), q_start[2], terms)  # fmt: skip
+        end = radau(ca.vertcat(Q[:, k], V[:, k]), h, lambda x, u=U[:, k]: side.f(x, u), np.r_[g_q[k + 1], g_v[k + 1]],
+                    side.base)  # fmt: skip
         terms["effort"] += h * ca.sumsqr(U[:, k])
-        opti.subject_to([Q[:, k + 1] == end[0], V[:, k + 1] == end[1]])
-    pose_c = ca.DM(pose0) + ca.DM(rates) * t_c
-    opti.subject_to(ff.grip_error(Q[:, N], pose_c) == 0)
-    v_post = ff.impact(Q[:, N], V[:, N], ca.DM(rates))[0]
+        opti.subject_to([Q[:, k + 1] == end[:nq], V[:, k + 1] == end[nq:]])
+    tgt = side.target(opti, t_c, h, N, radau, guess)
+    opti.subject_to(side.grip_error(Q[:, N], tgt) == 0)
+    v_post = side.impact(Q[:, N], V[:, N], tgt)
     if s.t_free > 0.0:  # the captured chain's free interval: where the base pays for a soft grip
-        after = (g_q[-1], np.asarray(ff.impact(g_q[-1], g_v[-1], rates)[0]).ravel())
-        state = (Q[:, N], v_post)
+        after = side.impact_state(g_q[-1], g_v[-1])
+        state = ca.vertcat(Q[:, N], v_post)
         for _ in range(s.intervals_free):
-            state = _collocate(opti, C, B, state, s.t_free / s.intervals_free, ff.accel_captured, after, q_start[2],
-                               terms)  # fmt: skip
-    terms["soft"] = ca.sumsqr(ff.grip_rate(Q[:, N], V[:, N], pose_c, ca.DM(rates)))
-    terms["after"] = v_post[2] ** 2
+            state = radau(state, s.t_free / s.intervals_free, side.f_captured, after, side.base)
+    terms["soft"] = ca.sumsqr(side.grip_rate(Q[:, N], V[:, N], tgt))
+    terms["after"] = side.spin(v_post)
     weights = {"attitude": s.w_attitude, "rate": s.w_rate, "effort": s.w_effort, "soft": s.w_soft,
                "after": s.w_after}  # fmt: skip
     total = sum(weights[k] * terms[k] for k in weights)
     opti.minimize(total)
     opti.subject_to(opti.bounded(s.t_c_min, t_c, s.t_c_max))
-    for i in range(n - 3):
+    for i in range(nv - nb):
         opti.subject_to(opti.bounded(-bound[i], U[i, :], bound[i]))
-    _joint_bounds(opti, robot, Q, V)
+    _joint_bounds(opti, robot, Q[nq - (nv - nb) :, :], V[nb:, :], s.max_rate)
     opti.set_initial(Q, g_q.T)
     opti.set_initial(V, g_v.T)
     if guess is not None:
-        opti.set_initial(U, guess.tau[:, 3:].T)
+        opti.set_initial(U, guess.tau[:, nb:].T)
     opti.set_initial(t_c, min(max(0.0, s.t_c_min), s.t_c_max) if guess is None else guess.t_c)
-    opti.solver("ipopt", {"print_time": False},
-                {"print_level": 0, "sb": "yes", "tol": s.tolerance, "max_iter": s.max_iter})  # fmt: skip
+    extra = dict(side.options)
+    opti.solver("ipopt", {"print_time": False, **{k: v for k, v in extra.items() if k != "ipopt"}},
+                {"print_level": 0, "sb": "yes", "tol": s.tolerance, "max_iter": s.max_iter,
+                 **extra.get("ipopt", {})})  # fmt: skip
     start = time.perf_counter()
     try:
         sol = _solve(opti)
@@ -392,44 +604,45 @@ def _plan(config, s, ff, q_start, pose0, rates, bound, guess: CapturePlan | None
     if guess is not None:  # both stages
         elapsed += guess.solver["time_s"]
         stats = {**stats, "iter_count": stats["iter_count"] + guess.solver["iterations"]}
-    q, v = (np.asarray(sol.value(X)).reshape(n, N + 1).T for X in (Q, V))
+    q = np.asarray(sol.value(Q)).reshape(nq, N + 1).T
+    v = np.asarray(sol.value(V)).reshape(nv, N + 1).T
     tc = float(sol.value(t_c))
-    tau = np.hstack([np.zeros((N, 3)), np.atleast_2d(sol.value(U)).reshape(n - 3, N).T])
+    tau = np.hstack([np.zeros((N, nb)), np.atleast_2d(sol.value(U)).reshape(nv - nb, N).T])
     t = np.linspace(-s.horizon, tc, N + 1)
-    grips = [_grip_motion(ff, q[k], v[k], pose0 + rates * t[k], rates) for k in range(N + 1)]
+    states = np.asarray(sol.value(tgt["Z"])).reshape(7, N + 1).T if "Z" in tgt else [None] * (N + 1)
+    at = [side.target_at(t[k], states[k]) for k in range(N + 1)]
+    grips = [side.grips(q[k], v[k], at[k]) for k in range(N + 1)]
     summary = {k: float(sol.value(terms[k])) for k in weights}
     summary["total"] = float(sol.value(total))
-    m_l, I_l = robot.target_mass, robot.target_inertia
+    meta = {"config": config.name, "structure": st.slug, "joints": list(robot.joint_names),
+            "settings": dataclasses.asdict(s), "torque_bounds": bound.tolist()}  # fmt: skip
+    if "Z" in tgt:  # the target's collocated attitude and body rates at the nodes (a warm start)
+        meta["target_states"] = np.asarray(states).tolist()
     return CapturePlan(
         t=t, q=q, v=v, tau=tau, grip_distance=np.array([g[0] for g in grips]),
-        grip_speed=np.array([g[1] for g in grips]), t_c=tc,
-        target={"pose": (pose0 + rates * tc).tolist(), "rates": rates.tolist()},
-        impact=_impact_summary(ff, q[-1], v[-1], rates, m_l, I_l),
-        waiting=_impact_summary(ff, q_start, np.zeros(n), rates, m_l, I_l),
-        objective=summary,
+        grip_speed=np.array([g[1] for g in grips]), t_c=tc, target=side.record(at[-1]),
+        impact=side.impact_summary(q[-1], v[-1], at[-1]),
+        waiting=side.impact_summary(side.q_start, np.zeros(nv), side.waiting()), objective=summary,
         solver={"status": stats["return_status"], "iterations": int(stats["iter_count"]), "time_s": elapsed},
-        meta={"config": config.name, "structure": st.slug, "joints": list(robot.joint_names),
-              "settings": dataclasses.asdict(s), "torque_bounds": bound.tolist()},
+        meta=meta,
     )  # fmt: skip
 
 
-def _collocate(opti, C, B, start, h, accel, guess, th0: float, terms: dict):
-    """One Radau interval of ``v_dot = accel(q, v)`` from ``start = (q, v)`` over ``h``: its
-    collocation states, guessed at ``guess = (q, v)``, and their defects; the base's
-    attitude (from ``th0``) and rate terms added to ``terms``. Returns the interval's end."""
+def _radau(opti, C, B, x0, h, f, guess, integrands, terms: dict):
+    """One Radau interval of ``x_dot = f(x)`` from ``x0`` over ``h``: its collocation states
+    (guessed at ``guess``) and their defects; the quadrature of ``integrands(x)`` (a dict of
+    the objective's terms) added to ``terms``. Returns the interval's end."""
     import casadi as ca
 
-    n, d = start[0].shape[0], C.shape[0] - 1
-    Qc, Vc = opti.variable(n, d), opti.variable(n, d)
-    opti.set_initial(Qc, np.tile(guess[0][:, None], (1, d)))
-    opti.set_initial(Vc, np.tile(guess[1][:, None], (1, d)))
-    Qk, Vk = ca.horzcat(start[0], Qc), ca.horzcat(start[1], Vc)
+    n, d = x0.shape[0], C.shape[0] - 1
+    Xc = opti.variable(n, d)
+    opti.set_initial(Xc, np.tile(np.asarray(guess, dtype=float)[:, None], (1, d)))
+    Xk = ca.horzcat(x0, Xc)
     for j in range(1, d + 1):
-        opti.subject_to(Qk @ C[:, j] == h * Vk[:, j])
-        opti.subject_to(Vk @ C[:, j] == h * accel(Qk[:, j], Vk[:, j]))
-        terms["attitude"] += B[j] * h * (Qk[2, j] - th0) ** 2
-        terms["rate"] += B[j] * h * Vk[2, j] ** 2
-    return Qc[:, -1], Vc[:, -1]
+        opti.subject_to(Xk @ C[:, j] == h * f(Xk[:, j]))
+        for key, value in integrands(Xk[:, j]).items():
+            terms[key] += B[j] * h * value
+    return Xc[:, -1]
 
 
 def _solve(opti):
@@ -458,17 +671,18 @@ def _solve(opti):
             signal.signal(sig, handler)
 
 
-def _joint_bounds(opti, robot, Q, V) -> None:
-    """The description's position and velocity limits at the intervals' ends."""
+def _joint_bounds(opti, robot, Q, V, max_rate: float) -> None:
+    """The description's position and velocity limits (or ``max_rate``) at the intervals'
+    ends (``Q``, ``V`` the joints' rows)."""
     limits = robot.joint_limits()
     for i, name in enumerate(robot.joint_names):
         lim = limits.get(name, {})
         if "lower" in lim:
-            opti.subject_to(Q[3 + i, :] >= lim["lower"])
+            opti.subject_to(Q[i, :] >= lim["lower"])
         if "upper" in lim:
-            opti.subject_to(Q[3 + i, :] <= lim["upper"])
-        if "velocity" in lim:
-            opti.subject_to(opti.bounded(-lim["velocity"], V[3 + i, :], lim["velocity"]))
+            opti.subject_to(Q[i, :] <= lim["upper"])
+        rate = lim.get("velocity", max_rate)
+        opti.subject_to(opti.bounded(-rate, V[i, :], rate))
 
 
 def _active(opti, t_c, U, bound: np.ndarray, s, joints) -> str:

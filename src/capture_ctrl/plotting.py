@@ -440,7 +440,13 @@ def plot_plan(plan, out_dir: Path) -> list[Path]:
         ax.set_xlabel("t [s] from the waiting capture's contact")
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    ax.plot(t, plan.q[:, 2] - plan.q[0, 2], "o-", ms=3, label="th0 - th0(start)")
+    if plan.dimension == 2:
+        ax.plot(t, plan.q[:, 2] - plan.q[0, 2], "o-", ms=3, label="th0 - th0(start)")
+    else:
+        from .results import quaternion_angle
+
+        turn = [quaternion_angle(plan.q[0, 3:7], q[3:7] / np.linalg.norm(q[3:7])) for q in plan.q]
+        ax.plot(t, turn, "o-", ms=3, label="the base's turn from its start")
     mark(ax)
     ax.set(ylabel="[rad]", title="planned approach: base attitude")
     ax.legend(fontsize=8)
@@ -460,7 +466,7 @@ def plot_plan(plan, out_dir: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     colors = plt.get_cmap("tab10")
     for i, name in enumerate(joints):
-        ax.stairs(plan.tau[:, 3 + i], t, color=colors(i % 10), label=name)
+        ax.stairs(plan.tau[:, plan.tau.shape[1] - len(joints) + i], t, color=colors(i % 10), label=name)
     mark(ax)
     ax.set(ylabel="joint torque [N m]", title="planned approach: torques (held over each interval)")
     ax.legend(fontsize=7, ncol=3)
