@@ -375,12 +375,15 @@ class _Spatial:
                                          "acceptable_compl_inf_tol": 1.0}}  # fmt: skip
 
     def __init__(self, config, ff, horizon: float):
+        from typing import cast
+
         from .model import load_model
         from .predict import predict_target
-        from .spatial import capture_state
+        from .spatial import SpatialModel, capture_state
 
         self.ff, self.robot, self.nq, self.nv = ff, config.robot, ff.nq, ff.nv
-        self.q_start = capture_state(load_model(config.robot), config.capture)
+        model = cast(SpatialModel, load_model(config.robot))  # load_model dispatches on the dimension
+        self.q_start = capture_state(model, config.capture)
         m = predict_target(config, [-horizon, 0.0])
         self.horizon, self.mass, self.J = horizon, m.mass, np.asarray(m.inertia)
         self.p0, self.vel = m.position[0], m.velocity[0]
