@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -24,6 +25,25 @@ def model(paper_config) -> cc.Model:
 @pytest.fixture(scope="session")
 def capture_q(paper_config) -> np.ndarray:
     return capture_pose(paper_config.params, paper_config.capture).q
+
+
+@pytest.fixture(scope="session")
+def corrected_plan_file(tmp_path_factory, worker_id) -> pathlib.Path:
+    """The default capture plan of the corrected preset (``cc.plan_capture``, about 20 s),
+    solved once per test run: the xdist workers share it through a file lock in the run's
+    temporary folder."""
+    import fcntl
+
+    from capture_ctrl.plan import plan_capture
+
+    base = tmp_path_factory.getbasetemp()
+    root = base if worker_id == "master" else base.parent  # the run's, not an earlier run's
+    path = root / "corrected-plan.npz"
+    with open(root / "corrected-plan.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not path.exists():
+            plan_capture(cc.Config.preset("corrected")).save(path)
+    return path
 
 
 def random_params(rng: np.random.Generator) -> cc.Params:

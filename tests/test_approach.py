@@ -13,7 +13,7 @@ import pytest
 import capture_ctrl as cc
 from capture_ctrl.cli import main
 from capture_ctrl.errors import CaptureMissedError, ConfigError
-from capture_ctrl.plan import CapturePlan, plan_capture
+from capture_ctrl.plan import CapturePlan
 from capture_ctrl_codegen.lambdified import LambdifiedModel
 
 FREE = {"controller": {"name": "none"}, "simulation": {"t_end": 2.0}}
@@ -25,10 +25,8 @@ def config():
 
 
 @pytest.fixture(scope="module")
-def plan_file(config, tmp_path_factory):
-    path = tmp_path_factory.mktemp("plan") / "plan.npz"
-    plan_capture(config).save(path)
-    return path
+def plan_file(corrected_plan_file):
+    return corrected_plan_file  # plan_capture(config), solved once per run (conftest.py)
 
 
 @pytest.fixture(scope="module")

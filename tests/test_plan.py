@@ -26,8 +26,8 @@ def config():
 
 
 @pytest.fixture(scope="module")
-def plan(config):
-    return plan_capture(config)
+def plan(corrected_plan_file):
+    return CapturePlan.load(corrected_plan_file)  # plan_capture(config), solved once per run (conftest.py)
 
 
 @pytest.fixture(scope="module")

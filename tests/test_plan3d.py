@@ -15,15 +15,10 @@ from capture_ctrl.plan import CapturePlan, plan_capture
 from capture_ctrl.results import quaternion_angle
 from capture_ctrl.robot3d import quat_from_matrix, rpy_matrix
 
-#: The mesh docs/capture.md gives for spatial-dual: 15 intervals of degree 3, 4 after the
-#: capture (the default 20 of degree 4 and 8 after it took over 12 minutes; 10 of degree 4
-#: stopped at 500 iterations).
-COARSE = {"plan": {"intervals": 15, "degree": 3, "intervals_free": 4}}
-
 
 @pytest.fixture(scope="module")
 def config():
-    return cc.load_config("spatial-dual").with_changes(COARSE)
+    return cc.load_config("spatial-dual")  # its [plan]: 15 intervals of degree 3, 4 after the capture, 3 rad/s
 
 
 @pytest.fixture(scope="module")

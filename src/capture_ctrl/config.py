@@ -387,8 +387,9 @@ class PlanSettings:
                         "impact", "not in the paper: issue 39")  # fmt: skip
     max_torque: float = _f(20.0, "N m", "positive", "bound on each joint torque where the description gives no "
                            "effort limit", "not in the paper: issue 39")  # fmt: skip
-    max_rate: float = _f(3.0, "rad/s", "positive", "bound on each joint rate (at the intervals' ends) where the "
-                         "description gives no velocity limit: without one a light wrist spins as a reaction wheel "
+    max_rate: float = _f(0.0, "rad/s", "nonnegative", "bound on each joint rate (at the intervals' ends) where the "
+                         "description gives no velocity limit (0: none; each bound doubles IPOPT's iterations on the "
+                         "paper's robot). spatial-dual sets 3: without it a light wrist spins as a reaction wheel "
                          "faster than the collocation resolves", "not in the paper: issue 39")  # fmt: skip
     tolerance: float = _f(1.0e-9, "-", "positive", "IPOPT's tolerance", "not in the paper: issue 39",
                           within=(1e-14, 1e-2, "IPOPT stops at its own floor below 1e-14"))  # fmt: skip

@@ -675,8 +675,8 @@ def _solve(opti):
 
 
 def _joint_bounds(opti, robot, Q, V, max_rate: float) -> None:
-    """The description's position and velocity limits (or ``max_rate``) at the intervals'
-    ends (``Q``, ``V`` the joints' rows)."""
+    """The description's position and velocity limits (or ``max_rate``, if > 0) at the
+    intervals' ends (``Q``, ``V`` the joints' rows)."""
     limits = robot.joint_limits()
     for i, name in enumerate(robot.joint_names):
         lim = limits.get(name, {})
@@ -685,7 +685,8 @@ def _joint_bounds(opti, robot, Q, V, max_rate: float) -> None:
         if "upper" in lim:
             opti.subject_to(Q[i, :] <= lim["upper"])
         rate = lim.get("velocity", max_rate)
-        opti.subject_to(opti.bounded(-rate, V[i, :], rate))
+        if rate > 0:
+            opti.subject_to(opti.bounded(-rate, V[i, :], rate))
 
 
 def _active(opti, t_c, U, bound: np.ndarray, s, joints) -> str:
