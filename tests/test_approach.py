@@ -167,6 +167,7 @@ def test_the_command_line_runs_a_plan_and_keeps_a_missed_one(plan_file, tmp_path
     assert not (tmp_path / "x.npz").exists()
 
 
+@pytest.mark.slow  # a Dask LocalCluster, as tests/test_sweep.py's
 def test_a_sweep_captures_each_sample_as_planned_and_waiting(plan_file, tmp_path):
     """Under an error in the target's estimated position: a 5 cm error is missed by both
     captures, none is gripped by both, the planned one with a tenth of the impulse; the

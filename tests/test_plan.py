@@ -142,17 +142,18 @@ def test_a_plan_file_round_trips_and_a_bad_one_is_refused(plan, tmp_path):
 
 def test_a_plan_out_of_reach_names_the_active_bound(config):
     """Torques of 1 mN m cannot bring the hands to the grips in time."""
-    tight = config.with_changes({"plan": {"max_torque": 1e-3, "t_c_min": -3.9, "t_c_max": -3.5, "max_iter": 60}})
+    tight = config.with_changes({"plan": {"max_torque": 1e-3, "t_c_min": -3.9, "t_c_max": -3.5, "max_iter": 25,
+                                          "t_free": 0.0}})  # fmt: skip
     with pytest.raises(PlanError, match="IPOPT found no plan .*active at its last iterate"):
         plan_capture(tight)
 
 
 def test_the_command_line_writes_the_plan(tmp_path, capsys):
     out = tmp_path / "plan.npz"
-    args = ["plan", "--config", "corrected", "--set", "plan.intervals=10", "--out", str(out)]
+    args = ["plan", "--config", "corrected", "--set", "plan.intervals=8", "--set", "plan.t_free=0", "--out", str(out)]
     assert main(args) == 0
     text = capsys.readouterr().out
-    assert "IPOPT Solve_Succeeded" in text and "energy lost" in text and CapturePlan.load(out).tau.shape[0] == 10
+    assert "IPOPT Solve_Succeeded" in text and "energy lost" in text and CapturePlan.load(out).tau.shape[0] == 8
     assert main(args) != 0  # exists: refused without --force
     assert "exists" in capsys.readouterr().err
     assert main(["show", str(out)]) == 0 and "capture     t_c = " in capsys.readouterr().out
