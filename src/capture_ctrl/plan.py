@@ -285,12 +285,13 @@ class _Planar:
     (its pose at ``t_c`` closed form), angles for the base's attitude."""
 
     nb = 3  # base coordinates and rates
+    options: dict = {}  # IPOPT's defaults
 
     def __init__(self, config, ff):
         from .capture import capture_pose
 
         cap, robot = config.capture, config.robot
-        self.ff, self.robot = ff, robot
+        self.ff = ff
         self.q_start = capture_pose(robot, cap).q
         self.nq = self.nv = self.q_start.size
         self.pose0, self.rates = cap.load_pose, cap.load_velocity  # from the waiting capture's contact instant
@@ -354,9 +355,8 @@ class _Planar:
         return _summary(self.ff, q, v, v_post, self.M_l, rates, rates_post, 3, float(abs(v_post[2])))
 
     def record(self, tgt) -> dict:
+        """The target at the capture, for :attr:`CapturePlan.target`."""
         return {"pose": np.asarray(tgt["pose"], float).ravel().tolist(), "rates": self.rates.tolist()}
-
-    options: dict = {}
 
 
 class _Spatial:
@@ -381,7 +381,7 @@ class _Spatial:
         from .predict import predict_target
         from .spatial import SpatialModel, capture_state
 
-        self.ff, self.robot, self.nq, self.nv = ff, config.robot, ff.nq, ff.nv
+        self.ff, self.nq, self.nv = ff, ff.nq, ff.nv
         model = cast(SpatialModel, load_model(config.robot))  # load_model dispatches on the dimension
         self.q_start = capture_state(model, config.capture)
         m = predict_target(config, [-horizon, 0.0])
